@@ -1,0 +1,391 @@
+//! The one configuration of turret-arc, shared by `controller`, `plant-emu` and `turret`.
+//!
+//! Every section has embedded defaults: the paper's Section VI scenario and parameters, DESIGN.md's
+//! sampled-data and timing defaults. A TOML file only needs the keys it changes; an unknown key, a wrong
+//! type or a value that breaks a rule is refused with a [`ConfigError`] that names the key and the rule.
+//!
+//! This crate is pure data plus the closed-form profiles (references, uncertainty, road excitation) that
+//! both the plant and the controller evaluate, so both sides read them from one definition.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+mod profile;
+mod validate;
+
+pub use profile::{Reference, ReferenceSample, Sinusoid};
+
+/// Effective configuration of a run. `Config::default()` is the paper's Section VI.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub scenario: ScenarioConfig,
+    pub plant: PlantConfig,
+    pub controller: ControllerConfig,
+    pub rt: RtConfig,
+    pub run: RunConfig,
+}
+
+/// What the plant is asked to do and what disturbs it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ScenarioConfig {
+    /// Desired base-space angle of the turret, theta_1^d(t).
+    pub reference1: Reference,
+    /// Desired base-space angle of the barrel, theta_2^d(t).
+    pub reference2: Reference,
+    /// Measured (base-space) angles at t = 0, theta_hat(0) = theta(0) + theta_bar(0).
+    pub theta_hat0_rad: [f64; 2],
+    /// Base-space rates at t = 0; the joint rates start at this minus theta_bar'(0).
+    pub theta_hat_dot0_rad_s: [f64; 2],
+    pub uncertainty: UncertaintyConfig,
+    /// Road excitation theta_bar_i(t) of the turret (index 0) and barrel (index 1).
+    pub road1: Sinusoid,
+    pub road2: Sinusoid,
+}
+
+impl Default for ScenarioConfig {
+    fn default() -> Self {
+        Self {
+            reference1: Reference::Constant { value_rad: 5.0 },
+            reference2: Reference::Constant { value_rad: 5.0 },
+            theta_hat0_rad: [10.0, 10.0],
+            theta_hat_dot0_rad_s: [0.0, 0.0],
+            uncertainty: UncertaintyConfig::default(),
+            road1: Sinusoid::new(0.1, 1.0),
+            road2: Sinusoid::new(0.1, 1.0),
+        }
+    }
+}
+
+/// Modelling error and external disturbances of Section VI. Relative profiles multiply the nominal
+/// parameter: J(t) = J_nominal (1 + j_rel(t)); absolute ones are torques in N m.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct UncertaintyConfig {
+    pub j_rel: Sinusoid,
+    pub bm_rel: Sinusoid,
+    pub ba_rel: Sinusoid,
+    pub bb_rel: Sinusoid,
+    /// Transmission error d_t of the turret gear, N m.
+    pub dt_nm: Sinusoid,
+    /// External disturbance on the turret, N m.
+    pub d1_nm: Sinusoid,
+    /// External disturbance on the barrel, N m.
+    pub d2_nm: Sinusoid,
+    /// Section VI's f_t has no place in the model (DESIGN.md section 2); when enabled it is added to d2.
+    pub ft_nm: Sinusoid,
+}
+
+impl Default for UncertaintyConfig {
+    fn default() -> Self {
+        Self {
+            j_rel: Sinusoid::new(0.1, 10.0),
+            bm_rel: Sinusoid::new(0.1, 10.0),
+            ba_rel: Sinusoid::new(0.1, 10.0),
+            bb_rel: Sinusoid::new(0.1, 10.0),
+            dt_nm: Sinusoid::new(10.0, 10.0),
+            d1_nm: Sinusoid::new(10.0, 10.0),
+            d2_nm: Sinusoid::new(10.0, 10.0),
+            ft_nm: Sinusoid { enabled: false, ..Sinusoid::new(10.0, 10.0) },
+        }
+    }
+}
+
+impl UncertaintyConfig {
+    /// Every uncertainty off: the truth plant equals the nominal model.
+    pub fn none() -> Self {
+        let off = Sinusoid::off();
+        Self {
+            j_rel: off,
+            bm_rel: off,
+            ba_rel: off,
+            bb_rel: off,
+            dt_nm: off,
+            d1_nm: off,
+            d2_nm: off,
+            ft_nm: off,
+        }
+    }
+}
+
+/// What the plant emulator does when it sees no fresh command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SafeCommand {
+    /// Zero volts on both actuators.
+    Zero,
+    /// Keep the last good command.
+    Hold,
+}
+
+/// Nominal physical parameters (Section VI, constant parts) and the emulator's fault policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlantConfig {
+    pub m1_kg: f64,
+    pub m2_kg: f64,
+    pub r1_m: f64,
+    pub r2_m: f64,
+    pub g_m_s2: f64,
+    /// Turret gear ratio N.
+    pub n_gear: f64,
+    pub kt_nm_per_a: f64,
+    pub ke_v_s_per_rad: f64,
+    pub j_kg_m2: f64,
+    pub bm_nm_s_per_rad: f64,
+    pub ja_kg_m2: f64,
+    pub jb_kg_m2: f64,
+    /// Electric cylinder transmission ratio N~.
+    pub n_tilde: f64,
+    /// Screw lead P_h.
+    pub ph_m: f64,
+    pub km_nm_per_a: f64,
+    pub eta: f64,
+    pub l0_m: f64,
+    pub ldt_m: f64,
+    pub la_m: f64,
+    pub a0_rad: f64,
+    pub ba_nm_s_per_rad: f64,
+    pub bb_nm_s_per_rad: f64,
+    /// Periods without a fresh command before the emulator applies `safe_command`.
+    pub watchdog_periods: u32,
+    pub safe_command: SafeCommand,
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        Self {
+            m1_kg: 5200.0,
+            m2_kg: 2088.15,
+            r1_m: 4.12,
+            r2_m: 8.5,
+            g_m_s2: 9.8,
+            n_gear: 20.0,
+            kt_nm_per_a: 1.85,
+            ke_v_s_per_rad: 23.7725,
+            j_kg_m2: 0.021,
+            bm_nm_s_per_rad: 0.0088,
+            ja_kg_m2: 0.0495,
+            jb_kg_m2: 0.012,
+            n_tilde: 12.0,
+            ph_m: 0.2,
+            km_nm_per_a: 2.7e-3,
+            eta: 0.8,
+            l0_m: 0.3,
+            ldt_m: 0.4,
+            la_m: 0.5,
+            a0_rad: 0.6f64.asin(),
+            ba_nm_s_per_rad: 0.0153,
+            bb_nm_s_per_rad: 0.0063,
+            watchdog_periods: 5,
+            safe_command: SafeCommand::Zero,
+        }
+    }
+}
+
+/// The control law run by the controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Law {
+    /// Sampled ARC with the per-axis gain cap of DESIGN.md section 3.
+    Arc,
+    /// The paper's continuous-time law (69)-(81) as printed; diverges when sampled.
+    ArcPaper,
+    /// LQR baseline (100)-(102).
+    Lqr,
+}
+
+impl Law {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Law::Arc => "arc",
+            Law::ArcPaper => "arc-paper",
+            Law::Lqr => "lqr",
+        }
+    }
+}
+
+/// What the controller does after its watchdog fired and the safe command went out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PeerLossPolicy {
+    /// Keep publishing the safe command and resume when states come back.
+    Wait,
+    /// Exit with a distinct code.
+    Exit,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControllerConfig {
+    pub law: Law,
+    /// gamma of (81).
+    pub gamma: f64,
+    /// k1, k2 of the adaptive law (80).
+    pub k1: f64,
+    pub k2: f64,
+    pub alpha_hat0: f64,
+    /// alpha_hat is clamped to [0, alpha_hat_max]; hitting the bound is a counted fault.
+    pub alpha_hat_max: f64,
+    /// f_i2bar = -a_i x_i1 - b_i x_i2, i = 1 (turret), 2 (barrel); both must be > 0 (Hurwitz).
+    pub a: [f64; 2],
+    pub b: [f64; 2],
+    /// Q_i of A_i^T P_i + P_i A_i + Q_i = 0 (symmetric positive definite).
+    pub q1: [[f64; 2]; 2],
+    pub q2: [[f64; 2]; 2],
+    /// Closed-loop rate cap of the sampled ARC, 1/s; lambda_cap * T must be < 1 (one-sample delay).
+    pub lambda_cap_per_s: f64,
+    /// Actuator saturation |u_m| <= um_max_v, |u_c| <= uc_max_v (off by default, as in the paper).
+    pub saturate: bool,
+    pub um_max_v: f64,
+    pub uc_max_v: f64,
+    /// LQR weights: Q~ = diag(lqr_q_diag), R~ = diag(lqr_r_diag).
+    pub lqr_q_diag: [f64; 4],
+    pub lqr_r_diag: [f64; 2],
+    /// Periods without a fresh state before the controller publishes the safe command.
+    pub watchdog_periods: u32,
+    pub on_peer_loss: PeerLossPolicy,
+    /// A state whose joint angle or rate exceeds these is rejected as out of range.
+    pub max_abs_angle_rad: f64,
+    pub max_abs_rate_rad_s: f64,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            law: Law::Arc,
+            gamma: 100.0,
+            k1: 0.01,
+            k2: 1.0,
+            alpha_hat0: 0.0,
+            alpha_hat_max: 1.0e6,
+            a: [1.0, 1.0],
+            b: [2.0, 2.0],
+            q1: [[2.0, 0.0], [0.0, 2.0]],
+            q2: [[2.0, 0.0], [0.0, 2.0]],
+            lambda_cap_per_s: 250.0,
+            saturate: false,
+            um_max_v: 1000.0,
+            uc_max_v: 1000.0,
+            lqr_q_diag: [1.0; 4],
+            lqr_r_diag: [1.0; 2],
+            watchdog_periods: 5,
+            on_peer_loss: PeerLossPolicy::Wait,
+            max_abs_angle_rad: 1.0e3,
+            max_abs_rate_rad_s: 1.0e3,
+        }
+    }
+}
+
+/// Real-time settings of both processes and the shared time grid.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RtConfig {
+    /// Control period T, ns; a whole number of microseconds.
+    pub period_ns: u64,
+    /// Controller release offset after each tick t_k, ns; 0 < phase < period.
+    pub phase_ns: u64,
+    pub controller_cpu: usize,
+    pub plant_cpu: usize,
+    /// SCHED_FIFO priorities, 1..=99; the plant runs below the controller.
+    pub controller_priority: u8,
+    pub plant_priority: u8,
+    pub mlockall: bool,
+    /// Hold /dev/cpu_dma_latency at 0 while running.
+    pub cpu_dma_latency: bool,
+    /// Refuse to run when any RT setting cannot be applied (otherwise best effort, recorded).
+    pub require_rt: bool,
+    /// Every iceoryx2 service name starts with this prefix (one per run or test).
+    pub service_prefix: String,
+}
+
+impl Default for RtConfig {
+    fn default() -> Self {
+        Self {
+            period_ns: 1_000_000,
+            phase_ns: 500_000,
+            controller_cpu: 1,
+            plant_cpu: 0,
+            controller_priority: 80,
+            plant_priority: 70,
+            mlockall: true,
+            cpu_dma_latency: true,
+            require_rt: false,
+            service_prefix: "turret".to_string(),
+        }
+    }
+}
+
+impl RtConfig {
+    pub fn period_s(&self) -> f64 {
+        self.period_ns as f64 * 1e-9
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    /// Length of a run (simulated or real), s.
+    pub duration_s: f64,
+    /// Parent directory of run directories.
+    pub out_dir: String,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self { duration_s: 10.0, out_dir: "runs".to_string() }
+    }
+}
+
+impl RunConfig {
+    /// Number of control periods in a run of `duration_s` with period `period_ns`.
+    pub fn cycles(&self, period_ns: u64) -> u64 {
+        (self.duration_s * 1e9 / period_ns as f64).round() as u64
+    }
+}
+
+/// A refused configuration: which key, what value, which rule.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigError {
+    /// Dotted key, e.g. `controller.lambda_cap_per_s`; empty when the file as a whole is unreadable.
+    pub key: String,
+    pub value: String,
+    pub rule: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.key.is_empty() {
+            write!(f, "{}", self.rule)
+        } else {
+            write!(f, "config key `{}` = {}: {}", self.key, self.value, self.rule)
+        }
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+impl Config {
+    /// Parses a TOML document over the embedded defaults and validates the result.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let config: Config = toml::from_str(text).map_err(|e| ConfigError {
+            key: String::new(),
+            value: String::new(),
+            rule: format!("invalid configuration: {}", e.to_string().trim_end()),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The full effective configuration as TOML, defaults filled in (what `turret config` prints).
+    pub fn to_toml_string(&self) -> String {
+        // Serialising plain data with finite numbers cannot fail; a NaN would be refused by validate().
+        toml::to_string(self).unwrap_or_else(|e| format!("# could not serialise configuration: {e}\n"))
+    }
+
+    /// Checks every rule; the first broken one is returned.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        validate::validate(self)
+    }
+}

@@ -1,0 +1,304 @@
+//! The rules a configuration must satisfy, each refusal naming the key, its value and the rule.
+
+use crate::{Config, ConfigError, Reference, Sinusoid};
+
+fn err(key: &str, value: impl std::fmt::Display, rule: &str) -> ConfigError {
+    ConfigError { key: key.to_string(), value: value.to_string(), rule: rule.to_string() }
+}
+
+fn finite(key: &str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() { Ok(()) } else { Err(err(key, v, "must be a finite number")) }
+}
+
+fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
+    finite(key, v)?;
+    if v > 0.0 { Ok(()) } else { Err(err(key, v, "must be > 0")) }
+}
+
+fn sinusoid(key: &str, s: &Sinusoid) -> Result<(), ConfigError> {
+    finite(&format!("{key}.amplitude"), s.amplitude)?;
+    finite(&format!("{key}.phase_rad"), s.phase_rad)?;
+    finite(&format!("{key}.freq_rad_s"), s.freq_rad_s)?;
+    if s.freq_rad_s < 0.0 {
+        return Err(err(&format!("{key}.freq_rad_s"), s.freq_rad_s, "must be >= 0"));
+    }
+    Ok(())
+}
+
+fn reference(key: &str, r: &Reference) -> Result<(), ConfigError> {
+    match *r {
+        Reference::Constant { value_rad } => finite(&format!("{key}.value_rad"), value_rad),
+        Reference::SmoothStep { from_rad, to_rad, start_s, duration_s } => {
+            finite(&format!("{key}.from_rad"), from_rad)?;
+            finite(&format!("{key}.to_rad"), to_rad)?;
+            finite(&format!("{key}.start_s"), start_s)?;
+            positive(&format!("{key}.duration_s"), duration_s)
+        }
+        Reference::Sine { offset_rad, amplitude_rad, freq_rad_s, phase_rad } => {
+            finite(&format!("{key}.offset_rad"), offset_rad)?;
+            finite(&format!("{key}.amplitude_rad"), amplitude_rad)?;
+            finite(&format!("{key}.phase_rad"), phase_rad)?;
+            finite(&format!("{key}.freq_rad_s"), freq_rad_s)
+        }
+    }
+}
+
+fn spd(key: &str, q: &[[f64; 2]; 2]) -> Result<(), ConfigError> {
+    for (i, row) in q.iter().enumerate() {
+        for (j, v) in row.iter().enumerate() {
+            finite(&format!("{key}[{i}][{j}]"), *v)?;
+        }
+    }
+    let shown = format!("{q:?}");
+    if (q[0][1] - q[1][0]).abs() > 1e-12 * (q[0][1].abs() + q[1][0].abs()).max(1.0) {
+        return Err(err(key, shown, "must be symmetric"));
+    }
+    if !(q[0][0] > 0.0 && q[0][0] * q[1][1] - q[0][1] * q[1][0] > 0.0) {
+        return Err(err(key, shown, "must be positive definite"));
+    }
+    Ok(())
+}
+
+pub(crate) fn validate(c: &Config) -> Result<(), ConfigError> {
+    let s = &c.scenario;
+    reference("scenario.reference1", &s.reference1)?;
+    reference("scenario.reference2", &s.reference2)?;
+    for i in 0..2 {
+        finite(&format!("scenario.theta_hat0_rad[{i}]"), s.theta_hat0_rad[i])?;
+        finite(&format!("scenario.theta_hat_dot0_rad_s[{i}]"), s.theta_hat_dot0_rad_s[i])?;
+    }
+    let u = &s.uncertainty;
+    for (name, p) in [
+        ("j_rel", &u.j_rel),
+        ("bm_rel", &u.bm_rel),
+        ("ba_rel", &u.ba_rel),
+        ("bb_rel", &u.bb_rel),
+        ("dt_nm", &u.dt_nm),
+        ("d1_nm", &u.d1_nm),
+        ("d2_nm", &u.d2_nm),
+        ("ft_nm", &u.ft_nm),
+    ] {
+        sinusoid(&format!("scenario.uncertainty.{name}"), p)?;
+    }
+    for (name, p) in [("j_rel", &u.j_rel), ("bm_rel", &u.bm_rel), ("ba_rel", &u.ba_rel), ("bb_rel", &u.bb_rel)] {
+        if p.enabled && p.amplitude.abs() >= 1.0 {
+            return Err(err(
+                &format!("scenario.uncertainty.{name}.amplitude"),
+                p.amplitude,
+                "a relative variation must stay below 1 in magnitude (the parameter must stay positive)",
+            ));
+        }
+    }
+    sinusoid("scenario.road1", &s.road1)?;
+    sinusoid("scenario.road2", &s.road2)?;
+
+    let p = &c.plant;
+    for (name, v) in [
+        ("m1_kg", p.m1_kg),
+        ("m2_kg", p.m2_kg),
+        ("r1_m", p.r1_m),
+        ("r2_m", p.r2_m),
+        ("g_m_s2", p.g_m_s2),
+        ("n_gear", p.n_gear),
+        ("kt_nm_per_a", p.kt_nm_per_a),
+        ("j_kg_m2", p.j_kg_m2),
+        ("ja_kg_m2", p.ja_kg_m2),
+        ("jb_kg_m2", p.jb_kg_m2),
+        ("n_tilde", p.n_tilde),
+        ("ph_m", p.ph_m),
+        ("km_nm_per_a", p.km_nm_per_a),
+        ("eta", p.eta),
+        ("l0_m", p.l0_m),
+        ("ldt_m", p.ldt_m),
+        ("la_m", p.la_m),
+    ] {
+        positive(&format!("plant.{name}"), v)?;
+    }
+    for (name, v) in [
+        ("ke_v_s_per_rad", p.ke_v_s_per_rad),
+        ("bm_nm_s_per_rad", p.bm_nm_s_per_rad),
+        ("ba_nm_s_per_rad", p.ba_nm_s_per_rad),
+        ("bb_nm_s_per_rad", p.bb_nm_s_per_rad),
+    ] {
+        finite(&format!("plant.{name}"), v)?;
+        if v < 0.0 {
+            return Err(err(&format!("plant.{name}"), v, "must be >= 0"));
+        }
+    }
+    finite("plant.a0_rad", p.a0_rad)?;
+    if p.eta > 1.0 {
+        return Err(err("plant.eta", p.eta, "a transmission efficiency must be in (0, 1]"));
+    }
+    if p.watchdog_periods == 0 {
+        return Err(err("plant.watchdog_periods", 0, "must be >= 1"));
+    }
+
+    let k = &c.controller;
+    positive("controller.gamma", k.gamma)?;
+    positive("controller.k1", k.k1)?;
+    positive("controller.k2", k.k2)?;
+    finite("controller.alpha_hat0", k.alpha_hat0)?;
+    if k.alpha_hat0 < 0.0 {
+        return Err(err("controller.alpha_hat0", k.alpha_hat0, "must be >= 0 (alpha-hat estimates a bound)"));
+    }
+    positive("controller.alpha_hat_max", k.alpha_hat_max)?;
+    if k.alpha_hat_max <= k.alpha_hat0 {
+        return Err(err("controller.alpha_hat_max", k.alpha_hat_max, "must exceed controller.alpha_hat0"));
+    }
+    for i in 0..2 {
+        let (a, b) = (k.a[i], k.b[i]);
+        finite(&format!("controller.a[{i}]"), a)?;
+        finite(&format!("controller.b[{i}]"), b)?;
+        if !(a > 0.0 && b > 0.0) {
+            return Err(err(
+                &format!("controller.a[{i}], controller.b[{i}]"),
+                format!("({a}, {b})"),
+                "A = [0 1; -a -b] must be Hurwitz, which needs a > 0 and b > 0 \
+                 (the paper's printed a1 = 0, b1 = -1 is not: see DESIGN.md section 2)",
+            ));
+        }
+    }
+    spd("controller.q1", &k.q1)?;
+    spd("controller.q2", &k.q2)?;
+    positive("controller.lambda_cap_per_s", k.lambda_cap_per_s)?;
+    let lambda_t = k.lambda_cap_per_s * c.rt.period_s();
+    if lambda_t >= 1.0 {
+        return Err(err(
+            "controller.lambda_cap_per_s",
+            k.lambda_cap_per_s,
+            &format!(
+                "lambda_cap * T = {lambda_t} must be < 1: with the one-sample delay of the real-time loop the \
+                 sampled boundary layer is unstable beyond that (DESIGN.md section 3)"
+            ),
+        ));
+    }
+    positive("controller.um_max_v", k.um_max_v)?;
+    positive("controller.uc_max_v", k.uc_max_v)?;
+    for i in 0..4 {
+        positive(&format!("controller.lqr_q_diag[{i}]"), k.lqr_q_diag[i])?;
+    }
+    for i in 0..2 {
+        positive(&format!("controller.lqr_r_diag[{i}]"), k.lqr_r_diag[i])?;
+    }
+    if k.watchdog_periods == 0 {
+        return Err(err("controller.watchdog_periods", 0, "must be >= 1"));
+    }
+    positive("controller.max_abs_angle_rad", k.max_abs_angle_rad)?;
+    positive("controller.max_abs_rate_rad_s", k.max_abs_rate_rad_s)?;
+
+    let r = &c.rt;
+    if r.period_ns == 0 || r.period_ns % 1000 != 0 {
+        return Err(err("rt.period_ns", r.period_ns, "must be a positive whole number of microseconds"));
+    }
+    if r.period_ns < 100_000 {
+        return Err(err("rt.period_ns", r.period_ns, "must be >= 100000 (100 us): this VM cannot hold a faster loop"));
+    }
+    if r.phase_ns == 0 || r.phase_ns >= r.period_ns {
+        return Err(err("rt.phase_ns", r.phase_ns, "must be in (0, rt.period_ns)"));
+    }
+    for (name, prio) in [("controller_priority", r.controller_priority), ("plant_priority", r.plant_priority)] {
+        if !(1..=99).contains(&prio) {
+            return Err(err(&format!("rt.{name}"), prio, "a SCHED_FIFO priority must be in 1..=99"));
+        }
+    }
+    if r.plant_priority >= r.controller_priority {
+        return Err(err("rt.plant_priority", r.plant_priority, "must be below rt.controller_priority"));
+    }
+    if r.service_prefix.is_empty()
+        || !r.service_prefix.chars().all(|ch| ch.is_ascii_alphanumeric() || "-_./".contains(ch))
+    {
+        return Err(err("rt.service_prefix", format!("{:?}", r.service_prefix), "must be non-empty [A-Za-z0-9-_./]"));
+    }
+
+    let run = &c.run;
+    positive("run.duration_s", run.duration_s)?;
+    if run.out_dir.is_empty() {
+        return Err(err("run.out_dir", "\"\"", "must not be empty"));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::Config;
+
+    fn refused(toml: &str) -> crate::ConfigError {
+        Config::from_toml_str(toml).expect_err("should be refused")
+    }
+
+    #[test]
+    fn defaults_are_valid_and_round_trip() {
+        let c = Config::default();
+        c.validate().unwrap();
+        let back = Config::from_toml_str(&c.to_toml_string()).unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn empty_file_is_the_defaults() {
+        assert_eq!(Config::from_toml_str("").unwrap(), Config::default());
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let e = refused("[controller]\ngama = 3\n");
+        assert!(e.rule.contains("gama"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_is_named() {
+        let e = refused("[controller]\ngamma = \"big\"\n");
+        assert!(e.rule.contains("gamma"), "{e}");
+    }
+
+    #[test]
+    fn lambda_cap_beyond_delay_rule_is_refused() {
+        let e = refused("[controller]\nlambda_cap_per_s = 1000.0\n");
+        assert_eq!(e.key, "controller.lambda_cap_per_s");
+        assert!(e.rule.contains("< 1"), "{e}");
+        // The same cap is fine at a faster rate.
+        Config::from_toml_str("[controller]\nlambda_cap_per_s = 1000.0\n[rt]\nperiod_ns = 500000\nphase_ns = 250000\n")
+            .unwrap();
+    }
+
+    #[test]
+    fn printed_non_hurwitz_choice_is_refused() {
+        let e = refused("[controller]\na = [0.0, 1.0]\nb = [-1.0, 2.0]\n");
+        assert!(e.key.contains("controller.a[0]"), "{e}");
+        assert!(e.rule.contains("Hurwitz"), "{e}");
+    }
+
+    #[test]
+    fn period_must_be_whole_microseconds() {
+        let e = refused("[rt]\nperiod_ns = 1000500\n");
+        assert_eq!(e.key, "rt.period_ns");
+    }
+
+    #[test]
+    fn priority_out_of_range_is_refused() {
+        let e = refused("[rt]\ncontroller_priority = 120\n");
+        assert_eq!(e.key, "rt.controller_priority");
+    }
+
+    #[test]
+    fn non_positive_duration_is_refused() {
+        assert_eq!(refused("[run]\nduration_s = 0.0\n").key, "run.duration_s");
+        assert_eq!(refused("[run]\nduration_s = -3.0\n").key, "run.duration_s");
+    }
+
+    #[test]
+    fn non_spd_q_is_refused() {
+        assert_eq!(refused("[controller]\nq1 = [[1.0, 2.0], [2.0, 1.0]]\n").key, "controller.q1");
+    }
+
+    #[test]
+    fn reference_kinds_parse() {
+        let c = Config::from_toml_str(
+            "[scenario.reference1]\nkind = \"smooth-step\"\nfrom_rad = 0.0\nto_rad = 1.0\nstart_s = 0.0\nduration_s = 2.0\n\
+             [scenario.reference2]\nkind = \"sine\"\noffset_rad = 1.0\namplitude_rad = 0.5\nfreq_rad_s = 2.0\n",
+        )
+        .unwrap();
+        assert!(matches!(c.scenario.reference1, crate::Reference::SmoothStep { .. }));
+        assert!(matches!(c.scenario.reference2, crate::Reference::Sine { .. }));
+    }
+}

@@ -1,0 +1,1 @@
+//! Zero-copy samples exchanged between `controller` and `plant-emu`, their service names and QoS.

@@ -1,0 +1,1 @@
+//! Truth physics of the marching turret-barrel in physical form.

@@ -1,0 +1,68 @@
+//! `turret`: launch a real-time run, simulate offline, report on a run, print the configuration.
+//!
+//! Exit codes follow clap: 0 success, 1 failure, 2 usage (bad arguments or a refused configuration).
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+mod config_cmd;
+mod report;
+mod run;
+mod sim;
+
+/// An error that is the caller's to fix (bad argument, refused configuration): exit code 2.
+#[derive(Debug)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "turret",
+    version,
+    about = "Adaptive robust control (ARC) of a marching turret-barrel: real-time runs, offline simulation, latency reports",
+    long_about = "Adaptive robust control (ARC) of a marching turret-barrel, after the paper in \
+                  shared/paper/arc-turret-barrel.md.\n\n\
+                  `turret run` launches the real-time controller and plant-emu processes on the two cores and \
+                  reports on the run; `turret sim` closes the loop offline and reproduces the paper's figures; \
+                  `turret report` reads a run directory; `turret config` prints the effective configuration."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Launch controller and plant-emu as real-time processes, collect their outputs, print the report.
+    Run(run::Args),
+    /// Offline closed loop (ARC, paper-exact ARC or LQR), sampled or continuous; the paper's figures.
+    Sim(sim::Args),
+    /// Latency and tracking report of a run directory (text, JSON, plots).
+    Report(report::Args),
+    /// Print the effective configuration (embedded defaults overlaid with FILE), as TOML.
+    Config(config_cmd::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run(a) => run::main(a),
+        Command::Sim(a) => sim::main(a),
+        Command::Report(a) => report::main(a),
+        Command::Config(a) => config_cmd::main(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("turret: error: {e:#}");
+            if e.downcast_ref::<UsageError>().is_some() { ExitCode::from(2) } else { ExitCode::FAILURE }
+        }
+    }
+}

@@ -1,0 +1,8 @@
+//! `turret report` (being built).
+
+#[derive(Debug, clap::Args)]
+pub struct Args {}
+
+pub fn main(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("turret report is not implemented yet")
+}
