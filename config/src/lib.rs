@@ -96,16 +96,7 @@ impl UncertaintyConfig {
     /// Every uncertainty off: the truth plant equals the nominal model.
     pub fn none() -> Self {
         let off = Sinusoid::off();
-        Self {
-            j_rel: off,
-            bm_rel: off,
-            ba_rel: off,
-            bb_rel: off,
-            dt_nm: off,
-            d1_nm: off,
-            d2_nm: off,
-            ft_nm: off,
-        }
+        Self { j_rel: off, bm_rel: off, ba_rel: off, bb_rel: off, dt_nm: off, d1_nm: off, d2_nm: off, ft_nm: off }
     }
 }
 
