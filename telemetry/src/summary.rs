@@ -1,0 +1,100 @@
+//! The schema of `summary.json` (DESIGN.md section 5). Latencies are in ns.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Summary {
+    /// `run`, `lockstep` or `sim`.
+    pub source: String,
+    /// `arc`, `arc-paper` or `lqr`.
+    pub law: String,
+    pub period_ns: u64,
+    pub duration_s: f64,
+    pub cycles: u64,
+    pub deadline_misses: u64,
+    pub stale_inputs: u64,
+    pub lost_records: u64,
+    #[serde(default)]
+    pub rejected_states: u64,
+    #[serde(default)]
+    pub safe_commands: u64,
+    #[serde(default)]
+    pub alpha_clamps: u64,
+    #[serde(default)]
+    pub overrun_skips: u64,
+    /// Per measured quantity (wake_latency, compute_time, response_time, state_age, round_trip,
+    /// plant_wake_latency): percentiles in ns.
+    #[serde(default)]
+    pub metrics: BTreeMap<String, MetricSummary>,
+    pub alpha_hat: AlphaSummary,
+    pub tracking: TrackingSummary,
+    /// RT settings actually in force, per process (`controller`, `plant`).
+    #[serde(default)]
+    pub rt: BTreeMap<String, RtSettings>,
+    /// Faults with their time (peer loss, rejected states, divergence, signals, ...).
+    #[serde(default)]
+    pub faults: Vec<FaultEvent>,
+    /// Offline simulator speed, simulated seconds per wall second.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sim_speed: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct MetricSummary {
+    pub count: u64,
+    pub min: u64,
+    pub p50: u64,
+    pub p90: u64,
+    pub p99: u64,
+    pub p999: u64,
+    pub p9999: u64,
+    pub max: u64,
+    pub mean: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct AlphaSummary {
+    pub min: f64,
+    pub max: f64,
+    #[serde(rename = "final")]
+    pub final_value: f64,
+    /// The configured clamp controller.alpha_hat_max.
+    pub bound: f64,
+    pub within_bound: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct TrackingSummary {
+    pub e1_final: f64,
+    pub e2_final: f64,
+    #[serde(rename = "S_e1")]
+    pub s_e1: f64,
+    #[serde(rename = "S_e2")]
+    pub s_e2: f64,
+    /// First time after which |e_i| stayed inside its band, s; None if it never settled.
+    pub settling_e1_s: Option<f64>,
+    pub settling_e2_s: Option<f64>,
+    pub settling_band_rad: [f64; 2],
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct RtSettings {
+    /// `SCHED_FIFO` or `SCHED_OTHER` (what is in force, not what was asked).
+    pub policy: String,
+    pub priority: u8,
+    pub cpu: Option<usize>,
+    pub mlockall: bool,
+    pub cpu_dma_latency: bool,
+    /// Each setting that could not be applied, and why.
+    pub failures: Vec<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultEvent {
+    pub t_s: f64,
+    pub cycle: u64,
+    /// Short machine-readable kind, e.g. `peer_loss`, `rejected_state`, `alpha_clamp`, `divergence`, `signal`.
+    pub kind: String,
+    pub detail: String,
+}

@@ -1,0 +1,291 @@
+//! `trace.csv`: one row per control cycle. The first ten columns are the contract of DESIGN.md
+//! section 5 (`t,e1,e1dot,e2,e2dot,theta_hat1,theta_hat2,u_m,u_c,alpha_hat`); then the cycle index,
+//! its flags and the timing columns, empty where a source has no clock (offline sim, lock-step).
+//!
+//! Floats are written with Rust's shortest round-trip formatting, so equal values give equal text and a
+//! lock-step trace can be compared with the simulator's byte for byte.
+
+use crate::{AlphaSummary, TrackingSummary};
+use std::io::{self, Write};
+
+/// Per-cycle flag bits (the `flags` column).
+pub mod flags {
+    /// The command for this cycle was not published before t_{k+1}.
+    pub const DEADLINE_MISS: u32 = 1 << 0;
+    /// No new state arrived for this cycle; the previous one was reused.
+    pub const STALE_INPUT: u32 = 1 << 1;
+    /// The newest state was rejected (NaN/Inf, out of range, old or future stamp).
+    pub const REJECTED_STATE: u32 = 1 << 2;
+    /// The safe command was published instead of the law's output.
+    pub const SAFE_COMMAND: u32 = 1 << 3;
+    /// The sampled ARC's gain cap lambda_cap was active on at least one axis.
+    pub const GAIN_CAPPED: u32 = 1 << 4;
+    /// Actuator saturation clipped at least one axis.
+    pub const SATURATED: u32 = 1 << 5;
+    /// alpha-hat hit its configured bound.
+    pub const ALPHA_CLAMPED: u32 = 1 << 6;
+    /// Releases were skipped after an overrun (count-and-skip, never burst).
+    pub const OVERRUN_SKIPPED: u32 = 1 << 7;
+}
+
+pub const TRACE_HEADER: &str = "t,e1,e1dot,e2,e2dot,theta_hat1,theta_hat2,u_m,u_c,alpha_hat,cycle,flags,\
+wake_latency_ns,compute_ns,response_ns,state_age_ns,round_trip_ns,plant_wake_ns";
+
+/// One control cycle. `Copy` and pointer-free so the RT thread can hand it through a fixed ring.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TraceRow {
+    /// Model time of the state the command answers, s.
+    pub t_s: f64,
+    /// x = [e1, e1', e2, e2'].
+    pub x: [f64; 4],
+    pub theta_hat_rad: [f64; 2],
+    /// Applied voltages [u_m, u_c].
+    pub u_v: [f64; 2],
+    pub alpha_hat: f64,
+    pub cycle: u64,
+    pub flags: u32,
+    pub wake_latency_ns: Option<u64>,
+    pub compute_ns: Option<u64>,
+    pub response_ns: Option<u64>,
+    pub state_age_ns: Option<u64>,
+    pub round_trip_ns: Option<u64>,
+    pub plant_wake_ns: Option<u64>,
+}
+
+impl TraceRow {
+    /// Writes the row as one CSV line (no allocation beyond the writer's own buffer).
+    pub fn write_csv<W: Write>(&self, w: &mut W) -> io::Result<()> {
+        let [e1, e1dot, e2, e2dot] = self.x;
+        write!(
+            w,
+            "{},{},{},{},{},{},{},{},{},{},{},{}",
+            self.t_s,
+            e1,
+            e1dot,
+            e2,
+            e2dot,
+            self.theta_hat_rad[0],
+            self.theta_hat_rad[1],
+            self.u_v[0],
+            self.u_v[1],
+            self.alpha_hat,
+            self.cycle,
+            self.flags
+        )?;
+        for v in [
+            self.wake_latency_ns,
+            self.compute_ns,
+            self.response_ns,
+            self.state_age_ns,
+            self.round_trip_ns,
+            self.plant_wake_ns,
+        ] {
+            match v {
+                Some(ns) => write!(w, ",{ns}")?,
+                None => w.write_all(b",")?,
+            }
+        }
+        w.write_all(b"\n")
+    }
+
+    /// Parses one line written by [`TraceRow::write_csv`]; the error names the column.
+    pub fn parse_csv(line: &str) -> Result<TraceRow, String> {
+        let cols: Vec<&str> = line.trim_end().split(',').collect();
+        let names: Vec<&str> = TRACE_HEADER.split(',').collect();
+        if cols.len() != names.len() {
+            return Err(format!("expected {} columns, found {}", names.len(), cols.len()));
+        }
+        let f = |i: usize| -> Result<f64, String> {
+            cols[i].parse::<f64>().map_err(|_| format!("column `{}`: not a number: {:?}", names[i], cols[i]))
+        };
+        let u = |i: usize| -> Result<u64, String> {
+            cols[i].parse::<u64>().map_err(|_| format!("column `{}`: not an integer: {:?}", names[i], cols[i]))
+        };
+        let o =
+            |i: usize| -> Result<Option<u64>, String> { if cols[i].is_empty() { Ok(None) } else { u(i).map(Some) } };
+        Ok(TraceRow {
+            t_s: f(0)?,
+            x: [f(1)?, f(2)?, f(3)?, f(4)?],
+            theta_hat_rad: [f(5)?, f(6)?],
+            u_v: [f(7)?, f(8)?],
+            alpha_hat: f(9)?,
+            cycle: u(10)?,
+            flags: u32::try_from(u(11)?).map_err(|_| "column `flags`: out of range".to_string())?,
+            wake_latency_ns: o(12)?,
+            compute_ns: o(13)?,
+            response_ns: o(14)?,
+            state_age_ns: o(15)?,
+            round_trip_ns: o(16)?,
+            plant_wake_ns: o(17)?,
+        })
+    }
+}
+
+/// Buffered `trace.csv` writer (header first).
+#[derive(Debug)]
+pub struct TraceWriter<W: Write> {
+    out: io::BufWriter<W>,
+}
+
+impl<W: Write> TraceWriter<W> {
+    pub fn new(inner: W) -> io::Result<Self> {
+        let mut out = io::BufWriter::with_capacity(1 << 16, inner);
+        writeln!(out, "{TRACE_HEADER}")?;
+        Ok(Self { out })
+    }
+
+    pub fn write(&mut self, row: &TraceRow) -> io::Result<()> {
+        row.write_csv(&mut self.out)
+    }
+
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.out.flush()
+    }
+}
+
+/// alpha-hat range and tracking figures, accumulated row by row (S_e_i = integral of |e_i| dt).
+#[derive(Debug, Clone)]
+pub struct TraceStats {
+    rows: u64,
+    alpha_min: f64,
+    alpha_max: f64,
+    alpha_final: f64,
+    e_initial: [f64; 2],
+    e_final: [f64; 2],
+    s_e: [f64; 2],
+    last_t: Option<f64>,
+    /// Last time |e_i| was outside its settling band.
+    last_outside: [Option<f64>; 2],
+}
+
+impl Default for TraceStats {
+    fn default() -> Self {
+        Self {
+            rows: 0,
+            alpha_min: f64::INFINITY,
+            alpha_max: f64::NEG_INFINITY,
+            alpha_final: f64::NAN,
+            e_initial: [0.0; 2],
+            e_final: [f64::NAN; 2],
+            s_e: [0.0; 2],
+            last_t: None,
+            last_outside: [None; 2],
+        }
+    }
+}
+
+impl TraceStats {
+    /// Settling band of axis i: 2 % of the initial error, at least 1 mrad.
+    pub fn settling_band_rad(&self, axis: usize) -> f64 {
+        (0.02 * self.e_initial[axis].abs()).max(1e-3)
+    }
+
+    pub fn push(&mut self, row: &TraceRow) {
+        let e = [row.x[0], row.x[2]];
+        if self.rows == 0 {
+            self.e_initial = e;
+        }
+        if let Some(prev_t) = self.last_t {
+            // Rectangle rule on the 1 ms grid: the error held over [t_{k-1}, t_k).
+            let dt = row.t_s - prev_t;
+            for (i, s) in self.s_e.iter_mut().enumerate() {
+                *s += self.e_final[i].abs() * dt;
+            }
+        }
+        for (i, &ei) in e.iter().enumerate() {
+            if ei.abs() > self.settling_band_rad(i) || !ei.is_finite() {
+                self.last_outside[i] = Some(row.t_s);
+            }
+        }
+        self.alpha_min = self.alpha_min.min(row.alpha_hat);
+        self.alpha_max = self.alpha_max.max(row.alpha_hat);
+        self.alpha_final = row.alpha_hat;
+        self.e_final = e;
+        self.last_t = Some(row.t_s);
+        self.rows += 1;
+    }
+
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    pub fn alpha(&self, bound: f64) -> AlphaSummary {
+        AlphaSummary {
+            min: self.alpha_min,
+            max: self.alpha_max,
+            final_value: self.alpha_final,
+            bound,
+            within_bound: self.alpha_max <= bound && self.alpha_min >= 0.0,
+        }
+    }
+
+    pub fn tracking(&self) -> TrackingSummary {
+        // Settled at the first sample after the last excursion, if the run ended inside the band.
+        let settling = |i: usize| match (self.last_outside[i], self.last_t) {
+            (None, Some(_)) => Some(0.0),
+            (Some(t_out), Some(t_end)) if t_out < t_end => Some(t_out),
+            _ => None,
+        };
+        TrackingSummary {
+            e1_final: self.e_final[0],
+            e2_final: self.e_final[1],
+            s_e1: self.s_e[0],
+            s_e2: self.s_e[1],
+            settling_e1_s: settling(0),
+            settling_e2_s: settling(1),
+            settling_band_rad: [self.settling_band_rad(0), self.settling_band_rad(1)],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_round_trip_is_exact() {
+        let row = TraceRow {
+            t_s: 0.001,
+            x: [5.0, -0.1, 1.0 / 3.0, 1e-300],
+            theta_hat_rad: [10.0, 9.999],
+            u_v: [-1234.5678, 0.0],
+            alpha_hat: 115.4,
+            cycle: 1,
+            flags: flags::GAIN_CAPPED | flags::STALE_INPUT,
+            wake_latency_ns: Some(21_000),
+            compute_ns: None,
+            response_ns: Some(510_000),
+            state_age_ns: Some(500_100),
+            round_trip_ns: None,
+            plant_wake_ns: Some(18_000),
+        };
+        let mut buf = Vec::new();
+        row.write_csv(&mut buf).unwrap();
+        let line = String::from_utf8(buf).unwrap();
+        assert_eq!(TraceRow::parse_csv(&line).unwrap(), row);
+        assert_eq!(line.split(',').count(), TRACE_HEADER.split(',').count());
+    }
+
+    #[test]
+    fn parse_names_the_bad_column() {
+        let e = TraceRow::parse_csv("0,1,2,3,4,5,6,7,8,x,0,0,,,,,,").unwrap_err();
+        assert!(e.contains("alpha_hat"), "{e}");
+    }
+
+    #[test]
+    fn stats_integrate_and_settle() {
+        let mut s = TraceStats::default();
+        for k in 0..=1000u64 {
+            let t = k as f64 * 1e-3;
+            let e = if t < 0.5 { 5.0 } else { 0.0 };
+            s.push(&TraceRow { t_s: t, x: [e, 0.0, -e, 0.0], alpha_hat: t, ..Default::default() });
+        }
+        let tr = s.tracking();
+        assert!((tr.s_e1 - 2.5).abs() < 1e-9, "{}", tr.s_e1);
+        assert!((tr.s_e2 - 2.5).abs() < 1e-9);
+        assert_eq!(tr.settling_e1_s, Some(0.499));
+        let a = s.alpha(10.0);
+        assert_eq!((a.min, a.max, a.final_value), (0.0, 1.0, 1.0));
+        assert!(a.within_bound);
+    }
+}
