@@ -2,10 +2,13 @@
 //! `turret sim` and `turret report`:
 //! - [`TraceRow`] and [`TraceWriter`]: one `trace.csv` row per control cycle (DESIGN.md section 5);
 //! - [`Summary`]: the schema of `summary.json`;
+//! - [`ProcessStatus`]: what each real-time process reports about itself at exit;
 //! - [`TraceStats`]: alpha-hat range and tracking figures accumulated row by row.
 
+pub mod status;
 pub mod summary;
 pub mod trace;
 
+pub use status::{ProcessStatus, status_file_name};
 pub use summary::{AlphaSummary, FaultEvent, MetricSummary, RtSettings, Summary, TrackingSummary};
 pub use trace::{TRACE_HEADER, TraceRow, TraceStats, TraceWriter, flags};
