@@ -1,0 +1,121 @@
+//! The live one-line status of `turret run`, read off the growing `trace.csv` (written by the controller's
+//! non-RT thread), so watching a run costs the RT loop nothing.
+
+use hdrhistogram::Histogram;
+use std::io::{IsTerminal as _, Read as _, Seek as _, SeekFrom, Write as _};
+use std::path::PathBuf;
+use turret_telemetry::{TraceRow, flags};
+
+#[derive(Debug)]
+pub struct LiveStatus {
+    path: PathBuf,
+    total_cycles: u64,
+    offset: u64,
+    /// Bytes after the last complete line (the writer flushes in blocks, not lines).
+    partial: Vec<u8>,
+    header_seen: bool,
+    rows: u64,
+    misses: u64,
+    safe: u64,
+    rejected: u64,
+    wake_ns: Option<Histogram<u64>>,
+    alpha_hat: f64,
+    last_t_s: f64,
+    tty: bool,
+    printed_inline: bool,
+}
+
+impl LiveStatus {
+    pub fn new(path: PathBuf, total_cycles: u64) -> Self {
+        Self {
+            path,
+            total_cycles,
+            offset: 0,
+            partial: Vec::new(),
+            header_seen: false,
+            rows: 0,
+            misses: 0,
+            safe: 0,
+            rejected: 0,
+            wake_ns: Histogram::new_with_bounds(1, 10_000_000_000, 3).ok(),
+            alpha_hat: f64::NAN,
+            last_t_s: 0.0,
+            tty: std::io::stderr().is_terminal(),
+            printed_inline: false,
+        }
+    }
+
+    /// Reads what was appended since the last call and prints one status line.
+    pub fn update(&mut self) {
+        let Ok(mut f) = std::fs::File::open(&self.path) else { return };
+        if f.seek(SeekFrom::Start(self.offset)).is_err() {
+            return;
+        }
+        let mut buf = Vec::new();
+        let Ok(n) = f.read_to_end(&mut buf) else { return };
+        if n == 0 && self.rows == 0 {
+            return;
+        }
+        self.offset += n as u64;
+        self.partial.extend_from_slice(&buf);
+        let Some(last_nl) = self.partial.iter().rposition(|&b| b == b'\n') else {
+            self.print();
+            return;
+        };
+        let complete: Vec<u8> = self.partial.drain(..=last_nl).collect();
+        for line in String::from_utf8_lossy(&complete).lines() {
+            if !self.header_seen {
+                self.header_seen = true;
+                if line.starts_with("t,") {
+                    continue;
+                }
+            }
+            if let Ok(row) = TraceRow::parse_csv(line) {
+                self.push(&row);
+            }
+        }
+        self.print();
+    }
+
+    fn push(&mut self, row: &TraceRow) {
+        self.rows += 1;
+        self.misses += u64::from(row.flags & flags::DEADLINE_MISS != 0);
+        self.safe += u64::from(row.flags & flags::SAFE_COMMAND != 0);
+        self.rejected += u64::from(row.flags & flags::REJECTED_STATE != 0);
+        if let (Some(h), Some(ns)) = (self.wake_ns.as_mut(), row.wake_latency_ns) {
+            let _ = h.record(ns.clamp(1, 10_000_000_000));
+        }
+        self.alpha_hat = row.alpha_hat;
+        self.last_t_s = row.t_s;
+    }
+
+    fn print(&mut self) {
+        let p99 = match &self.wake_ns {
+            Some(h) if !h.is_empty() => format!("{:.1} us", h.value_at_quantile(0.99) as f64 / 1e3),
+            _ => "-".into(),
+        };
+        let mut line = format!(
+            "turret: t {:.1} s  cycles {}/{}  misses {}  wake p99 {}  alpha-hat {:.4}",
+            self.last_t_s, self.rows, self.total_cycles, self.misses, p99, self.alpha_hat
+        );
+        if self.safe > 0 || self.rejected > 0 {
+            line.push_str(&format!("  safe {}  rejected {}", self.safe, self.rejected));
+        }
+        let mut err = std::io::stderr().lock();
+        if self.tty {
+            let _ = write!(err, "\r\x1b[2K{line}");
+            self.printed_inline = true;
+        } else {
+            let _ = writeln!(err, "{line}");
+        }
+        let _ = err.flush();
+    }
+
+    /// Ends the status line so the next message starts on a fresh line.
+    pub fn finish(&mut self) {
+        if self.printed_inline {
+            eprintln!();
+            self.printed_inline = false;
+        }
+    }
+}
