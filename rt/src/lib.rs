@@ -1,0 +1,1 @@
+//! What both real-time shells share.
