@@ -187,7 +187,7 @@ pub(crate) fn validate(c: &Config) -> Result<(), ConfigError> {
     positive("controller.max_abs_rate_rad_s", k.max_abs_rate_rad_s)?;
 
     let r = &c.rt;
-    if r.period_ns == 0 || r.period_ns % 1000 != 0 {
+    if r.period_ns == 0 || !r.period_ns.is_multiple_of(1000) {
         return Err(err("rt.period_ns", r.period_ns, "must be a positive whole number of microseconds"));
     }
     if r.period_ns < 100_000 {

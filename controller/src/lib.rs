@@ -1,1 +1,218 @@
-//! Nominal model of the marching turret-barrel in the paper's state-space form, and the control laws.
+//! Nominal model of the marching turret-barrel in the paper's state-space form, and the control laws:
+//! adaptive robust control (ARC) paper-exact and sampled, and the LQR baseline.
+//!
+//! Pure: no I/O, no clocks, no allocation in [`SampledController::update`]. The shells (the real-time
+//! `controller` binary, `turret sim`) feed [`Measurement`]s and publish [`Command`]s.
+
+use std::fmt;
+use turret_config::{Config, Law, Reference, ReferenceSample};
+
+mod arc;
+mod lqr;
+pub mod model;
+pub mod solve;
+
+pub use arc::{ArcLaw, ArcOutput, ContinuousArc};
+pub use lqr::Lqr;
+pub use model::{ModelTerms, NominalModel};
+pub use turret_telemetry::flags;
+
+/// What the plant publishes at one sample: joint encoders and the IMU's road excitation.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measurement {
+    /// Model time of the sample, s; the references are evaluated here.
+    pub t_s: f64,
+    pub theta_rad: [f64; 2],
+    pub theta_dot_rad_s: [f64; 2],
+    pub theta_bar_rad: [f64; 2],
+    pub theta_bar_dot_rad_s: [f64; 2],
+    pub theta_bar_ddot_rad_s2: [f64; 2],
+}
+
+/// One command and what it was computed from.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Command {
+    /// Applied voltages u1 = [u_m, u_c] (law output plus varpi); always finite.
+    pub u_v: [f64; 2],
+    /// alpha-hat used for this command (before its Euler update).
+    pub alpha_hat: f64,
+    /// Tracking-error state x = [e1, e1', e2, e2'].
+    pub x: [f64; 4],
+    /// Measured base-space angles theta_hat = theta + theta_bar.
+    pub theta_hat_rad: [f64; 2],
+    /// [`flags`] bits: GAIN_CAPPED, SATURATED, ALPHA_CLAMPED.
+    pub flags: u32,
+}
+
+/// Why a measurement produced no command. The controller's state is unchanged after any of these.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LawError {
+    /// NaN or Inf in the measurement.
+    NonFiniteMeasurement,
+    /// |theta| beyond controller.max_abs_angle_rad.
+    AngleOutOfRange,
+    /// |theta'| beyond controller.max_abs_rate_rad_s.
+    RateOutOfRange,
+    /// The law produced a NaN/Inf voltage or alpha-hat: the command is withheld.
+    NonFiniteCommand,
+}
+
+impl fmt::Display for LawError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            LawError::NonFiniteMeasurement => "measurement holds NaN or Inf",
+            LawError::AngleOutOfRange => "joint angle beyond controller.max_abs_angle_rad",
+            LawError::RateOutOfRange => "joint rate beyond controller.max_abs_rate_rad_s",
+            LawError::NonFiniteCommand => "law produced a non-finite command",
+        })
+    }
+}
+
+impl std::error::Error for LawError {}
+
+/// Why a controller could not be designed from a configuration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DesignError {
+    /// A_i = [0 1; -a_i -b_i] is not Hurwitz, so the Lyapunov equation has no positive definite P_i (axis 1 or 2).
+    NotHurwitz { axis: u8 },
+    /// The Lyapunov solve for axis `axis` failed its residual check.
+    Lyapunov { axis: u8 },
+    /// The LQR Riccati equation (101) has no stabilising solution that passes the residual check.
+    Riccati,
+}
+
+impl fmt::Display for DesignError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            DesignError::NotHurwitz { axis } => write!(
+                f,
+                "controller.a/b of axis {axis}: A = [0 1; -a -b] is not Hurwitz, the Lyapunov equation has no positive definite P"
+            ),
+            DesignError::Lyapunov { axis } => write!(f, "Lyapunov solve for axis {axis} failed its residual check"),
+            DesignError::Riccati => f.write_str("LQR Riccati equation (101) has no stabilising solution"),
+        }
+    }
+}
+
+impl std::error::Error for DesignError {}
+
+/// Zero volts on both actuators.
+pub const fn safe_command() -> [f64; 2] {
+    [0.0, 0.0]
+}
+
+/// Rejects NaN/Inf and out-of-range joint values before any law sees them.
+#[inline]
+pub fn check_measurement(m: &Measurement, max_abs_angle_rad: f64, max_abs_rate_rad_s: f64) -> Result<(), LawError> {
+    let all = [
+        m.t_s,
+        m.theta_rad[0],
+        m.theta_rad[1],
+        m.theta_dot_rad_s[0],
+        m.theta_dot_rad_s[1],
+        m.theta_bar_rad[0],
+        m.theta_bar_rad[1],
+        m.theta_bar_dot_rad_s[0],
+        m.theta_bar_dot_rad_s[1],
+        m.theta_bar_ddot_rad_s2[0],
+        m.theta_bar_ddot_rad_s2[1],
+    ];
+    if !all.iter().all(|v| v.is_finite()) {
+        return Err(LawError::NonFiniteMeasurement);
+    }
+    if m.theta_rad.iter().any(|v| v.abs() > max_abs_angle_rad) {
+        return Err(LawError::AngleOutOfRange);
+    }
+    if m.theta_dot_rad_s.iter().any(|v| v.abs() > max_abs_rate_rad_s) {
+        return Err(LawError::RateOutOfRange);
+    }
+    Ok(())
+}
+
+/// The references theta^d of both axes, evaluated together.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct References(pub [Reference; 2]);
+
+impl References {
+    pub fn from_config(config: &Config) -> References {
+        References([config.scenario.reference1, config.scenario.reference2])
+    }
+
+    #[inline]
+    pub fn eval(&self, t_s: f64) -> [ReferenceSample; 2] {
+        [self.0[0].eval(t_s), self.0[1].eval(t_s)]
+    }
+}
+
+/// The controller of the 1 kHz loop: one [`update`](Self::update) per period.
+#[derive(Debug, Clone)]
+pub struct SampledController {
+    law: Law,
+    arc: ArcLaw,
+    lqr: Option<Lqr>,
+    alpha_hat: f64,
+    alpha_hat_max: f64,
+    period_s: f64,
+    max_abs_angle_rad: f64,
+    max_abs_rate_rad_s: f64,
+}
+
+impl SampledController {
+    pub fn new(config: &Config) -> Result<Self, DesignError> {
+        let c = &config.controller;
+        let arc = ArcLaw::new(config)?;
+        let lqr = if c.law == Law::Lqr { Some(Lqr::new(config)?) } else { None };
+        Ok(SampledController {
+            law: c.law,
+            arc,
+            lqr,
+            alpha_hat: c.alpha_hat0,
+            alpha_hat_max: c.alpha_hat_max,
+            period_s: config.rt.period_s(),
+            max_abs_angle_rad: c.max_abs_angle_rad,
+            max_abs_rate_rad_s: c.max_abs_rate_rad_s,
+        })
+    }
+
+    pub fn law(&self) -> Law {
+        self.law
+    }
+
+    pub fn alpha_hat(&self) -> f64 {
+        self.alpha_hat
+    }
+
+    pub fn period_s(&self) -> f64 {
+        self.period_s
+    }
+
+    /// The command for one measurement, and alpha-hat advanced by one period (forward Euler, DESIGN.md
+    /// section 3). On error nothing changes and no command exists.
+    #[inline]
+    pub fn update(&mut self, m: &Measurement) -> Result<Command, LawError> {
+        check_measurement(m, self.max_abs_angle_rad, self.max_abs_rate_rad_s)?;
+        if let Some(lqr) = &self.lqr {
+            return lqr.eval(m);
+        }
+        let capped = self.law == Law::Arc;
+        let out = self.arc.eval(m, self.alpha_hat, capped);
+        let mut next = self.alpha_hat + self.period_s * out.alpha_hat_dot;
+        let mut flags = out.flags;
+        if !(next.is_finite() && out.u_v[0].is_finite() && out.u_v[1].is_finite()) {
+            return Err(LawError::NonFiniteCommand);
+        }
+        if next > self.alpha_hat_max {
+            next = self.alpha_hat_max;
+            flags |= flags::ALPHA_CLAMPED;
+        }
+        // The leakage law keeps alpha-hat >= 0 from alpha(0) >= 0 in continuous time; Euler may undershoot.
+        next = next.max(0.0);
+        let cmd =
+            Command { u_v: out.u_v, alpha_hat: self.alpha_hat, x: out.x, theta_hat_rad: out.theta_hat_rad, flags };
+        self.alpha_hat = next;
+        Ok(cmd)
+    }
+}
+
+#[cfg(test)]
+mod tests;

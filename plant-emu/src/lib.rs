@@ -1,1 +1,199 @@
 //! Truth physics of the marching turret-barrel in physical form.
+//!
+//! Joint state z = [th1, th1', th2, th2']. The turret is (1a) with the motor and gear (2)-(5); the barrel is (1b)
+//! with the electric cylinder and its linkage (7)-(17), as corrected in DESIGN.md section 2. The time-varying
+//! modelling error, the disturbances and the road excitation are those of Section VI, each configurable.
+//!
+//! This crate is derived from the physical equations on purpose: the controller derives its model from the
+//! paper's state-space form, and tests cross-check the two derivations.
+//!
+//! Integration is fixed-step RK4, one step per control period with the input held (zero-order hold), so the
+//! input switches exactly at the hold instants. The open loop is not stiff (fastest time constant ~0.1 s), so
+//! one step per millisecond is accurate to ~1e-7 rad over 10 s; the stiff continuous closed loop is the
+//! simulator's business and uses [`Plant::derivative`].
+
+use std::f64::consts::PI;
+use std::fmt;
+use turret_config::{Config, PlantConfig, Sinusoid, UncertaintyConfig};
+
+mod physics;
+
+pub use physics::{Linkage, Params};
+
+/// What an IMU and the joint encoders give at one sample.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlantSample {
+    /// Periods integrated since t = 0.
+    pub step: u64,
+    /// Model time, `step * T` (computed, never accumulated).
+    pub t_s: f64,
+    pub theta_rad: [f64; 2],
+    pub theta_dot_rad_s: [f64; 2],
+    /// Road excitation theta_bar and its two derivatives.
+    pub theta_bar_rad: [f64; 2],
+    pub theta_bar_dot_rad_s: [f64; 2],
+    pub theta_bar_ddot_rad_s2: [f64; 2],
+}
+
+impl PlantSample {
+    /// Base-space (measured) angles theta_hat = theta + theta_bar.
+    pub fn theta_hat_rad(&self) -> [f64; 2] {
+        [self.theta_rad[0] + self.theta_bar_rad[0], self.theta_rad[1] + self.theta_bar_rad[1]]
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlantError {
+    /// The commanded voltage was NaN or infinite; the step was not taken.
+    NonFiniteInput,
+    /// The integration produced a non-finite state; the step was not taken.
+    NonFiniteState,
+}
+
+impl fmt::Display for PlantError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            PlantError::NonFiniteInput => "non-finite input voltage refused",
+            PlantError::NonFiniteState => "integration produced a non-finite state",
+        })
+    }
+}
+
+impl std::error::Error for PlantError {}
+
+/// The emulated turret-barrel: parameters, uncertainty and road profiles, and the integrated state.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    params: Params,
+    uncertainty: UncertaintyConfig,
+    road: [Sinusoid; 2],
+    period_s: f64,
+    steps: u64,
+    z: [f64; 4],
+}
+
+impl Plant {
+    /// The plant at t = 0 in the scenario's initial condition: th_hat(0) from the configuration, joint rates
+    /// th_hat'(0) - thb'(0) (so with the defaults the joints start at -0.1 rad/s).
+    pub fn new(config: &Config) -> Plant {
+        let s = &config.scenario;
+        let road = [s.road1, s.road2];
+        let [b1, b1d, _] = road[0].eval3(0.0);
+        let [b2, b2d, _] = road[1].eval3(0.0);
+        let z = [
+            s.theta_hat0_rad[0] - b1,
+            s.theta_hat_dot0_rad_s[0] - b1d,
+            s.theta_hat0_rad[1] - b2,
+            s.theta_hat_dot0_rad_s[1] - b2d,
+        ];
+        Plant {
+            params: Params::from_config(&config.plant),
+            uncertainty: s.uncertainty.clone(),
+            road,
+            period_s: config.rt.period_s(),
+            steps: 0,
+            z,
+        }
+    }
+
+    pub fn period_s(&self) -> f64 {
+        self.period_s
+    }
+
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.steps as f64 * self.period_s
+    }
+
+    /// z = [th1, th1', th2, th2'].
+    pub fn state(&self) -> [f64; 4] {
+        self.z
+    }
+
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// Places the plant at an arbitrary state; `t_s` is rounded to the nearest period.
+    pub fn set_state(&mut self, t_s: f64, z: [f64; 4]) {
+        self.steps = (t_s / self.period_s).round().max(0.0) as u64;
+        self.z = z;
+    }
+
+    /// dz/dt of the truth plant at time `t_s` with voltages `u_v = [u_m, u_c]`.
+    #[inline]
+    pub fn derivative(&self, t_s: f64, z: &[f64; 4], u_v: [f64; 2]) -> [f64; 4] {
+        let u = &self.uncertainty;
+        let truth = physics::TimeVarying {
+            j_kg_m2: self.params.j_kg_m2 * (1.0 + u.j_rel.value(t_s)),
+            bm_nm_s_per_rad: self.params.bm_nm_s_per_rad * (1.0 + u.bm_rel.value(t_s)),
+            ba_nm_s_per_rad: self.params.ba_nm_s_per_rad * (1.0 + u.ba_rel.value(t_s)),
+            bb_nm_s_per_rad: self.params.bb_nm_s_per_rad * (1.0 + u.bb_rel.value(t_s)),
+            dt_nm: u.dt_nm.value(t_s),
+            d1_nm: u.d1_nm.value(t_s),
+            d2_nm: u.d2_nm.value(t_s) + u.ft_nm.value(t_s),
+        };
+        let [th1dd, th2dd] = self.params.accelerations(&truth, z, u_v);
+        [z[1], th1dd, z[3], th2dd]
+    }
+
+    /// Integrates one period with the input held, by one classical RK4 step. On error nothing changes.
+    #[inline]
+    pub fn step(&mut self, u_v: [f64; 2]) -> Result<(), PlantError> {
+        if !(u_v[0].is_finite() && u_v[1].is_finite()) {
+            return Err(PlantError::NonFiniteInput);
+        }
+        let h = self.period_s;
+        let t = self.time_s();
+        let z = self.z;
+        let k1 = self.derivative(t, &z, u_v);
+        let k2 = self.derivative(t + 0.5 * h, &axpy(&z, 0.5 * h, &k1), u_v);
+        let k3 = self.derivative(t + 0.5 * h, &axpy(&z, 0.5 * h, &k2), u_v);
+        let k4 = self.derivative(t + h, &axpy(&z, h, &k3), u_v);
+        let mut next = z;
+        for i in 0..4 {
+            next[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        if !next.iter().all(|v| v.is_finite()) {
+            return Err(PlantError::NonFiniteState);
+        }
+        self.z = next;
+        self.steps += 1;
+        Ok(())
+    }
+
+    /// The sample an IMU and the encoders would give now.
+    #[inline]
+    pub fn sample(&self) -> PlantSample {
+        let t = self.time_s();
+        let [b1, b1d, b1dd] = self.road[0].eval3(t);
+        let [b2, b2d, b2dd] = self.road[1].eval3(t);
+        PlantSample {
+            step: self.steps,
+            t_s: t,
+            theta_rad: [self.z[0], self.z[2]],
+            theta_dot_rad_s: [self.z[1], self.z[3]],
+            theta_bar_rad: [b1, b2],
+            theta_bar_dot_rad_s: [b1d, b2d],
+            theta_bar_ddot_rad_s2: [b1dd, b2dd],
+        }
+    }
+}
+
+#[inline]
+fn axpy(z: &[f64; 4], a: f64, k: &[f64; 4]) -> [f64; 4] {
+    [z[0] + a * k[0], z[1] + a * k[1], z[2] + a * k[2], z[3] + a * k[3]]
+}
+
+/// The linkage constants s1, s2, s3 of (19) for a parameter set.
+pub fn linkage_constants(p: &PlantConfig) -> [f64; 3] {
+    let k = 4.0 * PI * PI * p.eta * p.n_tilde * p.n_tilde * p.la_m * p.ldt_m * p.ldt_m / (p.ph_m * p.ph_m);
+    let s1 = 2.0 * PI * p.eta * p.n_tilde * p.ldt_m * p.km_nm_per_a / p.ph_m;
+    [s1, k * (p.ja_kg_m2 + p.jb_kg_m2), k]
+}
+
+#[cfg(test)]
+mod tests;

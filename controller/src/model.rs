@@ -1,0 +1,178 @@
+//! The nominal model in the paper's state-space form (26)-(50), x = [e1, e1', e2, e2'].
+//!
+//! Derived here from the paper's state-space definitions ((27)-(34), (38), (41)-(42), (46), (48) with the
+//! corrections of DESIGN.md section 2), independently of `plant-emu`'s physical form; tests cross-check the two.
+//! Nominal parameters are Section VI's constant parts; the nominal disturbances d1bar, dtbar, d2bar are zero
+//! (Section VI's disturbances are zero-mean sinusoids).
+
+use crate::Measurement;
+use std::f64::consts::PI;
+use turret_config::{PlantConfig, ReferenceSample};
+
+/// Nominal constants of the model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NominalModel {
+    m1_kg: f64,
+    m2_kg: f64,
+    r1_m: f64,
+    r2_m: f64,
+    g_m_s2: f64,
+    n_gear: f64,
+    kt: f64,
+    ke: f64,
+    j_bar: f64,
+    bm_bar: f64,
+    ba_bar: f64,
+    bb_bar: f64,
+    la_m: f64,
+    ldt_m: f64,
+    a0_rad: f64,
+    s1: f64,
+    s2: f64,
+    s3: f64,
+    d1_bar: f64,
+    dt_bar: f64,
+    d2_bar: f64,
+}
+
+/// Everything the laws need at one instant, evaluated once per update.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ModelTerms {
+    /// x = [e1, e1', e2, e2'].
+    pub x: [f64; 4],
+    /// Joint rates th1' = x12 - thb1' + thd1', th2' = x22 - thb2' + thd2'.
+    pub joint_rate_rad_s: [f64; 2],
+    /// D-bar = 1 / (M1 + N^2 J-bar), (35).
+    pub d_bar: f64,
+    /// M2 of (31).
+    pub m2_inv_inertia: f64,
+    /// H2 of (33).
+    pub h2: f64,
+    /// B12 = kt N D-bar (38), B22 = M2 s1 (46).
+    pub b12: f64,
+    pub b22: f64,
+    /// omega + f12 of (41)-(42) and f22 of (48): the nominal drift of x12' and x22' with zero input.
+    pub drift12: f64,
+    pub drift22: f64,
+    /// G1 H1 - ke N^2 - N^2 Bm-bar, the rate coefficient in (37) and (69).
+    pub c12: f64,
+}
+
+impl NominalModel {
+    pub fn from_config(p: &PlantConfig) -> NominalModel {
+        // (19): s1, s2, s3 of the electric cylinder linkage.
+        let k3 = 4.0 * PI * PI * p.eta * p.n_tilde * p.n_tilde * p.la_m * p.ldt_m * p.ldt_m / (p.ph_m * p.ph_m);
+        NominalModel {
+            m1_kg: p.m1_kg,
+            m2_kg: p.m2_kg,
+            r1_m: p.r1_m,
+            r2_m: p.r2_m,
+            g_m_s2: p.g_m_s2,
+            n_gear: p.n_gear,
+            kt: p.kt_nm_per_a,
+            ke: p.ke_v_s_per_rad,
+            j_bar: p.j_kg_m2,
+            bm_bar: p.bm_nm_s_per_rad,
+            ba_bar: p.ba_nm_s_per_rad,
+            bb_bar: p.bb_nm_s_per_rad,
+            la_m: p.la_m,
+            ldt_m: p.ldt_m,
+            a0_rad: p.a0_rad,
+            s1: 2.0 * PI * p.eta * p.n_tilde * p.ldt_m * p.km_nm_per_a / p.ph_m,
+            s2: k3 * (p.ja_kg_m2 + p.jb_kg_m2),
+            s3: k3,
+            d1_bar: 0.0,
+            dt_bar: 0.0,
+            d2_bar: 0.0,
+        }
+    }
+
+    /// The model terms at a measurement and the references it is tracking.
+    #[inline]
+    pub fn terms(&self, m: &Measurement, r: &[ReferenceSample; 2]) -> ModelTerms {
+        let theta_hat = [m.theta_rad[0] + m.theta_bar_rad[0], m.theta_rad[1] + m.theta_bar_rad[1]];
+        let theta_hat_dot =
+            [m.theta_dot_rad_s[0] + m.theta_bar_dot_rad_s[0], m.theta_dot_rad_s[1] + m.theta_bar_dot_rad_s[1]];
+        let x = [
+            theta_hat[0] - r[0].theta_d_rad,
+            theta_hat_dot[0] - r[0].theta_d_dot_rad_s,
+            theta_hat[1] - r[1].theta_d_rad,
+            theta_hat_dot[1] - r[1].theta_d_dot_rad_s,
+        ];
+        // (25): th2 = x21 - thb2 + thd2 and the joint rates; taken from the measurement they are exact.
+        let th2 = m.theta_rad[1];
+        let th1d = m.theta_dot_rad_s[0];
+        let th2d = m.theta_dot_rad_s[1];
+        let (m1, m2, r1, r2) = (self.m1_kg, self.m2_kg, self.r1_m, self.r2_m);
+        let n2 = self.n_gear * self.n_gear;
+        let (sin2, cos2) = th2.sin_cos();
+
+        // Turret: (27) M1, (28) G1, (29) H1 = th2', (35) D-bar, (38) B12.
+        let big_m1 = 0.5 * m1 * r1 * r1 + m2 * r1 * r1 + m2 * r1 * r2 * cos2 + m2 * r2 * r2 * cos2 * cos2 / 3.0;
+        let g1 = m2 * r1 * r2 * sin2 + m2 * r2 * r2 * (2.0 * th2).sin() / 3.0;
+        let h1 = th2d;
+        let d_bar = 1.0 / (big_m1 + n2 * self.j_bar);
+        let b12 = self.kt * self.n_gear * d_bar;
+        let c12 = g1 * h1 - self.ke * n2 - n2 * self.bm_bar;
+        // (41)+(42): omega + f12; the road acceleration is "th1''" of (42), DESIGN.md section 2.
+        let drift12 = d_bar * c12 * th1d + m.theta_bar_ddot_rad_s2[0]
+            - r[0].theta_d_ddot_rad_s2
+            - d_bar * (self.d1_bar - self.dt_bar);
+
+        // Barrel: phi = th2 + a0, L of (12); M2, G2, H2 with the brackets of (31)-(33) restored; Y2 of (34).
+        let (sin_phi, cos_phi) = (th2 + self.a0_rad).sin_cos();
+        let l = (self.la_m * self.la_m + self.ldt_m * self.ldt_m - 2.0 * self.la_m * self.ldt_m * cos_phi).sqrt();
+        let big_m2 = 1.0 / (m2 * r2 * r2 / 3.0 + self.s2 * sin_phi / l);
+        let g2 = self.s2 * self.la_m * self.ldt_m * sin_phi * sin_phi / (l * l * l) - self.s2 * cos_phi / l;
+        let h2 = -self.s3 * sin_phi / l;
+        let y2 = -0.5 * m2 * r1 * r2 * sin2 - m2 * r2 * r2 * (2.0 * th2).sin() / 6.0;
+        let b22 = big_m2 * self.s1;
+        // (48): f22.
+        let drift22 = big_m2 * g2 * th2d * th2d + big_m2 * y2 * th1d * th1d
+            - 0.5 * big_m2 * m2 * self.g_m_s2 * r2 * cos2
+            + big_m2 * h2 * (self.ba_bar + self.bb_bar) * th2d
+            + m.theta_bar_ddot_rad_s2[1]
+            - r[1].theta_d_ddot_rad_s2
+            - big_m2 * self.d2_bar;
+
+        ModelTerms {
+            x,
+            joint_rate_rad_s: [th1d, th2d],
+            d_bar,
+            m2_inv_inertia: big_m2,
+            h2,
+            b12,
+            b22,
+            drift12,
+            drift22,
+            c12,
+        }
+    }
+
+    /// Nominal prediction of [x12', x22'] for applied voltages `u_v`: (36) and (44a) with the uncertainty off.
+    #[inline]
+    pub fn predict_x_ddot(&self, t: &ModelTerms, u_v: [f64; 2]) -> [f64; 2] {
+        [t.drift12 + t.b12 * u_v[0], t.drift22 + t.b22 * u_v[1]]
+    }
+
+    /// Pi-hat of (79) from rho_1..rho_8 of (69)-(76); f12bar, f22bar are the chosen nominal dynamics (98)-(99).
+    #[inline]
+    pub fn pi_hat(&self, t: &ModelTerms, f12_bar: f64) -> f64 {
+        let n2 = self.n_gear * self.n_gear;
+        let th1d = t.joint_rate_rad_s[0];
+        let th2d = t.joint_rate_rad_s[1];
+        let inv_b12 = 1.0 / t.b12;
+        let inv_b22 = 1.0 / t.b22;
+        let rho = [
+            inv_b12 * ((t.c12 * th1d).abs() + (self.d1_bar - self.dt_bar - f12_bar / t.d_bar).abs()),
+            inv_b12 * n2 * t.d_bar * th1d.abs(),
+            inv_b12 * n2 * th1d.abs(),
+            inv_b12 * t.d_bar,
+            inv_b12,
+            (inv_b22 * t.m2_inv_inertia * t.h2 * th2d).abs(),
+            (inv_b22 * t.m2_inv_inertia).abs(),
+            inv_b12 * t.drift12.abs() + (inv_b22 * t.drift22).abs(),
+        ];
+        rho.iter().map(|r| r * r).sum::<f64>().sqrt()
+    }
+}

@@ -1,0 +1,145 @@
+use super::*;
+use crate::lqr::measurement_at;
+use nalgebra::Matrix2;
+
+fn initial_measurement(config: &Config) -> Measurement {
+    let refs = References::from_config(config);
+    // x(0) = [5, -0.1 + 0.1, 5, 0]: th_hat(0) = 10 rad, joint rates -thb'(0).
+    measurement_at(&[5.0, 0.0, 5.0, 0.0], 0.0, &refs, config)
+}
+
+#[test]
+fn default_design_gives_the_papers_lyapunov_p() {
+    let law = ArcLaw::new(&Config::default()).unwrap();
+    for p in law.lyapunov_p() {
+        assert!((p - Matrix2::new(3.0, 1.0, 1.0, 1.0)).norm() < 1e-12, "{p}");
+    }
+}
+
+#[test]
+fn printed_non_hurwitz_choice_is_refused_by_the_design() {
+    let mut c = Config::default();
+    c.controller.a = [0.0, 1.0];
+    c.controller.b = [-1.0, 2.0];
+    assert_eq!(SampledController::new(&c).unwrap_err(), DesignError::NotHurwitz { axis: 1 });
+}
+
+#[test]
+fn hostile_measurements_are_errors_and_change_nothing() {
+    let c = Config::default();
+    let mut ctl = SampledController::new(&c).unwrap();
+    let good = initial_measurement(&c);
+    ctl.update(&good).unwrap();
+    let alpha = ctl.alpha_hat();
+    let mut nan = good;
+    nan.theta_dot_rad_s[1] = f64::NAN;
+    assert_eq!(ctl.update(&nan), Err(LawError::NonFiniteMeasurement));
+    let mut inf = good;
+    inf.theta_bar_ddot_rad_s2[0] = f64::INFINITY;
+    assert_eq!(ctl.update(&inf), Err(LawError::NonFiniteMeasurement));
+    let mut far = good;
+    far.theta_rad[0] = 2.0e3;
+    assert_eq!(ctl.update(&far), Err(LawError::AngleOutOfRange));
+    let mut fast = good;
+    fast.theta_dot_rad_s[0] = -2.0e3;
+    assert_eq!(ctl.update(&fast), Err(LawError::RateOutOfRange));
+    assert_eq!(ctl.alpha_hat(), alpha);
+}
+
+#[test]
+fn first_sampled_step_is_capped_and_alpha_hat_grows_from_zero() {
+    let c = Config::default();
+    let mut ctl = SampledController::new(&c).unwrap();
+    let m = initial_measurement(&c);
+    let first = ctl.update(&m).unwrap();
+    // alpha(0) = 0: no robust term yet, only varpi; alpha-hat then jumps by T * k1/2 * pi_hat * |phi|.
+    assert_eq!(first.alpha_hat, 0.0);
+    assert_eq!(first.flags & flags::GAIN_CAPPED, 0);
+    assert!(ctl.alpha_hat() > 0.0);
+    let second = ctl.update(&m).unwrap();
+    assert_ne!(second.flags & flags::GAIN_CAPPED, 0, "the paper's gain must hit the cap at 1 kHz");
+    // With the cap, B_i2 K_i = lambda_cap: u_m = -(lambda_cap / B12) s1 + varpi_m.
+    let law = ArcLaw::new(&c).unwrap();
+    let out = law.eval(&m, second.alpha_hat, true);
+    let t = law.model().terms(&m, &References::from_config(&c).eval(0.0));
+    assert!((out.gain[0] * t.b12 - c.controller.lambda_cap_per_s).abs() < 1e-9);
+    assert!((out.gain[1] * t.b22 - c.controller.lambda_cap_per_s).abs() < 1e-9);
+    assert_eq!(second.u_v, out.u_v);
+}
+
+#[test]
+fn paper_law_is_uncapped() {
+    let mut c = Config::default();
+    c.controller.law = Law::ArcPaper;
+    let law = ArcLaw::new(&c).unwrap();
+    let m = initial_measurement(&c);
+    let capped = law.eval(&m, 10.0, true);
+    let exact = law.eval(&m, 10.0, false);
+    assert!(exact.u_v[0].abs() > 1e3 * capped.u_v[0].abs(), "{exact:?} vs {capped:?}");
+}
+
+#[test]
+fn saturation_clips_and_flags() {
+    let mut c = Config::default();
+    c.controller.saturate = true;
+    c.controller.um_max_v = 100.0;
+    c.controller.uc_max_v = 50.0;
+    let mut ctl = SampledController::new(&c).unwrap();
+    let m = initial_measurement(&c);
+    ctl.update(&m).unwrap();
+    let cmd = ctl.update(&m).unwrap();
+    assert_ne!(cmd.flags & flags::SATURATED, 0);
+    assert!(cmd.u_v[0].abs() <= 100.0 && cmd.u_v[1].abs() <= 50.0);
+}
+
+#[test]
+fn alpha_hat_clamp_is_flagged() {
+    let mut c = Config::default();
+    c.controller.alpha_hat_max = 1e-6;
+    let mut ctl = SampledController::new(&c).unwrap();
+    let m = initial_measurement(&c);
+    let cmd = ctl.update(&m).unwrap();
+    assert_ne!(cmd.flags & flags::ALPHA_CLAMPED, 0);
+    assert_eq!(ctl.alpha_hat(), 1e-6);
+}
+
+#[test]
+fn lqr_design_passes_its_residual_and_stabilises_the_linearisation() {
+    let mut c = Config::default();
+    c.controller.law = Law::Lqr;
+    let lqr = Lqr::new(&c).unwrap();
+    let (a, b) = lqr.linearisation();
+    let p = lqr.riccati_p();
+    let s = 2.0 * b * b.transpose();
+    let res = solve::care_residual(&a, &s, &nalgebra::Matrix4::identity(), &p);
+    let scale = (a.transpose() * p).norm() + (p * s * p).norm() + 1.0;
+    assert!(res / scale < 1e-9, "relative residual {}", res / scale);
+    let eig = (a - b * lqr.gain()).complex_eigenvalues();
+    assert!(eig.iter().all(|l| l.re < 0.0), "{eig}");
+    // Rows 1 and 3 of A~ are the kinematics x11' = x12, x21' = x22.
+    assert_eq!((a[(0, 1)], a[(2, 3)]), (1.0, 1.0));
+}
+
+#[test]
+fn linearisation_matches_the_nonlinear_model_near_zero() {
+    let c = Config::default();
+    let model = NominalModel::from_config(&c.plant);
+    let refs = References::from_config(&c);
+    let mut cl = c.clone();
+    cl.controller.law = Law::Lqr;
+    let (a, _) = Lqr::new(&cl).unwrap().linearisation();
+    let f = |x: &[f64; 4]| {
+        let m = measurement_at(x, 0.0, &refs, &c);
+        let t = model.terms(&m, &refs.eval(0.0));
+        model.predict_x_ddot(&t, [0.0, 0.0])
+    };
+    // The linearisation error must shrink quadratically: 100x smaller for a 10x smaller x.
+    let err = |scale: f64| {
+        let x = [scale, -2.0 * scale, 3.0 * scale, scale];
+        let (f0, fx) = (f(&[0.0; 4]), f(&x));
+        let ax = a * nalgebra::Vector4::from_column_slice(&x);
+        ((fx[0] - f0[0] - ax[1]).abs(), (fx[1] - f0[1] - ax[3]).abs())
+    };
+    let (big, small) = (err(1e-2), err(1e-3));
+    assert!(small.0 < big.0 / 50.0 && small.1 < big.1 / 50.0, "{big:?} {small:?}");
+}
