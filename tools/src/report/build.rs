@@ -1,0 +1,308 @@
+//! From what was read ([`RunData`]) to the figures of a report: the `summary.json` content plus the details
+//! only the report shows (worst cycles, counter cross-checks, histogram resolution).
+
+use super::load::{METRICS, Problem, RunData};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use turret_telemetry::{MetricSummary, Summary, TraceRow, TraceStats, flags};
+
+/// A control cycle singled out by the report.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CycleEvent {
+    pub cycle: u64,
+    pub t_s: f64,
+    pub response_ns: Option<u64>,
+    pub flags: u32,
+}
+
+/// A counter as the controller's status file gives it and as the trace flags count it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CounterCheck {
+    pub name: String,
+    pub status: Option<u64>,
+    pub trace_flags: Option<u64>,
+    /// The value reported: the larger of the two, so nothing is hidden.
+    pub value: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MetricDetail {
+    /// `hlog` or `trace`.
+    pub origin: String,
+    pub sigfig: u8,
+    pub intervals: usize,
+    /// Width of the histogram bucket holding p99 and max, ns (the figures are bucket upper bounds).
+    pub resolution_at_p99_ns: u64,
+    pub resolution_at_max_ns: u64,
+    /// Exact worst value and its cycle from the trace column, when the trace has it.
+    pub worst_in_trace: Option<CycleEvent>,
+    pub worst_in_trace_ns: Option<u64>,
+}
+
+/// Everything `turret report` prints, also its `--json` output.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub run_dir: String,
+    pub summary: Summary,
+    pub metric_details: BTreeMap<String, MetricDetail>,
+    pub counters: Vec<CounterCheck>,
+    /// plant-status.json counters (deadline_misses there = commands not on time at the latch).
+    pub plant_counters: BTreeMap<String, u64>,
+    pub process_exit: BTreeMap<String, String>,
+    /// The slowest responses (trace response_ns), worst first.
+    pub worst_responses: Vec<CycleEvent>,
+    /// The first cycles flagged as deadline misses in the trace.
+    pub missed_cycles: Vec<CycleEvent>,
+    pub trace_rows: u64,
+    pub trace_missing_cycles: u64,
+    pub verdict: String,
+    pub notes: Vec<String>,
+    pub problems: Vec<Problem>,
+}
+
+/// Percentiles of a histogram in the Summary's shape.
+pub fn metric_summary(h: &hdrhistogram::Histogram<u64>) -> MetricSummary {
+    if h.is_empty() {
+        return MetricSummary::default();
+    }
+    MetricSummary {
+        count: h.len(),
+        min: h.min(),
+        p50: h.value_at_quantile(0.50),
+        p90: h.value_at_quantile(0.90),
+        p99: h.value_at_quantile(0.99),
+        p999: h.value_at_quantile(0.999),
+        p9999: h.value_at_quantile(0.9999),
+        max: h.max(),
+        mean: h.mean(),
+    }
+}
+
+fn trace_column(r: &TraceRow, column: &str) -> Option<u64> {
+    match column {
+        "wake_latency_ns" => r.wake_latency_ns,
+        "compute_ns" => r.compute_ns,
+        "response_ns" => r.response_ns,
+        "state_age_ns" => r.state_age_ns,
+        "round_trip_ns" => r.round_trip_ns,
+        "plant_wake_ns" => r.plant_wake_ns,
+        _ => None,
+    }
+}
+
+fn event(r: &TraceRow) -> CycleEvent {
+    CycleEvent { cycle: r.cycle, t_s: r.t_s, response_ns: r.response_ns, flags: r.flags }
+}
+
+/// Builds the report. `source` is `run`, `lockstep` or `sim`; None infers it from the files.
+pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
+    let mut notes = std::mem::take(&mut run.notes);
+    let mut problems = std::mem::take(&mut run.problems);
+    let source = source
+        .map(str::to_string)
+        .or_else(|| run.status.get("controller").map(|s| s.mode.clone()))
+        .or_else(|| run.previous_summary.as_ref().map(|s| s.source.clone()))
+        .unwrap_or_else(|| if run.looks_like_sim() { "sim".into() } else { "run".into() });
+    let config = run.config.clone().unwrap_or_default();
+    let period_ns = config.rt.period_ns;
+    let rows: &[TraceRow] = run.trace.as_ref().map_or(&[], |t| &t.rows);
+    let missing = run.trace.as_ref().map_or(0, |t| t.missing_cycles());
+    let ctrl = run.status.get("controller");
+    let plant = run.status.get("plant");
+
+    // Counters: the controller's own count, cross-checked against the per-cycle flags.
+    let flag_count = |bit: u32| rows.iter().filter(|r| r.flags & bit != 0).count() as u64;
+    let have_trace = run.trace.is_some();
+    let mut counters = Vec::new();
+    for (name, bit, strict) in [
+        ("deadline_misses", Some(flags::DEADLINE_MISS), true),
+        ("stale_inputs", Some(flags::STALE_INPUT), true),
+        ("rejected_states", Some(flags::REJECTED_STATE), false),
+        ("safe_commands", Some(flags::SAFE_COMMAND), false),
+        ("alpha_clamps", Some(flags::ALPHA_CLAMPED), false),
+        ("overrun_skips", Some(flags::OVERRUN_SKIPPED), false),
+        ("lost_records", None, true),
+        ("peer_losses", None, false),
+    ] {
+        let status = ctrl.map(|s| s.counter(name));
+        let trace_flags = match bit {
+            Some(b) if have_trace => Some(flag_count(b)),
+            None if have_trace && name == "lost_records" => Some(missing),
+            _ => None,
+        };
+        let value = status.unwrap_or(0).max(trace_flags.unwrap_or(0));
+        if let (Some(s), Some(t)) = (status, trace_flags) {
+            // Rows lost from the trace may carry flags the trace cannot show.
+            let consistent = if name == "lost_records" { t <= s } else { t <= s && s <= t + missing };
+            if !consistent {
+                let msg = format!(
+                    "controller-status.json counts {name} = {s}, trace.csv {} {t}{}",
+                    if name == "lost_records" { "misses cycles:" } else { "flags" },
+                    if name == "lost_records" { " (missing cycles not counted as lost records)" } else { "" }
+                );
+                if strict {
+                    problems.push(Problem { file: "controller-status.json".into(), line: None, message: msg });
+                } else {
+                    notes.push(msg);
+                }
+            }
+        }
+        counters.push(CounterCheck { name: name.into(), status, trace_flags, value });
+    }
+    let counter = |name: &str| counters.iter().find(|c| c.name == name).map_or(0, |c| c.value);
+
+    // Trace gaps: explained only by counted lost records.
+    if let Some(t) = run.trace.as_ref() {
+        let lost = ctrl.map_or(0, |s| s.counter("lost_records"));
+        if missing > lost {
+            for g in t.gaps.iter().take(10) {
+                problems.push(Problem {
+                    file: "trace.csv".into(),
+                    line: Some(g.line),
+                    message: format!(
+                        "cycle jumps from {} to {} ({} cycles missing)",
+                        g.after_cycle,
+                        g.next_cycle,
+                        g.missing()
+                    ),
+                });
+            }
+            if t.gaps.len() > 10 {
+                notes.push(format!("{} cycle gaps in trace.csv in all (first 10 named)", t.gaps.len()));
+            }
+        }
+    }
+
+    let trace_cycles = rows.len() as u64 + missing;
+    let cycles = match ctrl {
+        Some(s) => {
+            if have_trace && trace_cycles + counter("lost_records").saturating_sub(missing) < s.cycles {
+                problems.push(Problem {
+                    file: "trace.csv".into(),
+                    line: Some(rows.len() + 1),
+                    message: format!(
+                        "ends after {} rows, but controller-status.json reports {} cycles (truncated trace?)",
+                        rows.len(),
+                        s.cycles
+                    ),
+                });
+            }
+            s.cycles.max(trace_cycles)
+        }
+        None => trace_cycles,
+    };
+    if let Some(s) = ctrl
+        && s.exit == "completed"
+        && s.cycles != config.run.cycles(period_ns)
+    {
+        notes.push(format!(
+            "the controller completed {} cycles, the configuration asks for {}",
+            s.cycles,
+            config.run.cycles(period_ns)
+        ));
+    }
+
+    // Latency metrics.
+    let mut metrics = BTreeMap::new();
+    let mut metric_details = BTreeMap::new();
+    for (name, column) in METRICS {
+        let Some(m) = run.metrics.get(name) else { continue };
+        let s = metric_summary(&m.hist);
+        let worst_row = rows.iter().filter_map(|r| trace_column(r, column).map(|v| (v, r))).max_by_key(|(v, _)| *v);
+        metric_details.insert(
+            name.to_string(),
+            MetricDetail {
+                origin: m.origin.into(),
+                sigfig: m.hist.sigfig(),
+                intervals: m.intervals.len(),
+                resolution_at_p99_ns: m.hist.equivalent_range(s.p99),
+                resolution_at_max_ns: m.hist.equivalent_range(s.max),
+                worst_in_trace: worst_row.map(|(_, r)| event(r)),
+                worst_in_trace_ns: worst_row.map(|(v, _)| v),
+            },
+        );
+        metrics.insert(name.to_string(), s);
+    }
+
+    // alpha-hat and tracking from the trace.
+    let mut stats = TraceStats::default();
+    for r in rows {
+        stats.push(r);
+    }
+    let bound = config.controller.alpha_hat_max;
+    let (alpha_hat, tracking) = if stats.rows() > 0 {
+        (stats.alpha(bound), stats.tracking())
+    } else {
+        let mut a = turret_telemetry::AlphaSummary { bound, ..Default::default() };
+        a.min = f64::NAN;
+        a.max = f64::NAN;
+        a.final_value = f64::NAN;
+        (a, Default::default())
+    };
+
+    let mut rt = BTreeMap::new();
+    let mut faults = Vec::new();
+    let mut process_exit = BTreeMap::new();
+    for (p, s) in &run.status {
+        rt.insert(p.clone(), s.rt.clone());
+        faults.extend(s.faults.iter().cloned());
+        process_exit.insert(p.clone(), s.exit.clone());
+    }
+    let prev = run.previous_summary.as_ref().filter(|s| s.source == "sim" && source == "sim");
+    if let Some(p) = prev {
+        faults.extend(p.faults.iter().cloned());
+    }
+    faults.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+
+    let law = run
+        .config
+        .as_ref()
+        .map(|c| c.controller.law.as_str().to_string())
+        .or_else(|| run.previous_summary.as_ref().map(|s| s.law.clone()))
+        .unwrap_or_else(|| "unknown".into());
+
+    let summary = Summary {
+        source: source.clone(),
+        law,
+        period_ns,
+        duration_s: cycles as f64 * period_ns as f64 * 1e-9,
+        cycles,
+        deadline_misses: counter("deadline_misses"),
+        stale_inputs: counter("stale_inputs"),
+        lost_records: counter("lost_records"),
+        rejected_states: counter("rejected_states"),
+        safe_commands: counter("safe_commands"),
+        alpha_clamps: counter("alpha_clamps"),
+        overrun_skips: counter("overrun_skips"),
+        metrics,
+        alpha_hat,
+        tracking,
+        rt,
+        faults,
+        sim_speed: prev.and_then(|p| p.sim_speed),
+    };
+
+    let mut worst: Vec<&TraceRow> = rows.iter().filter(|r| r.response_ns.is_some()).collect();
+    worst.sort_by(|a, b| b.response_ns.cmp(&a.response_ns).then(a.cycle.cmp(&b.cycle)));
+    let worst_responses: Vec<CycleEvent> = worst.iter().take(5).map(|r| event(r)).collect();
+    let missed_cycles: Vec<CycleEvent> =
+        rows.iter().filter(|r| r.flags & flags::DEADLINE_MISS != 0).take(20).map(event).collect();
+
+    let mut report = Report {
+        run_dir: run.dir.display().to_string(),
+        summary,
+        metric_details,
+        counters,
+        plant_counters: plant.map(|p| p.counters.clone()).unwrap_or_default(),
+        process_exit,
+        worst_responses,
+        missed_cycles,
+        trace_rows: rows.len() as u64,
+        trace_missing_cycles: missing,
+        verdict: String::new(),
+        notes,
+        problems,
+    };
+    report.verdict = super::text::verdict(&report.summary, report.worst_responses.first());
+    report
+}

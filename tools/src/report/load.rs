@@ -1,0 +1,440 @@
+//! Reading a run directory: config.toml, trace.csv, the `*.hlog` interval logs and the two status files.
+//!
+//! Every reader is tolerant: a bad line is recorded as a [`Problem`] naming the file and the line, and
+//! the rest of the file is still used, so the report can show what is sound and exit 1.
+
+use hdrhistogram::Histogram;
+use hdrhistogram::serialization::Deserializer;
+use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+use turret_config::Config;
+use turret_telemetry::{ProcessStatus, Summary, TRACE_HEADER, TraceRow, status_file_name};
+
+/// The measured quantities of DESIGN.md section 4: (hlog file stem = Summary.metrics key, trace column).
+pub const METRICS: [(&str, &str); 6] = [
+    ("wake_latency", "wake_latency_ns"),
+    ("compute_time", "compute_ns"),
+    ("response_time", "response_ns"),
+    ("state_age", "state_age_ns"),
+    ("round_trip", "round_trip_ns"),
+    ("plant_wake_latency", "plant_wake_ns"),
+];
+
+/// The processes that write a status file.
+pub const PROCESSES: [&str; 2] = ["controller", "plant"];
+
+/// Something wrong in the input, with the file and (when it applies) the 1-based line.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Problem {
+    pub file: String,
+    pub line: Option<usize>,
+    pub message: String,
+}
+
+impl fmt::Display for Problem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line {
+            Some(n) => write!(f, "{} line {}: {}", self.file, n, self.message),
+            None => write!(f, "{}: {}", self.file, self.message),
+        }
+    }
+}
+
+impl Problem {
+    fn new(file: &str, line: Option<usize>, message: impl Into<String>) -> Self {
+        Self { file: file.to_string(), line, message: message.into() }
+    }
+}
+
+/// One interval of a metric: start (s since the log's start), length, count, p99 and max (ns).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct IntervalPoint {
+    pub t_s: f64,
+    pub duration_s: f64,
+    pub count: u64,
+    pub p99_ns: u64,
+    pub max_ns: u64,
+}
+
+/// A metric's histogram over the whole run plus its per-interval figures.
+#[derive(Debug, Clone)]
+pub struct MetricData {
+    pub hist: Histogram<u64>,
+    pub intervals: Vec<IntervalPoint>,
+    /// `hlog` (the interval log) or `trace` (rebuilt from the trace column when no log exists).
+    pub origin: &'static str,
+}
+
+/// The gaps found in the trace's cycle column.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CycleGap {
+    pub line: usize,
+    pub after_cycle: u64,
+    pub next_cycle: u64,
+}
+
+impl CycleGap {
+    pub fn missing(&self) -> u64 {
+        self.next_cycle.saturating_sub(self.after_cycle + 1)
+    }
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct TraceData {
+    pub rows: Vec<TraceRow>,
+    pub gaps: Vec<CycleGap>,
+    /// Rows whose cycle does not increase (duplicates or going back).
+    pub disorder: u64,
+}
+
+impl TraceData {
+    pub fn missing_cycles(&self) -> u64 {
+        self.gaps.iter().map(CycleGap::missing).sum()
+    }
+}
+
+/// Everything read from a run directory.
+#[derive(Debug, Default)]
+pub struct RunData {
+    pub dir: PathBuf,
+    pub config: Option<Config>,
+    pub trace: Option<TraceData>,
+    pub metrics: BTreeMap<String, MetricData>,
+    pub status: BTreeMap<String, ProcessStatus>,
+    /// A summary.json already there (the simulator's, or an earlier report's).
+    pub previous_summary: Option<Summary>,
+    pub problems: Vec<Problem>,
+    pub notes: Vec<String>,
+}
+
+impl RunData {
+    /// True when the directory has no clocked-run files at all (offline simulation).
+    pub fn looks_like_sim(&self) -> bool {
+        self.status.is_empty()
+            && self.metrics.values().all(|m| m.origin != "hlog")
+            && self.previous_summary.as_ref().is_none_or(|s| s.source == "sim")
+    }
+}
+
+/// Reads what is there. `expect` is the source the caller knows (`run`, `lockstep`), or None to infer it;
+/// files the source requires and that are missing become problems, others notes.
+pub fn load_run(dir: &Path, expect: Option<&str>) -> anyhow::Result<RunData> {
+    if !dir.is_dir() {
+        anyhow::bail!("run directory {} does not exist or is not a directory", dir.display());
+    }
+    let mut run = RunData { dir: dir.to_path_buf(), ..Default::default() };
+
+    let config_path = dir.join("config.toml");
+    match std::fs::read_to_string(&config_path) {
+        Ok(text) => match Config::from_toml_str(&text) {
+            Ok(c) => run.config = Some(c),
+            Err(e) => run.problems.push(Problem::new("config.toml", None, e.to_string())),
+        },
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            run.notes.push("no config.toml: the embedded defaults are assumed (period, alpha-hat bound)".into())
+        }
+        Err(e) => run.problems.push(Problem::new("config.toml", None, format!("cannot read: {e}"))),
+    }
+
+    let summary_path = dir.join("summary.json");
+    if let Ok(text) = std::fs::read_to_string(&summary_path) {
+        match serde_json::from_str::<Summary>(&text) {
+            Ok(s) => run.previous_summary = Some(s),
+            Err(e) => run.notes.push(format!("summary.json is unreadable ({e}); it is rebuilt from the other files")),
+        }
+    }
+
+    for process in PROCESSES {
+        let name = status_file_name(process);
+        match std::fs::read_to_string(dir.join(&name)) {
+            Ok(text) => match serde_json::from_str::<ProcessStatus>(&text) {
+                Ok(s) => {
+                    run.status.insert(process.to_string(), s);
+                }
+                Err(e) => run.problems.push(Problem::new(&name, Some(e.line()), format!("not a process status: {e}"))),
+            },
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => run.problems.push(Problem::new(&name, None, format!("cannot read: {e}"))),
+        }
+    }
+
+    match std::fs::read(dir.join("trace.csv")) {
+        Ok(bytes) => run.trace = Some(read_trace(&bytes, &mut run.problems)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            run.problems.push(Problem::new("trace.csv", None, "missing: no per-cycle trace in this directory"))
+        }
+        Err(e) => run.problems.push(Problem::new("trace.csv", None, format!("cannot read: {e}"))),
+    }
+
+    for (metric, _) in METRICS {
+        let name = format!("{metric}.hlog");
+        match std::fs::read(dir.join(&name)) {
+            Ok(bytes) => {
+                if let Some(m) = read_hlog(&name, metric, &bytes, &mut run.problems) {
+                    run.metrics.insert(metric.to_string(), m);
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => run.problems.push(Problem::new(&name, None, format!("cannot read: {e}"))),
+        }
+    }
+
+    // Which files this kind of directory must have.
+    let source = expect.map(str::to_string).or_else(|| {
+        run.status
+            .get("controller")
+            .map(|s| s.mode.clone())
+            .or_else(|| run.previous_summary.as_ref().map(|s| s.source.clone()))
+    });
+    let clocked = source.as_deref() == Some("run");
+    let needs_status = matches!(source.as_deref(), Some("run") | Some("lockstep"));
+    if needs_status {
+        for process in PROCESSES {
+            if !run.status.contains_key(process) && !run.problems.iter().any(|p| p.file == status_file_name(process)) {
+                run.problems.push(Problem::new(
+                    &status_file_name(process),
+                    None,
+                    "missing: the process did not finish writing its status (crashed or killed?)",
+                ));
+            }
+        }
+    }
+    for (metric, column) in METRICS {
+        if run.metrics.contains_key(metric) {
+            continue;
+        }
+        let file = format!("{metric}.hlog");
+        let had_problem = run.problems.iter().any(|p| p.file == file);
+        if clocked && !had_problem {
+            run.problems.push(Problem::new(&file, None, "missing"));
+        }
+        // Fall back on the trace column when it has values, so the figures are still shown.
+        if let Some(m) = run.trace.as_ref().and_then(|t| metric_from_trace(&t.rows, column)) {
+            run.notes.push(format!("{metric}: no usable {file}; figures rebuilt from trace.csv column {column}"));
+            run.metrics.insert(metric.to_string(), m);
+        }
+    }
+    if run.looks_like_sim() {
+        run.notes.push(
+            "no *-status.json and no *.hlog: an offline (simulated) run; latency, deadline and RT settings do not apply"
+                .into(),
+        );
+    }
+    Ok(run)
+}
+
+/// Parses trace.csv; bad rows are skipped and named, the cycle column is checked for jumps.
+pub fn read_trace(bytes: &[u8], problems: &mut Vec<Problem>) -> TraceData {
+    const FILE: &str = "trace.csv";
+    let mut data = TraceData::default();
+    let text = String::from_utf8_lossy(bytes);
+    let ends_with_newline = text.ends_with('\n');
+    let lines: Vec<&str> = text.lines().collect();
+    match lines.first() {
+        None => {
+            problems.push(Problem::new(FILE, None, "empty: not even the header"));
+            return data;
+        }
+        Some(h) if h.trim_end() != TRACE_HEADER => {
+            problems.push(Problem::new(FILE, Some(1), format!("header is not the trace header `{TRACE_HEADER}`")));
+            // Still try the rows: the columns may be right.
+        }
+        Some(_) => {}
+    }
+    let mut bad_rows = 0usize;
+    for (i, line) in lines.iter().enumerate().skip(1) {
+        let line_no = i + 1;
+        if line.trim().is_empty() {
+            continue;
+        }
+        match TraceRow::parse_csv(line) {
+            Ok(row) => {
+                if let Some(prev) = data.rows.last() {
+                    if row.cycle > prev.cycle + 1 {
+                        data.gaps.push(CycleGap { line: line_no, after_cycle: prev.cycle, next_cycle: row.cycle });
+                    } else if row.cycle <= prev.cycle {
+                        data.disorder += 1;
+                        if data.disorder <= 5 {
+                            problems.push(Problem::new(
+                                FILE,
+                                Some(line_no),
+                                format!("cycle {} after cycle {}: cycles must increase by one", row.cycle, prev.cycle),
+                            ));
+                        }
+                    }
+                }
+                data.rows.push(row);
+            }
+            Err(e) => {
+                bad_rows += 1;
+                let last = line_no == lines.len();
+                let msg = if last && !ends_with_newline {
+                    format!("truncated last row (no end of line): {e}")
+                } else {
+                    format!("bad row: {e}")
+                };
+                // The first few are named; the total is given once.
+                if bad_rows <= 10 {
+                    problems.push(Problem::new(FILE, Some(line_no), msg));
+                }
+            }
+        }
+    }
+    if bad_rows > 10 {
+        problems.push(Problem::new(FILE, None, format!("{bad_rows} bad rows in all (first 10 named above)")));
+    }
+    if data.disorder > 5 {
+        problems.push(Problem::new(FILE, None, format!("{} rows out of cycle order in all", data.disorder)));
+    }
+    if data.rows.is_empty() && lines.len() > 1 {
+        problems.push(Problem::new(FILE, None, "no readable row"));
+    }
+    data
+}
+
+/// The sigfig and range every `*.hlog` of a run uses (RT_CONTRACT.md); merged histograms auto-resize.
+fn empty_histogram() -> Histogram<u64> {
+    let mut h = Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).expect("constant, valid bounds");
+    h.auto(true);
+    h
+}
+
+/// Parses one interval log line by line (so a problem names its line); bad intervals are skipped.
+pub fn read_hlog(file: &str, metric: &str, bytes: &[u8], problems: &mut Vec<Problem>) -> Option<MetricData> {
+    let text = String::from_utf8_lossy(bytes);
+    let mut merged: Option<Histogram<u64>> = None;
+    let mut intervals = Vec::new();
+    let mut start_time: Option<f64> = None;
+    let mut base_time: Option<f64> = None;
+    let mut first_ts: Option<f64> = None;
+    let mut deserializer = Deserializer::new();
+    let n_lines = text.lines().count();
+    let mut any_interval_line = false;
+    for (i, line) in text.lines().enumerate() {
+        let line_no = i + 1;
+        let trimmed = line.trim_end_matches('\r');
+        if trimmed.is_empty() || trimmed.starts_with("\"StartTimestamp\"") {
+            continue;
+        }
+        let is_comment = trimmed.starts_with('#');
+        if is_comment && !trimmed.starts_with("#[StartTime:") && !trimmed.starts_with("#[BaseTime:") {
+            continue;
+        }
+        let owned = format!("{trimmed}\n");
+        let truncated = line_no == n_lines && !text.ends_with('\n');
+        let fail = |problems: &mut Vec<Problem>, what: String| {
+            let what = if truncated { format!("truncated last line: {what}") } else { what };
+            problems.push(Problem::new(file, Some(line_no), what));
+        };
+        let entry = match IntervalLogIterator::new(owned.as_bytes()).next() {
+            Some(Ok(e)) => e,
+            _ => {
+                fail(problems, "not an interval log line (expected `Tag=..,start,length,max,HISTF...`)".into());
+                continue;
+            }
+        };
+        match entry {
+            LogEntry::StartTime(d) => start_time = Some(d.as_secs_f64()),
+            LogEntry::BaseTime(d) => base_time = Some(d.as_secs_f64()),
+            LogEntry::Interval(iv) => {
+                any_interval_line = true;
+                if let Some(tag) = iv.tag()
+                    && tag.as_str() != metric
+                {
+                    fail(problems, format!("tag `{}` is not the file's metric `{metric}`", tag.as_str()));
+                    continue;
+                }
+                let raw = match base64_decode(iv.encoded_histogram()) {
+                    Ok(b) => b,
+                    Err(e) => {
+                        fail(problems, format!("histogram is not valid base64: {e}"));
+                        continue;
+                    }
+                };
+                let h: Histogram<u64> = match deserializer.deserialize(&mut std::io::Cursor::new(&raw)) {
+                    Ok(h) => h,
+                    Err(e) => {
+                        fail(problems, format!("histogram does not decode: {e:?}"));
+                        continue;
+                    }
+                };
+                let ts = iv.start_timestamp().as_secs_f64();
+                // Interval start relative to the log's start (see hdrhistogram's interval_log docs).
+                let t_s = match (base_time, start_time) {
+                    (Some(b), Some(s)) => b + ts - s,
+                    (Some(_), None) => ts,
+                    (None, Some(s)) if ts > s - 365.0 * 86400.0 => ts - s,
+                    (None, Some(_)) => ts,
+                    (None, None) => ts - *first_ts.get_or_insert(ts),
+                };
+                intervals.push(IntervalPoint {
+                    t_s,
+                    duration_s: iv.duration().as_secs_f64(),
+                    count: h.len(),
+                    p99_ns: if h.is_empty() { 0 } else { h.value_at_quantile(0.99) },
+                    max_ns: h.max(),
+                });
+                let m = merged.get_or_insert_with(empty_histogram);
+                if let Err(e) = m.add(&h) {
+                    fail(problems, format!("interval cannot be merged: {e:?}"));
+                }
+            }
+        }
+    }
+    if !any_interval_line {
+        problems.push(Problem::new(file, None, "no interval histogram in the log (empty or truncated file)"));
+    }
+    merged.map(|hist| MetricData { hist, intervals, origin: "hlog" })
+}
+
+fn base64_decode(s: &str) -> Result<Vec<u8>, base64::DecodeError> {
+    use base64::Engine;
+    base64::engine::general_purpose::STANDARD.decode(s.trim())
+}
+
+/// A metric rebuilt from a trace column (1 s intervals on the trace's time axis), None if the column is empty.
+pub fn metric_from_trace(rows: &[TraceRow], column: &str) -> Option<MetricData> {
+    let get = |r: &TraceRow| match column {
+        "wake_latency_ns" => r.wake_latency_ns,
+        "compute_ns" => r.compute_ns,
+        "response_ns" => r.response_ns,
+        "state_age_ns" => r.state_age_ns,
+        "round_trip_ns" => r.round_trip_ns,
+        "plant_wake_ns" => r.plant_wake_ns,
+        _ => None,
+    };
+    let mut hist = empty_histogram();
+    let mut intervals = Vec::new();
+    let mut cur: Option<(i64, Histogram<u64>)> = None;
+    let t0 = rows.first().map_or(0.0, |r| r.t_s);
+    let flush = |sec: i64, h: &Histogram<u64>, intervals: &mut Vec<IntervalPoint>| {
+        if !h.is_empty() {
+            intervals.push(IntervalPoint {
+                t_s: sec as f64,
+                duration_s: 1.0,
+                count: h.len(),
+                p99_ns: h.value_at_quantile(0.99),
+                max_ns: h.max(),
+            });
+        }
+    };
+    for r in rows {
+        let Some(v) = get(r) else { continue };
+        let sec = (r.t_s - t0).floor() as i64;
+        if cur.as_ref().is_some_and(|(s, _)| *s != sec) {
+            let (s, h) = cur.take().expect("checked above");
+            flush(s, &h, &mut intervals);
+        }
+        let (_, h) = cur.get_or_insert_with(|| (sec, empty_histogram()));
+        // Auto-resizing histograms accept any u64 value.
+        let _ = h.record(v);
+        let _ = hist.record(v);
+    }
+    if let Some((s, h)) = cur {
+        flush(s, &h, &mut intervals);
+    }
+    (!hist.is_empty()).then_some(MetricData { hist, intervals, origin: "trace" })
+}
