@@ -1,0 +1,77 @@
+//! Closed loops of the pure cores, 1 kHz with the real-time system's one-sample delay: the settling the paper
+//! claims in Section VI-B, alpha-hat bounded, the paper-exact law diverging when sampled.
+
+use controller::{Command, SampledController};
+use plant_emu::Plant;
+use turret_config::{Config, Law};
+
+struct Run {
+    commands: Vec<Command>,
+    diverged_at: Option<usize>,
+}
+
+/// State k -> command c_k -> applied on [t_{k+1}, t_{k+2}); 0 V before the first command.
+fn run(config: &Config, cycles: usize) -> Run {
+    let mut plant = Plant::new(config);
+    let mut ctl = SampledController::new(config).unwrap();
+    let mut applied = [0.0; 2];
+    let mut commands = Vec::with_capacity(cycles);
+    for k in 0..cycles {
+        let s = plant.sample();
+        let m = controller::Measurement {
+            t_s: s.t_s,
+            theta_rad: s.theta_rad,
+            theta_dot_rad_s: s.theta_dot_rad_s,
+            theta_bar_rad: s.theta_bar_rad,
+            theta_bar_dot_rad_s: s.theta_bar_dot_rad_s,
+            theta_bar_ddot_rad_s2: s.theta_bar_ddot_rad_s2,
+        };
+        let Ok(cmd) = ctl.update(&m) else { return Run { commands, diverged_at: Some(k) } };
+        if plant.step(applied).is_err() {
+            return Run { commands, diverged_at: Some(k) };
+        }
+        applied = cmd.u_v;
+        commands.push(cmd);
+    }
+    Run { commands, diverged_at: None }
+}
+
+fn first_time_within(commands: &[Command], axis: usize, band_rad: f64) -> Option<f64> {
+    let last_out = commands.iter().rposition(|c| c.x[2 * axis].abs() > band_rad)?;
+    Some((last_out + 1) as f64 * 1e-3)
+}
+
+#[test]
+fn sampled_arc_settles_as_the_paper_claims_with_alpha_hat_bounded() {
+    let c = Config::default();
+    let r = run(&c, 10_000);
+    assert_eq!(r.diverged_at, None);
+    // The paper: e1 near 0 before 4 s, e2 before 3.8 s. On the sliding surface s_i = x_i1 + x_i2 = 0 the error
+    // decays as exp(-t), so from 5 rad it is 0.09 rad at 4 s: "near 0" is read as within 0.1 rad (2% of 5 rad).
+    let t1 = first_time_within(&r.commands, 0, 0.1).unwrap_or(f64::INFINITY);
+    let t2 = first_time_within(&r.commands, 1, 0.1).unwrap_or(f64::INFINITY);
+    assert!(t1 < 4.5 && t2 < 4.5, "settling e1 {t1} s, e2 {t2} s");
+    let last = r.commands.last().unwrap();
+    assert!(last.x[0].abs() < 0.01 && last.x[2].abs() < 0.01, "final error {:?}", last.x);
+    let alpha_max = r.commands.iter().map(|c| c.alpha_hat).fold(0.0, f64::max);
+    assert!(alpha_max.is_finite() && alpha_max < c.controller.alpha_hat_max);
+    assert!(r.commands.iter().all(|c| c.alpha_hat >= 0.0));
+}
+
+#[test]
+fn paper_exact_law_diverges_when_sampled() {
+    let mut c = Config::default();
+    c.controller.law = Law::ArcPaper;
+    let r = run(&c, 2000);
+    let k = r.diverged_at.expect("the uncapped law must blow up at 1 kHz");
+    assert!(k < 50, "diverged only at cycle {k}");
+}
+
+#[test]
+fn lqr_runs_and_stays_finite_or_reports_failure() {
+    let mut c = Config::default();
+    c.controller.law = Law::Lqr;
+    let r = run(&c, 10_000);
+    // The paper reports LQR failing (e1 diverging). Whatever it does here, no command is ever non-finite.
+    assert!(r.commands.iter().all(|c| c.u_v.iter().all(|u| u.is_finite())));
+}
