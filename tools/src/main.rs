@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod config_cmd;
+mod plot;
 mod report;
 mod run;
 mod sim;

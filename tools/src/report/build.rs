@@ -98,11 +98,7 @@ fn event(r: &TraceRow) -> CycleEvent {
 pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
     let mut notes = std::mem::take(&mut run.notes);
     let mut problems = std::mem::take(&mut run.problems);
-    let source = source
-        .map(str::to_string)
-        .or_else(|| run.status.get("controller").map(|s| s.mode.clone()))
-        .or_else(|| run.previous_summary.as_ref().map(|s| s.source.clone()))
-        .unwrap_or_else(|| if run.looks_like_sim() { "sim".into() } else { "run".into() });
+    let source = source.map_or_else(|| run.source.clone(), str::to_string);
     let config = run.config.clone().unwrap_or_default();
     let period_ns = config.rt.period_ns;
     let rows: &[TraceRow] = run.trace.as_ref().map_or(&[], |t| &t.rows);

@@ -108,15 +108,8 @@ pub struct RunData {
     pub previous_summary: Option<Summary>,
     pub problems: Vec<Problem>,
     pub notes: Vec<String>,
-}
-
-impl RunData {
-    /// True when the directory has no clocked-run files at all (offline simulation).
-    pub fn looks_like_sim(&self) -> bool {
-        self.status.is_empty()
-            && self.metrics.values().all(|m| m.origin != "hlog")
-            && self.previous_summary.as_ref().is_none_or(|s| s.source == "sim")
-    }
+    /// `run`, `lockstep` or `sim`: given by the caller or inferred from the files.
+    pub source: String,
 }
 
 /// Reads what is there. `expect` is the source the caller knows (`run`, `lockstep`), or None to infer it;
@@ -183,12 +176,14 @@ pub fn load_run(dir: &Path, expect: Option<&str>) -> anyhow::Result<RunData> {
     }
 
     // Which files this kind of directory must have.
-    let source = expect.map(str::to_string).or_else(|| {
-        run.status
-            .get("controller")
-            .map(|s| s.mode.clone())
-            .or_else(|| run.previous_summary.as_ref().map(|s| s.source.clone()))
-    });
+    let any_hlog = METRICS.iter().any(|(m, _)| dir.join(format!("{m}.hlog")).exists());
+    let source = expect
+        .map(str::to_string)
+        .or_else(|| PROCESSES.iter().find_map(|p| run.status.get(*p).map(|s| s.mode.clone())))
+        .or_else(|| run.previous_summary.as_ref().map(|s| s.source.clone()))
+        .unwrap_or_else(|| if any_hlog { "run".into() } else { "sim".into() });
+    run.source = source.clone();
+    let source = Some(source);
     let clocked = source.as_deref() == Some("run");
     let needs_status = matches!(source.as_deref(), Some("run") | Some("lockstep"));
     if needs_status {
@@ -217,7 +212,7 @@ pub fn load_run(dir: &Path, expect: Option<&str>) -> anyhow::Result<RunData> {
             run.metrics.insert(metric.to_string(), m);
         }
     }
-    if run.looks_like_sim() {
+    if run.source == "sim" {
         run.notes.push(
             "no *-status.json and no *.hlog: an offline (simulated) run; latency, deadline and RT settings do not apply"
                 .into(),
@@ -319,12 +314,15 @@ pub fn read_hlog(file: &str, metric: &str, bytes: &[u8], problems: &mut Vec<Prob
         if trimmed.is_empty() || trimmed.starts_with("\"StartTimestamp\"") {
             continue;
         }
+        let truncated = line_no == n_lines && !text.ends_with('\n');
         let is_comment = trimmed.starts_with('#');
         if is_comment && !trimmed.starts_with("#[StartTime:") && !trimmed.starts_with("#[BaseTime:") {
+            if truncated {
+                problems.push(Problem::new(file, Some(line_no), "truncated last line (no end of line)"));
+            }
             continue;
         }
         let owned = format!("{trimmed}\n");
-        let truncated = line_no == n_lines && !text.ends_with('\n');
         let fail = |problems: &mut Vec<Problem>, what: String| {
             let what = if truncated { format!("truncated last line: {what}") } else { what };
             problems.push(Problem::new(file, Some(line_no), what));

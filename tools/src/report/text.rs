@@ -77,7 +77,10 @@ fn metric_table(out: &mut String, s: &Summary, resolution: Option<Resolution>) {
     if s.metrics.is_empty() {
         return;
     }
-    let _ = writeln!(out, "latency, us with ns precision (values are HdrHistogram bucket upper bounds)");
+    let _ = writeln!(
+        out,
+        "latency, us with ns precision (HdrHistogram buckets: min is its bucket's lower bound, the others upper bounds)"
+    );
     let _ = writeln!(
         out,
         "  {:<20}{:>9}{:>12}{:>12}{:>12}{:>12}{:>12}{:>12}{:>12}",
@@ -86,8 +89,8 @@ fn metric_table(out: &mut String, s: &Summary, resolution: Option<Resolution>) {
     let order: Vec<&str> = METRICS.iter().map(|(m, _)| *m).collect();
     let mut names: Vec<&String> = s.metrics.keys().collect();
     names.sort_by_key(|n| order.iter().position(|o| o == n).unwrap_or(usize::MAX));
-    for name in names {
-        let m: &MetricSummary = &s.metrics[name];
+    for name in &names {
+        let m: &MetricSummary = &s.metrics[*name];
         let _ = writeln!(
             out,
             "  {:<20}{:>9}{:>12}{:>12}{:>12}{:>12}{:>12}{:>12}{:>12}",
@@ -104,10 +107,10 @@ fn metric_table(out: &mut String, s: &Summary, resolution: Option<Resolution>) {
     }
     let mut lines = Vec::new();
     if let Some(res) = resolution {
-        for name in s.metrics.keys() {
+        for name in &names {
             if let Some((sigfig, r99, rmax, origin)) = res(name) {
                 lines.push(format!(
-                    "  {name}: {sigfig} significant digits, bucket width {} ns at p99, {} ns at max ({origin})",
+                    "    {name}: {sigfig} significant digits, bucket width {} ns at p99, {} ns at max ({origin})",
                     r99, rmax
                 ));
             }
@@ -353,8 +356,9 @@ pub fn render_compare(a: &Report, b: &Report) -> String {
     };
     let _ = writeln!(out, "  {:<28}{:>16}{:>16}{:>10}", "", "A", "B", "B/A");
     let us = |v: f64| us3(v as u64);
+    let order: Vec<&str> = METRICS.iter().map(|(m, _)| *m).collect();
     let mut names: Vec<&String> = a.summary.metrics.keys().chain(b.summary.metrics.keys()).collect();
-    names.sort();
+    names.sort_by_key(|n| (order.iter().position(|o| o == n).unwrap_or(usize::MAX), n.as_str()));
     names.dedup();
     for name in names {
         let (ma, mb) = (a.summary.metrics.get(name), b.summary.metrics.get(name));
