@@ -169,6 +169,15 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
         }
     }
 
+    // The deadline is t_k + T and response_ns is measured from t_k: the flag and the column must agree.
+    let over_t = rows.iter().filter(|r| r.response_ns.is_some_and(|ns| ns > period_ns)).count() as u64;
+    let flagged = flag_count(flags::DEADLINE_MISS);
+    if source == "run" && have_trace && over_t != flagged {
+        notes.push(format!(
+            "trace.csv: {over_t} cycles have response_ns > T = {period_ns} ns, {flagged} carry the deadline-miss flag"
+        ));
+    }
+
     let trace_cycles = rows.len() as u64 + missing;
     let cycles = match ctrl {
         Some(s) => {

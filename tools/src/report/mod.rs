@@ -133,3 +133,81 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use turret_telemetry::{ProcessStatus, TraceRow, TraceWriter};
+
+    fn lockstep_dir(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("turret-report-unit-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut config = turret_config::Config::default();
+        config.run.duration_s = 0.3;
+        config.controller.alpha_hat_max = 5.0;
+        std::fs::write(dir.join("config.toml"), config.to_toml_string()).unwrap();
+        let mut w = TraceWriter::new(std::fs::File::create(dir.join("trace.csv")).unwrap()).unwrap();
+        for k in 0..300u64 {
+            let t = k as f64 * 1e-3;
+            w.write(&TraceRow {
+                t_s: t,
+                x: [1.0 - t, 0.0, 0.5, 0.0],
+                alpha_hat: 20.0 * t,
+                cycle: k,
+                ..Default::default()
+            })
+            .unwrap();
+        }
+        w.flush().unwrap();
+        for p in ["controller", "plant"] {
+            let s = ProcessStatus {
+                process: p.into(),
+                mode: "lockstep".into(),
+                cycles: 300,
+                exit: "completed".into(),
+                ..Default::default()
+            };
+            std::fs::write(dir.join(format!("{p}-status.json")), serde_json::to_string(&s).unwrap()).unwrap();
+        }
+        dir
+    }
+
+    #[test]
+    fn finish_run_on_a_lockstep_directory() {
+        let dir = lockstep_dir("lockstep");
+        let out = finish_run(&dir, "lockstep").unwrap();
+        assert!(out.is_sound(), "{:?}", out.report.problems);
+        let s: turret_telemetry::Summary =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+        assert_eq!((s.source.as_str(), s.cycles, s.deadline_misses), ("lockstep", 300, 0));
+        // alpha-hat reached 5.98 > alpha_hat_max = 5: reported as leaving its bound.
+        assert!(!s.alpha_hat.within_bound);
+        assert!((s.alpha_hat.max - 5.98).abs() < 1e-12);
+        assert!(out.text.contains("verdict: lock-step: 300 cycles of arc"), "{}", out.text);
+        assert!(out.text.contains("alpha-hat LEFT its bound [0, 5]"), "{}", out.text);
+        assert_eq!(std::fs::read_to_string(dir.join("report.txt")).unwrap(), out.text);
+        assert!(out.plots.iter().any(|p| p.ends_with("trajectories.png")), "{:?}", out.plots);
+        let rendered = render_summary(&s, "sim summary");
+        assert!(rendered.contains("alpha-hat") && rendered.contains("lock-step"), "{rendered}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn finish_run_names_missing_run_files() {
+        let dir = lockstep_dir("missing");
+        std::fs::remove_file(dir.join("plant-status.json")).unwrap();
+        // As a clocked run, every hlog is required.
+        let out = finish_run(&dir, "run").unwrap();
+        assert!(!out.is_sound());
+        let all: Vec<String> = out.report.problems.iter().map(ToString::to_string).collect();
+        assert!(
+            all.iter().any(|p| p
+                == "plant-status.json: missing: the process did not finish writing its status (crashed or killed?)"),
+            "{all:?}"
+        );
+        assert!(all.iter().any(|p| p == "response_time.hlog: missing"), "{all:?}");
+        assert!(finish_run(&dir.join("nope"), "run").is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
