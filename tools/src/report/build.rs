@@ -197,6 +197,7 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
         None => trace_cycles,
     };
     if let Some(s) = ctrl
+        && run.config.is_some()
         && s.exit == "completed"
         && s.cycles != config.run.cycles(period_ns)
     {

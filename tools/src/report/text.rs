@@ -148,11 +148,12 @@ fn common_sections(out: &mut String, s: &Summary) {
         );
     }
     let t = &s.tracking;
-    let settle = |v: Option<f64>| v.map_or("never (outside the band at the end)".to_string(), |x| format!("{x:.3} s"));
+    let settle =
+        |v: Option<f64>| v.map_or("not settled (outside at the end)".to_string(), |x| format!("settled at {x:.3} s"));
     let _ = writeln!(out, "\ntracking (rad; S_e = integral of |e| dt, rad s)");
     let _ = writeln!(
         out,
-        "  turret e1: final {}  S_e1 {}  settled (|e1| < {}) at {}",
+        "  turret e1: final {}  S_e1 {}  band |e1| < {}: {}",
         fmt_g(t.e1_final, 6),
         fmt_g(t.s_e1, 6),
         fmt_g(t.settling_band_rad[0], 3),
@@ -160,7 +161,7 @@ fn common_sections(out: &mut String, s: &Summary) {
     );
     let _ = writeln!(
         out,
-        "  barrel e2: final {}  S_e2 {}  settled (|e2| < {}) at {}",
+        "  barrel e2: final {}  S_e2 {}  band |e2| < {}: {}",
         fmt_g(t.e2_final, 6),
         fmt_g(t.s_e2, 6),
         fmt_g(t.settling_band_rad[1], 3),
