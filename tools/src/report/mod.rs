@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, clap::Args)]
 #[command(
     about = "Latency and tracking report of a run directory (text, JSON, plots)",
-    long_about = "Reads RUN_DIR (config.toml, trace.csv, *.hlog, controller-status.json, plant-status.json) and \
+    after_help = "Reads RUN_DIR (config.toml, trace.csv, *.hlog, controller-status.json, plant-status.json) and \
                   prints, per measured latency, a cyclictest-like table (count, min, p50 .. p99.99, max in us with \
                   ns precision), the deadline misses with the worst cycles, stale inputs and lost records, \
                   alpha-hat and whether it stayed within its bound, the tracking figures, the RT settings in force \
