@@ -1,0 +1,240 @@
+//! Issue 5 items 1-2: watchdogs both ways, crash (kill -9) and restart of either side, a second instance
+//! with the same prefix refused.
+
+use std::process::Command;
+use std::time::Duration;
+use turret_tests::*;
+
+/// Watchdog length used by these tests (the default, set explicitly so the assertion reads it from here).
+const W: usize = 5;
+
+fn config(tmp: &TempDir, prefix: &str) -> std::path::PathBuf {
+    tmp.write_config(
+        "cfg.toml",
+        &format!(
+            "[rt]\nservice_prefix = \"{prefix}\"\n[controller]\nwatchdog_periods = {W}\non_peer_loss = \"wait\"\n\
+             [plant]\nwatchdog_periods = {W}\nsafe_command = \"zero\"\n"
+        ),
+    )
+}
+
+fn args(tmp: &TempDir, cfg: &std::path::Path, prefix: &str, out: &str, duration_s: Option<f64>) -> RtArgs {
+    let mut a = RtArgs::new(&tmp.subdir(out), prefix);
+    a.config = Some(cfg.to_path_buf());
+    a.duration_s = duration_s;
+    a
+}
+
+fn has_fault(status: &turret_telemetry::ProcessStatus, kind: &str) -> bool {
+    status.faults.iter().any(|f| f.kind == kind)
+}
+
+#[test]
+fn plant_crash_controller_goes_safe_then_resumes_on_restart() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("plant-crash");
+    let prefix = unique_prefix("plant-crash");
+    let cfg = config(&tmp, &prefix);
+    let c_args = args(&tmp, &cfg, &prefix, "controller", Some(5.0));
+
+    let mut plant1 = spawn_plant("plant-emu-1", &args(&tmp, &cfg, &prefix, "plant1", None));
+    let mut controller = spawn_controller("controller", &c_args);
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(controller.is_running(), "controller ended early:\n{}", controller.stderr());
+    assert!(plant1.is_running(), "plant ended early:\n{}", plant1.stderr());
+    plant1.kill9();
+
+    // The controller waits (policy `wait`) under the safe command; a new plant with the same prefix cleans
+    // the dead one's leftovers and takes over without restarting the controller.
+    std::thread::sleep(Duration::from_millis(1000));
+    assert!(controller.is_running(), "controller did not survive the plant's crash:\n{}", controller.stderr());
+    let mut plant2 = spawn_plant("plant-emu-2", &args(&tmp, &cfg, &prefix, "plant2", None));
+    controller.expect_exit(Duration::from_secs(20), 0);
+    plant2.expect_exit(Duration::from_secs(10), 0);
+
+    let rows = read_trace(&c_args.out);
+    assert_eq!(rows.len(), 5000, "one row per cycle, through the outage too");
+    assert_consecutive_cycles(&rows);
+    assert!(rows.iter().all(|r| r.u_v.iter().all(|u| u.is_finite())), "non-finite command in the trace");
+
+    // The outage is the longest run of stale cycles (~1 s; a VM hiccup is at most tens of ms).
+    let (start, len) = flag_runs(&rows, flags::STALE_INPUT).into_iter().max_by_key(|r| r.1).expect("no stale cycle");
+    assert!(len >= 500, "the plant's crash should leave ~1000 stale cycles, found a longest run of {len}");
+    let first_safe = (start..start + len)
+        .find(|&i| rows[i].flags & flags::SAFE_COMMAND != 0)
+        .unwrap_or_else(|| panic!("no safe command during the {len} stale cycles from cycle {start}"));
+    let cycles_to_safe = first_safe - start + 1;
+    eprintln!("plant crash: safe command on stale cycle {cycles_to_safe} (watchdog {W}), outage {len} cycles");
+    assert!(
+        (W..=W + 2).contains(&cycles_to_safe),
+        "safe command after {cycles_to_safe} stale cycles; controller.watchdog_periods = {W}"
+    );
+    for r in &rows[first_safe..start + len] {
+        assert!(r.flags & flags::SAFE_COMMAND != 0, "cycle {}: safe command not held while the plant is gone", r.cycle);
+        assert_eq!(r.u_v, [0.0, 0.0], "cycle {}: the safe command is zero volts", r.cycle);
+    }
+    // Resumed: fresh states and the law's commands after the outage.
+    let resumed =
+        rows[start + len..].iter().filter(|r| r.flags & (flags::STALE_INPUT | flags::SAFE_COMMAND) == 0).count();
+    assert!(resumed >= 1000, "only {resumed} normal cycles after the plant came back");
+
+    let status = read_status(&c_args.out, "controller");
+    assert!(status.counter("peer_losses") >= 1, "peer_losses not counted: {:?}", status.counters);
+    assert!(has_fault(&status, "peer_loss"), "no peer_loss fault: {:?}", status.faults);
+    assert!(has_fault(&status, "peer_back"), "no peer_back fault: {:?}", status.faults);
+    assert_eq!(status.exit, "completed");
+}
+
+/// One line of the monitor's log.
+#[derive(Debug, Clone, Copy)]
+struct Seen {
+    state: bool,
+    seq: u64,
+    flags: u32,
+    u: [f64; 2],
+}
+
+fn read_monitor(path: &std::path::Path) -> Vec<Seen> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            Seen {
+                state: c[0] == "state",
+                seq: c[1].parse().unwrap(),
+                flags: c[2].parse().unwrap(),
+                u: [c[3].parse().unwrap(), c[4].parse().unwrap()],
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn controller_crash_plant_goes_safe_then_new_controller_takes_over() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("controller-crash");
+    let prefix = unique_prefix("controller-crash");
+    let cfg = config(&tmp, &prefix);
+    let p_args = args(&tmp, &cfg, &prefix, "plant", None);
+    let c2_args = args(&tmp, &cfg, &prefix, "controller2", Some(2.0));
+
+    let mut plant = spawn_plant("plant-emu", &p_args);
+    let monitor_log = tmp.join("monitor.csv");
+    let stop_file = tmp.join("monitor.stop");
+    let mut mcmd = Command::new(bin("ipc-monitor"));
+    mcmd.args(["--service-prefix", &prefix, "--duration-s", "30", "--out"])
+        .arg(&monitor_log)
+        .arg("--stop-file")
+        .arg(&stop_file);
+    let mut monitor = Proc::spawn("ipc-monitor", mcmd, tmp.path());
+    std::thread::sleep(Duration::from_millis(200));
+    let mut controller1 = spawn_controller("controller-1", &args(&tmp, &cfg, &prefix, "controller1", Some(10.0)));
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(controller1.is_running(), "controller ended early:\n{}", controller1.stderr());
+    controller1.kill9();
+
+    std::thread::sleep(Duration::from_millis(1000));
+    assert!(plant.is_running(), "the plant must keep emulating after the controller's crash:\n{}", plant.stderr());
+    // Same prefix: the new controller must clean the dead one's command publisher (only one is allowed).
+    let mut controller2 = spawn_controller("controller-2", &c2_args);
+    controller2.expect_exit(Duration::from_secs(20), 0);
+    plant.expect_exit(Duration::from_secs(10), 0);
+    std::fs::write(&stop_file, b"").unwrap();
+    monitor.expect_exit(Duration::from_secs(10), 0);
+
+    // Time to safe state, in periods, from what crossed the services: the plant's safe run is the longest
+    // run of states flagged SAFE_APPLIED; L = the newest command the dead controller got out before it.
+    let seen = read_monitor(&monitor_log);
+    let states: Vec<(usize, Seen)> = seen.iter().copied().enumerate().filter(|(_, s)| s.state).collect();
+    assert!(states.len() > 1000, "monitor saw only {} states", states.len());
+    let mut best: Option<(usize, usize)> = None; // (index into states, length)
+    let mut i = 0;
+    while i < states.len() {
+        if states[i].1.flags & ipc_types::state_flags::SAFE_APPLIED != 0 {
+            let j = (i..states.len())
+                .find(|&j| states[j].1.flags & ipc_types::state_flags::SAFE_APPLIED == 0)
+                .unwrap_or(states.len());
+            if best.is_none_or(|(_, l)| j - i > l) {
+                best = Some((i, j - i));
+            }
+            i = j;
+        } else {
+            i += 1;
+        }
+    }
+    let (si, slen) = best.expect("the plant never flagged its safe command after the controller's crash");
+    assert!(slen >= 300, "the plant's safe run is only {slen} states; the controller was gone ~1 s");
+    let (line_of_first_safe, first_safe) = states[si];
+    let last_cmd = seen[..line_of_first_safe]
+        .iter()
+        .filter(|s| !s.state)
+        .map(|s| s.seq)
+        .max()
+        .expect("no command seen before the plant went safe");
+    let periods = first_safe.seq - last_cmd - 1;
+    eprintln!(
+        "controller crash: last command answered state {last_cmd}, first safe state {} -> {periods} periods \
+         without a fresh command (plant.watchdog_periods {W})",
+        first_safe.seq
+    );
+    assert!(
+        (W as u64 - 1..=W as u64 + 3).contains(&periods),
+        "plant applied its safe command {periods} periods after the last command; plant.watchdog_periods = {W}"
+    );
+    for (_, s) in &states[si + 1..si + slen] {
+        assert_eq!(s.u, [0.0, 0.0], "state {}: safe command applied must be zero volts", s.seq);
+    }
+
+    let status = read_status(&p_args.out, "plant");
+    assert!(has_fault(&status, "peer_loss"), "plant status has no peer_loss fault: {:?}", status.faults);
+    assert!(status.counter("safe_commands") as usize >= slen - 2, "plant safe_commands {:?}", status.counters);
+    assert_eq!(status.exit, "completed", "the plant ends on the new controller's END_OF_RUN");
+
+    // The new controller took over: fresh states, the law's commands.
+    let rows = read_trace(&c2_args.out);
+    assert_eq!(rows.len(), 2000);
+    assert_consecutive_cycles(&rows);
+    let normal = rows.iter().filter(|r| r.flags & (flags::STALE_INPUT | flags::SAFE_COMMAND) == 0).count();
+    assert!(normal >= 1500, "only {normal} normal cycles of the new controller");
+    assert_eq!(read_status(&c2_args.out, "controller").exit, "completed");
+}
+
+#[test]
+fn second_instance_with_the_same_prefix_is_refused() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("second-instance");
+    let prefix = unique_prefix("second-instance");
+    let cfg = config(&tmp, &prefix);
+    let c_args = args(&tmp, &cfg, &prefix, "controller", Some(3.0));
+    let mut plant = spawn_plant("plant-emu", &args(&tmp, &cfg, &prefix, "plant", None));
+    let mut controller = spawn_controller("controller", &c_args);
+    std::thread::sleep(Duration::from_millis(700));
+
+    for (name, mut second, service) in [
+        ("plant-emu", spawn_plant("plant-emu-second", &args(&tmp, &cfg, &prefix, "plant-second", None)), "state"),
+        (
+            "controller",
+            spawn_controller("controller-second", &args(&tmp, &cfg, &prefix, "controller-second", Some(1.0))),
+            "command",
+        ),
+    ] {
+        let st = second.wait_or_kill(Duration::from_secs(10));
+        let err = second.stderr();
+        assert!(!st.success(), "a second {name} with the same prefix was not refused:\n{err}");
+        let service_name = format!("{prefix}/{service}");
+        assert!(
+            err.contains(&service_name) && err.lines().all(|l| l.starts_with(&format!("{name}:"))),
+            "the refusal of the second {name} should name service `{service_name}`, every line prefixed `{name}:`:\n{err}"
+        );
+        eprintln!("second {name} refused with {st}: {}", err.trim());
+    }
+
+    // The first pair was not disturbed.
+    controller.expect_exit(Duration::from_secs(15), 0);
+    plant.expect_exit(Duration::from_secs(10), 0);
+    let rows = read_trace(&c_args.out);
+    assert_eq!(rows.len(), 3000);
+    assert_eq!(count_flag(&rows, flags::REJECTED_STATE), 0, "the first controller saw states of the second plant");
+    assert_eq!(read_status(&c_args.out, "controller").exit, "completed");
+}

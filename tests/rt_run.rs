@@ -1,0 +1,162 @@
+//! Issue 3: a real-time run through `turret run`, and lock-step against the offline simulator.
+
+use std::process::Command;
+use std::time::Duration;
+use turret_config::Config;
+use turret_tests::*;
+
+/// Runs `turret sim` on `config` (a file) for `duration_s` with a one-sample delay, into `out`.
+fn run_sim(tmp: &TempDir, config: &std::path::Path, duration_s: f64, law: &str, out: &std::path::Path) -> Finished {
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["sim", "--config"])
+        .arg(config)
+        .args(["--duration", &duration_s.to_string(), "--delay-samples", "1", "--law", law, "--no-plots", "--out"])
+        .arg(out);
+    run_to_end(&format!("sim-{law}"), cmd, tmp.path(), Duration::from_secs(120))
+}
+
+#[test]
+fn realtime_run_via_turret_run() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("rt-run");
+    let prefix = unique_prefix("rt-run");
+    let cfg_path = tmp.write_config("cfg.toml", &format!("[rt]\nservice_prefix = \"{prefix}\"\n"));
+    let dir = tmp.join("run");
+    let duration_s = 3.0;
+
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["run", "--duration", "3", "--no-plots", "--config"]).arg(&cfg_path).arg("--out").arg(&dir);
+    let run = run_to_end("turret-run", cmd, tmp.path(), Duration::from_secs(60));
+    assert_eq!(
+        run.code(),
+        Some(0),
+        "turret run failed ({}):\nstderr:\n{}\nstdout:\n{}",
+        run.status,
+        run.stderr,
+        run.stdout
+    );
+    assert!(!run.stdout.trim().is_empty(), "turret run printed no report");
+
+    // The effective configuration was written and is what the run used.
+    let written = std::fs::read_to_string(dir.join("config.toml")).expect("config.toml");
+    let config = Config::from_toml_str(&written).expect("config.toml is a valid configuration");
+    assert_eq!(config.run.duration_s, duration_s);
+    let expected_cycles = config.run.cycles(config.rt.period_ns);
+    assert_eq!(expected_cycles, 3000);
+
+    // One row per cycle, none missing.
+    let rows = read_trace(&dir);
+    assert_eq!(rows.len() as u64, expected_cycles, "one trace row per control cycle");
+    assert_consecutive_cycles(&rows);
+    for (i, r) in rows.iter().enumerate() {
+        assert!(r.u_v.iter().chain(&r.x).all(|v| v.is_finite()), "row {i} not finite: {r:?}");
+        assert!(r.wake_latency_ns.is_some() && r.response_ns.is_some(), "row {i}: timing columns empty in run mode");
+    }
+
+    // The summary's counts are the trace's.
+    let summary = read_summary(&dir);
+    let status = read_status(&dir, "controller");
+    assert_eq!(summary.cycles, rows.len() as u64, "summary.cycles vs trace rows");
+    assert_eq!(status.cycles, rows.len() as u64, "controller-status cycles vs trace rows");
+    let misses = count_flag(&rows, flags::DEADLINE_MISS) as u64;
+    assert_eq!(summary.deadline_misses, misses, "summary.deadline_misses vs DEADLINE_MISS rows");
+    assert_eq!(status.counter("deadline_misses"), misses, "controller-status deadline_misses vs trace");
+    assert_eq!(summary.stale_inputs, count_flag(&rows, flags::STALE_INPUT) as u64, "summary.stale_inputs vs trace");
+    assert_eq!(summary.rejected_states, count_flag(&rows, flags::REJECTED_STATE) as u64);
+    assert_eq!(summary.safe_commands, count_flag(&rows, flags::SAFE_COMMAND) as u64);
+    assert_eq!(summary.alpha_clamps, count_flag(&rows, flags::ALPHA_CLAMPED) as u64);
+    assert_eq!(summary.lost_records, 0, "no trace record may be lost");
+    assert_eq!(status.exit, "completed");
+    assert_eq!(read_status(&dir, "plant").exit, "completed");
+    for metric in ["wake_latency", "compute_time", "response_time", "state_age", "round_trip", "plant_wake_latency"] {
+        let m = summary.metrics.get(metric).unwrap_or_else(|| panic!("summary.metrics has no `{metric}`"));
+        assert!(m.count > 0, "metric {metric} recorded nothing");
+        assert!(dir.join(format!("{metric}.hlog")).is_file(), "{metric}.hlog missing");
+    }
+
+    // alpha-hat within its bound, in the trace and in the summary.
+    let bound = config.controller.alpha_hat_max;
+    let (amin, amax) =
+        rows.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| (lo.min(r.alpha_hat), hi.max(r.alpha_hat)));
+    assert!(amin >= 0.0 && amax <= bound, "alpha-hat left [0, {bound}]: [{amin}, {amax}]");
+    assert!(summary.alpha_hat.within_bound);
+    assert_eq!(summary.alpha_hat.max, amax);
+
+    // Tracking converges. Starting from e(0) = 5 rad on both axes, the sampled ARC drives s_i = e_i + e_i' to
+    // a boundary layer within ~0.1 s (lambda_cap = 250/s), then e_i decays like exp(-t): ~5 e^-3 = 0.25 rad
+    // at 3 s. A gross check independent of the simulator: |e(3 s)| < 20 % of the start and shrinking.
+    let e = |r: &turret_telemetry::TraceRow| [r.x[0].abs(), r.x[2].abs()];
+    let (first, mid, last) = (e(&rows[0]), e(&rows[rows.len() / 2]), e(&rows[rows.len() - 1]));
+    for axis in 0..2 {
+        assert!(first[axis] > 4.0, "axis {axis}: the run did not start from the 5 rad error: {first:?}");
+        assert!(last[axis] < 1.0, "axis {axis}: |e| = {} after 3 s (start {})", last[axis], first[axis]);
+        assert!(
+            last[axis] < mid[axis] && mid[axis] < first[axis],
+            "axis {axis}: |e| not decreasing: {first:?} {mid:?} {last:?}"
+        );
+    }
+
+    // Deadline misses a small fraction (gross: a VM hiccup of up to 50 ms costs 50 of the 3000 cycles).
+    assert!(misses * 20 <= expected_cycles, "{misses} deadline misses in {expected_cycles} cycles (> 5 %)");
+
+    // Tracking like the simulator's: `turret sim --delay-samples 1` models the same one-sample delay. The real
+    // run differs only where a command came late (held one more period) or a state was stale; each such
+    // period perturbs e by at most ~T |e'| (~1e-3 rad near the start, falling as exp(-t)), and the loop
+    // corrects it. With misses a few percent at most, the final errors agree to 0.02 rad + 5 %.
+    let sim_dir = tmp.join("sim");
+    let sim = run_sim(&tmp, &dir.join("config.toml"), duration_s, "arc", &sim_dir);
+    assert_eq!(sim.code(), Some(0), "turret sim failed:\n{}", sim.stderr);
+    let sim_rows = read_trace(&sim_dir);
+    assert_eq!(sim_rows.len(), rows.len(), "sim and run differ in cycle count");
+    let sim_last = e(&sim_rows[sim_rows.len() - 1]);
+    for axis in 0..2 {
+        let tol = 0.02 + 0.05 * sim_last[axis];
+        assert!(
+            (last[axis] - sim_last[axis]).abs() <= tol,
+            "axis {axis}: real-time |e| = {} vs simulator {} (tolerance {tol}, {misses} misses)",
+            last[axis],
+            sim_last[axis]
+        );
+    }
+}
+
+/// Lock-step (`turret run --lockstep`) and the simulator with the one-sample delay give the same trace.csv,
+/// byte for byte, for the sampled ARC and the LQR baseline.
+#[test]
+fn lockstep_equals_simulator() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("lockstep");
+    for law in ["arc", "lqr"] {
+        let prefix = unique_prefix(&format!("lockstep-{law}"));
+        let cfg_path = tmp.write_config(&format!("{law}.toml"), &format!("[rt]\nservice_prefix = \"{prefix}\"\n"));
+        let dir = tmp.join(format!("lockstep-{law}"));
+        let mut cmd = Command::new(turret_bin());
+        cmd.args(["run", "--lockstep", "--duration", "0.5", "--no-plots", "--law", law, "--config"])
+            .arg(&cfg_path)
+            .arg("--out")
+            .arg(&dir);
+        let run = run_to_end(&format!("turret-lockstep-{law}"), cmd, tmp.path(), Duration::from_secs(60));
+        assert_eq!(run.code(), Some(0), "turret run --lockstep ({law}) failed:\n{}", run.stderr);
+
+        let sim_dir = tmp.join(format!("sim-{law}"));
+        let sim = run_sim(&tmp, &dir.join("config.toml"), 0.5, law, &sim_dir);
+        assert_eq!(sim.code(), Some(0), "turret sim ({law}) failed:\n{}", sim.stderr);
+
+        let a = read_trace_text(&dir);
+        let b = read_trace_text(&sim_dir);
+        let rows = a.lines().count() - 1;
+        assert_eq!(rows, 500, "{law}: lock-step trace has {rows} rows, expected 500");
+        if a != b {
+            let first_diff = a.lines().zip(b.lines()).position(|(x, y)| x != y);
+            match first_diff {
+                Some(i) => panic!(
+                    "{law}: lock-step and sim traces differ first at line {}:\n  lockstep: {}\n  sim:      {}",
+                    i + 1,
+                    a.lines().nth(i).unwrap_or(""),
+                    b.lines().nth(i).unwrap_or("")
+                ),
+                None => panic!("{law}: traces differ in length: {} vs {} lines", a.lines().count(), b.lines().count()),
+            }
+        }
+    }
+}
