@@ -1,8 +1,384 @@
-//! `turret sim` (being built).
+//! `turret sim`: the offline closed loop (sampled like the real-time system, or continuous-time with a stiff
+//! integrator), its trace and summary, and the paper's Figs 6-13 (`--figures`).
+
+mod continuous;
+mod divergence;
+mod figures;
+mod rosenbrock;
+mod sampled;
+
+pub use divergence::Divergence;
+#[allow(unused_imports)] // for the lock-step comparison of `turret run`
+pub use sampled::{
+    DelaySamples, SampledRun, measurement, sampled_rows, sampled_rows_with_delay, trace_decimation, trace_row,
+};
+
+use crate::UsageError;
+use anyhow::Context;
+use std::fs::File;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use turret_config::{Config, Law};
+use turret_telemetry::{FaultEvent, Summary, TraceRow, TraceStats, TraceWriter, flags};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LawArg {
+    /// Sampled ARC with the per-axis gain cap (DESIGN.md section 3).
+    Arc,
+    /// The paper's law (69)-(81) as printed: diverges when sampled.
+    ArcPaper,
+    /// LQR baseline (100)-(102).
+    Lqr,
+}
+
+impl From<LawArg> for Law {
+    fn from(l: LawArg) -> Law {
+        match l {
+            LawArg::Arc => Law::Arc,
+            LawArg::ArcPaper => Law::ArcPaper,
+            LawArg::Lqr => Law::Lqr,
+        }
+    }
+}
 
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+#[command(long_about = "Offline closed loop of the truth plant and a control law.\n\n\
+                  Sampled (default): the plant is stepped at 1/RATE with zero-order hold and the controller \
+                  updated each period, with the real-time loop's one-sample delay (--delay-samples 1): the \
+                  command computed from state k is applied on [t_(k+1), t_(k+2)). Continuous (--continuous): \
+                  the paper-exact law on the truth plant, integrated by a stiff Rosenbrock method with error \
+                  control.\n\n\
+                  Writes DIR/trace.csv (one row per 1 ms), DIR/summary.json and DIR/config.toml. Divergence \
+                  (a non-finite value, |u| > 1e12 V, |x| > 1e6, alpha_hat above controller.alpha_hat_max) \
+                  stops the run with exit code 1 and names the time and the quantity.\n\n\
+                  --figures runs continuous ARC, 1 kHz ARC and LQR into DIR/<case>/ and draws the paper's \
+                  Figs 6-13 overlaid, with a table against the paper's claims.")]
+pub struct Args {
+    /// TOML file overlaid on the embedded defaults (the paper's Section VI).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Control law (default: controller.law of the configuration, `arc` by default). With --continuous,
+    /// `arc` and `arc-paper` both run the paper's continuous law.
+    #[arg(long, value_enum)]
+    pub law: Option<LawArg>,
+    /// Sampling rate, Hz; the period 1/RATE must be a whole number of microseconds.
+    #[arg(long, value_name = "HZ", default_value_t = 1000.0, conflicts_with = "continuous")]
+    pub rate: f64,
+    /// Continuous-time law and stiff integration instead of sampling.
+    #[arg(long)]
+    pub continuous: bool,
+    /// Periods between a state and the start of its command's hold interval (1 = the real-time loop).
+    #[arg(long, value_name = "0|1", default_value_t = 1, value_parser = clap::value_parser!(u8).range(0..=1),
+          conflicts_with = "continuous")]
+    pub delay_samples: u8,
+    /// Simulated time, s.
+    #[arg(long, value_name = "S", default_value_t = 20.0)]
+    pub duration: f64,
+    /// Output directory (created). Required unless --figures (default `sim-figures`).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Run the paper comparison (continuous ARC, 1 kHz ARC, LQR) and draw Figs 6-13.
+    #[arg(long)]
+    pub figures: bool,
+    /// Write the figure data (CSV) but no SVG/PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Relative tolerance of the continuous integrator.
+    #[arg(long, value_name = "TOL", default_value_t = 1e-6)]
+    pub rtol: f64,
+    /// Absolute tolerance of the continuous integrator.
+    #[arg(long, value_name = "TOL", default_value_t = 1e-9)]
+    pub atol: f64,
+}
 
-pub fn main(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("turret sim is not implemented yet")
+/// How one simulation is to be run.
+#[derive(Debug, Clone)]
+pub struct Case {
+    pub config: Config,
+    pub continuous: bool,
+    pub delay: DelaySamples,
+    pub rtol: f64,
+    pub atol: f64,
+}
+
+/// A finished (or diverged) simulation.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub rows: Vec<TraceRow>,
+    pub summary: Summary,
+    pub divergence: Option<Divergence>,
+    pub wall_s: f64,
+    /// Continuous runs: integrator counters.
+    pub integrator: Option<rosenbrock::Stats>,
+}
+
+/// The period for a rate in Hz, if it is a whole number of microseconds.
+fn period_ns_for_rate(rate_hz: f64) -> Result<u64, UsageError> {
+    let bad = |why: &str| UsageError(format!("--rate {rate_hz}: {why}"));
+    if !rate_hz.is_finite() || rate_hz <= 0.0 {
+        return Err(bad("must be a positive number of Hz"));
+    }
+    let period_us = 1e6 / rate_hz;
+    let whole = period_us.round();
+    if whole < 1.0 || (period_us - whole).abs() > 1e-9 * whole.max(1.0) {
+        return Err(bad(&format!("the period 1/rate = {period_us} us is not a whole number of microseconds")));
+    }
+    Ok(whole as u64 * 1000)
+}
+
+/// The effective configuration of a sampled or continuous run: FILE, then the command-line overrides.
+pub fn build_config(
+    base: &Config,
+    law: Option<Law>,
+    rate_hz: f64,
+    continuous: bool,
+    duration_s: f64,
+) -> Result<Config, UsageError> {
+    let mut c = base.clone();
+    if let Some(l) = law {
+        c.controller.law = l;
+    }
+    if !duration_s.is_finite() || duration_s <= 0.0 {
+        return Err(UsageError(format!("--duration {duration_s}: must be a positive number of seconds")));
+    }
+    c.run.duration_s = duration_s;
+    if !continuous {
+        c.rt.period_ns = period_ns_for_rate(rate_hz)?;
+        if c.rt.phase_ns >= c.rt.period_ns {
+            c.rt.phase_ns = c.rt.period_ns / 2;
+        }
+    }
+    match c.validate() {
+        Ok(()) => Ok(c),
+        // The 100 us floor is about this VM's real-time loop; offline, faster sampling is legitimate.
+        Err(e) if e.key == "rt.period_ns" && c.rt.period_ns.is_multiple_of(1000) && c.rt.period_ns > 0 => Ok(c),
+        Err(e) => Err(UsageError(format!("with --rate {rate_hz} --duration {duration_s}: {e}"))),
+    }
+}
+
+/// Prints `sim: t = ...` on stderr now and then for runs that take more than a moment.
+struct Progress {
+    label: String,
+    total_s: f64,
+    start: Instant,
+    last: Instant,
+    tty: bool,
+    printed: bool,
+}
+
+impl Progress {
+    fn new(label: &str, total_s: f64) -> Self {
+        let now = Instant::now();
+        Progress {
+            label: label.to_string(),
+            total_s,
+            start: now,
+            last: now,
+            tty: std::io::stderr().is_terminal(),
+            printed: false,
+        }
+    }
+
+    fn update(&mut self, t_s: f64) {
+        let interval = if self.tty { Duration::from_millis(200) } else { Duration::from_secs(5) };
+        if self.last.elapsed() < interval || self.start.elapsed() < Duration::from_secs(1) {
+            return;
+        }
+        self.last = Instant::now();
+        let wall = self.start.elapsed().as_secs_f64();
+        let line = format!(
+            "sim {}: t = {t_s:.3} / {} s ({:.0} %), {wall:.1} s wall, {:.2} sim s / wall s",
+            self.label,
+            self.total_s,
+            100.0 * t_s / self.total_s,
+            t_s / wall
+        );
+        if self.tty {
+            eprint!("\r{line}   ");
+        } else {
+            eprintln!("{line}");
+        }
+        self.printed = true;
+    }
+
+    fn finish(&self) {
+        if self.printed && self.tty {
+            eprintln!();
+        }
+    }
+}
+
+/// Runs one case into `dir` (trace.csv as it goes, then summary.json and config.toml).
+pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create output directory {}", dir.display()))?;
+    let config = &case.config;
+    std::fs::write(dir.join("config.toml"), config.to_toml_string())
+        .with_context(|| format!("cannot write {}", dir.join("config.toml").display()))?;
+    let trace_path = dir.join("trace.csv");
+    let file = File::create(&trace_path).with_context(|| format!("cannot create {}", trace_path.display()))?;
+    let mut writer = TraceWriter::new(file).with_context(|| format!("cannot write {}", trace_path.display()))?;
+    let mut stats = TraceStats::default();
+    let mut rows = Vec::new();
+    let mut cycles = 0u64;
+    let mut alpha_clamps = 0u64;
+    let mut progress = Progress::new(label, config.run.duration_s);
+    let write_err = |e: std::io::Error| anyhow::Error::new(e).context(format!("cannot write {}", trace_path.display()));
+    let start = Instant::now();
+    let (law_name, period_ns, divergence, integrator) = if case.continuous {
+        let law = continuous::ContinuousLaw::new(config).map_err(|e| UsageError(format!("control design: {e}")))?;
+        let opts = rosenbrock::Options { rtol: case.rtol, atol: case.atol, ..Default::default() };
+        let result = continuous::run(config, &law, opts, |row: &TraceRow| -> anyhow::Result<()> {
+            writer.write(row).map_err(write_err)?;
+            stats.push(row);
+            rows.push(*row);
+            cycles += 1;
+            progress.update(row.t_s);
+            Ok(())
+        })?;
+        let (div, st) = match result {
+            Ok(st) => (None, Some(st)),
+            Err(d) => (Some(d), None),
+        };
+        // Continuous time has no sampling period.
+        (law.name(), 0, div, st)
+    } else {
+        let run = match case.delay {
+            DelaySamples::One => sampled_rows(config),
+            DelaySamples::Zero => sampled_rows_with_delay(config, DelaySamples::Zero),
+        }
+        .map_err(|e| UsageError(format!("control design: {e}")))?;
+        let every = trace_decimation(config.rt.period_ns);
+        let mut divergence = None;
+        for item in run {
+            match item {
+                Ok(row) => {
+                    cycles += 1;
+                    if row.flags & flags::ALPHA_CLAMPED != 0 {
+                        alpha_clamps += 1;
+                    }
+                    if row.cycle % every == 0 {
+                        writer.write(&row).map_err(write_err)?;
+                        stats.push(&row);
+                        rows.push(row);
+                        if row.cycle % 1000 == 0 {
+                            progress.update(row.t_s);
+                        }
+                    }
+                }
+                Err(d) => divergence = Some(d),
+            }
+        }
+        (config.controller.law.as_str(), config.rt.period_ns, divergence, None)
+    };
+    writer.flush().map_err(write_err)?;
+    let wall_s = start.elapsed().as_secs_f64();
+    progress.finish();
+    let simulated_s = match (&divergence, rows.last()) {
+        (Some(d), _) => d.t_s,
+        (None, Some(r)) => r.t_s + if case.continuous { continuous::OUTPUT_STEP_S } else { config.rt.period_s() },
+        (None, None) => 0.0,
+    };
+    let summary = Summary {
+        source: "sim".to_string(),
+        law: law_name.to_string(),
+        period_ns,
+        duration_s: simulated_s,
+        cycles,
+        alpha_clamps,
+        alpha_hat: stats.alpha(config.controller.alpha_hat_max),
+        tracking: stats.tracking(),
+        faults: divergence
+            .iter()
+            .map(|d| FaultEvent { t_s: d.t_s, cycle: d.cycle, kind: "divergence".to_string(), detail: d.to_string() })
+            .collect(),
+        sim_speed: Some(simulated_s / wall_s.max(1e-9)),
+        ..Default::default()
+    };
+    let json = serde_json::to_string_pretty(&summary)?;
+    std::fs::write(dir.join("summary.json"), json + "\n")
+        .with_context(|| format!("cannot write {}", dir.join("summary.json").display()))?;
+    if let Some(st) = &integrator {
+        let s = st;
+        let info = serde_json::json!({
+            "method": "Rodas3 (order 3, embedded order 2, L-stable), finite-difference Jacobian",
+            "rtol": case.rtol, "atol": case.atol,
+            "accepted_steps": s.accepted, "rejected_steps": s.rejected, "rhs_evals": s.rhs_evals,
+            "jacobians": s.jacobians, "lu_decompositions": s.lu_decompositions, "rhs_refusals": s.rhs_refusals,
+            "h_min_s": s.h_min_accepted, "h_max_s": s.h_max_accepted, "wall_s": wall_s,
+        });
+        std::fs::write(dir.join("integrator.json"), serde_json::to_string_pretty(&info)? + "\n")
+            .with_context(|| format!("cannot write {}", dir.join("integrator.json").display()))?;
+    }
+    Ok(Outcome { rows, summary, divergence, wall_s, integrator })
+}
+
+fn print_outcome(label: &str, o: &Outcome) {
+    let s = &o.summary;
+    let t = &s.tracking;
+    let fmt_settle = |v: Option<f64>| v.map_or("never".to_string(), |v| format!("{v:.3} s"));
+    println!(
+        "{label}: {} rows, {} s simulated in {:.2} s wall: sim speed {:.1} sim s / wall s",
+        o.rows.len(),
+        s.duration_s,
+        o.wall_s,
+        s.sim_speed.unwrap_or(0.0)
+    );
+    println!(
+        "  settling (band {:.3}/{:.3} rad): e1 {}, e2 {}; final e1 {:.3e}, e2 {:.3e}; S_e1 {:.4}, S_e2 {:.4}",
+        t.settling_band_rad[0],
+        t.settling_band_rad[1],
+        fmt_settle(t.settling_e1_s),
+        fmt_settle(t.settling_e2_s),
+        t.e1_final,
+        t.e2_final,
+        t.s_e1,
+        t.s_e2
+    );
+    println!(
+        "  alpha_hat in [{:.4e}, {:.4e}], final {:.4e} (bound {:e}, clamped {} cycles)",
+        s.alpha_hat.min, s.alpha_hat.max, s.alpha_hat.final_value, s.alpha_hat.bound, s.alpha_clamps
+    );
+    if let Some(i) = &o.integrator {
+        println!(
+            "  integrator: {} accepted, {} rejected steps, {} f evals, {} Jacobians; h in [{:.3e}, {:.3e}] s",
+            i.accepted, i.rejected, i.rhs_evals, i.jacobians, i.h_min_accepted, i.h_max_accepted
+        );
+    }
+}
+
+pub fn main(args: Args) -> anyhow::Result<()> {
+    let base = crate::config_cmd::load(args.config.as_deref())?;
+    if !(args.rtol > 0.0 && args.rtol < 1.0) {
+        return Err(UsageError(format!("--rtol {}: must be in (0, 1)", args.rtol)).into());
+    }
+    if !(args.atol > 0.0 && args.atol.is_finite()) {
+        return Err(UsageError(format!("--atol {}: must be > 0", args.atol)).into());
+    }
+    if args.figures {
+        let out = args.out.clone().unwrap_or_else(|| PathBuf::from("sim-figures"));
+        return figures::main(&base, &args, &out);
+    }
+    let Some(out) = args.out.clone() else {
+        return Err(UsageError("--out DIR is required (unless --figures)".to_string()).into());
+    };
+    let config = build_config(&base, args.law.map(Law::from), args.rate, args.continuous, args.duration)?;
+    let delay = if args.delay_samples == 0 { DelaySamples::Zero } else { DelaySamples::One };
+    let case = Case { config, continuous: args.continuous, delay, rtol: args.rtol, atol: args.atol };
+    let label = if case.continuous {
+        format!("{} continuous", case.config.controller.law.as_str())
+    } else {
+        format!("{} at {} Hz, delay {}", case.config.controller.law.as_str(), args.rate, args.delay_samples)
+    };
+    let outcome = run_case(&case, &out, &label)?;
+    print_outcome(&label, &outcome);
+    std::io::stdout().flush().ok();
+    if let Some(d) = outcome.divergence {
+        anyhow::bail!(
+            "{label} {d} (partial trace of {} rows kept in {}; summary.json records the divergence)",
+            outcome.rows.len(),
+            out.display()
+        );
+    }
+    Ok(())
 }

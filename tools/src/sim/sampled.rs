@@ -1,0 +1,130 @@
+//! The sampled-data closed loop: the truth plant stepped one period at a time with zero-order hold, the
+//! sampled controller updated once per period, and the one-sample delay of the real-time loop
+//! (MATH_API.md / DESIGN.md section 4: command c_k, computed from state k, is applied on [t_{k+1}, t_{k+2});
+//! 0 V before the first command). With `DelaySamples::Zero`, c_k is applied on [t_k, t_{k+1}).
+//!
+//! This is the one deterministic path the lock-step real-time mode is compared against: the row of cycle k
+//! is built from exactly command k and the state k it answers.
+
+use super::divergence::{Divergence, check_command, law_error, plant_error};
+use controller::{Command, DesignError, Measurement, SampledController};
+use plant_emu::{Plant, PlantSample};
+use turret_config::Config;
+use turret_telemetry::TraceRow;
+
+/// How many periods pass between a state and the start of the hold interval of its command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DelaySamples {
+    Zero,
+    One,
+}
+
+/// What the controller sees of a plant sample (the fields are the same quantities).
+pub fn measurement(s: &PlantSample) -> Measurement {
+    Measurement {
+        t_s: s.t_s,
+        theta_rad: s.theta_rad,
+        theta_dot_rad_s: s.theta_dot_rad_s,
+        theta_bar_rad: s.theta_bar_rad,
+        theta_bar_dot_rad_s: s.theta_bar_dot_rad_s,
+        theta_bar_ddot_rad_s2: s.theta_bar_ddot_rad_s2,
+    }
+}
+
+/// The trace row of one cycle: command k and the measurement k it answers; no timing columns offline.
+pub fn trace_row(m: &Measurement, c: &Command, cycle: u64) -> TraceRow {
+    TraceRow {
+        t_s: m.t_s,
+        x: c.x,
+        theta_hat_rad: c.theta_hat_rad,
+        u_v: c.u_v,
+        alpha_hat: c.alpha_hat,
+        cycle,
+        flags: c.flags,
+        ..Default::default()
+    }
+}
+
+/// Every how many cycles a row goes to trace.csv, for one row per 1 ms: periods that divide 1 ms are
+/// decimated to it; any other period writes every cycle (there is no 1 ms grid to land on).
+pub fn trace_decimation(period_ns: u64) -> u64 {
+    if period_ns > 0 && period_ns < 1_000_000 && 1_000_000 % period_ns == 0 { 1_000_000 / period_ns } else { 1 }
+}
+
+/// Iterator over the cycles of a sampled run: `Ok(row)` per cycle, then at most one `Err` and the end.
+#[derive(Debug, Clone)]
+pub struct SampledRun {
+    plant: Plant,
+    controller: SampledController,
+    delay: DelaySamples,
+    /// The command the plant holds over the next period (0 V before the first one).
+    held_v: [f64; 2],
+    cycle: u64,
+    cycles: u64,
+    alpha_hat_max: f64,
+    /// A plant failure after the last good row, reported by the next call.
+    pending: Option<Divergence>,
+    done: bool,
+}
+
+/// The sampled closed loop of `config` (law, period, duration) with the real-time loop's one-sample delay.
+pub fn sampled_rows(config: &Config) -> Result<SampledRun, DesignError> {
+    sampled_rows_with_delay(config, DelaySamples::One)
+}
+
+pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<SampledRun, DesignError> {
+    let controller = SampledController::new(config)?;
+    Ok(SampledRun {
+        plant: Plant::new(config),
+        controller,
+        delay,
+        held_v: controller::safe_command(),
+        cycle: 0,
+        cycles: config.run.cycles(config.rt.period_ns),
+        alpha_hat_max: config.controller.alpha_hat_max,
+        pending: None,
+        done: false,
+    })
+}
+
+impl Iterator for SampledRun {
+    type Item = Result<TraceRow, Divergence>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if let Some(d) = self.pending.take() {
+            self.done = true;
+            return Some(Err(d));
+        }
+        if self.done || self.cycle >= self.cycles {
+            return None;
+        }
+        let k = self.cycle;
+        let sample = self.plant.sample();
+        let m = measurement(&sample);
+        let fail = |this: &mut Self, d: Divergence| {
+            this.done = true;
+            Some(Err(d))
+        };
+        let command = match self.controller.update(&m) {
+            Ok(c) => c,
+            Err(e) => return fail(self, law_error(m.t_s, k, e, &sample.theta_rad, &sample.theta_dot_rad_s)),
+        };
+        if let Err(d) = check_command(m.t_s, k, &command, self.alpha_hat_max) {
+            return fail(self, d);
+        }
+        let row = trace_row(&m, &command, k);
+        self.cycle += 1;
+        if self.cycle < self.cycles {
+            let applied = match self.delay {
+                DelaySamples::Zero => command.u_v,
+                DelaySamples::One => self.held_v,
+            };
+            self.held_v = command.u_v;
+            if let Err(e) = self.plant.step(applied) {
+                // Row k is sound; the failure belongs to the interval after it and ends the run next call.
+                self.pending = Some(plant_error(m.t_s + self.plant.period_s(), k + 1, e, applied));
+            }
+        }
+        Some(Ok(row))
+    }
+}
