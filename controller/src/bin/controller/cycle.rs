@@ -1,0 +1,363 @@
+//! The controller's cycle body, shared by run mode, lock-step and the allocation test:
+//! poll the newest state (drain, keep the newest), validate, update the law, publish, hand a fixed record to
+//! the writer thread. No allocation, lock, log or syscall other than the clock and the ports.
+
+use controller::{LawError, Measurement, SampledController, flags};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use ipc_types::{CommandSample, StateSample, Svc, command_flags, state_flags};
+use turret_rt::monotonic_now_ns;
+use turret_rt::ring::Producer;
+use turret_telemetry::TraceRow;
+
+/// Why a state was rejected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reject {
+    Law(LawError),
+    /// seq not above the last one seen (repeated or old).
+    OldSeq,
+    /// Sampled after the instant the controller read it.
+    FutureStamp,
+}
+
+impl Reject {
+    pub fn describe(self) -> &'static str {
+        match self {
+            Reject::Law(LawError::NonFiniteMeasurement) => "state holds NaN or Inf",
+            Reject::Law(LawError::AngleOutOfRange) => "joint angle beyond controller.max_abs_angle_rad",
+            Reject::Law(LawError::RateOutOfRange) => "joint rate beyond controller.max_abs_rate_rad_s",
+            Reject::Law(LawError::NonFiniteCommand) => "law produced a non-finite command (withheld)",
+            Reject::OldSeq => "repeated or old sequence number",
+            Reject::FutureStamp => "time stamp from the future",
+        }
+    }
+}
+
+/// Something the writer thread turns into a FaultEvent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Event {
+    #[default]
+    None,
+    PeerLoss,
+    PeerBack,
+    Rejected(Reject),
+    AlphaClamp,
+    Overrun(u64),
+}
+
+/// What goes through the ring: one trace row and at most one event.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Record {
+    pub row: TraceRow,
+    /// CLOCK_MONOTONIC instant of the cycle (its release), for the 1 s intervals; 0 in lock-step.
+    pub t_ns: u64,
+    pub event: Event,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Counters {
+    pub cycles: u64,
+    pub deadline_misses: u64,
+    pub stale_inputs: u64,
+    pub lost_records: u64,
+    pub rejected_states: u64,
+    pub safe_commands: u64,
+    pub alpha_clamps: u64,
+    pub overrun_skips: u64,
+    pub peer_losses: u64,
+    pub publish_failures: u64,
+}
+
+/// Timing of one clocked cycle (None in lock-step).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Clocked {
+    /// Grid tick t_k of the release, ns.
+    pub t_k_ns: u64,
+    pub period_ns: u64,
+    pub release_ns: u64,
+    pub wake_ns: u64,
+    pub skipped: u64,
+}
+
+/// How a cycle ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// A command answering a fresh state went out (law or safe).
+    Answered,
+    /// No new state this cycle.
+    Stale,
+    /// The watchdog fired this cycle or is still active.
+    PeerLost,
+}
+
+pub struct Cycle {
+    pub law: SampledController,
+    pub counters: Counters,
+    watchdog_periods: u32,
+    last_seq: Option<u64>,
+    periods_without_state: u32,
+    peer_lost: bool,
+    in_reject: bool,
+    in_clamp: bool,
+    last_row: TraceRow,
+    last_u_v: [f64; 2],
+}
+
+impl std::fmt::Debug for Cycle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Cycle").field("counters", &self.counters).field("last_seq", &self.last_seq).finish()
+    }
+}
+
+fn measurement(s: &StateSample) -> Measurement {
+    Measurement {
+        t_s: s.t_s,
+        theta_rad: s.theta_rad,
+        theta_dot_rad_s: s.theta_dot_rad_s,
+        theta_bar_rad: s.theta_bar_rad,
+        theta_bar_dot_rad_s: s.theta_bar_dot_rad_s,
+        theta_bar_ddot_rad_s2: s.theta_bar_ddot_rad_s2,
+    }
+}
+
+/// Drains the subscriber and keeps the newest sample (by seq); None when nothing arrived.
+#[inline]
+pub fn poll_newest(sub: &Subscriber<Svc, StateSample, ()>) -> Option<StateSample> {
+    let mut newest: Option<StateSample> = None;
+    while let Ok(Some(sample)) = sub.receive() {
+        let s = *sample;
+        if newest.is_none_or(|n| s.seq >= n.seq) {
+            newest = Some(s);
+        }
+    }
+    newest
+}
+
+/// Loans uninitialised shared memory, writes the command there and sends it (zero copy).
+#[inline]
+pub fn publish(publisher: &Publisher<Svc, CommandSample, ()>, mut cmd: CommandSample) -> Option<u64> {
+    let sample = publisher.loan_uninit().ok()?;
+    cmd.t_publish_ns = monotonic_now_ns();
+    let t = cmd.t_publish_ns;
+    sample.write_payload(cmd).send().ok()?;
+    Some(t)
+}
+
+impl Cycle {
+    pub fn new(law: SampledController, watchdog_periods: u32) -> Self {
+        Self {
+            law,
+            counters: Counters::default(),
+            watchdog_periods: watchdog_periods.max(1),
+            last_seq: None,
+            periods_without_state: 0,
+            peer_lost: false,
+            in_reject: false,
+            in_clamp: false,
+            last_row: TraceRow::default(),
+            last_u_v: [0.0; 2],
+        }
+    }
+
+    pub fn last_seq(&self) -> Option<u64> {
+        self.last_seq
+    }
+
+    /// One control cycle on `newest` (from [`poll_newest`], None when nothing new arrived). `clock` is None
+    /// in lock-step (no time checks, no timing columns).
+    #[inline]
+    pub fn run(
+        &mut self,
+        publisher: &Publisher<Svc, CommandSample, ()>,
+        ring: &mut Producer<Record>,
+        clock: Option<Clocked>,
+        newest: Option<StateSample>,
+    ) -> Outcome {
+        let cycle = self.counters.cycles;
+        self.counters.cycles += 1;
+        let t_poll_ns = clock.map(|_| monotonic_now_ns());
+        let mut event = Event::None;
+        let mut extra_flags = 0u32;
+        if let Some(c) = clock
+            && c.skipped > 0
+        {
+            self.counters.overrun_skips += c.skipped;
+            extra_flags |= flags::OVERRUN_SKIPPED;
+            event = Event::Overrun(c.skipped);
+        }
+
+        let mut row;
+        let mut to_publish: Option<CommandSample> = None;
+        let mut compute_ns = None;
+        let mut state_age_ns = None;
+        let mut round_trip_ns = None;
+        let mut plant_wake_ns = None;
+        let outcome;
+
+        match newest {
+            Some(s) => {
+                self.periods_without_state = 0;
+                if self.peer_lost {
+                    self.peer_lost = false;
+                    event = Event::PeerBack;
+                }
+                if let Some(t) = t_poll_ns {
+                    state_age_ns = Some(t.saturating_sub(s.t_sample_ns));
+                    plant_wake_ns = Some(s.plant_wake_ns);
+                    if s.flags & state_flags::ROUND_TRIP_VALID != 0 {
+                        round_trip_ns = Some(s.round_trip_ns);
+                    }
+                }
+                let verdict = if self.last_seq.is_some_and(|l| s.seq <= l) {
+                    Err(Reject::OldSeq)
+                } else if t_poll_ns.is_some_and(|t| s.t_sample_ns > t) {
+                    Err(Reject::FutureStamp)
+                } else {
+                    let t0 = clock.map(|_| monotonic_now_ns());
+                    let r = self.law.update(&measurement(&s)).map_err(Reject::Law);
+                    if let Some(t0) = t0 {
+                        compute_ns = Some(monotonic_now_ns().saturating_sub(t0));
+                    }
+                    r
+                };
+                if verdict.is_ok() || !matches!(verdict, Err(Reject::OldSeq)) {
+                    self.last_seq = Some(s.seq);
+                }
+                match verdict {
+                    Ok(cmd) => {
+                        self.in_reject = false;
+                        if cmd.flags & flags::ALPHA_CLAMPED != 0 {
+                            self.counters.alpha_clamps += 1;
+                            if !self.in_clamp && event == Event::None {
+                                event = Event::AlphaClamp;
+                            }
+                            self.in_clamp = true;
+                        } else {
+                            self.in_clamp = false;
+                        }
+                        row = TraceRow {
+                            t_s: s.t_s,
+                            x: cmd.x,
+                            theta_hat_rad: cmd.theta_hat_rad,
+                            u_v: cmd.u_v,
+                            alpha_hat: cmd.alpha_hat,
+                            cycle,
+                            flags: cmd.flags | extra_flags,
+                            ..Default::default()
+                        };
+                        to_publish = Some(CommandSample {
+                            answers_seq: s.seq,
+                            t_state_ns: s.t_sample_ns,
+                            cycle,
+                            u_v: cmd.u_v,
+                            alpha_hat: cmd.alpha_hat,
+                            flags: 0,
+                            law_flags: cmd.flags,
+                            ..Default::default()
+                        });
+                    }
+                    Err(reason) => {
+                        self.counters.rejected_states += 1;
+                        self.counters.safe_commands += 1;
+                        if !self.in_reject {
+                            event = Event::Rejected(reason);
+                        }
+                        self.in_reject = true;
+                        row = TraceRow {
+                            t_s: if s.t_s.is_finite() { s.t_s } else { self.last_row.t_s },
+                            u_v: controller::safe_command(),
+                            alpha_hat: self.law.alpha_hat(),
+                            cycle,
+                            flags: flags::REJECTED_STATE | flags::SAFE_COMMAND | extra_flags,
+                            ..self.last_row
+                        };
+                        to_publish = Some(self.safe(s.seq, s.t_sample_ns, cycle));
+                    }
+                }
+                outcome = Outcome::Answered;
+            }
+            None => {
+                self.counters.stale_inputs += 1;
+                self.periods_without_state = self.periods_without_state.saturating_add(1);
+                extra_flags |= flags::STALE_INPUT;
+                if self.periods_without_state >= self.watchdog_periods {
+                    if !self.peer_lost {
+                        self.peer_lost = true;
+                        self.counters.peer_losses += 1;
+                        event = Event::PeerLoss;
+                    }
+                    self.counters.safe_commands += 1;
+                    extra_flags |= flags::SAFE_COMMAND;
+                    to_publish = Some(self.safe(self.last_seq.unwrap_or(0), 0, cycle));
+                    outcome = Outcome::PeerLost;
+                } else {
+                    outcome = Outcome::Stale;
+                }
+                row = TraceRow {
+                    u_v: if self.peer_lost { controller::safe_command() } else { self.last_u_v },
+                    alpha_hat: self.law.alpha_hat(),
+                    cycle,
+                    flags: extra_flags,
+                    ..self.last_row
+                };
+            }
+        }
+
+        let mut response_ns = None;
+        if let Some(cmd) = to_publish {
+            match publish(publisher, cmd) {
+                Some(t_pub) => {
+                    self.last_u_v = cmd.u_v;
+                    if let Some(c) = clock {
+                        response_ns = Some(t_pub.saturating_sub(c.t_k_ns));
+                        if t_pub >= c.t_k_ns + c.period_ns {
+                            self.counters.deadline_misses += 1;
+                            row.flags |= flags::DEADLINE_MISS;
+                        }
+                    }
+                }
+                None => self.counters.publish_failures += 1,
+            }
+        }
+
+        if let Some(c) = clock {
+            row.wake_latency_ns = Some(c.wake_ns.saturating_sub(c.release_ns));
+            row.compute_ns = compute_ns;
+            row.response_ns = response_ns;
+            row.state_age_ns = state_age_ns;
+            row.round_trip_ns = round_trip_ns;
+            row.plant_wake_ns = plant_wake_ns;
+        }
+        // Keep the last good row's model data for the rows of cycles without a usable state.
+        let mut keep = row;
+        keep.flags = 0;
+        self.last_row = keep;
+
+        let record = Record { row, t_ns: clock.map_or(0, |c| c.release_ns), event };
+        if ring.push(record).is_err() {
+            self.counters.lost_records += 1;
+        }
+        outcome
+    }
+
+    fn safe(&self, answers_seq: u64, t_state_ns: u64, cycle: u64) -> CommandSample {
+        CommandSample {
+            answers_seq,
+            t_state_ns,
+            cycle,
+            u_v: controller::safe_command(),
+            alpha_hat: self.law.alpha_hat(),
+            flags: command_flags::SAFE_COMMAND,
+            ..Default::default()
+        }
+    }
+
+    /// The last command of a run: safe, flagged END_OF_RUN (the plant stops on it) or not (signal stop).
+    pub fn final_command(&self, end_of_run: bool) -> CommandSample {
+        let mut c = self.safe(self.last_seq.unwrap_or(0), 0, self.counters.cycles);
+        if end_of_run {
+            c.flags |= command_flags::END_OF_RUN;
+        }
+        c
+    }
+}

@@ -1,0 +1,321 @@
+//! `plant-emu`: the real-time plant emulator (DESIGN.md section 4, RT_CONTRACT.md).
+//!
+//! At every tick t_k it integrates [t_{k-1}, t_k] with the command it holds (RK4), samples, publishes
+//! state k, then takes the newest command: on time if it answers state k-1 and was published by t_k, and
+//! then applied on [t_k, t_{k+1}); otherwise the previous command is held and a deadline miss is counted.
+//! The model clock stays frozen at t = 0 until the first command arrives.
+
+mod plant_loop;
+
+use anyhow::Context;
+use clap::Parser;
+use ipc_types::{CommandSample, StateSample};
+use plant_emu::Plant;
+use plant_loop::{Counters, PlantEvent, PlantLoop, PlantRecord};
+use std::process::ExitCode;
+use std::time::{Duration, Instant, SystemTime};
+use turret_config::Config;
+use turret_rt::cli::{CommonArgs, check_cpu, effective_config, write_status};
+use turret_rt::hlog::HlogStorage;
+use turret_rt::monotonic_now_ns;
+use turret_rt::ring::{Consumer, RingBuffer};
+use turret_rt::setup::{RtRequest, apply};
+use turret_rt::signal;
+use turret_rt::ticker::Ticker;
+use turret_telemetry::{FaultEvent, ProcessStatus};
+
+const NAME: &str = "plant-emu";
+const RING_RECORDS: usize = 4096;
+const METRICS: [&str; 2] = ["round_trip", "plant_wake_latency"];
+const MAX_FAULTS: usize = 1000;
+
+/// The real-time plant emulator: integrates the truth physics one period per tick on the shared 1 kHz grid,
+/// publishes the state over iceoryx2 and latches the controller's command at the next tick. Start it before
+/// the controller. Stops on the controller's END_OF_RUN, on SIGINT/SIGTERM, or after --max-duration-s.
+#[derive(Debug, Parser)]
+#[command(name = "plant-emu", version)]
+struct Args {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Wall-time limit, s (default run.duration_s + 30).
+    #[arg(long, value_name = "S")]
+    max_duration_s: Option<f64>,
+}
+
+struct Fail {
+    code: u8,
+    msg: String,
+}
+
+fn fail(code: u8, msg: impl Into<String>) -> Fail {
+    Fail { code, msg: msg.into() }
+}
+
+impl From<anyhow::Error> for Fail {
+    fn from(e: anyhow::Error) -> Self {
+        fail(1, format!("{e:#}"))
+    }
+}
+
+fn main() -> ExitCode {
+    let args = match Args::try_parse() {
+        Ok(a) => a,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let text = e.render().to_string();
+            if code == 0 {
+                print!("{text}");
+            } else {
+                for line in text.lines() {
+                    eprintln!("{NAME}: {line}");
+                }
+            }
+            return ExitCode::from(code);
+        }
+    };
+    match run(args) {
+        Ok(code) => ExitCode::from(code),
+        Err(f) => {
+            eprintln!("{NAME}: {}", f.msg);
+            ExitCode::from(f.code)
+        }
+    }
+}
+
+fn config_of(args: &Args) -> Result<(Config, f64), Fail> {
+    let config = effective_config(&args.common).map_err(|e| fail(2, format!("refused configuration: {e}")))?;
+    check_cpu("rt.plant_cpu", config.rt.plant_cpu).map_err(|e| fail(2, format!("refused configuration: {e}")))?;
+    let max = args.max_duration_s.unwrap_or(config.run.duration_s + 30.0);
+    if !(max.is_finite() && max > 0.0) {
+        return Err(fail(2, format!("--max-duration-s {max}: must be a positive number of seconds")));
+    }
+    Ok((config, max))
+}
+
+struct WriterOutput {
+    faults: Vec<FaultEvent>,
+    error: Option<String>,
+}
+
+fn fault_of(rec: &PlantRecord) -> Option<FaultEvent> {
+    let (kind, detail) = match rec.event {
+        PlantEvent::None => return None,
+        PlantEvent::PeerLoss => ("peer_loss", "no fresh command within plant.watchdog_periods; safe command applied"),
+        PlantEvent::PeerBack => ("peer_back", "fresh commands again; applying them"),
+        PlantEvent::NonFiniteCommand => ("nonfinite_command", "command with NaN/Inf voltage refused"),
+        PlantEvent::Overrun => ("overrun", "ticks skipped after an overrun"),
+        PlantEvent::Divergence => ("divergence", "integration produced a non-finite state; plant stopped"),
+    };
+    Some(FaultEvent { t_s: rec.t_s, cycle: rec.step, kind: kind.into(), detail: detail.into() })
+}
+
+fn spawn_writer(
+    mut hlogs: HlogStorage,
+    mut ring: Consumer<PlantRecord>,
+    base_time: SystemTime,
+    base_mono: u64,
+) -> std::io::Result<std::thread::JoinHandle<WriterOutput>> {
+    std::thread::Builder::new().name("plant-writer".into()).spawn(move || {
+        let mut faults = Vec::new();
+        let result = (|| -> std::io::Result<()> {
+            let mut set = hlogs.begin(base_time, base_mono)?;
+            let mut last_t = base_mono;
+            loop {
+                let mut got = false;
+                while let Ok(rec) = ring.pop() {
+                    got = true;
+                    if rec.t_ns != 0 {
+                        last_t = rec.t_ns;
+                        if let Some(rt) = rec.round_trip_ns {
+                            set.record(0, rec.t_ns, rt)?;
+                        }
+                        set.record(1, rec.t_ns, rec.wake_latency_ns)?;
+                    }
+                    if faults.len() < MAX_FAULTS
+                        && let Some(f) = fault_of(&rec)
+                    {
+                        faults.push(f);
+                    }
+                }
+                if !got {
+                    if ring.is_abandoned() && ring.is_empty() {
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+            }
+            set.finish(last_t)?;
+            hlogs.flush()
+        })();
+        WriterOutput { faults, error: result.err().map(|e| e.to_string()) }
+    })
+}
+
+fn run(args: Args) -> Result<u8, Fail> {
+    let (config, max_duration_s) = config_of(&args)?;
+    let lockstep = args.common.lockstep;
+    let out = &args.common.out;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create output directory {}", out.display()))?;
+    signal::install_stop_handler().map_err(|e| fail(1, e))?;
+
+    let prefix = &config.rt.service_prefix;
+    let node = ipc_types::create_node("plant_emu").map_err(|e| fail(1, e.to_string()))?;
+    let (cleaned, failed) = ipc_types::cleanup_dead_nodes(&node);
+    if cleaned > 0 {
+        eprintln!("{NAME}: cleaned the stale resources of {cleaned} dead iceoryx2 node(s)");
+    }
+    if failed > 0 {
+        eprintln!("{NAME}: could not clean the resources of {failed} dead iceoryx2 node(s)");
+    }
+    let state_name = ipc_types::state_service_name(prefix);
+    let cmd_name = ipc_types::command_service_name(prefix);
+    let state_service =
+        ipc_types::open_service::<StateSample>(&node, &state_name).map_err(|e| fail(1, e.to_string()))?;
+    let publisher = ipc_types::create_publisher(&state_service, &state_name).map_err(|e| fail(1, e.to_string()))?;
+    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
+    let subscriber = ipc_types::create_subscriber(&cmd_service, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
+
+    let hlogs = HlogStorage::create(out, &METRICS).context("cannot create the interval logs")?;
+    let (mut producer, consumer) = RingBuffer::<PlantRecord>::new(RING_RECORDS);
+    let base_time = SystemTime::now();
+    let base_mono = monotonic_now_ns();
+    let writer = spawn_writer(hlogs, consumer, base_time, base_mono).context("cannot start the writer thread")?;
+
+    let rt_settings = if lockstep {
+        let _ = nix::sys::prctl::set_timerslack(1);
+        turret_rt::setup::none()
+    } else {
+        let guard = apply(&RtRequest {
+            cpu: config.rt.plant_cpu,
+            priority: config.rt.plant_priority,
+            mlockall: config.rt.mlockall,
+            cpu_dma_latency: config.rt.cpu_dma_latency,
+        });
+        let s = guard.settings.clone();
+        for f in &s.failures {
+            eprintln!("{NAME}: {f}");
+        }
+        if config.rt.require_rt && !s.failures.is_empty() {
+            drop(producer);
+            let _ = writer.join();
+            return Err(fail(2, "refusing to run without the RT settings above (--require-rt / rt.require_rt)"));
+        }
+        std::mem::forget(guard);
+        s
+    };
+
+    let mut pl = PlantLoop::new(Plant::new(&config), &config);
+    let started = Instant::now();
+    let max = Duration::from_secs_f64(max_duration_s);
+    let mut exit = "completed".to_string();
+    let mut code = 0u8;
+
+    if lockstep {
+        let mut last_publish = Instant::now();
+        pl.publish_lockstep(&publisher);
+        loop {
+            if signal::stop_requested() {
+                break;
+            }
+            if started.elapsed() > max {
+                exit = "max duration".into();
+                break;
+            }
+            match pl.lockstep_poll(&subscriber, &mut producer) {
+                plant_loop::Step::EndOfRun => break,
+                plant_loop::Step::Diverged => {
+                    exit = "error: divergence".into();
+                    code = 1;
+                    break;
+                }
+                plant_loop::Step::Advanced => {
+                    pl.publish_lockstep(&publisher);
+                    last_publish = Instant::now();
+                }
+                plant_loop::Step::Waiting => {
+                    // Republish now and then so a controller that joined late gets the current state.
+                    if last_publish.elapsed() > Duration::from_millis(10) {
+                        pl.publish_lockstep(&publisher);
+                        last_publish = Instant::now();
+                    }
+                    std::thread::sleep(Duration::from_micros(20));
+                }
+            }
+        }
+    } else {
+        let mut ticker = Ticker::starting_after(monotonic_now_ns(), config.rt.period_ns, 0);
+        loop {
+            if started.elapsed() > max {
+                exit = "max duration".into();
+                break;
+            }
+            let Some(rel) = ticker.wait(signal::stop_requested) else { break };
+            match pl.tick(&publisher, &subscriber, &mut producer, rel) {
+                plant_loop::Step::EndOfRun => break,
+                plant_loop::Step::Diverged => {
+                    exit = "error: divergence".into();
+                    code = 1;
+                    break;
+                }
+                _ => {}
+            }
+        }
+    }
+    if let Some(sig) = signal::stop_signal() {
+        exit = format!("signal {}", signal::signal_name(sig));
+        code = 0;
+    }
+    if code == 1 {
+        eprintln!("{NAME}: the integration produced a non-finite state at t = {} s; stopped", pl.plant().time_s());
+    }
+
+    drop(producer);
+    let written = writer.join().map_err(|_| fail(1, "the writer thread panicked"))?;
+    if let Some(e) = &written.error {
+        eprintln!("{NAME}: writing outputs failed: {e}");
+        if code == 0 {
+            code = 1;
+            exit = format!("error: {e}");
+        }
+    }
+    let c: Counters = pl.counters;
+    let mut faults = written.faults;
+    if let Some(sig) = signal::stop_signal() {
+        faults.push(FaultEvent {
+            t_s: pl.plant().time_s(),
+            cycle: pl.plant().steps(),
+            kind: "signal".into(),
+            detail: format!("stopped by {}", signal::signal_name(sig)),
+        });
+    }
+    for f in &rt_settings.failures {
+        faults.push(FaultEvent { t_s: 0.0, cycle: 0, kind: "rt_setting".into(), detail: f.clone() });
+    }
+    let status = ProcessStatus {
+        process: "plant".into(),
+        mode: if lockstep { "lockstep" } else { "run" }.into(),
+        rt: rt_settings,
+        cycles: pl.plant().steps(),
+        counters: [
+            ("deadline_misses", c.deadline_misses),
+            ("safe_commands", c.safe_commands),
+            ("rejected_commands", c.rejected_commands),
+            ("lost_records", c.lost_records),
+            ("overrun_skips", c.overrun_skips),
+            ("peer_losses", c.peer_losses),
+            ("publish_failures", c.publish_failures),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect(),
+        faults,
+        exit,
+    };
+    write_status(out, &status).with_context(|| format!("cannot write the status file in {}", out.display()))?;
+    drop(subscriber);
+    drop(publisher);
+    drop(cmd_service);
+    drop(state_service);
+    drop(node);
+    Ok(code)
+}

@@ -1,0 +1,318 @@
+//! The plant's per-tick body (run mode) and per-command body (lock-step). No allocation, lock or log.
+
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use ipc_types::{CommandSample, StateSample, Svc, command_flags, state_flags};
+use plant_emu::Plant;
+use turret_config::{Config, SafeCommand};
+use turret_rt::monotonic_now_ns;
+use turret_rt::ring::Producer;
+use turret_rt::ticker::Release;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PlantEvent {
+    #[default]
+    None,
+    PeerLoss,
+    PeerBack,
+    NonFiniteCommand,
+    Overrun,
+    Divergence,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlantRecord {
+    /// Release instant t_k, ns (0 in lock-step).
+    pub t_ns: u64,
+    pub step: u64,
+    pub t_s: f64,
+    pub wake_latency_ns: u64,
+    pub round_trip_ns: Option<u64>,
+    pub event: PlantEvent,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Counters {
+    pub deadline_misses: u64,
+    pub safe_commands: u64,
+    pub rejected_commands: u64,
+    pub lost_records: u64,
+    pub overrun_skips: u64,
+    pub peer_losses: u64,
+    pub publish_failures: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Step {
+    Advanced,
+    Waiting,
+    EndOfRun,
+    Diverged,
+}
+
+#[derive(Debug)]
+pub struct PlantLoop {
+    plant: Plant,
+    pub counters: Counters,
+    safe_command: SafeCommand,
+    watchdog_periods: u64,
+    /// Voltages applied over the current period.
+    u_hold: [f64; 2],
+    /// The model clock runs once the first command arrived.
+    started: bool,
+    last_fresh_k: u64,
+    peer_lost: bool,
+    /// Round trip of the last command taken, reported in the next state.
+    round_trip_ns: Option<u64>,
+    /// Lock-step: seq of the state last published (= step).
+    seq: u64,
+    last_wake_ns: u64,
+}
+
+/// Drains the subscriber, keeps the newest command (the last one received).
+#[inline]
+fn newest(sub: &Subscriber<Svc, CommandSample, ()>) -> Option<CommandSample> {
+    let mut n = None;
+    while let Ok(Some(s)) = sub.receive() {
+        n = Some(*s);
+    }
+    n
+}
+
+impl PlantLoop {
+    pub fn new(plant: Plant, config: &Config) -> Self {
+        Self {
+            plant,
+            counters: Counters::default(),
+            safe_command: config.plant.safe_command,
+            watchdog_periods: u64::from(config.plant.watchdog_periods.max(1)),
+            u_hold: [0.0; 2],
+            started: false,
+            last_fresh_k: 0,
+            peer_lost: false,
+            round_trip_ns: None,
+            seq: 0,
+            last_wake_ns: 0,
+        }
+    }
+
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    fn state(&self, seq: u64, t_sample_ns: u64, applied_u_v: [f64; 2], flags: u32) -> StateSample {
+        let s = self.plant.sample();
+        let mut flags = flags;
+        if !self.started {
+            flags |= state_flags::FROZEN;
+        }
+        if self.peer_lost {
+            flags |= state_flags::SAFE_APPLIED;
+        }
+        if self.round_trip_ns.is_some() {
+            flags |= state_flags::ROUND_TRIP_VALID;
+        }
+        StateSample {
+            seq,
+            step: s.step,
+            t_sample_ns,
+            t_s: s.t_s,
+            theta_rad: s.theta_rad,
+            theta_dot_rad_s: s.theta_dot_rad_s,
+            theta_bar_rad: s.theta_bar_rad,
+            theta_bar_dot_rad_s: s.theta_bar_dot_rad_s,
+            theta_bar_ddot_rad_s2: s.theta_bar_ddot_rad_s2,
+            applied_u_v,
+            plant_wake_ns: self.last_wake_ns,
+            round_trip_ns: self.round_trip_ns.unwrap_or(0),
+            flags,
+            reserved: 0,
+        }
+    }
+
+    fn send(&mut self, publisher: &Publisher<Svc, StateSample, ()>, mut s: StateSample, stamp: bool) {
+        let Ok(sample) = publisher.loan_uninit() else {
+            self.counters.publish_failures += 1;
+            return;
+        };
+        if stamp {
+            s.t_sample_ns = monotonic_now_ns();
+        }
+        if sample.write_payload(s).send().is_err() {
+            self.counters.publish_failures += 1;
+        }
+    }
+
+    fn push(&mut self, ring: &mut Producer<PlantRecord>, rec: PlantRecord) {
+        if ring.push(rec).is_err() {
+            self.counters.lost_records += 1;
+        }
+    }
+
+    /// One clocked tick (run mode).
+    #[inline]
+    pub fn tick(
+        &mut self,
+        publisher: &Publisher<Svc, StateSample, ()>,
+        sub: &Subscriber<Svc, CommandSample, ()>,
+        ring: &mut Producer<PlantRecord>,
+        rel: Release,
+    ) -> Step {
+        let k = rel.k;
+        let t_k = rel.release_ns;
+        self.last_wake_ns = rel.wake_latency_ns();
+        let mut event = PlantEvent::None;
+        if rel.skipped > 0 {
+            self.counters.overrun_skips += rel.skipped;
+            event = PlantEvent::Overrun;
+        }
+        let on_time = |c: &CommandSample| c.answers_seq.wrapping_add(1) == k && c.t_publish_ns < t_k;
+        let finite = |c: &CommandSample| c.u_v.iter().all(|v| v.is_finite());
+
+        let applied = self.u_hold;
+        let mut first: Option<CommandSample> = None;
+        if !self.started {
+            // Frozen at t = 0 until the first command: it answers a step-0 state, so the period [t_0, t_1]
+            // runs at 0 V and the command is applied from t_1 on, exactly the simulator's one-sample delay.
+            if let Some(c) = newest(sub) {
+                if c.flags & command_flags::END_OF_RUN != 0 {
+                    return Step::EndOfRun;
+                }
+                if finite(&c) && on_time(&c) && c.flags & command_flags::SAFE_COMMAND == 0 {
+                    self.started = true;
+                    first = Some(c);
+                }
+            }
+        }
+        if self.started && self.plant.step(self.u_hold).is_err() {
+            self.push(
+                ring,
+                PlantRecord {
+                    t_ns: t_k,
+                    step: self.plant.steps(),
+                    t_s: self.plant.time_s(),
+                    event: PlantEvent::Divergence,
+                    ..Default::default()
+                },
+            );
+            return Step::Diverged;
+        }
+        let state = self.state(k, 0, applied, 0);
+        self.send(publisher, state, true);
+
+        let mut result = Step::Advanced;
+        let mut round_trip = None;
+        let taken = match first {
+            Some(c) => Some(c),
+            None if self.started => newest(sub),
+            None => None,
+        };
+        if self.started {
+            let mut fresh = false;
+            if let Some(c) = taken {
+                if c.flags & command_flags::END_OF_RUN != 0 {
+                    result = Step::EndOfRun;
+                }
+                if !finite(&c) {
+                    self.counters.rejected_commands += 1;
+                    event = PlantEvent::NonFiniteCommand;
+                } else if on_time(&c) {
+                    fresh = true;
+                    if c.t_state_ns != 0 {
+                        round_trip = Some(c.t_publish_ns.saturating_sub(c.t_state_ns));
+                    }
+                    self.u_hold = c.u_v;
+                }
+            }
+            if fresh {
+                self.last_fresh_k = k;
+                if self.peer_lost {
+                    self.peer_lost = false;
+                    event = PlantEvent::PeerBack;
+                }
+            } else if !self.peer_lost {
+                if k.saturating_sub(self.last_fresh_k) >= self.watchdog_periods {
+                    self.peer_lost = true;
+                    self.counters.peer_losses += 1;
+                    event = PlantEvent::PeerLoss;
+                } else {
+                    self.counters.deadline_misses += 1;
+                }
+            }
+            if self.peer_lost {
+                self.counters.safe_commands += 1;
+                if self.safe_command == SafeCommand::Zero {
+                    self.u_hold = [0.0; 2];
+                }
+            }
+        }
+        self.round_trip_ns = round_trip.or(if self.started { None } else { self.round_trip_ns });
+        let rec = PlantRecord {
+            t_ns: t_k,
+            step: self.plant.steps(),
+            t_s: self.plant.time_s(),
+            wake_latency_ns: self.last_wake_ns,
+            round_trip_ns: round_trip,
+            event,
+        };
+        self.push(ring, rec);
+        result
+    }
+
+    /// Lock-step: (re)publishes the current state; seq = step, stamps are model time.
+    pub fn publish_lockstep(&mut self, publisher: &Publisher<Svc, StateSample, ()>) {
+        let t_ns = (self.plant.time_s() * 1e9).round() as u64;
+        let state = self.state(self.seq, t_ns, self.u_hold, state_flags::LOCKSTEP);
+        self.send(publisher, state, false);
+    }
+
+    /// Lock-step: when the command answering the current state is there, advance one period.
+    pub fn lockstep_poll(
+        &mut self,
+        sub: &Subscriber<Svc, CommandSample, ()>,
+        ring: &mut Producer<PlantRecord>,
+    ) -> Step {
+        let mut answer = None;
+        while let Ok(Some(s)) = sub.receive() {
+            let c = *s;
+            if c.flags & command_flags::END_OF_RUN != 0 {
+                return Step::EndOfRun;
+            }
+            if c.answers_seq == self.seq {
+                answer = Some(c);
+            }
+        }
+        let Some(c) = answer else { return Step::Waiting };
+        let mut event = PlantEvent::None;
+        // c_k answers state k: it is applied on [t_{k+1}, t_{k+2}); [t_k, t_{k+1}] runs on c_{k-1}.
+        let next = if c.u_v.iter().all(|v| v.is_finite()) {
+            c.u_v
+        } else {
+            self.counters.rejected_commands += 1;
+            event = PlantEvent::NonFiniteCommand;
+            [0.0; 2]
+        };
+        self.started = true;
+        if self.plant.step(self.u_hold).is_err() {
+            self.push(
+                ring,
+                PlantRecord {
+                    step: self.plant.steps(),
+                    t_s: self.plant.time_s(),
+                    event: PlantEvent::Divergence,
+                    ..Default::default()
+                },
+            );
+            return Step::Diverged;
+        }
+        self.u_hold = next;
+        self.seq += 1;
+        if event != PlantEvent::None {
+            self.push(
+                ring,
+                PlantRecord { step: self.plant.steps(), t_s: self.plant.time_s(), event, ..Default::default() },
+            );
+        }
+        Step::Advanced
+    }
+}
