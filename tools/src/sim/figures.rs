@@ -178,6 +178,16 @@ fn window(rows: &[TraceRow], t0: f64, t1: f64, f: impl Fn(&TraceRow) -> f64) -> 
     Some((mean, max_abs))
 }
 
+/// First time |e_axis| is inside `band`.
+fn first_entry(rows: &[TraceRow], axis: usize, band: f64) -> Option<f64> {
+    rows.iter().find(|r| r.x[2 * axis].abs() <= band).map(|r| r.t_s)
+}
+
+/// Largest |e_axis| from `t0` on.
+fn max_after(rows: &[TraceRow], axis: usize, t0: f64) -> Option<f64> {
+    rows.iter().filter(|r| r.t_s >= t0).map(|r| r.x[2 * axis].abs()).reduce(f64::max)
+}
+
 fn at(rows: &[TraceRow], t: f64) -> Option<&TraceRow> {
     rows.iter().find(|r| r.t_s >= t - 1e-9)
 }
@@ -270,17 +280,35 @@ fn table(outcomes: &[(&CaseSpec, Outcome)], duration_s: f64) -> String {
                 verdict(th2.is_some_and(|v| (v - 14.0).abs() < 1.4))
             );
         } else {
-            let ok1 = t.settling_e1_s.is_some_and(|v| v < 4.0) && o.divergence.is_none();
-            let ok2 = t.settling_e2_s.is_some_and(|v| v < 3.8) && o.divergence.is_none();
-            let _ = writeln!(
-                s,
-                "  {}: paper: e1 near 0 before 4 s -> ours {}: {}; e2 before 3.8 s -> ours {}: {}",
-                spec.name,
-                settle(t.settling_e1_s),
-                verdict(ok1),
-                settle(t.settling_e2_s),
-                verdict(ok2)
-            );
+            let band = t.settling_band_rad;
+            let stopped = o.divergence.is_some();
+            for (axis, claim_s) in [(0usize, 4.0), (1usize, 3.8)] {
+                let settled = if axis == 0 { t.settling_e1_s } else { t.settling_e2_s };
+                let entry = first_entry(&o.rows, axis, band[axis]);
+                let after = entry.and_then(|e| max_after(&o.rows, axis, e));
+                let ok = !stopped && settled.is_some_and(|v| v < claim_s);
+                let near = !stopped && entry.is_some_and(|v| v < claim_s);
+                let _ = writeln!(
+                    s,
+                    "  {}: paper: e{} near 0 before {claim_s} s -> ours: enters |e{}| <= {} rad at {}, stays in it \
+                     from {}, max |e{}| afterwards {} rad: {}",
+                    spec.name,
+                    axis + 1,
+                    axis + 1,
+                    band[axis],
+                    settle(entry),
+                    settle(settled),
+                    axis + 1,
+                    opt(after, 4),
+                    if ok {
+                        "reproduces"
+                    } else if near {
+                        "reaches the band in time but leaves it again (bounded, see the max)"
+                    } else {
+                        "does NOT reproduce (see the times)"
+                    }
+                );
+            }
         }
     }
     s

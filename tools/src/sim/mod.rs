@@ -382,3 +382,29 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rates_must_give_whole_microsecond_periods() {
+        assert_eq!(period_ns_for_rate(1000.0).unwrap(), 1_000_000);
+        assert_eq!(period_ns_for_rate(1e6).unwrap(), 1_000);
+        assert_eq!(period_ns_for_rate(400.0).unwrap(), 2_500_000);
+        for bad in [3000.0, 0.0, -1.0, f64::NAN, f64::INFINITY, 2e6, 7.0] {
+            let e = period_ns_for_rate(bad).unwrap_err();
+            assert!(e.0.starts_with("--rate"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn offline_rates_beyond_the_rt_floor_are_allowed_but_the_cap_rule_is_kept() {
+        let base = Config::default();
+        let c = build_config(&base, Some(Law::ArcPaper), 1e6, false, 1.0).unwrap();
+        assert_eq!(c.rt.period_ns, 1_000);
+        assert!(c.rt.phase_ns < c.rt.period_ns);
+        let e = build_config(&base, Some(Law::Arc), 100.0, false, 1.0).unwrap_err();
+        assert!(e.0.contains("controller.lambda_cap_per_s"), "{e}");
+    }
+}

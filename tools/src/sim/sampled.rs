@@ -128,3 +128,68 @@ impl Iterator for SampledRun {
         Some(Ok(row))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rows(config: &Config, delay: DelaySamples, n: usize) -> Vec<TraceRow> {
+        sampled_rows_with_delay(config, delay).unwrap().take(n).map(|r| r.unwrap()).collect()
+    }
+
+    #[test]
+    fn one_sample_delay_applies_command_k_on_the_interval_after_next() {
+        let config = Config::default();
+        let got = rows(&config, DelaySamples::One, 4);
+        // Replay by hand: 0 V on [t0, t1), c0 on [t1, t2), c1 on [t2, t3).
+        let mut plant = Plant::new(&config);
+        let mut ctrl = SampledController::new(&config).unwrap();
+        let mut commands = Vec::new();
+        for (k, row) in got.iter().enumerate() {
+            let m = measurement(&plant.sample());
+            let c = ctrl.update(&m).unwrap();
+            assert_eq!(*row, trace_row(&m, &c, k as u64), "row {k}");
+            let applied = if k == 0 { controller::safe_command() } else { commands[k - 1] };
+            commands.push(c.u_v);
+            plant.step(applied).unwrap();
+        }
+    }
+
+    #[test]
+    fn zero_delay_applies_command_k_at_once() {
+        let config = Config::default();
+        let got = rows(&config, DelaySamples::Zero, 3);
+        let mut plant = Plant::new(&config);
+        let mut ctrl = SampledController::new(&config).unwrap();
+        for (k, row) in got.iter().enumerate() {
+            let m = measurement(&plant.sample());
+            let c = ctrl.update(&m).unwrap();
+            assert_eq!(*row, trace_row(&m, &c, k as u64), "row {k}");
+            plant.step(c.u_v).unwrap();
+        }
+        assert_ne!(got[1], rows(&config, DelaySamples::One, 2)[1], "the delay made no difference");
+    }
+
+    #[test]
+    fn run_length_follows_duration_and_period() {
+        let mut config = Config::default();
+        config.run.duration_s = 0.25;
+        assert_eq!(sampled_rows(&config).unwrap().count(), 250);
+        assert_eq!(trace_decimation(1_000_000), 1);
+        assert_eq!(trace_decimation(100_000), 10);
+        assert_eq!(trace_decimation(300_000), 1);
+        assert_eq!(trace_decimation(2_000_000), 1);
+    }
+
+    #[test]
+    fn sampled_paper_law_ends_in_one_divergence_error() {
+        let mut config = Config::default();
+        config.controller.law = turret_config::Law::ArcPaper;
+        let items: Vec<_> = sampled_rows(&config).unwrap().collect();
+        let (last, good) = items.split_last().unwrap();
+        assert!(good.iter().all(|r| r.is_ok()));
+        let d = last.as_ref().unwrap_err();
+        assert!(d.t_s > 0.0 && d.t_s < 0.01, "{d}");
+        assert!(d.quantity == "u_m" || d.quantity == "u_c", "{d}");
+    }
+}
