@@ -121,24 +121,6 @@ fn run(args: Args) -> Result<u8, Fail> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create output directory {}", out.display()))?;
     signal::install_stop_handler().map_err(|e| fail(1, e))?;
 
-    // Ports. A crashed earlier instance or peer leaves resources: clean them before claiming the service.
-    let prefix = &config.rt.service_prefix;
-    let node = ipc_types::create_node(NAME).map_err(|e| fail(1, e.to_string()))?;
-    let (cleaned, failed) = ipc_types::cleanup_dead_nodes(&node);
-    if cleaned > 0 {
-        eprintln!("{NAME}: cleaned the stale resources of {cleaned} dead iceoryx2 node(s)");
-    }
-    if failed > 0 {
-        eprintln!("{NAME}: could not clean the resources of {failed} dead iceoryx2 node(s)");
-    }
-    let cmd_name = ipc_types::command_service_name(prefix);
-    let state_name = ipc_types::state_service_name(prefix);
-    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
-    let publisher = ipc_types::create_publisher(&cmd_service, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
-    let state_service =
-        ipc_types::open_service::<StateSample>(&node, &state_name).map_err(|e| fail(1, e.to_string()))?;
-    let subscriber = ipc_types::create_subscriber(&state_service, &state_name).map_err(|e| fail(1, e.to_string()))?;
-
     // Outputs and the writer thread, spawned before the RT set-up so it keeps SCHED_OTHER and all CPUs.
     let trace_path = out.join("trace.csv");
     let trace = std::fs::File::create(&trace_path)
@@ -175,6 +157,25 @@ fn run(args: Args) -> Result<u8, Fail> {
         std::mem::forget(guard);
         s
     };
+
+    // Ports after the RT set-up, so --require-rt refuses before touching shared memory.
+    // Ports. A crashed earlier instance or peer leaves resources: clean them before claiming the service.
+    let prefix = &config.rt.service_prefix;
+    let node = ipc_types::create_node(NAME).map_err(|e| fail(1, e.to_string()))?;
+    let (cleaned, failed) = ipc_types::cleanup_dead_nodes(&node);
+    if cleaned > 0 {
+        eprintln!("{NAME}: cleaned the stale resources of {cleaned} dead iceoryx2 node(s)");
+    }
+    if failed > 0 {
+        eprintln!("{NAME}: could not clean the resources of {failed} dead iceoryx2 node(s)");
+    }
+    let cmd_name = ipc_types::command_service_name(prefix);
+    let state_name = ipc_types::state_service_name(prefix);
+    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
+    let publisher = ipc_types::create_publisher(&cmd_service, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
+    let state_service =
+        ipc_types::open_service::<StateSample>(&node, &state_name).map_err(|e| fail(1, e.to_string()))?;
+    let subscriber = ipc_types::create_subscriber(&state_service, &state_name).map_err(|e| fail(1, e.to_string()))?;
 
     let mut cycle = Cycle::new(law, config.controller.watchdog_periods);
 

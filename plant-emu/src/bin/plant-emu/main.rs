@@ -158,23 +158,6 @@ fn run(args: Args) -> Result<u8, Fail> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create output directory {}", out.display()))?;
     signal::install_stop_handler().map_err(|e| fail(1, e))?;
 
-    let prefix = &config.rt.service_prefix;
-    let node = ipc_types::create_node("plant_emu").map_err(|e| fail(1, e.to_string()))?;
-    let (cleaned, failed) = ipc_types::cleanup_dead_nodes(&node);
-    if cleaned > 0 {
-        eprintln!("{NAME}: cleaned the stale resources of {cleaned} dead iceoryx2 node(s)");
-    }
-    if failed > 0 {
-        eprintln!("{NAME}: could not clean the resources of {failed} dead iceoryx2 node(s)");
-    }
-    let state_name = ipc_types::state_service_name(prefix);
-    let cmd_name = ipc_types::command_service_name(prefix);
-    let state_service =
-        ipc_types::open_service::<StateSample>(&node, &state_name).map_err(|e| fail(1, e.to_string()))?;
-    let publisher = ipc_types::create_publisher(&state_service, &state_name).map_err(|e| fail(1, e.to_string()))?;
-    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
-    let subscriber = ipc_types::create_subscriber(&cmd_service, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
-
     let hlogs = HlogStorage::create(out, &METRICS).context("cannot create the interval logs")?;
     let (mut producer, consumer) = RingBuffer::<PlantRecord>::new(RING_RECORDS);
     let base_time = SystemTime::now();
@@ -203,6 +186,24 @@ fn run(args: Args) -> Result<u8, Fail> {
         std::mem::forget(guard);
         s
     };
+
+    // Ports after the RT set-up, so --require-rt refuses before touching shared memory.
+    let prefix = &config.rt.service_prefix;
+    let node = ipc_types::create_node("plant_emu").map_err(|e| fail(1, e.to_string()))?;
+    let (cleaned, failed) = ipc_types::cleanup_dead_nodes(&node);
+    if cleaned > 0 {
+        eprintln!("{NAME}: cleaned the stale resources of {cleaned} dead iceoryx2 node(s)");
+    }
+    if failed > 0 {
+        eprintln!("{NAME}: could not clean the resources of {failed} dead iceoryx2 node(s)");
+    }
+    let state_name = ipc_types::state_service_name(prefix);
+    let cmd_name = ipc_types::command_service_name(prefix);
+    let state_service =
+        ipc_types::open_service::<StateSample>(&node, &state_name).map_err(|e| fail(1, e.to_string()))?;
+    let publisher = ipc_types::create_publisher(&state_service, &state_name).map_err(|e| fail(1, e.to_string()))?;
+    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
+    let subscriber = ipc_types::create_subscriber(&cmd_service, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
 
     let mut pl = PlantLoop::new(Plant::new(&config), &config);
     let started = Instant::now();

@@ -60,7 +60,8 @@ pub struct PlantLoop {
     u_hold: [f64; 2],
     /// The model clock runs once the first command arrived.
     started: bool,
-    last_fresh_k: u64,
+    /// Executed ticks since the last on-time command (our own stalls do not count against the peer).
+    ticks_without_command: u64,
     peer_lost: bool,
     /// Round trip of the last command taken, reported in the next state.
     round_trip_ns: Option<u64>,
@@ -88,7 +89,7 @@ impl PlantLoop {
             watchdog_periods: u64::from(config.plant.watchdog_periods.max(1)),
             u_hold: [0.0; 2],
             started: false,
-            last_fresh_k: 0,
+            ticks_without_command: 0,
             peer_lost: false,
             round_trip_ns: None,
             seq: 0,
@@ -225,13 +226,14 @@ impl PlantLoop {
                 }
             }
             if fresh {
-                self.last_fresh_k = k;
+                self.ticks_without_command = 0;
                 if self.peer_lost {
                     self.peer_lost = false;
                     event = PlantEvent::PeerBack;
                 }
             } else if !self.peer_lost {
-                if k.saturating_sub(self.last_fresh_k) >= self.watchdog_periods {
+                self.ticks_without_command += 1;
+                if self.ticks_without_command >= self.watchdog_periods {
                     self.peer_lost = true;
                     self.counters.peer_losses += 1;
                     event = PlantEvent::PeerLoss;
