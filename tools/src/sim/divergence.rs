@@ -22,7 +22,10 @@ pub struct Divergence {
 
 impl fmt::Display for Divergence {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "diverged at t = {} s (row {}): {}: {}", self.t_s, self.cycle, self.quantity, self.detail)
+        // Times are k T: print them to the ns, without float noise such as 0.0000010000000000000002.
+        let t = format!("{:.9}", self.t_s);
+        let t = t.trim_end_matches('0').trim_end_matches('.');
+        write!(f, "diverged at t = {t} s (row {}): {}: {}", self.cycle, self.quantity, self.detail)
     }
 }
 

@@ -66,14 +66,14 @@ pub const FIGURES: [Figure; 9] = [
     Figure {
         file: "fig10_u_m",
         title: "Fig. 10: motor input u_m",
-        y_label: "u_m (V, symlog)",
+        y_label: "sign(u_m) log10(1 + |u_m| / 1 V)",
         symlog: true,
         value: |r, _| r.u_v[0],
     },
     Figure {
         file: "fig11_u_c",
         title: "Fig. 11: cylinder input u_c",
-        y_label: "u_c (V, symlog)",
+        y_label: "sign(u_c) log10(1 + |u_c| / 1 V)",
         symlog: true,
         value: |r, _| r.u_v[1],
     },

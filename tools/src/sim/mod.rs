@@ -181,7 +181,7 @@ impl Progress {
     }
 
     fn update(&mut self, t_s: f64) {
-        let interval = if self.tty { Duration::from_millis(200) } else { Duration::from_secs(5) };
+        let interval = if self.tty { Duration::from_millis(200) } else { Duration::from_secs(2) };
         if self.last.elapsed() < interval || self.start.elapsed() < Duration::from_secs(1) {
             return;
         }
@@ -274,10 +274,11 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
     writer.flush().map_err(write_err)?;
     let wall_s = start.elapsed().as_secs_f64();
     progress.finish();
-    let simulated_s = match (&divergence, rows.last()) {
-        (Some(d), _) => d.t_s,
-        (None, Some(r)) => r.t_s + if case.continuous { continuous::OUTPUT_STEP_S } else { config.rt.period_s() },
-        (None, None) => 0.0,
+    // Sampled: every cycle integrated one period; continuous: every 1 ms output row.
+    let simulated_s = match &divergence {
+        Some(d) => d.t_s,
+        None if case.continuous => cycles as f64 * continuous::OUTPUT_STEP_S,
+        None => cycles as f64 * config.rt.period_s(),
     };
     let summary = Summary {
         source: "sim".to_string(),
