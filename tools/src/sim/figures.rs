@@ -290,14 +290,14 @@ fn table(outcomes: &[(&CaseSpec, Outcome)], duration_s: f64) -> String {
                 let near = !stopped && entry.is_some_and(|v| v < claim_s);
                 let _ = writeln!(
                     s,
-                    "  {}: paper: e{} near 0 before {claim_s} s -> ours: enters |e{}| <= {} rad at {}, stays in it \
-                     from {}, max |e{}| afterwards {} rad: {}",
+                    "  {}: paper: e{} near 0 before {claim_s} s -> ours: enters |e{}| <= {} rad at {}, stays in it: \
+                     {}, max |e{}| afterwards {} rad: {}",
                     spec.name,
                     axis + 1,
                     axis + 1,
                     band[axis],
                     settle(entry),
-                    settle(settled),
+                    settled.map_or("never".to_string(), |v| format!("from {v:.3} s")),
                     axis + 1,
                     opt(after, 4),
                     if ok {
