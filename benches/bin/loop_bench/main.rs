@@ -1,0 +1,460 @@
+//! `loop-bench`: the real-time loop and IPC of the system against bare references, in ONE invocation on the
+//! same machine state (issue 3 "Benchmark", issue 6 item 3):
+//!
+//! (a) a bare absolute-timer loop with the controller's RT settings and release grid (and one with the
+//!     plant's, at the same time, as the two processes run);
+//! (b) a real run of plant-emu + controller, read back from its interval logs and status files;
+//! (c) a bare iceoryx2 ping-pong with the system's payloads and QoS, at once and at the controller's phase;
+//! (d) with --cyclictest, Debian's cyclictest with the controller's settings, the kernel's own floor.
+//!
+//! The parts run one after the other (running them at once would make each the other's load); each is
+//! `--duration` seconds. Progress goes to stderr, the table and the ratios to stdout, everything also to
+//! `<out>/loop-bench.json`.
+
+mod bare;
+mod cyclictest;
+mod pingpong;
+mod stats;
+mod system;
+
+use anyhow::Context;
+use clap::Parser;
+use stats::{Row, Stat, table};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{SystemTime, UNIX_EPOCH};
+use turret_config::Config;
+use turret_rt::monotonic_now_ns;
+
+/// The RT settings and release phase of one side (the controller's or the plant's).
+#[derive(Debug, Clone, Copy)]
+pub struct Side {
+    pub name: &'static str,
+    pub cpu: usize,
+    pub priority: u8,
+    pub phase_ns: u64,
+    pub mlockall: bool,
+    pub cpu_dma_latency: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Part {
+    /// (a) bare absolute-timer loops.
+    Bare,
+    /// (b) plant-emu + controller.
+    System,
+    /// (c) bare iceoryx2 ping-pong (both schedules).
+    Ipc,
+}
+
+/// Compare the controller's loop and the state -> command round trip with a bare timer loop, a bare iceoryx2
+/// ping-pong and (optionally) cyclictest, measured one after the other in this one invocation with the same
+/// RT settings (the configuration's rt section: controller core 1 SCHED_FIFO 80, plant core 0 SCHED_FIFO 70,
+/// mlockall, /dev/cpu_dma_latency 0). Needs root or CAP_SYS_NICE + CAP_IPC_LOCK for the RT settings (without
+/// them it runs best-effort and says so), and the release binaries next to it
+/// (cargo build --release --workspace --bins). Holds /tmp/turret-rt.lock so no RT test runs meanwhile.
+/// Prints p50/p99/p99.9/max per metric and the ratios of the issue's targets; exit 0 when every part ran,
+/// 1 otherwise, 2 for bad arguments.
+#[derive(Debug, Parser)]
+#[command(name = "loop-bench", version)]
+struct Args {
+    /// Seconds per part (each part runs this long, one after the other).
+    #[arg(long, value_name = "S", default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=86_400))]
+    duration: u64,
+    /// TOML configuration (its rt section sets cores, priorities, period, phase; the system run uses it all).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Output directory: the system run's files, cyclictest's output, loop-bench.json
+    /// (default: /tmp/turret-loop-bench-<time>-<pid>).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Parts to run (comma-separated).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "bare,system,ipc")]
+    parts: Vec<Part>,
+    /// Also run cyclictest (Debian rt-tests) with the controller's core, priority and period.
+    #[arg(long)]
+    cyclictest: bool,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(args) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("loop-bench: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn load_config(path: Option<&std::path::Path>) -> anyhow::Result<Config> {
+    let config = match path {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+            Config::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+        }
+        None => Config::default(),
+    };
+    config.validate().map_err(|e| anyhow::anyhow!("refused configuration: {e}"))?;
+    Ok(config)
+}
+
+fn nonce() -> String {
+    let nanos = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    format!("{}-{:x}", std::process::id(), (nanos % (1u128 << 40)) as u64)
+}
+
+/// The first tick of a part: far enough ahead for the threads to set up.
+fn start_tick(period_ns: u64) -> u64 {
+    (monotonic_now_ns() + 300_000_000) / period_ns + 1
+}
+
+fn ratio(num: Option<u64>, den: Option<u64>) -> Option<f64> {
+    match (num, den) {
+        (Some(n), Some(d)) if d > 0 => Some(n as f64 / d as f64),
+        _ => None,
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<bool> {
+    let mut config = load_config(args.config.as_deref())?;
+    config.run.duration_s = args.duration as f64;
+    config.validate().map_err(|e| anyhow::anyhow!("refused configuration: {e}"))?;
+    let rt = config.rt.clone();
+    let period_ns = rt.period_ns;
+    let cycles = config.run.cycles(period_ns);
+    let ctrl = Side {
+        name: "controller",
+        cpu: rt.controller_cpu,
+        priority: rt.controller_priority,
+        phase_ns: rt.phase_ns,
+        mlockall: rt.mlockall,
+        cpu_dma_latency: rt.cpu_dma_latency,
+    };
+    let plant = Side { name: "plant", cpu: rt.plant_cpu, priority: rt.plant_priority, phase_ns: 0, ..ctrl };
+    let online = turret_rt::setup::online_cpus();
+    for (key, cpu) in [("rt.controller_cpu", ctrl.cpu), ("rt.plant_cpu", plant.cpu)] {
+        anyhow::ensure!(cpu < online, "config key `{key}` = {cpu}: this machine has {online} online CPUs");
+    }
+
+    let out = args.out.clone().unwrap_or_else(|| {
+        let secs = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
+        std::env::temp_dir().join(format!("turret-loop-bench-{secs}-{}", std::process::id()))
+    });
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    turret_rt::signal::install_stop_handler().map_err(|e| anyhow::anyhow!(e))?;
+
+    // Never alongside another RT pair (tests, turret run under a test): the machine has two cores.
+    let lock_path = std::path::Path::new("/tmp/turret-rt.lock");
+    let lock = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(lock_path)
+        .with_context(|| format!("cannot open {}", lock_path.display()))?;
+    if lock.try_lock().is_err() {
+        eprintln!("loop-bench: waiting for {} (another real-time run holds it)", lock_path.display());
+        lock.lock().with_context(|| format!("cannot lock {}", lock_path.display()))?;
+    }
+
+    let d = args.duration;
+    eprintln!(
+        "loop-bench: {d} s per part, T = {} us, controller core {} FIFO {} phase {} us, plant core {} FIFO {}; \
+         outputs in {}",
+        period_ns / 1000,
+        ctrl.cpu,
+        ctrl.priority,
+        ctrl.phase_ns / 1000,
+        plant.cpu,
+        plant.priority,
+        out.display()
+    );
+    let mut rows: Vec<Row> = Vec::new();
+    let mut notes: Vec<String> = Vec::new();
+    let mut all_ok = true;
+    let mut json = serde_json::Map::new();
+    let mut rt_failures: Vec<String> = Vec::new();
+
+    let mut bare_ctrl_p999 = None;
+    let mut bare_plant_p999 = None;
+    let mut sys_wake_p999 = None;
+    let mut sys_plant_wake_p999 = None;
+    let mut sys_rt_p99 = None;
+    let mut ipc_phase_p99 = None;
+    let mut ipc_now_p99 = None;
+    let mut ct_p999 = None;
+
+    let p999 = |s: &Result<Stat, String>| s.as_ref().ok().map(|s| s.p999_ns);
+    let p99 = |s: &Result<Stat, String>| s.as_ref().ok().map(|s| s.p99_ns);
+
+    if args.parts.contains(&Part::Bare) && !turret_rt::signal::stop_requested() {
+        eprintln!("loop-bench: (a) bare timer loops on cores {} and {} for {d} s", ctrl.cpu, plant.cpu);
+        let results = bare::run(&[ctrl, plant], period_ns, start_tick(period_ns), cycles)?;
+        for r in results {
+            let metric = format!("wake latency, core {} FIFO {} ({} grid)", r.side.cpu, r.side.priority, r.side.name);
+            let row = Row::new("(a) bare timer loop", &metric, &r.wake_latency);
+            if r.side.name == "controller" {
+                bare_ctrl_p999 = p999(&row.stat);
+            } else {
+                bare_plant_p999 = p999(&row.stat);
+            }
+            if r.overrun_skips > 0 {
+                notes.push(format!("(a) {} loop skipped {} releases (overruns)", r.side.name, r.overrun_skips));
+            }
+            rt_failures.extend(r.settings.failures.iter().map(|f| format!("(a) {}: {f}", r.side.name)));
+            json.insert(format!("bare_{}_wake_latency", r.side.name), stat_json(&row.stat));
+            rows.push(row);
+        }
+    }
+
+    if args.parts.contains(&Part::System) && !turret_rt::signal::stop_requested() {
+        eprintln!("loop-bench: (b) plant-emu + controller for {d} s");
+        let dir = out.join("system");
+        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let config_path = dir.join("config.toml");
+        std::fs::write(&config_path, config.to_toml_string())
+            .with_context(|| format!("cannot write {}", config_path.display()))?;
+        let prefix = format!("{}-loop-bench-{}", rt.service_prefix, nonce());
+        match system::run(&config_path, &dir, &prefix, d) {
+            Ok(sys) => {
+                let labels = [
+                    ("wake_latency", "controller wake_latency"),
+                    ("plant_wake_latency", "plant_wake_latency"),
+                    ("round_trip", "round_trip (state sampled -> command published)"),
+                    ("compute_time", "compute_time"),
+                    ("response_time", "response_time (command published - t_k)"),
+                    ("state_age", "state_age (at the controller's poll)"),
+                ];
+                for (key, label) in labels {
+                    let row = match &sys.metrics[key] {
+                        Ok(h) => Row::new("(b) system", label, h),
+                        Err(e) => {
+                            all_ok = false;
+                            Row::missing("(b) system", label, e.clone())
+                        }
+                    };
+                    match key {
+                        "wake_latency" => sys_wake_p999 = p999(&row.stat),
+                        "plant_wake_latency" => sys_plant_wake_p999 = p999(&row.stat),
+                        "round_trip" => sys_rt_p99 = p99(&row.stat),
+                        _ => {}
+                    }
+                    json.insert(format!("system_{key}"), stat_json(&row.stat));
+                    rows.push(row);
+                }
+                let mut counters = serde_json::Map::new();
+                for (name, st, exit) in
+                    [("controller", &sys.controller, sys.controller_exit), ("plant", &sys.plant, sys.plant_exit)]
+                {
+                    if !exit.is_some_and(|e| e.success()) {
+                        all_ok = false;
+                        notes.push(format!("(b) {name} did not exit 0 ({exit:?})"));
+                    }
+                    match st {
+                        Ok(s) => {
+                            let c = |k: &str| s.counters.get(k).copied().unwrap_or(0);
+                            notes.push(format!(
+                                "(b) {name}: {} cycles, exit `{}`, deadline_misses {}, overrun_skips {}, \
+                                 stale_inputs {}, lost_records {}",
+                                s.cycles,
+                                s.exit,
+                                c("deadline_misses"),
+                                c("overrun_skips"),
+                                c("stale_inputs"),
+                                c("lost_records")
+                            ));
+                            rt_failures.extend(s.rt.failures.iter().map(|f| format!("(b) {name}: {f}")));
+                            let mut m = serde_json::Map::new();
+                            m.insert("cycles".into(), s.cycles.into());
+                            m.insert("exit".into(), s.exit.clone().into());
+                            for (k, v) in &s.counters {
+                                m.insert(k.clone(), (*v).into());
+                            }
+                            counters.insert(name.into(), m.into());
+                        }
+                        Err(e) => {
+                            all_ok = false;
+                            notes.push(format!("(b) {name}: no status ({e})"));
+                        }
+                    }
+                }
+                notes.push(format!("(b) run files in {}", sys.dir.display()));
+                json.insert("system_status".into(), counters.into());
+            }
+            Err(e) => {
+                all_ok = false;
+                rows.push(Row::missing("(b) system", "all", format!("{e:#}")));
+            }
+        }
+    }
+
+    if args.parts.contains(&Part::Ipc) && !turret_rt::signal::stop_requested() {
+        for schedule in [pingpong::Schedule::Immediate, pingpong::Schedule::Phase] {
+            if turret_rt::signal::stop_requested() {
+                break;
+            }
+            let (tag, what) = match schedule {
+                pingpong::Schedule::Immediate => ("now", "(c1) iceoryx2, answer at once"),
+                pingpong::Schedule::Phase => ("phase", "(c2) iceoryx2, controller's phase"),
+            };
+            eprintln!("loop-bench: {what}, cores {} <-> {}, for {d} s", plant.cpu, ctrl.cpu);
+            let prefix = format!("loop-bench-ipc-{tag}-{}", nonce());
+            match pingpong::run(schedule, plant, ctrl, period_ns, start_tick(period_ns), cycles, &prefix) {
+                Ok(r) => {
+                    rt_failures.extend(r.rt_failures.iter().map(|f| format!("(c) {f}")));
+                    notes.push(format!("{what}: {} of {} periods without an on-time answer", r.missed, r.exchanges));
+                    match schedule {
+                        pingpong::Schedule::Immediate => {
+                            let a = Row::new(what, "state publish -> command received", &r.publish_to_received);
+                            let b = Row::new(what, "state sampled -> command published", &r.publish_to_publish);
+                            ipc_now_p99 = p99(&a.stat);
+                            json.insert("ipc_now_publish_to_received".into(), stat_json(&a.stat));
+                            json.insert("ipc_now_publish_to_publish".into(), stat_json(&b.stat));
+                            rows.push(a);
+                            rows.push(b);
+                        }
+                        pingpong::Schedule::Phase => {
+                            let a = Row::new(what, "state sampled -> command published", &r.publish_to_publish);
+                            let b = Row::new(what, "responder wake latency", &r.responder_wake);
+                            ipc_phase_p99 = p99(&a.stat);
+                            json.insert("ipc_phase_round_trip".into(), stat_json(&a.stat));
+                            json.insert("ipc_phase_responder_wake".into(), stat_json(&b.stat));
+                            rows.push(a);
+                            rows.push(b);
+                        }
+                    }
+                }
+                Err(e) => {
+                    all_ok = false;
+                    rows.push(Row::missing(what, "all", format!("{e:#}")));
+                }
+            }
+        }
+    }
+
+    if args.cyclictest && !turret_rt::signal::stop_requested() {
+        let a = cyclictest::args(ctrl.cpu, ctrl.priority, period_ns / 1000, d);
+        eprintln!("loop-bench: (d) cyclictest {} ({d} s)", a.join(" "));
+        match cyclictest::run(ctrl.cpu, ctrl.priority, period_ns / 1000, d, &out.join("cyclictest.txt")) {
+            Ok(r) => {
+                let row = Row::new(
+                    "(d) cyclictest",
+                    &format!("latency, core {} FIFO {}", ctrl.cpu, ctrl.priority),
+                    &r.latency,
+                );
+                ct_p999 = p999(&row.stat);
+                notes.push(format!(
+                    "(d) `{}`: 1 us buckets; {} overflows (> {} us, counted at its max)",
+                    r.command,
+                    r.overflows,
+                    cyclictest::HIST_MAX_US
+                ));
+                json.insert("cyclictest_latency".into(), stat_json(&row.stat));
+                rows.push(row);
+            }
+            Err(e) => {
+                all_ok = false;
+                rows.push(Row::missing("(d) cyclictest", "latency", format!("{e:#}")));
+            }
+        }
+    }
+    drop(lock);
+
+    let mut ratios = Vec::new();
+    let mut add_ratio = |name: &str, key: &str, value: Option<f64>, target: Option<f64>| {
+        let text = match (value, target) {
+            (Some(v), Some(t)) => {
+                format!("{name} = {v:.2}  (target <= {t:.2}: {})", if v <= t { "met" } else { "missed" })
+            }
+            (Some(v), None) => format!("{name} = {v:.2}"),
+            (None, _) => format!("{name} = n/a (a part is missing)"),
+        };
+        ratios.push(text);
+        json.insert(format!("ratio_{key}"), value.map_or(serde_json::Value::Null, serde_json::Value::from));
+    };
+    add_ratio(
+        "controller wake p99.9 / bare loop (core of the controller) p99.9",
+        "controller_wake_p999",
+        ratio(sys_wake_p999, bare_ctrl_p999),
+        Some(1.1),
+    );
+    add_ratio(
+        "system round_trip p99 / iceoryx2 at the controller's phase p99",
+        "round_trip_p99_vs_ipc_phase",
+        ratio(sys_rt_p99, ipc_phase_p99),
+        Some(1.2),
+    );
+    add_ratio(
+        "system round_trip p99 / iceoryx2 answer-at-once p99 (includes the phase wait)",
+        "round_trip_p99_vs_ipc_now",
+        ratio(sys_rt_p99, ipc_now_p99),
+        None,
+    );
+    add_ratio(
+        "plant wake p99.9 / bare loop (core of the plant) p99.9",
+        "plant_wake_p999",
+        ratio(sys_plant_wake_p999, bare_plant_p999),
+        None,
+    );
+    if args.cyclictest {
+        add_ratio(
+            "bare loop (controller core) p99.9 / cyclictest p99.9",
+            "bare_vs_cyclictest_p999",
+            ratio(bare_ctrl_p999, ct_p999),
+            None,
+        );
+    }
+
+    println!(
+        "loop-bench: {d} s per part, T = {} us, phase {} us; controller core {} SCHED_FIFO {}, plant core {} \
+         SCHED_FIFO {}, mlockall {}, cpu_dma_latency 0 {}",
+        period_ns / 1000,
+        ctrl.phase_ns / 1000,
+        ctrl.cpu,
+        ctrl.priority,
+        plant.cpu,
+        plant.priority,
+        ctrl.mlockall,
+        ctrl.cpu_dma_latency
+    );
+    print!("{}", table(&rows));
+    println!("ratios:");
+    for r in &ratios {
+        println!("  {r}");
+    }
+    if !notes.is_empty() {
+        println!("notes:");
+        for n in &notes {
+            println!("  {n}");
+        }
+    }
+    rt_failures.dedup();
+    if !rt_failures.is_empty() {
+        println!("RT settings NOT applied (the figures are best-effort):");
+        for f in &rt_failures {
+            println!("  {f}");
+        }
+    }
+    json.insert("duration_s_per_part".into(), d.into());
+    json.insert("period_ns".into(), period_ns.into());
+    json.insert("phase_ns".into(), ctrl.phase_ns.into());
+    json.insert("notes".into(), notes.into());
+    json.insert("rt_failures".into(), rt_failures.into());
+    let json_path = out.join("loop-bench.json");
+    std::fs::write(&json_path, serde_json::to_string_pretty(&serde_json::Value::Object(json))? + "\n")
+        .with_context(|| format!("cannot write {}", json_path.display()))?;
+    eprintln!("loop-bench: wrote {}", json_path.display());
+    if turret_rt::signal::stop_requested() {
+        eprintln!("loop-bench: stopped by a signal; the parts after it did not run");
+        return Ok(false);
+    }
+    Ok(all_ok)
+}
+
+fn stat_json(s: &Result<Stat, String>) -> serde_json::Value {
+    match s {
+        Ok(s) => s.json(),
+        Err(e) => serde_json::json!({ "unavailable": e }),
+    }
+}
