@@ -289,6 +289,9 @@ pub struct RtConfig {
     pub require_rt: bool,
     /// Every iceoryx2 service name starts with this prefix (one per run or test).
     pub service_prefix: String,
+    /// Directory where iceoryx2 keeps its node and service state; empty = iceoryx2's default
+    /// (/tmp/iceoryx2). A non-root deployment points this at a directory its user owns.
+    pub ipc_root_dir: String,
 }
 
 impl Default for RtConfig {
@@ -304,6 +307,7 @@ impl Default for RtConfig {
             cpu_dma_latency: true,
             require_rt: false,
             service_prefix: "turret".to_string(),
+            ipc_root_dir: String::new(),
         }
     }
 }

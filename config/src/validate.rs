@@ -204,6 +204,13 @@ pub(crate) fn validate(c: &Config) -> Result<(), ConfigError> {
     if r.plant_priority >= r.controller_priority {
         return Err(err("rt.plant_priority", r.plant_priority, "must be below rt.controller_priority"));
     }
+    if !r.ipc_root_dir.is_empty() && !r.ipc_root_dir.starts_with('/') {
+        return Err(err(
+            "rt.ipc_root_dir",
+            format!("{:?}", r.ipc_root_dir),
+            "must be an absolute path (or empty for iceoryx2's default)",
+        ));
+    }
     if r.service_prefix.is_empty()
         || !r.service_prefix.chars().all(|ch| ch.is_ascii_alphanumeric() || "-_./".contains(ch))
     {

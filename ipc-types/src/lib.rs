@@ -147,11 +147,24 @@ impl std::error::Error for IpcError {}
 
 /// A node that leaves SIGINT/SIGTERM to the process (the shells own the stop flag).
 pub fn create_node(name: &str) -> Result<Node<Svc>, IpcError> {
+    create_node_in(name, "")
+}
+
+/// As [`create_node`], with iceoryx2's state under `root_dir` (empty = iceoryx2's default, /tmp/iceoryx2).
+/// A non-root user cannot use a /tmp/iceoryx2 that root created (mode 0750), hence `rt.ipc_root_dir`.
+pub fn create_node_in(name: &str, root_dir: &str) -> Result<Node<Svc>, IpcError> {
     // Our stderr lines carry the process name; iceoryx2's own warnings (e.g. "no config file") would not.
     set_log_level(LogLevel::Fatal);
     let node_name = NodeName::new(name).map_err(|e| IpcError::Node { reason: format!("node name `{name}`: {e:?}") })?;
+    let mut config = iceoryx2::config::Config::global_config().clone();
+    if !root_dir.is_empty() {
+        let path = iceoryx2::prelude::Path::new(root_dir.as_bytes())
+            .map_err(|e| IpcError::Node { reason: format!("rt.ipc_root_dir `{root_dir}`: {e:?}") })?;
+        config.global.set_root_path(&path);
+    }
     NodeBuilder::new()
         .name(&node_name)
+        .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(|e| IpcError::Node { reason: format!("{e:?}") })

@@ -161,7 +161,7 @@ fn run(args: Args) -> Result<u8, Fail> {
     // Ports after the RT set-up, so --require-rt refuses before touching shared memory.
     // Ports. A crashed earlier instance or peer leaves resources: clean them before claiming the service.
     let prefix = &config.rt.service_prefix;
-    let node = ipc_types::create_node(NAME).map_err(|e| fail(1, e.to_string()))?;
+    let node = ipc_types::create_node_in(NAME, &config.rt.ipc_root_dir).map_err(|e| fail(1, e.to_string()))?;
     let (cleaned, failed) = ipc_types::cleanup_dead_nodes(&node);
     if cleaned > 0 {
         eprintln!("{NAME}: cleaned the stale resources of {cleaned} dead iceoryx2 node(s)");

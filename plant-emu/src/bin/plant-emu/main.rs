@@ -189,7 +189,7 @@ fn run(args: Args) -> Result<u8, Fail> {
 
     // Ports after the RT set-up, so --require-rt refuses before touching shared memory.
     let prefix = &config.rt.service_prefix;
-    let node = ipc_types::create_node("plant_emu").map_err(|e| fail(1, e.to_string()))?;
+    let node = ipc_types::create_node_in("plant_emu", &config.rt.ipc_root_dir).map_err(|e| fail(1, e.to_string()))?;
     let (cleaned, failed) = ipc_types::cleanup_dead_nodes(&node);
     if cleaned > 0 {
         eprintln!("{NAME}: cleaned the stale resources of {cleaned} dead iceoryx2 node(s)");
