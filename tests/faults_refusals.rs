@@ -93,26 +93,31 @@ const CASES: &[Case] = &[
     Case {
         name: "duration negative (command line)",
         toml: "",
-        cli: Some((&["--duration-s", "-1"], &["--duration", "-1"])),
+        cli: Some((&["--duration-s=-1"], &["--duration=-1"])),
         must_name: &["run.duration_s", "-1"],
         controller: true,
         plant: true,
     },
 ];
 
-fn check(who: &str, case: &Case, out: &Finished, line_prefix: Option<&str>) {
+/// The problems with one refusal, in words (empty if it is right).
+fn check(who: &str, case: &Case, out: &Finished, line_prefix: Option<&str>) -> Vec<String> {
     let msg = &out.stderr;
-    assert_eq!(out.code(), Some(2), "{who}, {}: expected exit 2, got {}; stderr:\n{msg}", case.name, out.status);
+    let mut bad = Vec::new();
+    if out.code() != Some(2) {
+        bad.push(format!("{who}, {}: expected exit 2, got {}; stderr:\n{msg}", case.name, out.status));
+    }
     for needle in case.must_name {
-        assert!(msg.contains(needle), "{who}, {}: the message should name `{needle}`:\n{msg}", case.name);
+        if !msg.contains(needle) {
+            bad.push(format!("{who}, {}: the message should name `{needle}`:\n{msg}", case.name));
+        }
     }
-    if let Some(p) = line_prefix {
-        assert!(
-            msg.lines().all(|l| l.starts_with(p)),
-            "{who}, {}: every stderr line should start with `{p}`:\n{msg}",
-            case.name
-        );
+    if let Some(p) = line_prefix
+        && !msg.lines().all(|l| l.starts_with(p))
+    {
+        bad.push(format!("{who}, {}: every stderr line should start with `{p}`:\n{msg}", case.name));
     }
+    bad
 }
 
 #[test]
@@ -121,6 +126,7 @@ fn every_bad_configuration_is_refused_naming_the_key() {
     let _rt = rt_lock();
     let tmp = TempDir::new("refusals");
     let timeout = Duration::from_secs(15);
+    let mut failures = Vec::new();
     for (i, case) in CASES.iter().enumerate() {
         let prefix = unique_prefix(&format!("refusal-{i}"));
         // The prefix goes on the command line so the case's own [rt] table stays the only one in the file.
@@ -139,7 +145,7 @@ fn every_bad_configuration_is_refused_naming_the_key() {
             }
             let cmd = a.command(&bin(bin_name));
             let out = run_to_end(&format!("case{i}-{bin_name}"), cmd, tmp.path(), timeout);
-            check(bin_name, case, &out, Some(line_prefix));
+            failures.extend(check(bin_name, case, &out, Some(line_prefix)));
         }
 
         let mut cmd = Command::new(turret_bin());
@@ -148,11 +154,10 @@ fn every_bad_configuration_is_refused_naming_the_key() {
             cmd.args(run_cli);
         }
         let out = run_to_end(&format!("case{i}-turret"), cmd, tmp.path(), timeout);
-        check("turret run", case, &out, None);
-        assert!(
-            !tmp.join(format!("case{i}-run")).join("trace.csv").exists(),
-            "turret run, {}: a refused configuration must not start a run",
-            case.name
-        );
+        failures.extend(check("turret run", case, &out, None));
+        if tmp.join(format!("case{i}-run")).join("trace.csv").exists() {
+            failures.push(format!("turret run, {}: a refused configuration must not start a run", case.name));
+        }
     }
+    assert!(failures.is_empty(), "{} refusal problem(s):\n\n{}", failures.len(), failures.join("\n\n"));
 }

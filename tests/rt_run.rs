@@ -50,7 +50,11 @@ fn realtime_run_via_turret_run() {
     assert_consecutive_cycles(&rows);
     for (i, r) in rows.iter().enumerate() {
         assert!(r.u_v.iter().chain(&r.x).all(|v| v.is_finite()), "row {i} not finite: {r:?}");
-        assert!(r.wake_latency_ns.is_some() && r.response_ns.is_some(), "row {i}: timing columns empty in run mode");
+        assert!(r.wake_latency_ns.is_some(), "row {i}: wake latency empty in run mode");
+        // A stale cycle computes and publishes nothing new (the plant holds the previous command).
+        if r.flags & flags::STALE_INPUT == 0 {
+            assert!(r.compute_ns.is_some() && r.response_ns.is_some(), "row {i}: timing columns empty: {r:?}");
+        }
     }
 
     // The summary's counts are the trace's.
@@ -80,7 +84,12 @@ fn realtime_run_via_turret_run() {
         rows.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| (lo.min(r.alpha_hat), hi.max(r.alpha_hat)));
     assert!(amin >= 0.0 && amax <= bound, "alpha-hat left [0, {bound}]: [{amin}, {amax}]");
     assert!(summary.alpha_hat.within_bound);
-    assert_eq!(summary.alpha_hat.max, amax);
+    // serde_json's default float parser may be one ulp off the shortest round-trip text.
+    assert!(
+        (summary.alpha_hat.max - amax).abs() <= 1e-12 * amax.abs(),
+        "summary alpha max {} vs trace {amax}",
+        summary.alpha_hat.max
+    );
 
     // Tracking converges. Starting from e(0) = 5 rad on both axes, the sampled ARC drives s_i = e_i + e_i' to
     // a boundary layer within ~0.1 s (lambda_cap = 250/s), then e_i decays like exp(-t): ~5 e^-3 = 0.25 rad

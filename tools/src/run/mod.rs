@@ -8,13 +8,11 @@ mod live;
 
 use crate::UsageError;
 use anyhow::Context as _;
-use nix::sys::signal::{SigSet, Signal, kill};
+use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicI32, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use turret_config::{Config, Law};
 use turret_telemetry::{ProcessStatus, status_file_name};
@@ -57,7 +55,7 @@ impl From<LawArg> for Law {
     1 otherwise, 2 for a refused configuration.")]
 pub struct Args {
     /// Length of the run, s (default: run.duration_s of the configuration, 10).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Control law (default: controller.law of the configuration, arc).
     #[arg(long, value_enum)]
@@ -96,24 +94,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         dir.display()
     );
 
-    // Block the stop signals before any thread or child exists, then take them synchronously on one thread:
-    // no signal handler (and no unsafe) needed. Children get a clean mask from std's spawn.
-    let mut stop_signals = SigSet::empty();
-    stop_signals.add(Signal::SIGINT);
-    stop_signals.add(Signal::SIGTERM);
-    stop_signals.thread_block().context("cannot block SIGINT/SIGTERM")?;
-    let received = Arc::new(AtomicI32::new(0));
-    {
-        let received = Arc::clone(&received);
-        std::thread::Builder::new()
-            .name("signals".into())
-            .spawn(move || {
-                while let Ok(sig) = stop_signals.wait() {
-                    received.store(sig as i32, Ordering::SeqCst);
-                }
-            })
-            .context("cannot start the signal thread")?;
-    }
+    // A handler that only records the signal (turret-rt's, shared with the RT shells): the children start with
+    // the default disposition and an unblocked mask, so a forwarded signal reaches their own handlers.
+    turret_rt::signal::install_stop_handler().map_err(|e| anyhow::anyhow!(e))?;
 
     let child_args = ChildArgs {
         config: &config_path,
@@ -131,26 +114,29 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         }
     };
 
-    let outcome = supervise(&mut plant, &mut controller, &config, &dir, &received, args.lockstep);
-    let stopped_by = match received.load(Ordering::SeqCst) {
-        0 => None,
-        s => Signal::try_from(s).ok(),
-    };
+    let outcome = supervise(&mut plant, &mut controller, &config, &dir, args.lockstep);
+    let stopped_by = turret_rt::signal::stop_signal().and_then(|s| Signal::try_from(s).ok());
 
     let report = produce_report(&dir, mode, args.no_plots);
+    let verdict = judge(&dir, &outcome, stopped_by);
     match &report {
-        Ok(text) => print!("{text}"),
+        Ok((text, sound)) => {
+            print!("{text}");
+            // The exit code says whether both processes completed; input problems are the report's to list.
+            if !sound {
+                eprintln!("turret: warning: the report lists problems in the run's files");
+            }
+        }
         Err(e) => eprintln!("turret: error: the report of {} could not be produced: {e:#}", dir.display()),
     }
 
-    let verdict = judge(&dir, &outcome, stopped_by);
     if let Some(refused) = verdict.refused {
         return Err(UsageError(refused).into());
     }
     if !verdict.problems.is_empty() {
         anyhow::bail!("the run in {} did not complete: {}", dir.display(), verdict.problems.join("; "));
     }
-    report.map(|_| ())
+    Ok(())
 }
 
 /// Defaults, then FILE, then the command line; validated as a whole, plus the online-CPU rule the binaries
@@ -309,14 +295,7 @@ struct Outcome {
 
 /// Waits for both children, printing the live status, forwarding stop signals, and cleaning up a side whose
 /// peer has ended.
-fn supervise(
-    plant: &mut Child,
-    controller: &mut Child,
-    config: &Config,
-    dir: &Path,
-    received: &AtomicI32,
-    lockstep: bool,
-) -> Outcome {
+fn supervise(plant: &mut Child, controller: &mut Child, config: &Config, dir: &Path, lockstep: bool) -> Outcome {
     let mut out = Outcome::default();
     let total = config.run.cycles(config.rt.period_ns);
     let mut live = live::LiveStatus::new(dir.join("trace.csv"), total);
@@ -350,8 +329,9 @@ fn supervise(
         if out.plant.is_some() && out.controller.is_some() {
             break;
         }
-        let sig = received.load(Ordering::SeqCst);
-        if sig != 0 && !forwarded {
+        if let Some(sig) = turret_rt::signal::stop_signal()
+            && !forwarded
+        {
             forwarded = true;
             if let Ok(s) = Signal::try_from(sig) {
                 live.finish();
@@ -444,10 +424,16 @@ fn judge(dir: &Path, out: &Outcome, stopped_by: Option<Signal>) -> Verdict {
     Verdict { refused, problems }
 }
 
-/// The report step (summary.json, report.txt, plots); returns the text to print.
-fn produce_report(dir: &Path, source: &str, no_plots: bool) -> anyhow::Result<String> {
-    let _ = (dir, source, no_plots);
-    anyhow::bail!("turret report is not available yet")
+/// The report step (summary.json, report.txt, plots): the text to print, and whether every input was sound.
+fn produce_report(dir: &Path, source: &str, no_plots: bool) -> anyhow::Result<(String, bool)> {
+    let outcome = crate::report::finish_run(dir, source)?;
+    if no_plots {
+        // finish_run always draws; honour --no-plots by not leaving them in the run directory.
+        for p in &outcome.plots {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+    Ok((outcome.text.clone(), outcome.is_sound()))
 }
 
 #[cfg(test)]
