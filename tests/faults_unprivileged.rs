@@ -26,16 +26,10 @@ fn preconditions() {
             dir = parent;
         }
     }
-    // iceoryx2 keeps its registry under /tmp/iceoryx2: if root created it 0755, nobody cannot register.
-    for d in IPC_DIRS {
-        if let Ok(m) = std::fs::metadata(d) {
-            let mode = m.permissions().mode();
-            assert!(
-                mode & 0o002 != 0,
-                "{d} (mode {mode:o}) is not writable by nobody; iceoryx2 cannot work unprivileged there"
-            );
-        }
-    }
+    // Shared memory lives in /dev/shm (1777 on Linux); iceoryx2's registry goes to rt.ipc_root_dir (below),
+    // since a /tmp/iceoryx2 created by root is 0750 and unusable by nobody.
+    let mode = std::fs::metadata("/dev/shm").expect("/dev/shm").permissions().mode();
+    assert!(mode & 0o002 != 0, "/dev/shm (mode {mode:o}) is not writable by nobody");
 }
 
 /// stderr lines mentioning `what`.
@@ -75,6 +69,14 @@ fn unprivileged_run_is_best_effort_and_recorded_and_require_rt_refuses() {
     let tmp = TempDir::new("unprivileged");
     tmp.open_to_everyone();
     let prefix = unique_prefix("unprivileged");
+    let ipc_root = tmp.subdir("ipc");
+    std::fs::set_permissions(&ipc_root, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let cfg = tmp.write_config(
+        "cfg.toml",
+        &format!("[rt]\nservice_prefix = \"{prefix}-run\"\nipc_root_dir = \"{}/\"\n", ipc_root.display()),
+    );
+    std::fs::set_permissions(&cfg, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let cfg_s = cfg.display().to_string();
 
     // 1. Both binaries as nobody, best-effort.
     let p_out = tmp.subdir("plant");
@@ -84,9 +86,24 @@ fn unprivileged_run_is_best_effort_and_recorded_and_require_rt_refuses() {
         std::fs::set_permissions(d, std::fs::Permissions::from_mode(0o777)).unwrap();
     }
     let os = |s: &str| s.to_string();
-    let plant_args = [os("--out"), p_out.display().to_string(), os("--service-prefix"), prefix.clone()];
-    let ctl_args =
-        [os("--out"), c_out.display().to_string(), os("--service-prefix"), prefix.clone(), os("--duration-s"), os("1")];
+    let plant_args = [
+        os("--config"),
+        cfg_s.clone(),
+        os("--out"),
+        p_out.display().to_string(),
+        os("--service-prefix"),
+        prefix.clone(),
+    ];
+    let ctl_args = [
+        os("--config"),
+        cfg_s.clone(),
+        os("--out"),
+        c_out.display().to_string(),
+        os("--service-prefix"),
+        prefix.clone(),
+        os("--duration-s"),
+        os("1"),
+    ];
     let to_os = |v: &[String]| -> Vec<std::ffi::OsString> { v.iter().map(Into::into).collect() };
     let pa = to_os(&plant_args);
     let ca = to_os(&ctl_args);
@@ -102,8 +119,6 @@ fn unprivileged_run_is_best_effort_and_recorded_and_require_rt_refuses() {
 
     // 2. turret run as nobody: the run completes best-effort and summary.json records the failed settings.
     let run_dir = tmp.join("run");
-    let cfg = tmp.write_config("cfg.toml", &format!("[rt]\nservice_prefix = \"{prefix}-run\"\n"));
-    std::fs::set_permissions(&cfg, std::fs::Permissions::from_mode(0o644)).unwrap();
     let args: Vec<std::ffi::OsString> = ["run", "--duration", "1", "--no-plots", "--config"]
         .iter()
         .map(Into::into)
@@ -122,7 +137,7 @@ fn unprivileged_run_is_best_effort_and_recorded_and_require_rt_refuses() {
     for (name, b) in [("controller", controller_bin()), ("plant-emu", plant_bin())] {
         let out = tmp.subdir(&format!("{name}-require"));
         std::fs::set_permissions(&out, std::fs::Permissions::from_mode(0o777)).unwrap();
-        let a: Vec<std::ffi::OsString> = ["--require-rt", "--duration-s", "1", "--service-prefix"]
+        let a: Vec<std::ffi::OsString> = ["--require-rt", "--duration-s", "1", "--config", &cfg_s, "--service-prefix"]
             .iter()
             .map(Into::into)
             .chain([format!("{prefix}-req").into(), "--out".into(), out.into_os_string()])

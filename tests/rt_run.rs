@@ -118,6 +118,9 @@ fn realtime_run_via_turret_run() {
     let sim_rows = read_trace(&sim_dir);
     assert_eq!(sim_rows.len(), rows.len(), "sim and run differ in cycle count");
     let sim_last = e(&sim_rows[sim_rows.len() - 1]);
+    eprintln!(
+        "rt run: {misses} deadline misses in {expected_cycles} cycles; final |e| {last:?} (simulator {sim_last:?})"
+    );
     for axis in 0..2 {
         let tol = 0.02 + 0.05 * sim_last[axis];
         assert!(

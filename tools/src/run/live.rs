@@ -58,10 +58,7 @@ impl LiveStatus {
         }
         self.offset += n as u64;
         self.partial.extend_from_slice(&buf);
-        let Some(last_nl) = self.partial.iter().rposition(|&b| b == b'\n') else {
-            self.print();
-            return;
-        };
+        let Some(last_nl) = self.partial.iter().rposition(|&b| b == b'\n') else { return };
         let complete: Vec<u8> = self.partial.drain(..=last_nl).collect();
         for line in String::from_utf8_lossy(&complete).lines() {
             if !self.header_seen {
@@ -74,7 +71,9 @@ impl LiveStatus {
                 self.push(&row);
             }
         }
-        self.print();
+        if self.rows > 0 {
+            self.print();
+        }
     }
 
     fn push(&mut self, row: &TraceRow) {

@@ -117,8 +117,12 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let outcome = supervise(&mut plant, &mut controller, &config, &dir, args.lockstep);
     let stopped_by = turret_rt::signal::stop_signal().and_then(|s| Signal::try_from(s).ok());
 
-    let report = produce_report(&dir, mode, args.no_plots);
     let verdict = judge(&dir, &outcome, stopped_by);
+    if let Some(refused) = verdict.refused {
+        // Nothing ran: no report to make.
+        return Err(UsageError(refused).into());
+    }
+    let report = produce_report(&dir, mode, args.no_plots);
     match &report {
         Ok((text, sound)) => {
             print!("{text}");
@@ -130,9 +134,6 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Err(e) => eprintln!("turret: error: the report of {} could not be produced: {e:#}", dir.display()),
     }
 
-    if let Some(refused) = verdict.refused {
-        return Err(UsageError(refused).into());
-    }
     if !verdict.problems.is_empty() {
         anyhow::bail!("the run in {} did not complete: {}", dir.display(), verdict.problems.join("; "));
     }
