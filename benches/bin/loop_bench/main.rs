@@ -177,6 +177,8 @@ fn run(args: Args) -> anyhow::Result<bool> {
     let mut rt_failures: Vec<String> = Vec::new();
 
     let mut bare_ctrl_p999 = None;
+    let mut bare_ctrl_p99 = None;
+    let mut sys_wake_p99 = None;
     let mut bare_plant_p999 = None;
     let mut sys_wake_p999 = None;
     let mut sys_plant_wake_p999 = None;
@@ -196,6 +198,7 @@ fn run(args: Args) -> anyhow::Result<bool> {
             let row = Row::new("(a) bare timer loop", &metric, &r.wake_latency);
             if r.side.name == "controller" {
                 bare_ctrl_p999 = p999(&row.stat);
+                bare_ctrl_p99 = p99(&row.stat);
             } else {
                 bare_plant_p999 = p999(&row.stat);
             }
@@ -235,7 +238,10 @@ fn run(args: Args) -> anyhow::Result<bool> {
                         }
                     };
                     match key {
-                        "wake_latency" => sys_wake_p999 = p999(&row.stat),
+                        "wake_latency" => {
+                            sys_wake_p999 = p999(&row.stat);
+                            sys_wake_p99 = p99(&row.stat);
+                        }
                         "plant_wake_latency" => sys_plant_wake_p999 = p999(&row.stat),
                         "round_trip" => sys_rt_p99 = p99(&row.stat),
                         _ => {}
@@ -378,6 +384,12 @@ fn run(args: Args) -> anyhow::Result<bool> {
         "controller_wake_p999",
         ratio(sys_wake_p999, bare_ctrl_p999),
         Some(1.1),
+    );
+    add_ratio(
+        "controller wake p99 / bare loop (core of the controller) p99 (p99.9 is decided by a few hypervisor stalls)",
+        "controller_wake_p99",
+        ratio(sys_wake_p99, bare_ctrl_p99),
+        None,
     );
     add_ratio(
         "system round_trip p99 / iceoryx2 at the controller's phase p99",
