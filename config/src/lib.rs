@@ -361,14 +361,47 @@ impl fmt::Display for ConfigError {
 
 impl std::error::Error for ConfigError {}
 
+/// A TOML error as one line that names the dotted key (from the table header above the offending line) and
+/// the value, so a refusal reads like every other: "config key `controller.gama` = 3: unknown field ...".
+fn toml_error(text: &str, e: &toml::de::Error) -> ConfigError {
+    let message = e.message().trim().replace('\n', " ");
+    let Some(span) = e.span() else {
+        return ConfigError {
+            key: String::new(),
+            value: String::new(),
+            rule: format!("invalid configuration: {message}"),
+        };
+    };
+    let start = span.start.min(text.len());
+    let line_no = text[..start].matches('\n').count() + 1;
+    let line = text.lines().nth(line_no - 1).unwrap_or("").trim();
+    let table = text[..start]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('[') && l.ends_with(']'))
+        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+    match line.split_once('=') {
+        Some((k, v)) if !line.starts_with('[') => {
+            let k = k.trim();
+            let key = match table {
+                Some(t) if !t.is_empty() => format!("{t}.{k}"),
+                _ => k.to_string(),
+            };
+            ConfigError { key, value: v.trim().to_string(), rule: format!("{message} (line {line_no})") }
+        }
+        _ => ConfigError {
+            key: String::new(),
+            value: String::new(),
+            rule: format!("invalid configuration at line {line_no} `{line}`: {message}"),
+        },
+    }
+}
+
 impl Config {
     /// Parses a TOML document over the embedded defaults and validates the result.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let config: Config = toml::from_str(text).map_err(|e| ConfigError {
-            key: String::new(),
-            value: String::new(),
-            rule: format!("invalid configuration: {}", e.to_string().trim_end()),
-        })?;
+        let config: Config = toml::from_str(text).map_err(|e| toml_error(text, &e))?;
         config.validate()?;
         Ok(config)
     }

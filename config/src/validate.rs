@@ -249,13 +249,15 @@ mod tests {
     #[test]
     fn unknown_key_is_named() {
         let e = refused("[controller]\ngama = 3\n");
-        assert!(e.rule.contains("gama"), "{e}");
+        assert_eq!((e.key.as_str(), e.value.as_str()), ("controller.gama", "3"), "{e}");
+        assert!(e.rule.contains("unknown field") && !e.to_string().contains('\n'), "{e}");
     }
 
     #[test]
     fn wrong_type_is_named() {
         let e = refused("[controller]\ngamma = \"big\"\n");
-        assert!(e.rule.contains("gamma"), "{e}");
+        assert_eq!(e.key, "controller.gamma", "{e}");
+        assert!(e.rule.contains("invalid type") && !e.to_string().contains('\n'), "{e}");
     }
 
     #[test]

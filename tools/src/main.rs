@@ -41,11 +41,13 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Launch controller and plant-emu as real-time processes, collect their outputs, print the report.
+    #[command(
+        about = "Launch controller and plant-emu as real-time processes, collect their outputs, print the report"
+    )]
     Run(run::Args),
-    /// Offline closed loop (ARC, paper-exact ARC or LQR), sampled or continuous; the paper's figures.
+    #[command(about = "Offline closed loop (ARC, paper-exact ARC or LQR), sampled or continuous; the paper's figures")]
     Sim(sim::Args),
-    /// Latency and tracking report of a run directory (text, JSON, plots).
+    #[command(about = "Latency and tracking report of a run directory (text, JSON, plots)")]
     Report(report::Args),
     /// Print the effective configuration (embedded defaults overlaid with FILE), as TOML.
     Config(config_cmd::Args),

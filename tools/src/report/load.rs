@@ -183,6 +183,15 @@ pub fn load_run(dir: &Path, expect: Option<&str>) -> anyhow::Result<RunData> {
         .or_else(|| run.previous_summary.as_ref().map(|s| s.source.clone()))
         .unwrap_or_else(|| if any_hlog { "run".into() } else { "sim".into() });
     run.source = source.clone();
+    if run.source == "lockstep" {
+        // Lock-step has no clocks: its interval logs hold headers only, as they should.
+        let before = run.problems.len();
+        run.problems.retain(|p| !(p.file.ends_with(".hlog") && p.message.starts_with("no interval histogram")));
+        if run.problems.len() != before {
+            run.notes
+                .push("lock-step run: no clocks, so the interval logs are empty and latency does not apply".into());
+        }
+    }
     let source = Some(source);
     let clocked = source.as_deref() == Some("run");
     let needs_status = matches!(source.as_deref(), Some("run") | Some("lockstep"));

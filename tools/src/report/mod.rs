@@ -54,7 +54,6 @@ pub struct ReportOutcome {
     pub text: String,
     pub report: Report,
     /// Plot files written (empty with plots off or when plotting failed, see `report.notes`).
-    #[allow(dead_code)] // read by `turret run`
     pub plots: Vec<PathBuf>,
 }
 
@@ -68,9 +67,8 @@ impl ReportOutcome {
 /// Reads `run_dir` and writes summary.json, report.txt and the plots. `source` is `run` or `lockstep`
 /// (what `turret run` launched). Input problems do not fail the call: they are listed in the report
 /// (see [`ReportOutcome::is_sound`]); only an unusable directory or a failed write is an error.
-#[allow(dead_code)] // called by `turret run`
-pub fn finish_run(run_dir: &Path, source: &str) -> anyhow::Result<ReportOutcome> {
-    report_dir(run_dir, Some(source), true, true)
+pub fn finish_run(run_dir: &Path, source: &str, plots: bool) -> anyhow::Result<ReportOutcome> {
+    report_dir(run_dir, Some(source), plots, true)
 }
 
 /// Shared by `finish_run` and `turret report`.
@@ -176,7 +174,7 @@ mod tests {
     #[test]
     fn finish_run_on_a_lockstep_directory() {
         let dir = lockstep_dir("lockstep");
-        let out = finish_run(&dir, "lockstep").unwrap();
+        let out = finish_run(&dir, "lockstep", true).unwrap();
         assert!(out.is_sound(), "{:?}", out.report.problems);
         let s: turret_telemetry::Summary =
             serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
@@ -194,11 +192,25 @@ mod tests {
     }
 
     #[test]
+    fn lockstep_header_only_logs_are_expected_not_problems() {
+        let dir = lockstep_dir("lockstep-hlog");
+        std::fs::write(dir.join("wake_latency.hlog"), "#[StartTime: 0.000 (seconds since epoch)]\n").unwrap();
+        let out = finish_run(&dir, "lockstep", false).unwrap();
+        assert!(out.is_sound(), "{:?}", out.report.problems);
+        assert!(out.report.notes.iter().any(|n| n.contains("lock-step run: no clocks")), "{:?}", out.report.notes);
+        assert!(out.plots.is_empty());
+        // The same file in a clocked run is a problem.
+        let out = finish_run(&dir, "run", false).unwrap();
+        assert!(out.report.problems.iter().any(|p| p.file == "wake_latency.hlog"), "{:?}", out.report.problems);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn finish_run_names_missing_run_files() {
         let dir = lockstep_dir("missing");
         std::fs::remove_file(dir.join("plant-status.json")).unwrap();
         // As a clocked run, every hlog is required.
-        let out = finish_run(&dir, "run").unwrap();
+        let out = finish_run(&dir, "run", true).unwrap();
         assert!(!out.is_sound());
         let all: Vec<String> = out.report.problems.iter().map(ToString::to_string).collect();
         assert!(
@@ -207,7 +219,7 @@ mod tests {
             "{all:?}"
         );
         assert!(all.iter().any(|p| p == "response_time.hlog: missing"), "{all:?}");
-        assert!(finish_run(&dir.join("nope"), "run").is_err());
+        assert!(finish_run(&dir.join("nope"), "run", true).is_err());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

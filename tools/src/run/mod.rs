@@ -427,12 +427,11 @@ fn judge(dir: &Path, out: &Outcome, stopped_by: Option<Signal>) -> Verdict {
 
 /// The report step (summary.json, report.txt, plots): the text to print, and whether every input was sound.
 fn produce_report(dir: &Path, source: &str, no_plots: bool) -> anyhow::Result<(String, bool)> {
-    let outcome = crate::report::finish_run(dir, source)?;
-    if no_plots {
-        // finish_run always draws; honour --no-plots by not leaving them in the run directory.
-        for p in &outcome.plots {
-            let _ = std::fs::remove_file(p);
-        }
+    let mut outcome = crate::report::finish_run(dir, source, !no_plots)?;
+    if !outcome.plots.is_empty() {
+        let names: Vec<String> =
+            outcome.plots.iter().filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned())).collect();
+        outcome.text.push_str(&format!("plots: {}\n", names.join(", ")));
     }
     Ok((outcome.text.clone(), outcome.is_sound()))
 }
