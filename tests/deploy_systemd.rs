@@ -112,6 +112,7 @@ fn systemd_analyze_verify_accepts_the_units_and_rejects_a_broken_one() {
 fn units_carry_what_the_real_time_pair_needs_and_match_the_example_config() {
     let config = deploy_config();
     assert!(config.rt.require_rt, "the deployment example should refuse to run without its RT settings");
+    assert!(config.rt.ipc_root_dir.starts_with("/run/turret/"), "iceoryx2 state in the units' RuntimeDirectory");
     let plant = unit_text("turret-plant-emu.service");
     let ctl = unit_text("turret-controller.service");
     for (name, text, cpu) in
@@ -130,6 +131,8 @@ fn units_carry_what_the_real_time_pair_needs_and_match_the_example_config() {
         assert!(exec.contains("--config ${TURRET_CONFIG}") && exec.contains("--out ${TURRET_RUN_DIR}"), "{exec}");
         assert!(values(text, "PrivateTmp").is_empty(), "{name}: iceoryx2 needs the shared /tmp");
         assert_eq!(value(text, "WantedBy"), "turret.target");
+        assert_eq!(value(text, "RuntimeDirectory"), "turret", "{name}: holds rt.ipc_root_dir");
+        assert_eq!(value(text, "RuntimeDirectoryPreserve"), "yes", "{name}: shared by both units");
     }
     assert_eq!(value(&ctl, "BindsTo"), "turret-plant-emu.service");
     assert_eq!(value(&ctl, "After"), "turret-plant-emu.service");
@@ -199,12 +202,8 @@ fn a_non_root_user_with_the_unit_limits_gets_the_rt_settings() {
     let _rt = rt_lock();
     let tmp = TempDir::new("deploy-unprivileged");
     tmp.open_to_everyone();
-    // iceoryx2's registry in a directory nobody may write (/tmp/iceoryx2 may be root's 0750): a local
-    // config/iceoryx2.toml in the working directory sets its root path.
+    // rt.ipc_root_dir as the deployment uses it, in a directory nobody owns (its /run/turret stand-in).
     let iox = tmp.subdir("iox");
-    std::fs::create_dir_all(tmp.join("config")).unwrap();
-    std::fs::write(tmp.join("config/iceoryx2.toml"), format!("[global]\nroot-path = \"{}/\"\n", iox.display()))
-        .unwrap();
     let out = tmp.subdir("run");
     for d in [&iox, &out] {
         std::fs::set_permissions(d, std::fs::Permissions::from_mode(0o777)).unwrap();
@@ -213,6 +212,7 @@ fn a_non_root_user_with_the_unit_limits_gets_the_rt_settings() {
     let mut config = deploy_config();
     config.rt.cpu_dma_latency = false;
     config.rt.service_prefix = unique_prefix("deploy");
+    config.rt.ipc_root_dir = iox.display().to_string();
     config.run.duration_s = 1.0;
     let cfg = tmp.write_config("turret.toml", &config.to_toml_string());
     std::fs::set_permissions(&cfg, std::fs::Permissions::from_mode(0o644)).unwrap();

@@ -306,7 +306,16 @@ fn run(args: Args) -> anyhow::Result<bool> {
             };
             eprintln!("loop-bench: {what}, cores {} <-> {}, for {d} s", plant.cpu, ctrl.cpu);
             let prefix = format!("loop-bench-ipc-{tag}-{}", nonce());
-            match pingpong::run(schedule, plant, ctrl, period_ns, start_tick(period_ns), cycles, &prefix) {
+            match pingpong::run(
+                schedule,
+                plant,
+                ctrl,
+                period_ns,
+                start_tick(period_ns),
+                cycles,
+                &prefix,
+                &rt.ipc_root_dir,
+            ) {
                 Ok(r) => {
                     rt_failures.extend(r.rt_failures.iter().map(|f| format!("(c) {f}")));
                     notes.push(format!("{what}: {} of {} periods without an on-time answer", r.missed, r.exchanges));

@@ -73,6 +73,7 @@ pub fn run(
     k0: u64,
     cycles: u64,
     prefix: &str,
+    ipc_root_dir: &str,
 ) -> anyhow::Result<PingPongResult> {
     let state_name = ipc_types::state_service_name(prefix);
     let cmd_name = ipc_types::command_service_name(prefix);
@@ -81,8 +82,9 @@ pub fn run(
 
     let plant_thread = {
         let (state_name, cmd_name, ready) = (state_name.clone(), cmd_name.clone(), Arc::clone(&ready));
+        let root = ipc_root_dir.to_string();
         std::thread::Builder::new().name("pingpong-plant".into()).spawn(move || -> anyhow::Result<PlantOut> {
-            let node = ipc_types::create_node("loop_bench_plant")?;
+            let node = ipc_types::create_node_in("loop_bench_plant", &root)?;
             let state_svc = ipc_types::open_service::<StateSample>(&node, &state_name)?;
             let publisher = ipc_types::create_publisher(&state_svc, &state_name)?;
             let cmd_svc = ipc_types::open_service::<CommandSample>(&node, &cmd_name)?;
@@ -157,8 +159,9 @@ pub fn run(
 
     let ctrl_thread = {
         let ready = Arc::clone(&ready);
+        let root = ipc_root_dir.to_string();
         std::thread::Builder::new().name("pingpong-controller".into()).spawn(move || -> anyhow::Result<CtrlOut> {
-            let node = ipc_types::create_node("loop_bench_controller")?;
+            let node = ipc_types::create_node_in("loop_bench_controller", &root)?;
             let cmd_svc = ipc_types::open_service::<CommandSample>(&node, &cmd_name)?;
             let publisher = ipc_types::create_publisher(&cmd_svc, &cmd_name)?;
             let state_svc = ipc_types::open_service::<StateSample>(&node, &state_name)?;
