@@ -5,7 +5,10 @@
 //!     plant's, at the same time, as the two processes run);
 //! (b) a real run of plant-emu + controller, read back from its interval logs and status files;
 //! (c) a bare iceoryx2 ping-pong with the system's payloads and QoS, at once and at the controller's phase;
-//! (d) with --cyclictest, Debian's cyclictest with the controller's settings, the kernel's own floor.
+//! (d) with --cyclictest, Debian's cyclictest with the controller's settings, the kernel's own floor;
+//! (e) with --parts ...,witness, another real run with bare witness loops in this process (SCHED_FIFO below
+//!     both processes, on their cores) and a passive command subscriber, so that every deadline miss is
+//!     checked against a witness stall at the same moment (witness.rs).
 //!
 //! The parts run one after the other (running them at once would make each the other's load); each is
 //! `--duration` seconds. Progress goes to stderr, the table and the ratios to stdout, everything also to
@@ -16,6 +19,7 @@ mod cyclictest;
 mod pingpong;
 mod stats;
 mod system;
+mod witness;
 
 use anyhow::Context;
 use clap::Parser;
@@ -45,6 +49,8 @@ enum Part {
     System,
     /// (c) bare iceoryx2 ping-pong (both schedules).
     Ipc,
+    /// (e) plant-emu + controller again, with witness loops and a command subscriber in this process.
+    Witness,
 }
 
 /// Compare the controller's loop and the state -> command round trip with a bare timer loop, a bare iceoryx2
@@ -74,6 +80,19 @@ struct Args {
     /// Also run cyclictest (Debian rt-tests) with the controller's core, priority and period.
     #[arg(long)]
     cyclictest: bool,
+    /// (e) SCHED_FIFO priority of the witness loops (must be below the plant's and the controller's; the
+    /// command subscriber polls at this minus 10).
+    #[arg(long, value_name = "P", default_value_t = 60, value_parser = clap::value_parser!(u8).range(11..=98))]
+    witness_priority: u8,
+    /// (e) Cores of the witness loops, comma-separated (default: the controller's, then the plant's).
+    #[arg(long, value_name = "CPU", value_delimiter = ',')]
+    witness_cpus: Vec<usize>,
+    /// (e) A witness wake-up later than this is a stall, us.
+    #[arg(long, value_name = "US", default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..))]
+    witness_stall_us: u64,
+    /// (e) A stall within this many ms of a miss's span (t_k .. publish) coincides with it.
+    #[arg(long, value_name = "MS", default_value_t = 2, value_parser = clap::value_parser!(u64).range(0..=1000))]
+    witness_window_ms: u64,
 }
 
 fn main() -> ExitCode {
@@ -136,6 +155,20 @@ fn run(args: Args) -> anyhow::Result<bool> {
     let online = turret_rt::setup::online_cpus();
     for (key, cpu) in [("rt.controller_cpu", ctrl.cpu), ("rt.plant_cpu", plant.cpu)] {
         anyhow::ensure!(cpu < online, "config key `{key}` = {cpu}: this machine has {online} online CPUs");
+    }
+    let witness_cpus = if args.witness_cpus.is_empty() { vec![ctrl.cpu, plant.cpu] } else { args.witness_cpus.clone() };
+    if args.parts.contains(&Part::Witness) {
+        use clap::CommandFactory as _;
+        let usage = |msg: String| Args::command().error(clap::error::ErrorKind::ValueValidation, msg).exit();
+        if args.witness_priority >= plant.priority.min(ctrl.priority) {
+            usage(format!(
+                "--witness-priority {} must be below the plant's ({}) and the controller's ({}) SCHED_FIFO priority",
+                args.witness_priority, plant.priority, ctrl.priority
+            ));
+        }
+        if let Some(cpu) = witness_cpus.iter().find(|c| **c >= online) {
+            usage(format!("--witness-cpus: core {cpu} does not exist (this machine has {online} online CPUs)"));
+        }
     }
 
     let out = args.out.clone().unwrap_or_else(|| {
@@ -348,6 +381,70 @@ fn run(args: Args) -> anyhow::Result<bool> {
         }
     }
 
+    let mut witness_lines: Vec<String> = Vec::new();
+    if args.parts.contains(&Part::Witness) && !turret_rt::signal::stop_requested() {
+        eprintln!(
+            "loop-bench: (e) plant-emu + controller for {d} s with witness loops on cores {witness_cpus:?} FIFO {} \
+             and a command subscriber",
+            args.witness_priority
+        );
+        let dir = out.join("witness");
+        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let config_path = dir.join("config.toml");
+        std::fs::write(&config_path, config.to_toml_string())
+            .with_context(|| format!("cannot write {}", config_path.display()))?;
+        let prefix = format!("{}-loop-bench-w-{}", rt.service_prefix, nonce());
+        let spec = |cpu, priority, phase_ns| witness::ThreadSpec { cpu, priority, phase_ns, mlockall: ctrl.mlockall };
+        let plan = witness::Plan {
+            period_ns,
+            // Between the plant's release (0) and the controller's (phase), off both.
+            witnesses: witness_cpus.iter().map(|c| spec(*c, args.witness_priority, period_ns / 4)).collect(),
+            // After the controller's publish, before the plant's next tick; on the plant's (less busy) core.
+            monitor: spec(plant.cpu, args.witness_priority - 10, period_ns * 3 / 4),
+            threshold_ns: args.witness_stall_us * 1000,
+            window_ns: args.witness_window_ms * 1_000_000,
+            ipc_root_dir: rt.ipc_root_dir.clone(),
+        };
+        match witness::run(&plan, &config_path, &dir, &prefix, d) {
+            Ok(rep) => {
+                for w in &rep.witnesses {
+                    let mut h = turret_rt::hlog::new_histogram();
+                    for s in &w.samples {
+                        h.saturating_record(s.latency_ns().max(1));
+                    }
+                    let metric = format!("wake latency, core {} FIFO {} (during the run)", w.spec.cpu, w.spec.priority);
+                    rows.push(Row::new("(e) witness loop", &metric, &h));
+                    rt_failures
+                        .extend(w.settings.failures.iter().map(|f| format!("(e) witness core {}: {f}", w.spec.cpu)));
+                }
+                rt_failures
+                    .extend(rep.monitor.settings.failures.iter().map(|f| format!("(e) command subscriber: {f}")));
+                if let Ok(h) = &rep.system.metrics["wake_latency"] {
+                    rows.push(Row::new("(e) system", "controller wake_latency (with witnesses)", h));
+                }
+                for (name, st, exit) in [
+                    ("controller", &rep.system.controller, rep.system.controller_exit),
+                    ("plant", &rep.system.plant, rep.system.plant_exit),
+                ] {
+                    if !exit.is_some_and(|e| e.success()) {
+                        all_ok = false;
+                        notes.push(format!("(e) {name} did not exit 0 ({exit:?})"));
+                    }
+                    if let Ok(s) = st {
+                        rt_failures.extend(s.rt.failures.iter().map(|f| format!("(e) {name}: {f}")));
+                    }
+                }
+                notes.push(format!("(e) run files in {}", rep.system.dir.display()));
+                witness_lines = rep.lines();
+                json.insert("witness".into(), rep.json());
+            }
+            Err(e) => {
+                all_ok = false;
+                witness_lines.push(format!("unavailable: {e:#}"));
+            }
+        }
+    }
+
     if args.cyclictest && !turret_rt::signal::stop_requested() {
         let a = cyclictest::args(ctrl.cpu, ctrl.priority, period_ns / 1000, d);
         eprintln!("loop-bench: (d) cyclictest {} ({d} s)", a.join(" "));
@@ -443,6 +540,12 @@ fn run(args: Args) -> anyhow::Result<bool> {
     println!("ratios:");
     for r in &ratios {
         println!("  {r}");
+    }
+    if !witness_lines.is_empty() {
+        println!("(e) witness: deadline misses against bare-loop stalls at the same moment:");
+        for l in &witness_lines {
+            println!("  {l}");
+        }
     }
     if !notes.is_empty() {
         println!("notes:");
