@@ -404,6 +404,7 @@ fn run(args: Args) -> anyhow::Result<bool> {
             threshold_ns: args.witness_stall_us * 1000,
             window_ns: args.witness_window_ms * 1_000_000,
             ipc_root_dir: rt.ipc_root_dir.clone(),
+            controller_cpu: ctrl.cpu,
         };
         match witness::run(&plan, &config_path, &dir, &prefix, d) {
             Ok(rep) => {

@@ -412,6 +412,7 @@ pub struct Plan {
     pub threshold_ns: u64,
     pub window_ns: u64,
     pub ipc_root_dir: String,
+    pub controller_cpu: usize,
 }
 
 #[derive(Debug)]
@@ -427,6 +428,7 @@ pub struct Report {
     pub threshold_ns: u64,
     pub window_ns: u64,
     pub period_ns: u64,
+    pub controller_cpu: usize,
 }
 
 pub fn read_trace(path: &Path) -> anyhow::Result<Vec<TraceRow>> {
@@ -496,6 +498,7 @@ pub fn run(plan: &Plan, config: &Path, dir: &Path, prefix: &str, duration_s: u64
         threshold_ns: plan.threshold_ns,
         window_ns: plan.window_ns,
         period_ns: plan.period_ns,
+        controller_cpu: plan.controller_cpu,
     })
 }
 
@@ -530,6 +533,14 @@ impl Report {
             .filter_map(|(s, w)| s.map(|s| format!("core {} {} us", w.spec.cpu, us(s.latency_ns))))
             .collect();
         if parts.is_empty() { "none".into() } else { parts.join(", ") }
+    }
+
+    /// Misses with a coinciding stall on a witness away from the controller's core.
+    fn misses_with_stall_elsewhere(&self) -> usize {
+        let elsewhere = |c: &Coincidence| {
+            c.stalls.iter().zip(&self.witnesses).any(|(s, w)| s.is_some() && w.spec.cpu != self.controller_cpu)
+        };
+        self.misses.iter().filter_map(|(_, c)| c.as_ref()).filter(|c| elsewhere(c)).count()
     }
 
     /// The printed lines of part (e).
@@ -569,28 +580,28 @@ impl Report {
             us(self.threshold_ns),
             self.window_ns as f64 * 1e-6,
         ));
-        let mut same = 0;
-        let mut other = 0;
-        for (_, c) in &self.misses {
-            if let Some(c) = c {
-                for (s, w) in c.stalls.iter().zip(&self.witnesses) {
-                    if s.is_some() {
-                        if self.system.controller.as_ref().ok().and_then(|st| st.rt.cpu) == Some(w.spec.cpu) {
-                            same += 1;
-                        } else {
-                            other += 1;
-                        }
-                    }
-                }
-            }
-        }
+        // Misses whose coinciding stall was also seen away from the controller's own core (stronger: not
+        // merely the controller itself holding its core).
+        let other_core = self.misses_with_stall_elsewhere();
         if e > 0 {
             out.push(format!(
-                "  stalls coinciding with misses: {same} on the controller's core, {other} on another core"
+                "  of the {e} with a stall: {other_core} with one on another core than the controller's (core {}), \
+                 {} on the controller's core only",
+                self.controller_cpu,
+                e - other_core
             ));
         }
+        // Every unexplained miss; the explained ones only up to a few.
+        const EXPLAINED_SHOWN: usize = 10;
+        let mut explained_shown = 0;
         for (m, c) in &self.misses {
             let explained = c.as_ref().is_some_and(Coincidence::explained);
+            if explained {
+                explained_shown += 1;
+                if explained_shown > EXPLAINED_SHOWN {
+                    continue;
+                }
+            }
             let at = match m.span {
                 Some(s) => format!("{:.3} s after the witness start (t_k = {} ns)", rel_s(s.start_ns), s.start_ns),
                 None => "no CLOCK_MONOTONIC instant".into(),
@@ -611,6 +622,12 @@ impl Report {
                 m.wake_latency_ns.map_or("-".into(), us),
                 m.compute_ns.map_or("-".into(), us),
                 c.as_ref().map_or("not witnessed".into(), |c| self.stall_text(c)),
+            ));
+        }
+        if explained_shown > EXPLAINED_SHOWN {
+            out.push(format!(
+                "  ... and {} more explained (all in loop-bench.json)",
+                explained_shown - EXPLAINED_SHOWN
             ));
         }
         let (pe, pu, pn) = tally(self.plant_coincidence.iter().map(Some));
@@ -675,6 +692,7 @@ impl Report {
             "controller_misses_with_stall": e,
             "controller_misses_without_stall": u,
             "controller_misses_unplaced": n,
+            "controller_misses_with_stall_on_another_core": self.misses_with_stall_elsewhere(),
             "misses": misses,
             "plant_late_ticks": self.plant_late.late_ticks.len(),
             "plant_late_uncertain": self.plant_late.uncertain_ticks,
