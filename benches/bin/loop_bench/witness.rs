@@ -809,6 +809,28 @@ mod tests {
     }
 
     #[test]
+    fn reads_back_a_trace_written_by_the_trace_writer() {
+        let path = std::env::temp_dir().join(format!("loop-bench-witness-trace-{}.csv", std::process::id()));
+        {
+            let f = std::fs::File::create(&path).unwrap();
+            let mut w = turret_telemetry::TraceWriter::new(f).unwrap();
+            for c in [1u64, 0, 2] {
+                let fl = if c == 2 { flags::DEADLINE_MISS } else { 0 };
+                w.write(&row(c, Some(400 * US + c * 700 * US), fl)).unwrap();
+            }
+            w.flush().unwrap();
+        }
+        let rows = read_trace(&path).unwrap();
+        assert_eq!(rows.iter().map(|r| r.cycle).collect::<Vec<_>>(), vec![0, 1, 2]);
+        assert_eq!(rows[2].response_ns, Some(1_800 * US));
+        std::fs::write(&path, format!("{}\n1,2,3\n", turret_telemetry::TRACE_HEADER)).unwrap();
+        let e = read_trace(&path).unwrap_err().to_string();
+        assert!(e.contains("line 2"), "{e}");
+        std::fs::remove_file(&path).ok();
+        assert!(read_trace(&path).is_err());
+    }
+
+    #[test]
     fn plant_late_ticks_follow_the_plant_rule() {
         // States seq 100.. at (seq) ms; commands at seq ms + 0.5 ms, except seq 105 answered at 106.2 ms (late
         // for tick 106) and seq 108 never answered (a stale controller cycle).
