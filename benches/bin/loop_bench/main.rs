@@ -405,6 +405,7 @@ fn run(args: Args) -> anyhow::Result<bool> {
             window_ns: args.witness_window_ms * 1_000_000,
             ipc_root_dir: rt.ipc_root_dir.clone(),
             controller_cpu: ctrl.cpu,
+            controller_phase_ns: ctrl.phase_ns,
         };
         match witness::run(&plan, &config_path, &dir, &prefix, d) {
             Ok(rep) => {

@@ -114,6 +114,21 @@ pub fn correlate(events: &[Span], witnesses: &[&[WakeSample]], threshold_ns: u64
         .collect()
 }
 
+/// Whether a coinciding stall cannot be the controller itself holding its core: a witness on another core
+/// stalled, or the one on the controller's core stalled longer than the controller ran in that cycle (from
+/// its wake-up, t_k + phase + wake latency, to its publish, t_k + response). `witness_cpus[i]` is the core of
+/// witness i of `c.stalls`.
+pub fn stall_beyond_controller(
+    m: &LocatedMiss,
+    c: &Coincidence,
+    witness_cpus: &[usize],
+    controller_cpu: usize,
+    phase_ns: u64,
+) -> bool {
+    let ran_ns = m.response_ns.saturating_sub(phase_ns + m.wake_latency_ns.unwrap_or(0));
+    c.stalls.iter().zip(witness_cpus).any(|(s, cpu)| s.is_some_and(|s| *cpu != controller_cpu || s.latency_ns > ran_ns))
+}
+
 /// One command as the passive subscriber saw it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SeenCommand {
@@ -413,6 +428,7 @@ pub struct Plan {
     pub window_ns: u64,
     pub ipc_root_dir: String,
     pub controller_cpu: usize,
+    pub controller_phase_ns: u64,
 }
 
 #[derive(Debug)]
@@ -429,6 +445,7 @@ pub struct Report {
     pub window_ns: u64,
     pub period_ns: u64,
     pub controller_cpu: usize,
+    pub controller_phase_ns: u64,
 }
 
 pub fn read_trace(path: &Path) -> anyhow::Result<Vec<TraceRow>> {
@@ -499,6 +516,7 @@ pub fn run(plan: &Plan, config: &Path, dir: &Path, prefix: &str, duration_s: u64
         window_ns: plan.window_ns,
         period_ns: plan.period_ns,
         controller_cpu: plan.controller_cpu,
+        controller_phase_ns: plan.controller_phase_ns,
     })
 }
 
@@ -535,12 +553,21 @@ impl Report {
         if parts.is_empty() { "none".into() } else { parts.join(", ") }
     }
 
-    /// Misses with a coinciding stall on a witness away from the controller's core.
-    fn misses_with_stall_elsewhere(&self) -> usize {
-        let elsewhere = |c: &Coincidence| {
-            c.stalls.iter().zip(&self.witnesses).any(|(s, w)| s.is_some() && w.spec.cpu != self.controller_cpu)
-        };
-        self.misses.iter().filter_map(|(_, c)| c.as_ref()).filter(|c| elsewhere(c)).count()
+    /// (misses with a stall on another core, misses with a stall the controller cannot have caused).
+    fn stall_origins(&self) -> (usize, usize) {
+        let cpus: Vec<usize> = self.witnesses.iter().map(|w| w.spec.cpu).collect();
+        let mut elsewhere = 0;
+        let mut beyond = 0;
+        for (m, c) in &self.misses {
+            let Some(c) = c else { continue };
+            if c.stalls.iter().zip(&cpus).any(|(s, cpu)| s.is_some() && *cpu != self.controller_cpu) {
+                elsewhere += 1;
+            }
+            if stall_beyond_controller(m, c, &cpus, self.controller_cpu, self.controller_phase_ns) {
+                beyond += 1;
+            }
+        }
+        (elsewhere, beyond)
     }
 
     /// The printed lines of part (e).
@@ -582,13 +609,13 @@ impl Report {
         ));
         // Misses whose coinciding stall was also seen away from the controller's own core (stronger: not
         // merely the controller itself holding its core).
-        let other_core = self.misses_with_stall_elsewhere();
+        let (elsewhere, beyond) = self.stall_origins();
         if e > 0 {
             out.push(format!(
-                "  of the {e} with a stall: {other_core} with one on another core than the controller's (core {}), \
-                 {} on the controller's core only",
+                "  of the {e} with a stall: {elsewhere} with one on another core than the controller's (core {}); \
+                 {beyond} with a stall the controller cannot have caused (on another core, or longer than the \
+                 controller ran in that cycle)",
                 self.controller_cpu,
-                e - other_core
             ));
         }
         // Every unexplained miss; the explained ones only up to a few.
@@ -632,7 +659,9 @@ impl Report {
         }
         let (pe, pu, pn) = tally(self.plant_coincidence.iter().map(Some));
         let plant_status = self.system.plant.as_ref().ok().map(|s| {
-            format!("deadline_misses {}, overrun_skips {}", s.counter("deadline_misses"), s.counter("overrun_skips"))
+            let (m, safe, skips) =
+                (s.counter("deadline_misses"), s.counter("safe_commands"), s.counter("overrun_skips"));
+            format!("deadline_misses {m} + safe-command ticks {safe} + overrun_skips {skips} = {}", m + safe + skips)
         });
         out.push(format!(
             "plant ticks without an on-time command (inferred from the commands seen): {} (plant status: {}), {} \
@@ -692,7 +721,8 @@ impl Report {
             "controller_misses_with_stall": e,
             "controller_misses_without_stall": u,
             "controller_misses_unplaced": n,
-            "controller_misses_with_stall_on_another_core": self.misses_with_stall_elsewhere(),
+            "controller_misses_with_stall_on_another_core": self.stall_origins().0,
+            "controller_misses_with_stall_beyond_controller": self.stall_origins().1,
             "misses": misses,
             "plant_late_ticks": self.plant_late.late_ticks.len(),
             "plant_late_uncertain": self.plant_late.uncertain_ticks,
@@ -773,6 +803,31 @@ mod tests {
         // After both witnesses stopped: not covered, not explained.
         assert!(!v[1].covered && !v[1].explained());
         assert!(correlate(&ev, &[], 200 * US, 2 * MS).iter().all(|c| !c.covered && !c.explained()));
+    }
+
+    #[test]
+    fn a_stall_on_the_controllers_core_counts_only_when_longer_than_the_controller_ran() {
+        let miss = |response_ns, wake_latency_ns| LocatedMiss {
+            cycle: 0,
+            t_s: 0.0,
+            response_ns,
+            wake_latency_ns: Some(wake_latency_ns),
+            compute_ns: Some(US),
+            span: None,
+            located: Located::Observed,
+        };
+        let hit = |latency_ns| Some(StallHit { release_ns: 0, latency_ns });
+        let on1 = Coincidence { covered: true, stalls: vec![hit(400 * US), None] };
+        let on0 = Coincidence { covered: true, stalls: vec![None, hit(300 * US)] };
+        let cpus = [1, 0];
+        // Woken 6 ms late, ran 5 us: a 400 us witness stall on its core is not the controller's doing.
+        assert!(stall_beyond_controller(&miss(6_505 * US, 6_000 * US), &on1, &cpus, 1, 500 * US));
+        // Woken on time, ran 1.2 ms itself: the same stall may be the controller holding its core.
+        assert!(!stall_beyond_controller(&miss(1_710 * US, 10 * US), &on1, &cpus, 1, 500 * US));
+        // A stall on the other core always counts.
+        assert!(stall_beyond_controller(&miss(1_710 * US, 10 * US), &on0, &cpus, 1, 500 * US));
+        let none = Coincidence { covered: true, stalls: vec![None, None] };
+        assert!(!stall_beyond_controller(&miss(6_505 * US, 6_000 * US), &none, &cpus, 1, 500 * US));
     }
 
     fn row(cycle: u64, response_ns: Option<u64>, fl: u32) -> TraceRow {
