@@ -93,6 +93,12 @@ struct Args {
     /// (e) A stall within this many ms of a miss's span (t_k .. publish) coincides with it.
     #[arg(long, value_name = "MS", default_value_t = 2, value_parser = clap::value_parser!(u64).range(0..=1000))]
     witness_window_ms: u64,
+    /// (e) Release phase of the witness loops after t_k, us (default: the phase of the process on the
+    /// witness' core - the controller's on its core, 0 on the plant's - so a witness is released at the very
+    /// instant that process is and stalls with it; a witness between releases misses stalls shorter than
+    /// the gap to its next release).
+    #[arg(long, value_name = "US")]
+    witness_phase_us: Option<u64>,
 }
 
 fn main() -> ExitCode {
@@ -168,6 +174,9 @@ fn run(args: Args) -> anyhow::Result<bool> {
         }
         if let Some(cpu) = witness_cpus.iter().find(|c| **c >= online) {
             usage(format!("--witness-cpus: core {cpu} does not exist (this machine has {online} online CPUs)"));
+        }
+        if let Some(p) = args.witness_phase_us.filter(|p| p * 1000 >= period_ns) {
+            usage(format!("--witness-phase-us {p} must be below the period ({} us)", period_ns / 1000));
         }
     }
 
@@ -397,8 +406,22 @@ fn run(args: Args) -> anyhow::Result<bool> {
         let spec = |cpu, priority, phase_ns| witness::ThreadSpec { cpu, priority, phase_ns, mlockall: ctrl.mlockall };
         let plan = witness::Plan {
             period_ns,
-            // Between the plant's release (0) and the controller's (phase), off both.
-            witnesses: witness_cpus.iter().map(|c| spec(*c, args.witness_priority, period_ns / 4)).collect(),
+            witnesses: witness_cpus
+                .iter()
+                .map(|&c| {
+                    let phase_ns = args.witness_phase_us.map_or(
+                        if c == ctrl.cpu {
+                            ctrl.phase_ns
+                        } else if c == plant.cpu {
+                            plant.phase_ns
+                        } else {
+                            period_ns / 4
+                        },
+                        |p| p * 1000,
+                    );
+                    spec(c, args.witness_priority, phase_ns)
+                })
+                .collect(),
             // After the controller's publish, before the plant's next tick; on the plant's (less busy) core.
             monitor: spec(plant.cpu, args.witness_priority - 10, period_ns * 3 / 4),
             threshold_ns: args.witness_stall_us * 1000,
@@ -414,7 +437,12 @@ fn run(args: Args) -> anyhow::Result<bool> {
                     for s in &w.samples {
                         h.saturating_record(s.latency_ns().max(1));
                     }
-                    let metric = format!("wake latency, core {} FIFO {} (during the run)", w.spec.cpu, w.spec.priority);
+                    let metric = format!(
+                        "wake latency, core {} FIFO {} phase {} us (during the run)",
+                        w.spec.cpu,
+                        w.spec.priority,
+                        w.spec.phase_ns / 1000
+                    );
                     rows.push(Row::new("(e) witness loop", &metric, &h));
                     rt_failures
                         .extend(w.settings.failures.iter().map(|f| format!("(e) witness core {}: {f}", w.spec.cpu)));

@@ -680,8 +680,8 @@ impl Report {
         }
         out.push(
             "(a witness shares its core with the controller or the plant at a lower priority: the process \
-             running long delays it too; a stall on the other core, or longer than wake + compute, points at the \
-             machine)"
+             running long delays it too (a witness released with it wakes after it); a stall on the other core, or \
+             longer than the controller ran in that cycle, points at the machine)"
                 .to_string(),
         );
         out
