@@ -70,6 +70,9 @@ pub struct PlantLoop {
     last_wake_ns: u64,
 }
 
+/// Skipped periods integrated after a stall, at most (each RK4 step costs ~0.8 us).
+const MAX_CATCH_UP_PERIODS: u64 = 1000;
+
 /// Drains the subscriber, keeps the newest command (the last one received).
 #[inline]
 fn newest(sub: &Subscriber<Svc, CommandSample, ()>) -> Option<CommandSample> {
@@ -171,6 +174,24 @@ impl PlantLoop {
         let finite = |c: &CommandSample| c.u_v.iter().all(|v| v.is_finite());
 
         let applied = self.u_hold;
+        if self.started && rel.skipped > 0 {
+            // The emulated plant does not stop while this process stalls: integrate the periods whose ticks were
+            // skipped, under the command held then, so model time stays on the grid. Bounded, so that a long
+            // stall costs at most ~1 ms of RK4 here (then model time lags, which the overrun fault records).
+            for _ in 0..rel.skipped.min(MAX_CATCH_UP_PERIODS) {
+                if self.plant.step(self.u_hold).is_err() {
+                    let rec = PlantRecord {
+                        t_ns: t_k,
+                        step: self.plant.steps(),
+                        t_s: self.plant.time_s(),
+                        event: PlantEvent::Divergence,
+                        ..Default::default()
+                    };
+                    self.push(ring, rec);
+                    return Step::Diverged;
+                }
+            }
+        }
         let mut first: Option<CommandSample> = None;
         if !self.started {
             // Frozen at t = 0 until the first command: it answers a step-0 state, so the period [t_0, t_1]
