@@ -1,6 +1,7 @@
 //! Options both binaries take (RT_CONTRACT.md), the effective configuration, and the status file.
 
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use turret_config::{Config, ConfigError};
 use turret_telemetry::{ProcessStatus, status_file_name};
 
@@ -70,4 +71,49 @@ pub fn write_status(dir: &Path, status: &ProcessStatus) -> std::io::Result<()> {
     let path = dir.join(status_file_name(&status.process));
     let text = serde_json::to_string_pretty(status).map_err(std::io::Error::other)?;
     std::fs::write(&path, text + "\n")
+}
+
+/// A stop with its exit code (RT_CONTRACT.md: 1 failure, 2 usage or refusal) and the message for stderr.
+#[derive(Debug)]
+pub struct Fail {
+    pub code: u8,
+    pub msg: String,
+}
+
+pub fn fail(code: u8, msg: impl Into<String>) -> Fail {
+    Fail { code, msg: msg.into() }
+}
+
+impl From<anyhow::Error> for Fail {
+    fn from(e: anyhow::Error) -> Self {
+        fail(1, format!("{e:#}"))
+    }
+}
+
+/// The `main` of both binaries: clap parsing (a usage error exits 2 with every line prefixed by `name`, as
+/// RT_CONTRACT.md asks of all their stderr; --help/--version go to stdout with 0), then `run`, whose
+/// [`Fail`] becomes one stderr line and the exit code.
+pub fn run_main<A: clap::Parser>(name: &str, run: impl FnOnce(A) -> Result<u8, Fail>) -> ExitCode {
+    let args = match A::try_parse() {
+        Ok(a) => a,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let text = e.render().to_string();
+            if code == 0 {
+                print!("{text}");
+            } else {
+                for line in text.lines() {
+                    eprintln!("{name}: {line}");
+                }
+            }
+            return ExitCode::from(code);
+        }
+    };
+    match run(args) {
+        Ok(code) => ExitCode::from(code),
+        Err(f) => {
+            eprintln!("{name}: {}", f.msg);
+            ExitCode::from(f.code)
+        }
+    }
 }

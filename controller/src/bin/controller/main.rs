@@ -15,7 +15,7 @@ use ipc_types::{CommandSample, StateSample};
 use std::process::ExitCode;
 use std::time::{Duration, Instant, SystemTime};
 use turret_config::{Config, Law, PeerLossPolicy};
-use turret_rt::cli::{CommonArgs, check_cpu, effective_config, write_status};
+use turret_rt::cli::{CommonArgs, Fail, check_cpu, effective_config, fail, run_main, write_status};
 use turret_rt::ring::RingBuffer;
 use turret_rt::setup::{RtRequest, apply};
 use turret_rt::signal;
@@ -51,45 +51,8 @@ struct Args {
     connect_timeout_s: f64,
 }
 
-/// A stop with an exit code and a message for stderr.
-struct Fail {
-    code: u8,
-    msg: String,
-}
-
-fn fail(code: u8, msg: impl Into<String>) -> Fail {
-    Fail { code, msg: msg.into() }
-}
-
-impl From<anyhow::Error> for Fail {
-    fn from(e: anyhow::Error) -> Self {
-        fail(1, format!("{e:#}"))
-    }
-}
-
 fn main() -> ExitCode {
-    let args = match Args::try_parse() {
-        Ok(a) => a,
-        Err(e) => {
-            let code = if e.use_stderr() { 2 } else { 0 };
-            let text = e.render().to_string();
-            if code == 0 {
-                print!("{text}");
-            } else {
-                for line in text.lines() {
-                    eprintln!("{NAME}: {line}");
-                }
-            }
-            return ExitCode::from(code);
-        }
-    };
-    match run(args) {
-        Ok(code) => ExitCode::from(code),
-        Err(f) => {
-            eprintln!("{NAME}: {}", f.msg);
-            ExitCode::from(f.code)
-        }
-    }
+    run_main::<Args>(NAME, run)
 }
 
 fn config_of(args: &Args) -> Result<Config, Fail> {

@@ -15,7 +15,7 @@ use plant_loop::{Counters, PlantEvent, PlantLoop, PlantRecord};
 use std::process::ExitCode;
 use std::time::{Duration, Instant, SystemTime};
 use turret_config::Config;
-use turret_rt::cli::{CommonArgs, check_cpu, effective_config, write_status};
+use turret_rt::cli::{CommonArgs, Fail, check_cpu, effective_config, fail, run_main, write_status};
 use turret_rt::hlog::HlogStorage;
 use turret_rt::monotonic_now_ns;
 use turret_rt::ring::{Consumer, RingBuffer};
@@ -42,44 +42,8 @@ struct Args {
     max_duration_s: Option<f64>,
 }
 
-struct Fail {
-    code: u8,
-    msg: String,
-}
-
-fn fail(code: u8, msg: impl Into<String>) -> Fail {
-    Fail { code, msg: msg.into() }
-}
-
-impl From<anyhow::Error> for Fail {
-    fn from(e: anyhow::Error) -> Self {
-        fail(1, format!("{e:#}"))
-    }
-}
-
 fn main() -> ExitCode {
-    let args = match Args::try_parse() {
-        Ok(a) => a,
-        Err(e) => {
-            let code = if e.use_stderr() { 2 } else { 0 };
-            let text = e.render().to_string();
-            if code == 0 {
-                print!("{text}");
-            } else {
-                for line in text.lines() {
-                    eprintln!("{NAME}: {line}");
-                }
-            }
-            return ExitCode::from(code);
-        }
-    };
-    match run(args) {
-        Ok(code) => ExitCode::from(code),
-        Err(f) => {
-            eprintln!("{NAME}: {}", f.msg);
-            ExitCode::from(f.code)
-        }
-    }
+    run_main::<Args>(NAME, run)
 }
 
 fn config_of(args: &Args) -> Result<(Config, f64), Fail> {
