@@ -11,4 +11,4 @@ pub mod trace;
 
 pub use status::{ProcessStatus, status_file_name};
 pub use summary::{AlphaSummary, FaultEvent, MetricSummary, RtSettings, Summary, TrackingSummary};
-pub use trace::{TRACE_HEADER, TraceRow, TraceStats, TraceWriter, flags};
+pub use trace::{Decimation, TRACE_HEADER, TraceRow, TraceStats, TraceWriter, estimated_row_bytes, flags};

@@ -7,6 +7,7 @@
 
 use crate::{AlphaSummary, TrackingSummary};
 use std::io::{self, Write};
+use std::num::NonZeroU64;
 
 /// Per-cycle flag bits (the `flags` column).
 pub mod flags {
@@ -26,6 +27,10 @@ pub mod flags {
     pub const ALPHA_CLAMPED: u32 = 1 << 6;
     /// Releases were skipped after an overrun (count-and-skip, never burst).
     pub const OVERRUN_SKIPPED: u32 = 1 << 7;
+    /// The flags that mark an event worth keeping in a decimated trace. The gain cap and saturation are
+    /// operating regimes (the capped ARC is capped on most cycles), not events, so they do not count.
+    pub const EVENTS: u32 =
+        DEADLINE_MISS | STALE_INPUT | REJECTED_STATE | SAFE_COMMAND | ALPHA_CLAMPED | OVERRUN_SKIPPED;
 }
 
 pub const TRACE_HEADER: &str = "t,e1,e1dot,e2,e2dot,theta_hat1,theta_hat2,u_m,u_c,alpha_hat,cycle,flags,\
@@ -121,26 +126,93 @@ impl TraceRow {
     }
 }
 
-/// Buffered `trace.csv` writer (header first).
+/// Which rows reach `trace.csv`: every `n`-th cycle (`cycle % n == 0`) and every row carrying an event
+/// flag ([`flags::EVENTS`]), so a decimated trace still shows every miss, stale input and safe command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Decimation {
+    every: NonZeroU64,
+}
+
+impl Decimation {
+    /// Every row.
+    pub const ALL: Decimation = Decimation { every: NonZeroU64::MIN };
+
+    /// Every `n`-th row (plus flagged ones); None for 0.
+    pub fn every(n: u64) -> Option<Decimation> {
+        NonZeroU64::new(n).map(|every| Decimation { every })
+    }
+
+    pub fn n(&self) -> u64 {
+        self.every.get()
+    }
+
+    pub fn keeps(&self, row: &TraceRow) -> bool {
+        row.cycle.is_multiple_of(self.every.get()) || row.flags & flags::EVENTS != 0
+    }
+}
+
+impl Default for Decimation {
+    fn default() -> Self {
+        Decimation::ALL
+    }
+}
+
+/// Buffered `trace.csv` writer (header first), optionally decimated.
 #[derive(Debug)]
 pub struct TraceWriter<W: Write> {
     out: io::BufWriter<W>,
+    decimation: Decimation,
+    rows_seen: u64,
+    rows_written: u64,
 }
 
 impl<W: Write> TraceWriter<W> {
+    /// A writer that keeps every row.
     pub fn new(inner: W) -> io::Result<Self> {
-        let mut out = io::BufWriter::with_capacity(1 << 16, inner);
-        writeln!(out, "{TRACE_HEADER}")?;
-        Ok(Self { out })
+        Self::with_decimation(inner, Decimation::ALL)
     }
 
-    pub fn write(&mut self, row: &TraceRow) -> io::Result<()> {
-        row.write_csv(&mut self.out)
+    pub fn with_decimation(inner: W, decimation: Decimation) -> io::Result<Self> {
+        let mut out = io::BufWriter::with_capacity(1 << 16, inner);
+        writeln!(out, "{TRACE_HEADER}")?;
+        Ok(Self { out, decimation, rows_seen: 0, rows_written: 0 })
+    }
+
+    /// Writes the row if the decimation keeps it; returns whether it did.
+    pub fn write(&mut self, row: &TraceRow) -> io::Result<bool> {
+        self.rows_seen += 1;
+        if !self.decimation.keeps(row) {
+            return Ok(false);
+        }
+        row.write_csv(&mut self.out)?;
+        self.rows_written += 1;
+        Ok(true)
     }
 
     pub fn flush(&mut self) -> io::Result<()> {
         self.out.flush()
     }
+
+    pub fn decimation(&self) -> Decimation {
+        self.decimation
+    }
+
+    /// Rows offered to [`TraceWriter::write`].
+    pub fn rows_seen(&self) -> u64 {
+        self.rows_seen
+    }
+
+    /// Rows in the file (without the header).
+    pub fn rows_written(&self) -> u64 {
+        self.rows_written
+    }
+}
+
+/// Bytes of one `trace.csv` row, for estimates before a run. Measured on this project's traces: 1 kHz ARC
+/// rows of a real run average 222 bytes (3.6 M rows, 0.8 GB), simulator rows (empty timing columns) 192
+/// (`turret sim --duration 5`); the estimate rounds up by ~10 %.
+pub const fn estimated_row_bytes(timed: bool) -> u64 {
+    if timed { 245 } else { 210 }
 }
 
 /// alpha-hat range and tracking figures, accumulated row by row (S_e_i = integral of |e_i| dt).
@@ -270,6 +342,28 @@ mod tests {
     fn parse_names_the_bad_column() {
         let e = TraceRow::parse_csv("0,1,2,3,4,5,6,7,8,x,0,0,,,,,,").unwrap_err();
         assert!(e.contains("alpha_hat"), "{e}");
+    }
+
+    #[test]
+    fn decimation_keeps_every_nth_and_every_flagged_row() {
+        let mut w = TraceWriter::with_decimation(Vec::new(), Decimation::every(10).unwrap()).unwrap();
+        for cycle in 0..100u64 {
+            let flags = match cycle {
+                13 => flags::DEADLINE_MISS,
+                27 => flags::SAFE_COMMAND | flags::GAIN_CAPPED,
+                // Regimes, not events: dropped like any other row off the grid.
+                41 => flags::GAIN_CAPPED | flags::SATURATED,
+                _ => 0,
+            };
+            w.write(&TraceRow { cycle, flags, ..Default::default() }).unwrap();
+        }
+        assert_eq!((w.rows_seen(), w.rows_written()), (100, 12));
+        w.flush().unwrap();
+        let text = String::from_utf8(w.out.into_inner().unwrap()).unwrap();
+        let cycles: Vec<u64> = text.lines().skip(1).map(|l| TraceRow::parse_csv(l).unwrap().cycle).collect();
+        assert_eq!(cycles, [0, 10, 13, 20, 27, 30, 40, 50, 60, 70, 80, 90]);
+        assert_eq!(Decimation::every(0), None);
+        assert!((0..5).all(|c| Decimation::ALL.keeps(&TraceRow { cycle: c, ..Default::default() })));
     }
 
     #[test]
