@@ -133,15 +133,20 @@ fn realtime_run_via_turret_run() {
 }
 
 /// Lock-step (`turret run --lockstep`) and the simulator with the one-sample delay give the same trace.csv,
-/// byte for byte, for the sampled ARC and the LQR baseline.
+/// byte for byte, for the sampled ARC and the LQR baseline, and for ARC on a truth plant heavier in the turret
+/// and lighter in the barrel than the controller's nominal model (`[truth]`).
 #[test]
 fn lockstep_equals_simulator() {
     let _rt = rt_lock();
     let tmp = TempDir::new("lockstep");
-    for law in ["arc", "lqr"] {
-        let prefix = unique_prefix(&format!("lockstep-{law}"));
-        let cfg_path = tmp.write_config(&format!("{law}.toml"), &format!("[rt]\nservice_prefix = \"{prefix}\"\n"));
-        let dir = tmp.join(format!("lockstep-{law}"));
+    let mut traces = Vec::new();
+    for (case, law, extra) in
+        [("arc", "arc", ""), ("lqr", "lqr", ""), ("arc-truth", "arc", "[truth]\nm1_kg = 6760.0\nm2_kg = 1670.52\n")]
+    {
+        let prefix = unique_prefix(&format!("lockstep-{case}"));
+        let cfg_path =
+            tmp.write_config(&format!("{case}.toml"), &format!("[rt]\nservice_prefix = \"{prefix}\"\n{extra}"));
+        let dir = tmp.join(format!("lockstep-{case}"));
         let mut cmd = Command::new(turret_bin());
         cmd.args(["run", "--lockstep", "--duration", "0.5", "--no-plots", "--law", law, "--config"])
             .arg(&cfg_path)
@@ -150,12 +155,13 @@ fn lockstep_equals_simulator() {
         let run = run_to_end(&format!("turret-lockstep-{law}"), cmd, tmp.path(), Duration::from_secs(60));
         assert_eq!(run.code(), Some(0), "turret run --lockstep ({law}) failed:\n{}", run.stderr);
 
-        let sim_dir = tmp.join(format!("sim-{law}"));
+        let sim_dir = tmp.join(format!("sim-{case}"));
         let sim = run_sim(&tmp, &dir.join("config.toml"), 0.5, law, &sim_dir);
         assert_eq!(sim.code(), Some(0), "turret sim ({law}) failed:\n{}", sim.stderr);
 
         let a = read_trace_text(&dir);
         let b = read_trace_text(&sim_dir);
+        traces.push(a.clone());
         let rows = a.lines().count() - 1;
         assert_eq!(rows, 500, "{law}: lock-step trace has {rows} rows, expected 500");
         if a != b {
@@ -171,4 +177,5 @@ fn lockstep_equals_simulator() {
             }
         }
     }
+    assert_ne!(traces[2], traces[0], "the [truth] masses made no difference to the closed loop");
 }

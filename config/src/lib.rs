@@ -10,9 +10,11 @@
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
+mod faults;
 mod profile;
 mod validate;
 
+pub use faults::{CycleFaults, SensorModel, TimingFaults};
 pub use profile::{Reference, ReferenceSample, Sinusoid};
 
 /// Effective configuration of a run. `Config::default()` is the paper's Section VI.
@@ -21,6 +23,10 @@ pub use profile::{Reference, ReferenceSample, Sinusoid};
 pub struct Config {
     pub scenario: ScenarioConfig,
     pub plant: PlantConfig,
+    /// The truth plant's parameters where they differ from the controller's nominal model: any physical key
+    /// of `[plant]` (an f64), overlaid on `[plant]` for the plant (plant-emu, `turret sim`, `turret sweep`)
+    /// while the controller keeps `[plant]`. Empty = the truth equals the nominal model.
+    pub truth: std::collections::BTreeMap<String, f64>,
     pub controller: ControllerConfig,
     pub rt: RtConfig,
     pub run: RunConfig,
@@ -42,6 +48,10 @@ pub struct ScenarioConfig {
     /// Road excitation theta_bar_i(t) of the turret (index 0) and barrel (index 1).
     pub road1: Sinusoid,
     pub road2: Sinusoid,
+    /// Timing faults of the deterministic loop (off by default).
+    pub timing: TimingConfig,
+    /// Encoder quantisation and measurement noise (off by default).
+    pub sensor: SensorConfig,
 }
 
 impl Default for ScenarioConfig {
@@ -54,7 +64,57 @@ impl Default for ScenarioConfig {
             uncertainty: UncertaintyConfig::default(),
             road1: Sinusoid::new(0.1, 1.0),
             road2: Sinusoid::new(0.1, 1.0),
+            timing: TimingConfig::default(),
+            sensor: SensorConfig::default(),
         }
+    }
+}
+
+/// Seeded timing faults of the sampled loop, as the real-time loop suffers them: per cycle, the controller
+/// may see no new state (`drop_state_prob`: it acts as on a stale real-time cycle, no law update and no
+/// command), its command may miss the plant's latch (`late_command_prob`: the plant holds what it applied),
+/// or a stall burst may start (`stall_prob`: `stall_periods` = [min, max] consecutive periods without any
+/// command). All probabilities 0 = off.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TimingConfig {
+    /// Seed of the fault draws (below 2^63, as TOML integers are signed).
+    pub seed: u64,
+    pub drop_state_prob: f64,
+    pub late_command_prob: f64,
+    /// Probability per cycle that a stall burst starts.
+    pub stall_prob: f64,
+    /// Length range of a stall burst, periods, inclusive.
+    pub stall_periods: [u32; 2],
+}
+
+impl Default for TimingConfig {
+    fn default() -> Self {
+        Self { seed: 0, drop_state_prob: 0.0, late_command_prob: 0.0, stall_prob: 0.0, stall_periods: [2, 10] }
+    }
+}
+
+impl TimingConfig {
+    pub fn enabled(&self) -> bool {
+        self.drop_state_prob > 0.0 || self.late_command_prob > 0.0 || self.stall_prob > 0.0
+    }
+}
+
+/// What the encoders and rate sensors add to the true joint angles and rates: quantisation of the angle to
+/// `angle_quantum_rad` (rad per count; 0 = none) and white Gaussian noise of the given standard deviations
+/// (0 = none), drawn from `seed`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorConfig {
+    pub seed: u64,
+    pub angle_quantum_rad: f64,
+    pub angle_noise_rad: f64,
+    pub rate_noise_rad_s: f64,
+}
+
+impl SensorConfig {
+    pub fn enabled(&self) -> bool {
+        self.angle_quantum_rad > 0.0 || self.angle_noise_rad > 0.0 || self.rate_noise_rad_s > 0.0
     }
 }
 
@@ -197,6 +257,16 @@ impl Law {
     }
 }
 
+/// What the adaptive law does while an actuator is saturated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AlphaHatUnderSaturation {
+    /// The paper's law (80) regardless of saturation (the reference).
+    Paper,
+    /// Conditional integration: on a cycle whose command was clipped, alpha-hat may decay but not grow.
+    Freeze,
+}
+
 /// What the controller does after its watchdog fired and the safe command went out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -231,6 +301,8 @@ pub struct ControllerConfig {
     pub saturate: bool,
     pub um_max_v: f64,
     pub uc_max_v: f64,
+    /// Beyond the paper: the adaptive law while saturated (`paper` by default).
+    pub alpha_hat_under_saturation: AlphaHatUnderSaturation,
     /// LQR weights: Q~ = diag(lqr_q_diag), R~ = diag(lqr_r_diag).
     pub lqr_q_diag: [f64; 4],
     pub lqr_r_diag: [f64; 2],
@@ -259,6 +331,7 @@ impl Default for ControllerConfig {
             saturate: false,
             um_max_v: 1000.0,
             uc_max_v: 1000.0,
+            alpha_hat_under_saturation: AlphaHatUnderSaturation::Paper,
             lqr_q_diag: [1.0; 4],
             lqr_r_diag: [1.0; 2],
             watchdog_periods: 5,
@@ -410,6 +483,12 @@ impl Config {
     pub fn to_toml_string(&self) -> String {
         // Serialising plain data with finite numbers cannot fail; a NaN would be refused by validate().
         toml::to_string(self).unwrap_or_else(|e| format!("# could not serialise configuration: {e}\n"))
+    }
+
+    /// The truth plant's parameters: `[plant]` overlaid by `[truth]`. A key `[truth]` does not know is refused
+    /// by [`validate`](Self::validate); here it is ignored.
+    pub fn truth_plant(&self) -> PlantConfig {
+        validate::overlay(&self.plant, &self.truth).unwrap_or_else(|_| self.plant.clone())
     }
 
     /// Checks every rule; the first broken one is returned.

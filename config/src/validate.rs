@@ -1,6 +1,7 @@
 //! The rules a configuration must satisfy, each refusal naming the key, its value and the rule.
 
-use crate::{Config, ConfigError, Reference, Sinusoid};
+use crate::{Config, ConfigError, PlantConfig, Reference, Sinusoid};
+use std::collections::BTreeMap;
 
 fn err(key: &str, value: impl std::fmt::Display, rule: &str) -> ConfigError {
     ConfigError { key: key.to_string(), value: value.to_string(), rule: rule.to_string() }
@@ -59,6 +60,103 @@ fn spd(key: &str, q: &[[f64; 2]; 2]) -> Result<(), ConfigError> {
     Ok(())
 }
 
+/// The physical parameters of `table` (`plant`, or `truth` after its overlay).
+fn plant(table: &str, p: &PlantConfig) -> Result<(), ConfigError> {
+    for (name, v) in [
+        ("m1_kg", p.m1_kg),
+        ("m2_kg", p.m2_kg),
+        ("r1_m", p.r1_m),
+        ("r2_m", p.r2_m),
+        ("g_m_s2", p.g_m_s2),
+        ("n_gear", p.n_gear),
+        ("kt_nm_per_a", p.kt_nm_per_a),
+        ("j_kg_m2", p.j_kg_m2),
+        ("ja_kg_m2", p.ja_kg_m2),
+        ("jb_kg_m2", p.jb_kg_m2),
+        ("n_tilde", p.n_tilde),
+        ("ph_m", p.ph_m),
+        ("km_nm_per_a", p.km_nm_per_a),
+        ("eta", p.eta),
+        ("l0_m", p.l0_m),
+        ("ldt_m", p.ldt_m),
+        ("la_m", p.la_m),
+    ] {
+        positive(&format!("{table}.{name}"), v)?;
+    }
+    for (name, v) in [
+        ("ke_v_s_per_rad", p.ke_v_s_per_rad),
+        ("bm_nm_s_per_rad", p.bm_nm_s_per_rad),
+        ("ba_nm_s_per_rad", p.ba_nm_s_per_rad),
+        ("bb_nm_s_per_rad", p.bb_nm_s_per_rad),
+    ] {
+        finite(&format!("{table}.{name}"), v)?;
+        if v < 0.0 {
+            return Err(err(&format!("{table}.{name}"), v, "must be >= 0"));
+        }
+    }
+    finite(&format!("{table}.a0_rad"), p.a0_rad)?;
+    if p.eta > 1.0 {
+        return Err(err(&format!("{table}.eta"), p.eta, "a transmission efficiency must be in (0, 1]"));
+    }
+    Ok(())
+}
+
+/// `[plant]` with the `[truth]` keys put over it; a key that is not a physical (f64) parameter of `[plant]`
+/// is refused naming it.
+pub(crate) fn overlay(p: &PlantConfig, truth: &BTreeMap<String, f64>) -> Result<PlantConfig, ConfigError> {
+    if truth.is_empty() {
+        return Ok(p.clone());
+    }
+    let mut table = toml::Table::try_from(p).map_err(|e| err("plant", "", &e.to_string()))?;
+    for (key, v) in truth {
+        match table.get(key) {
+            Some(toml::Value::Float(_)) => {
+                finite(&format!("truth.{key}"), *v)?;
+                table.insert(key.clone(), toml::Value::Float(*v));
+            }
+            _ => {
+                return Err(err(
+                    &format!("truth.{key}"),
+                    v,
+                    "unknown key: [truth] takes the physical parameters of [plant] (m1_kg, m2_kg, ..., bb_nm_s_per_rad)",
+                ));
+            }
+        }
+    }
+    table.try_into().map_err(|e: toml::de::Error| err("truth", "", &e.to_string()))
+}
+
+fn probability(key: &str, v: f64) -> Result<(), ConfigError> {
+    finite(key, v)?;
+    if (0.0..=1.0).contains(&v) { Ok(()) } else { Err(err(key, v, "a probability must be in [0, 1]")) }
+}
+
+fn non_negative(key: &str, v: f64) -> Result<(), ConfigError> {
+    finite(key, v)?;
+    if v >= 0.0 { Ok(()) } else { Err(err(key, v, "must be >= 0")) }
+}
+
+fn timing(t: &crate::TimingConfig) -> Result<(), ConfigError> {
+    probability("scenario.timing.drop_state_prob", t.drop_state_prob)?;
+    probability("scenario.timing.late_command_prob", t.late_command_prob)?;
+    probability("scenario.timing.stall_prob", t.stall_prob)?;
+    let [lo, hi] = t.stall_periods;
+    if lo == 0 || lo > hi {
+        return Err(err(
+            "scenario.timing.stall_periods",
+            format!("[{lo}, {hi}]"),
+            "must be [min, max] with 1 <= min <= max",
+        ));
+    }
+    Ok(())
+}
+
+fn sensor(s: &crate::SensorConfig) -> Result<(), ConfigError> {
+    non_negative("scenario.sensor.angle_quantum_rad", s.angle_quantum_rad)?;
+    non_negative("scenario.sensor.angle_noise_rad", s.angle_noise_rad)?;
+    non_negative("scenario.sensor.rate_noise_rad_s", s.rate_noise_rad_s)
+}
+
 pub(crate) fn validate(c: &Config) -> Result<(), ConfigError> {
     let s = &c.scenario;
     reference("scenario.reference1", &s.reference1)?;
@@ -92,46 +190,14 @@ pub(crate) fn validate(c: &Config) -> Result<(), ConfigError> {
     sinusoid("scenario.road1", &s.road1)?;
     sinusoid("scenario.road2", &s.road2)?;
 
-    let p = &c.plant;
-    for (name, v) in [
-        ("m1_kg", p.m1_kg),
-        ("m2_kg", p.m2_kg),
-        ("r1_m", p.r1_m),
-        ("r2_m", p.r2_m),
-        ("g_m_s2", p.g_m_s2),
-        ("n_gear", p.n_gear),
-        ("kt_nm_per_a", p.kt_nm_per_a),
-        ("j_kg_m2", p.j_kg_m2),
-        ("ja_kg_m2", p.ja_kg_m2),
-        ("jb_kg_m2", p.jb_kg_m2),
-        ("n_tilde", p.n_tilde),
-        ("ph_m", p.ph_m),
-        ("km_nm_per_a", p.km_nm_per_a),
-        ("eta", p.eta),
-        ("l0_m", p.l0_m),
-        ("ldt_m", p.ldt_m),
-        ("la_m", p.la_m),
-    ] {
-        positive(&format!("plant.{name}"), v)?;
-    }
-    for (name, v) in [
-        ("ke_v_s_per_rad", p.ke_v_s_per_rad),
-        ("bm_nm_s_per_rad", p.bm_nm_s_per_rad),
-        ("ba_nm_s_per_rad", p.ba_nm_s_per_rad),
-        ("bb_nm_s_per_rad", p.bb_nm_s_per_rad),
-    ] {
-        finite(&format!("plant.{name}"), v)?;
-        if v < 0.0 {
-            return Err(err(&format!("plant.{name}"), v, "must be >= 0"));
-        }
-    }
-    finite("plant.a0_rad", p.a0_rad)?;
-    if p.eta > 1.0 {
-        return Err(err("plant.eta", p.eta, "a transmission efficiency must be in (0, 1]"));
-    }
-    if p.watchdog_periods == 0 {
+    plant("plant", &c.plant)?;
+    if c.plant.watchdog_periods == 0 {
         return Err(err("plant.watchdog_periods", 0, "must be >= 1"));
     }
+    let truth = overlay(&c.plant, &c.truth)?;
+    plant("truth", &truth)?;
+    timing(&s.timing)?;
+    sensor(&s.sensor)?;
 
     let k = &c.controller;
     positive("controller.gamma", k.gamma)?;
@@ -309,5 +375,46 @@ mod tests {
         .unwrap();
         assert!(matches!(c.scenario.reference1, crate::Reference::SmoothStep { .. }));
         assert!(matches!(c.scenario.reference2, crate::Reference::Sine { .. }));
+    }
+
+    #[test]
+    fn truth_overlays_the_plant_and_is_printed() {
+        let c = Config::from_toml_str("[truth]\nm1_kg = 6760.0\nm2_kg = 1670.52\n").unwrap();
+        let t = c.truth_plant();
+        assert_eq!((t.m1_kg, t.m2_kg, t.r1_m), (6760.0, 1670.52, c.plant.r1_m));
+        assert_eq!(c.plant, crate::PlantConfig::default(), "the nominal model keeps [plant]");
+        let text = c.to_toml_string();
+        assert!(text.contains("[truth]") && text.contains("m1_kg = 6760.0"), "{text}");
+        assert_eq!(Config::from_toml_str(&text).unwrap(), c);
+        assert_eq!(Config::default().truth_plant(), crate::PlantConfig::default());
+    }
+
+    #[test]
+    fn bad_truth_keys_and_values_are_refused() {
+        let e = refused("[truth]\nm3_kg = 1.0\n");
+        assert_eq!(e.key, "truth.m3_kg", "{e}");
+        assert!(e.rule.contains("[truth] takes"), "{e}");
+        assert_eq!(refused("[truth]\nwatchdog_periods = 3.0\n").key, "truth.watchdog_periods");
+        let e = refused("[truth]\nm2_kg = -5.0\n");
+        assert_eq!((e.key.as_str(), e.rule.as_str()), ("truth.m2_kg", "must be > 0"), "{e}");
+        assert_eq!(refused("[truth]\neta = 1.5\n").key, "truth.eta");
+        assert_eq!(refused("[truth]\nm1_kg = \"heavy\"\n").key, "truth.m1_kg");
+    }
+
+    #[test]
+    fn timing_and_sensor_rules() {
+        assert_eq!(refused("[scenario.timing]\ndrop_state_prob = -0.1\n").key, "scenario.timing.drop_state_prob");
+        assert_eq!(refused("[scenario.timing]\nstall_prob = 1.5\n").key, "scenario.timing.stall_prob");
+        assert_eq!(refused("[scenario.timing]\nstall_periods = [5, 2]\n").key, "scenario.timing.stall_periods");
+        assert_eq!(refused("[scenario.sensor]\nrate_noise_rad_s = -1.0\n").key, "scenario.sensor.rate_noise_rad_s");
+        let c = Config::from_toml_str("[scenario.timing]\nseed = 3\nlate_command_prob = 0.01\n").unwrap();
+        assert!(c.scenario.timing.enabled() && !c.scenario.sensor.enabled());
+        assert_eq!(
+            Config::from_toml_str("[controller]\nalpha_hat_under_saturation = \"freeze\"\n")
+                .unwrap()
+                .controller
+                .alpha_hat_under_saturation,
+            crate::AlphaHatUnderSaturation::Freeze
+        );
     }
 }

@@ -5,7 +5,7 @@
 //! `controller` binary, `turret sim`) feed [`Measurement`]s and publish [`Command`]s.
 
 use std::fmt;
-use turret_config::{Config, Law, Reference, ReferenceSample};
+use turret_config::{AlphaHatUnderSaturation, Config, Law, Reference, ReferenceSample};
 
 mod arc;
 mod lqr;
@@ -152,6 +152,8 @@ pub struct SampledController {
     lqr: Option<Lqr>,
     alpha_hat: f64,
     alpha_hat_max: f64,
+    /// Conditional integration of alpha-hat while clipped (beyond the paper; off by default).
+    freeze_alpha_when_saturated: bool,
     period_s: f64,
     max_abs_angle_rad: f64,
     max_abs_rate_rad_s: f64,
@@ -168,6 +170,7 @@ impl SampledController {
             lqr,
             alpha_hat: c.alpha_hat0,
             alpha_hat_max: c.alpha_hat_max,
+            freeze_alpha_when_saturated: c.alpha_hat_under_saturation == AlphaHatUnderSaturation::Freeze,
             period_s: config.rt.period_s(),
             max_abs_angle_rad: c.max_abs_angle_rad,
             max_abs_rate_rad_s: c.max_abs_rate_rad_s,
@@ -196,7 +199,12 @@ impl SampledController {
         }
         let capped = self.law == Law::Arc;
         let out = self.arc.eval(m, self.alpha_hat, capped);
-        let mut next = self.alpha_hat + self.period_s * out.alpha_hat_dot;
+        let mut alpha_hat_dot = out.alpha_hat_dot;
+        if self.freeze_alpha_when_saturated && out.flags & flags::SATURATED != 0 {
+            // The clipped command cannot deliver more gain, so a larger alpha-hat would only wind up.
+            alpha_hat_dot = alpha_hat_dot.min(0.0);
+        }
+        let mut next = self.alpha_hat + self.period_s * alpha_hat_dot;
         let mut flags = out.flags;
         if !(next.is_finite() && out.u_v[0].is_finite() && out.u_v[1].is_finite()) {
             return Err(LawError::NonFiniteCommand);

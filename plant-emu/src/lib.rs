@@ -73,8 +73,9 @@ pub struct Plant {
 }
 
 impl Plant {
-    /// The plant at t = 0 in the scenario's initial condition: th_hat(0) from the configuration, joint rates
-    /// th_hat'(0) - thb'(0) (so with the defaults the joints start at -0.1 rad/s).
+    /// The truth plant at t = 0 in the scenario's initial condition: th_hat(0) from the configuration, joint
+    /// rates th_hat'(0) - thb'(0) (so with the defaults the joints start at -0.1 rad/s). Its parameters are
+    /// `[plant]` overlaid by `[truth]` (the controller's nominal model keeps `[plant]`).
     pub fn new(config: &Config) -> Plant {
         let s = &config.scenario;
         let road = [s.road1, s.road2];
@@ -87,7 +88,7 @@ impl Plant {
             s.theta_hat_dot0_rad_s[1] - b2d,
         ];
         Plant {
-            params: Params::from_config(&config.plant),
+            params: Params::from_config(&config.truth_plant()),
             uncertainty: s.uncertainty.clone(),
             road,
             period_s: config.rt.period_s(),

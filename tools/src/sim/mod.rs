@@ -4,6 +4,8 @@
 mod continuous;
 mod divergence;
 mod figures;
+#[cfg(test)]
+mod realism_tests;
 mod rosenbrock;
 mod sampled;
 

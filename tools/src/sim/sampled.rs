@@ -3,14 +3,20 @@
 //! (MATH_API.md / DESIGN.md section 4: command c_k, computed from state k, is applied on [t_{k+1}, t_{k+2});
 //! 0 V before the first command). With `DelaySamples::Zero`, c_k is applied on [t_k, t_{k+1}).
 //!
+//! `[scenario.timing]` faults act here as they do on the real-time loop: a dropped state is a stale cycle (no
+//! law update, no command, the row repeats the last one flagged STALE_INPUT), a late command is computed but
+//! misses the latch (row flagged DEADLINE_MISS), a stall is a cycle without any command (OVERRUN_SKIPPED); the
+//! plant holds what it applied when no command reaches its latch, and applies `plant.safe_command` after
+//! `plant.watchdog_periods` such periods. `[scenario.sensor]` changes the measured angles and rates.
+//!
 //! This is the one deterministic path the lock-step real-time mode is compared against: the row of cycle k
 //! is built from exactly command k and the state k it answers.
 
 use super::divergence::{Divergence, check_command, law_error, plant_error};
 use controller::{Command, DesignError, Measurement, SampledController};
 use plant_emu::{Plant, PlantSample};
-use turret_config::Config;
-use turret_telemetry::TraceRow;
+use turret_config::{Config, CycleFaults, SafeCommand, SensorModel, TimingFaults};
+use turret_telemetry::{TraceRow, flags};
 
 /// How many periods pass between a state and the start of the hold interval of its command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -59,6 +65,17 @@ pub struct SampledRun {
     delay: DelaySamples,
     /// The command the plant holds over the next period (0 V before the first one).
     held_v: [f64; 2],
+    faults: TimingFaults,
+    sensor: SensorModel,
+    /// Consecutive cycles without a command at the plant's latch, and the plant's watchdog.
+    latch_misses: u32,
+    plant_watchdog_periods: u32,
+    plant_safe: SafeCommand,
+    /// Consecutive cycles without a state at the controller, and its watchdog.
+    stale_cycles: u32,
+    controller_watchdog_periods: u32,
+    /// The last row built from a state, repeated (re-flagged) on cycles without one, as the RT controller does.
+    last_row: TraceRow,
     cycle: u64,
     cycles: u64,
     alpha_hat_max: f64,
@@ -79,6 +96,14 @@ pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<S
         controller,
         delay,
         held_v: controller::safe_command(),
+        faults: TimingFaults::new(&config.scenario.timing),
+        sensor: SensorModel::new(&config.scenario.sensor),
+        latch_misses: 0,
+        plant_watchdog_periods: config.plant.watchdog_periods,
+        plant_safe: config.plant.safe_command,
+        stale_cycles: 0,
+        controller_watchdog_periods: config.controller.watchdog_periods,
+        last_row: TraceRow::default(),
         cycle: 0,
         cycles: config.run.cycles(config.rt.period_ns),
         alpha_hat_max: config.controller.alpha_hat_max,
@@ -99,33 +124,85 @@ impl Iterator for SampledRun {
             return None;
         }
         let k = self.cycle;
+        let fault = self.faults.next_cycle();
         let sample = self.plant.sample();
-        let m = measurement(&sample);
+        let mut m = measurement(&sample);
+        (m.theta_rad, m.theta_dot_rad_s) = self.sensor.measure(m.theta_rad, m.theta_dot_rad_s);
         let fail = |this: &mut Self, d: Divergence| {
             this.done = true;
             Some(Err(d))
         };
-        let command = match self.controller.update(&m) {
-            Ok(c) => c,
-            Err(e) => return fail(self, law_error(m.t_s, k, e, &sample.theta_rad, &sample.theta_dot_rad_s)),
+        // The command that reaches the plant's latch for the next interval, if any.
+        let mut latched = None;
+        let row = if fault.stall || fault.drop_state {
+            self.stale_row(k, fault)
+        } else {
+            let command = match self.controller.update(&m) {
+                Ok(c) => c,
+                Err(e) => return fail(self, law_error(m.t_s, k, e, &sample.theta_rad, &sample.theta_dot_rad_s)),
+            };
+            if let Err(d) = check_command(m.t_s, k, &command, self.alpha_hat_max) {
+                return fail(self, d);
+            }
+            let mut row = trace_row(&m, &command, k);
+            self.stale_cycles = 0;
+            self.last_row = row;
+            if fault.late_command {
+                row.flags |= flags::DEADLINE_MISS;
+            } else {
+                latched = Some(command.u_v);
+            }
+            row
         };
-        if let Err(d) = check_command(m.t_s, k, &command, self.alpha_hat_max) {
-            return fail(self, d);
-        }
-        let row = trace_row(&m, &command, k);
         self.cycle += 1;
         if self.cycle < self.cycles {
             let applied = match self.delay {
-                DelaySamples::Zero => command.u_v,
-                DelaySamples::One => self.held_v,
+                DelaySamples::Zero => self.latch(latched),
+                DelaySamples::One => {
+                    let applied = self.held_v;
+                    self.latch(latched);
+                    applied
+                }
             };
-            self.held_v = command.u_v;
             if let Err(e) = self.plant.step(applied) {
                 // Row k is sound; the failure belongs to the interval after it and ends the run next call.
                 self.pending = Some(plant_error(m.t_s + self.plant.period_s(), k + 1, e, applied));
             }
         }
         Some(Ok(row))
+    }
+}
+
+impl SampledRun {
+    /// The plant's latch: a command that arrived is held from now on; without one the plant holds what it
+    /// applied, and after its watchdog applies its safe command. Returns what is held.
+    fn latch(&mut self, command: Option<[f64; 2]>) -> [f64; 2] {
+        match command {
+            Some(u) => {
+                self.held_v = u;
+                self.latch_misses = 0;
+            }
+            None => {
+                self.latch_misses = self.latch_misses.saturating_add(1);
+                if self.latch_misses >= self.plant_watchdog_periods && self.plant_safe == SafeCommand::Zero {
+                    self.held_v = controller::safe_command();
+                }
+            }
+        }
+        self.held_v
+    }
+
+    /// The row of a cycle without a state (dropped) or without a controller (stalled): the last good row,
+    /// flagged, with the safe command once the controller's watchdog has fired.
+    fn stale_row(&mut self, k: u64, fault: CycleFaults) -> TraceRow {
+        self.stale_cycles = self.stale_cycles.saturating_add(1);
+        let mut row = TraceRow { cycle: k, flags: 0, alpha_hat: self.controller.alpha_hat(), ..self.last_row };
+        row.flags = if fault.stall { flags::OVERRUN_SKIPPED } else { flags::STALE_INPUT };
+        if self.stale_cycles >= self.controller_watchdog_periods {
+            row.flags |= flags::SAFE_COMMAND;
+            row.u_v = controller::safe_command();
+        }
+        row
     }
 }
 
