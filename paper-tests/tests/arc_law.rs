@@ -1,0 +1,372 @@
+//! The ARC law (69)-(81), its sampled step (forward Euler of (80), the cap, the clamps) against the paper's
+//! formulas evaluated in `paper_tests`, and against closed forms.
+
+mod common;
+
+use common::{close, config, design, instants, measurement, on_surface};
+use controller::{ArcLaw, ContinuousArc, LawError, SampledController, flags};
+use paper_tests::{Phys, arc, state_space};
+use turret_config::{Config, Law};
+
+fn sampled(c: &Config, alpha_hat0: f64) -> SampledController {
+    let mut c = c.clone();
+    c.controller.alpha_hat0 = alpha_hat0;
+    SampledController::new(&c).unwrap()
+}
+
+#[test]
+fn pi_hat_is_79_over_rho_1_to_8_of_69_to_76() {
+    let c = config();
+    let law = ArcLaw::new(&c).unwrap();
+    let p = Phys::of(&c.plant);
+    for i in instants() {
+        let out = law.eval(&measurement(&i), 0.5, false);
+        let want = arc(&p, &design(), &i, 0.5);
+        close(out.pi_hat, want.pi_hat, 1e-12, 0.0, "Pi-hat");
+        for k in 0..4 {
+            close(out.x[k], i.x()[k], 1e-14, 1e-12, "x");
+        }
+    }
+}
+
+#[test]
+fn adaptive_law_is_80_with_its_leakage_term() {
+    let c = config();
+    let law = ArcLaw::new(&c).unwrap();
+    let p = Phys::of(&c.plant);
+    for i in instants() {
+        for alpha in [0.0, 0.02, 3.0, 250.0] {
+            let got = law.eval(&measurement(&i), alpha, true).alpha_hat_dot;
+            let want = arc(&p, &design(), &i, alpha);
+            // Both terms of (80) at their own scale: the leakage -k2 alpha must be there in full.
+            let scale = (design().k1 * want.pi_hat * want.grad_v_b[0].hypot(want.grad_v_b[1])).max(design().k2 * alpha);
+            close(got, want.alpha_hat_dot, 1e-12, scale, "alpha-hat'");
+        }
+    }
+}
+
+#[test]
+fn paper_law_is_81_plus_varpi() {
+    let c = config();
+    let law = ArcLaw::new(&c).unwrap();
+    let p = Phys::of(&c.plant);
+    for i in instants() {
+        for alpha in [0.0, 1e-3, 0.7] {
+            let out = law.eval(&measurement(&i), alpha, false);
+            let want = arc(&p, &design(), &i, alpha);
+            for k in 0..2 {
+                let expect = want.u[k] + want.varpi[k];
+                close(out.u_v[k], expect, 1e-12, want.u[k].abs() + want.varpi[k].abs(), "u1 = u + varpi");
+            }
+            assert_eq!(out.flags, 0, "the paper's law is neither capped nor saturated");
+        }
+    }
+}
+
+#[test]
+fn continuous_arc_gives_81_and_80_at_one_instant() {
+    let mut c = config();
+    c.controller.law = Law::ArcPaper;
+    let law = ContinuousArc::new(&c).unwrap();
+    let p = Phys::of(&c.plant);
+    for i in instants() {
+        let (cmd, alpha_dot) = law.eval(&measurement(&i), 0.3).unwrap();
+        let want = arc(&p, &design(), &i, 0.3);
+        close(alpha_dot, want.alpha_hat_dot, 1e-12, 1e-9, "alpha-hat'");
+        for k in 0..2 {
+            close(cmd.u_v[k], want.u[k] + want.varpi[k], 1e-12, want.u[k].abs() + want.varpi[k].abs(), "u1");
+        }
+        assert_eq!(cmd.alpha_hat, 0.3);
+        assert_eq!(cmd.theta_hat_rad, [i.th[0] + i.thb[0], i.th[1] + i.thb[1]]);
+    }
+}
+
+#[test]
+fn on_the_sliding_surface_the_adaptive_input_vanishes_and_alpha_hat_decays_by_one_minus_k2_t() {
+    let c = config();
+    let d = design();
+    let p = Phys::of(&c.plant);
+    let period = c.rt.period_s();
+    for i in instants() {
+        let i = on_surface(&d, &i);
+        let want = arc(&p, &d, &i, 1.0);
+        assert!(want.grad_v_b[0].abs() < 1e-12 && want.grad_v_b[1].abs() < 1e-12);
+        // The paper's uncapped gain (~1e10 V per unit s) turns the rounding left in s ~ 1e-15 into volts: its
+        // command is checked on the surface only for the capped law, its adaptive law for both.
+        for (law, alpha0) in [(Law::Arc, 40.0), (Law::ArcPaper, 0.05)] {
+            let mut c = c.clone();
+            c.controller.law = law;
+            let mut ctl = sampled(&c, alpha0);
+            let m = measurement(&i);
+            for k in 0..1000 {
+                let cmd = ctl.update(&m).unwrap();
+                // No robust term: the command is varpi (40), (47) alone, whatever alpha-hat is.
+                if law == Law::Arc {
+                    for axis in 0..2 {
+                        close(cmd.u_v[axis], want.varpi[axis], 1e-9, 1e-6, "u1 on the surface");
+                    }
+                }
+                let expect = alpha0 * (1.0 - d.k2 * period).powi(k + 1);
+                // Rounding leaves |s| ~ 1e-14, whose adaptive input is ~1e-12 of the leakage per period.
+                close(ctl.alpha_hat(), expect, 1e-8, 0.0, "alpha-hat on the surface");
+            }
+        }
+    }
+}
+
+/// At the origin of the surface (both axes exactly on their moving references) s = 0 with no rounding: the
+/// command is exactly zero and every period multiplies alpha-hat by (1 - k2 T), to the last bit or two.
+#[test]
+fn on_the_references_the_command_is_zero_and_alpha_hat_decays_by_exactly_one_minus_k2_t() {
+    let c = config();
+    let k2_t = design().k2 * c.rt.period_s();
+    for i in instants() {
+        let i = on_reference(&on_reference(&i, 0), 1);
+        for law in [Law::Arc, Law::ArcPaper] {
+            let mut c = c.clone();
+            c.controller.law = law;
+            let mut ctl = sampled(&c, 40.0);
+            let m = measurement(&i);
+            for _ in 0..200 {
+                let before = ctl.alpha_hat();
+                let cmd = ctl.update(&m).unwrap();
+                assert_eq!(cmd.u_v, [0.0, 0.0]);
+                close(ctl.alpha_hat(), before * (1.0 - k2_t), 4e-16, 0.0, "alpha-hat(k+1) / alpha-hat(k)");
+            }
+        }
+    }
+}
+
+#[test]
+fn sampled_step_is_forward_euler_of_80_and_reports_the_alpha_hat_it_used() {
+    let c = config();
+    let p = Phys::of(&c.plant);
+    let period = c.rt.period_s();
+    for i in instants() {
+        for alpha in [0.0, 0.01, 5.0] {
+            let mut ctl = sampled(&c, alpha);
+            let cmd = ctl.update(&measurement(&i)).unwrap();
+            let want = arc(&p, &design(), &i, alpha);
+            assert_eq!(cmd.alpha_hat, alpha);
+            let next = alpha + period * want.alpha_hat_dot;
+            close(ctl.alpha_hat(), next, 1e-12, 0.0, "alpha-hat(k+1)");
+            // x as the controller forms it: theta-hat minus the reference, the same sums, so bit-equal.
+            assert_eq!(cmd.x, i.x());
+            assert_eq!(cmd.theta_hat_rad, [i.th[0] + i.thb[0], i.th[1] + i.thb[1]]);
+        }
+    }
+}
+
+/// The cap: K_i = min(2 gamma B_i2 Pi^2, lambda_cap / B_i2), so that B_i2 (u_i - varpi_i) = -lambda_cap s_i.
+#[test]
+fn capped_gain_closes_each_axis_at_lambda_cap() {
+    let c = config();
+    let d = design();
+    let p = Phys::of(&c.plant);
+    let lambda = c.controller.lambda_cap_per_s;
+    for i in instants() {
+        let mut ctl = sampled(&c, 50.0);
+        let cmd = ctl.update(&measurement(&i)).unwrap();
+        let ss = state_space(&p, &i);
+        let want = arc(&p, &d, &i, 50.0);
+        let x = i.x();
+        for (axis, b) in [(0, ss.b12), (1, ss.b22)] {
+            let pi = d.p(axis);
+            let s = pi[1][0] * x[2 * axis] + pi[1][1] * x[2 * axis + 1];
+            let robust = cmd.u_v[axis] - want.varpi[axis];
+            close(b * robust, -lambda * s, 1e-9, 1e-9, "B_i2 (u_i - varpi_i)");
+        }
+        assert_ne!(cmd.flags & flags::GAIN_CAPPED, 0);
+    }
+}
+
+#[test]
+fn below_the_cap_the_sampled_law_is_the_papers() {
+    let c = config();
+    let p = Phys::of(&c.plant);
+    let d = design();
+    for i in instants() {
+        // A tenth of the alpha-hat at which the turret's gain 2 gamma B12 Pi^2 reaches lambda / B12.
+        let ss = state_space(&p, &i);
+        let pi_hat = arc(&p, &d, &i, 0.0).pi_hat;
+        let alpha = 0.1 * (c.controller.lambda_cap_per_s / (2.0 * d.gamma * ss.b12 * ss.b12)).sqrt() / pi_hat;
+        let mut ctl = sampled(&c, alpha);
+        let cmd = ctl.update(&measurement(&i)).unwrap();
+        let want = arc(&p, &design(), &i, alpha);
+        for k in 0..2 {
+            close(cmd.u_v[k], want.u[k] + want.varpi[k], 1e-12, want.u[k].abs() + want.varpi[k].abs(), "u1");
+        }
+        assert_eq!(cmd.flags & flags::GAIN_CAPPED, 0);
+    }
+}
+
+/// B22 << B12, so the barrel's paper gain 2 gamma B22 Pi^2 reaches its cap lambda / B22 at a much larger Pi
+/// than the turret's: between the two thresholds only the turret is capped.
+#[test]
+fn the_cap_applies_per_axis() {
+    let c = config();
+    let d = design();
+    let p = Phys::of(&c.plant);
+    let lambda = c.controller.lambda_cap_per_s;
+    let i = instants()[1];
+    let ss = state_space(&p, &i);
+    let pi_hat = arc(&p, &d, &i, 0.0).pi_hat;
+    // 2 gamma B^2 Pi^2 = lambda at the threshold of each axis.
+    let threshold = |b: f64| (lambda / (2.0 * d.gamma * b * b)).sqrt() / pi_hat;
+    let (t1, t2) = (threshold(ss.b12), threshold(ss.b22));
+    assert!(t1 < t2 / 10.0);
+    let alpha = (t1 * t2).sqrt();
+    let cmd = sampled(&c, alpha).update(&measurement(&i)).unwrap();
+    let want = arc(&p, &d, &i, alpha);
+    let x = i.x();
+    let p1 = d.p(0);
+    let s1 = p1[1][0] * x[0] + p1[1][1] * x[1];
+    close(ss.b12 * (cmd.u_v[0] - want.varpi[0]), -lambda * s1, 1e-9, 1e-9, "turret capped");
+    close(cmd.u_v[1], want.u[1] + want.varpi[1], 1e-12, want.u[1].abs() + want.varpi[1].abs(), "barrel uncapped");
+    assert_ne!(cmd.flags & flags::GAIN_CAPPED, 0);
+}
+
+#[test]
+fn saturation_clips_each_axis_to_its_own_limit_and_leaves_the_other() {
+    let mut c = config();
+    c.controller.saturate = true;
+    let i = instants()[1];
+    // Unsaturated capped command, then limits just below / above each component.
+    let free = sampled(&config(), 50.0).update(&measurement(&i)).unwrap().u_v;
+    for (um_max, uc_max, clipped) in [
+        (free[0].abs() / 2.0, free[1].abs() * 2.0, [true, false]),
+        (free[0].abs() * 2.0, free[1].abs() / 2.0, [false, true]),
+        (free[0].abs() / 3.0, free[1].abs() / 3.0, [true, true]),
+        (free[0].abs() * 3.0, free[1].abs() * 3.0, [false, false]),
+    ] {
+        c.controller.um_max_v = um_max;
+        c.controller.uc_max_v = uc_max;
+        let cmd = sampled(&c, 50.0).update(&measurement(&i)).unwrap();
+        for (k, limit) in [(0, um_max), (1, uc_max)] {
+            let want = if clipped[k] { limit * free[k].signum() } else { free[k] };
+            assert_eq!(cmd.u_v[k], want, "axis {k}, limits {um_max} {uc_max}");
+        }
+        assert_eq!(cmd.flags & flags::SATURATED != 0, clipped[0] || clipped[1]);
+        // GAIN_CAPPED survives saturation (both axes are capped at alpha = 50).
+        assert_ne!(cmd.flags & flags::GAIN_CAPPED, 0);
+    }
+}
+
+#[test]
+fn gain_capped_flag_is_set_when_both_axes_are_capped() {
+    let c = config();
+    for i in instants() {
+        let out = ArcLaw::new(&c).unwrap().eval(&measurement(&i), 1e4, true);
+        assert_eq!(out.flags, flags::GAIN_CAPPED);
+    }
+}
+
+#[test]
+fn alpha_hat_is_clamped_at_its_bound_and_the_clamp_is_flagged() {
+    let mut c = config();
+    let p = Phys::of(&c.plant);
+    let period = c.rt.period_s();
+    let i = instants()[2];
+    let want = arc(&p, &design(), &i, 1.0);
+    let next = 1.0 + period * want.alpha_hat_dot;
+    assert!(next > 1.0);
+    // Bound between alpha(k) and the Euler step: clamped to it and flagged.
+    c.controller.alpha_hat_max = (1.0 + next) / 2.0;
+    let mut ctl = sampled(&c, 1.0);
+    let cmd = ctl.update(&measurement(&i)).unwrap();
+    assert_eq!(ctl.alpha_hat(), (1.0 + next) / 2.0);
+    assert_ne!(cmd.flags & flags::ALPHA_CLAMPED, 0);
+    // Bound above the step: not clamped, not flagged.
+    c.controller.alpha_hat_max = next * 1.0001;
+    let mut ctl = sampled(&c, 1.0);
+    let cmd = ctl.update(&measurement(&i)).unwrap();
+    close(ctl.alpha_hat(), next, 1e-13, 0.0, "unclamped");
+    assert_eq!(cmd.flags & flags::ALPHA_CLAMPED, 0);
+}
+
+#[test]
+fn euler_undershoot_below_zero_is_clamped_to_zero() {
+    // k2 T > 1: on the sliding surface the Euler step alpha (1 - k2 T) would go negative.
+    let mut c = config();
+    c.controller.k2 = 1500.0;
+    let mut d = design();
+    d.k2 = 1500.0;
+    let i = on_surface(&d, &instants()[1]);
+    let mut ctl = sampled(&c, 2.0);
+    let cmd = ctl.update(&measurement(&i)).unwrap();
+    assert_eq!(ctl.alpha_hat(), 0.0);
+    assert_eq!(cmd.flags & flags::ALPHA_CLAMPED, 0, "the zero floor is not the alpha_hat_max bound");
+}
+
+#[test]
+fn a_non_finite_voltage_or_alpha_hat_is_withheld_and_changes_nothing() {
+    let mut c = config();
+    c.controller.law = Law::ArcPaper;
+    let off = instants()[1];
+    // Half on the reference: x1 = 0 exactly, so s1 = 0 exactly; axis 2 not.
+    let half = on_reference(&off, 0);
+    // alpha-hat so large that Pi^2 overflows: the paper's gain is infinite.
+    let huge = 1e200;
+    for (saturate, i) in [(false, off), (false, half), (true, half)] {
+        c.controller.saturate = saturate;
+        let mut ctl = sampled(&c, huge);
+        assert_eq!(ctl.update(&measurement(&i)), Err(LawError::NonFiniteCommand), "saturate {saturate}");
+        assert_eq!(ctl.alpha_hat(), huge);
+    }
+    // Axis 2 on its surface, axis 1 not, saturated: u_m = -inf clipped to finite, u_c = 0 * inf = NaN.
+    let other = on_reference(&off, 1);
+    c.controller.saturate = true;
+    let mut ctl = sampled(&c, huge);
+    assert_eq!(ctl.update(&measurement(&other)), Err(LawError::NonFiniteCommand));
+    // Saturated finite voltages but an infinite alpha-hat: its Euler step is inf - inf = NaN.
+    let mut ctl = sampled(&c, f64::INFINITY);
+    assert_eq!(ctl.update(&measurement(&off)), Err(LawError::NonFiniteCommand));
+    // The continuous law withholds the same.
+    let law = ContinuousArc::new(&c).unwrap();
+    assert_eq!(law.eval(&measurement(&other), huge), Err(LawError::NonFiniteCommand));
+    assert_eq!(law.eval(&measurement(&half), huge), Err(LawError::NonFiniteCommand));
+    assert_eq!(law.eval(&measurement(&off), f64::INFINITY), Err(LawError::NonFiniteCommand));
+}
+
+/// Axis `axis` of `i` exactly on its reference (no road on it, joint = reference, the same floating-point
+/// sums as the references of the configuration): x_i1 = x_i2 = 0 exactly.
+fn on_reference(i: &paper_tests::Instant, axis: usize) -> paper_tests::Instant {
+    let mut j = *i;
+    let (thd, thd_dot, _) = common::reference(axis, i.t);
+    (j.thb[axis], j.thb_dot[axis], j.th[axis], j.th_dot[axis]) = (0.0, 0.0, thd, thd_dot);
+    assert_eq!((j.x()[2 * axis], j.x()[2 * axis + 1]), (0.0, 0.0));
+    j
+}
+
+/// A pure gravity case in closed form: both joints at rest, no road, constant references, the turret on its
+/// reference, the barrel off by e2. Then rho_1..rho_3, rho_6 vanish and
+/// Pi-hat^2 = 1/(kt N)^2 + ((M1 + N^2 J)/(kt N))^2 + 1/s1^2 + (m2 g R2 cos th2 / (2 s1))^2,
+/// the barrel's drift is gravity alone, and alpha-hat' = k1/2 Pi-hat 2 B22 |p21 e2| - k2 alpha-hat.
+#[test]
+fn pure_gravity_case_has_the_closed_form_pi_hat_and_adaptive_rate() {
+    let mut c = Config::default();
+    c.scenario.road1 = turret_config::Sinusoid::off();
+    c.scenario.road2 = turret_config::Sinusoid::off();
+    let law = ArcLaw::new(&c).unwrap();
+    let p = Phys::section_vi();
+    for th2 in [0.3, 1.2, 2.0, -0.7] {
+        let m = controller::Measurement { t_s: 0.5, theta_rad: [5.0, th2], ..Default::default() };
+        let e2 = th2 - 5.0;
+        let out = law.eval(&m, 2.0, false);
+        let (kt_n, m1j) = (p.kt * p.n, p.m1_of(th2) + p.n * p.n * p.j);
+        let s1 = p.s1();
+        let gravity = p.m2 * p.g * p.r2 * th2.cos() / (2.0 * s1);
+        let pi_hat = (1.0 / kt_n.powi(2) + (m1j / kt_n).powi(2) + 1.0 / s1.powi(2) + gravity.powi(2)).sqrt();
+        close(out.pi_hat, pi_hat, 1e-12, 0.0, "Pi-hat at rest");
+        let l = p.l_squared(th2).sqrt();
+        let b22 = s1 / (p.m2 * p.r2 * p.r2 / 3.0 + p.s2() * (th2 + p.a0).sin() / l);
+        // Section VI's P = [3 1; 1 1]: p21 = 1.
+        let alpha_dot = 0.01 / 2.0 * pi_hat * 2.0 * b22 * e2.abs() - 1.0 * 2.0;
+        close(out.alpha_hat_dot, alpha_dot, 1e-12, 0.0, "alpha-hat' at rest");
+        // The barrel's nominal acceleration with zero input is gravity over the inertia of (21).
+        let terms = law.model().terms(&m, &[Default::default(), Default::default()]);
+        let inertia = p.m2 * p.r2 * p.r2 / 3.0 + p.s2() * (th2 + p.a0).sin() / l;
+        close(terms.drift22, -p.m2 * p.g * p.r2 * th2.cos() / 2.0 / inertia, 1e-12, 0.0, "gravity");
+        assert_eq!(terms.drift12, 0.0);
+    }
+}

@@ -1,0 +1,118 @@
+//! The LQR baseline (100)-(102): its linearisation against finite differences of the paper's state-space
+//! form evaluated here, its Riccati solution by the residual computed here, its gain and its command.
+
+mod common;
+
+use common::{close, config, reference};
+use controller::{Lqr, SampledController};
+use nalgebra::{Matrix2, Matrix4, SMatrix, Vector4};
+use paper_tests::{Instant, Phys, state_space};
+use turret_config::{Config, Law};
+
+fn lqr_config() -> Config {
+    let mut c = config();
+    c.controller.law = Law::Lqr;
+    // Weights unlike the identity, so that a lost or transposed weight shows.
+    c.controller.lqr_q_diag = [2.0, 0.5, 3.0, 1.5];
+    c.controller.lqr_r_diag = [0.25, 4.0];
+    c
+}
+
+/// The instant with error state x at time t: th = x - thb + thd (25), road from the configuration.
+fn instant_at(c: &Config, x: [f64; 4], t: f64) -> Instant {
+    let s = &c.scenario;
+    let (r1, r2) = (reference(0, t), reference(1, t));
+    let (b1, b2) = (s.road1, s.road2);
+    let road = |r: turret_config::Sinusoid| {
+        let arg = r.freq_rad_s * t + r.phase_rad;
+        let on = if r.enabled { 1.0 } else { 0.0 };
+        let (a, w) = (r.amplitude * on, r.freq_rad_s);
+        [a * arg.sin(), a * w * arg.cos(), -a * w * w * arg.sin()]
+    };
+    let (q1, q2) = (road(b1), road(b2));
+    Instant {
+        t,
+        th: [x[0] - q1[0] + r1.0, x[2] - q2[0] + r2.0],
+        th_dot: [x[1] - q1[1] + r1.1, x[3] - q2[1] + r2.1],
+        thb: [q1[0], q2[0]],
+        thb_dot: [q1[1], q2[1]],
+        thb_ddot: [q1[2], q2[2]],
+        thd: [r1.0, r2.0],
+        thd_dot: [r1.1, r2.1],
+        thd_ddot: [r1.2, r2.2],
+    }
+}
+
+/// x' of the nominal state-space form with u1 = 0: [x12, omega + f12, x22, f22].
+fn x_dot(c: &Config, x: [f64; 4]) -> [f64; 4] {
+    let ss = state_space(&Phys::of(&c.plant), &instant_at(c, x, 0.0));
+    [x[1], ss.omega_f12, x[3], ss.f22]
+}
+
+#[test]
+fn linearisation_is_the_jacobian_of_the_state_space_form_at_zero() {
+    let c = lqr_config();
+    let (a, b) = Lqr::new(&c).unwrap().linearisation();
+    let h = 1e-4;
+    for j in 0..4 {
+        let (mut xp, mut xm) = ([0.0; 4], [0.0; 4]);
+        xp[j] = h;
+        xm[j] = -h;
+        let (fp, fm) = (x_dot(&c, xp), x_dot(&c, xm));
+        for i in 0..4 {
+            let want = (fp[i] - fm[i]) / (2.0 * h);
+            close(a[(i, j)], want, 1e-6, 1e-6, &format!("A~({i},{j})"));
+        }
+    }
+    let ss = state_space(&Phys::of(&c.plant), &instant_at(&c, [0.0; 4], 0.0));
+    let mut want_b = SMatrix::<f64, 4, 2>::zeros();
+    want_b[(1, 0)] = ss.b12;
+    want_b[(3, 1)] = ss.b22;
+    assert!((b - want_b).norm() <= 1e-14 * want_b.norm(), "{b} vs {want_b}");
+}
+
+#[test]
+fn riccati_solution_satisfies_101_and_stabilises() {
+    let c = lqr_config();
+    let lqr = Lqr::new(&c).unwrap();
+    let (a, b) = lqr.linearisation();
+    let p = lqr.riccati_p();
+    let q = Matrix4::from_diagonal(&Vector4::new(2.0, 0.5, 3.0, 1.5));
+    let r_inv = Matrix2::new(4.0, 0.0, 0.0, 0.25);
+    // (101): A^T P + P A - 2 P B R^-1 B^T P + Q = 0, written out here.
+    let res = a.transpose() * p + p * a - 2.0 * p * b * r_inv * b.transpose() * p + q;
+    let scale = (a.transpose() * p).norm() + (p * b * r_inv * b.transpose() * p).norm() + q.norm();
+    assert!(res.norm() < 1e-9 * scale, "relative residual {}", res.norm() / scale);
+    assert!(p.symmetric_eigenvalues().min() > 0.0);
+    // (102): K = R^-1 B^T P; the closed loop of (100) under (102) is Hurwitz.
+    let k = r_inv * b.transpose() * p;
+    assert!((lqr.gain() - k).norm() <= 1e-12 * k.norm(), "{} vs {k}", lqr.gain());
+    let eig = (a - b * k).complex_eigenvalues();
+    assert!(eig.iter().all(|l| l.re < 0.0), "{eig}");
+}
+
+#[test]
+fn lqr_command_is_minus_k_x_applied_directly() {
+    let c = lqr_config();
+    let lqr = Lqr::new(&c).unwrap();
+    let k = lqr.gain();
+    let mut ctl = SampledController::new(&c).unwrap();
+    for (x, t) in [([0.3, -0.2, 1.1, 0.4], 0.5), ([-2.0, 0.7, 0.1, -1.5], 3.2)] {
+        let i = instant_at(&c, x, t);
+        let m = common::measurement(&i);
+        let cmd = ctl.update(&m).unwrap();
+        assert_eq!(cmd, lqr.eval(&m).unwrap());
+        let xv = Vector4::from_column_slice(&i.x());
+        for row in 0..2 {
+            let want = -(k.row(row) * xv)[0];
+            close(cmd.u_v[row], want, 1e-12, 1e-9, "u = -K x");
+        }
+        assert_eq!((cmd.alpha_hat, cmd.flags), (0.0, 0));
+        assert_eq!(cmd.theta_hat_rad, [i.th[0] + i.thb[0], i.th[1] + i.thb[1]]);
+        for n in 0..4 {
+            close(cmd.x[n], i.x()[n], 1e-12, 1e-12, "x");
+        }
+    }
+    // The LQR controller keeps no alpha-hat.
+    assert_eq!(ctl.alpha_hat(), c.controller.alpha_hat0);
+}
