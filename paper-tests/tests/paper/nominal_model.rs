@@ -1,9 +1,9 @@
 //! The controller's nominal model (26)-(50) against the paper's formulas and against (6), (21) written out
 //! in physical form.
 
-mod common;
 
-use common::{close, config, instants, measurement};
+
+use crate::common::{close, config, instants, measurement};
 use controller::NominalModel;
 use paper_tests::{Actual, Phys, joint_accelerations, state_space};
 use turret_config::Config;

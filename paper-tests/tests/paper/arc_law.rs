@@ -1,9 +1,9 @@
 //! The ARC law (69)-(81), its sampled step (forward Euler of (80), the cap, the clamps) against the paper's
 //! formulas evaluated in `paper_tests`, and against closed forms.
 
-mod common;
 
-use common::{close, config, design, instants, measurement, on_surface};
+
+use crate::common::{close, config, design, instants, measurement, on_surface};
 use controller::{ArcLaw, ContinuousArc, LawError, SampledController, flags};
 use paper_tests::{Phys, arc, state_space};
 use turret_config::{Config, Law};
@@ -332,7 +332,7 @@ fn a_non_finite_voltage_or_alpha_hat_is_withheld_and_changes_nothing() {
 /// sums as the references of the configuration): x_i1 = x_i2 = 0 exactly.
 fn on_reference(i: &paper_tests::Instant, axis: usize) -> paper_tests::Instant {
     let mut j = *i;
-    let (thd, thd_dot, _) = common::reference(axis, i.t);
+    let (thd, thd_dot, _) = crate::common::reference(axis, i.t);
     (j.thb[axis], j.thb_dot[axis], j.th[axis], j.th_dot[axis]) = (0.0, 0.0, thd, thd_dot);
     assert_eq!((j.x()[2 * axis], j.x()[2 * axis + 1]), (0.0, 0.0));
     j

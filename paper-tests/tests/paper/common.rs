@@ -1,4 +1,4 @@
-//! What the test files share: the chosen instants, configurations that match them, and conversions.
+//! What the test modules share: the chosen instants, configurations that match them, and conversions.
 #![allow(dead_code)]
 
 use controller::Measurement;

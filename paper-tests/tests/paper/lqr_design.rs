@@ -1,9 +1,9 @@
 //! The LQR baseline (100)-(102): its linearisation against finite differences of the paper's state-space
 //! form evaluated here, its Riccati solution by the residual computed here, its gain and its command.
 
-mod common;
 
-use common::{close, config, reference};
+
+use crate::common::{close, config, reference};
 use controller::{Lqr, SampledController};
 use nalgebra::{Matrix2, Matrix4, SMatrix, Vector4};
 use paper_tests::{Instant, Phys, state_space};
@@ -99,7 +99,7 @@ fn lqr_command_is_minus_k_x_applied_directly() {
     let mut ctl = SampledController::new(&c).unwrap();
     for (x, t) in [([0.3, -0.2, 1.1, 0.4], 0.5), ([-2.0, 0.7, 0.1, -1.5], 3.2)] {
         let i = instant_at(&c, x, t);
-        let m = common::measurement(&i);
+        let m = crate::common::measurement(&i);
         let cmd = ctl.update(&m).unwrap();
         assert_eq!(cmd, lqr.eval(&m).unwrap());
         let xv = Vector4::from_column_slice(&i.x());
