@@ -1,8 +1,6 @@
 //! The ARC law (69)-(81), its sampled step (forward Euler of (80), the cap, the clamps) against the paper's
 //! formulas evaluated in `paper_tests`, and against closed forms.
 
-
-
 use crate::common::{close, config, design, instants, measurement, on_surface};
 use controller::{ArcLaw, ContinuousArc, LawError, SampledController, flags};
 use paper_tests::{Phys, arc, state_space};
@@ -368,5 +366,140 @@ fn pure_gravity_case_has_the_closed_form_pi_hat_and_adaptive_rate() {
         let inertia = p.m2 * p.r2 * p.r2 / 3.0 + p.s2() * (th2 + p.a0).sin() / l;
         close(terms.drift22, -p.m2 * p.g * p.r2 * th2.cos() / 2.0 / inertia, 1e-12, 0.0, "gravity");
         assert_eq!(terms.drift12, 0.0);
+    }
+}
+
+#[test]
+fn every_measured_value_is_checked_for_nan_and_limits_are_inclusive() {
+    let c = config();
+    let i = instants()[1];
+    let good = measurement(&i);
+    let fields: [fn(&mut controller::Measurement) -> &mut f64; 11] = [
+        |m| &mut m.t_s,
+        |m| &mut m.theta_rad[0],
+        |m| &mut m.theta_rad[1],
+        |m| &mut m.theta_dot_rad_s[0],
+        |m| &mut m.theta_dot_rad_s[1],
+        |m| &mut m.theta_bar_rad[0],
+        |m| &mut m.theta_bar_rad[1],
+        |m| &mut m.theta_bar_dot_rad_s[0],
+        |m| &mut m.theta_bar_dot_rad_s[1],
+        |m| &mut m.theta_bar_ddot_rad_s2[0],
+        |m| &mut m.theta_bar_ddot_rad_s2[1],
+    ];
+    for (n, field) in fields.iter().enumerate() {
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut m = good;
+            *field(&mut m) = bad;
+            assert_eq!(controller::check_measurement(&m, 1e3, 1e3), Err(LawError::NonFiniteMeasurement), "field {n}");
+        }
+    }
+    // "Beyond" the limit is rejected; exactly at it is accepted, on every axis and with either sign.
+    let (max_angle, max_rate) = (c.controller.max_abs_angle_rad, c.controller.max_abs_rate_rad_s);
+    for axis in 0..2 {
+        for sign in [1.0, -1.0] {
+            let mut m = good;
+            m.theta_rad[axis] = sign * max_angle;
+            assert_eq!(controller::check_measurement(&m, max_angle, max_rate), Ok(()));
+            m.theta_rad[axis] = sign * max_angle * (1.0 + f64::EPSILON);
+            assert_eq!(controller::check_measurement(&m, max_angle, max_rate), Err(LawError::AngleOutOfRange));
+            let mut m = good;
+            m.theta_dot_rad_s[axis] = sign * max_rate;
+            assert_eq!(controller::check_measurement(&m, max_angle, max_rate), Ok(()));
+            m.theta_dot_rad_s[axis] = sign * max_rate * (1.0 + f64::EPSILON);
+            assert_eq!(controller::check_measurement(&m, max_angle, max_rate), Err(LawError::RateOutOfRange));
+        }
+    }
+    // The controller applies its configured limits before the law.
+    let mut far = good;
+    far.theta_rad[1] = -max_angle * 1.5;
+    let mut ctl = sampled(&c, 0.5);
+    assert_eq!(ctl.update(&far), Err(LawError::AngleOutOfRange));
+    let mut fast = good;
+    fast.theta_dot_rad_s[0] = max_rate * 1.5;
+    assert_eq!(ctl.update(&fast), Err(LawError::RateOutOfRange));
+    assert_eq!(ctl.alpha_hat(), 0.5);
+}
+
+#[test]
+fn an_alpha_hat_step_landing_exactly_on_its_bound_is_not_a_clamp() {
+    let mut c = config();
+    let i = instants()[2];
+    let mut free = sampled(&c, 1.0);
+    free.update(&measurement(&i)).unwrap();
+    // The same computation again, with the bound set to exactly its result.
+    c.controller.alpha_hat_max = free.alpha_hat();
+    let mut ctl = sampled(&c, 1.0);
+    let cmd = ctl.update(&measurement(&i)).unwrap();
+    assert_eq!(ctl.alpha_hat(), free.alpha_hat());
+    assert_eq!(cmd.flags & flags::ALPHA_CLAMPED, 0);
+}
+
+#[test]
+fn a_voltage_exactly_at_its_limit_is_not_saturated_and_both_signs_are_clipped() {
+    let mut c = config();
+    c.controller.saturate = true;
+    for i in instants() {
+        let free = sampled(&config(), 50.0).update(&measurement(&i)).unwrap().u_v;
+        (c.controller.um_max_v, c.controller.uc_max_v) = (free[0].abs(), free[1].abs());
+        let cmd = sampled(&c, 50.0).update(&measurement(&i)).unwrap();
+        assert_eq!(cmd.u_v, free);
+        assert_eq!(cmd.flags & flags::SATURATED, 0);
+        (c.controller.um_max_v, c.controller.uc_max_v) = (free[0].abs() / 2.0, free[1].abs() / 2.0);
+        let cmd = sampled(&c, 50.0).update(&measurement(&i)).unwrap();
+        assert_eq!(cmd.u_v, [free[0] / 2.0, free[1] / 2.0]);
+    }
+    // The chosen instants drive both axes both ways.
+    let signs: Vec<[bool; 2]> = instants()
+        .iter()
+        .map(|i| sampled(&config(), 50.0).update(&measurement(i)).unwrap().u_v.map(|u| u > 0.0))
+        .collect();
+    for axis in 0..2 {
+        assert!(signs.iter().any(|s| s[axis]) && signs.iter().any(|s| !s[axis]), "{signs:?}");
+    }
+}
+
+#[test]
+fn the_safe_command_is_zero_volts() {
+    assert_eq!(controller::safe_command(), [0.0, 0.0]);
+}
+
+#[test]
+fn errors_name_what_was_wrong() {
+    for (e, key) in [
+        (LawError::NonFiniteMeasurement, "NaN"),
+        (LawError::AngleOutOfRange, "controller.max_abs_angle_rad"),
+        (LawError::RateOutOfRange, "controller.max_abs_rate_rad_s"),
+        (LawError::NonFiniteCommand, "non-finite command"),
+    ] {
+        assert!(e.to_string().contains(key), "{e}");
+    }
+    use controller::DesignError;
+    for (e, key) in [
+        (DesignError::NotHurwitz { axis: 2 }, "axis 2"),
+        (DesignError::Lyapunov { axis: 1 }, "axis 1"),
+        (DesignError::Riccati, "Riccati"),
+    ] {
+        assert!(e.to_string().contains(key), "{e}");
+    }
+}
+
+#[test]
+fn the_design_is_the_configured_one() {
+    let mut c = config();
+    let d = design();
+    let law = ArcLaw::new(&c).unwrap();
+    for (axis, p) in law.lyapunov_p().iter().enumerate() {
+        let want = d.p(axis);
+        for (r, cl) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+            close(p[(r, cl)], want[r][cl], 1e-13, 0.0, "P_i");
+        }
+    }
+    assert_eq!(ContinuousArc::new(&c).unwrap().law().lyapunov_p(), law.lyapunov_p());
+    for law in [Law::Arc, Law::ArcPaper, Law::Lqr] {
+        c.controller.law = law;
+        c.rt.period_ns = 2_000_000;
+        let ctl = SampledController::new(&c).unwrap();
+        assert_eq!((ctl.law(), ctl.period_s()), (law, 2e-3));
     }
 }

@@ -1,8 +1,6 @@
 //! The LQR baseline (100)-(102): its linearisation against finite differences of the paper's state-space
 //! form evaluated here, its Riccati solution by the residual computed here, its gain and its command.
 
-
-
 use crate::common::{close, config, reference};
 use controller::{Lqr, SampledController};
 use nalgebra::{Matrix2, Matrix4, SMatrix, Vector4};

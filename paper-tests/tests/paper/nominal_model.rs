@@ -1,8 +1,6 @@
 //! The controller's nominal model (26)-(50) against the paper's formulas and against (6), (21) written out
 //! in physical form.
 
-
-
 use crate::common::{close, config, instants, measurement};
 use controller::NominalModel;
 use paper_tests::{Actual, Phys, joint_accelerations, state_space};

@@ -1,8 +1,6 @@
 //! The truth plant (physical form + RK4 under zero-order hold) against (6), (21) evaluated by hand, and RK4
 //! against a known solution and its order of convergence.
 
-
-
 use crate::common::close;
 use paper_tests::{Actual, Phys, joint_accelerations};
 use plant_emu::{Params, Plant, PlantError, linkage_constants};
