@@ -503,3 +503,38 @@ fn the_design_is_the_configured_one() {
         assert_eq!((ctl.law(), ctl.period_s()), (law, 2e-3));
     }
 }
+
+/// Conditional integration (`alpha_hat_under_saturation = "freeze"`): on a clipped cycle alpha-hat' is
+/// min((80), 0), so alpha-hat may decay by its leakage but not grow; unclipped cycles and the paper's
+/// setting keep (80).
+#[test]
+fn frozen_alpha_hat_under_saturation_may_decay_but_not_grow() {
+    use turret_config::AlphaHatUnderSaturation;
+    let p = Phys::of(&config().plant);
+    let period = config().rt.period_s();
+    let i = instants()[1];
+    let mut signs = vec![];
+    for alpha in [1e-3, 50.0, 1e4] {
+        let want = arc(&p, &design(), &i, alpha);
+        signs.push(want.alpha_hat_dot > 0.0);
+        let free = alpha + period * want.alpha_hat_dot;
+        for (mode, limit, clipped) in [
+            (AlphaHatUnderSaturation::Freeze, 1e-3, true),
+            (AlphaHatUnderSaturation::Freeze, 1e30, false),
+            (AlphaHatUnderSaturation::Paper, 1e-3, true),
+        ] {
+            let mut c = config();
+            c.controller.saturate = true;
+            (c.controller.um_max_v, c.controller.uc_max_v) = (limit, limit);
+            c.controller.alpha_hat_under_saturation = mode;
+            c.controller.alpha_hat_max = 1e9;
+            let mut ctl = sampled(&c, alpha);
+            let cmd = ctl.update(&measurement(&i)).unwrap();
+            assert_eq!(cmd.flags & flags::SATURATED != 0, clipped);
+            let expect = if mode == AlphaHatUnderSaturation::Freeze && clipped { free.min(alpha) } else { free };
+            close(ctl.alpha_hat(), expect, 1e-12, 0.0, "alpha-hat(k+1)");
+        }
+    }
+    // Both branches of min(): the adaptive input wins at small alpha-hat, the leakage at large.
+    assert_eq!(signs, [true, true, false]);
+}
