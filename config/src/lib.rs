@@ -11,10 +11,12 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 
 mod faults;
+pub mod live;
 mod profile;
 mod validate;
 
 pub use faults::{CycleFaults, SensorModel, TimingFaults};
+pub use live::{Change, ScheduleEntry};
 pub use profile::{Reference, ReferenceSample, Sinusoid};
 
 /// Effective configuration of a run. `Config::default()` is the paper's Section VI.
@@ -30,6 +32,10 @@ pub struct Config {
     pub controller: ControllerConfig,
     pub rt: RtConfig,
     pub run: RunConfig,
+    /// Changes applied at given model times (`[[schedule]]` with `at_s`, `key`, `value`), honoured alike by
+    /// `turret sim`, lock-step and clocked runs.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub schedule: Vec<ScheduleEntry>,
 }
 
 /// What the plant is asked to do and what disturbs it.

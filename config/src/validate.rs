@@ -158,6 +158,12 @@ fn sensor(s: &crate::SensorConfig) -> Result<(), ConfigError> {
 }
 
 pub(crate) fn validate(c: &Config) -> Result<(), ConfigError> {
+    validate_base(c)?;
+    crate::live::validate_schedule(c)
+}
+
+/// Every rule but the schedule's (which applies changes and validates each result with this).
+pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
     let s = &c.scenario;
     reference("scenario.reference1", &s.reference1)?;
     reference("scenario.reference2", &s.reference2)?;
