@@ -16,7 +16,7 @@ mod profile;
 mod validate;
 
 pub use faults::{CycleFaults, SensorModel, TimingFaults};
-pub use live::{Change, ScheduleEntry};
+pub use live::{Change, LiveParams, ScheduleEntry, live_bits};
 pub use profile::{Reference, ReferenceSample, Sinusoid};
 
 /// Effective configuration of a run. `Config::default()` is the paper's Section VI.

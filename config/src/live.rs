@@ -182,6 +182,101 @@ impl Config {
     }
 }
 
+/// Which live values a [`LiveParams`] block carries (its `mask`).
+pub mod live_bits {
+    pub const REFERENCE1: u32 = 1 << 0;
+    pub const REFERENCE2: u32 = 1 << 1;
+    pub const GAMMA: u32 = 1 << 2;
+    pub const K1: u32 = 1 << 3;
+    pub const K2: u32 = 1 << 4;
+    pub const LAMBDA_CAP: u32 = 1 << 5;
+    /// saturate, um_max_v and uc_max_v together: they form one limit.
+    pub const SATURATION: u32 = 1 << 6;
+    pub const ALPHA_HAT_MAX: u32 = 1 << 7;
+    pub const MAX_ABS_ANGLE: u32 = 1 << 8;
+    pub const MAX_ABS_RATE: u32 = 1 << 9;
+    pub const WATCHDOG_PERIODS: u32 = 1 << 10;
+    pub const ON_PEER_LOSS: u32 = 1 << 11;
+}
+
+fn live_bit(key: &str) -> u32 {
+    use live_bits::*;
+    match key {
+        k if k == "scenario.reference1" || k.starts_with("scenario.reference1.") => REFERENCE1,
+        k if k == "scenario.reference2" || k.starts_with("scenario.reference2.") => REFERENCE2,
+        "controller.gamma" => GAMMA,
+        "controller.k1" => K1,
+        "controller.k2" => K2,
+        "controller.lambda_cap_per_s" => LAMBDA_CAP,
+        "controller.saturate" | "controller.um_max_v" | "controller.uc_max_v" => SATURATION,
+        "controller.alpha_hat_max" => ALPHA_HAT_MAX,
+        "controller.max_abs_angle_rad" => MAX_ABS_ANGLE,
+        "controller.max_abs_rate_rad_s" => MAX_ABS_RATE,
+        "controller.watchdog_periods" => WATCHDOG_PERIODS,
+        "controller.on_peer_loss" => ON_PEER_LOSS,
+        _ => 0,
+    }
+}
+
+/// The values a change set gives its live keys, prebuilt off the RT thread: `Copy`, pointer-free, fixed
+/// size, so it goes through a fixed ring and is applied at a cycle boundary by plain stores. It carries only
+/// the keys of its change set (`mask`), so changes from different sources (a schedule, `turret set`) compose
+/// in the order they are applied and never undo each other. No rule of the configuration relates two live
+/// keys to each other, so a block valid on its own is valid in any order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LiveParams {
+    /// [`live_bits`] of the values this block sets.
+    pub mask: u32,
+    pub references: [crate::Reference; 2],
+    pub gamma: f64,
+    pub k1: f64,
+    pub k2: f64,
+    pub lambda_cap_per_s: f64,
+    pub saturate: bool,
+    pub um_max_v: f64,
+    pub uc_max_v: f64,
+    pub alpha_hat_max: f64,
+    pub max_abs_angle_rad: f64,
+    pub max_abs_rate_rad_s: f64,
+    pub watchdog_periods: u32,
+    pub on_peer_loss: crate::PeerLossPolicy,
+}
+
+impl LiveParams {
+    /// The block of `changes`, with the values they have in `after` (the configuration with them applied).
+    pub fn of_changes(after: &Config, changes: &[Change]) -> LiveParams {
+        let c = &after.controller;
+        LiveParams {
+            mask: changes.iter().fold(0, |m, ch| m | live_bit(&ch.key)),
+            references: [after.scenario.reference1, after.scenario.reference2],
+            gamma: c.gamma,
+            k1: c.k1,
+            k2: c.k2,
+            lambda_cap_per_s: c.lambda_cap_per_s,
+            saturate: c.saturate,
+            um_max_v: c.um_max_v,
+            uc_max_v: c.uc_max_v,
+            alpha_hat_max: c.alpha_hat_max,
+            max_abs_angle_rad: c.max_abs_angle_rad,
+            max_abs_rate_rad_s: c.max_abs_rate_rad_s,
+            watchdog_periods: c.watchdog_periods,
+            on_peer_loss: c.on_peer_loss,
+        }
+    }
+
+    pub fn has(&self, bit: u32) -> bool {
+        self.mask & bit != 0
+    }
+}
+
+/// A change set checked against `current` and turned into the block the RT thread applies, with the
+/// configuration that results (the new `current`).
+pub fn prepare(current: &Config, changes: &[Change]) -> Result<(Config, LiveParams), ConfigError> {
+    let after = current.with_changes(changes)?;
+    let block = LiveParams::of_changes(&after, changes);
+    Ok((after, block))
+}
+
 /// A change the configuration file schedules at model time `at_s`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -4,7 +4,7 @@ use crate::model::NominalModel;
 use crate::solve::lyapunov2;
 use crate::{Command, DesignError, LawError, Measurement, References, check_measurement, flags};
 use nalgebra::Matrix2;
-use turret_config::Config;
+use turret_config::{Config, LiveParams, live_bits};
 
 /// The law's evaluation at one state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -70,6 +70,27 @@ impl ArcLaw {
         })
     }
 
+    /// The live values of `p` that belong to the law (references, gains, cap, saturation).
+    #[inline]
+    pub(crate) fn apply(&mut self, p: &LiveParams) {
+        apply_references(&mut self.refs, p);
+        if p.has(live_bits::GAMMA) {
+            self.gamma = p.gamma;
+        }
+        if p.has(live_bits::K1) {
+            self.k1 = p.k1;
+        }
+        if p.has(live_bits::K2) {
+            self.k2 = p.k2;
+        }
+        if p.has(live_bits::LAMBDA_CAP) {
+            self.lambda_cap_per_s = p.lambda_cap_per_s;
+        }
+        if p.has(live_bits::SATURATION) {
+            self.saturation_v = p.saturate.then_some([p.um_max_v, p.uc_max_v]);
+        }
+    }
+
     /// P_1, P_2 of V1.
     pub fn lyapunov_p(&self) -> [Matrix2<f64>; 2] {
         self.p
@@ -124,6 +145,16 @@ impl ArcLaw {
         let alpha_hat_dot = 0.5 * self.k1 * pi_hat * phi_norm - self.k2 * alpha_hat;
         let theta_hat_rad = [m.theta_rad[0] + m.theta_bar_rad[0], m.theta_rad[1] + m.theta_bar_rad[1]];
         ArcOutput { u_v, alpha_hat_dot, x, theta_hat_rad, pi_hat, gain, flags }
+    }
+}
+
+#[inline]
+pub(crate) fn apply_references(refs: &mut References, p: &LiveParams) {
+    if p.has(live_bits::REFERENCE1) {
+        refs.0[0] = p.references[0];
+    }
+    if p.has(live_bits::REFERENCE2) {
+        refs.0[1] = p.references[1];
     }
 }
 

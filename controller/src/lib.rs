@@ -5,7 +5,7 @@
 //! `controller` binary, `turret sim`) feed [`Measurement`]s and publish [`Command`]s.
 
 use std::fmt;
-use turret_config::{AlphaHatUnderSaturation, Config, Law, Reference, ReferenceSample};
+use turret_config::{AlphaHatUnderSaturation, Config, Law, LiveParams, Reference, ReferenceSample, live_bits};
 
 mod arc;
 mod lqr;
@@ -144,8 +144,9 @@ impl References {
     }
 }
 
-/// The controller of the 1 kHz loop: one [`update`](Self::update) per period.
-#[derive(Debug, Clone)]
+/// The controller of the 1 kHz loop: one [`update`](Self::update) per period. `Copy` and pointer-free, so
+/// a controller built from a changed configuration off the RT thread can be handed to it through a fixed ring.
+#[derive(Debug, Clone, Copy)]
 pub struct SampledController {
     law: Law,
     arc: ArcLaw,
@@ -187,6 +188,26 @@ impl SampledController {
 
     pub fn period_s(&self) -> f64 {
         self.period_s
+    }
+
+    /// Applies a prebuilt block of live values at a cycle boundary (plain stores: no allocation, no solve).
+    /// alpha-hat, the law's only memory, is kept, so the change is bumpless in it; a lower alpha_hat_max
+    /// takes effect at the next update's clamp.
+    #[inline]
+    pub fn apply(&mut self, p: &LiveParams) {
+        self.arc.apply(p);
+        if p.has(live_bits::ALPHA_HAT_MAX) {
+            self.alpha_hat_max = p.alpha_hat_max;
+        }
+        if p.has(live_bits::MAX_ABS_ANGLE) {
+            self.max_abs_angle_rad = p.max_abs_angle_rad;
+        }
+        if p.has(live_bits::MAX_ABS_RATE) {
+            self.max_abs_rate_rad_s = p.max_abs_rate_rad_s;
+        }
+        if let Some(lqr) = &mut self.lqr {
+            lqr.apply(p);
+        }
     }
 
     /// The command for one measurement, and alpha-hat advanced by one period (forward Euler, DESIGN.md

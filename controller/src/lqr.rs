@@ -35,6 +35,12 @@ impl Lqr {
         Ok(Lqr { model, refs, k, a, b, p })
     }
 
+    /// A new reference is tracked with the gain K of the start-up linearisation (K is not re-solved live).
+    #[inline]
+    pub(crate) fn apply(&mut self, p: &turret_config::LiveParams) {
+        crate::arc::apply_references(&mut self.refs, p);
+    }
+
     /// A~, B~ of (100).
     pub fn linearisation(&self) -> (Matrix4<f64>, SMatrix<f64, 4, 2>) {
         (self.a, self.b)

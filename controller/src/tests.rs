@@ -143,3 +143,38 @@ fn linearisation_matches_the_nonlinear_model_near_zero() {
     let (big, small) = (err(1e-2), err(1e-3));
     assert!(small.0 < big.0 / 50.0 && small.1 < big.1 / 50.0, "{big:?} {small:?}");
 }
+
+#[test]
+fn a_live_block_equals_a_controller_built_from_the_changed_config() {
+    // Applying a change set at cycle k gives the same commands as a controller designed from the changed
+    // configuration and carrying the same alpha-hat: the hand-over loses nothing and adds nothing.
+    use turret_config::{Change, live::prepare};
+    let base = Config::default();
+    let changes: Vec<Change> = [
+        "controller.gamma=300",
+        "controller.k2=2.5",
+        "scenario.reference1={ kind = \"smooth-step\", from_rad = 5.0, to_rad = 2.0, start_s = 0.0, duration_s = 1.0 }",
+        "controller.saturate=true",
+        "controller.lambda_cap_per_s=100",
+    ]
+    .iter()
+    .map(|a| Change::parse(a).unwrap())
+    .collect();
+    let (after, block) = prepare(&base, &changes).unwrap();
+    let mut live = SampledController::new(&base).unwrap();
+    let m0 = Measurement { t_s: 0.0, theta_rad: [9.0, 9.5], ..Default::default() };
+    live.update(&m0).unwrap();
+    live.apply(&block);
+    let mut fresh = SampledController::new(&after).unwrap();
+    // Same state: run the fresh one's alpha-hat up to the live one's through the accessor-free path.
+    let a = live.alpha_hat();
+    fresh.alpha_hat = a;
+    for k in 1..50 {
+        let m = Measurement { t_s: k as f64 * 1e-3, theta_rad: [9.0 - k as f64 * 0.01, 9.5], ..Default::default() };
+        let (x, y) = (live.update(&m).unwrap(), fresh.update(&m).unwrap());
+        assert_eq!(x.u_v.map(f64::to_bits), y.u_v.map(f64::to_bits), "cycle {k}");
+        assert_eq!(x.alpha_hat.to_bits(), y.alpha_hat.to_bits(), "cycle {k}");
+        assert_eq!(x.flags, y.flags);
+    }
+    assert_ne!(SampledController::new(&base).unwrap().update(&m0).unwrap().u_v, fresh.update(&m0).unwrap().u_v);
+}
