@@ -3,8 +3,10 @@
 //! - [`TraceRow`] and [`TraceWriter`]: one `trace.csv` row per control cycle (DESIGN.md section 5);
 //! - [`Summary`]: the schema of `summary.json`;
 //! - [`ProcessStatus`]: what each real-time process reports about itself at exit;
+//! - [`inputs`]: `inputs.bin`, what the law consumed each cycle, for `turret replay`;
 //! - [`TraceStats`]: alpha-hat range and tracking figures accumulated row by row.
 
+pub mod inputs;
 pub mod status;
 pub mod summary;
 pub mod trace;
