@@ -277,6 +277,81 @@ pub fn prepare(current: &Config, changes: &[Change]) -> Result<(Config, LivePara
     Ok((after, block))
 }
 
+impl LiveParams {
+    /// The change set this block stands for, each value resolved in full (a whole reference, all three
+    /// saturation keys), so it means the same whatever configuration it is applied to. This is what the
+    /// input record stores for replay.
+    pub fn to_changes(&self) -> Vec<Change> {
+        use live_bits::*;
+        let f = toml::Value::Float;
+        let mut out = Vec::new();
+        let mut push = |key: &str, value: toml::Value| out.push(Change { key: key.to_string(), value });
+        for (bit, i) in [(REFERENCE1, 0), (REFERENCE2, 1)] {
+            if self.has(bit) {
+                let v = toml::Value::try_from(self.references[i]).unwrap_or(toml::Value::Boolean(false));
+                push(&format!("scenario.reference{}", i + 1), v);
+            }
+        }
+        for (bit, key, v) in [
+            (GAMMA, "gamma", self.gamma),
+            (K1, "k1", self.k1),
+            (K2, "k2", self.k2),
+            (LAMBDA_CAP, "lambda_cap_per_s", self.lambda_cap_per_s),
+        ] {
+            if self.has(bit) {
+                push(&format!("controller.{key}"), f(v));
+            }
+        }
+        if self.has(SATURATION) {
+            push("controller.saturate", toml::Value::Boolean(self.saturate));
+            push("controller.um_max_v", f(self.um_max_v));
+            push("controller.uc_max_v", f(self.uc_max_v));
+        }
+        for (bit, key, v) in [
+            (ALPHA_HAT_MAX, "alpha_hat_max", self.alpha_hat_max),
+            (MAX_ABS_ANGLE, "max_abs_angle_rad", self.max_abs_angle_rad),
+            (MAX_ABS_RATE, "max_abs_rate_rad_s", self.max_abs_rate_rad_s),
+        ] {
+            if self.has(bit) {
+                push(&format!("controller.{key}"), f(v));
+            }
+        }
+        if self.has(WATCHDOG_PERIODS) {
+            push("controller.watchdog_periods", toml::Value::Integer(i64::from(self.watchdog_periods)));
+        }
+        if self.has(ON_PEER_LOSS) {
+            let v = toml::Value::try_from(self.on_peer_loss).unwrap_or(toml::Value::Boolean(false));
+            push("controller.on_peer_loss", v);
+        }
+        out
+    }
+}
+
+/// The change set as text, one `key = value` line each (inline tables), and back.
+pub fn changes_to_text(changes: &[Change]) -> String {
+    changes.iter().map(|c| c.to_line() + "\n").collect()
+}
+
+pub fn changes_from_text(text: &str) -> Result<Vec<Change>, ConfigError> {
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| Change::parse(&l.replacen(" = ", "=", 1)))
+        .collect()
+}
+
+/// The configuration's scheduled change sets as blocks, each prepared on top of the ones before it (and of
+/// nothing else): what the controller and the simulator apply at those cycles.
+pub fn scheduled_blocks(config: &Config) -> Result<Vec<(u64, LiveParams)>, ConfigError> {
+    let mut cur = config.clone();
+    let mut out = Vec::new();
+    for (cycle, set) in scheduled_change_sets(config) {
+        let (after, block) = prepare(&cur, &set)?;
+        cur = after;
+        out.push((cycle, block));
+    }
+    Ok(out)
+}
+
 /// A change the configuration file schedules at model time `at_s`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -379,6 +454,17 @@ mod tests {
         let e = c.with_changes(&[ch("controller.saturate=true"), ch("plant.m1_kg=1")]).unwrap_err();
         assert_eq!(e.key, "plant.m1_kg", "{e}");
         assert!(Change::parse("controller.gamma").is_err());
+    }
+
+    #[test]
+    fn a_block_as_text_is_the_same_block_anywhere() {
+        let base = Config::default();
+        let (after, block) = prepare(&base, &[ch("scenario.reference1.value_rad=4.0"), ch("controller.uc_max_v=9")]).unwrap();
+        let text = changes_to_text(&block.to_changes());
+        assert!(text.contains("scenario.reference1 = { kind = \"constant\", value_rad = 4.0 }"), "{text}");
+        let (again_after, again) = prepare(&base, &changes_from_text(&text).unwrap()).unwrap();
+        assert_eq!(again, block, "{text}");
+        assert_eq!(again_after, after);
     }
 
     #[test]
