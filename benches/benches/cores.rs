@@ -11,7 +11,7 @@ fn cores(c: &mut Criterion) {
     let (plant, ctl) = mid_transient(&config);
     let m = measurement_of(&plant);
 
-    let mut arc = ctl.clone();
+    let mut arc = ctl;
     c.bench_function("arc_update (sampled, capped)", |b| b.iter(|| arc.update(black_box(&m))));
 
     let mut lqr_cfg = config.clone();

@@ -68,7 +68,10 @@ impl Change {
 fn inline(v: &toml::Value) -> String {
     match v {
         toml::Value::Table(t) => {
-            let fields: Vec<String> = t.iter().map(|(k, v)| format!("{k} = {}", inline(v))).collect();
+            // A reference's kind first, as people write it.
+            let mut entries: Vec<_> = t.iter().collect();
+            entries.sort_by_key(|(k, _)| *k != "kind");
+            let fields: Vec<String> = entries.iter().map(|(k, v)| format!("{k} = {}", inline(v))).collect();
             format!("{{ {} }}", fields.join(", "))
         }
         toml::Value::Array(a) => format!("[{}]", a.iter().map(inline).collect::<Vec<_>>().join(", ")),
@@ -333,10 +336,7 @@ pub fn changes_to_text(changes: &[Change]) -> String {
 }
 
 pub fn changes_from_text(text: &str) -> Result<Vec<Change>, ConfigError> {
-    text.lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| Change::parse(&l.replacen(" = ", "=", 1)))
-        .collect()
+    text.lines().filter(|l| !l.trim().is_empty()).map(|l| Change::parse(&l.replacen(" = ", "=", 1))).collect()
 }
 
 /// The configuration's scheduled change sets as blocks, each prepared on top of the ones before it (and of
@@ -459,7 +459,8 @@ mod tests {
     #[test]
     fn a_block_as_text_is_the_same_block_anywhere() {
         let base = Config::default();
-        let (after, block) = prepare(&base, &[ch("scenario.reference1.value_rad=4.0"), ch("controller.uc_max_v=9")]).unwrap();
+        let (after, block) =
+            prepare(&base, &[ch("scenario.reference1.value_rad=4.0"), ch("controller.uc_max_v=9")]).unwrap();
         let text = changes_to_text(&block.to_changes());
         assert!(text.contains("scenario.reference1 = { kind = \"constant\", value_rad = 4.0 }"), "{text}");
         let (again_after, again) = prepare(&base, &changes_from_text(&text).unwrap()).unwrap();

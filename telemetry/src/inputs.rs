@@ -17,6 +17,9 @@ pub const CHANGE_CHUNK: usize = 132;
 
 pub const KIND_CYCLE: u8 = 1;
 pub const KIND_CHANGE: u8 = 2;
+/// The effective configuration of the run (`Config::to_toml_string`), written once after the header, so
+/// replay can name the keys in which a run directory's config.toml differs from what was run.
+pub const KIND_CONFIG: u8 = 3;
 
 /// What arrived for a cycle.
 pub mod input {
@@ -220,12 +223,21 @@ impl<W: Write> InputsWriter<W> {
 
     /// A change set's text, in as many records as it needs.
     pub fn change(&mut self, c: &ChangeText) -> io::Result<()> {
+        self.text(KIND_CHANGE, c)
+    }
+
+    /// The run's effective configuration (once, before the first cycle).
+    pub fn config(&mut self, toml: &str) -> io::Result<()> {
+        self.text(KIND_CONFIG, &ChangeText { change_id: 0, cycle: 0, text: toml.to_string() })
+    }
+
+    fn text(&mut self, kind: u8, c: &ChangeText) -> io::Result<()> {
         let bytes = c.text.as_bytes();
         let chunks: Vec<&[u8]> = if bytes.is_empty() { vec![&[][..]] } else { bytes.chunks(CHANGE_CHUNK).collect() };
         let n = chunks.len() as u16;
         for (i, chunk) in chunks.iter().enumerate() {
             let mut b = [0u8; RECORD_SIZE];
-            b[0] = KIND_CHANGE;
+            b[0] = kind;
             put_u32(&mut b, 4, chunk.len() as u32);
             put_u64(&mut b, 8, c.cycle);
             put_u32(&mut b, 16, c.change_id);
@@ -254,6 +266,8 @@ pub struct Inputs {
     pub header: Header,
     pub cycles: Vec<CycleRecord>,
     pub changes: Vec<ChangeText>,
+    /// The configuration the run was started with, as recorded.
+    pub config: Option<String>,
     /// Record index of each cycle record (for naming it).
     pub cycle_record_index: Vec<u64>,
 }
@@ -289,8 +303,9 @@ pub fn read_inputs(bytes: &[u8]) -> Result<Inputs, InputsError> {
             what: format!("truncated: {} trailing bytes of a {RECORD_SIZE}-byte record", body.len() % RECORD_SIZE),
         });
     }
-    let mut out = Inputs { header, cycles: Vec::new(), changes: Vec::new(), cycle_record_index: Vec::new() };
-    let mut partial: Option<(ChangeText, u16, u16, Vec<u8>)> = None;
+    let mut out =
+        Inputs { header, cycles: Vec::new(), changes: Vec::new(), config: None, cycle_record_index: Vec::new() };
+    let mut partial: Option<(u8, ChangeText, u16, u16, Vec<u8>)> = None;
     for (i, b) in body.chunks(RECORD_SIZE).enumerate() {
         let bad = |what: String| InputsError { record: Some(i as u64), what };
         if !sealed(b) {
@@ -312,7 +327,7 @@ pub fn read_inputs(bytes: &[u8]) -> Result<Inputs, InputsError> {
                 out.cycles.push(r);
                 out.cycle_record_index.push(i as u64);
             }
-            KIND_CHANGE => {
+            kind @ (KIND_CHANGE | KIND_CONFIG) => {
                 let len = get_u32(b, 4) as usize;
                 if len > CHANGE_CHUNK {
                     return Err(bad(format!("change chunk length {len} > {CHANGE_CHUNK}")));
@@ -320,19 +335,26 @@ pub fn read_inputs(bytes: &[u8]) -> Result<Inputs, InputsError> {
                 let id = get_u32(b, 16);
                 let chunk = u16::from_le_bytes([b[20], b[21]]);
                 let n = u16::from_le_bytes([b[22], b[23]]);
-                let (mut c, next, total, mut text) = match partial.take() {
+                let (k, mut c, next, total, mut text) = match partial.take() {
                     Some(p) => p,
-                    None => (ChangeText { change_id: id, cycle: get_u64(b, 8), text: String::new() }, 0, n, Vec::new()),
+                    None => {
+                        let c = ChangeText { change_id: id, cycle: get_u64(b, 8), text: String::new() };
+                        (kind, c, 0, n, Vec::new())
+                    }
                 };
-                if c.change_id != id || chunk != next || n != total || chunk >= n {
-                    return Err(bad(format!("change {id} chunk {chunk}/{n} out of order")));
+                if k != kind || c.change_id != id || chunk != next || n != total || chunk >= n {
+                    return Err(bad(format!("text record {id} chunk {chunk}/{n} out of order")));
                 }
                 text.extend_from_slice(&b[24..24 + len]);
                 if chunk + 1 == n {
-                    c.text = String::from_utf8(text).map_err(|_| bad("change text is not UTF-8".into()))?;
-                    out.changes.push(c);
+                    c.text = String::from_utf8(text).map_err(|_| bad("text record is not UTF-8".into()))?;
+                    if kind == KIND_CONFIG {
+                        out.config = Some(c.text);
+                    } else {
+                        out.changes.push(c);
+                    }
                 } else {
-                    partial = Some((c, next + 1, total, text));
+                    partial = Some((k, c, next + 1, total, text));
                 }
             }
             k => return Err(bad(format!("unknown record kind {k}"))),
@@ -369,6 +391,7 @@ mod tests {
 
     fn file() -> Vec<u8> {
         let mut w = InputsWriter::new(Vec::new(), 1_000_000, "sim").unwrap();
+        w.config("[controller]\ngamma = 100.0\n").unwrap();
         w.cycle(&sample(0)).unwrap();
         let text = "controller.gamma = 50.0\n".repeat(10);
         w.change(&ChangeText { change_id: 1, cycle: 1, text }).unwrap();
@@ -383,7 +406,8 @@ mod tests {
         assert_eq!(inputs.cycles, vec![sample(0), CycleRecord { change_id: 1, ..sample(1) }]);
         assert_eq!(inputs.changes.len(), 1);
         assert_eq!(inputs.changes[0].text, "controller.gamma = 50.0\n".repeat(10));
-        assert_eq!(inputs.cycle_record_index, vec![0, 3]);
+        assert_eq!(inputs.cycle_record_index, vec![1, 4]);
+        assert_eq!(inputs.config.as_deref(), Some("[controller]\ngamma = 100.0\n"));
     }
 
     #[test]
@@ -398,6 +422,6 @@ mod tests {
             assert!(e.to_string().contains("damaged"), "{e}");
         }
         let e = read_inputs(&good[..good.len() - 7]).unwrap_err();
-        assert!(e.record == Some(3) && e.what.contains("truncated"), "{e}");
+        assert!(e.record == Some(4) && e.what.contains("truncated"), "{e}");
     }
 }

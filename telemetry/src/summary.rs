@@ -35,6 +35,10 @@ pub struct Summary {
     /// Faults with their time (peer loss, rejected states, divergence, signals, ...).
     #[serde(default)]
     pub faults: Vec<FaultEvent>,
+    /// Parameter changes (kind `change`: scheduled or live) with the cycle and time they took effect.
+    /// Events, not faults: a clean run with changes still reports no faults.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub events: Vec<FaultEvent>,
     /// Offline simulator speed, simulated seconds per wall second.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sim_speed: Option<f64>,

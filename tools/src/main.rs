@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 mod config_cmd;
 mod plot;
+mod replay;
 mod report;
 mod run;
 mod sim;
@@ -32,7 +33,7 @@ impl std::error::Error for UsageError {}
                   shared/paper/arc-turret-barrel.md.\n\n\
                   `turret run` launches the real-time controller and plant-emu processes on the two cores and \
                   reports on the run; `turret sim` closes the loop offline and reproduces the paper's figures; \
-                  `turret report` reads a run directory; `turret config` prints the effective configuration."
+                  `turret report` reads a run directory; `turret replay` recomputes a run's commands bit for bit; `turret config` prints the effective configuration."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -49,6 +50,8 @@ enum Command {
     Sim(sim::Args),
     #[command(about = "Latency and tracking report of a run directory (text, JSON, plots)")]
     Report(report::Args),
+    #[command(about = "Recompute a run's commands from its config and input record and compare them bit for bit")]
+    Replay(replay::Args),
     /// Print the effective configuration (embedded defaults overlaid with FILE), as TOML.
     Config(config_cmd::Args),
 }
@@ -59,6 +62,7 @@ fn main() -> ExitCode {
         Command::Run(a) => run::main(a),
         Command::Sim(a) => sim::main(a),
         Command::Report(a) => report::main(a),
+        Command::Replay(a) => replay::main(a),
         Command::Config(a) => config_cmd::main(a),
     };
     match result {

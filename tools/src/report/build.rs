@@ -248,16 +248,22 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
 
     let mut rt = BTreeMap::new();
     let mut faults = Vec::new();
+    let mut events = Vec::new();
     let mut process_exit = BTreeMap::new();
     for (p, s) in &run.status {
         rt.insert(p.clone(), s.rt.clone());
-        faults.extend(s.faults.iter().cloned());
+        // A process lists its parameter changes with its faults (kind `change`); they are events.
+        for f in &s.faults {
+            if f.kind == "change" { events.push(f.clone()) } else { faults.push(f.clone()) }
+        }
         process_exit.insert(p.clone(), s.exit.clone());
     }
     let prev = run.previous_summary.as_ref().filter(|s| s.source == "sim" && source == "sim");
     if let Some(p) = prev {
         faults.extend(p.faults.iter().cloned());
+        events.extend(p.events.iter().cloned());
     }
+    events.sort_by_key(|e| e.cycle);
     faults.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
 
     let law = run
@@ -285,6 +291,7 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
         tracking,
         rt,
         faults,
+        events,
         sim_speed: prev.and_then(|p| p.sim_speed),
     };
 

@@ -194,6 +194,12 @@ fn common_sections(out: &mut String, s: &Summary) {
             let _ = writeln!(out, "  ... {} more in summary.json", s.faults.len() - 20);
         }
     }
+    if !s.events.is_empty() {
+        let _ = writeln!(out, "\nevents ({})", s.events.len());
+        for e in &s.events {
+            let _ = writeln!(out, "  t={:.3} s cycle {}: {} {}", e.t_s, e.cycle, e.kind, e.detail);
+        }
+    }
     if let Some(speed) = s.sim_speed {
         let _ = writeln!(out, "\nsimulator speed: {} simulated s per wall s", fmt_g(speed, 4));
     }

@@ -22,6 +22,7 @@ use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use turret_config::{Config, Law};
+use turret_telemetry::inputs::InputsWriter;
 use turret_telemetry::{FaultEvent, Summary, TraceRow, TraceStats, TraceWriter, flags};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -211,6 +212,18 @@ impl Progress {
     }
 }
 
+/// The event of scheduled change set `index` taking effect at `cycle` (model time `t_s`).
+pub fn schedule_event(config: &Config, index: usize, cycle: u64, t_s: f64) -> FaultEvent {
+    let sets = turret_config::live::scheduled_change_sets(config);
+    let text = sets.get(index).map(|(_, set)| set.iter().map(|c| c.to_line()).collect::<Vec<_>>().join("; "));
+    FaultEvent {
+        t_s,
+        cycle,
+        kind: "change".into(),
+        detail: format!("schedule: {}", text.unwrap_or_else(|| format!("set {index}"))),
+    }
+}
+
 /// Runs one case into `dir` (trace.csv as it goes, then summary.json and config.toml).
 pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create output directory {}", dir.display()))?;
@@ -224,6 +237,7 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
     let mut rows = Vec::new();
     let mut cycles = 0u64;
     let mut alpha_clamps = 0u64;
+    let mut events = Vec::new();
     let mut progress = Progress::new(label, config.run.duration_s);
     let write_err = |e: std::io::Error| anyhow::Error::new(e).context(format!("cannot write {}", trace_path.display()));
     let start = Instant::now();
@@ -249,12 +263,25 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
             DelaySamples::One => sampled_rows(config),
             DelaySamples::Zero => sampled_rows_with_delay(config, DelaySamples::Zero),
         }
-        .map_err(|e| UsageError(format!("control design: {e}")))?;
+        .map_err(|e| UsageError(e.to_string()))?;
         let every = trace_decimation(config.rt.period_ns);
         let mut divergence = None;
-        for item in run {
+        let inputs_path = dir.join("inputs.bin");
+        let inputs_err =
+            |e: std::io::Error| anyhow::Error::new(e).context(format!("cannot write {}", inputs_path.display()));
+        let file = File::create(&inputs_path).map_err(inputs_err)?;
+        let mut inputs =
+            InputsWriter::new(std::io::BufWriter::new(file), config.rt.period_ns, "sim").map_err(inputs_err)?;
+        inputs.config(&config.to_toml_string()).map_err(inputs_err)?;
+        let mut run = run;
+        while let Some(item) = run.next() {
             match item {
                 Ok(row) => {
+                    inputs.cycle(run.last_input()).map_err(inputs_err)?;
+                    let rec = run.last_input();
+                    if rec.schedule_set != 0 {
+                        events.push(schedule_event(config, rec.schedule_set as usize - 1, rec.cycle, row.t_s));
+                    }
                     cycles += 1;
                     if row.flags & flags::ALPHA_CLAMPED != 0 {
                         alpha_clamps += 1;
@@ -271,6 +298,7 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
                 Err(d) => divergence = Some(d),
             }
         }
+        inputs.flush().map_err(inputs_err)?;
         (config.controller.law.as_str(), config.rt.period_ns, divergence, None)
     };
     writer.flush().map_err(write_err)?;
@@ -296,6 +324,7 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
             .map(|d| FaultEvent { t_s: d.t_s, cycle: d.cycle, kind: "divergence".to_string(), detail: d.to_string() })
             .collect(),
         sim_speed: Some(simulated_s / wall_s.max(1e-9)),
+        events,
         ..Default::default()
     };
     let json = serde_json::to_string_pretty(&summary)?;
@@ -367,6 +396,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     };
     let config = build_config(&base, args.law.map(Law::from), args.rate, args.continuous, args.duration)?;
     let delay = if args.delay_samples == 0 { DelaySamples::Zero } else { DelaySamples::One };
+    if args.continuous && !config.schedule.is_empty() {
+        return Err(UsageError(
+            "--continuous does not honour [[schedule]] (the paper-exact law has no live hand-over); \
+             run sampled, or remove the schedule"
+                .to_string(),
+        )
+        .into());
+    }
     let case = Case { config, continuous: args.continuous, delay, rtol: args.rtol, atol: args.atol };
     let label = if case.continuous {
         format!("{} continuous", case.config.controller.law.as_str())

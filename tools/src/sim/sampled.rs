@@ -15,8 +15,42 @@
 use super::divergence::{Divergence, check_command, law_error, plant_error};
 use controller::{Command, DesignError, Measurement, SampledController};
 use plant_emu::{Plant, PlantSample};
-use turret_config::{Config, CycleFaults, SafeCommand, SensorModel, TimingFaults};
+use turret_config::{Config, ConfigError, CycleFaults, LiveParams, SafeCommand, SensorModel, TimingFaults};
 use turret_telemetry::{TraceRow, flags};
+use turret_telemetry::inputs::{CycleRecord, input, verdict};
+
+/// Why a sampled run could not be set up.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SetupError {
+    Design(DesignError),
+    Schedule(ConfigError),
+}
+
+impl std::fmt::Display for SetupError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SetupError::Design(e) => write!(f, "control design: {e}"),
+            SetupError::Schedule(e) => write!(f, "schedule: {e}"),
+        }
+    }
+}
+
+/// The record fields of a measurement, in the order of [`CycleRecord::measurement`].
+pub fn measurement_fields(m: &Measurement) -> [f64; 11] {
+    [
+        m.t_s,
+        m.theta_rad[0],
+        m.theta_rad[1],
+        m.theta_dot_rad_s[0],
+        m.theta_dot_rad_s[1],
+        m.theta_bar_rad[0],
+        m.theta_bar_rad[1],
+        m.theta_bar_dot_rad_s[0],
+        m.theta_bar_dot_rad_s[1],
+        m.theta_bar_ddot_rad_s2[0],
+        m.theta_bar_ddot_rad_s2[1],
+    ]
+}
 
 /// How many periods pass between a state and the start of the hold interval of its command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -82,15 +116,21 @@ pub struct SampledRun {
     /// A plant failure after the last good row, reported by the next call.
     pending: Option<Divergence>,
     done: bool,
+    /// The configuration's scheduled change sets, by cycle, and the next one due.
+    schedule: Vec<(u64, LiveParams)>,
+    next_set: usize,
+    /// The input record of the last cycle returned.
+    last_input: CycleRecord,
 }
 
 /// The sampled closed loop of `config` (law, period, duration) with the real-time loop's one-sample delay.
-pub fn sampled_rows(config: &Config) -> Result<SampledRun, DesignError> {
+pub fn sampled_rows(config: &Config) -> Result<SampledRun, SetupError> {
     sampled_rows_with_delay(config, DelaySamples::One)
 }
 
-pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<SampledRun, DesignError> {
-    let controller = SampledController::new(config)?;
+pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<SampledRun, SetupError> {
+    let controller = SampledController::new(config).map_err(SetupError::Design)?;
+    let schedule = turret_config::live::scheduled_blocks(config).map_err(SetupError::Schedule)?;
     Ok(SampledRun {
         plant: Plant::new(config),
         controller,
@@ -109,7 +149,17 @@ pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<S
         alpha_hat_max: config.controller.alpha_hat_max,
         pending: None,
         done: false,
+        schedule,
+        next_set: 0,
+        last_input: CycleRecord::default(),
     })
+}
+
+impl SampledRun {
+    /// What the law consumed and produced in the last cycle returned (for `inputs.bin`).
+    pub fn last_input(&self) -> &CycleRecord {
+        &self.last_input
+    }
 }
 
 impl Iterator for SampledRun {
@@ -124,10 +174,26 @@ impl Iterator for SampledRun {
             return None;
         }
         let k = self.cycle;
+        // A scheduled change set takes effect at the boundary before its cycle, as in the controller.
+        let mut schedule_set = 0;
+        if let Some((at, block)) = self.schedule.get(self.next_set).copied()
+            && at <= k
+        {
+            self.controller.apply(&block);
+            if block.has(turret_config::live_bits::WATCHDOG_PERIODS) {
+                self.controller_watchdog_periods = block.watchdog_periods;
+            }
+            if block.has(turret_config::live_bits::ALPHA_HAT_MAX) {
+                self.alpha_hat_max = block.alpha_hat_max;
+            }
+            self.next_set += 1;
+            schedule_set = self.next_set as u32;
+        }
         let fault = self.faults.next_cycle();
         let sample = self.plant.sample();
         let mut m = measurement(&sample);
         (m.theta_rad, m.theta_dot_rad_s) = self.sensor.measure(m.theta_rad, m.theta_dot_rad_s);
+        let alpha_hat_start = self.controller.alpha_hat();
         let fail = |this: &mut Self, d: Divergence| {
             this.done = true;
             Some(Err(d))
@@ -153,6 +219,20 @@ impl Iterator for SampledRun {
                 latched = Some(command.u_v);
             }
             row
+        };
+        let stale = fault.stall || fault.drop_state;
+        self.last_input = CycleRecord {
+            cycle: k,
+            input: if stale { input::NONE } else { input::STATE },
+            verdict: if stale { verdict::NO_STATE } else { verdict::LAW_OK },
+            flags: row.flags,
+            seq: if stale { 0 } else { k + 1 },
+            change_id: 0,
+            schedule_set,
+            measurement: if stale { [0.0; 11] } else { measurement_fields(&m) },
+            alpha_hat_start,
+            u_v: row.u_v,
+            alpha_hat_end: self.controller.alpha_hat(),
         };
         self.cycle += 1;
         if self.cycle < self.cycles {

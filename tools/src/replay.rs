@@ -1,0 +1,357 @@
+//! `turret replay RUN`: rebuilds the law from `RUN/config.toml` and the recorded changes, feeds it every
+//! recorded cycle in order and compares each command and alpha-hat with the recorded ones, bit for bit.
+//!
+//! The cycle's own rules are replayed too, not taken from the record: a state whose sequence number is not
+//! above the last one is rejected, the law's checks reject NaN/Inf and out-of-range states, the watchdog
+//! publishes the safe command after `controller.watchdog_periods` cycles without a state, a stale cycle
+//! leaves the plant the last command. Only what depends on a clock the replay does not have (a state stamped
+//! after the controller's poll) is an input.
+
+use crate::UsageError;
+use anyhow::Context;
+use controller::{LawError, Measurement, SampledController};
+use std::path::PathBuf;
+use turret_config::live::{changes_from_text, prepare, scheduled_blocks};
+use turret_config::{Config, LiveParams};
+use turret_telemetry::flags;
+use turret_telemetry::inputs::{CycleRecord, Inputs, input, read_inputs, verdict};
+
+#[derive(Debug, clap::Args)]
+#[command(long_about = "Replays a run's input record (RUN/inputs.bin) through the law rebuilt from \
+                  RUN/config.toml and the recorded changes, and compares every cycle's command, alpha-hat, \
+                  verdict and flags with the recorded ones, bit for bit.\n\n\
+                  Prints `replayed N cycles: identical`, or the first cycle that differs with the fields that \
+                  differ and both values. Exit 0 identical, 1 on a difference or a damaged input (named by \
+                  file and record), 2 on bad arguments.")]
+pub struct Args {
+    /// Run directory (of `turret run`, `turret run --lockstep` or `turret sim`).
+    pub run: PathBuf,
+}
+
+/// Trace flags that the law and the cycle's rules decide (the others are timing: misses, skips; a stale
+/// cycle is an input kind already).
+const COMPARED_FLAGS: u32 = flags::REJECTED_STATE
+    | flags::SAFE_COMMAND
+    | flags::GAIN_CAPPED
+    | flags::SATURATED
+    | flags::ALPHA_CLAMPED;
+
+/// One field that differs: name, recorded, replayed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldDiff {
+    pub field: &'static str,
+    pub recorded: String,
+    pub replayed: String,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Difference {
+    pub cycle: u64,
+    /// Record index in inputs.bin.
+    pub record: u64,
+    pub t_s: f64,
+    pub fields: Vec<FieldDiff>,
+}
+
+/// What a replay found.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Verdict {
+    Identical { cycles: u64 },
+    Differs(Difference),
+}
+
+/// A record the replay cannot use (a change it cannot find or apply), named by record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Damaged {
+    pub record: u64,
+    pub what: String,
+}
+
+/// The controller's cycle rules over a sampled law, driven by recorded inputs.
+#[derive(Debug)]
+struct Replayer {
+    law: SampledController,
+    config: Config,
+    schedule: Vec<(u64, LiveParams)>,
+    next_set: usize,
+    last_seq: Option<u64>,
+    periods_without_state: u32,
+    peer_lost: bool,
+    last_u_v: [f64; 2],
+}
+
+/// What the replay computes for one cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Computed {
+    verdict: u8,
+    flags: u32,
+    u_v: [f64; 2],
+    alpha_hat_start: f64,
+    alpha_hat_end: f64,
+    schedule_set: u32,
+}
+
+fn measurement(f: &[f64; 11]) -> Measurement {
+    Measurement {
+        t_s: f[0],
+        theta_rad: [f[1], f[2]],
+        theta_dot_rad_s: [f[3], f[4]],
+        theta_bar_rad: [f[5], f[6]],
+        theta_bar_dot_rad_s: [f[7], f[8]],
+        theta_bar_ddot_rad_s2: [f[9], f[10]],
+    }
+}
+
+fn law_verdict(e: LawError) -> u8 {
+    match e {
+        LawError::NonFiniteMeasurement => verdict::NON_FINITE_MEASUREMENT,
+        LawError::AngleOutOfRange => verdict::ANGLE_OUT_OF_RANGE,
+        LawError::RateOutOfRange => verdict::RATE_OUT_OF_RANGE,
+        LawError::NonFiniteCommand => verdict::NON_FINITE_COMMAND,
+    }
+}
+
+impl Replayer {
+    fn new(config: &Config) -> anyhow::Result<Self> {
+        let law = SampledController::new(config).map_err(|e| UsageError(format!("control design: {e}")))?;
+        let schedule = scheduled_blocks(config).map_err(|e| UsageError(format!("schedule: {e}")))?;
+        Ok(Replayer {
+            law,
+            config: config.clone(),
+            schedule,
+            next_set: 0,
+            last_seq: None,
+            periods_without_state: 0,
+            peer_lost: false,
+            last_u_v: controller::safe_command(),
+        })
+    }
+
+    fn apply(&mut self, block: &LiveParams) {
+        self.law.apply(block);
+        if block.has(turret_config::live_bits::WATCHDOG_PERIODS) {
+            self.config.controller.watchdog_periods = block.watchdog_periods;
+        }
+    }
+
+    fn step(&mut self, r: &CycleRecord, live: Option<&LiveParams>) -> Computed {
+        let mut schedule_set = 0;
+        if let Some((at, block)) = self.schedule.get(self.next_set).copied()
+            && at <= r.cycle
+        {
+            self.apply(&block);
+            self.next_set += 1;
+            schedule_set = self.next_set as u32;
+        }
+        if let Some(block) = live {
+            self.apply(block);
+        }
+        let alpha_hat_start = self.law.alpha_hat();
+        let safe = controller::safe_command();
+        let (verdict, flags, u_v) = if r.input == input::NONE {
+            self.periods_without_state = self.periods_without_state.saturating_add(1);
+            let mut f = flags::STALE_INPUT;
+            if self.periods_without_state >= self.config.controller.watchdog_periods.max(1) {
+                self.peer_lost = true;
+                f |= flags::SAFE_COMMAND;
+                self.last_u_v = safe;
+            }
+            (verdict::NO_STATE, f, if self.peer_lost { safe } else { self.last_u_v })
+        } else {
+            self.periods_without_state = 0;
+            self.peer_lost = false;
+            let verdict = if self.last_seq.is_some_and(|l| r.seq <= l) {
+                Err(verdict::OLD_SEQ)
+            } else if r.input == input::FUTURE_STATE {
+                Err(verdict::FUTURE_STAMP)
+            } else {
+                self.law.update(&measurement(&r.measurement)).map_err(law_verdict)
+            };
+            if !matches!(verdict, Err(verdict::OLD_SEQ)) {
+                self.last_seq = Some(r.seq);
+            }
+            let (v, f, u) = match verdict {
+                Ok(cmd) => (verdict::LAW_OK, cmd.flags, cmd.u_v),
+                Err(v) => (v, flags::REJECTED_STATE | flags::SAFE_COMMAND, safe),
+            };
+            self.last_u_v = u;
+            (v, f, u)
+        };
+        Computed { verdict, flags, u_v, alpha_hat_start, alpha_hat_end: self.law.alpha_hat(), schedule_set }
+    }
+}
+
+fn bits2(v: [f64; 2]) -> [u64; 2] {
+    v.map(f64::to_bits)
+}
+
+fn compare(r: &CycleRecord, c: &Computed) -> Vec<FieldDiff> {
+    let mut out = Vec::new();
+    let mut diff = |field, recorded: String, replayed: String| out.push(FieldDiff { field, recorded, replayed });
+    if r.schedule_set != c.schedule_set {
+        let name = |s: u32| if s == 0 { "none".to_string() } else { format!("set {}", s - 1) };
+        diff("schedule change", name(r.schedule_set), name(c.schedule_set));
+    }
+    if r.verdict != c.verdict {
+        diff("verdict", verdict::name(r.verdict).into(), verdict::name(c.verdict).into());
+    }
+    if r.alpha_hat_start.to_bits() != c.alpha_hat_start.to_bits() {
+        diff("alpha_hat (start)", format!("{:e}", r.alpha_hat_start), format!("{:e}", c.alpha_hat_start));
+    }
+    if bits2(r.u_v) != bits2(c.u_v) {
+        for (i, name) in ["u_m", "u_c"].into_iter().enumerate() {
+            if r.u_v[i].to_bits() != c.u_v[i].to_bits() {
+                diff(name, format!("{:e}", r.u_v[i]), format!("{:e}", c.u_v[i]));
+            }
+        }
+    }
+    if r.alpha_hat_end.to_bits() != c.alpha_hat_end.to_bits() {
+        diff("alpha_hat (end)", format!("{:e}", r.alpha_hat_end), format!("{:e}", c.alpha_hat_end));
+    }
+    if r.flags & COMPARED_FLAGS != c.flags & COMPARED_FLAGS {
+        diff("flags", format!("{:#x}", r.flags & COMPARED_FLAGS), format!("{:#x}", c.flags & COMPARED_FLAGS));
+    }
+    out
+}
+
+/// Replays `inputs` through the law of `config` (pure: no files).
+pub fn replay(config: &Config, inputs: &Inputs) -> anyhow::Result<Result<Verdict, Damaged>> {
+    let mut rp = Replayer::new(config)?;
+    for (i, r) in inputs.cycles.iter().enumerate() {
+        let record = inputs.cycle_record_index[i];
+        let live = if r.change_id == 0 {
+            None
+        } else {
+            let Some(ch) = inputs.changes.iter().find(|c| c.change_id == r.change_id) else {
+                return Ok(Err(Damaged {
+                    record,
+                    what: format!("names change {} which is not recorded", r.change_id),
+                }));
+            };
+            let prepared = changes_from_text(&ch.text).and_then(|set| prepare(&rp.config, &set));
+            match prepared {
+                Ok((after, block)) => {
+                    rp.config = after;
+                    Some(block)
+                }
+                Err(e) => {
+                    return Ok(Err(Damaged {
+                        record,
+                        what: format!("change {} ({}) does not apply: {e}", ch.change_id, ch.text.trim()),
+                    }));
+                }
+            }
+        };
+        let computed = rp.step(r, live.as_ref());
+        let fields = compare(r, &computed);
+        if !fields.is_empty() {
+            return Ok(Ok(Verdict::Differs(Difference { cycle: r.cycle, record, t_s: r.measurement[0], fields })));
+        }
+    }
+    Ok(Ok(Verdict::Identical { cycles: inputs.cycles.len() as u64 }))
+}
+
+/// The dotted keys whose values differ between the recorded configuration text and `config`.
+fn config_differences(recorded: &str, config: &Config) -> Vec<String> {
+    fn flatten(prefix: &str, v: &toml::Value, out: &mut std::collections::BTreeMap<String, String>) {
+        match v {
+            toml::Value::Table(t) => {
+                for (k, v) in t {
+                    let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                    flatten(&key, v, out);
+                }
+            }
+            toml::Value::Array(a) if a.iter().any(|v| v.is_table()) => {
+                for (i, v) in a.iter().enumerate() {
+                    flatten(&format!("{prefix}[{i}]"), v, out);
+                }
+            }
+            other => {
+                out.insert(prefix.to_string(), other.to_string());
+            }
+        }
+    }
+    let now_text = config.to_toml_string();
+    if recorded == now_text {
+        return Vec::new();
+    }
+    let (Ok(a), Ok(b)) = (recorded.parse::<toml::Table>(), now_text.parse::<toml::Table>()) else {
+        return vec!["(the recorded configuration is not readable TOML)".into()];
+    };
+    let (mut fa, mut fb) = (Default::default(), Default::default());
+    flatten("", &toml::Value::Table(a), &mut fa);
+    flatten("", &toml::Value::Table(b), &mut fb);
+    let keys: std::collections::BTreeSet<&String> = fa.keys().chain(fb.keys()).collect();
+    let none = "(absent)".to_string();
+    keys.into_iter()
+        .filter(|k| fa.get(*k) != fb.get(*k))
+        .map(|k| format!("`{k}` recorded {}, now {}", fa.get(k).unwrap_or(&none), fb.get(k).unwrap_or(&none)))
+        .collect()
+}
+
+pub fn main(args: Args) -> anyhow::Result<()> {
+    let dir = &args.run;
+    if !dir.is_dir() {
+        return Err(UsageError(format!("{}: no such run directory", dir.display())).into());
+    }
+    let config_path = dir.join("config.toml");
+    let text =
+        std::fs::read_to_string(&config_path).with_context(|| format!("cannot read {}", config_path.display()))?;
+    let config = Config::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config_path.display()))?;
+    let inputs_path = dir.join("inputs.bin");
+    let bytes = std::fs::read(&inputs_path).with_context(|| format!("cannot read {}", inputs_path.display()))?;
+    let inputs = read_inputs(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", inputs_path.display()))?;
+    if inputs.header.period_ns != config.rt.period_ns {
+        anyhow::bail!(
+            "{}: recorded with period {} ns, {} says rt.period_ns = {}",
+            inputs_path.display(),
+            inputs.header.period_ns,
+            config_path.display(),
+            config.rt.period_ns
+        );
+    }
+    // The recorded configuration names what an edited config.toml changed; the replay still runs on
+    // config.toml, as asked, and names the first cycle the edit changes.
+    let edited = match &inputs.config {
+        Some(recorded) => config_differences(recorded, &config),
+        None => Vec::new(),
+    };
+    for d in &edited {
+        println!("config.toml differs from the recorded configuration: {d}");
+    }
+    let verdict = replay(&config, &inputs)?;
+    if !edited.is_empty()
+        && let Ok(Verdict::Identical { cycles }) = verdict
+    {
+        anyhow::bail!(
+            "{} is not the configuration that was run ({}), although all {cycles} cycles replay identically",
+            config_path.display(),
+            edited.join("; ")
+        );
+    }
+    match verdict {
+        Err(d) => anyhow::bail!("{}: record {}: {}", inputs_path.display(), d.record, d.what),
+        Ok(Verdict::Identical { cycles }) => {
+            println!("replayed {cycles} cycles: identical");
+            Ok(())
+        }
+        Ok(Verdict::Differs(d)) => {
+            println!(
+                "replay differs at cycle {} (t = {} s, {} record {}):",
+                d.cycle,
+                d.t_s,
+                inputs_path.display(),
+                d.record
+            );
+            for f in &d.fields {
+                println!("  {:<18} recorded {}, replayed {}", f.field, f.recorded, f.replayed);
+            }
+            anyhow::bail!(
+                "replay of {} differs from the record at cycle {} ({})",
+                dir.display(),
+                d.cycle,
+                d.fields.iter().map(|f| f.field).collect::<Vec<_>>().join(", ")
+            )
+        }
+    }
+}
