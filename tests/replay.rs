@@ -92,6 +92,30 @@ fn a_flipped_bit_or_an_edited_config_is_found_and_named() {
 }
 
 #[test]
+fn stale_cycles_watchdog_periods_and_sensor_noise_replay_identically() {
+    // Dropped states and stall bursts (long enough to fire the 5-period watchdog) with noisy sensors: the
+    // replay recomputes the held and safe commands from its own cycle rules, not from the record.
+    let tmp = TempDir::new("replay-sim-faults");
+    let cfg = tmp.write_config(
+        "faults.toml",
+        &format!(
+            "[scenario.timing]\nseed = 7\ndrop_state_prob = 0.05\nstall_prob = 0.01\nstall_periods = [3, 12]\n\
+             [scenario.sensor]\nseed = 3\nangle_noise_rad = 1e-4\n{SCHEDULE}"
+        ),
+    );
+    let dir = tmp.join("s");
+    let done =
+        turret(&tmp, &["sim", "--duration", "5", "--config", cfg.to_str().unwrap(), "--out", dir.to_str().unwrap()]);
+    assert_eq!(done.code(), Some(0), "{}", done.stderr);
+    let rows = read_trace(&dir);
+    let safe = rows.iter().filter(|r| r.flags & turret_telemetry::flags::SAFE_COMMAND != 0).count();
+    assert!(safe > 0, "no watchdog period in the run: the test covers nothing");
+    let done = turret(&tmp, &["replay", dir.to_str().unwrap()]);
+    assert_eq!(done.code(), Some(0), "{}\n{}", done.stdout, done.stderr);
+    assert!(done.stdout.contains("replayed 5000 cycles: identical"), "{}", done.stdout);
+}
+
+#[test]
 fn a_bad_schedule_is_refused_naming_the_entry() {
     let tmp = TempDir::new("replay-bad-schedule");
     for (toml, needle) in [

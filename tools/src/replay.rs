@@ -30,11 +30,8 @@ pub struct Args {
 
 /// Trace flags that the law and the cycle's rules decide (the others are timing: misses, skips; a stale
 /// cycle is an input kind already).
-const COMPARED_FLAGS: u32 = flags::REJECTED_STATE
-    | flags::SAFE_COMMAND
-    | flags::GAIN_CAPPED
-    | flags::SATURATED
-    | flags::ALPHA_CLAMPED;
+const COMPARED_FLAGS: u32 =
+    flags::REJECTED_STATE | flags::SAFE_COMMAND | flags::GAIN_CAPPED | flags::SATURATED | flags::ALPHA_CLAMPED;
 
 /// One field that differs: name, recorded, replayed.
 #[derive(Debug, Clone, PartialEq)]

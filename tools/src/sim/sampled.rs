@@ -16,8 +16,8 @@ use super::divergence::{Divergence, check_command, law_error, plant_error};
 use controller::{Command, DesignError, Measurement, SampledController};
 use plant_emu::{Plant, PlantSample};
 use turret_config::{Config, ConfigError, CycleFaults, LiveParams, SafeCommand, SensorModel, TimingFaults};
-use turret_telemetry::{TraceRow, flags};
 use turret_telemetry::inputs::{CycleRecord, input, verdict};
+use turret_telemetry::{TraceRow, flags};
 
 /// Why a sampled run could not be set up.
 #[derive(Debug, Clone, PartialEq)]
