@@ -2,34 +2,55 @@
 //! may fail (it depends on RLIMIT_MEMLOCK); each failure is one stderr line naming the setting, the run goes
 //! on best-effort and records it, and --require-rt refuses with exit 2.
 //!
-//! Needs: the test runs as root (to switch to nobody), the release binaries readable and executable by
-//! nobody, and the iceoryx2 directories (/tmp/iceoryx2, /dev/shm) writable by nobody. The test checks these
-//! up front and fails naming what is missing rather than reporting a misleading RT result.
+//! Needs: the test runs as root (to switch to nobody), a temporary directory nobody can reach (the binaries
+//! are copied there, so the clone itself may live in a 0700 home), and /dev/shm writable by nobody. The test
+//! checks these up front and fails naming what is missing rather than reporting a misleading RT result.
 
 use std::os::unix::fs::PermissionsExt as _;
+use std::path::PathBuf;
 use std::time::Duration;
 use turret_telemetry::ProcessStatus;
 use turret_tests::*;
 
 const NOBODY: u32 = 65534;
 
-fn preconditions() {
+/// Copies of the release binaries that nobody can run. The clone (and so target/release) may sit in a
+/// directory nobody cannot traverse (a 0700 home: /root is), so the test runs copies placed in its own
+/// temporary directory, which it opens to everyone.
+struct NobodyBins {
+    controller: PathBuf,
+    plant: PathBuf,
+    turret: PathBuf,
+}
+
+fn preconditions(tmp: &TempDir) -> NobodyBins {
     assert!(effective_uid() == 0, "the unprivileged-run test must run as root to switch to nobody");
-    for name in ["controller", "plant-emu", "turret"] {
-        let p = bin(name);
-        let mut dir = p.as_path();
-        let mode = std::fs::metadata(dir).unwrap().permissions().mode();
-        assert!(mode & 0o005 == 0o005, "{} is not readable+executable by others (mode {mode:o})", p.display());
-        while let Some(parent) = dir.parent() {
-            let m = std::fs::metadata(parent).unwrap().permissions().mode();
-            assert!(m & 0o001 != 0, "nobody cannot traverse {} (mode {m:o})", parent.display());
-            dir = parent;
-        }
+    let dir = tmp.subdir("bin");
+    let copy = |name: &str| -> PathBuf {
+        let to = dir.join(name);
+        std::fs::copy(bin(name), &to).unwrap_or_else(|e| panic!("cannot copy {} to {}: {e}", name, to.display()));
+        std::fs::set_permissions(&to, std::fs::Permissions::from_mode(0o755)).unwrap();
+        to
+    };
+    let bins = NobodyBins { controller: copy("controller"), plant: copy("plant-emu"), turret: copy("turret") };
+    tmp.open_to_everyone();
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    // A real precondition still fails loudly: the temporary directory itself must be reachable by nobody.
+    let mut d = bins.turret.as_path();
+    while let Some(parent) = d.parent() {
+        let m = std::fs::metadata(parent).unwrap().permissions().mode();
+        assert!(
+            m & 0o001 != 0,
+            "nobody cannot traverse {} (mode {m:o}); set TMPDIR to a directory it can",
+            parent.display()
+        );
+        d = parent;
     }
     // Shared memory lives in /dev/shm (1777 on Linux); iceoryx2's registry goes to rt.ipc_root_dir (below),
     // since a /tmp/iceoryx2 created by root is 0750 and unusable by nobody.
     let mode = std::fs::metadata("/dev/shm").expect("/dev/shm").permissions().mode();
     assert!(mode & 0o002 != 0, "/dev/shm (mode {mode:o}) is not writable by nobody");
+    bins
 }
 
 /// stderr lines mentioning `what`.
@@ -64,10 +85,9 @@ fn check_best_effort(name: &str, stderr: &str, status: &ProcessStatus) {
 
 #[test]
 fn unprivileged_run_is_best_effort_and_recorded_and_require_rt_refuses() {
-    preconditions();
-    let _rt = rt_lock();
     let tmp = TempDir::new("unprivileged");
-    tmp.open_to_everyone();
+    let bins = preconditions(&tmp);
+    let _rt = rt_lock();
     let prefix = unique_prefix("unprivileged");
     let ipc_root = tmp.subdir("ipc");
     std::fs::set_permissions(&ipc_root, std::fs::Permissions::from_mode(0o777)).unwrap();
@@ -107,8 +127,8 @@ fn unprivileged_run_is_best_effort_and_recorded_and_require_rt_refuses() {
     let to_os = |v: &[String]| -> Vec<std::ffi::OsString> { v.iter().map(Into::into).collect() };
     let pa = to_os(&plant_args);
     let ca = to_os(&ctl_args);
-    let mut plant = Proc::spawn("plant-emu", as_nobody(&plant_bin(), &pa), tmp.path());
-    let mut controller = Proc::spawn("controller", as_nobody(&controller_bin(), &ca), tmp.path());
+    let mut plant = Proc::spawn("plant-emu", as_nobody(&bins.plant, &pa), tmp.path());
+    let mut controller = Proc::spawn("controller", as_nobody(&bins.controller, &ca), tmp.path());
     controller.expect_exit(Duration::from_secs(20), 0);
     plant.expect_exit(Duration::from_secs(10), 0);
     check_best_effort("controller", &controller.stderr(), &read_status(&c_out, "controller"));
@@ -124,7 +144,7 @@ fn unprivileged_run_is_best_effort_and_recorded_and_require_rt_refuses() {
         .map(Into::into)
         .chain([cfg.clone().into_os_string(), "--out".into(), run_dir.clone().into_os_string()])
         .collect();
-    let run = run_to_end("turret-run", as_nobody(&turret_bin(), &args), tmp.path(), Duration::from_secs(60));
+    let run = run_to_end("turret-run", as_nobody(&bins.turret, &args), tmp.path(), Duration::from_secs(60));
     assert_eq!(run.code(), Some(0), "turret run as nobody:\n{}", run.stderr);
     let summary = read_summary(&run_dir);
     for process in ["controller", "plant"] {
@@ -134,7 +154,7 @@ fn unprivileged_run_is_best_effort_and_recorded_and_require_rt_refuses() {
     }
 
     // 3. --require-rt: each refuses with exit 2, naming the failed setting; so does turret run.
-    for (name, b) in [("controller", controller_bin()), ("plant-emu", plant_bin())] {
+    for (name, b) in [("controller", &bins.controller), ("plant-emu", &bins.plant)] {
         let out = tmp.subdir(&format!("{name}-require"));
         std::fs::set_permissions(&out, std::fs::Permissions::from_mode(0o777)).unwrap();
         let a: Vec<std::ffi::OsString> = ["--require-rt", "--duration-s", "1", "--config", &cfg_s, "--service-prefix"]
@@ -142,7 +162,7 @@ fn unprivileged_run_is_best_effort_and_recorded_and_require_rt_refuses() {
             .map(Into::into)
             .chain([format!("{prefix}-req").into(), "--out".into(), out.into_os_string()])
             .collect();
-        let r = run_to_end(&format!("{name}-require"), as_nobody(&b, &a), tmp.path(), Duration::from_secs(20));
+        let r = run_to_end(&format!("{name}-require"), as_nobody(b, &a), tmp.path(), Duration::from_secs(20));
         assert_eq!(r.code(), Some(2), "{name} --require-rt as nobody: {}\n{}", r.status, r.stderr);
         assert!(r.stderr.contains("SCHED_FIFO"), "{name}: the refusal should name SCHED_FIFO:\n{}", r.stderr);
     }
@@ -152,7 +172,7 @@ fn unprivileged_run_is_best_effort_and_recorded_and_require_rt_refuses() {
         .map(Into::into)
         .chain([cfg.into_os_string(), "--out".into(), req_dir.into_os_string()])
         .collect();
-    let r = run_to_end("turret-require", as_nobody(&turret_bin(), &args), tmp.path(), Duration::from_secs(60));
+    let r = run_to_end("turret-require", as_nobody(&bins.turret, &args), tmp.path(), Duration::from_secs(60));
     assert_eq!(r.code(), Some(2), "turret run --require-rt as nobody: {}\n{}", r.status, r.stderr);
     assert!(
         r.stderr.contains("SCHED_FIFO"),
