@@ -14,6 +14,9 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::fmt;
 
+mod receive;
+pub use receive::{Drained, drain_newest};
+
 /// The iceoryx2 service flavour of every turret service (inter-process, shared memory).
 pub type Svc = ipc::Service;
 

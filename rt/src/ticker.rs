@@ -4,6 +4,10 @@
 //! Overruns: when the next release is already past, the releases that can no longer be served are counted
 //! and skipped, and the latest one that has passed runs at once (late, once). Never a burst of catch-up
 //! cycles.
+//!
+//! A failed `clock_nanosleep` (anything but EINTR) is never taken for a wake-up: the ticker falls back to a
+//! relative sleep up to the release (so the loop does not turn into a silent busy loop) and the release
+//! carries the errno, which the processes count and report as a fault.
 
 use crate::monotonic_now_ns;
 use nix::errno::Errno;
@@ -21,6 +25,8 @@ pub struct Release {
     pub wake_ns: u64,
     /// Releases skipped just before this one (overrun catch-up).
     pub skipped: u64,
+    /// `clock_nanosleep` failed waiting for this release (then a relative sleep stood in for it).
+    pub sleep_error: Option<Errno>,
 }
 
 impl Release {
@@ -29,11 +35,27 @@ impl Release {
     }
 }
 
+/// The absolute sleep; a field so that tests can make it fail.
+type AbsSleep = fn(&TimeSpec) -> Result<(), Errno>;
+
+fn clock_nanosleep_abs(ts: &TimeSpec) -> Result<(), Errno> {
+    clock_nanosleep(ClockId::CLOCK_MONOTONIC, ClockNanosleepFlags::TIMER_ABSTIME, ts).map(|_| ())
+}
+
+/// The message for a failed absolute sleep, for the fault lists.
+pub fn sleep_error_message(e: Errno) -> String {
+    format!(
+        "clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME) failed with {e} ({}); slept relative to the release instead",
+        e.desc()
+    )
+}
+
 #[derive(Debug, Clone)]
 pub struct Ticker {
     period_ns: u64,
     phase_ns: u64,
     next_k: u64,
+    sleep: AbsSleep,
 }
 
 impl Ticker {
@@ -41,7 +63,7 @@ impl Ticker {
     pub fn starting_after(now_ns: u64, period_ns: u64, phase_ns: u64) -> Self {
         assert!(period_ns > 0 && phase_ns < period_ns, "0 <= phase < period");
         let next_k = if now_ns < phase_ns { 0 } else { (now_ns - phase_ns) / period_ns + 1 };
-        Self { period_ns, phase_ns, next_k }
+        Self { period_ns, phase_ns, next_k, sleep: clock_nanosleep_abs }
     }
 
     pub fn release_ns(&self, k: u64) -> u64 {
@@ -68,17 +90,27 @@ impl Ticker {
         }
         let release_ns = self.release_ns(k);
         let ts = TimeSpec::new((release_ns / 1_000_000_000) as _, (release_ns % 1_000_000_000) as _);
+        let mut sleep_error = None;
         loop {
             if stop() {
                 return None;
             }
-            match clock_nanosleep(ClockId::CLOCK_MONOTONIC, ClockNanosleepFlags::TIMER_ABSTIME, &ts) {
+            match (self.sleep)(&ts) {
+                Ok(()) => break,
                 Err(Errno::EINTR) => continue,
-                _ => break,
+                Err(e) => {
+                    sleep_error = Some(e);
+                    // Relative stand-in, so that a broken absolute sleep neither spins nor releases early.
+                    let now = monotonic_now_ns();
+                    if release_ns > now {
+                        std::thread::sleep(std::time::Duration::from_nanos(release_ns - now));
+                    }
+                    break;
+                }
             }
         }
         self.next_k = k + 1;
-        Some(Release { k, release_ns, wake_ns: monotonic_now_ns(), skipped })
+        Some(Release { k, release_ns, wake_ns: monotonic_now_ns(), skipped, sleep_error })
     }
 }
 
@@ -111,6 +143,26 @@ mod tests {
         let d = t.wait(|| false).unwrap();
         assert_eq!(d.k, c.k + 1 + d.skipped);
         assert!(d.wake_ns >= d.release_ns);
+    }
+
+    #[test]
+    fn a_failing_absolute_sleep_is_reported_and_does_not_release_early() {
+        let period = 2_000_000;
+        let mut t = Ticker::starting_after(monotonic_now_ns(), period, 0);
+        t.sleep = |_| Err(Errno::EINVAL);
+        for _ in 0..3 {
+            let r = t.wait(|| false).unwrap();
+            assert_eq!(r.sleep_error, Some(Errno::EINVAL));
+            assert!(r.wake_ns >= r.release_ns, "released early: {r:?}");
+        }
+        let msg = sleep_error_message(Errno::EINVAL);
+        assert!(msg.contains("clock_nanosleep") && msg.contains("EINVAL"), "{msg}");
+    }
+
+    #[test]
+    fn a_working_sleep_reports_no_error() {
+        let mut t = Ticker::starting_after(monotonic_now_ns(), 1_000_000, 0);
+        assert_eq!(t.wait(|| false).unwrap().sleep_error, None);
     }
 
     #[test]

@@ -1,64 +1,25 @@
-//! The controller's cycle body allocates nothing of its own: a counting global allocator (counting only on
-//! the thread that runs the cycle) around poll / validate / update / publish / ring push, after warm-up,
-//! over normal, stale, rejected and peer-lost cycles.
+//! The controller's cycle body allocates nothing of its own and nothing from the system: the binary's global
+//! allocator (turret_rt::pool, TLSF over a locked pool on RT threads) counts per thread kind, and this test
+//! runs poll / validate / update / publish / ring push in an RT scope, after warm-up, over normal, stale,
+//! rejected and peer-lost cycles.
 //!
 //! One allocation is not ours: iceoryx2 0.10's `Publisher::loan_uninit` puts the loan's shared state in an
-//! `Rc` (ChunkMutSharedState via the SingleThreaded ArcSyncPolicy), one 48-byte malloc freed at `send`.
-//! The test pins that down exactly: every cycle that publishes allocates exactly once, every other cycle
-//! allocates nothing, so any allocation added by the shell, the law or the ring fails it.
+//! `Rc` (ChunkMutSharedState via the SingleThreaded ArcSyncPolicy), one 48-byte allocation freed at `send`.
+//! The test pins that down exactly: every cycle that publishes takes exactly one block from the pool, every
+//! other cycle none, and no cycle touches the system allocator, so any allocation added by the shell, the law
+//! or the ring fails it. It prints the pool's use.
 
 use crate::cycle::{self, Clocked, Cycle, Record};
 use controller::SampledController;
 use ipc_types::{CommandSample, StateSample};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
 use turret_config::Config;
 use turret_rt::monotonic_now_ns;
+use turret_rt::pool::{self, RtScope};
 use turret_rt::ring::RingBuffer;
 
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-#[allow(unsafe_code)]
-// SAFETY: forwards to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn counted<R>(f: impl FnOnce() -> R) -> R {
-    COUNTING.with(|c| c.set(true));
-    let r = f();
-    COUNTING.with(|c| c.set(false));
-    r
-}
-
 #[test]
-fn controller_cycle_allocates_nothing_but_the_iceoryx2_loan() {
+fn controller_cycle_allocates_nothing_from_the_system_and_only_the_iceoryx2_loan_from_the_pool() {
+    assert_eq!(pool::install(pool::DEFAULT_POOL_BYTES), Ok(None), "the test needs a locked pool");
     let prefix = format!("alloc-test-{}", std::process::id());
     let node = ipc_types::create_node("alloc_test").unwrap();
     let state_name = ipc_types::state_service_name(&prefix);
@@ -81,9 +42,10 @@ fn controller_cycle_allocates_nothing_but_the_iceoryx2_loan() {
     let mut measured_publishes = 0u64;
     let mut silent_cycles = 0u64;
     let mut seq = 0u64;
+    let mut start = pool::stats();
     for i in 0..total {
         if i == warm_up {
-            ALLOCATIONS.store(0, Ordering::Relaxed);
+            start = pool::stats();
         }
         // The test plays the plant outside the counted region: mostly good states, some missing (stale and,
         // in a run of 8, peer loss), some hostile (NaN).
@@ -108,13 +70,18 @@ fn controller_cycle_allocates_nothing_but_the_iceoryx2_loan() {
         }
         let now = monotonic_now_ns();
         let t_k = now - now % period;
-        let clock = Clocked { t_k_ns: t_k, period_ns: period, release_ns: t_k, wake_ns: now, skipped: 0 };
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
-        counted(|| {
-            let newest = cycle::poll_newest(&subscriber);
-            cyc.run(&publisher, &mut producer, Some(clock), newest);
-        });
-        let allocs = ALLOCATIONS.load(Ordering::Relaxed) - before;
+        let clock =
+            Clocked { t_k_ns: t_k, period_ns: period, release_ns: t_k, wake_ns: now, skipped: 0, sleep_error: None };
+        let before = pool::stats();
+        {
+            let _rt = RtScope::enter();
+            let input = cycle::poll_newest(&subscriber);
+            cyc.run(&publisher, &mut producer, Some(clock), input);
+        }
+        let after = pool::stats();
+        let allocs = after.pool_allocs - before.pool_allocs;
+        assert_eq!(after.rt_system_allocs, before.rt_system_allocs, "cycle {i} allocated from the system");
+        assert_eq!(after.rt_system_frees, before.rt_system_frees, "cycle {i} freed a system block");
         let mut published = 0;
         while let Ok(Some(c)) = plant_sub.receive() {
             assert!(c.u_v.iter().all(|v| v.is_finite()));
@@ -134,10 +101,20 @@ fn controller_cycle_allocates_nothing_but_the_iceoryx2_loan() {
     assert!(c.rejected_states > 0 && c.stale_inputs > 0 && c.peer_losses > 0, "{c:?}");
     assert!(answered > total / 2, "{answered}");
     assert!(silent_cycles > 0, "some measured cycles must publish nothing (stale before the watchdog)");
+    let end = pool::stats();
     assert_eq!(
-        ALLOCATIONS.load(Ordering::Relaxed),
+        end.pool_allocs - start.pool_allocs,
         measured_publishes,
-        "allocations in {} measured cycles: only iceoryx2's one per loan is allowed",
+        "pool allocations in {} measured cycles: only iceoryx2's one per loan is allowed",
         total - warm_up
+    );
+    assert_eq!(end.rt_system_allocs, 0, "no allocation on the RT thread may reach the system allocator");
+    println!(
+        "RT pool: {} bytes, peak use {} bytes, {} allocations over {} measured cycles ({} publishes), 0 system",
+        end.size_bytes,
+        end.peak_bytes,
+        end.pool_allocs - start.pool_allocs,
+        total - warm_up,
+        measured_publishes
     );
 }

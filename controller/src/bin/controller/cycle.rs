@@ -3,9 +3,11 @@
 //! the writer thread. No allocation, lock, log or syscall other than the clock and the ports.
 
 use controller::{LawError, Measurement, SampledController, flags};
+use iceoryx2::port::ReceiveError;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use ipc_types::{CommandSample, StateSample, Svc, command_flags, state_flags};
+use ipc_types::{CommandSample, Drained, StateSample, Svc, command_flags, state_flags};
+use nix::errno::Errno;
 use turret_rt::monotonic_now_ns;
 use turret_rt::ring::Producer;
 use turret_telemetry::TraceRow;
@@ -43,6 +45,10 @@ pub enum Event {
     Rejected(Reject),
     AlphaClamp,
     Overrun(u64),
+    /// The subscriber's receive failed (first cycle of a run of failures).
+    ReceiveFailed(ReceiveError),
+    /// clock_nanosleep failed waiting for this cycle's release.
+    SleepFailed(Errno),
 }
 
 /// What goes through the ring: one trace row and at most one event.
@@ -66,6 +72,8 @@ pub struct Counters {
     pub overrun_skips: u64,
     pub peer_losses: u64,
     pub publish_failures: u64,
+    pub receive_errors: u64,
+    pub clock_faults: u64,
 }
 
 /// Timing of one clocked cycle (None in lock-step).
@@ -77,6 +85,8 @@ pub struct Clocked {
     pub release_ns: u64,
     pub wake_ns: u64,
     pub skipped: u64,
+    /// clock_nanosleep failed waiting for this release.
+    pub sleep_error: Option<Errno>,
 }
 
 /// How a cycle ended.
@@ -99,6 +109,7 @@ pub struct Cycle {
     peer_lost: bool,
     in_reject: bool,
     in_clamp: bool,
+    in_receive_error: bool,
     last_row: TraceRow,
     last_u_v: [f64; 2],
 }
@@ -120,17 +131,10 @@ fn measurement(s: &StateSample) -> Measurement {
     }
 }
 
-/// Drains the subscriber and keeps the newest sample (by seq); None when nothing arrived.
+/// Drains the subscriber and keeps the newest sample (by seq), with the receive error that ended the drain.
 #[inline]
-pub fn poll_newest(sub: &Subscriber<Svc, StateSample, ()>) -> Option<StateSample> {
-    let mut newest: Option<StateSample> = None;
-    while let Ok(Some(sample)) = sub.receive() {
-        let s = *sample;
-        if newest.is_none_or(|n| s.seq >= n.seq) {
-            newest = Some(s);
-        }
-    }
-    newest
+pub fn poll_newest(sub: &Subscriber<Svc, StateSample, ()>) -> Drained<StateSample> {
+    ipc_types::drain_newest(sub, |s, n| s.seq >= n.seq)
 }
 
 /// Loans uninitialised shared memory, writes the command there and sends it (zero copy).
@@ -154,6 +158,7 @@ impl Cycle {
             peer_lost: false,
             in_reject: false,
             in_clamp: false,
+            in_receive_error: false,
             last_row: TraceRow::default(),
             last_u_v: [0.0; 2],
         }
@@ -163,16 +168,17 @@ impl Cycle {
         self.last_seq
     }
 
-    /// One control cycle on `newest` (from [`poll_newest`], None when nothing new arrived). `clock` is None
-    /// in lock-step (no time checks, no timing columns).
+    /// One control cycle on `input` (from [`poll_newest`]; its newest is None when nothing new arrived).
+    /// `clock` is None in lock-step (no time checks, no timing columns).
     #[inline]
     pub fn run(
         &mut self,
         publisher: &Publisher<Svc, CommandSample, ()>,
         ring: &mut Producer<Record>,
         clock: Option<Clocked>,
-        newest: Option<StateSample>,
+        input: Drained<StateSample>,
     ) -> Outcome {
+        let newest = input.newest;
         let cycle = self.counters.cycles;
         self.counters.cycles += 1;
         let t_poll_ns = clock.map(|_| monotonic_now_ns());
@@ -184,6 +190,20 @@ impl Cycle {
             self.counters.overrun_skips += c.skipped;
             extra_flags |= flags::OVERRUN_SKIPPED;
             event = Event::Overrun(c.skipped);
+        }
+        if let Some(e) = clock.and_then(|c| c.sleep_error) {
+            self.counters.clock_faults += 1;
+            event = Event::SleepFailed(e);
+        }
+        match input.error {
+            Some(e) => {
+                self.counters.receive_errors += 1;
+                if !self.in_receive_error && event == Event::None {
+                    event = Event::ReceiveFailed(e);
+                }
+                self.in_receive_error = true;
+            }
+            None => self.in_receive_error = false,
         }
 
         let mut row;

@@ -51,6 +51,10 @@ struct Args {
     connect_timeout_s: f64,
 }
 
+/// TLSF over a locked pool on the RT thread, the system allocator elsewhere (turret_rt::pool).
+#[global_allocator]
+static ALLOC: turret_rt::pool::RtAlloc = turret_rt::pool::RtAlloc;
+
 fn main() -> ExitCode {
     run_main::<Args>(NAME, run)
 }
@@ -161,7 +165,7 @@ fn run(args: Args) -> Result<u8, Fail> {
                 ),
             ));
         }
-        first = cycle::poll_newest(&subscriber);
+        first = cycle::poll_newest(&subscriber).newest;
         if first.is_none() {
             std::thread::sleep(Duration::from_millis(1));
         }
@@ -172,6 +176,12 @@ fn run(args: Args) -> Result<u8, Fail> {
     let mut code = 0u8;
     let mut completed = false;
 
+    // The loop allocates from the locked TLSF pool (iceoryx2's per-loan Rc), nothing else.
+    let pool_warning = turret_rt::pool::install_default();
+    if let Some(w) = &pool_warning {
+        eprintln!("{NAME}: {w}");
+    }
+    let rt_alloc = turret_rt::pool::RtScope::enter();
     if !signal::stop_requested() {
         if lockstep {
             let mut pending = first;
@@ -183,7 +193,7 @@ fn run(args: Args) -> Result<u8, Fail> {
                     if signal::stop_requested() {
                         break 'run;
                     }
-                    if let Some(s) = pending.take().or_else(|| cycle::poll_newest(&subscriber))
+                    if let Some(s) = pending.take().or_else(|| cycle::poll_newest(&subscriber).newest)
                         && cycle.last_seq().is_none_or(|l| s.seq > l)
                     {
                         break s;
@@ -202,7 +212,7 @@ fn run(args: Args) -> Result<u8, Fail> {
                         waited = Instant::now();
                     }
                 };
-                cycle.run(&publisher, &mut producer, None, Some(s));
+                cycle.run(&publisher, &mut producer, None, ipc_types::Drained::of(Some(s)));
             }
             completed = cycle.counters.cycles >= cycles;
         } else {
@@ -219,10 +229,12 @@ fn run(args: Args) -> Result<u8, Fail> {
                     release_ns: rel.release_ns,
                     wake_ns: rel.wake_ns,
                     skipped: rel.skipped,
+                    sleep_error: rel.sleep_error,
                 };
                 // The state seen while connecting counts for the first cycle if nothing newer came.
-                let newest = cycle::poll_newest(&subscriber).or(pending.take());
-                let outcome = cycle.run(&publisher, &mut producer, Some(clock), newest);
+                let mut input = cycle::poll_newest(&subscriber);
+                input.newest = input.newest.or(pending.take());
+                let outcome = cycle.run(&publisher, &mut producer, Some(clock), input);
                 if outcome == Outcome::PeerLost && policy == PeerLossPolicy::Exit {
                     exit = "peer lost".to_string();
                     code = 3;
@@ -232,6 +244,7 @@ fn run(args: Args) -> Result<u8, Fail> {
             completed = cycle.counters.cycles >= cycles;
         }
     }
+    drop(rt_alloc);
     if let Some(sig) = signal::stop_signal() {
         exit = format!("signal {}", signal::signal_name(sig));
         code = 0;
@@ -262,6 +275,9 @@ fn run(args: Args) -> Result<u8, Fail> {
             detail: format!("stopped by {}", signal::signal_name(sig)),
         });
     }
+    for (kind, detail) in turret_rt::process_faults().into_iter().chain(pool_warning.map(|w| ("rt_setting", w))) {
+        faults.push(turret_telemetry::FaultEvent { t_s: 0.0, cycle: c.cycles, kind: kind.into(), detail });
+    }
     for f in &rt_settings.failures {
         faults.push(turret_telemetry::FaultEvent { t_s: 0.0, cycle: 0, kind: "rt_setting".into(), detail: f.clone() });
     }
@@ -280,8 +296,12 @@ fn run(args: Args) -> Result<u8, Fail> {
             ("overrun_skips", c.overrun_skips),
             ("peer_losses", c.peer_losses),
             ("publish_failures", c.publish_failures),
+            ("receive_errors", c.receive_errors),
+            ("clock_faults", c.clock_faults),
+            ("clock_read_errors", turret_rt::clock_read_errors().0),
         ]
         .into_iter()
+        .chain(turret_rt::pool::status_counters())
         .map(|(k, v)| (k.to_string(), v))
         .collect(),
         faults,

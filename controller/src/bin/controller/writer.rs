@@ -34,6 +34,10 @@ pub fn fault_of(event: Event, t_s: f64, cycle: u64) -> Option<FaultEvent> {
         Event::Rejected(r) => ("rejected_state", format!("{}; safe command held while they last", r.describe())),
         Event::AlphaClamp => ("alpha_clamp", "alpha_hat reached controller.alpha_hat_max".into()),
         Event::Overrun(n) => ("overrun", format!("{n} release(s) skipped after an overrun")),
+        Event::ReceiveFailed(e) => {
+            ("receive_error", format!("receiving states failed ({e:?}); counted in receive_errors while it lasts"))
+        }
+        Event::SleepFailed(e) => ("clock_fault", turret_rt::ticker::sleep_error_message(e)),
     };
     Some(FaultEvent { t_s, cycle, kind: kind.to_string(), detail })
 }

@@ -42,6 +42,10 @@ struct Args {
     max_duration_s: Option<f64>,
 }
 
+/// TLSF over a locked pool on the RT thread, the system allocator elsewhere (turret_rt::pool).
+#[global_allocator]
+static ALLOC: turret_rt::pool::RtAlloc = turret_rt::pool::RtAlloc;
+
 fn main() -> ExitCode {
     run_main::<Args>(NAME, run)
 }
@@ -62,15 +66,21 @@ struct WriterOutput {
 }
 
 fn fault_of(rec: &PlantRecord) -> Option<FaultEvent> {
-    let (kind, detail) = match rec.event {
+    let (kind, detail): (&str, String) = match rec.event {
         PlantEvent::None => return None,
-        PlantEvent::PeerLoss => ("peer_loss", "no fresh command within plant.watchdog_periods; safe command applied"),
-        PlantEvent::PeerBack => ("peer_back", "fresh commands again; applying them"),
-        PlantEvent::NonFiniteCommand => ("nonfinite_command", "command with NaN/Inf voltage refused"),
-        PlantEvent::Overrun => ("overrun", "ticks skipped after an overrun"),
-        PlantEvent::Divergence => ("divergence", "integration produced a non-finite state; plant stopped"),
+        PlantEvent::PeerLoss => {
+            ("peer_loss", "no fresh command within plant.watchdog_periods; safe command applied".into())
+        }
+        PlantEvent::PeerBack => ("peer_back", "fresh commands again; applying them".into()),
+        PlantEvent::NonFiniteCommand => ("nonfinite_command", "command with NaN/Inf voltage refused".into()),
+        PlantEvent::Overrun => ("overrun", "ticks skipped after an overrun".into()),
+        PlantEvent::Divergence => ("divergence", "integration produced a non-finite state; plant stopped".into()),
+        PlantEvent::ReceiveFailed(e) => {
+            ("receive_error", format!("receiving commands failed ({e:?}); counted in receive_errors while it lasts"))
+        }
+        PlantEvent::SleepFailed(e) => ("clock_fault", turret_rt::ticker::sleep_error_message(e)),
     };
-    Some(FaultEvent { t_s: rec.t_s, cycle: rec.step, kind: kind.into(), detail: detail.into() })
+    Some(FaultEvent { t_s: rec.t_s, cycle: rec.step, kind: kind.into(), detail })
 }
 
 fn spawn_writer(
@@ -175,6 +185,12 @@ fn run(args: Args) -> Result<u8, Fail> {
     let mut exit = "completed".to_string();
     let mut code = 0u8;
 
+    // The loop allocates from the locked TLSF pool (iceoryx2's per-loan Rc), nothing else.
+    let pool_warning = turret_rt::pool::install_default();
+    if let Some(w) = &pool_warning {
+        eprintln!("{NAME}: {w}");
+    }
+    let rt_alloc = turret_rt::pool::RtScope::enter();
     if lockstep {
         let mut last_publish = Instant::now();
         pl.publish_lockstep(&publisher);
@@ -226,6 +242,7 @@ fn run(args: Args) -> Result<u8, Fail> {
             }
         }
     }
+    drop(rt_alloc);
     if let Some(sig) = signal::stop_signal() {
         exit = format!("signal {}", signal::signal_name(sig));
         code = 0;
@@ -253,6 +270,9 @@ fn run(args: Args) -> Result<u8, Fail> {
             detail: format!("stopped by {}", signal::signal_name(sig)),
         });
     }
+    for (kind, detail) in turret_rt::process_faults().into_iter().chain(pool_warning.map(|w| ("rt_setting", w))) {
+        faults.push(FaultEvent { t_s: pl.plant().time_s(), cycle: pl.plant().steps(), kind: kind.into(), detail });
+    }
     for f in &rt_settings.failures {
         faults.push(FaultEvent { t_s: 0.0, cycle: 0, kind: "rt_setting".into(), detail: f.clone() });
     }
@@ -269,8 +289,12 @@ fn run(args: Args) -> Result<u8, Fail> {
             ("overrun_skips", c.overrun_skips),
             ("peer_losses", c.peer_losses),
             ("publish_failures", c.publish_failures),
+            ("receive_errors", c.receive_errors),
+            ("clock_faults", c.clock_faults),
+            ("clock_read_errors", turret_rt::clock_read_errors().0),
         ]
         .into_iter()
+        .chain(turret_rt::pool::status_counters())
         .map(|(k, v)| (k.to_string(), v))
         .collect(),
         faults,

@@ -1,8 +1,10 @@
 //! The plant's per-tick body (run mode) and per-command body (lock-step). No allocation, lock or log.
 
+use iceoryx2::port::ReceiveError;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::{CommandSample, StateSample, Svc, command_flags, state_flags};
+use nix::errno::Errno;
 use plant_emu::Plant;
 use turret_config::{Config, SafeCommand};
 use turret_rt::monotonic_now_ns;
@@ -18,6 +20,10 @@ pub enum PlantEvent {
     NonFiniteCommand,
     Overrun,
     Divergence,
+    /// The command subscriber's receive failed (first tick of a run of failures).
+    ReceiveFailed(ReceiveError),
+    /// clock_nanosleep failed waiting for this tick.
+    SleepFailed(Errno),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -40,6 +46,8 @@ pub struct Counters {
     pub overrun_skips: u64,
     pub peer_losses: u64,
     pub publish_failures: u64,
+    pub receive_errors: u64,
+    pub clock_faults: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -68,20 +76,11 @@ pub struct PlantLoop {
     /// Lock-step: seq of the state last published (= step).
     seq: u64,
     last_wake_ns: u64,
+    in_receive_error: bool,
 }
 
 /// Skipped periods integrated after a stall, at most (each RK4 step costs ~0.8 us).
 const MAX_CATCH_UP_PERIODS: u64 = 1000;
-
-/// Drains the subscriber, keeps the newest command (the last one received).
-#[inline]
-fn newest(sub: &Subscriber<Svc, CommandSample, ()>) -> Option<CommandSample> {
-    let mut n = None;
-    while let Ok(Some(s)) = sub.receive() {
-        n = Some(*s);
-    }
-    n
-}
 
 impl PlantLoop {
     pub fn new(plant: Plant, config: &Config) -> Self {
@@ -97,7 +96,26 @@ impl PlantLoop {
             round_trip_ns: None,
             seq: 0,
             last_wake_ns: 0,
+            in_receive_error: false,
         }
+    }
+
+    /// Drains the subscriber, keeps the newest command (the last one received); a failed receive is counted
+    /// (its first tick reported as an event) rather than read as "no command".
+    #[inline]
+    fn newest(&mut self, sub: &Subscriber<Svc, CommandSample, ()>, event: &mut PlantEvent) -> Option<CommandSample> {
+        let d = ipc_types::drain_newest(sub, |_, _| true);
+        match d.error {
+            Some(e) => {
+                self.counters.receive_errors += 1;
+                if !self.in_receive_error && *event == PlantEvent::None {
+                    *event = PlantEvent::ReceiveFailed(e);
+                }
+                self.in_receive_error = true;
+            }
+            None => self.in_receive_error = false,
+        }
+        d.newest
     }
 
     pub fn plant(&self) -> &Plant {
@@ -170,6 +188,10 @@ impl PlantLoop {
             self.counters.overrun_skips += rel.skipped;
             event = PlantEvent::Overrun;
         }
+        if let Some(e) = rel.sleep_error {
+            self.counters.clock_faults += 1;
+            event = PlantEvent::SleepFailed(e);
+        }
         let on_time = |c: &CommandSample| c.answers_seq.wrapping_add(1) == k && c.t_publish_ns < t_k;
         let finite = |c: &CommandSample| c.u_v.iter().all(|v| v.is_finite());
 
@@ -196,7 +218,7 @@ impl PlantLoop {
         if !self.started {
             // Frozen at t = 0 until the first command: it answers a step-0 state, so the period [t_0, t_1]
             // runs at 0 V and the command is applied from t_1 on, exactly the simulator's one-sample delay.
-            if let Some(c) = newest(sub) {
+            if let Some(c) = self.newest(sub, &mut event) {
                 if c.flags & command_flags::END_OF_RUN != 0 {
                     return Step::EndOfRun;
                 }
@@ -226,7 +248,7 @@ impl PlantLoop {
         let mut round_trip = None;
         let taken = match first {
             Some(c) => Some(c),
-            None if self.started => newest(sub),
+            None if self.started => self.newest(sub, &mut event),
             None => None,
         };
         if self.started {
@@ -296,13 +318,23 @@ impl PlantLoop {
         ring: &mut Producer<PlantRecord>,
     ) -> Step {
         let mut answer = None;
-        while let Ok(Some(s)) = sub.receive() {
-            let c = *s;
-            if c.flags & command_flags::END_OF_RUN != 0 {
-                return Step::EndOfRun;
-            }
-            if c.answers_seq == self.seq {
-                answer = Some(c);
+        loop {
+            match sub.receive() {
+                Ok(Some(s)) => {
+                    let c = *s;
+                    if c.flags & command_flags::END_OF_RUN != 0 {
+                        return Step::EndOfRun;
+                    }
+                    if c.answers_seq == self.seq {
+                        answer = Some(c);
+                    }
+                }
+                Ok(None) => break,
+                Err(_) => {
+                    // Counted; lock-step just waits and polls again.
+                    self.counters.receive_errors += 1;
+                    break;
+                }
             }
         }
         let Some(c) = answer else { return Step::Waiting };
