@@ -469,6 +469,12 @@ fn toml_error(text: &str, e: &toml::de::Error) -> ConfigError {
             };
             ConfigError { key, value: v.trim().to_string(), rule: format!("{message} (line {line_no})") }
         }
+        // The error is about a table itself (`[controller.a]` where a is a number): the header names the key.
+        _ if line.starts_with('[') && line.ends_with(']') => ConfigError {
+            key: line.trim_matches(|c| c == '[' || c == ']').trim().to_string(),
+            value: "a table".into(),
+            rule: format!("{message} (line {line_no})"),
+        },
         _ => ConfigError {
             key: String::new(),
             value: String::new(),
