@@ -5,6 +5,8 @@
 #[cfg(test)]
 mod alloc_test;
 mod cycle;
+#[cfg(test)]
+mod fuzz_test;
 mod writer;
 
 use anyhow::Context;

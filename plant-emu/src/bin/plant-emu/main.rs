@@ -5,6 +5,8 @@
 //! then applied on [t_k, t_{k+1}); otherwise the previous command is held and a deadline miss is counted.
 //! The model clock stays frozen at t = 0 until the first command arrives.
 
+#[cfg(test)]
+mod fuzz_test;
 mod plant_loop;
 
 use anyhow::Context;

@@ -219,6 +219,11 @@ impl PlantLoop {
             // Frozen at t = 0 until the first command: it answers a step-0 state, so the period [t_0, t_1]
             // runs at 0 V and the command is applied from t_1 on, exactly the simulator's one-sample delay.
             if let Some(c) = self.newest(sub, &mut event) {
+                if !finite(&c) {
+                    // Refused before the start as after it: counted, never applied.
+                    self.counters.rejected_commands += 1;
+                    event = PlantEvent::NonFiniteCommand;
+                }
                 if c.flags & command_flags::END_OF_RUN != 0 {
                     return Step::EndOfRun;
                 }
