@@ -119,6 +119,14 @@ fn units_carry_what_the_real_time_pair_needs_and_match_the_example_config() {
         [("plant-emu", &plant, config.rt.plant_cpu), ("controller", &ctl, config.rt.controller_cpu)]
     {
         assert_eq!(value(text, "User"), "turret", "{name}: non-root user");
+        // Documentation= names what the install steps put on the target, not a web page that may not exist.
+        let doc = value(text, "Documentation");
+        let installed = doc.strip_prefix("file:").unwrap_or_else(|| panic!("{name}: Documentation={doc} is no file:"));
+        let readme = std::fs::read_to_string(deploy_dir().join("README.md")).unwrap();
+        assert!(
+            readme.contains(&format!("deploy/README.md {installed}")),
+            "{name}: deploy/README.md installs no {installed}"
+        );
         assert_eq!(value(text, "CPUAffinity"), cpu.to_string(), "{name}: CPUAffinity= vs deploy/turret.toml");
         assert_eq!(value(text, "LimitRTPRIO"), "99", "{name}");
         assert_eq!(value(text, "LimitMEMLOCK"), "infinity", "{name}");

@@ -107,6 +107,9 @@ fn text_report_reads_like_cyclictest() {
     assert!(t.contains("cycle      700"), "{t}");
     assert!(t.contains("plant: 2 commands not on time"), "{t}");
     assert!(t.contains("verdict: deadline met in 1998/2000 cycles (99.90%)"), "{t}");
+    // The preemption model in force, with the warning of a kernel that is not fully preemptible.
+    assert!(t.contains("preemption model voluntary (from boot log (Dynamic Preempt))"), "{t}");
+    assert!(t.contains("WARNING: the kernel is not fully preemptible"), "{t}");
     assert!(!d.path().join("trajectories.png").exists(), "--no-plots wrote plots");
 }
 

@@ -171,6 +171,8 @@ pub fn synthetic_run(dir: &Path, wake_scale: u64) -> BTreeMap<String, Histogram<
         mlockall: true,
         cpu_dma_latency: false,
         failures: vec!["cpu_dma_latency: cannot open /dev/cpu_dma_latency (EACCES)".into()],
+        preempt_model: "voluntary".into(),
+        preempt_source: "boot log (Dynamic Preempt)".into(),
     };
     let controller = ProcessStatus {
         process: "controller".into(),

@@ -404,11 +404,17 @@ pub struct RunConfig {
     pub duration_s: f64,
     /// Parent directory of run directories.
     pub out_dir: String,
+    /// Write trace.csv (`turret run/sim --no-trace` sets false: summary, hlogs and report only).
+    pub trace: bool,
+    /// Keep every N-th cycle in trace.csv, and every cycle flagged with an event (`--decimate N`).
+    pub trace_decimate: u64,
+    /// Above this estimated output, MiB, `turret run` and `turret sim` warn before they start.
+    pub output_warn_mib: u64,
 }
 
 impl Default for RunConfig {
     fn default() -> Self {
-        Self { duration_s: 10.0, out_dir: "runs".to_string() }
+        Self { duration_s: 10.0, out_dir: "runs".to_string(), trace: true, trace_decimate: 1, output_warn_mib: 1024 }
     }
 }
 

@@ -294,6 +294,9 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
     if run.out_dir.is_empty() {
         return Err(err("run.out_dir", "\"\"", "must not be empty"));
     }
+    if run.trace_decimate == 0 {
+        return Err(err("run.trace_decimate", 0, "must be at least 1 (1 keeps every cycle)"));
+    }
     Ok(())
 }
 
@@ -365,6 +368,7 @@ mod tests {
     fn non_positive_duration_is_refused() {
         assert_eq!(refused("[run]\nduration_s = 0.0\n").key, "run.duration_s");
         assert_eq!(refused("[run]\nduration_s = -3.0\n").key, "run.duration_s");
+        assert_eq!(refused("[run]\ntrace_decimate = 0\n").key, "run.trace_decimate");
     }
 
     #[test]

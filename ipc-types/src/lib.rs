@@ -167,7 +167,40 @@ pub fn create_node_in(name: &str, root_dir: &str) -> Result<Node<Svc>, IpcError>
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(|e| IpcError::Node { reason: format!("{e:?}") })
+        .map_err(|e| {
+            let root = config.global.root_path().to_string();
+            // The usual cause (a root-created, 0750 iceoryx2 directory) and its fix, in the one message.
+            let writable = writable_dir(std::path::Path::new(root.trim_end_matches('/')));
+            let hint = if writable {
+                String::new()
+            } else {
+                format!(
+                    "; {root} is not a directory this user can write: set rt.ipc_root_dir to one it owns (turret run \
+                     picks a per-user one when rt.ipc_root_dir is empty)"
+                )
+            };
+            IpcError::Node { reason: format!("{e:?} (iceoryx2 directory {root}){hint}") }
+        })
+}
+
+/// Whether iceoryx2 can work in `dir`: a directory (or one that can be created) where this user can create
+/// files, in it and in its subdirectories (`nodes/`, `services/` may be another user's). Probed with a file.
+fn writable_dir(dir: &std::path::Path) -> bool {
+    let probe = |d: &std::path::Path| {
+        let p = d.join(format!(".turret-probe-{}", std::process::id()));
+        let ok = std::fs::File::create(&p).is_ok();
+        let _ = std::fs::remove_file(&p);
+        ok
+    };
+    match std::fs::symlink_metadata(dir) {
+        Ok(m) if m.is_dir() => {
+            probe(dir)
+                && std::fs::read_dir(dir)
+                    .is_ok_and(|es| es.flatten().filter(|e| e.path().is_dir()).all(|e| probe(&e.path())))
+        }
+        Ok(_) => false,
+        Err(_) => dir.parent().is_some_and(|p| p.is_dir() && probe(p)),
+    }
 }
 
 /// Removes the resources of every dead node (a crashed peer or an earlier instance killed with -9).

@@ -3,12 +3,14 @@
 //!   1 ns timer slack; each failure is a value (a line in `RtSettings.failures`), never a panic;
 //! - [`ticker`]: the absolute-deadline `clock_nanosleep` ticker on the grid t_k = k T with count-and-skip;
 //! - [`signal`]: SIGINT/SIGTERM -> an atomic stop flag;
+//! - [`kernel`]: the kernel's preemption model, recorded with the RT settings;
 //! - [`hlog`]: HdrHistogram interval logs (V2 + DEFLATE, 1 s intervals) written off the RT thread;
 //! - [`cli`]: the options both binaries take, config loading with overrides, and the status file;
 //! - [`ring`]: the fixed wait-free SPSC ring (rtrb) from the RT thread to its writer thread.
 
 pub mod cli;
 pub mod hlog;
+pub mod kernel;
 pub mod setup;
 pub mod signal;
 pub mod ticker;

@@ -142,8 +142,18 @@ pub fn apply(req: &RtRequest) -> RtGuard {
         }
     }
 
+    let preempt = crate::kernel::preemption();
     RtGuard {
-        settings: RtSettings { policy, priority, cpu, mlockall: locked, cpu_dma_latency: dma.is_some(), failures },
+        settings: RtSettings {
+            policy,
+            priority,
+            cpu,
+            mlockall: locked,
+            cpu_dma_latency: dma.is_some(),
+            failures,
+            preempt_model: preempt.model,
+            preempt_source: preempt.source,
+        },
         _cpu_dma_latency: dma,
     }
 }

@@ -92,6 +92,13 @@ pub struct RtSettings {
     pub cpu_dma_latency: bool,
     /// Each setting that could not be applied, and why.
     pub failures: Vec<String>,
+    /// The kernel's preemption model (`PREEMPT_RT`, `full`, `lazy`, `voluntary`, `none`, ... or `unknown`);
+    /// empty where no RT set-up was asked for (lock-step).
+    #[serde(default)]
+    pub preempt_model: String,
+    /// Where the model was read (debugfs, /sys/kernel/realtime, the boot log, `uname -v`).
+    #[serde(default)]
+    pub preempt_source: String,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

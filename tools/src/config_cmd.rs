@@ -20,6 +20,6 @@ pub fn load(file: Option<&Path>) -> anyhow::Result<Config> {
 
 pub fn main(args: Args) -> anyhow::Result<()> {
     let config = load(args.file.as_deref())?;
-    print!("{}", config.to_toml_string());
+    out!("{}", config.to_toml_string());
     Ok(())
 }

@@ -5,11 +5,15 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+#[macro_use]
+mod out;
 mod config_cmd;
+mod estimate;
 mod plot;
 mod replay;
 mod report;
 mod run;
+mod rundir;
 mod sim;
 
 /// An error that is the caller's to fix (bad argument, refused configuration): exit code 2.
@@ -68,7 +72,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("turret: error: {e:#}");
+            errln!("turret: error: {e:#}");
             if e.downcast_ref::<UsageError>().is_some() { ExitCode::from(2) } else { ExitCode::FAILURE }
         }
     }

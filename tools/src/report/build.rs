@@ -178,10 +178,16 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
         ));
     }
 
-    let trace_cycles = rows.len() as u64 + missing;
+    // A decimated trace ends at its last kept cycle, up to decimate - 1 before the run's last.
+    let decimate = run.trace.as_ref().map_or(1, |t| t.decimate);
+    let trace_cycles = match rows.last() {
+        Some(r) if decimate > 1 => (r.cycle / decimate + 1) * decimate,
+        _ => rows.len() as u64 + missing,
+    };
     let cycles = match ctrl {
         Some(s) => {
-            if have_trace && trace_cycles + counter("lost_records").saturating_sub(missing) < s.cycles {
+            if have_trace && trace_cycles + (decimate - 1) + counter("lost_records").saturating_sub(missing) < s.cycles
+            {
                 problems.push(Problem {
                     file: "trace.csv".into(),
                     line: Some(rows.len() + 1),
@@ -192,7 +198,7 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
                     ),
                 });
             }
-            s.cycles.max(trace_cycles)
+            if decimate > 1 { s.cycles } else { s.cycles.max(trace_cycles) }
         }
         None => trace_cycles,
     };

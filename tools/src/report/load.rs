@@ -74,17 +74,30 @@ pub struct CycleGap {
     pub line: usize,
     pub after_cycle: u64,
     pub next_cycle: u64,
+    /// Cycles between the two that the trace should hold: all of them, or in a trace that keeps every n-th
+    /// cycle, the multiples of n.
+    pub missing: u64,
 }
 
 impl CycleGap {
+    /// A jump from `after` to `next` in a trace keeping every `n`-th cycle; None when nothing is missing.
+    pub fn of(line: usize, after: u64, next: u64, n: u64) -> Option<CycleGap> {
+        let n = n.max(1);
+        // Multiples of n strictly between after and next.
+        let missing = next.saturating_sub(1) / n - after / n;
+        (next > after + 1 && missing > 0).then_some(CycleGap { line, after_cycle: after, next_cycle: next, missing })
+    }
+
     pub fn missing(&self) -> u64 {
-        self.next_cycle.saturating_sub(self.after_cycle + 1)
+        self.missing
     }
 }
 
 #[derive(Debug, Clone, Default)]
 pub struct TraceData {
     pub rows: Vec<TraceRow>,
+    /// The trace keeps every `decimate`-th cycle (and every flagged one); 1 for a full trace.
+    pub decimate: u64,
     pub gaps: Vec<CycleGap>,
     /// Rows whose cycle does not increase (duplicates or going back).
     pub disorder: u64,
@@ -154,8 +167,23 @@ pub fn load_run(dir: &Path, expect: Option<&str>) -> anyhow::Result<RunData> {
         }
     }
 
+    let (traced, decimate) = trace_choice(run.config.as_ref(), expect, &run.status, run.previous_summary.as_ref());
     match std::fs::read(dir.join("trace.csv")) {
-        Ok(bytes) => run.trace = Some(read_trace(&bytes, &mut run.problems)),
+        Ok(bytes) => {
+            let t = read_trace(&bytes, decimate, &mut run.problems);
+            if decimate > 1 {
+                run.notes.push(format!(
+                    "trace.csv keeps one cycle in {decimate} and every flagged one: tracking and alpha-hat are \
+                     figures of the kept rows"
+                ));
+            }
+            run.trace = Some(t);
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && !traced => run.notes.push(
+            "no trace.csv: the run was made with --no-trace (run.trace = false); tracking and alpha-hat are not \
+             recorded"
+                .into(),
+        ),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             run.problems.push(Problem::new("trace.csv", None, "missing: no per-cycle trace in this directory"))
         }
@@ -230,10 +258,25 @@ pub fn load_run(dir: &Path, expect: Option<&str>) -> anyhow::Result<RunData> {
     Ok(run)
 }
 
-/// Parses trace.csv; bad rows are skipped and named, the cycle column is checked for jumps.
-pub fn read_trace(bytes: &[u8], problems: &mut Vec<Problem>) -> TraceData {
+/// Whether the directory's run wrote a trace, and every how many cycles (from its config.toml): a real run's
+/// controller writes every cycle before decimation; the simulator writes one row per 1 ms of cycles.
+fn trace_choice(
+    config: Option<&Config>,
+    expect: Option<&str>,
+    status: &BTreeMap<String, ProcessStatus>,
+    summary: Option<&Summary>,
+) -> (bool, u64) {
+    let Some(c) = config else { return (true, 1) };
+    let is_sim = expect.is_none() && status.is_empty() && summary.is_none_or(|s| s.source == "sim");
+    let per_row = if is_sim { crate::sim::trace_decimation(c.rt.period_ns) } else { 1 };
+    (c.run.trace, c.run.trace_decimate.max(1) * per_row)
+}
+
+/// Parses trace.csv; bad rows are skipped and named, the cycle column is checked for jumps (beyond the
+/// trace's decimation: every `decimate`-th cycle is expected).
+pub fn read_trace(bytes: &[u8], decimate: u64, problems: &mut Vec<Problem>) -> TraceData {
     const FILE: &str = "trace.csv";
-    let mut data = TraceData::default();
+    let mut data = TraceData { decimate: decimate.max(1), ..Default::default() };
     let text = String::from_utf8_lossy(bytes);
     let ends_with_newline = text.ends_with('\n');
     let lines: Vec<&str> = text.lines().collect();
@@ -258,7 +301,7 @@ pub fn read_trace(bytes: &[u8], problems: &mut Vec<Problem>) -> TraceData {
             Ok(row) => {
                 if let Some(prev) = data.rows.last() {
                     if row.cycle > prev.cycle + 1 {
-                        data.gaps.push(CycleGap { line: line_no, after_cycle: prev.cycle, next_cycle: row.cycle });
+                        data.gaps.extend(CycleGap::of(line_no, prev.cycle, row.cycle, data.decimate));
                     } else if row.cycle <= prev.cycle {
                         data.disorder += 1;
                         if data.disorder <= 5 {

@@ -104,9 +104,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         let rb = build::build_report(&mut load::load_run(b, None)?, None);
         if args.json {
             let v = serde_json::json!({ "a": ra, "b": rb });
-            println!("{}", serde_json::to_string_pretty(&v)?);
+            outln!("{}", serde_json::to_string_pretty(&v)?);
         } else {
-            print!("{}", text::render_compare(&ra, &rb));
+            out!("{}", text::render_compare(&ra, &rb));
         }
         let bad = ra.problems.len() + rb.problems.len();
         if bad > 0 {
@@ -117,9 +117,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let dir = args.run_dir.as_deref().ok_or_else(|| crate::UsageError("RUN_DIR is required".into()))?;
     let outcome = report_dir(dir, None, !args.no_plots, true)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&outcome.report)?);
+        outln!("{}", serde_json::to_string_pretty(&outcome.report)?);
     } else {
-        print!("{}", outcome.text);
+        out!("{}", outcome.text);
     }
     if !outcome.is_sound() {
         let first = &outcome.report.problems[0];

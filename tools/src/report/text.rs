@@ -184,6 +184,13 @@ fn common_sections(out: &mut String, s: &Summary) {
                 let _ = writeln!(out, "              FAILED: {f}");
             }
         }
+        if let Some(r) = s.rt.values().find(|r| !r.preempt_model.is_empty()) {
+            let _ =
+                writeln!(out, "  {:<11} preemption model {} (from {})", "kernel", r.preempt_model, r.preempt_source);
+            if !turret_rt::kernel::is_realtime_capable(&r.preempt_model) {
+                let _ = writeln!(out, "  WARNING: {}", turret_rt::kernel::NOT_PREEMPTIBLE_WARNING);
+            }
+        }
     }
     if !s.faults.is_empty() {
         let _ = writeln!(out, "\nfaults ({})", s.faults.len());

@@ -23,10 +23,13 @@ pub struct LiveStatus {
     last_t_s: f64,
     tty: bool,
     printed_inline: bool,
+    /// --no-trace: nothing to read, only the elapsed time to show.
+    traced: bool,
+    started: std::time::Instant,
 }
 
 impl LiveStatus {
-    pub fn new(path: PathBuf, total_cycles: u64) -> Self {
+    pub fn new(path: PathBuf, total_cycles: u64, traced: bool) -> Self {
         Self {
             path,
             total_cycles,
@@ -42,11 +45,19 @@ impl LiveStatus {
             last_t_s: 0.0,
             tty: std::io::stderr().is_terminal(),
             printed_inline: false,
+            traced,
+            started: std::time::Instant::now(),
         }
     }
 
     /// Reads what was appended since the last call and prints one status line.
     pub fn update(&mut self) {
+        if !self.traced {
+            let line =
+                format!("turret: {:.0} s elapsed (--no-trace: no live figures)", self.started.elapsed().as_secs_f64());
+            self.emit(&line);
+            return;
+        }
         let Ok(mut f) = std::fs::File::open(&self.path) else { return };
         if f.seek(SeekFrom::Start(self.offset)).is_err() {
             return;
@@ -77,7 +88,8 @@ impl LiveStatus {
     }
 
     fn push(&mut self, row: &TraceRow) {
-        self.rows += 1;
+        // A decimated trace skips cycles, but keeps every flagged one: count cycles by their index.
+        self.rows = row.cycle + 1;
         self.misses += u64::from(row.flags & flags::DEADLINE_MISS != 0);
         self.safe += u64::from(row.flags & flags::SAFE_COMMAND != 0);
         self.rejected += u64::from(row.flags & flags::REJECTED_STATE != 0);
@@ -100,6 +112,10 @@ impl LiveStatus {
         if self.safe > 0 || self.rejected > 0 {
             line.push_str(&format!("  safe {}  rejected {}", self.safe, self.rejected));
         }
+        self.emit(&line);
+    }
+
+    fn emit(&mut self, line: &str) {
         let mut err = std::io::stderr().lock();
         if self.tty {
             let _ = write!(err, "\r\x1b[2K{line}");
@@ -113,7 +129,7 @@ impl LiveStatus {
     /// Ends the status line so the next message starts on a fresh line.
     pub fn finish(&mut self) {
         if self.printed_inline {
-            eprintln!();
+            errln!();
             self.printed_inline = false;
         }
     }

@@ -4,7 +4,9 @@
 //! The launcher never touches the RT path: the live status is read off the growing `trace.csv` that the
 //! controller's non-RT writer thread produces.
 
+mod ipc_dir;
 mod live;
+mod reserve;
 
 use crate::UsageError;
 use anyhow::Context as _;
@@ -52,7 +54,13 @@ impl From<LawArg> for Law {
     The two binaries are looked up next to this executable (build them with \
     `cargo build --release --workspace --bins`). SIGINT/SIGTERM are forwarded to both; they stop cleanly and \
     the report is still written, naming the fault. Exit 0 only if both processes completed the run, \
-    1 otherwise, 2 for a refused configuration.")]
+    1 otherwise, 2 for a refused configuration.\n\n\
+    Before anything is written: a --out DIR that already holds a run is refused unless --overwrite; the \
+    output is estimated and refused when it does not fit the free space (--no-trace and --decimate N \
+    write less); the two cores are reserved (/tmp/turret-cores/cpu<N>.lock), and a run whose cores \
+    overlap a running one is refused naming it, unless --allow-shared-cores. Where iceoryx2's global \
+    directory is not usable (an unprivileged user, a /tmp/iceoryx2 of root's) and rt.ipc_root_dir is \
+    not set, the run uses a per-user one ($XDG_RUNTIME_DIR, else /tmp/turret-<uid>, 0700).")]
 pub struct Args {
     /// Length of the run, s (default: run.duration_s of the configuration, 10).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
@@ -75,18 +83,73 @@ pub struct Args {
     /// Do not draw plots in the report.
     #[arg(long)]
     pub no_plots: bool,
+    /// Replace the run already in --out DIR (its files are removed first); without it such a DIR is refused.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Write no trace.csv (the hlogs, status files, summary and report still are; no live figures).
+    #[arg(long, conflicts_with = "decimate")]
+    pub no_trace: bool,
+    /// Write every N-th cycle to trace.csv (cycles flagged with an event are always kept).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub decimate: Option<u64>,
+    /// Run even when another run holds one of the cores (both will measure each other).
+    #[arg(long)]
+    pub allow_shared_cores: bool,
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let config = effective_config(&args)?;
+    let mut config = effective_config(&args)?;
     let (controller_bin, plant_bin) = find_binaries()?;
-    let dir = make_run_dir(args.out.as_deref(), &config)?;
+    match ipc_dir::choose(&config.rt.ipc_root_dir, Path::new(ipc_dir::ICEORYX2_ROOT)) {
+        Ok(ipc_dir::Choice::Keep) => {}
+        Ok(ipc_dir::Choice::PerUser { root, why }) => {
+            errln!("turret: {why}; this run keeps iceoryx2's state in {root} instead (rt.ipc_root_dir sets it)");
+            config.rt.ipc_root_dir = root;
+        }
+        Err(e) => return Err(UsageError(e).into()),
+    }
+
+    // Refusals first, so a refused run changes nothing on disk.
+    if let Some(out) = &args.out {
+        crate::rundir::claim_check(out, args.overwrite)?;
+    }
+    let parent = args.out.clone().unwrap_or_else(|| PathBuf::from(&config.run.out_dir));
+    let est = estimate(&config);
+    let what = if config.run.trace {
+        format!("{} rows of trace.csv and six interval logs", est.trace_rows)
+    } else {
+        "six interval logs, no trace".to_string()
+    };
+    if let Some(w) = crate::estimate::check(&parent, &est, config.run.output_warn_mib, &what)? {
+        errln!("{w}");
+    }
+    let cores = [config.rt.plant_cpu, config.rt.controller_cpu];
+    let mut reservation =
+        reserve::reserve(Path::new(reserve::DIR), &cores, args.allow_shared_cores).map_err(|e| match e {
+            reserve::ReserveError::Held { .. } => anyhow::Error::new(UsageError(e.to_string())),
+            reserve::ReserveError::Io(m) => anyhow::anyhow!(m),
+        })?;
+    for line in &reservation.taken_over {
+        errln!("turret: {line}");
+    }
+    for (core, holder) in &reservation.shared {
+        errln!(
+            "turret: warning: core {core} is also used by the run of {} (--allow-shared-cores): the two runs \
+             will measure each other",
+            holder.describe()
+        );
+    }
+    let dir = make_run_dir(args.out.as_deref(), &config, args.overwrite)?;
+    reservation
+        .record(&dir, &cores)
+        .with_context(|| format!("cannot write the core reservation in {}", reserve::DIR))?;
+    reservation.inherit_into_children().context("cannot pass the core reservation to the RT processes")?;
     let config_path = dir.join("config.toml");
     std::fs::write(&config_path, config.to_toml_string())
         .with_context(|| format!("cannot write {}", config_path.display()))?;
     let prefix = unique_prefix(&config.rt.service_prefix);
     let mode = if args.lockstep { "lockstep" } else { "run" };
-    eprintln!(
+    errln!(
         "turret: {mode} of {} s ({} cycles, law {}) in {}, service prefix `{prefix}`",
         config.run.duration_s,
         config.run.cycles(config.rt.period_ns),
@@ -106,6 +169,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         require_rt: args.require_rt,
     };
     let mut plant = spawn(&plant_bin, &child_args).with_context(|| format!("cannot start {}", plant_bin.display()))?;
+    let plant_err = forward_stderr(&mut plant);
     let mut controller = match spawn(&controller_bin, &child_args) {
         Ok(c) => c,
         Err(e) => {
@@ -113,25 +177,37 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             return Err(e).with_context(|| format!("cannot start {}", controller_bin.display()));
         }
     };
+    let controller_err = forward_stderr(&mut controller);
 
     let outcome = supervise(&mut plant, &mut controller, &config, &dir, args.lockstep);
+    // Both processes have ended: the cores are free again (before any output, which may end us early).
+    drop(reservation);
     let stopped_by = turret_rt::signal::stop_signal().and_then(|s| Signal::try_from(s).ok());
+    // Both have ended: their stderr pipes are at EOF.
+    let plant_lines = plant_err.and_then(|h| h.join().ok()).unwrap_or_default();
+    let controller_lines = controller_err.and_then(|h| h.join().ok()).unwrap_or_default();
 
     let verdict = judge(&dir, &outcome, stopped_by);
     if let Some(refused) = verdict.refused {
         // Nothing ran: no report to make.
         return Err(UsageError(refused).into());
     }
+    if stopped_by.is_none()
+        && let Some(why) = did_not_start(&dir, &outcome, &plant_lines, &controller_lines)
+    {
+        // A report of 0 cycles would only list consequences of this one cause.
+        anyhow::bail!("the run did not start, so there is no report: {why}");
+    }
     let report = produce_report(&dir, mode, args.no_plots);
     match &report {
         Ok((text, sound)) => {
-            print!("{text}");
+            out!("{text}");
             // The exit code says whether both processes completed; input problems are the report's to list.
             if !sound {
-                eprintln!("turret: warning: the report lists problems in the run's files");
+                errln!("turret: warning: the report lists problems in the run's files");
             }
         }
-        Err(e) => eprintln!("turret: error: the report of {} could not be produced: {e:#}", dir.display()),
+        Err(e) => errln!("turret: error: the report of {} could not be produced: {e:#}", dir.display()),
     }
 
     if !verdict.problems.is_empty() {
@@ -152,6 +228,12 @@ fn effective_config(args: &Args) -> anyhow::Result<Config> {
     }
     if args.require_rt {
         config.rt.require_rt = true;
+    }
+    if args.no_trace {
+        config.run.trace = false;
+    }
+    if let Some(n) = args.decimate {
+        config.run.trace_decimate = n;
     }
     config.validate().map_err(|e| UsageError(e.to_string()))?;
     let online = online_cpus();
@@ -193,8 +275,20 @@ fn find_binaries() -> anyhow::Result<(PathBuf, PathBuf)> {
     Ok((find("controller")?, find("plant-emu")?))
 }
 
-fn make_run_dir(out: Option<&Path>, config: &Config) -> anyhow::Result<PathBuf> {
+/// What the run writes: the controller's trace rows and the six interval logs of 1 s.
+fn estimate(config: &Config) -> crate::estimate::Estimate {
+    let cycles = config.run.cycles(config.rt.period_ns);
+    let rows = if config.run.trace { cycles.div_ceil(config.run.trace_decimate.max(1)) } else { 0 };
+    crate::estimate::Estimate {
+        trace_rows: rows,
+        row_bytes: turret_telemetry::estimated_row_bytes(true),
+        hlog_lines: 6 * (config.run.duration_s.ceil() as u64 + 1),
+    }
+}
+
+fn make_run_dir(out: Option<&Path>, config: &Config, overwrite: bool) -> anyhow::Result<PathBuf> {
     if let Some(dir) = out {
+        crate::rundir::claim(dir, overwrite)?;
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create run directory {}", dir.display()))?;
         return Ok(dir.to_path_buf());
     }
@@ -244,6 +338,45 @@ struct ChildArgs<'a> {
     require_rt: bool,
 }
 
+/// Copies a child's stderr to ours line by line, ignoring a closed terminal (so a `| head` that ended never
+/// makes an RT process fail on a write), and keeps the first lines for the verdict.
+fn forward_stderr(child: &mut Child) -> Option<std::thread::JoinHandle<Vec<String>>> {
+    use std::io::BufRead as _;
+    let pipe = child.stderr.take()?;
+    std::thread::Builder::new()
+        .name("stderr-forward".into())
+        .spawn(move || {
+            let mut kept = Vec::new();
+            for line in std::io::BufReader::new(pipe).lines().map_while(Result::ok) {
+                errln!("{line}");
+                if kept.len() < 50 {
+                    kept.push(line);
+                }
+            }
+            kept
+        })
+        .ok()
+}
+
+/// Why a run never got going (a process failed before its first cycle), from what the processes said.
+fn did_not_start(dir: &Path, out: &Outcome, plant: &[String], controller: &[String]) -> Option<String> {
+    let status = |process: &str| -> Option<ProcessStatus> {
+        let text = std::fs::read_to_string(dir.join(status_file_name(process))).ok()?;
+        serde_json::from_str(&text).ok()
+    };
+    let ran = status("controller").is_some_and(|s| s.cycles > 0);
+    if ran {
+        return None;
+    }
+    // The first process that failed is the cause; the other one's failure follows from it.
+    let failed = [("plant-emu", out.plant, plant), ("controller", out.controller, controller)]
+        .into_iter()
+        .find(|(_, st, _)| st.is_some_and(|st| !st.success()))?;
+    let (name, st, lines) = failed;
+    let said = lines.iter().rev().find(|l| !l.trim().is_empty()).cloned().unwrap_or_default();
+    Some(format!("{name} {} before its first cycle: {said}", st.map(describe).unwrap_or_default()))
+}
+
 fn spawn(bin: &Path, a: &ChildArgs<'_>) -> std::io::Result<Child> {
     let mut cmd = Command::new(bin);
     cmd.arg("--config").arg(a.config).arg("--out").arg(a.out).arg("--service-prefix").arg(a.prefix);
@@ -254,7 +387,7 @@ fn spawn(bin: &Path, a: &ChildArgs<'_>) -> std::io::Result<Child> {
         cmd.arg("--require-rt");
     }
     // Own process group: a terminal's Ctrl-C reaches turret only, which forwards it exactly once.
-    cmd.stdin(Stdio::null()).process_group(0);
+    cmd.stdin(Stdio::null()).stderr(Stdio::piped()).process_group(0);
     cmd.spawn()
 }
 
@@ -270,7 +403,7 @@ fn stop(child: &mut Child, name: &str) -> Option<ExitStatus> {
     }
     signal(child, Signal::SIGTERM);
     wait_until(child, Instant::now() + STOP_GRACE).or_else(|| {
-        eprintln!("turret: {name} did not stop within {} s of SIGTERM; killing it", STOP_GRACE.as_secs());
+        errln!("turret: {name} did not stop within {} s of SIGTERM; killing it", STOP_GRACE.as_secs());
         let _ = child.kill();
         child.wait().ok()
     })
@@ -299,7 +432,7 @@ struct Outcome {
 fn supervise(plant: &mut Child, controller: &mut Child, config: &Config, dir: &Path, lockstep: bool) -> Outcome {
     let mut out = Outcome::default();
     let total = config.run.cycles(config.rt.period_ns);
-    let mut live = live::LiveStatus::new(dir.join("trace.csv"), total);
+    let mut live = live::LiveStatus::new(dir.join("trace.csv"), total, config.run.trace);
     // A generous wall-clock limit: connection, the run itself (lock-step may be slower or faster), teardown.
     let limit =
         Duration::from_secs_f64(CONNECT_TIMEOUT_S + config.run.duration_s * if lockstep { 10.0 } else { 1.0 } + 30.0);
@@ -322,7 +455,7 @@ fn supervise(plant: &mut Child, controller: &mut Child, config: &Config, dir: &P
                 && out.controller.is_none()
             {
                 // No one will restart the plant: the controller would only publish safe commands until the end.
-                eprintln!("turret: plant-emu ended ({}) before the controller; stopping the controller", describe(st));
+                errln!("turret: plant-emu ended ({}) before the controller; stopping the controller", describe(st));
                 out.interventions.push(format!("plant-emu ended early ({})", describe(st)));
                 out.controller = stop(controller, "controller");
             }
@@ -336,7 +469,7 @@ fn supervise(plant: &mut Child, controller: &mut Child, config: &Config, dir: &P
             forwarded = true;
             if let Ok(s) = Signal::try_from(sig) {
                 live.finish();
-                eprintln!("turret: {s} received; stopping both processes");
+                errln!("turret: {s} received; stopping both processes");
                 for child in [&*controller, &*plant] {
                     signal(child, s);
                 }
@@ -349,17 +482,14 @@ fn supervise(plant: &mut Child, controller: &mut Child, config: &Config, dir: &P
             && out.plant.is_none()
             && t.elapsed() > PLANT_END_GRACE
         {
-            eprintln!("turret: the controller ended but plant-emu is still running; stopping it");
+            errln!("turret: the controller ended but plant-emu is still running; stopping it");
             out.interventions.push("plant-emu had to be stopped after the controller ended".into());
             out.plant = stop(plant, "plant-emu");
             break;
         }
         if !forwarded && started.elapsed() > limit {
             live.finish();
-            eprintln!(
-                "turret: the run exceeded its wall-clock limit of {} s; stopping both processes",
-                limit.as_secs()
-            );
+            errln!("turret: the run exceeded its wall-clock limit of {} s; stopping both processes", limit.as_secs());
             out.interventions.push(format!("wall-clock limit of {} s exceeded", limit.as_secs()));
             break;
         }

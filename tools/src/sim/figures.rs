@@ -315,13 +315,38 @@ fn table(outcomes: &[(&CaseSpec, Outcome)], duration_s: f64) -> String {
 }
 
 pub fn main(base: &Config, args: &Args, out: &Path) -> anyhow::Result<()> {
+    let trace = super::TraceOut::from_args(args.no_trace, args.decimate);
+    let mut cases = Vec::new();
+    for spec in &CASES {
+        let mut config = build_config(base, Some(spec.law), 1000.0, spec.continuous, args.duration)?;
+        trace.record_in(&mut config);
+        let case = Case {
+            config,
+            continuous: spec.continuous,
+            delay: DelaySamples::One,
+            rtol: args.rtol,
+            atol: args.atol,
+            trace,
+            keep_rows: true,
+        };
+        crate::rundir::claim_check(&out.join(spec.name), args.overwrite)?;
+        cases.push((spec, case));
+    }
+    // The three traces, and the figure CSVs (a row per 1 ms of each case).
+    let est = crate::estimate::Estimate {
+        trace_rows: cases.iter().map(|(_, c)| c.trace.rows_of(c.output_rows()) + c.output_rows()).sum(),
+        row_bytes: turret_telemetry::estimated_row_bytes(false),
+        hlog_lines: 0,
+    };
+    let warn = base.run.output_warn_mib;
+    if let Some(w) = crate::estimate::check(out, &est, warn, "three traces and the figure data")? {
+        errln!("{w}");
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut outcomes = Vec::new();
-    for spec in &CASES {
-        let config = build_config(base, Some(spec.law), 1000.0, spec.continuous, args.duration)?;
-        let case =
-            Case { config, continuous: spec.continuous, delay: DelaySamples::One, rtol: args.rtol, atol: args.atol };
-        eprintln!("sim --figures: running {} ...", spec.title);
+    for (spec, case) in cases {
+        crate::rundir::claim(&out.join(spec.name), args.overwrite)?;
+        errln!("sim --figures: running {} ...", spec.title);
         let o = run_case(&case, &out.join(spec.name), spec.name)?;
         super::print_outcome(spec.name, &o);
         outcomes.push((spec, o));
@@ -336,10 +361,10 @@ pub fn main(base: &Config, args: &Args, out: &Path) -> anyhow::Result<()> {
         }
     }
     let text = table(&outcomes, args.duration);
-    print!("\n{text}");
+    out!("\n{text}");
     std::fs::write(out.join("comparison.txt"), &text)
         .with_context(|| format!("cannot write {}", out.join("comparison.txt").display()))?;
-    println!("\nfigures and data in {}", fig_dir.display());
+    outln!("\nfigures and data in {}", fig_dir.display());
     // The ARC cases must run through; a diverging LQR is one of the findings, not a failure of the command.
     if let Some((spec, o)) = outcomes.iter().find(|(s, o)| s.law != Law::Lqr && o.divergence.is_some()) {
         anyhow::bail!(

@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use turret_config::{Config, Law};
 use turret_telemetry::inputs::InputsWriter;
-use turret_telemetry::{FaultEvent, Summary, TraceRow, TraceStats, TraceWriter, flags};
+use turret_telemetry::{Decimation, FaultEvent, Summary, TraceRow, TraceStats, TraceWriter, flags};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum LawArg {
@@ -52,7 +52,10 @@ impl From<LawArg> for Law {
                   command computed from state k is applied on [t_(k+1), t_(k+2)). Continuous (--continuous): \
                   the paper-exact law on the truth plant, integrated by a stiff Rosenbrock method with error \
                   control.\n\n\
-                  Writes DIR/trace.csv (one row per 1 ms), DIR/summary.json and DIR/config.toml. Divergence \
+                  Writes DIR/trace.csv (one row per 1 ms; --decimate N keeps every N-th, --no-trace none), \
+                  DIR/summary.json (from every row, whatever is written) and DIR/config.toml. The output is \
+                  estimated first and refused (exit 2) when it does not fit the free space; a DIR that already \
+                  holds a run is refused unless --overwrite. Divergence \
                   (a non-finite value, |u| > 1e12 V, |x| > 1e6, alpha_hat above controller.alpha_hat_max) \
                   stops the run with exit code 1 and names the time and the quantity.\n\n\
                   --figures runs continuous ARC, 1 kHz ARC and LQR into DIR/<case>/ and draws the paper's \
@@ -93,6 +96,39 @@ pub struct Args {
     /// Absolute tolerance of the continuous integrator.
     #[arg(long, value_name = "TOL", default_value_t = 1e-9)]
     pub atol: f64,
+    /// Replace the run already in DIR (its files are removed first); without it such a DIR is refused.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Write no trace.csv: summary.json, figures and metrics only (they are computed from every row).
+    #[arg(long, conflicts_with = "decimate")]
+    pub no_trace: bool,
+    /// Write every N-th row of trace.csv (rows flagged with an event are always kept).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub decimate: Option<u64>,
+}
+
+/// What reaches trace.csv.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TraceOut {
+    pub write: bool,
+    pub decimation: Decimation,
+}
+
+impl TraceOut {
+    pub fn from_args(no_trace: bool, decimate: Option<u64>) -> TraceOut {
+        TraceOut { write: !no_trace, decimation: decimate.and_then(Decimation::every).unwrap_or_default() }
+    }
+
+    /// Writes the choice into the configuration that goes to DIR/config.toml, for `turret report`.
+    pub fn record_in(&self, config: &mut Config) {
+        config.run.trace = self.write;
+        config.run.trace_decimate = self.decimation.n();
+    }
+
+    /// Rows of trace.csv out of `rows` candidate rows (flagged ones not counted: they are rare offline).
+    pub fn rows_of(&self, rows: u64) -> u64 {
+        if self.write { rows.div_ceil(self.decimation.n()) } else { 0 }
+    }
 }
 
 /// How one simulation is to be run.
@@ -103,12 +139,39 @@ pub struct Case {
     pub delay: DelaySamples,
     pub rtol: f64,
     pub atol: f64,
+    pub trace: TraceOut,
+    /// Keep every output row in memory (the figures need them; a long run must not).
+    pub keep_rows: bool,
+}
+
+impl Case {
+    /// Output rows on the 1 ms grid (sampled faster than 1 kHz: every 1 ms; slower: every period).
+    pub fn output_rows(&self) -> u64 {
+        let c = &self.config;
+        if self.continuous {
+            (c.run.duration_s / continuous::OUTPUT_STEP_S).ceil() as u64 + 1
+        } else {
+            c.run.cycles(c.rt.period_ns) / trace_decimation(c.rt.period_ns)
+        }
+    }
+
+    pub fn estimate(&self) -> crate::estimate::Estimate {
+        crate::estimate::Estimate {
+            trace_rows: self.trace.rows_of(self.output_rows()),
+            row_bytes: turret_telemetry::estimated_row_bytes(false),
+            hlog_lines: 0,
+        }
+    }
 }
 
 /// A finished (or diverged) simulation.
 #[derive(Debug, Clone)]
 pub struct Outcome {
+    /// The output rows, when the case keeps them.
     pub rows: Vec<TraceRow>,
+    /// Output rows produced (1 ms grid) and rows written to trace.csv.
+    pub output_rows: u64,
+    pub trace_rows: u64,
     pub summary: Summary,
     pub divergence: Option<Divergence>,
     pub wall_s: f64,
@@ -198,16 +261,16 @@ impl Progress {
             t_s / wall
         );
         if self.tty {
-            eprint!("\r{line}   ");
+            err!("\r{line}   ");
         } else {
-            eprintln!("{line}");
+            errln!("{line}");
         }
         self.printed = true;
     }
 
     fn finish(&self) {
         if self.printed && self.tty {
-            eprintln!();
+            errln!();
         }
     }
 }
@@ -231,8 +294,21 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
     std::fs::write(dir.join("config.toml"), config.to_toml_string())
         .with_context(|| format!("cannot write {}", dir.join("config.toml").display()))?;
     let trace_path = dir.join("trace.csv");
-    let file = File::create(&trace_path).with_context(|| format!("cannot create {}", trace_path.display()))?;
-    let mut writer = TraceWriter::new(file).with_context(|| format!("cannot write {}", trace_path.display()))?;
+    // --decimate counts output rows (1 ms); a sampled run faster than 1 kHz has several cycles per row.
+    let decimation = if case.continuous {
+        case.trace.decimation
+    } else {
+        Decimation::every(case.trace.decimation.n() * trace_decimation(config.rt.period_ns)).unwrap_or_default()
+    };
+    let mut writer = if case.trace.write {
+        let file = File::create(&trace_path).with_context(|| format!("cannot create {}", trace_path.display()))?;
+        Some(
+            TraceWriter::with_decimation(file, decimation)
+                .with_context(|| format!("cannot write {}", trace_path.display()))?,
+        )
+    } else {
+        None
+    };
     let mut stats = TraceStats::default();
     let mut rows = Vec::new();
     let mut cycles = 0u64;
@@ -245,9 +321,13 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
         let law = continuous::ContinuousLaw::new(config).map_err(|e| UsageError(format!("control design: {e}")))?;
         let opts = rosenbrock::Options { rtol: case.rtol, atol: case.atol, ..Default::default() };
         let result = continuous::run(config, &law, opts, |row: &TraceRow| -> anyhow::Result<()> {
-            writer.write(row).map_err(write_err)?;
+            if let Some(w) = writer.as_mut() {
+                w.write(row).map_err(write_err)?;
+            }
             stats.push(row);
-            rows.push(*row);
+            if case.keep_rows {
+                rows.push(*row);
+            }
             cycles += 1;
             progress.update(row.t_s);
             Ok(())
@@ -287,9 +367,13 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
                         alpha_clamps += 1;
                     }
                     if row.cycle % every == 0 {
-                        writer.write(&row).map_err(write_err)?;
+                        if let Some(w) = writer.as_mut() {
+                            w.write(&row).map_err(write_err)?;
+                        }
                         stats.push(&row);
-                        rows.push(row);
+                        if case.keep_rows {
+                            rows.push(row);
+                        }
                         if row.cycle % 1000 == 0 {
                             progress.update(row.t_s);
                         }
@@ -301,7 +385,14 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
         inputs.flush().map_err(inputs_err)?;
         (config.controller.law.as_str(), config.rt.period_ns, divergence, None)
     };
-    writer.flush().map_err(write_err)?;
+    let trace_rows = match writer.as_mut() {
+        Some(w) => {
+            w.flush().map_err(write_err)?;
+            w.rows_written()
+        }
+        None => 0,
+    };
+    let output_rows = stats.rows();
     let wall_s = start.elapsed().as_secs_f64();
     progress.finish();
     // Sampled: every cycle integrated one period; continuous: every 1 ms output row.
@@ -342,21 +433,22 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
         std::fs::write(dir.join("integrator.json"), serde_json::to_string_pretty(&info)? + "\n")
             .with_context(|| format!("cannot write {}", dir.join("integrator.json").display()))?;
     }
-    Ok(Outcome { rows, summary, divergence, wall_s, integrator })
+    Ok(Outcome { rows, output_rows, trace_rows, summary, divergence, wall_s, integrator })
 }
 
 fn print_outcome(label: &str, o: &Outcome) {
     let s = &o.summary;
     let t = &s.tracking;
     let fmt_settle = |v: Option<f64>| v.map_or("never".to_string(), |v| format!("{v:.3} s"));
-    println!(
-        "{label}: {} rows, {} s simulated in {:.2} s wall: sim speed {:.1} sim s / wall s",
-        o.rows.len(),
+    outln!(
+        "{label}: {} rows ({} in trace.csv), {} s simulated in {:.2} s wall: sim speed {:.1} sim s / wall s",
+        o.output_rows,
+        o.trace_rows,
         s.duration_s,
         o.wall_s,
         s.sim_speed.unwrap_or(0.0)
     );
-    println!(
+    outln!(
         "  settling (band {:.3}/{:.3} rad): e1 {}, e2 {}; final e1 {:.3e}, e2 {:.3e}; S_e1 {:.4}, S_e2 {:.4}",
         t.settling_band_rad[0],
         t.settling_band_rad[1],
@@ -367,14 +459,23 @@ fn print_outcome(label: &str, o: &Outcome) {
         t.s_e1,
         t.s_e2
     );
-    println!(
+    outln!(
         "  alpha_hat in [{:.4e}, {:.4e}], final {:.4e} (bound {:e}, clamped {} cycles)",
-        s.alpha_hat.min, s.alpha_hat.max, s.alpha_hat.final_value, s.alpha_hat.bound, s.alpha_clamps
+        s.alpha_hat.min,
+        s.alpha_hat.max,
+        s.alpha_hat.final_value,
+        s.alpha_hat.bound,
+        s.alpha_clamps
     );
     if let Some(i) = &o.integrator {
-        println!(
+        outln!(
             "  integrator: {} accepted, {} rejected steps, {} f evals, {} Jacobians; h in [{:.3e}, {:.3e}] s",
-            i.accepted, i.rejected, i.rhs_evals, i.jacobians, i.h_min_accepted, i.h_max_accepted
+            i.accepted,
+            i.rejected,
+            i.rhs_evals,
+            i.jacobians,
+            i.h_min_accepted,
+            i.h_max_accepted
         );
     }
 }
@@ -394,7 +495,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let Some(out) = args.out.clone() else {
         return Err(UsageError("--out DIR is required (unless --figures)".to_string()).into());
     };
-    let config = build_config(&base, args.law.map(Law::from), args.rate, args.continuous, args.duration)?;
+    let mut config = build_config(&base, args.law.map(Law::from), args.rate, args.continuous, args.duration)?;
+    let trace = TraceOut::from_args(args.no_trace, args.decimate);
+    trace.record_in(&mut config);
     let delay = if args.delay_samples == 0 { DelaySamples::Zero } else { DelaySamples::One };
     if args.continuous && !config.schedule.is_empty() {
         return Err(UsageError(
@@ -404,7 +507,20 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         )
         .into());
     }
-    let case = Case { config, continuous: args.continuous, delay, rtol: args.rtol, atol: args.atol };
+    let case =
+        Case { config, continuous: args.continuous, delay, rtol: args.rtol, atol: args.atol, trace, keep_rows: false };
+    // Nothing is written before both checks pass: an earlier run stays as it was.
+    crate::rundir::claim_check(&out, args.overwrite)?;
+    let rows = case.trace.rows_of(case.output_rows());
+    if let Some(w) = crate::estimate::check(
+        &out,
+        &case.estimate(),
+        case.config.run.output_warn_mib,
+        &format!("{rows} rows of trace.csv"),
+    )? {
+        errln!("{w}");
+    }
+    crate::rundir::claim(&out, args.overwrite)?;
     let label = if case.continuous {
         format!("{} continuous", case.config.controller.law.as_str())
     } else {
@@ -416,7 +532,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     if let Some(d) = outcome.divergence {
         anyhow::bail!(
             "{label} {d} (partial trace of {} rows kept in {}; summary.json records the divergence)",
-            outcome.rows.len(),
+            outcome.trace_rows,
             out.display()
         );
     }

@@ -21,7 +21,7 @@ use turret_rt::setup::{RtRequest, apply};
 use turret_rt::signal;
 use turret_rt::ticker::Ticker;
 use turret_rt::{hlog::HlogStorage, monotonic_now_ns};
-use turret_telemetry::{ProcessStatus, TraceWriter};
+use turret_telemetry::{Decimation, ProcessStatus, TraceWriter};
 
 const NAME: &str = "controller";
 /// Ring capacity in records: 4 s at 1 kHz, so a writer stall of seconds loses nothing.
@@ -86,9 +86,17 @@ fn run(args: Args) -> Result<u8, Fail> {
 
     // Outputs and the writer thread, spawned before the RT set-up so it keeps SCHED_OTHER and all CPUs.
     let trace_path = out.join("trace.csv");
-    let trace = std::fs::File::create(&trace_path)
-        .and_then(TraceWriter::new)
-        .with_context(|| format!("cannot create {}", trace_path.display()))?;
+    // run.trace / run.trace_decimate: `turret run --no-trace / --decimate N`.
+    let trace = match config.run.trace {
+        true => Some(
+            std::fs::File::create(&trace_path)
+                .and_then(|f| {
+                    TraceWriter::with_decimation(f, Decimation::every(config.run.trace_decimate).unwrap_or_default())
+                })
+                .with_context(|| format!("cannot create {}", trace_path.display()))?,
+        ),
+        false => None,
+    };
     let hlogs = HlogStorage::create(out, &writer::METRICS).context("cannot create the interval logs")?;
     let (mut producer, consumer) = RingBuffer::<Record>::new(RING_RECORDS);
     let base_time = SystemTime::now();

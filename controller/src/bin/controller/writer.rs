@@ -39,7 +39,7 @@ pub fn fault_of(event: Event, t_s: f64, cycle: u64) -> Option<FaultEvent> {
 }
 
 pub fn spawn(
-    trace: TraceWriter<File>,
+    trace: Option<TraceWriter<File>>,
     mut hlogs: HlogStorage,
     mut ring: Consumer<Record>,
     base_time: std::time::SystemTime,
@@ -55,7 +55,10 @@ pub fn spawn(
                 let mut got = false;
                 while let Ok(rec) = ring.pop() {
                     got = true;
-                    trace.write(&rec.row)?;
+                    if let Some(t) = trace.as_mut() {
+                        t.write(&rec.row)?;
+                    }
+                    // Rows handed over (the trace may keep fewer): cycles minus lost records.
                     out.rows += 1;
                     if rec.t_ns != 0 {
                         last_t = rec.t_ns;
@@ -82,7 +85,9 @@ pub fn spawn(
                 }
             }
             set.finish(last_t.max(turret_rt::monotonic_now_ns().min(last_t + 1_000_000_000)))?;
-            trace.flush()?;
+            if let Some(t) = trace.as_mut() {
+                t.flush()?;
+            }
             hlogs.flush()
         })();
         if let Err(e) = result {
