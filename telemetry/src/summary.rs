@@ -1,6 +1,6 @@
 //! The schema of `summary.json` (DESIGN.md section 5). Latencies are in ns.
 
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
 use std::collections::BTreeMap;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
@@ -44,6 +44,12 @@ pub struct Summary {
     pub sim_speed: Option<f64>,
 }
 
+/// JSON has no NaN: serde_json writes a figure that was never measured (a run without trace.csv has no
+/// alpha-hat) as null, and this reads it back as NaN, so such a summary.json still parses.
+fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct MetricSummary {
     pub count: u64,
@@ -59,9 +65,11 @@ pub struct MetricSummary {
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct AlphaSummary {
+    #[serde(deserialize_with = "nan_if_null")]
     pub min: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub max: f64,
-    #[serde(rename = "final")]
+    #[serde(rename = "final", deserialize_with = "nan_if_null")]
     pub final_value: f64,
     /// The configured clamp controller.alpha_hat_max.
     pub bound: f64,
@@ -70,11 +78,13 @@ pub struct AlphaSummary {
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct TrackingSummary {
+    #[serde(deserialize_with = "nan_if_null")]
     pub e1_final: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub e2_final: f64,
-    #[serde(rename = "S_e1")]
+    #[serde(rename = "S_e1", deserialize_with = "nan_if_null")]
     pub s_e1: f64,
-    #[serde(rename = "S_e2")]
+    #[serde(rename = "S_e2", deserialize_with = "nan_if_null")]
     pub s_e2: f64,
     /// First time after which |e_i| stayed inside its band, s; None if it never settled.
     pub settling_e1_s: Option<f64>,
@@ -108,4 +118,23 @@ pub struct FaultEvent {
     /// Short machine-readable kind, e.g. `peer_loss`, `rejected_state`, `alpha_clamp`, `divergence`, `signal`.
     pub kind: String,
     pub detail: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_summary_without_alpha_hat_round_trips() {
+        let s = Summary {
+            alpha_hat: AlphaSummary { min: f64::NAN, max: f64::NAN, final_value: f64::NAN, ..Default::default() },
+            tracking: TrackingSummary { e1_final: f64::NAN, ..Default::default() },
+            ..Default::default()
+        };
+        let json = serde_json::to_string(&s).unwrap();
+        assert!(json.contains("\"min\":null"), "{json}");
+        let back: Summary = serde_json::from_str(&json).unwrap();
+        assert!(back.alpha_hat.max.is_nan() && back.tracking.e1_final.is_nan());
+        assert_eq!(back.tracking.s_e1, 0.0);
+    }
 }
