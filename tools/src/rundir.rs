@@ -5,6 +5,21 @@
 use crate::UsageError;
 use std::path::Path;
 
+/// What `turret run` and `turret sim` write, and over what.
+#[derive(Debug, Clone, clap::Args)]
+pub struct OutputArgs {
+    /// Replace the run already in the output directory (its files are removed first); without it such a
+    /// directory is refused.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Write no trace.csv: the summary, metrics and report still are (offline, from every row).
+    #[arg(long, conflicts_with = "decimate")]
+    pub no_trace: bool,
+    /// Write every N-th cycle to trace.csv (cycles flagged with an event are always kept).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub decimate: Option<u64>,
+}
+
 /// Names (or suffixes) of what `turret run`, `turret sim` and `turret report` write into a run directory.
 const RUN_FILES: [&str; 6] = ["config.toml", "trace.csv", "summary.json", "report.txt", "integrator.json", "rss.csv"];
 const RUN_SUFFIXES: [&str; 4] = [".hlog", "-status.json", ".svg", ".png"];

@@ -83,15 +83,8 @@ pub struct Args {
     /// Do not draw plots in the report.
     #[arg(long)]
     pub no_plots: bool,
-    /// Replace the run already in --out DIR (its files are removed first); without it such a DIR is refused.
-    #[arg(long)]
-    pub overwrite: bool,
-    /// Write no trace.csv (the hlogs, status files, summary and report still are; no live figures).
-    #[arg(long, conflicts_with = "decimate")]
-    pub no_trace: bool,
-    /// Write every N-th cycle to trace.csv (cycles flagged with an event are always kept).
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
-    pub decimate: Option<u64>,
+    #[command(flatten)]
+    pub output: crate::rundir::OutputArgs,
     /// Run even when another run holds one of the cores (both will measure each other).
     #[arg(long)]
     pub allow_shared_cores: bool,
@@ -111,7 +104,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
 
     // Refusals first, so a refused run changes nothing on disk.
     if let Some(out) = &args.out {
-        crate::rundir::claim_check(out, args.overwrite)?;
+        crate::rundir::claim_check(out, args.output.overwrite)?;
     }
     let parent = args.out.clone().unwrap_or_else(|| PathBuf::from(&config.run.out_dir));
     let est = estimate(&config);
@@ -139,7 +132,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             holder.describe()
         );
     }
-    let dir = make_run_dir(args.out.as_deref(), &config, args.overwrite)?;
+    let dir = make_run_dir(args.out.as_deref(), &config, args.output.overwrite)?;
     reservation
         .record(&dir, &cores)
         .with_context(|| format!("cannot write the core reservation in {}", reserve::DIR))?;
@@ -229,10 +222,10 @@ fn effective_config(args: &Args) -> anyhow::Result<Config> {
     if args.require_rt {
         config.rt.require_rt = true;
     }
-    if args.no_trace {
+    if args.output.no_trace {
         config.run.trace = false;
     }
-    if let Some(n) = args.decimate {
+    if let Some(n) = args.output.decimate {
         config.run.trace_decimate = n;
     }
     config.validate().map_err(|e| UsageError(e.to_string()))?;

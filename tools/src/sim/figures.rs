@@ -315,7 +315,7 @@ fn table(outcomes: &[(&CaseSpec, Outcome)], duration_s: f64) -> String {
 }
 
 pub fn main(base: &Config, args: &Args, out: &Path) -> anyhow::Result<()> {
-    let trace = super::TraceOut::from_args(args.no_trace, args.decimate);
+    let trace = super::TraceOut::from_args(args.output.no_trace, args.output.decimate);
     let mut cases = Vec::new();
     for spec in &CASES {
         let mut config = build_config(base, Some(spec.law), 1000.0, spec.continuous, args.duration)?;
@@ -329,7 +329,7 @@ pub fn main(base: &Config, args: &Args, out: &Path) -> anyhow::Result<()> {
             trace,
             keep_rows: true,
         };
-        crate::rundir::claim_check(&out.join(spec.name), args.overwrite)?;
+        crate::rundir::claim_check(&out.join(spec.name), args.output.overwrite)?;
         cases.push((spec, case));
     }
     // The three traces, and the figure CSVs (a row per 1 ms of each case).
@@ -345,7 +345,7 @@ pub fn main(base: &Config, args: &Args, out: &Path) -> anyhow::Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut outcomes = Vec::new();
     for (spec, case) in cases {
-        crate::rundir::claim(&out.join(spec.name), args.overwrite)?;
+        crate::rundir::claim(&out.join(spec.name), args.output.overwrite)?;
         errln!("sim --figures: running {} ...", spec.title);
         let o = run_case(&case, &out.join(spec.name), spec.name)?;
         super::print_outcome(spec.name, &o);

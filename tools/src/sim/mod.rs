@@ -96,15 +96,8 @@ pub struct Args {
     /// Absolute tolerance of the continuous integrator.
     #[arg(long, value_name = "TOL", default_value_t = 1e-9)]
     pub atol: f64,
-    /// Replace the run already in DIR (its files are removed first); without it such a DIR is refused.
-    #[arg(long)]
-    pub overwrite: bool,
-    /// Write no trace.csv: summary.json, figures and metrics only (they are computed from every row).
-    #[arg(long, conflicts_with = "decimate")]
-    pub no_trace: bool,
-    /// Write every N-th row of trace.csv (rows flagged with an event are always kept).
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
-    pub decimate: Option<u64>,
+    #[command(flatten)]
+    pub output: crate::rundir::OutputArgs,
 }
 
 /// What reaches trace.csv.
@@ -496,7 +489,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         return Err(UsageError("--out DIR is required (unless --figures)".to_string()).into());
     };
     let mut config = build_config(&base, args.law.map(Law::from), args.rate, args.continuous, args.duration)?;
-    let trace = TraceOut::from_args(args.no_trace, args.decimate);
+    let trace = TraceOut::from_args(args.output.no_trace, args.output.decimate);
     trace.record_in(&mut config);
     let delay = if args.delay_samples == 0 { DelaySamples::Zero } else { DelaySamples::One };
     if args.continuous && !config.schedule.is_empty() {
@@ -510,7 +503,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let case =
         Case { config, continuous: args.continuous, delay, rtol: args.rtol, atol: args.atol, trace, keep_rows: false };
     // Nothing is written before both checks pass: an earlier run stays as it was.
-    crate::rundir::claim_check(&out, args.overwrite)?;
+    crate::rundir::claim_check(&out, args.output.overwrite)?;
     let rows = case.trace.rows_of(case.output_rows());
     if let Some(w) = crate::estimate::check(
         &out,
@@ -520,7 +513,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     )? {
         errln!("{w}");
     }
-    crate::rundir::claim(&out, args.overwrite)?;
+    crate::rundir::claim(&out, args.output.overwrite)?;
     let label = if case.continuous {
         format!("{} continuous", case.config.controller.law.as_str())
     } else {
