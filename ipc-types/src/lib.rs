@@ -4,15 +4,35 @@
 //!   IMU gives it, what it applies, and its own timing);
 //! - [`CommandSample`]: the controller's answer to one state;
 //! - [`state_service_name`] / [`command_service_name`]: `<prefix>/state`, `<prefix>/command`;
-//! - [`open_service`]: the ONE place the publish-subscribe QoS is set, called by both sides;
+//! - [`open_service`]: the ONE place the publish-subscribe QoS and the contract attributes are set, called by
+//!   both sides, which then verifies what it opened (a service someone else created first is refused unless its
+//!   QoS, payload type and attributes are exactly the contract's);
 //! - [`create_publisher`]: refuses a second publisher on a service with a message naming it;
-//! - [`Grid`]: the shared time grid t_k = k T on CLOCK_MONOTONIC.
+//! - [`Grid`]: the shared time grid t_k = k T on CLOCK_MONOTONIC;
+//! - [`layout`]: every payload field's offset, size and C type, the one table the C header and the Python kit
+//!   are checked against.
+//!
+//! The wire contract in words: docs/driver-contract.md.
+
+pub mod layout;
 
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
+use iceoryx2::service::static_config::publish_subscribe::StaticConfig as PubSubConfig;
 use std::fmt;
+
+/// Version of the driver contract (docs/driver-contract.md): the meaning of fields, flags and timing. A driver
+/// written against another contract version is refused at open (service attribute `turret.contract_version`).
+pub const CONTRACT_VERSION: u32 = 1;
+/// Version of the payload layout (field order, types, offsets). It is part of both payload type names, so
+/// iceoryx2 itself refuses a peer built with another layout; `layout::tests` pins every offset to it.
+pub const LAYOUT_VERSION: u32 = 1;
+/// The units of every payload field, as the service attribute `turret.units` states them.
+pub const UNITS: &str = "angles rad, rates rad/s, accelerations rad/s^2, voltages V, t_s s, *_ns ns CLOCK_MONOTONIC";
 
 /// The iceoryx2 service flavour of every turret service (inter-process, shared memory).
 pub type Svc = ipc::Service;
@@ -39,7 +59,7 @@ pub mod command_flags {
 
 /// One sample of the plant, published at tick `seq`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("turret::StateSample")]
+#[type_name("turret::StateSample.v1")]
 #[repr(C)]
 pub struct StateSample {
     /// Tick index k of the grid (run mode) or the step (lock-step); strictly increasing per plant.
@@ -67,7 +87,7 @@ pub struct StateSample {
 
 /// The controller's answer to one state.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("turret::CommandSample")]
+#[type_name("turret::CommandSample.v1")]
 #[repr(C)]
 pub struct CommandSample {
     /// `seq` of the state this command answers.
@@ -103,6 +123,59 @@ pub const MAX_SUBSCRIBERS: usize = 2;
 /// Both processes plus a monitor or a refused second instance.
 pub const MAX_NODES: usize = 4;
 
+/// The payload types of the contract: their iceoryx2 type name (with the layout version) and field table.
+pub trait Payload: fmt::Debug + ZeroCopySend + Copy + 'static {
+    /// The iceoryx2 type name, `turret::<Type>.v<LAYOUT_VERSION>`.
+    const TYPE_NAME: &'static str;
+    /// Every field with offset, size and C type.
+    const FIELDS: &'static [layout::Field];
+}
+
+impl Payload for StateSample {
+    const TYPE_NAME: &'static str = "turret::StateSample.v1";
+    const FIELDS: &'static [layout::Field] = layout::STATE_FIELDS;
+}
+
+impl Payload for CommandSample {
+    const TYPE_NAME: &'static str = "turret::CommandSample.v1";
+    const FIELDS: &'static [layout::Field] = layout::COMMAND_FIELDS;
+}
+
+/// The QoS of every turret service, the ONE definition both sides use to create and then to verify.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Qos {
+    pub max_publishers: usize,
+    pub max_subscribers: usize,
+    pub max_nodes: usize,
+    pub subscriber_max_buffer_size: usize,
+    pub subscriber_max_borrowed_samples: usize,
+    pub history_size: usize,
+    pub safe_overflow: bool,
+}
+
+/// One publisher (the one-writer rule), small buffers, safe overflow (a slow reader loses old samples, never
+/// blocks the writer), no history (a late joiner must not act on an old sample).
+pub const QOS: Qos = Qos {
+    max_publishers: 1,
+    max_subscribers: MAX_SUBSCRIBERS,
+    max_nodes: MAX_NODES,
+    subscriber_max_buffer_size: SUBSCRIBER_BUFFER,
+    subscriber_max_borrowed_samples: SUBSCRIBER_BUFFER,
+    history_size: 0,
+    safe_overflow: true,
+};
+
+/// The service attributes every turret service carries (`iox2 service details <name>` shows them):
+/// contract version, payload layout, period and units. A service lacking one, or with another value, is refused.
+pub fn attributes(type_name: &str, period_ns: u64) -> [(&'static str, String); 4] {
+    [
+        ("turret.contract_version", CONTRACT_VERSION.to_string()),
+        ("turret.payload", type_name.to_string()),
+        ("turret.period_ns", period_ns.to_string()),
+        ("turret.units", UNITS.to_string()),
+    ]
+}
+
 /// What went wrong setting up a port, naming the service.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum IpcError {
@@ -113,6 +186,14 @@ pub enum IpcError {
     Service {
         service: String,
         reason: String,
+    },
+    /// The service exists but is not the contract's: someone else created it with another QoS, payload type or
+    /// attributes. Running on it would lift a rule (e.g. one publisher) or read garbage: refused.
+    Foreign {
+        service: String,
+        setting: String,
+        expected: String,
+        found: String,
     },
     /// A live publisher already owns the service (only one allowed).
     PublisherTaken {
@@ -127,11 +208,27 @@ pub enum IpcError {
     },
 }
 
+impl IpcError {
+    /// The exit code of a process that stops on this error: 2 (a refusal) for a foreign service, else 1.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            IpcError::Foreign { .. } => 2,
+            _ => 1,
+        }
+    }
+}
+
 impl fmt::Display for IpcError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             IpcError::BadName { service, reason } => write!(f, "invalid service name `{service}`: {reason}"),
             IpcError::Service { service, reason } => write!(f, "cannot open service `{service}`: {reason}"),
+            IpcError::Foreign { service, setting, expected, found } => write!(
+                f,
+                "refusing service `{service}`: its {setting} is {found}, the turret contract needs {expected} (it \
+                 was created by a process that does not follow docs/driver-contract.md; stop it, or use another \
+                 service prefix)"
+            ),
             IpcError::PublisherTaken { service } => write!(
                 f,
                 "service `{service}` already has its one publisher: another instance is running with the same \
@@ -177,30 +274,152 @@ pub fn cleanup_dead_nodes(node: &Node<Svc>) -> (u64, u64) {
     (state.cleanups, state.failed_cleanups)
 }
 
-/// Opens (or creates) the publish-subscribe service `name` with THE QoS of every turret service: one
-/// publisher, small buffers, safe overflow (a slow reader loses old samples, never blocks the writer), no
-/// history (a late joiner must not act on an old sample).
-pub fn open_service<T: fmt::Debug + ZeroCopySend + 'static>(
+fn foreign(service: &str, setting: &str, expected: impl fmt::Display, found: impl fmt::Display) -> IpcError {
+    IpcError::Foreign {
+        service: service.to_string(),
+        setting: setting.to_string(),
+        expected: expected.to_string(),
+        found: found.to_string(),
+    }
+}
+
+/// Compares a service's static QoS with [`QOS`], naming the first setting that differs.
+pub fn verify_qos(service: &str, found: &PubSubConfig) -> Result<(), IpcError> {
+    let checks: [(&str, usize, usize); 6] = [
+        ("max_publishers", QOS.max_publishers, found.max_publishers()),
+        ("max_subscribers", QOS.max_subscribers, found.max_subscribers()),
+        ("max_nodes", QOS.max_nodes, found.max_nodes()),
+        ("subscriber_max_buffer_size", QOS.subscriber_max_buffer_size, found.subscriber_max_buffer_size()),
+        (
+            "subscriber_max_borrowed_samples",
+            QOS.subscriber_max_borrowed_samples,
+            found.subscriber_max_borrowed_samples(),
+        ),
+        ("history_size", QOS.history_size, found.history_size()),
+    ];
+    for (setting, want, got) in checks {
+        if want != got {
+            return Err(foreign(service, &format!("QoS {setting}"), want, got));
+        }
+    }
+    if found.has_safe_overflow() != QOS.safe_overflow {
+        return Err(foreign(service, "QoS safe_overflow", QOS.safe_overflow, found.has_safe_overflow()));
+    }
+    Ok(())
+}
+
+/// Compares a service's payload type and attributes with the contract's, naming the first that differs.
+fn verify_static<T: Payload>(
+    service: &str,
+    found: &iceoryx2::service::static_config::StaticConfig,
+    period_ns: u64,
+) -> Result<(), IpcError> {
+    let MessagingPattern::PublishSubscribe(ps) = found.messaging_pattern() else {
+        return Err(foreign(
+            service,
+            "messaging pattern",
+            "publish-subscribe",
+            format!("{:?}", found.messaging_pattern()),
+        ));
+    };
+    let payload = ps.message_type_details().payload;
+    let (name, size, align) = (payload.type_name().to_string(), payload.size(), payload.alignment());
+    let (want_size, want_align) = (std::mem::size_of::<T>(), std::mem::align_of::<T>());
+    if name != T::TYPE_NAME || size != want_size || align != want_align {
+        return Err(foreign(
+            service,
+            "payload type",
+            format!("{} (size {want_size}, alignment {want_align})", T::TYPE_NAME),
+            format!("{name} (size {size}, alignment {align})"),
+        ));
+    }
+    let user_header = ps.message_type_details().user_header;
+    if user_header.size() != 0 {
+        return Err(foreign(
+            service,
+            "user header",
+            "none (size 0)",
+            format!("{} (size {})", user_header.type_name(), user_header.size()),
+        ));
+    }
+    verify_qos(service, ps)?;
+    verify_attributes(service, found.attributes(), T::TYPE_NAME, period_ns)
+}
+
+fn verify_attributes(service: &str, found: &AttributeSet, type_name: &str, period_ns: u64) -> Result<(), IpcError> {
+    for (key, want) in attributes(type_name, period_ns) {
+        let values: Vec<String> =
+            found.iter().filter(|a| a.key().as_bytes() == key.as_bytes()).map(|a| a.value().to_string()).collect();
+        if values != [want.clone()] {
+            let got = if values.is_empty() { "missing".to_string() } else { format!("`{}`", values.join("`, `")) };
+            return Err(foreign(service, &format!("attribute `{key}`"), format!("`{want}`"), got));
+        }
+    }
+    Ok(())
+}
+
+/// When iceoryx2 refused to open an existing service, reads its static configuration to say which setting
+/// differs; None when it cannot be read (then iceoryx2's own error is reported).
+fn explain_refusal<T: Payload>(
+    node: &Node<Svc>,
+    service_name: &ServiceName,
+    name: &str,
+    period_ns: u64,
+) -> Option<IpcError> {
+    let details = <Svc as iceoryx2::service::Service>::details(
+        service_name,
+        node.config(),
+        iceoryx2::service::messaging_pattern::MessagingPattern::PublishSubscribe,
+    )
+    .ok()??;
+    verify_static::<T>(name, &details.static_details, period_ns).err()
+}
+
+/// Opens (or creates) the publish-subscribe service `name` with THE QoS of every turret service ([`QOS`]) and
+/// the contract attributes ([`attributes`]), then verifies that what it opened is exactly that: a service that
+/// another process created first with other settings (e.g. iceoryx2's defaults of 2 publishers) is refused with
+/// [`IpcError::Foreign`] naming the setting, so it cannot lift the one-publisher rule.
+pub fn open_service<T: Payload>(
     node: &Node<Svc>,
     name: &str,
+    period_ns: u64,
 ) -> Result<PubSubFactory<Svc, T, ()>, IpcError> {
     let service_name = ServiceName::new(name)
         .map_err(|e| IpcError::BadName { service: name.to_string(), reason: format!("{e:?}") })?;
-    node.service_builder(&service_name)
+    let mut verifier = AttributeVerifier::new();
+    for (key, value) in attributes(T::TYPE_NAME, period_ns) {
+        let bad = |e: String| IpcError::Service { service: name.to_string(), reason: format!("attribute {key}: {e}") };
+        let k = AttributeKey::try_from(key).map_err(|e| bad(format!("{e:?}")))?;
+        let v = AttributeValue::try_from(value.as_str()).map_err(|e| bad(format!("{e:?}")))?;
+        verifier = verifier.require(&k, &v).map_err(|e| bad(format!("{e:?}")))?;
+    }
+    let opened = node
+        .service_builder(&service_name)
         .publish_subscribe::<T>()
-        .max_publishers(1)
-        .max_subscribers(MAX_SUBSCRIBERS)
-        .max_nodes(MAX_NODES)
-        .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-        .subscriber_max_borrowed_samples(SUBSCRIBER_BUFFER)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(|e| IpcError::Service { service: name.to_string(), reason: format!("{e:?}") })
+        .max_publishers(QOS.max_publishers)
+        .max_subscribers(QOS.max_subscribers)
+        .max_nodes(QOS.max_nodes)
+        .subscriber_max_buffer_size(QOS.subscriber_max_buffer_size)
+        .subscriber_max_borrowed_samples(QOS.subscriber_max_borrowed_samples)
+        .history_size(QOS.history_size)
+        .enable_safe_overflow(QOS.safe_overflow)
+        .open_or_create_with_attributes(&verifier);
+    let service = match opened {
+        Ok(s) => s,
+        Err(e) => {
+            return Err(explain_refusal::<T>(node, &service_name, name, period_ns)
+                .unwrap_or_else(|| IpcError::Service { service: name.to_string(), reason: format!("{e:?}") }));
+        }
+    };
+    // iceoryx2 opens a service whose limits are at least those requested: 2 publishers satisfy a request for
+    // 1. The contract needs them equal.
+    verify_qos(name, service.static_config())?;
+    verify_attributes(name, service.attributes(), T::TYPE_NAME, period_ns)?;
+    Ok(service)
 }
 
 /// The one publisher of service `name`; a second one is refused with [`IpcError::PublisherTaken`].
-pub fn create_publisher<T: fmt::Debug + ZeroCopySend + 'static>(
+pub fn create_publisher<T: Payload>(
     service: &PubSubFactory<Svc, T, ()>,
     name: &str,
 ) -> Result<Publisher<Svc, T, ()>, IpcError> {
@@ -210,7 +429,7 @@ pub fn create_publisher<T: fmt::Debug + ZeroCopySend + 'static>(
     })
 }
 
-pub fn create_subscriber<T: fmt::Debug + ZeroCopySend + 'static>(
+pub fn create_subscriber<T: Payload>(
     service: &PubSubFactory<Svc, T, ()>,
     name: &str,
 ) -> Result<Subscriber<Svc, T, ()>, IpcError> {
@@ -285,15 +504,102 @@ mod tests {
         assert_eq!(std::mem::size_of::<CommandSample>(), 8 * 7 + 8);
     }
 
+    const PERIOD: u64 = 1_000_000;
+
+    fn foreign_prefix(test: &str) -> String {
+        format!("ipc-types-{test}-{}", std::process::id())
+    }
+
+    #[test]
+    fn a_foreign_service_with_default_qos_is_refused_naming_the_setting() {
+        // A process that creates <prefix>/command first with iceoryx2's defaults (2 publishers, 8 subscribers).
+        let name = command_service_name(&foreign_prefix("qos"));
+        let node = create_node("ipc_types_foreign").unwrap();
+        let sn = ServiceName::new(&name).unwrap();
+        let _foreign = node.service_builder(&sn).publish_subscribe::<CommandSample>().create().unwrap();
+        let err = open_service::<CommandSample>(&node, &name, PERIOD).unwrap_err();
+        match &err {
+            IpcError::Foreign { service, setting, expected, found } => {
+                assert_eq!(service, &name);
+                assert_eq!(setting, "QoS max_publishers");
+                assert_eq!((expected.as_str(), found.as_str()), ("1", "2"));
+            }
+            other => panic!("expected a Foreign refusal, got {other:?}"),
+        }
+        assert_eq!(err.exit_code(), 2);
+        let msg = err.to_string();
+        assert!(msg.contains(&name) && msg.contains("max_publishers"), "{msg}");
+    }
+
+    #[test]
+    fn a_foreign_service_with_the_contract_qos_but_no_attributes_is_refused() {
+        let name = state_service_name(&foreign_prefix("attrs"));
+        let node = create_node("ipc_types_foreign_attrs").unwrap();
+        let sn = ServiceName::new(&name).unwrap();
+        let _foreign = node
+            .service_builder(&sn)
+            .publish_subscribe::<StateSample>()
+            .max_publishers(1)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .subscriber_max_borrowed_samples(SUBSCRIBER_BUFFER)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create()
+            .unwrap();
+        let err = open_service::<StateSample>(&node, &name, PERIOD).unwrap_err();
+        let msg = err.to_string();
+        assert!(matches!(err, IpcError::Foreign { .. }), "{err:?}");
+        assert!(msg.contains(&name) && msg.contains("attribute `turret.contract_version`"), "{msg}");
+    }
+
+    #[test]
+    fn another_period_is_refused_naming_the_attribute() {
+        let name = state_service_name(&foreign_prefix("period"));
+        let node = create_node("ipc_types_period").unwrap();
+        let _ours = open_service::<StateSample>(&node, &name, PERIOD).unwrap();
+        let err = open_service::<StateSample>(&node, &name, 2 * PERIOD).unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("attribute `turret.period_ns`") && msg.contains("2000000"), "{msg}");
+    }
+
+    /// A same-sized payload of another layout version (what a stale or foreign driver would bring).
+    #[derive(Debug, Clone, Copy, ZeroCopySend)]
+    #[type_name("turret::StateSample.v0")]
+    #[repr(C)]
+    struct OldState {
+        words: [u64; 19],
+    }
+
+    #[test]
+    fn a_payload_of_another_layout_version_is_refused_naming_both_types() {
+        assert_eq!(std::mem::size_of::<OldState>(), std::mem::size_of::<StateSample>());
+        let name = state_service_name(&foreign_prefix("layout"));
+        let node = create_node("ipc_types_layout").unwrap();
+        let sn = ServiceName::new(&name).unwrap();
+        let _foreign = node.service_builder(&sn).publish_subscribe::<OldState>().create().unwrap();
+        let err = open_service::<StateSample>(&node, &name, PERIOD).unwrap_err();
+        match &err {
+            IpcError::Foreign { service, setting, expected, found } => {
+                assert_eq!(service, &name);
+                assert_eq!(setting, "payload type");
+                assert!(expected.starts_with("turret::StateSample.v1 (size 152"), "{expected}");
+                assert!(found.starts_with("turret::StateSample.v0 (size 152"), "{found}");
+            }
+            other => panic!("expected a Foreign refusal, got {other:?}"),
+        }
+    }
+
     #[test]
     fn second_publisher_is_refused_naming_the_service() {
         let prefix = format!("ipc-types-test-{}", std::process::id());
         let name = command_service_name(&prefix);
         let node = create_node("ipc_types_test").unwrap();
-        let service = open_service::<CommandSample>(&node, &name).unwrap();
+        let service = open_service::<CommandSample>(&node, &name, PERIOD).unwrap();
         let first = create_publisher(&service, &name).unwrap();
         let node2 = create_node("ipc_types_test_2").unwrap();
-        let service2 = open_service::<CommandSample>(&node2, &name).unwrap();
+        let service2 = open_service::<CommandSample>(&node2, &name, PERIOD).unwrap();
         let err = create_publisher(&service2, &name).unwrap_err();
         assert_eq!(err, IpcError::PublisherTaken { service: name.clone() });
         let msg = err.to_string();

@@ -91,9 +91,10 @@ fn run(args: Args) -> Result<(), String> {
     ipc_types::cleanup_dead_nodes(&node);
     let state_name = state_service_name(&args.service_prefix);
     let command_name = command_service_name(&args.service_prefix);
-    let state_service = open_service::<StateSample>(&node, &state_name).map_err(|e| e.to_string())?;
+    let state_service = open_service::<StateSample>(&node, &state_name, args.period_ns).map_err(|e| e.to_string())?;
     let publisher = create_publisher(&state_service, &state_name).map_err(|e| e.to_string())?;
-    let command_service = open_service::<CommandSample>(&node, &command_name).map_err(|e| e.to_string())?;
+    let command_service =
+        open_service::<CommandSample>(&node, &command_name, args.period_ns).map_err(|e| e.to_string())?;
     let subscriber = create_subscriber(&command_service, &command_name).map_err(|e| e.to_string())?;
 
     let period = args.period_ns;

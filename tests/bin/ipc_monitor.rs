@@ -29,6 +29,9 @@ struct Args {
     /// Stop once this file exists (the test's clean way to end the monitor).
     #[arg(long)]
     stop_file: Option<PathBuf>,
+    /// The run's period (rt.period_ns): part of the services' contract attributes.
+    #[arg(long, default_value_t = 1_000_000)]
+    period_ns: u64,
 }
 
 fn main() -> std::process::ExitCode {
@@ -45,8 +48,8 @@ fn run(args: Args) -> Result<(), String> {
     let node = create_node("ipc_monitor").map_err(|e| e.to_string())?;
     let state_name = state_service_name(&args.service_prefix);
     let command_name = command_service_name(&args.service_prefix);
-    let states = open_service::<StateSample>(&node, &state_name).map_err(|e| e.to_string())?;
-    let commands = open_service::<CommandSample>(&node, &command_name).map_err(|e| e.to_string())?;
+    let states = open_service::<StateSample>(&node, &state_name, args.period_ns).map_err(|e| e.to_string())?;
+    let commands = open_service::<CommandSample>(&node, &command_name, args.period_ns).map_err(|e| e.to_string())?;
     let state_sub = create_subscriber(&states, &state_name).map_err(|e| e.to_string())?;
     let command_sub = create_subscriber(&commands, &command_name).map_err(|e| e.to_string())?;
     let file = std::fs::File::create(&args.out).map_err(|e| format!("cannot create {}: {e}", args.out.display()))?;

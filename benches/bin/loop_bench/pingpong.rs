@@ -85,9 +85,9 @@ pub fn run(
         let root = ipc_root_dir.to_string();
         std::thread::Builder::new().name("pingpong-plant".into()).spawn(move || -> anyhow::Result<PlantOut> {
             let node = ipc_types::create_node_in("loop_bench_plant", &root)?;
-            let state_svc = ipc_types::open_service::<StateSample>(&node, &state_name)?;
+            let state_svc = ipc_types::open_service::<StateSample>(&node, &state_name, period_ns)?;
             let publisher = ipc_types::create_publisher(&state_svc, &state_name)?;
-            let cmd_svc = ipc_types::open_service::<CommandSample>(&node, &cmd_name)?;
+            let cmd_svc = ipc_types::open_service::<CommandSample>(&node, &cmd_name, period_ns)?;
             let sub = ipc_types::create_subscriber(&cmd_svc, &cmd_name)?;
             ready.wait();
             let guard = apply(&request(plant));
@@ -162,9 +162,9 @@ pub fn run(
         let root = ipc_root_dir.to_string();
         std::thread::Builder::new().name("pingpong-controller".into()).spawn(move || -> anyhow::Result<CtrlOut> {
             let node = ipc_types::create_node_in("loop_bench_controller", &root)?;
-            let cmd_svc = ipc_types::open_service::<CommandSample>(&node, &cmd_name)?;
+            let cmd_svc = ipc_types::open_service::<CommandSample>(&node, &cmd_name, period_ns)?;
             let publisher = ipc_types::create_publisher(&cmd_svc, &cmd_name)?;
-            let state_svc = ipc_types::open_service::<StateSample>(&node, &state_name)?;
+            let state_svc = ipc_types::open_service::<StateSample>(&node, &state_name, period_ns)?;
             let sub = ipc_types::create_subscriber(&state_svc, &state_name)?;
             ready.wait();
             let guard = apply(&request(ctrl));

@@ -369,7 +369,7 @@ pub fn spawn_monitor(
         let guard = apply(&rt_request(&spec));
         let empty = MonitorRun { seen: Vec::new(), full: false, settings: guard.settings.clone() };
         let sub = match create_node_in("loop_bench_monitor", &root).and_then(|node| {
-            let service = open_service::<CommandSample>(&node, &name)?;
+            let service = open_service::<CommandSample>(&node, &name, period_ns)?;
             let sub = create_subscriber(&service, &name)?;
             Ok((node, service, sub))
         }) {

@@ -63,8 +63,8 @@ fn controller_cycle_allocates_nothing_but_the_iceoryx2_loan() {
     let node = ipc_types::create_node("alloc_test").unwrap();
     let state_name = ipc_types::state_service_name(&prefix);
     let cmd_name = ipc_types::command_service_name(&prefix);
-    let state_service = ipc_types::open_service::<StateSample>(&node, &state_name).unwrap();
-    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name).unwrap();
+    let state_service = ipc_types::open_service::<StateSample>(&node, &state_name, 1_000_000).unwrap();
+    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name, 1_000_000).unwrap();
     let plant_pub = ipc_types::create_publisher(&state_service, &state_name).unwrap();
     let plant_sub = ipc_types::create_subscriber(&cmd_service, &cmd_name).unwrap();
     let publisher = ipc_types::create_publisher(&cmd_service, &cmd_name).unwrap();

@@ -134,10 +134,11 @@ fn run(args: Args) -> Result<u8, Fail> {
     }
     let cmd_name = ipc_types::command_service_name(prefix);
     let state_name = ipc_types::state_service_name(prefix);
-    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
+    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name, config.rt.period_ns)
+        .map_err(|e| fail(e.exit_code(), e.to_string()))?;
     let publisher = ipc_types::create_publisher(&cmd_service, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
-    let state_service =
-        ipc_types::open_service::<StateSample>(&node, &state_name).map_err(|e| fail(1, e.to_string()))?;
+    let state_service = ipc_types::open_service::<StateSample>(&node, &state_name, config.rt.period_ns)
+        .map_err(|e| fail(e.exit_code(), e.to_string()))?;
     let subscriber = ipc_types::create_subscriber(&state_service, &state_name).map_err(|e| fail(1, e.to_string()))?;
 
     let mut cycle = Cycle::new(law, config.controller.watchdog_periods);

@@ -163,10 +163,11 @@ fn run(args: Args) -> Result<u8, Fail> {
     }
     let state_name = ipc_types::state_service_name(prefix);
     let cmd_name = ipc_types::command_service_name(prefix);
-    let state_service =
-        ipc_types::open_service::<StateSample>(&node, &state_name).map_err(|e| fail(1, e.to_string()))?;
+    let state_service = ipc_types::open_service::<StateSample>(&node, &state_name, config.rt.period_ns)
+        .map_err(|e| fail(e.exit_code(), e.to_string()))?;
     let publisher = ipc_types::create_publisher(&state_service, &state_name).map_err(|e| fail(1, e.to_string()))?;
-    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
+    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name, config.rt.period_ns)
+        .map_err(|e| fail(e.exit_code(), e.to_string()))?;
     let subscriber = ipc_types::create_subscriber(&cmd_service, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
 
     let mut pl = PlantLoop::new(Plant::new(&config), &config);

@@ -1,0 +1,301 @@
+"""turret-arc driver kit for Python: the wire contract of docs/driver-contract.md as ctypes mirrors, and the
+services opened with exactly the contract's QoS and attributes.
+
+Needs PyPI's ``iceoryx2`` at the version of the Rust crate the controller is built with (pinned in
+drivers/python/requirements.txt; the services of two iceoryx2 versions need not be compatible).
+
+    import turret_driver as td
+    ports = td.open_driver_ports(prefix, period_ns)      # raises td.ContractError on a foreign service
+    ports.publish_state(td.StateSample(seq=k, ...))
+    cmd = ports.newest_command()                          # None when nothing arrived
+
+A ContractError names the service and the setting; a driver should print it and exit 2, as the Rust
+processes do.
+"""
+
+import ctypes
+import os
+import time
+
+import iceoryx2 as iox2
+
+CONTRACT_VERSION = 1
+LAYOUT_VERSION = 1
+UNITS = "angles rad, rates rad/s, accelerations rad/s^2, voltages V, t_s s, *_ns ns CLOCK_MONOTONIC"
+
+# StateSample.flags
+STATE_FROZEN = 1 << 0
+STATE_ROUND_TRIP_VALID = 1 << 1
+STATE_SAFE_APPLIED = 1 << 2
+STATE_LOCKSTEP = 1 << 3
+# CommandSample.flags
+COMMAND_END_OF_RUN = 1 << 0
+COMMAND_SAFE_COMMAND = 1 << 1
+
+_u64, _u32, _f64 = ctypes.c_uint64, ctypes.c_uint32, ctypes.c_double
+_f64x2 = ctypes.c_double * 2
+
+
+class StateSample(ctypes.Structure):
+    """What the driver publishes on ``<prefix>/state`` at every tick (152 bytes)."""
+
+    _fields_ = [
+        ("seq", _u64),
+        ("step", _u64),
+        ("t_sample_ns", _u64),
+        ("t_s", _f64),
+        ("theta_rad", _f64x2),
+        ("theta_dot_rad_s", _f64x2),
+        ("theta_bar_rad", _f64x2),
+        ("theta_bar_dot_rad_s", _f64x2),
+        ("theta_bar_ddot_rad_s2", _f64x2),
+        ("applied_u_v", _f64x2),
+        ("plant_wake_ns", _u64),
+        ("round_trip_ns", _u64),
+        ("flags", _u32),
+        ("reserved", _u32),
+    ]
+
+    @staticmethod
+    def type_name():
+        return "turret::StateSample.v%d" % LAYOUT_VERSION
+
+
+class CommandSample(ctypes.Structure):
+    """What the controller publishes on ``<prefix>/command`` (64 bytes)."""
+
+    _fields_ = [
+        ("answers_seq", _u64),
+        ("t_state_ns", _u64),
+        ("t_publish_ns", _u64),
+        ("cycle", _u64),
+        ("u_v", _f64x2),
+        ("alpha_hat", _f64),
+        ("flags", _u32),
+        ("law_flags", _u32),
+    ]
+
+    @staticmethod
+    def type_name():
+        return "turret::CommandSample.v%d" % LAYOUT_VERSION
+
+
+# The QoS of every turret service (ipc_types::QOS). Exactly these: a service created with others is refused.
+QOS = {
+    "max_publishers": 1,
+    "max_subscribers": 2,
+    "max_nodes": 4,
+    "subscriber_max_buffer_size": 2,
+    "subscriber_max_borrowed_samples": 2,
+    "history_size": 0,
+    "safe_overflow": True,
+}
+SUBSCRIBER_BUFFER = 2
+
+
+def attributes(type_name, period_ns):
+    """The service attributes of the contract (ipc_types::attributes)."""
+    return [
+        ("turret.contract_version", str(CONTRACT_VERSION)),
+        ("turret.payload", type_name),
+        ("turret.period_ns", str(int(period_ns))),
+        ("turret.units", UNITS),
+    ]
+
+
+def state_service_name(prefix):
+    return prefix + "/state"
+
+
+def command_service_name(prefix):
+    return prefix + "/command"
+
+
+class ContractError(Exception):
+    """A service that is not the contract's (QoS, payload type or attributes differ): refuse, exit 2."""
+
+    def __init__(self, service, setting, expected, found):
+        self.service, self.setting, self.expected, self.found = service, setting, expected, found
+        super().__init__(
+            "refusing service `%s`: its %s is %s, the turret contract needs %s (it was created by a process "
+            "that does not follow docs/driver-contract.md; stop it, or use another service prefix)"
+            % (service, setting, found, expected)
+        )
+
+
+def _verify(service_name, service, ctype, period_ns):
+    sc = service.static_config
+    found = {
+        "max_publishers": sc.max_publishers,
+        "max_subscribers": sc.max_subscribers,
+        "max_nodes": sc.max_nodes,
+        "subscriber_max_buffer_size": sc.subscriber_max_buffer_size,
+        "subscriber_max_borrowed_samples": sc.subscriber_max_borrowed_samples,
+        "history_size": sc.history_size,
+        "safe_overflow": sc.has_safe_overflow,
+    }
+    for key, want in QOS.items():
+        if found[key] != want:
+            raise ContractError(service_name, "QoS " + key, str(want).lower(), str(found[key]).lower())
+    payload = sc.message_type_details.payload
+    name = payload.type_name.to_string() if hasattr(payload.type_name, "to_string") else str(payload.type_name)
+    have = {}
+    for attr in service.attributes.values:
+        have.setdefault(attr.key.to_string(), []).append(attr.value.to_string())
+    for key, want in attributes(ctype.type_name(), period_ns):
+        got = have.get(key, [])
+        if got != [want]:
+            raise ContractError(
+                service_name, "attribute `%s`" % key, "`%s`" % want, "missing" if not got else "`%s`" % "`, `".join(got)
+            )
+    return name
+
+
+def _open(node, name, ctype, period_ns):
+    verifier = iox2.AttributeVerifier.new()
+    for key, value in attributes(ctype.type_name(), period_ns):
+        verifier = verifier.require(iox2.AttributeKey.new(key), iox2.AttributeValue.new(value))
+    builder = (
+        node.service_builder(iox2.ServiceName.new(name))
+        .publish_subscribe(ctype)
+        .max_publishers(QOS["max_publishers"])
+        .max_subscribers(QOS["max_subscribers"])
+        .max_nodes(QOS["max_nodes"])
+        .subscriber_max_buffer_size(QOS["subscriber_max_buffer_size"])
+        .subscriber_max_borrowed_samples(QOS["subscriber_max_borrowed_samples"])
+        .history_size(QOS["history_size"])
+        .enable_safe_overflow(QOS["safe_overflow"])
+    )
+    try:
+        service = builder.open_or_create_with_attributes(verifier)
+    except Exception as e:  # iceoryx2 names only the kind (e.g. IncompatibleTypes); say which setting we need
+        raise ContractError(
+            name,
+            "static configuration (iceoryx2: %s)" % (e.args[0] if e.args else type(e).__name__),
+            "payload %s (%d bytes), QoS %s, attributes %s"
+            % (ctype.type_name(), ctypes.sizeof(ctype), QOS, dict(attributes(ctype.type_name(), period_ns))),
+            "something else",
+        ) from None
+    # iceoryx2 opens a service whose limits are at least those requested (2 publishers satisfy 1): the
+    # contract needs them equal.
+    _verify(name, service, ctype, period_ns)
+    return service
+
+
+def create_node(name, root_dir=""):
+    """An iceoryx2 node that leaves SIGINT/SIGTERM to Python; ``root_dir`` is rt.ipc_root_dir."""
+    iox2.set_log_level(iox2.LogLevel.Fatal)
+    builder = iox2.NodeBuilder.new().name(iox2.NodeName.new(name)).signal_handling_mode(iox2.SignalHandlingMode.Disabled)
+    if root_dir:
+        cfg = iox2.config.global_config()
+        g = cfg.global_cfg
+        g.root_path = iox2.Path.new(root_dir if root_dir.endswith("/") else root_dir + "/")
+        cfg.global_cfg = g
+        builder = builder.config(cfg)
+    return builder.create(iox2.ServiceType.Ipc)
+
+
+class DriverPorts:
+    """A driver's two ports: the one publisher of ``<prefix>/state``, a subscriber of ``<prefix>/command``."""
+
+    def __init__(self, prefix, period_ns, root_dir="", node_name="python_driver"):
+        self.state_name = state_service_name(prefix)
+        self.command_name = command_service_name(prefix)
+        self.node = create_node(node_name, root_dir)
+        self.node.try_cleanup_dead_nodes()
+        self.state_service = _open(self.node, self.state_name, StateSample, period_ns)
+        try:
+            self.publisher = self.state_service.publisher_builder().max_loaned_samples(1).create()
+        except Exception as e:
+            raise RuntimeError(
+                "service `%s` already has its one publisher: another driver or plant-emu is running with the same "
+                "service prefix (%s)" % (self.state_name, e)
+            ) from None
+        self.command_service = _open(self.node, self.command_name, CommandSample, period_ns)
+        self.subscriber = self.command_service.subscriber_builder().buffer_size(SUBSCRIBER_BUFFER).create()
+
+    def publish_state(self, state):
+        self.publisher.send_copy(state)
+
+    def newest_command(self):
+        """Drains the subscriber; the last command received, copied out of shared memory (None if none)."""
+        newest = None
+        while True:
+            sample = self.subscriber.receive()
+            if sample is None:
+                return newest
+            c = CommandSample()
+            ctypes.memmove(ctypes.byref(c), sample.payload_ptr, ctypes.sizeof(c))
+            sample.delete()
+            newest = c
+
+    def close(self):
+        for name in ("subscriber", "publisher"):
+            port = getattr(self, name, None)
+            if port is not None:
+                port.delete()
+                setattr(self, name, None)
+
+
+def open_driver_ports(prefix, period_ns, root_dir="", node_name="python_driver"):
+    return DriverPorts(prefix, period_ns, root_dir, node_name)
+
+
+# --- clocks --------------------------------------------------------------------------------------------------
+
+_libc = ctypes.CDLL(None, use_errno=True)
+_CLOCK_MONOTONIC = 1
+_TIMER_ABSTIME = 1
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+def monotonic_ns():
+    return time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+
+
+def sleep_until_ns(t_ns):
+    """clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME): wake-up errors do not accumulate."""
+    ts = _Timespec(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+    while _libc.clock_nanosleep(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(ts), None) == 4:  # EINTR
+        pass
+
+
+class Ticker:
+    """Releases on the grid t_k = k T (CLOCK_MONOTONIC), as turret-rt's ticker: a release already past runs at
+    once, the ones before it are counted as skipped (never a burst)."""
+
+    def __init__(self, period_ns):
+        self.period_ns = period_ns
+        self.next_k = monotonic_ns() // period_ns + 1
+
+    def wait(self):
+        """Sleeps to the next release; returns (k, release_ns, wake_ns, skipped)."""
+        now = monotonic_ns()
+        k, skipped = self.next_k, 0
+        if k * self.period_ns <= now:
+            latest = now // self.period_ns
+            if latest > k:
+                skipped, k = latest - k, latest
+        release = k * self.period_ns
+        sleep_until_ns(release)
+        self.next_k = k + 1
+        return k, release, monotonic_ns(), skipped
+
+
+def try_realtime(cpu, priority):
+    """Best effort, as plant-emu: pin to ``cpu``, SCHED_FIFO ``priority``, mlockall. Returns what failed."""
+    failed = []
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except OSError as e:
+        failed.append("affinity to CPU %d refused (%s)" % (cpu, e.strerror))
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as e:
+        failed.append("SCHED_FIFO priority %d refused (%s)" % (priority, e.strerror))
+    if _libc.mlockall(1 | 2) != 0:  # MCL_CURRENT | MCL_FUTURE
+        failed.append("mlockall refused (errno %d)" % ctypes.get_errno())
+    return failed
