@@ -168,14 +168,19 @@ def _open(node, name, ctype, period_ns):
     )
     try:
         service = builder.open_or_create_with_attributes(verifier)
-    except Exception as e:  # iceoryx2 names only the kind (e.g. IncompatibleTypes); say which setting we need
-        raise ContractError(
-            name,
-            "static configuration (iceoryx2: %s)" % (e.args[0] if e.args else type(e).__name__),
-            "payload %s (%d bytes), QoS %s, attributes %s"
-            % (ctype.type_name(), ctypes.sizeof(ctype), QOS, dict(attributes(ctype.type_name(), period_ns))),
-            "something else",
-        ) from None
+    except Exception as e:
+        # iceoryx2 names only the kind of mismatch; open the service as it is to name the setting.
+        try:
+            existing = node.service_builder(iox2.ServiceName.new(name)).publish_subscribe(ctype).open()
+        except Exception as e2:
+            raise ContractError(
+                name,
+                "payload type",
+                "%s (size %d, alignment %d)" % (ctype.type_name(), ctypes.sizeof(ctype), ctypes.alignment(ctype)),
+                "another type (iceoryx2: %s)" % (e2.args[0] if e2.args else type(e2).__name__),
+            ) from None
+        _verify(name, existing, ctype, period_ns)
+        raise ContractError(name, "static configuration", "the contract's", "refused by iceoryx2: %s" % (e.args[0] if e.args else e)) from None
     # iceoryx2 opens a service whose limits are at least those requested (2 publishers satisfy 1): the
     # contract needs them equal.
     _verify(name, service, ctype, period_ns)
@@ -217,16 +222,23 @@ class DriverPorts:
     def publish_state(self, state):
         self.publisher.send_copy(state)
 
+    def receive_command(self):
+        """The next command received (oldest first), copied out of shared memory; None if none is waiting."""
+        sample = self.subscriber.receive()
+        if sample is None:
+            return None
+        c = CommandSample()
+        ctypes.memmove(ctypes.byref(c), sample.payload_ptr, ctypes.sizeof(c))
+        sample.delete()
+        return c
+
     def newest_command(self):
-        """Drains the subscriber; the last command received, copied out of shared memory (None if none)."""
+        """Drains the subscriber: the last command received (None if none)."""
         newest = None
         while True:
-            sample = self.subscriber.receive()
-            if sample is None:
+            c = self.receive_command()
+            if c is None:
                 return newest
-            c = CommandSample()
-            ctypes.memmove(ctypes.byref(c), sample.payload_ptr, ctypes.sizeof(c))
-            sample.delete()
             newest = c
 
     def close(self):

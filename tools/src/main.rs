@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod config_cmd;
+mod driver_check;
 mod plot;
 mod replay;
 mod report;
@@ -54,6 +55,8 @@ enum Command {
     Replay(replay::Args),
     /// Print the effective configuration (embedded defaults overlaid with FILE), as TOML.
     Config(config_cmd::Args),
+    #[command(about = "Check a running driver (plant-emu or your own) against the driver contract, clause by clause")]
+    DriverCheck(driver_check::Args),
 }
 
 fn main() -> ExitCode {
@@ -64,6 +67,7 @@ fn main() -> ExitCode {
         Command::Report(a) => report::main(a),
         Command::Replay(a) => replay::main(a),
         Command::Config(a) => config_cmd::main(a),
+        Command::DriverCheck(a) => driver_check::main(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,173 @@
+//! Drivers in place of plant-emu (docs/driver-contract.md): `turret driver-check` passes plant-emu and the
+//! Python example driver, fails a deliberately broken driver on exactly the clause it breaks, and a service
+//! pre-created by a foreign process with other QoS is refused by plant-emu and by the Python kit.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+use turret_tests::{
+    Finished, Proc, RtArgs, TempDir, rt_lock, run_to_end, spawn_plant, turret_bin, unique_prefix, workspace_root,
+};
+
+const CLAUSES: [&str; 8] = [
+    "frozen until the first command",
+    "one state per tick, seq + 1",
+    "stamps monotonic, on the grid",
+    "command latched at the next tick",
+    "previous command held when one is missing",
+    "NaN/Inf commands rejected",
+    "safe state after the watchdog window",
+    "END_OF_RUN ends it",
+];
+
+fn python_driver() -> PathBuf {
+    workspace_root().join("drivers/python/truth_plant.py")
+}
+
+/// `python3 SCRIPT ARGS` with the turret binary the kit should ask for the configuration's defaults.
+fn python(script: &Path, args: &[&str]) -> Command {
+    let mut cmd = Command::new("python3");
+    cmd.arg(script).args(args).env("TURRET_BIN", turret_bin());
+    cmd
+}
+
+fn driver_check(tmp: &TempDir, name: &str, prefix: &str) -> Finished {
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["driver-check", "--prefix", prefix, "--connect-timeout-s", "20", "--record"]).arg(tmp.subdir(name));
+    run_to_end(name, cmd, tmp.path(), Duration::from_secs(60))
+}
+
+/// The PASS/FAIL word of every clause, in order; panics if a clause line is missing.
+fn verdicts(stdout: &str) -> Vec<(&'static str, bool)> {
+    CLAUSES
+        .iter()
+        .map(|c| {
+            let pass = stdout.lines().any(|l| l.starts_with(&format!("PASS {c}:")));
+            let fail = stdout.lines().any(|l| l.starts_with(&format!("FAIL {c}:")));
+            assert!(pass ^ fail, "clause `{c}` not reported exactly once:\n{stdout}");
+            (*c, pass)
+        })
+        .collect()
+}
+
+fn assert_all_pass(who: &str, r: &Finished) {
+    let failed: Vec<_> = verdicts(&r.stdout).into_iter().filter(|(_, p)| !p).collect();
+    assert!(failed.is_empty() && r.code() == Some(0), "{who}: {failed:?}\n{}\n{}", r.stdout, r.stderr);
+}
+
+#[test]
+fn driver_check_passes_plant_emu() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("dc-plant-emu");
+    let prefix = unique_prefix("dc-plant-emu");
+    let mut args = RtArgs::new(&tmp.subdir("plant"), &prefix);
+    args.extra = vec!["--max-duration-s".into(), "30".into()];
+    let mut plant = spawn_plant("plant-emu", &args);
+    let r = driver_check(&tmp, "check", &prefix);
+    assert_all_pass("plant-emu", &r);
+    // END_OF_RUN: plant-emu stops by itself.
+    plant.expect_exit(Duration::from_secs(5), 0);
+}
+
+fn start_python(tmp: &TempDir, name: &str, script: &Path, pre: &[&str], prefix: &str) -> Proc {
+    let out = tmp.subdir(name);
+    let out_s = out.to_str().unwrap().to_string();
+    let mut args: Vec<&str> = pre.to_vec();
+    args.extend(["--out", &out_s, "--service-prefix", prefix, "--max-duration-s", "30"]);
+    Proc::spawn(name, python(script, &args), &out)
+}
+
+#[test]
+fn driver_check_passes_the_python_driver_and_it_reports_its_wake_latency() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("dc-python");
+    let prefix = unique_prefix("dc-python");
+    let mut driver = start_python(&tmp, "python-driver", &python_driver(), &[], &prefix);
+    let r = driver_check(&tmp, "check", &prefix);
+    assert_all_pass("the Python driver", &r);
+    driver.expect_exit(Duration::from_secs(10), 0);
+    // Its timing is Python's: reported (measured), not judged.
+    let wake =
+        std::fs::read_to_string(tmp.join("python-driver/python-driver-wake.json")).expect("wake-up latency file");
+    let v: serde_json::Value = serde_json::from_str(&wake).unwrap();
+    assert!(v["count"].as_u64().unwrap() > 500, "{wake}");
+    eprintln!("python driver wake-up latency: {wake}");
+    let status = std::fs::read_to_string(tmp.join("python-driver/plant-status.json")).unwrap();
+    let s: turret_telemetry::ProcessStatus = serde_json::from_str(&status).unwrap();
+    assert_eq!(s.exit, "completed");
+    assert_eq!(s.counter("rejected_commands"), 2, "the NaN and the Inf command: {status}");
+}
+
+#[test]
+fn broken_drivers_fail_exactly_the_clauses_they_break() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("dc-broken");
+    let script = workspace_root().join("tests/python/broken_driver.py");
+    for (fault, broken) in [
+        ("skip-seq", "one state per tick, seq + 1"),
+        ("no-safe-state", "safe state after the watchdog window"),
+        ("ignore-end", "END_OF_RUN ends it"),
+    ] {
+        let prefix = unique_prefix(&format!("dc-{fault}"));
+        let mut driver = start_python(&tmp, &format!("driver-{fault}"), &script, &[fault], &prefix);
+        let r = driver_check(&tmp, &format!("check-{fault}"), &prefix);
+        assert_eq!(r.code(), Some(1), "{fault}: driver-check should fail:\n{}\n{}", r.stdout, r.stderr);
+        for (clause, pass) in verdicts(&r.stdout) {
+            assert_eq!(
+                pass,
+                clause != broken,
+                "{fault}: clause `{clause}` {}:\n{}",
+                if pass { "passed" } else { "failed" },
+                r.stdout
+            );
+        }
+        driver.signal(nix::sys::signal::Signal::SIGTERM);
+        driver.wait_or_kill(Duration::from_secs(10));
+    }
+}
+
+/// A foreign process creates `<prefix>/state` first with iceoryx2's default QoS (2 publishers, 8 subscribers)
+/// and holds it open.
+const FOREIGN: &str = r#"
+import sys, time, ctypes
+import iceoryx2 as iox2
+sys.path.insert(0, sys.argv[2])
+import turret_driver as td
+iox2.set_log_level(iox2.LogLevel.Fatal)
+node = iox2.NodeBuilder.new().signal_handling_mode(iox2.SignalHandlingMode.Disabled).create(iox2.ServiceType.Ipc)
+svc = node.service_builder(iox2.ServiceName.new(sys.argv[1] + "/state")).publish_subscribe(td.StateSample).create()
+print("created", flush=True)
+time.sleep(30)
+"#;
+
+#[test]
+fn a_foreign_pre_created_service_is_refused_by_plant_emu_and_the_python_kit() {
+    let tmp = TempDir::new("dc-foreign");
+    let prefix = unique_prefix("dc-foreign");
+    let mut cmd = Command::new("python3");
+    cmd.arg("-c").arg(FOREIGN).arg(&prefix).arg(workspace_root().join("drivers/python"));
+    let mut foreign = Proc::spawn("foreign", cmd, tmp.path());
+    assert!(
+        turret_tests::wait_for(Duration::from_secs(20), || foreign.stdout().contains("created")),
+        "the foreign service was not created: {}",
+        foreign.stderr()
+    );
+    let state = format!("{prefix}/state");
+    let args = RtArgs::new(&tmp.subdir("plant"), &prefix);
+    let mut plant = spawn_plant("plant-emu", &args);
+    plant.expect_exit(Duration::from_secs(10), 2);
+    let msg = plant.stderr();
+    assert!(msg.contains(&format!("`{state}`")) && msg.contains("QoS max_publishers") && msg.contains("is 2"), "{msg}");
+
+    let out = tmp.subdir("py");
+    let r = run_to_end(
+        "python-driver",
+        python(&python_driver(), &["--out", out.to_str().unwrap(), "--service-prefix", &prefix]),
+        tmp.path(),
+        Duration::from_secs(30),
+    );
+    assert_eq!(r.code(), Some(2), "{}", r.stderr);
+    assert!(r.stderr.contains(&format!("`{state}`")) && r.stderr.contains("QoS max_publishers"), "{}", r.stderr);
+    foreign.signal(nix::sys::signal::Signal::SIGTERM);
+    foreign.wait_or_kill(Duration::from_secs(5));
+}
