@@ -94,7 +94,9 @@ class TruthPlant:
     """Joint state z = [th1, th1', th2, th2'] of the turret (1) and the barrel (2)."""
 
     def __init__(self, cfg):
-        p = cfg["plant"]
+        # The truth plant: [plant] overlaid by [truth] (the parameters where the truth differs from the
+        # controller's nominal model).
+        p = dict(cfg["plant"], **cfg.get("truth", {}))
         self.m1, self.m2, self.r1, self.r2 = p["m1_kg"], p["m2_kg"], p["r1_m"], p["r2_m"]
         self.g, self.n, self.kt, self.ke = p["g_m_s2"], p["n_gear"], p["kt_nm_per_a"], p["ke_v_s_per_rad"]
         self.j, self.bm, self.ba, self.bb = p["j_kg_m2"], p["bm_nm_s_per_rad"], p["ba_nm_s_per_rad"], p["bb_nm_s_per_rad"]
