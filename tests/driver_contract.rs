@@ -171,3 +171,52 @@ fn a_foreign_pre_created_service_is_refused_by_plant_emu_and_the_python_kit() {
     foreign.signal(nix::sys::signal::Signal::SIGTERM);
     foreign.wait_or_kill(Duration::from_secs(5));
 }
+
+/// `turret run --lockstep --plant "python3 drivers/python/truth_plant.py"`: the independent Python truth plant
+/// in plant-emu's place gives the trace of `turret sim --delay-samples 1` to 1e-9 rad.
+#[test]
+fn python_driver_in_lockstep_gives_the_simulators_trace() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("dc-lockstep");
+    let prefix = unique_prefix("dc-lockstep");
+    let cfg = tmp.write_config("cfg.toml", &format!("[rt]\nservice_prefix = \"{prefix}\"\n"));
+    let dir = tmp.join("run");
+    let plant = format!("python3 {}", python_driver().display());
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["run", "--lockstep", "--duration", "2", "--no-plots", "--plant", &plant, "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&dir);
+    let run = run_to_end("turret-run-python", cmd, tmp.path(), Duration::from_secs(120));
+    assert_eq!(run.code(), Some(0), "turret run --plant failed:\n{}\n{}", run.stdout, run.stderr);
+    assert!(run.stderr.contains("plant side `python3"), "{}", run.stderr);
+    let status = turret_tests::read_status(&dir, "plant");
+    assert_eq!((status.mode.as_str(), status.exit.as_str()), ("lockstep", "completed"));
+
+    let sim_dir = tmp.join("sim");
+    let mut sim = Command::new(turret_bin());
+    sim.args(["sim", "--config"]).arg(dir.join("config.toml"));
+    sim.args(["--duration", "2", "--delay-samples", "1", "--law", "arc", "--no-plots", "--out"]).arg(&sim_dir);
+    let s = run_to_end("sim", sim, tmp.path(), Duration::from_secs(120));
+    assert_eq!(s.code(), Some(0), "{}", s.stderr);
+
+    let a = turret_tests::read_trace(&dir);
+    let b = turret_tests::read_trace(&sim_dir);
+    assert_eq!(a.len(), 2000);
+    assert_eq!(a.len(), b.len());
+    let mut worst = 0.0f64;
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_eq!(x.t_s, y.t_s, "row {i}: model time differs");
+        // theta_hat1, theta_hat2, e1, e2 (rad).
+        let (xa, ya) = (
+            [x.theta_hat_rad[0], x.theta_hat_rad[1], x.x[0], x.x[2]],
+            [y.theta_hat_rad[0], y.theta_hat_rad[1], y.x[0], y.x[2]],
+        );
+        for (k, (p, q)) in xa.iter().zip(&ya).enumerate() {
+            let d = (p - q).abs();
+            worst = worst.max(d);
+            assert!(d <= 1e-9, "row {i} (t = {} s), angle {k}: lock-step {p} vs sim {q} (|d| = {d:e} rad)", x.t_s);
+        }
+    }
+    eprintln!("python lock-step vs sim: largest angle difference {worst:e} rad over {} rows", a.len());
+}

@@ -404,11 +404,14 @@ pub struct RunConfig {
     pub duration_s: f64,
     /// Parent directory of run directories.
     pub out_dir: String,
+    /// The plant side `turret run` starts: empty = plant-emu, else a shell command of a driver that follows
+    /// docs/driver-contract.md (it gets plant-emu's arguments appended and the same values in the environment).
+    pub plant_command: String,
 }
 
 impl Default for RunConfig {
     fn default() -> Self {
-        Self { duration_s: 10.0, out_dir: "runs".to_string() }
+        Self { duration_s: 10.0, out_dir: "runs".to_string(), plant_command: String::new() }
     }
 }
 

@@ -195,8 +195,30 @@ pub fn load_run(dir: &Path, expect: Option<&str>) -> anyhow::Result<RunData> {
     let source = Some(source);
     let clocked = source.as_deref() == Some("run");
     let needs_status = matches!(source.as_deref(), Some("run") | Some("lockstep"));
+    // A driver in plant-emu's place (run.plant_command) need not write the plant's status file and interval logs
+    // (docs/driver-contract.md): their absence is a note, and the plant's figures come from trace.csv.
+    let driver = run.config.as_ref().map(|c| c.run.plant_command.trim().to_string()).filter(|c| !c.is_empty());
+    if let Some(d) = &driver {
+        for (file, what) in [
+            (status_file_name("plant"), "counters and faults"),
+            ("round_trip.hlog".to_string(), "round-trip interval log"),
+            ("plant_wake_latency.hlog".to_string(), "wake-up interval log"),
+        ] {
+            if !dir.join(&file).exists() {
+                run.notes.push(format!("the plant side `{d}` wrote no {file} (its {what}): not required of a driver"));
+            }
+        }
+    }
+    let optional = |file: &str| {
+        driver.is_some()
+            && !dir.join(file).exists()
+            && [status_file_name("plant").as_str(), "round_trip.hlog", "plant_wake_latency.hlog"].contains(&file)
+    };
     if needs_status {
         for process in PROCESSES {
+            if optional(&status_file_name(process)) {
+                continue;
+            }
             if !run.status.contains_key(process) && !run.problems.iter().any(|p| p.file == status_file_name(process)) {
                 run.problems.push(Problem::new(
                     &status_file_name(process),
@@ -212,7 +234,7 @@ pub fn load_run(dir: &Path, expect: Option<&str>) -> anyhow::Result<RunData> {
         }
         let file = format!("{metric}.hlog");
         let had_problem = run.problems.iter().any(|p| p.file == file);
-        if clocked && !had_problem {
+        if clocked && !had_problem && !optional(&file) {
             run.problems.push(Problem::new(&file, None, "missing"));
         }
         // Fall back on the trace column when it has values, so the figures are still shown.

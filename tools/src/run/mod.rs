@@ -75,11 +75,18 @@ pub struct Args {
     /// Do not draw plots in the report.
     #[arg(long)]
     pub no_plots: bool,
+    /// Start this driver command (run through `sh -c`) in place of plant-emu (overrides run.plant_command).
+    /// It gets plant-emu's arguments appended (--config FILE --out DIR --service-prefix P [--lockstep]
+    /// [--require-rt]) and the same values as TURRET_CONFIG, TURRET_OUT, TURRET_SERVICE_PREFIX,
+    /// TURRET_LOCKSTEP=1, TURRET_REQUIRE_RT=1 (docs/driver-contract.md). The controller is unchanged.
+    #[arg(long, value_name = "CMD")]
+    pub plant: Option<String>,
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
     let config = effective_config(&args)?;
-    let (controller_bin, plant_bin) = find_binaries()?;
+    let (controller_bin, plant_emu_bin) = find_binaries()?;
+    let plant = PlantSide::of(&config, plant_emu_bin);
     let dir = make_run_dir(args.out.as_deref(), &config)?;
     let config_path = dir.join("config.toml");
     std::fs::write(&config_path, config.to_toml_string())
@@ -87,11 +94,12 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let prefix = unique_prefix(&config.rt.service_prefix);
     let mode = if args.lockstep { "lockstep" } else { "run" };
     eprintln!(
-        "turret: {mode} of {} s ({} cycles, law {}) in {}, service prefix `{prefix}`",
+        "turret: {mode} of {} s ({} cycles, law {}) in {}, service prefix `{prefix}`{}",
         config.run.duration_s,
         config.run.cycles(config.rt.period_ns),
         config.controller.law.as_str(),
-        dir.display()
+        dir.display(),
+        if plant.driver.is_some() { format!(", plant side `{}`", plant.name) } else { String::new() }
     );
 
     // A handler that only records the signal (turret-rt's, shared with the RT shells): the children start with
@@ -105,19 +113,20 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         lockstep: args.lockstep,
         require_rt: args.require_rt,
     };
-    let mut plant = spawn(&plant_bin, &child_args).with_context(|| format!("cannot start {}", plant_bin.display()))?;
+    let mut plant_child =
+        plant.spawn(&child_args).with_context(|| format!("cannot start the plant side `{}`", plant.name))?;
     let mut controller = match spawn(&controller_bin, &child_args) {
         Ok(c) => c,
         Err(e) => {
-            stop(&mut plant, "plant-emu");
+            stop(&mut plant_child, &plant.name);
             return Err(e).with_context(|| format!("cannot start {}", controller_bin.display()));
         }
     };
 
-    let outcome = supervise(&mut plant, &mut controller, &config, &dir, args.lockstep);
+    let outcome = supervise(&mut plant_child, &mut controller, &config, &dir, args.lockstep, &plant.name);
     let stopped_by = turret_rt::signal::stop_signal().and_then(|s| Signal::try_from(s).ok());
 
-    let verdict = judge(&dir, &outcome, stopped_by);
+    let verdict = judge(&dir, &outcome, stopped_by, &plant.name);
     if let Some(refused) = verdict.refused {
         // Nothing ran: no report to make.
         return Err(UsageError(refused).into());
@@ -152,6 +161,9 @@ fn effective_config(args: &Args) -> anyhow::Result<Config> {
     }
     if args.require_rt {
         config.rt.require_rt = true;
+    }
+    if let Some(p) = &args.plant {
+        config.run.plant_command = p.clone();
     }
     config.validate().map_err(|e| UsageError(e.to_string()))?;
     let online = online_cpus();
@@ -236,6 +248,45 @@ fn unique_prefix(base: &str) -> String {
     format!("{base}-{}-{:x}", std::process::id(), (nanos % (1u128 << 40)) as u64)
 }
 
+/// What `turret run` starts on the plant side: plant-emu, or a driver command (run.plant_command / --plant).
+struct PlantSide {
+    /// For messages: `plant-emu` or the driver command.
+    name: String,
+    driver: Option<String>,
+    plant_emu: PathBuf,
+}
+
+impl PlantSide {
+    fn of(config: &Config, plant_emu: PathBuf) -> PlantSide {
+        let cmd = config.run.plant_command.trim();
+        if cmd.is_empty() {
+            PlantSide { name: "plant-emu".into(), driver: None, plant_emu }
+        } else {
+            PlantSide { name: cmd.to_string(), driver: Some(cmd.to_string()), plant_emu }
+        }
+    }
+
+    fn spawn(&self, a: &ChildArgs<'_>) -> std::io::Result<Child> {
+        let Some(cmd) = &self.driver else { return spawn(&self.plant_emu, a) };
+        // `sh -c 'CMD "$@"' sh ARGS...`: the driver's own words, then plant-emu's arguments; the environment
+        // carries the same values for drivers that prefer it, and where turret is (for `turret config`).
+        let mut c = Command::new("sh");
+        c.arg("-c").arg(format!("{cmd} \"$@\"")).arg("sh").args(child_argv(a));
+        c.env("TURRET_CONFIG", a.config).env("TURRET_OUT", a.out).env("TURRET_SERVICE_PREFIX", a.prefix);
+        if a.lockstep {
+            c.env("TURRET_LOCKSTEP", "1");
+        }
+        if a.require_rt {
+            c.env("TURRET_REQUIRE_RT", "1");
+        }
+        if let Ok(exe) = std::env::current_exe() {
+            c.env("TURRET_BIN", exe);
+        }
+        c.stdin(Stdio::null()).process_group(0);
+        c.spawn()
+    }
+}
+
 struct ChildArgs<'a> {
     config: &'a Path,
     out: &'a Path,
@@ -244,15 +295,28 @@ struct ChildArgs<'a> {
     require_rt: bool,
 }
 
-fn spawn(bin: &Path, a: &ChildArgs<'_>) -> std::io::Result<Child> {
-    let mut cmd = Command::new(bin);
-    cmd.arg("--config").arg(a.config).arg("--out").arg(a.out).arg("--service-prefix").arg(a.prefix);
+/// The arguments both RT binaries (and a driver in plant-emu's place) get.
+fn child_argv(a: &ChildArgs<'_>) -> Vec<std::ffi::OsString> {
+    let mut v: Vec<std::ffi::OsString> = vec![
+        "--config".into(),
+        a.config.into(),
+        "--out".into(),
+        a.out.into(),
+        "--service-prefix".into(),
+        a.prefix.into(),
+    ];
     if a.lockstep {
-        cmd.arg("--lockstep");
+        v.push("--lockstep".into());
     }
     if a.require_rt {
-        cmd.arg("--require-rt");
+        v.push("--require-rt".into());
     }
+    v
+}
+
+fn spawn(bin: &Path, a: &ChildArgs<'_>) -> std::io::Result<Child> {
+    let mut cmd = Command::new(bin);
+    cmd.args(child_argv(a));
     // Own process group: a terminal's Ctrl-C reaches turret only, which forwards it exactly once.
     cmd.stdin(Stdio::null()).process_group(0);
     cmd.spawn()
@@ -296,7 +360,14 @@ struct Outcome {
 
 /// Waits for both children, printing the live status, forwarding stop signals, and cleaning up a side whose
 /// peer has ended.
-fn supervise(plant: &mut Child, controller: &mut Child, config: &Config, dir: &Path, lockstep: bool) -> Outcome {
+fn supervise(
+    plant: &mut Child,
+    controller: &mut Child,
+    config: &Config,
+    dir: &Path,
+    lockstep: bool,
+    plant_name: &str,
+) -> Outcome {
     let mut out = Outcome::default();
     let total = config.run.cycles(config.rt.period_ns);
     let mut live = live::LiveStatus::new(dir.join("trace.csv"), total);
@@ -322,8 +393,11 @@ fn supervise(plant: &mut Child, controller: &mut Child, config: &Config, dir: &P
                 && out.controller.is_none()
             {
                 // No one will restart the plant: the controller would only publish safe commands until the end.
-                eprintln!("turret: plant-emu ended ({}) before the controller; stopping the controller", describe(st));
-                out.interventions.push(format!("plant-emu ended early ({})", describe(st)));
+                eprintln!(
+                    "turret: {plant_name} ended ({}) before the controller; stopping the controller",
+                    describe(st)
+                );
+                out.interventions.push(format!("{plant_name} ended early ({})", describe(st)));
                 out.controller = stop(controller, "controller");
             }
         }
@@ -349,9 +423,9 @@ fn supervise(plant: &mut Child, controller: &mut Child, config: &Config, dir: &P
             && out.plant.is_none()
             && t.elapsed() > PLANT_END_GRACE
         {
-            eprintln!("turret: the controller ended but plant-emu is still running; stopping it");
-            out.interventions.push("plant-emu had to be stopped after the controller ended".into());
-            out.plant = stop(plant, "plant-emu");
+            eprintln!("turret: the controller ended but {plant_name} is still running; stopping it");
+            out.interventions.push(format!("{plant_name} had to be stopped after the controller ended"));
+            out.plant = stop(plant, plant_name);
             break;
         }
         if !forwarded && started.elapsed() > limit {
@@ -373,7 +447,7 @@ fn supervise(plant: &mut Child, controller: &mut Child, config: &Config, dir: &P
         out.controller = stop(controller, "controller");
     }
     if out.plant.is_none() {
-        out.plant = stop(plant, "plant-emu");
+        out.plant = stop(plant, plant_name);
     }
     live.update();
     live.finish();
@@ -396,13 +470,13 @@ struct Verdict {
 }
 
 /// Completed means: both exited 0, no stop was forced or forwarded, both status files say `completed`.
-fn judge(dir: &Path, out: &Outcome, stopped_by: Option<Signal>) -> Verdict {
+fn judge(dir: &Path, out: &Outcome, stopped_by: Option<Signal>, plant_name: &str) -> Verdict {
     let mut problems = out.interventions.clone();
     let mut refused = None;
     if let Some(s) = stopped_by {
         problems.push(format!("stopped by {s}"));
     }
-    for (name, process, st) in [("plant-emu", "plant", out.plant), ("controller", "controller", out.controller)] {
+    for (name, process, st) in [(plant_name, "plant", out.plant), ("controller", "controller", out.controller)] {
         match st {
             Some(st) if st.code() == Some(2) => {
                 refused.get_or_insert(format!("{name} refused to start (exit 2): see its message above"));
@@ -418,6 +492,8 @@ fn judge(dir: &Path, out: &Outcome, stopped_by: Option<Signal>) -> Verdict {
         {
             Ok(status) if status.exit == "completed" => {}
             Ok(status) => problems.push(format!("{name} stopped: {}", status.exit)),
+            // A driver in plant-emu's place need not write a status file (docs/driver-contract.md).
+            Err(_) if process == "plant" && plant_name != "plant-emu" && !path.exists() => {}
             Err(e) => problems.push(format!("{}: {e}", path.display())),
         }
     }
