@@ -353,8 +353,7 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
 
     // 7. Safe state after the watchdog window.
     {
-        let last_before =
-            rec.commands.iter().filter(|c| c.c.cycle < plan.silence_start && c.action == Action::Normal).last();
+        let last_before = rec.commands.iter().rfind(|c| c.c.cycle < plan.silence_start && c.action == Action::Normal);
         let ev_pass;
         if let Some(lb) = last_before {
             let p = lb.c.answers_seq;

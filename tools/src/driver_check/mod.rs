@@ -119,7 +119,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         if turret_rt::signal::stop_requested() {
             anyhow::bail!("stopped by a signal");
         }
-        let Some(rel) = ticker.wait(|| turret_rt::signal::stop_requested()) else { break };
+        let Some(rel) = ticker.wait(turret_rt::signal::stop_requested) else { break };
         let before = rec.states.len();
         drain(&mut rec, cycle, rel.wake_latency_ns());
         let newest = rec.states[before..].iter().map(|x| x.s).max_by_key(|s| s.seq);
