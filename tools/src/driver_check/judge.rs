@@ -164,10 +164,12 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
                 continue;
             }
             if b.seq > a.seq + 1 {
-                let d = b.seq - a.seq;
-                let moved = b.t_sample_ns.saturating_sub(a.t_sample_ns);
-                let lost_by_us = w[1].our_late_ns > t; // our stall: the 2-sample buffer overflowed
-                if moved + t / 2 >= (d - 1) * t || lost_by_us {
+                // A stalled driver skips the ticks it missed (count-and-skip) and publishes the current one: the
+                // jump is legitimate when its tick has begun by the time it was sampled. Our own stall can also
+                // overflow the 2-sample buffer.
+                let on_grid = b.t_sample_ns >= b.seq.saturating_mul(t);
+                let lost_by_us = w[1].our_late_ns > t;
+                if on_grid || lost_by_us {
                     excused += 1;
                     continue;
                 }
@@ -187,7 +189,7 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
         let (lo, hi) = (session.first().map_or(0, |x| x.s.seq), session.last().map_or(0, |x| x.s.seq));
         let ev = if bad.is_empty() {
             format!(
-                "{} states, seq {lo}..{hi}, each the previous + 1 ({excused} jumps across a stall, stamps moved as far)",
+                "{} states, seq {lo}..{hi}, each the previous + 1 ({excused} jumps across a stall, to a tick already begun)",
                 session.len()
             )
         } else {
