@@ -410,11 +410,21 @@ pub struct RunConfig {
     pub trace_decimate: u64,
     /// Above this estimated output, MiB, `turret run` and `turret sim` warn before they start.
     pub output_warn_mib: u64,
+    /// The plant side `turret run` starts: empty = plant-emu, else a shell command of a driver that follows
+    /// docs/driver-contract.md (it gets plant-emu's arguments appended and the same values in the environment).
+    pub plant_command: String,
 }
 
 impl Default for RunConfig {
     fn default() -> Self {
-        Self { duration_s: 10.0, out_dir: "runs".to_string(), trace: true, trace_decimate: 1, output_warn_mib: 1024 }
+        Self {
+            duration_s: 10.0,
+            out_dir: "runs".to_string(),
+            trace: true,
+            trace_decimate: 1,
+            output_warn_mib: 1024,
+            plant_command: String::new(),
+        }
     }
 }
 
