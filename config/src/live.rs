@@ -64,6 +64,11 @@ impl Change {
     }
 }
 
+/// A change set as one line, `key = value; key = value` (for event lists).
+pub fn change_set_line(set: &[Change]) -> String {
+    set.iter().map(Change::to_line).collect::<Vec<_>>().join("; ")
+}
+
 /// A value as one line of TOML.
 fn inline(v: &toml::Value) -> String {
     match v {

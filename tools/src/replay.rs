@@ -280,7 +280,11 @@ fn config_differences(recorded: &str, config: &Config) -> Vec<String> {
     flatten("", &toml::Value::Table(b), &mut fb);
     let keys: std::collections::BTreeSet<&String> = fa.keys().chain(fb.keys()).collect();
     let none = "(absent)".to_string();
+    // Where a run lived (its service names, iceoryx2 and output directories) is not what it computed:
+    // `turret run` gives each launch a unique service prefix.
+    let placement = ["rt.service_prefix", "rt.ipc_root_dir", "run.out_dir"];
     keys.into_iter()
+        .filter(|k| !placement.contains(&k.as_str()))
         .filter(|k| fa.get(*k) != fb.get(*k))
         .map(|k| format!("`{k}` recorded {}, now {}", fa.get(k).unwrap_or(&none), fb.get(k).unwrap_or(&none)))
         .collect()

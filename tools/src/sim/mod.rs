@@ -215,7 +215,7 @@ impl Progress {
 /// The event of scheduled change set `index` taking effect at `cycle` (model time `t_s`).
 pub fn schedule_event(config: &Config, index: usize, cycle: u64, t_s: f64) -> FaultEvent {
     let sets = turret_config::live::scheduled_change_sets(config);
-    let text = sets.get(index).map(|(_, set)| set.iter().map(|c| c.to_line()).collect::<Vec<_>>().join("; "));
+    let text = sets.get(index).map(|(_, set)| turret_config::live::change_set_line(set));
     FaultEvent {
         t_s,
         cycle,

@@ -6,9 +6,11 @@ use controller::{LawError, Measurement, SampledController, flags};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::{CommandSample, StateSample, Svc, command_flags, state_flags};
+use turret_config::{LiveParams, PeerLossPolicy, live_bits};
 use turret_rt::monotonic_now_ns;
 use turret_rt::ring::Producer;
 use turret_telemetry::TraceRow;
+use turret_telemetry::inputs::{CycleRecord, input, verdict};
 
 /// Why a state was rejected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -52,6 +54,8 @@ pub struct Record {
     /// CLOCK_MONOTONIC instant of the cycle (its release), for the 1 s intervals; 0 in lock-step.
     pub t_ns: u64,
     pub event: Event,
+    /// What the law consumed and produced (inputs.bin, for `turret replay`).
+    pub input: CycleRecord,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -101,6 +105,11 @@ pub struct Cycle {
     in_clamp: bool,
     last_row: TraceRow,
     last_u_v: [f64; 2],
+    /// The configuration's scheduled change sets (prepared before the loop), the next one due, and the
+    /// peer-loss policy (a live key).
+    schedule: Vec<(u64, LiveParams)>,
+    next_set: usize,
+    on_peer_loss: PeerLossPolicy,
 }
 
 impl std::fmt::Debug for Cycle {
@@ -118,6 +127,13 @@ fn measurement(s: &StateSample) -> Measurement {
         theta_bar_dot_rad_s: s.theta_bar_dot_rad_s,
         theta_bar_ddot_rad_s2: s.theta_bar_ddot_rad_s2,
     }
+}
+
+/// The measurement as the 11 fields of an input record (the order of `CycleRecord::measurement`).
+fn measurement_fields(m: &Measurement) -> [f64; 11] {
+    let [a, b] = [m.theta_rad, m.theta_dot_rad_s];
+    let [c, d, e] = [m.theta_bar_rad, m.theta_bar_dot_rad_s, m.theta_bar_ddot_rad_s2];
+    [m.t_s, a[0], a[1], b[0], b[1], c[0], c[1], d[0], d[1], e[0], e[1]]
 }
 
 /// Drains the subscriber and keeps the newest sample (by seq); None when nothing arrived.
@@ -156,6 +172,32 @@ impl Cycle {
             in_clamp: false,
             last_row: TraceRow::default(),
             last_u_v: [0.0; 2],
+            schedule: Vec::new(),
+            next_set: 0,
+            on_peer_loss: PeerLossPolicy::Wait,
+        }
+    }
+
+    /// The scheduled change sets, applied at the boundary before their cycle, and the peer-loss policy.
+    pub fn with_schedule(mut self, schedule: Vec<(u64, LiveParams)>, on_peer_loss: PeerLossPolicy) -> Self {
+        self.schedule = schedule;
+        self.on_peer_loss = on_peer_loss;
+        self
+    }
+
+    pub fn on_peer_loss(&self) -> PeerLossPolicy {
+        self.on_peer_loss
+    }
+
+    /// Applies a prebuilt block of live values (plain stores).
+    #[inline]
+    fn apply_block(&mut self, block: &LiveParams) {
+        self.law.apply(block);
+        if block.has(live_bits::WATCHDOG_PERIODS) {
+            self.watchdog_periods = block.watchdog_periods.max(1);
+        }
+        if block.has(live_bits::ON_PEER_LOSS) {
+            self.on_peer_loss = block.on_peer_loss;
         }
     }
 
@@ -175,6 +217,16 @@ impl Cycle {
     ) -> Outcome {
         let cycle = self.counters.cycles;
         self.counters.cycles += 1;
+        let mut schedule_set = 0;
+        if let Some((at, block)) = self.schedule.get(self.next_set).copied()
+            && at <= cycle
+        {
+            self.apply_block(&block);
+            self.next_set += 1;
+            schedule_set = self.next_set as u32;
+        }
+        let alpha_hat_start = self.law.alpha_hat();
+        let (mut rec_input, mut rec_verdict, mut rec_seq, mut rec_m) = (input::NONE, verdict::NO_STATE, 0, [0.0; 11]);
         let t_poll_ns = clock.map(|_| monotonic_now_ns());
         let mut event = Event::None;
         let mut extra_flags = 0u32;
@@ -208,17 +260,31 @@ impl Cycle {
                         round_trip_ns = Some(s.round_trip_ns);
                     }
                 }
+                let m = measurement(&s);
+                rec_seq = s.seq;
+                rec_m = measurement_fields(&m);
+                rec_input =
+                    if t_poll_ns.is_some_and(|t| s.t_sample_ns > t) { input::FUTURE_STATE } else { input::STATE };
                 let verdict = if self.last_seq.is_some_and(|l| s.seq <= l) {
                     Err(Reject::OldSeq)
                 } else if t_poll_ns.is_some_and(|t| s.t_sample_ns > t) {
                     Err(Reject::FutureStamp)
                 } else {
                     let t0 = clock.map(|_| monotonic_now_ns());
-                    let r = self.law.update(&measurement(&s)).map_err(Reject::Law);
+                    let r = self.law.update(&m).map_err(Reject::Law);
                     if let Some(t0) = t0 {
                         compute_ns = Some(monotonic_now_ns().saturating_sub(t0));
                     }
                     r
+                };
+                rec_verdict = match verdict {
+                    Ok(_) => verdict::LAW_OK,
+                    Err(Reject::OldSeq) => verdict::OLD_SEQ,
+                    Err(Reject::FutureStamp) => verdict::FUTURE_STAMP,
+                    Err(Reject::Law(LawError::NonFiniteMeasurement)) => verdict::NON_FINITE_MEASUREMENT,
+                    Err(Reject::Law(LawError::AngleOutOfRange)) => verdict::ANGLE_OUT_OF_RANGE,
+                    Err(Reject::Law(LawError::RateOutOfRange)) => verdict::RATE_OUT_OF_RANGE,
+                    Err(Reject::Law(LawError::NonFiniteCommand)) => verdict::NON_FINITE_COMMAND,
                 };
                 if verdict.is_ok() || !matches!(verdict, Err(Reject::OldSeq)) {
                     self.last_seq = Some(s.seq);
@@ -333,7 +399,20 @@ impl Cycle {
         keep.flags = 0;
         self.last_row = keep;
 
-        let record = Record { row, t_ns: clock.map_or(0, |c| c.release_ns), event };
+        let input = CycleRecord {
+            cycle,
+            input: rec_input,
+            verdict: rec_verdict,
+            flags: row.flags,
+            seq: rec_seq,
+            change_id: 0,
+            schedule_set,
+            measurement: rec_m,
+            alpha_hat_start,
+            u_v: row.u_v,
+            alpha_hat_end: self.law.alpha_hat(),
+        };
+        let record = Record { row, t_ns: clock.map_or(0, |c| c.release_ns), event, input };
         if ring.push(record).is_err() {
             self.counters.lost_records += 1;
         }

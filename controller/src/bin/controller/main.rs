@@ -14,6 +14,7 @@ use cycle::{Clocked, Cycle, Outcome, Record};
 use ipc_types::{CommandSample, StateSample};
 use std::process::ExitCode;
 use std::time::{Duration, Instant, SystemTime};
+use turret_config::live::{change_set_line, scheduled_blocks, scheduled_change_sets};
 use turret_config::{Config, Law, PeerLossPolicy};
 use turret_rt::cli::{CommonArgs, Fail, check_cpu, effective_config, fail, run_main, write_status};
 use turret_rt::ring::RingBuffer;
@@ -21,6 +22,7 @@ use turret_rt::setup::{RtRequest, apply};
 use turret_rt::signal;
 use turret_rt::ticker::Ticker;
 use turret_rt::{hlog::HlogStorage, monotonic_now_ns};
+use turret_telemetry::inputs::InputsWriter;
 use turret_telemetry::{ProcessStatus, TraceWriter};
 
 const NAME: &str = "controller";
@@ -90,11 +92,21 @@ fn run(args: Args) -> Result<u8, Fail> {
         .and_then(TraceWriter::new)
         .with_context(|| format!("cannot create {}", trace_path.display()))?;
     let hlogs = HlogStorage::create(out, &writer::METRICS).context("cannot create the interval logs")?;
+    let inputs_path = out.join("inputs.bin");
+    let inputs = std::fs::File::create(&inputs_path)
+        .map(std::io::BufWriter::new)
+        .and_then(|f| InputsWriter::new(f, config.rt.period_ns, if lockstep { "lockstep" } else { "run" }))
+        .and_then(|mut w| w.config(&config.to_toml_string()).map(|()| w))
+        .with_context(|| format!("cannot create {}", inputs_path.display()))?;
+    // The schedule's change sets, prepared (and their event texts built) before the loop.
+    let schedule = scheduled_blocks(&config).map_err(|e| fail(2, format!("refused configuration: {e}")))?;
+    let schedule_text: Vec<String> =
+        scheduled_change_sets(&config).iter().map(|(_, set)| change_set_line(set)).collect();
     let (mut producer, consumer) = RingBuffer::<Record>::new(RING_RECORDS);
     let base_time = SystemTime::now();
     let base_mono = monotonic_now_ns();
-    let writer =
-        writer::spawn(trace, hlogs, consumer, base_time, base_mono).context("cannot start the writer thread")?;
+    let writer = writer::spawn(trace, hlogs, consumer, base_time, base_mono, inputs, schedule_text)
+        .context("cannot start the writer thread")?;
 
     let rt_settings = if lockstep {
         // No clocks in lock-step; a short timer slack keeps the polling hand-over quick.
@@ -140,7 +152,8 @@ fn run(args: Args) -> Result<u8, Fail> {
         ipc_types::open_service::<StateSample>(&node, &state_name).map_err(|e| fail(1, e.to_string()))?;
     let subscriber = ipc_types::create_subscriber(&state_service, &state_name).map_err(|e| fail(1, e.to_string()))?;
 
-    let mut cycle = Cycle::new(law, config.controller.watchdog_periods);
+    let mut cycle =
+        Cycle::new(law, config.controller.watchdog_periods).with_schedule(schedule, config.controller.on_peer_loss);
 
     // Wait for the first state (before the run's first cycle), off the hot path.
     let t_connect = Instant::now();
@@ -209,7 +222,6 @@ fn run(args: Args) -> Result<u8, Fail> {
             let period = config.rt.period_ns;
             let phase = config.rt.phase_ns;
             let mut ticker = Ticker::starting_after(monotonic_now_ns(), period, phase);
-            let policy = config.controller.on_peer_loss;
             let mut pending = first;
             while cycle.counters.cycles < cycles {
                 let Some(rel) = ticker.wait(signal::stop_requested) else { break };
@@ -223,7 +235,7 @@ fn run(args: Args) -> Result<u8, Fail> {
                 // The state seen while connecting counts for the first cycle if nothing newer came.
                 let newest = cycle::poll_newest(&subscriber).or(pending.take());
                 let outcome = cycle.run(&publisher, &mut producer, Some(clock), newest);
-                if outcome == Outcome::PeerLost && policy == PeerLossPolicy::Exit {
+                if outcome == Outcome::PeerLost && cycle.on_peer_loss() == PeerLossPolicy::Exit {
                     exit = "peer lost".to_string();
                     code = 3;
                     break;

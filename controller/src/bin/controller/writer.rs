@@ -4,10 +4,12 @@
 use crate::cycle::{Event, Record, Reject};
 use controller::LawError;
 use std::fs::File;
+use std::io::BufWriter;
 use std::thread::JoinHandle;
 use std::time::Duration;
 use turret_rt::hlog::HlogStorage;
 use turret_rt::ring::Consumer;
+use turret_telemetry::inputs::InputsWriter;
 use turret_telemetry::{FaultEvent, TraceWriter};
 
 pub const METRICS: [&str; 4] = ["wake_latency", "compute_time", "response_time", "state_age"];
@@ -44,6 +46,8 @@ pub fn spawn(
     mut ring: Consumer<Record>,
     base_time: std::time::SystemTime,
     base_mono_ns: u64,
+    mut inputs: InputsWriter<BufWriter<File>>,
+    schedule_text: Vec<String>,
 ) -> std::io::Result<JoinHandle<WriterOutput>> {
     std::thread::Builder::new().name("controller-writer".into()).spawn(move || {
         let mut out = WriterOutput::default();
@@ -56,7 +60,19 @@ pub fn spawn(
                 while let Ok(rec) = ring.pop() {
                     got = true;
                     trace.write(&rec.row)?;
+                    inputs.cycle(&rec.input)?;
                     out.rows += 1;
+                    let sched = rec.input.schedule_set as usize;
+                    if sched != 0 {
+                        let text = schedule_text.get(sched - 1).map_or("?", String::as_str);
+                        let detail = format!("schedule: {text}");
+                        out.faults.push(FaultEvent {
+                            t_s: rec.row.t_s,
+                            cycle: rec.row.cycle,
+                            kind: "change".into(),
+                            detail,
+                        });
+                    }
                     if rec.t_ns != 0 {
                         last_t = rec.t_ns;
                         let r = &rec.row;
@@ -83,6 +99,7 @@ pub fn spawn(
             }
             set.finish(last_t.max(turret_rt::monotonic_now_ns().min(last_t + 1_000_000_000)))?;
             trace.flush()?;
+            inputs.flush()?;
             hlogs.flush()
         })();
         if let Err(e) = result {
