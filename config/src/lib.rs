@@ -36,6 +36,8 @@ pub struct Config {
     /// `turret sim`, lock-step and clocked runs.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub schedule: Vec<ScheduleEntry>,
+    /// How a run is judged (`turret sim`'s metrics.json, `turret sweep`'s outcome).
+    pub outcome: OutcomeConfig,
 }
 
 /// What the plant is asked to do and what disturbs it.
@@ -419,6 +421,20 @@ impl RunConfig {
     }
 }
 
+/// The outcome of a run: unbounded when |e_i| exceeds `bound_rad` at some t >= `settle_s`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OutcomeConfig {
+    pub settle_s: f64,
+    pub bound_rad: f64,
+}
+
+impl Default for OutcomeConfig {
+    fn default() -> Self {
+        Self { settle_s: 5.0, bound_rad: 0.5 }
+    }
+}
+
 /// A refused configuration: which key, what value, which rule.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConfigError {
@@ -442,7 +458,7 @@ impl std::error::Error for ConfigError {}
 
 /// A TOML error as one line that names the dotted key (from the table header above the offending line) and
 /// the value, so a refusal reads like every other: "config key `controller.gama` = 3: unknown field ...".
-fn toml_error(text: &str, e: &toml::de::Error) -> ConfigError {
+pub fn toml_refusal(text: &str, e: &toml::de::Error) -> ConfigError {
     let message = e.message().trim().replace('\n', " ");
     let Some(span) = e.span() else {
         return ConfigError {
@@ -480,7 +496,7 @@ fn toml_error(text: &str, e: &toml::de::Error) -> ConfigError {
 impl Config {
     /// Parses a TOML document over the embedded defaults and validates the result.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let config: Config = toml::from_str(text).map_err(|e| toml_error(text, &e))?;
+        let config: Config = toml::from_str(text).map_err(|e| toml_refusal(text, &e))?;
         config.validate()?;
         Ok(config)
     }

@@ -289,6 +289,13 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
         return Err(err("rt.service_prefix", format!("{:?}", r.service_prefix), "must be non-empty [A-Za-z0-9-_./]"));
     }
 
+    let o = &c.outcome;
+    finite("outcome.settle_s", o.settle_s)?;
+    if o.settle_s < 0.0 {
+        return Err(err("outcome.settle_s", o.settle_s, "must be >= 0"));
+    }
+    positive("outcome.bound_rad", o.bound_rad)?;
+
     let run = &c.run;
     positive("run.duration_s", run.duration_s)?;
     if run.out_dir.is_empty() {

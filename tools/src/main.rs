@@ -11,6 +11,7 @@ mod replay;
 mod report;
 mod run;
 mod sim;
+mod sweep;
 
 /// An error that is the caller's to fix (bad argument, refused configuration): exit code 2.
 #[derive(Debug)]
@@ -52,6 +53,8 @@ enum Command {
     Report(report::Args),
     #[command(about = "Recompute a run's commands from its config and input record and compare them bit for bit")]
     Replay(replay::Args),
+    #[command(about = "Monte Carlo robustness campaign over drawn scenarios (and `merge` of its shards)")]
+    Sweep(sweep::Args),
     /// Print the effective configuration (embedded defaults overlaid with FILE), as TOML.
     Config(config_cmd::Args),
 }
@@ -63,6 +66,7 @@ fn main() -> ExitCode {
         Command::Sim(a) => sim::main(a),
         Command::Report(a) => report::main(a),
         Command::Replay(a) => replay::main(a),
+        Command::Sweep(a) => sweep::main(a),
         Command::Config(a) => config_cmd::main(a),
     };
     match result {

@@ -318,7 +318,8 @@ pub fn main(base: &Config, args: &Args, out: &Path) -> anyhow::Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut outcomes = Vec::new();
     for spec in &CASES {
-        let config = build_config(base, Some(spec.law), 1000.0, spec.continuous, args.duration)?;
+        let duration = args.duration.unwrap_or(super::DEFAULT_DURATION_S);
+        let config = build_config(base, Some(spec.law), super::DEFAULT_RATE_HZ, spec.continuous, duration)?;
         let case =
             Case { config, continuous: spec.continuous, delay: DelaySamples::One, rtol: args.rtol, atol: args.atol };
         eprintln!("sim --figures: running {} ...", spec.title);
@@ -335,7 +336,7 @@ pub fn main(base: &Config, args: &Args, out: &Path) -> anyhow::Result<()> {
             plot(&fig_dir, fig, &series)?;
         }
     }
-    let text = table(&outcomes, args.duration);
+    let text = table(&outcomes, args.duration.unwrap_or(super::DEFAULT_DURATION_S));
     print!("\n{text}");
     std::fs::write(out.join("comparison.txt"), &text)
         .with_context(|| format!("cannot write {}", out.join("comparison.txt").display()))?;

@@ -52,7 +52,8 @@ impl From<LawArg> for Law {
                   command computed from state k is applied on [t_(k+1), t_(k+2)). Continuous (--continuous): \
                   the paper-exact law on the truth plant, integrated by a stiff Rosenbrock method with error \
                   control.\n\n\
-                  Writes DIR/trace.csv (one row per 1 ms), DIR/summary.json and DIR/config.toml. Divergence \
+                  Writes DIR/trace.csv (one row per 1 ms), DIR/summary.json, DIR/config.toml and, sampled, \
+                  DIR/metrics.json (the figures of a `turret sweep` row, judged by [outcome]). Divergence \
                   (a non-finite value, |u| > 1e12 V, |x| > 1e6, alpha_hat above controller.alpha_hat_max) \
                   stops the run with exit code 1 and names the time and the quantity.\n\n\
                   --figures runs continuous ARC, 1 kHz ARC and LQR into DIR/<case>/ and draws the paper's \
@@ -65,9 +66,10 @@ pub struct Args {
     /// `arc` and `arc-paper` both run the paper's continuous law.
     #[arg(long, value_enum)]
     pub law: Option<LawArg>,
-    /// Sampling rate, Hz; the period 1/RATE must be a whole number of microseconds.
-    #[arg(long, value_name = "HZ", default_value_t = 1000.0, conflicts_with = "continuous")]
-    pub rate: f64,
+    /// Sampling rate, Hz; the period 1/RATE must be a whole number of microseconds. Default: 1e9 /
+    /// rt.period_ns when the --config file sets it, else 1000.
+    #[arg(long, value_name = "HZ", conflicts_with = "continuous")]
+    pub rate: Option<f64>,
     /// Continuous-time law and stiff integration instead of sampling.
     #[arg(long)]
     pub continuous: bool,
@@ -75,9 +77,9 @@ pub struct Args {
     #[arg(long, value_name = "0|1", default_value_t = 1, value_parser = clap::value_parser!(u8).range(0..=1),
           conflicts_with = "continuous")]
     pub delay_samples: u8,
-    /// Simulated time, s.
-    #[arg(long, value_name = "S", default_value_t = 20.0)]
-    pub duration: f64,
+    /// Simulated time, s. Default: run.duration_s when the --config file sets it, else 20.
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
     /// Output directory (created). Required unless --figures (default `sim-figures`).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -93,6 +95,22 @@ pub struct Args {
     /// Absolute tolerance of the continuous integrator.
     #[arg(long, value_name = "TOL", default_value_t = 1e-9)]
     pub atol: f64,
+}
+
+pub const DEFAULT_RATE_HZ: f64 = 1000.0;
+pub const DEFAULT_DURATION_S: f64 = 20.0;
+
+/// The rate (from rt.period_ns) and duration (run.duration_s) a config file sets explicitly, so that a
+/// complete file (a sweep reproducer) replays with no option while a partial one keeps the CLI defaults.
+fn file_rate_and_duration(file: Option<&Path>) -> (Option<f64>, Option<f64>) {
+    let Some(table) = file.and_then(|p| std::fs::read_to_string(p).ok()).and_then(|t| t.parse::<toml::Table>().ok())
+    else {
+        return (None, None);
+    };
+    let get = |t: &str, k: &str| table.get(t).and_then(|v| v.get(k)).cloned();
+    let rate = get("rt", "period_ns").and_then(|v| v.as_integer()).filter(|p| *p > 0).map(|p| 1e9 / p as f64);
+    let duration = get("run", "duration_s").and_then(|v| v.as_float());
+    (rate, duration)
 }
 
 /// How one simulation is to be run.
@@ -238,6 +256,7 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
     let mut cycles = 0u64;
     let mut alpha_clamps = 0u64;
     let mut events = Vec::new();
+    let mut metrics = crate::sweep::metrics::MetricsAcc::new(&config.outcome);
     let mut progress = Progress::new(label, config.run.duration_s);
     let write_err = |e: std::io::Error| anyhow::Error::new(e).context(format!("cannot write {}", trace_path.display()));
     let start = Instant::now();
@@ -283,6 +302,7 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
                         events.push(schedule_event(config, rec.schedule_set as usize - 1, rec.cycle, row.t_s));
                     }
                     cycles += 1;
+                    metrics.push(&row);
                     if row.flags & flags::ALPHA_CLAMPED != 0 {
                         alpha_clamps += 1;
                     }
@@ -330,6 +350,11 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
     let json = serde_json::to_string_pretty(&summary)?;
     std::fs::write(dir.join("summary.json"), json + "\n")
         .with_context(|| format!("cannot write {}", dir.join("summary.json").display()))?;
+    if !case.continuous {
+        let m = metrics.finish(divergence.as_ref());
+        std::fs::write(crate::sweep::metrics_path(dir), serde_json::to_string_pretty(&m)? + "\n")
+            .with_context(|| format!("cannot write {}", crate::sweep::metrics_path(dir).display()))?;
+    }
     if let Some(st) = &integrator {
         let s = st;
         let info = serde_json::json!({
@@ -394,7 +419,10 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let Some(out) = args.out.clone() else {
         return Err(UsageError("--out DIR is required (unless --figures)".to_string()).into());
     };
-    let config = build_config(&base, args.law.map(Law::from), args.rate, args.continuous, args.duration)?;
+    let (file_rate, file_duration) = file_rate_and_duration(args.config.as_deref());
+    let rate = args.rate.or(file_rate).unwrap_or(DEFAULT_RATE_HZ);
+    let duration = args.duration.or(file_duration).unwrap_or(DEFAULT_DURATION_S);
+    let config = build_config(&base, args.law.map(Law::from), rate, args.continuous, duration)?;
     let delay = if args.delay_samples == 0 { DelaySamples::Zero } else { DelaySamples::One };
     if args.continuous && !config.schedule.is_empty() {
         return Err(UsageError(
@@ -408,7 +436,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let label = if case.continuous {
         format!("{} continuous", case.config.controller.law.as_str())
     } else {
-        format!("{} at {} Hz, delay {}", case.config.controller.law.as_str(), args.rate, args.delay_samples)
+        format!("{} at {} Hz, delay {}", case.config.controller.law.as_str(), rate, args.delay_samples)
     };
     let outcome = run_case(&case, &out, &label)?;
     print_outcome(&label, &outcome);

@@ -1,0 +1,154 @@
+//! Issue 10: `turret sweep` - determinism over seeds, --jobs and shards, reproducers that `turret sim`
+//! replays exactly, refusals of bad sweep files, and divergence as a row. Small campaigns (tens of
+//! scenarios, 1 s each) so the suite stays fast; no timing is asserted.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+use turret_tests::*;
+
+const TIMEOUT: Duration = Duration::from_secs(300);
+
+fn sweep(tmp: &TempDir, name: &str, extra: &[&str]) -> (Finished, std::path::PathBuf) {
+    let out = tmp.join(name);
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["sweep", "--count", "24", "--duration", "1", "--settle-s", "0.5", "--no-plots"])
+        .args(extra)
+        .arg("--out")
+        .arg(&out);
+    (run_to_end(name, cmd, tmp.path(), TIMEOUT), out)
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn ok(f: &Finished, what: &str) {
+    assert_eq!(f.code(), Some(0), "{what} failed:\n{}{}", f.stdout, f.stderr);
+}
+
+#[test]
+fn same_seed_and_any_jobs_give_the_same_rows_and_shards_merge_to_the_whole() {
+    let tmp = TempDir::new("sweep-determinism");
+    let (a, dir_a) = sweep(&tmp, "a", &["--seed", "7", "--jobs", "1"]);
+    ok(&a, "sweep --jobs 1");
+    assert!(a.stdout.contains("of 24 bounded"), "{}", a.stdout);
+    let (b, dir_b) = sweep(&tmp, "b", &["--seed", "7", "--jobs", "2"]);
+    ok(&b, "sweep --jobs 2");
+    let csv = read(&dir_a.join("sweep.csv"));
+    assert_eq!(csv.lines().count(), 25, "{csv}");
+    assert_eq!(csv, read(&dir_b.join("sweep.csv")), "--jobs 1 and --jobs 2 differ");
+    assert_eq!(read(&dir_a.join("summary.json")), read(&dir_b.join("summary.json")));
+    let (c, dir_c) = sweep(&tmp, "c", &["--seed", "7", "--jobs", "2"]);
+    ok(&c, "sweep again");
+    assert_eq!(csv, read(&dir_c.join("sweep.csv")), "the same seed twice differs");
+    let (d, dir_d) = sweep(&tmp, "d", &["--seed", "8"]);
+    ok(&d, "sweep --seed 8");
+    assert_ne!(csv, read(&dir_d.join("sweep.csv")), "another seed drew the same scenarios");
+
+    let mut shards = Vec::new();
+    for i in 0..3 {
+        let (s, dir) = sweep(&tmp, &format!("shard{i}"), &["--seed", "7", "--shard", &format!("{i}/3")]);
+        ok(&s, "sweep --shard");
+        assert_eq!(read(&dir.join("sweep.csv")).lines().count(), 9, "shard {i} holds 8 of 24");
+        shards.push(dir);
+    }
+    let merged = tmp.join("merged");
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["sweep", "merge"]).args(&shards).arg("--no-plots").arg("--out").arg(&merged);
+    ok(&run_to_end("merge", cmd, tmp.path(), TIMEOUT), "sweep merge");
+    for f in ["sweep.csv", "summary.json", "campaign.json"] {
+        assert_eq!(read(&merged.join(f)), read(&dir_a.join(f)), "merged {f} differs from the unsharded run");
+    }
+    let list = |d: &Path| {
+        let mut v: Vec<_> = std::fs::read_dir(d.join("scenarios")).unwrap().map(|e| e.unwrap().file_name()).collect();
+        v.sort();
+        v
+    };
+    assert_eq!(list(&merged), list(&dir_a));
+
+    // Two shards are not the campaign.
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["sweep", "merge"]).args(&shards[..2]).arg("--out").arg(tmp.join("partial"));
+    let partial = run_to_end("merge-partial", cmd, tmp.path(), TIMEOUT);
+    assert_eq!(partial.code(), Some(2), "{}", partial.stderr);
+    assert!(partial.stderr.contains("missing"), "{}", partial.stderr);
+}
+
+/// The worst scenario's written config, through `turret sim --config FILE` and nothing else, gives back its
+/// sweep.csv row: the same figures, as the same text.
+#[test]
+fn a_worst_scenarios_config_reproduces_its_row_through_turret_sim() {
+    let tmp = TempDir::new("sweep-repro");
+    let (s, dir) = sweep(&tmp, "campaign", &["--worst", "2"]);
+    ok(&s, "sweep");
+    let summary: serde_json::Value = serde_json::from_str(&read(&dir.join("summary.json"))).unwrap();
+    let worst = &summary["worst"][0];
+    let id = worst["id"].as_u64().unwrap();
+    let file = dir.join(worst["config"].as_str().unwrap());
+    let sim_out = tmp.join("replay");
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["sim", "--config"]).arg(&file).arg("--out").arg(&sim_out);
+    let sim = run_to_end("replay", cmd, tmp.path(), TIMEOUT);
+    // A diverged scenario exits 1 in turret sim, and still writes its metrics.
+    assert!(matches!(sim.code(), Some(0 | 1)), "{}", sim.stderr);
+    // metrics.json is one `"key": value` per line; values are compared as Rust parses them (exactly),
+    // since serde_json's default float parser is not round-trip exact.
+    let metrics = read(&sim_out.join("metrics.json"));
+
+    let csv = read(&dir.join("sweep.csv"));
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let row: Vec<&str> =
+        csv.lines().skip(1).find(|l| l.split(',').next() == Some(&id.to_string())).unwrap().split(',').collect();
+    let field = |name: &str| row[header.iter().position(|h| *h == name).unwrap()];
+    let mut compared = 0;
+    for line in metrics.lines().map(str::trim).filter(|l| l.starts_with('"')) {
+        let (key, value) = line.split_once(':').unwrap();
+        let (key, value) = (key.trim_matches('"'), value.trim().trim_end_matches(',').trim_matches('"'));
+        let want = field(key);
+        match (value.parse::<f64>(), want.parse::<f64>()) {
+            (Ok(a), Ok(b)) => {
+                assert_eq!(a.to_bits(), b.to_bits(), "scenario {id}: `{key}` {value} vs sweep.csv {want}")
+            }
+            _ => assert_eq!(if value == "null" { "" } else { value }, want, "scenario {id}: `{key}`"),
+        }
+        compared += 1;
+    }
+    assert!(compared >= 20, "only {compared} figures compared");
+}
+
+#[test]
+fn bad_sweep_files_are_refused_and_a_diverging_scenario_is_a_row() {
+    let tmp = TempDir::new("sweep-refusals");
+    let default = Command::new(turret_bin()).args(["sweep", "--print-default"]).output().unwrap();
+    assert!(default.status.success());
+    let text = String::from_utf8(default.stdout).unwrap();
+    for (edit, with, key) in [
+        ("[draw]\n", "[draw]\nmass_spread = 0.1\n", "draw.mass_spread"),
+        ("road_freq_rad_s = [0.2, 5.0]", "road_freq_rad_s = [5.0, 0.2]", "draw.road_freq_rad_s"),
+        ("drop_state_prob = [0.0, 0.02]", "drop_state_prob = [-0.2, 0.02]", "draw.drop_state_prob"),
+    ] {
+        assert!(text.contains(edit), "{edit}");
+        let path = tmp.write_config(&format!("{}.toml", key.replace('.', "-")), &text.replace(edit, with));
+        let mut cmd = Command::new(turret_bin());
+        cmd.args(["sweep", "--config"]).arg(&path).arg("--out").arg(tmp.join("never"));
+        let f = run_to_end(key, cmd, tmp.path(), TIMEOUT);
+        assert_eq!(f.code(), Some(2), "{key}: {}", f.stderr);
+        assert!(f.stderr.contains(key), "{key} not named: {}", f.stderr);
+        assert!(!tmp.join("never").join("sweep.csv").exists());
+    }
+    // Initial angles beyond controller.max_abs_angle_rad (1000 rad) for part of the scenarios: the law
+    // refuses the state at t = 0, and the scenario is a diverged row among the others.
+    let path = tmp.write_config(
+        "diverging.toml",
+        &text.replace("theta_hat0_rad = [-10.0, 10.0]", "theta_hat0_rad = [0.0, 2000.0]"),
+    );
+    let (f, dir) = sweep(&tmp, "diverging", &["--config", path.to_str().unwrap()]);
+    ok(&f, "sweep with diverging scenarios");
+    let summary: serde_json::Value = serde_json::from_str(&read(&dir.join("summary.json"))).unwrap();
+    let diverged = summary["diverged"].as_u64().unwrap();
+    assert!(diverged > 0 && diverged < 24, "{summary}");
+    assert_eq!(summary["scenarios"].as_u64(), Some(24));
+    let csv = read(&dir.join("sweep.csv"));
+    assert!(csv.lines().any(|l| l.contains(",diverged,") && l.contains("plant state")), "{csv}");
+}

@@ -1,0 +1,238 @@
+//! The figures of one closed-loop run that a campaign compares, accumulated cycle by cycle, and its outcome.
+//! `turret sweep` computes them for every scenario and `turret sim` for its own run (`metrics.json`), with
+//! this one accumulator, so a scenario's reproducer gives back its row exactly.
+
+use crate::sim::Divergence;
+use serde::{Deserialize, Serialize};
+use turret_config::OutcomeConfig;
+use turret_telemetry::{TraceRow, TraceStats, flags};
+
+/// What became of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, PartialOrd, Ord, Hash)]
+#[serde(rename_all = "kebab-case")]
+pub enum Outcome {
+    /// A quantity blew up (non-finite, |u| > 1e12 V, |x| > 1e6, alpha-hat above its bound).
+    Diverged,
+    /// |e_i| above `outcome.bound_rad` at some time after `outcome.settle_s`.
+    Unbounded,
+    Bounded,
+}
+
+impl Outcome {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Outcome::Diverged => "diverged",
+            Outcome::Unbounded => "unbounded",
+            Outcome::Bounded => "bounded",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Outcome> {
+        [Outcome::Diverged, Outcome::Unbounded, Outcome::Bounded].into_iter().find(|o| o.as_str() == s)
+    }
+}
+
+/// One run's figures. Times in s, errors in rad, voltages in V; `None` where a figure does not exist
+/// (never settled, never diverged).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    pub outcome: Outcome,
+    #[serde(rename = "S_e1")]
+    pub s_e1: f64,
+    #[serde(rename = "S_e2")]
+    pub s_e2: f64,
+    pub settling_e1_s: Option<f64>,
+    pub settling_e2_s: Option<f64>,
+    /// max |e_i| over t >= outcome.settle_s (the ultimate error).
+    pub max_abs_e1_after_settle_rad: f64,
+    pub max_abs_e2_after_settle_rad: f64,
+    pub e1_final_rad: f64,
+    pub e2_final_rad: f64,
+    pub alpha_hat_peak: f64,
+    pub u_m_peak_v: f64,
+    pub u_c_peak_v: f64,
+    pub capped_cycles: u64,
+    pub saturated_cycles: u64,
+    pub dropped_states: u64,
+    pub late_commands: u64,
+    pub stalled_cycles: u64,
+    pub cycles: u64,
+    pub diverged_at_s: Option<f64>,
+    pub diverged_quantity: Option<String>,
+}
+
+/// Accumulates [`Metrics`] over the rows of a run, every cycle.
+#[derive(Debug, Clone)]
+pub struct MetricsAcc {
+    outcome: OutcomeConfig,
+    stats: TraceStats,
+    max_after: [f64; 2],
+    u_peak: [f64; 2],
+    counts: [u64; 5],
+    cycles: u64,
+}
+
+impl MetricsAcc {
+    pub fn new(outcome: &OutcomeConfig) -> Self {
+        MetricsAcc {
+            outcome: outcome.clone(),
+            stats: TraceStats::default(),
+            max_after: [0.0; 2],
+            u_peak: [0.0; 2],
+            counts: [0; 5],
+            cycles: 0,
+        }
+    }
+
+    #[inline]
+    pub fn push(&mut self, row: &TraceRow) {
+        self.stats.push(row);
+        self.cycles += 1;
+        if row.t_s >= self.outcome.settle_s {
+            for (i, e) in [row.x[0], row.x[2]].into_iter().enumerate() {
+                self.max_after[i] = self.max_after[i].max(e.abs());
+            }
+        }
+        for i in 0..2 {
+            self.u_peak[i] = self.u_peak[i].max(row.u_v[i].abs());
+        }
+        for (n, bit) in self.counts.iter_mut().zip([
+            flags::GAIN_CAPPED,
+            flags::SATURATED,
+            flags::STALE_INPUT,
+            flags::DEADLINE_MISS,
+            flags::OVERRUN_SKIPPED,
+        ]) {
+            *n += u64::from(row.flags & bit != 0);
+        }
+    }
+
+    pub fn finish(&self, divergence: Option<&Divergence>) -> Metrics {
+        let t = self.stats.tracking();
+        let alpha = self.stats.alpha(f64::INFINITY);
+        let bound = self.outcome.bound_rad;
+        let outcome = if divergence.is_some() {
+            Outcome::Diverged
+        } else if self.max_after[0] > bound || self.max_after[1] > bound {
+            Outcome::Unbounded
+        } else {
+            Outcome::Bounded
+        };
+        Metrics {
+            outcome,
+            s_e1: t.s_e1,
+            s_e2: t.s_e2,
+            settling_e1_s: t.settling_e1_s,
+            settling_e2_s: t.settling_e2_s,
+            max_abs_e1_after_settle_rad: self.max_after[0],
+            max_abs_e2_after_settle_rad: self.max_after[1],
+            e1_final_rad: t.e1_final,
+            e2_final_rad: t.e2_final,
+            alpha_hat_peak: if self.cycles == 0 { 0.0 } else { alpha.max },
+            u_m_peak_v: self.u_peak[0],
+            u_c_peak_v: self.u_peak[1],
+            capped_cycles: self.counts[0],
+            saturated_cycles: self.counts[1],
+            dropped_states: self.counts[2],
+            late_commands: self.counts[3],
+            stalled_cycles: self.counts[4],
+            cycles: self.cycles,
+            diverged_at_s: divergence.map(|d| d.t_s),
+            diverged_quantity: divergence.map(|d| d.quantity.clone()),
+        }
+    }
+}
+
+/// Metric columns of `sweep.csv`, in order, as text (round-trip precision; empty = none).
+pub const METRIC_COLUMNS: [&str; 21] = [
+    "outcome",
+    "S_e1",
+    "S_e2",
+    "settling_e1_s",
+    "settling_e2_s",
+    "max_abs_e1_after_settle_rad",
+    "max_abs_e2_after_settle_rad",
+    "e1_final_rad",
+    "e2_final_rad",
+    "alpha_hat_peak",
+    "u_m_peak_v",
+    "u_c_peak_v",
+    "capped_cycles",
+    "saturated_cycles",
+    "dropped_states",
+    "late_commands",
+    "stalled_cycles",
+    "cycles",
+    "diverged_at_s",
+    "diverged_quantity",
+    "worst_abs_e_after_settle_rad",
+];
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or(String::new(), |v| v.to_string())
+}
+
+impl Metrics {
+    /// The larger ultimate error of the two axes (what ranks the worst scenarios after the divergences).
+    pub fn worst_after_settle_rad(&self) -> f64 {
+        self.max_abs_e1_after_settle_rad.max(self.max_abs_e2_after_settle_rad)
+    }
+
+    pub fn to_fields(&self) -> Vec<String> {
+        vec![
+            self.outcome.as_str().to_string(),
+            self.s_e1.to_string(),
+            self.s_e2.to_string(),
+            opt(self.settling_e1_s),
+            opt(self.settling_e2_s),
+            self.max_abs_e1_after_settle_rad.to_string(),
+            self.max_abs_e2_after_settle_rad.to_string(),
+            self.e1_final_rad.to_string(),
+            self.e2_final_rad.to_string(),
+            self.alpha_hat_peak.to_string(),
+            self.u_m_peak_v.to_string(),
+            self.u_c_peak_v.to_string(),
+            self.capped_cycles.to_string(),
+            self.saturated_cycles.to_string(),
+            self.dropped_states.to_string(),
+            self.late_commands.to_string(),
+            self.stalled_cycles.to_string(),
+            self.cycles.to_string(),
+            opt(self.diverged_at_s),
+            self.diverged_quantity.clone().unwrap_or_default(),
+            self.worst_after_settle_rad().to_string(),
+        ]
+    }
+
+    /// Reads the fields written by [`to_fields`](Self::to_fields); the error names the column.
+    pub fn from_fields(f: &[&str]) -> Result<Metrics, String> {
+        if f.len() != METRIC_COLUMNS.len() {
+            return Err(format!("expected {} metric columns, found {}", METRIC_COLUMNS.len(), f.len()));
+        }
+        let num = |i: usize| f[i].parse::<f64>().map_err(|_| format!("column `{}`: {:?}", METRIC_COLUMNS[i], f[i]));
+        let int = |i: usize| f[i].parse::<u64>().map_err(|_| format!("column `{}`: {:?}", METRIC_COLUMNS[i], f[i]));
+        let opt = |i: usize| if f[i].is_empty() { Ok(None) } else { num(i).map(Some) };
+        Ok(Metrics {
+            outcome: Outcome::parse(f[0]).ok_or_else(|| format!("column `outcome`: {:?}", f[0]))?,
+            s_e1: num(1)?,
+            s_e2: num(2)?,
+            settling_e1_s: opt(3)?,
+            settling_e2_s: opt(4)?,
+            max_abs_e1_after_settle_rad: num(5)?,
+            max_abs_e2_after_settle_rad: num(6)?,
+            e1_final_rad: num(7)?,
+            e2_final_rad: num(8)?,
+            alpha_hat_peak: num(9)?,
+            u_m_peak_v: num(10)?,
+            u_c_peak_v: num(11)?,
+            capped_cycles: int(12)?,
+            saturated_cycles: int(13)?,
+            dropped_states: int(14)?,
+            late_commands: int(15)?,
+            stalled_cycles: int(16)?,
+            cycles: int(17)?,
+            diverged_at_s: opt(18)?,
+            diverged_quantity: if f[19].is_empty() { None } else { Some(f[19].to_string()) },
+        })
+    }
+}
