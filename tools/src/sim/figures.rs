@@ -318,7 +318,8 @@ pub fn main(base: &Config, args: &Args, out: &Path) -> anyhow::Result<()> {
     let trace = super::TraceOut::from_args(args.output.no_trace, args.output.decimate);
     let mut cases = Vec::new();
     for spec in &CASES {
-        let mut config = build_config(base, Some(spec.law), 1000.0, spec.continuous, args.duration)?;
+        let duration = args.duration.unwrap_or(super::DEFAULT_DURATION_S);
+        let mut config = build_config(base, Some(spec.law), super::DEFAULT_RATE_HZ, spec.continuous, duration)?;
         trace.record_in(&mut config);
         let case = Case {
             config,
@@ -360,7 +361,7 @@ pub fn main(base: &Config, args: &Args, out: &Path) -> anyhow::Result<()> {
             plot(&fig_dir, fig, &series)?;
         }
     }
-    let text = table(&outcomes, args.duration);
+    let text = table(&outcomes, args.duration.unwrap_or(super::DEFAULT_DURATION_S));
     out!("\n{text}");
     std::fs::write(out.join("comparison.txt"), &text)
         .with_context(|| format!("cannot write {}", out.join("comparison.txt").display()))?;
