@@ -4,8 +4,11 @@
 //! - [`Summary`]: the schema of `summary.json`;
 //! - [`ProcessStatus`]: what each real-time process reports about itself at exit;
 //! - [`inputs`]: `inputs.bin`, what the law consumed each cycle, for `turret replay`;
-//! - [`TraceStats`]: alpha-hat range and tracking figures accumulated row by row.
+//! - [`TraceStats`]: alpha-hat range and tracking figures accumulated row by row;
+//! - [`TraceTail`]: the rows of a growing trace.csv, for live readers;
+//! - [`channels`]: the JSON messages and schemas of the MCAP export and the Zenoh bridge.
 
+pub mod channels;
 pub mod inputs;
 pub mod status;
 pub mod summary;
@@ -13,4 +16,6 @@ pub mod trace;
 
 pub use status::{ProcessStatus, status_file_name};
 pub use summary::{AlphaSummary, FaultEvent, MetricSummary, RtSettings, Summary, TrackingSummary};
-pub use trace::{Decimation, TRACE_HEADER, TraceRow, TraceStats, TraceWriter, estimated_row_bytes, flags};
+pub use trace::{
+    Decimation, TRACE_HEADER, TraceRow, TraceStats, TraceTail, TraceWriter, estimated_row_bytes, flags,
+};

@@ -215,6 +215,92 @@ pub const fn estimated_row_bytes(timed: bool) -> u64 {
     if timed { 245 } else { 210 }
 }
 
+/// Follows a growing `trace.csv` (the writer thread flushes it in blocks, not lines): each [`TraceTail::poll`]
+/// returns the rows completed since the last call. Readers of a live run (`turret run`'s status line, the
+/// bridge) use it, so watching a run costs the RT loop nothing.
+#[derive(Debug)]
+pub struct TraceTail {
+    path: std::path::PathBuf,
+    offset: u64,
+    /// Bytes after the last complete line.
+    partial: Vec<u8>,
+    header_seen: bool,
+    bad_rows: u64,
+}
+
+impl TraceTail {
+    /// Reads from the start of the file.
+    pub fn new(path: impl Into<std::path::PathBuf>) -> Self {
+        Self { path: path.into(), offset: 0, partial: Vec::new(), header_seen: false, bad_rows: 0 }
+    }
+
+    /// Skips the complete lines the file holds now: only rows completed later are returned.
+    pub fn from_end(path: impl Into<std::path::PathBuf>) -> io::Result<Self> {
+        use std::io::{Read as _, Seek as _, SeekFrom};
+        let mut tail = Self::new(path);
+        let mut f = match std::fs::File::open(&tail.path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(tail),
+            Err(e) => return Err(e),
+        };
+        let len = f.metadata()?.len();
+        // The last line end lies within the last block the writer flushed (64 KiB; rows are ~200 bytes).
+        let from = len.saturating_sub(1 << 17);
+        f.seek(SeekFrom::Start(from))?;
+        let mut block = Vec::new();
+        f.read_to_end(&mut block)?;
+        if let Some(i) = block.iter().rposition(|&b| b == b'\n') {
+            tail.offset = from + i as u64 + 1;
+            tail.header_seen = true;
+        }
+        Ok(tail)
+    }
+
+    /// Lines that did not parse as trace rows so far.
+    pub fn bad_rows(&self) -> u64 {
+        self.bad_rows
+    }
+
+    /// Appends the rows completed since the last call to `out`; Ok(0) when nothing new (or no file yet).
+    pub fn poll(&mut self, out: &mut Vec<TraceRow>) -> io::Result<usize> {
+        use std::io::{Read as _, Seek as _, SeekFrom};
+        let mut f = match std::fs::File::open(&self.path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(0),
+            Err(e) => return Err(e),
+        };
+        f.seek(SeekFrom::Start(self.offset))?;
+        let start = self.partial.len();
+        let n = f.read_to_end(&mut self.partial)?;
+        self.offset += n as u64;
+        let Some(last_nl) = self.partial[start..].iter().rposition(|&b| b == b'\n').map(|i| i + start) else {
+            return Ok(0);
+        };
+        let before = out.len();
+        for line in self.partial[..last_nl].split(|&b| b == b'\n') {
+            let Ok(line) = std::str::from_utf8(line) else {
+                self.bad_rows += 1;
+                continue;
+            };
+            if line.starts_with('#') || line.trim().is_empty() {
+                continue;
+            }
+            if !self.header_seen {
+                self.header_seen = true;
+                if line.starts_with("t,") {
+                    continue;
+                }
+            }
+            match TraceRow::parse_csv(line) {
+                Ok(row) => out.push(row),
+                Err(_) => self.bad_rows += 1,
+            }
+        }
+        self.partial.drain(..=last_nl);
+        Ok(out.len() - before)
+    }
+}
+
 /// alpha-hat range and tracking figures, accumulated row by row (S_e_i = integral of |e_i| dt).
 #[derive(Debug, Clone)]
 pub struct TraceStats {
@@ -381,5 +467,41 @@ mod tests {
         let a = s.alpha(10.0);
         assert_eq!((a.min, a.max, a.final_value), (0.0, 1.0, 1.0));
         assert!(a.within_bound);
+    }
+
+    #[test]
+    fn tail_returns_each_completed_row_once() {
+        let dir = std::env::temp_dir().join(format!("turret-tail-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("trace.csv");
+        let row = |k: u64| TraceRow { t_s: k as f64 * 1e-3, cycle: k, alpha_hat: k as f64, ..Default::default() };
+        let line = |k: u64| {
+            let mut b = Vec::new();
+            row(k).write_csv(&mut b).unwrap();
+            b
+        };
+        let mut tail = TraceTail::new(&path);
+        let mut got = Vec::new();
+        assert_eq!(tail.poll(&mut got).unwrap(), 0, "no file yet");
+        let mut text = format!("{TRACE_HEADER}\n").into_bytes();
+        text.extend(line(0));
+        let l1 = line(1);
+        text.extend(&l1[..5]);
+        std::fs::write(&path, &text).unwrap();
+        assert_eq!(tail.poll(&mut got).unwrap(), 1);
+        // A late joiner starts after the last complete line.
+        let mut late = TraceTail::from_end(&path).unwrap();
+        text.extend(&l1[5..]);
+        text.extend(line(2));
+        std::fs::write(&path, &text).unwrap();
+        assert_eq!(tail.poll(&mut got).unwrap(), 2);
+        assert_eq!(got, vec![row(0), row(1), row(2)]);
+        let mut late_rows = Vec::new();
+        late.poll(&mut late_rows).unwrap();
+        assert_eq!(late_rows, vec![row(1), row(2)]);
+        std::fs::write(&path, [text.clone(), b"garbage\n".to_vec()].concat()).unwrap();
+        assert_eq!(tail.poll(&mut got).unwrap(), 0);
+        assert_eq!(tail.bad_rows(), 1);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -6,11 +6,13 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod config_cmd;
+mod export;
 mod plot;
 mod replay;
 mod report;
 mod run;
 mod sim;
+mod zenoh_cmd;
 
 /// An error that is the caller's to fix (bad argument, refused configuration): exit code 2.
 #[derive(Debug)]
@@ -33,7 +35,9 @@ impl std::error::Error for UsageError {}
                   shared/paper/arc-turret-barrel.md.\n\n\
                   `turret run` launches the real-time controller and plant-emu processes on the two cores and \
                   reports on the run; `turret sim` closes the loop offline and reproduces the paper's figures; \
-                  `turret report` reads a run directory; `turret replay` recomputes a run's commands bit for bit; `turret config` prints the effective configuration."
+                  `turret report` reads a run directory; `turret replay` recomputes a run's commands bit for \
+                  bit; `turret export` writes it as MCAP; `turret bridge` and `turret watch` show a live run \
+                  on other machines over Zenoh; `turret config` prints the effective configuration."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -52,6 +56,18 @@ enum Command {
     Report(report::Args),
     #[command(about = "Recompute a run's commands from its config and input record and compare them bit for bit")]
     Replay(replay::Args),
+    #[command(about = "Write a run directory as one MCAP file (Foxglove, PlotJuggler)")]
+    Export(export::Args),
+    #[command(
+        about = "Republish a live run on Zenoh, read-only (runs turret-bridge; `turret bridge --help`)",
+        disable_help_flag = true
+    )]
+    Bridge(zenoh_cmd::Args),
+    #[command(
+        about = "Show a bridged run from any machine: status, e1, e2, alpha-hat, latency (`turret watch --help`)",
+        disable_help_flag = true
+    )]
+    Watch(zenoh_cmd::Args),
     /// Print the effective configuration (embedded defaults overlaid with FILE), as TOML.
     Config(config_cmd::Args),
 }
@@ -64,6 +80,9 @@ fn main() -> ExitCode {
         Command::Report(a) => report::main(a),
         Command::Replay(a) => replay::main(a),
         Command::Config(a) => config_cmd::main(a),
+        Command::Export(a) => export::main(a),
+        Command::Bridge(a) => zenoh_cmd::exec("bridge", a),
+        Command::Watch(a) => zenoh_cmd::exec("watch", a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

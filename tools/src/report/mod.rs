@@ -4,7 +4,7 @@
 //! `summary.json`, `report.txt` and plots; [`render_summary`] prints a `summary.json` the same way.
 
 mod build;
-mod load;
+pub(crate) mod load;
 mod plots;
 mod text;
 

@@ -2,18 +2,16 @@
 //! non-RT thread), so watching a run costs the RT loop nothing.
 
 use hdrhistogram::Histogram;
-use std::io::{IsTerminal as _, Read as _, Seek as _, SeekFrom, Write as _};
+use std::io::{IsTerminal as _, Write as _};
 use std::path::PathBuf;
-use turret_telemetry::{TraceRow, flags};
+use turret_telemetry::{TraceRow, TraceTail, flags};
 
 #[derive(Debug)]
 pub struct LiveStatus {
-    path: PathBuf,
+    tail: TraceTail,
+    /// Rows read by the last update, for whoever records them too (`turret run --mcap`).
+    pub new_rows: Vec<TraceRow>,
     total_cycles: u64,
-    offset: u64,
-    /// Bytes after the last complete line (the writer flushes in blocks, not lines).
-    partial: Vec<u8>,
-    header_seen: bool,
     rows: u64,
     misses: u64,
     safe: u64,
@@ -28,11 +26,9 @@ pub struct LiveStatus {
 impl LiveStatus {
     pub fn new(path: PathBuf, total_cycles: u64) -> Self {
         Self {
-            path,
+            tail: TraceTail::new(path),
+            new_rows: Vec::new(),
             total_cycles,
-            offset: 0,
-            partial: Vec::new(),
-            header_seen: false,
             rows: 0,
             misses: 0,
             safe: 0,
@@ -45,32 +41,18 @@ impl LiveStatus {
         }
     }
 
-    /// Reads what was appended since the last call and prints one status line.
+    /// Reads what was appended since the last call (into `new_rows`) and prints one status line.
     pub fn update(&mut self) {
-        let Ok(mut f) = std::fs::File::open(&self.path) else { return };
-        if f.seek(SeekFrom::Start(self.offset)).is_err() {
+        self.new_rows.clear();
+        let mut rows = std::mem::take(&mut self.new_rows);
+        if self.tail.poll(&mut rows).is_err() {
+            self.new_rows = rows;
             return;
         }
-        let mut buf = Vec::new();
-        let Ok(n) = f.read_to_end(&mut buf) else { return };
-        if n == 0 && self.rows == 0 {
-            return;
+        for row in &rows {
+            self.push(row);
         }
-        self.offset += n as u64;
-        self.partial.extend_from_slice(&buf);
-        let Some(last_nl) = self.partial.iter().rposition(|&b| b == b'\n') else { return };
-        let complete: Vec<u8> = self.partial.drain(..=last_nl).collect();
-        for line in String::from_utf8_lossy(&complete).lines() {
-            if !self.header_seen {
-                self.header_seen = true;
-                if line.starts_with("t,") {
-                    continue;
-                }
-            }
-            if let Ok(row) = TraceRow::parse_csv(line) {
-                self.push(&row);
-            }
-        }
+        self.new_rows = rows;
         if self.rows > 0 {
             self.print();
         }

@@ -75,6 +75,10 @@ pub struct Args {
     /// Do not draw plots in the report.
     #[arg(long)]
     pub no_plots: bool,
+    /// Also record the run as MCAP into FILE while it runs (what `turret export` writes), from the trace the
+    /// controller's writer thread writes; the events and final counters are added at the end.
+    #[arg(long, value_name = "FILE")]
+    pub mcap: Option<PathBuf>,
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
@@ -114,7 +118,26 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         }
     };
 
-    let outcome = supervise(&mut plant, &mut controller, &config, &dir, args.lockstep);
+    let mut mcap = match &args.mcap {
+        Some(path) => match crate::export::McapSink::create(path, &config, Some(mode)) {
+            Ok(sink) => Some(sink),
+            Err(e) => {
+                stop(&mut controller, "controller");
+                stop(&mut plant, "plant-emu");
+                return Err(e);
+            }
+        },
+        None => None,
+    };
+    let outcome = supervise(&mut plant, &mut controller, &config, &dir, args.lockstep, &mut mcap);
+    if let Some(sink) = mcap {
+        let written = finish_mcap(sink, &dir, &config);
+        match (&written, &args.mcap) {
+            (Ok(n), Some(path)) => eprintln!("turret: {n} MCAP messages in {}", path.display()),
+            (Err(e), Some(path)) => eprintln!("turret: error: the MCAP recording {} failed: {e:#}", path.display()),
+            _ => {}
+        }
+    }
     let stopped_by = turret_rt::signal::stop_signal().and_then(|s| Signal::try_from(s).ok());
 
     let verdict = judge(&dir, &outcome, stopped_by);
@@ -296,7 +319,14 @@ struct Outcome {
 
 /// Waits for both children, printing the live status, forwarding stop signals, and cleaning up a side whose
 /// peer has ended.
-fn supervise(plant: &mut Child, controller: &mut Child, config: &Config, dir: &Path, lockstep: bool) -> Outcome {
+fn supervise(
+    plant: &mut Child,
+    controller: &mut Child,
+    config: &Config,
+    dir: &Path,
+    lockstep: bool,
+    mcap: &mut Option<crate::export::McapSink>,
+) -> Outcome {
     let mut out = Outcome::default();
     let total = config.run.cycles(config.rt.period_ns);
     let mut live = live::LiveStatus::new(dir.join("trace.csv"), total);
@@ -366,6 +396,7 @@ fn supervise(plant: &mut Child, controller: &mut Child, config: &Config, dir: &P
         if last_status.elapsed() >= Duration::from_secs(1) && !forwarded {
             last_status = Instant::now();
             live.update();
+            record(mcap, &live.new_rows);
         }
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -376,8 +407,36 @@ fn supervise(plant: &mut Child, controller: &mut Child, config: &Config, dir: &P
         out.plant = stop(plant, "plant-emu");
     }
     live.update();
+    record(mcap, &live.new_rows);
     live.finish();
     out
+}
+
+/// Appends the rows to the MCAP recording; a failed write ends the recording, never the run.
+fn record(mcap: &mut Option<crate::export::McapSink>, rows: &[turret_telemetry::TraceRow]) {
+    if let Some(sink) = mcap {
+        if let Err(e) = rows.iter().try_for_each(|r| sink.row(r)) {
+            eprintln!("turret: error: MCAP recording stopped: {e:#}");
+            *mcap = None;
+        }
+    }
+}
+
+/// The events of both status files and the final counters, then the MCAP summary.
+fn finish_mcap(mut sink: crate::export::McapSink, dir: &Path, config: &Config) -> anyhow::Result<u64> {
+    let mut status = std::collections::BTreeMap::new();
+    for p in crate::report::load::PROCESSES {
+        if let Ok(text) = std::fs::read_to_string(dir.join(turret_telemetry::status_file_name(p)))
+            && let Ok(s) = serde_json::from_str::<turret_telemetry::ProcessStatus>(&text)
+        {
+            status.insert(p.to_string(), s);
+        }
+    }
+    for e in crate::export::events_of(&status) {
+        sink.event(&e)?;
+    }
+    sink.status(&crate::export::final_status(&status, sink.last_row(), config.run.cycles(config.rt.period_ns)))?;
+    sink.finish()
 }
 
 fn describe(st: ExitStatus) -> String {

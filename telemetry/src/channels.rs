@@ -1,0 +1,373 @@
+//! The telemetry channels a run is seen through outside its own files: the MCAP recording of
+//! `turret export` and the Zenoh key expressions of `turret bridge` carry the same JSON messages, each with a
+//! JSON Schema (MCAP `jsonschema` schema encoding, `json` message encoding, as Foxglove and PlotJuggler read
+//! them). Field names carry their units; values are the trace's own (floats round-trip exactly through JSON;
+//! a non-finite float is written as `null`).
+
+use crate::{FaultEvent, TraceRow, flags};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The channels, by short name (MCAP topic `/<name>`, Zenoh key `turret/<prefix>/<name>`).
+pub const CHANNELS: [&str; 5] = ["loop", "timing", "plant", "events", "status"];
+
+/// Per-cycle loop data: errors, measured angles, references, commands, alpha-hat, flags.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LoopMsg {
+    /// Model time of the state the command answers, s.
+    pub t_s: f64,
+    pub cycle: u64,
+    pub e1_rad: f64,
+    pub e1dot_rad_s: f64,
+    pub e2_rad: f64,
+    pub e2dot_rad_s: f64,
+    /// Measured base-space angles theta_hat = theta + theta_bar.
+    pub theta_hat1_rad: f64,
+    pub theta_hat2_rad: f64,
+    /// References theta^d_i(t) (from the run's configuration; null without one).
+    pub theta_d1_rad: Option<f64>,
+    pub theta_d2_rad: Option<f64>,
+    pub u_m_v: f64,
+    pub u_c_v: f64,
+    pub alpha_hat: f64,
+    /// The trace's flag bits; the booleans below spell them out.
+    pub flags: u32,
+    pub deadline_miss: bool,
+    pub stale_input: bool,
+    pub rejected_state: bool,
+    pub safe_command: bool,
+    pub gain_capped: bool,
+    pub saturated: bool,
+    pub alpha_clamped: bool,
+    pub overrun_skipped: bool,
+}
+
+/// Per-cycle timing, ns (null where the source has no clock or the cycle had no such value).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TimingMsg {
+    pub t_s: f64,
+    pub cycle: u64,
+    pub wake_latency_ns: Option<u64>,
+    pub compute_ns: Option<u64>,
+    pub response_ns: Option<u64>,
+    pub state_age_ns: Option<u64>,
+    pub round_trip_ns: Option<u64>,
+    pub plant_wake_ns: Option<u64>,
+}
+
+/// The plant's state as the controller received it. The joint angles and rates are reconstructed from the
+/// measured base-space values and the configured road excitation (theta = theta_hat - theta_bar), so they
+/// agree with the plant's own samples to rounding.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlantMsg {
+    pub t_s: f64,
+    pub cycle: u64,
+    pub theta1_rad: f64,
+    pub theta2_rad: f64,
+    pub theta1_dot_rad_s: f64,
+    pub theta2_dot_rad_s: f64,
+    pub theta_bar1_rad: f64,
+    pub theta_bar2_rad: f64,
+    pub theta_hat1_rad: f64,
+    pub theta_hat2_rad: f64,
+    pub plant_wake_ns: Option<u64>,
+    pub round_trip_ns: Option<u64>,
+}
+
+/// A fault or other event with its time (peer loss, rejected states, alpha clamp, overruns, signals, ...).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EventMsg {
+    pub t_s: f64,
+    pub cycle: u64,
+    /// `controller`, `plant` or `bridge`.
+    pub process: String,
+    pub kind: String,
+    pub detail: String,
+}
+
+/// The run's status: counters so far (live) or at exit (export).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct StatusMsg {
+    pub t_s: f64,
+    pub cycles: u64,
+    /// Cycles the run is configured for (0 if unknown).
+    pub total_cycles: u64,
+    pub deadline_misses: u64,
+    pub safe_commands: u64,
+    pub rejected_states: u64,
+    pub alpha_hat: f64,
+    /// Wake-up latency over the last second, ns (null before any clocked cycle).
+    pub wake_p50_ns: Option<u64>,
+    pub wake_p99_ns: Option<u64>,
+    pub wake_max_ns: Option<u64>,
+    /// The processes' own counters when their status files exist (end of run), by process.
+    pub counters: BTreeMap<String, BTreeMap<String, u64>>,
+    /// `running`, or how each process ended (`controller: completed`, ...).
+    pub state: String,
+}
+
+impl LoopMsg {
+    /// `theta_d`: the references at the row's time, when the configuration is known.
+    pub fn from_row(r: &TraceRow, theta_d: Option<[f64; 2]>) -> Self {
+        let f = |bit: u32| r.flags & bit != 0;
+        Self {
+            t_s: r.t_s,
+            cycle: r.cycle,
+            e1_rad: r.x[0],
+            e1dot_rad_s: r.x[1],
+            e2_rad: r.x[2],
+            e2dot_rad_s: r.x[3],
+            theta_hat1_rad: r.theta_hat_rad[0],
+            theta_hat2_rad: r.theta_hat_rad[1],
+            theta_d1_rad: theta_d.map(|d| d[0]),
+            theta_d2_rad: theta_d.map(|d| d[1]),
+            u_m_v: r.u_v[0],
+            u_c_v: r.u_v[1],
+            alpha_hat: r.alpha_hat,
+            flags: r.flags,
+            deadline_miss: f(flags::DEADLINE_MISS),
+            stale_input: f(flags::STALE_INPUT),
+            rejected_state: f(flags::REJECTED_STATE),
+            safe_command: f(flags::SAFE_COMMAND),
+            gain_capped: f(flags::GAIN_CAPPED),
+            saturated: f(flags::SATURATED),
+            alpha_clamped: f(flags::ALPHA_CLAMPED),
+            overrun_skipped: f(flags::OVERRUN_SKIPPED),
+        }
+    }
+}
+
+impl TimingMsg {
+    pub fn from_row(r: &TraceRow) -> Self {
+        Self {
+            t_s: r.t_s,
+            cycle: r.cycle,
+            wake_latency_ns: r.wake_latency_ns,
+            compute_ns: r.compute_ns,
+            response_ns: r.response_ns,
+            state_age_ns: r.state_age_ns,
+            round_trip_ns: r.round_trip_ns,
+            plant_wake_ns: r.plant_wake_ns,
+        }
+    }
+}
+
+/// Reference and road values of one instant, as [`PlantMsg::from_row`] needs them.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ProfileSample {
+    /// theta^d_i and its rate.
+    pub theta_d_rad: [f64; 2],
+    pub theta_d_dot_rad_s: [f64; 2],
+    /// theta_bar_i and its rate.
+    pub theta_bar_rad: [f64; 2],
+    pub theta_bar_dot_rad_s: [f64; 2],
+}
+
+impl PlantMsg {
+    pub fn from_row(r: &TraceRow, p: &ProfileSample) -> Self {
+        // theta_hat' = e' + theta_d'; theta' = theta_hat' - theta_bar'.
+        let rate = |i: usize| r.x[2 * i + 1] + p.theta_d_dot_rad_s[i] - p.theta_bar_dot_rad_s[i];
+        Self {
+            t_s: r.t_s,
+            cycle: r.cycle,
+            theta1_rad: r.theta_hat_rad[0] - p.theta_bar_rad[0],
+            theta2_rad: r.theta_hat_rad[1] - p.theta_bar_rad[1],
+            theta1_dot_rad_s: rate(0),
+            theta2_dot_rad_s: rate(1),
+            theta_bar1_rad: p.theta_bar_rad[0],
+            theta_bar2_rad: p.theta_bar_rad[1],
+            theta_hat1_rad: r.theta_hat_rad[0],
+            theta_hat2_rad: r.theta_hat_rad[1],
+            plant_wake_ns: r.plant_wake_ns,
+            round_trip_ns: r.round_trip_ns,
+        }
+    }
+}
+
+impl EventMsg {
+    pub fn from_fault(process: &str, f: &FaultEvent) -> Self {
+        Self {
+            t_s: f.t_s,
+            cycle: f.cycle,
+            process: process.to_string(),
+            kind: f.kind.clone(),
+            detail: f.detail.clone(),
+        }
+    }
+}
+
+/// Schema name (`turret.Loop`, ...) and JSON Schema of a channel.
+pub fn schema(channel: &str) -> Option<(&'static str, String)> {
+    let num = |d: &str| serde_json::json!({"type": "number", "description": d});
+    let num_or_null = |d: &str| serde_json::json!({"type": ["number", "null"], "description": d});
+    let int = |d: &str| serde_json::json!({"type": "integer", "description": d});
+    let int_or_null = |d: &str| serde_json::json!({"type": ["integer", "null"], "description": d});
+    let boolean = |d: &str| serde_json::json!({"type": "boolean", "description": d});
+    let string = |d: &str| serde_json::json!({"type": "string", "description": d});
+    let object = |title: &str, desc: &str, props: Vec<(&str, serde_json::Value)>| {
+        let required: Vec<&str> = props.iter().map(|(k, _)| *k).collect();
+        let properties: serde_json::Map<String, serde_json::Value> =
+            props.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+        serde_json::json!({
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": title,
+            "description": desc,
+            "type": "object",
+            "properties": properties,
+            "required": required,
+        })
+    };
+    let t = || num("model time of the state the cycle answers, s");
+    let cycle = || int("controller cycle index");
+    let (name, value) = match channel {
+        "loop" => (
+            "turret.Loop",
+            object(
+                "turret.Loop",
+                "one control cycle: tracking errors, measured angles, references, commands, alpha-hat, flags",
+                vec![
+                    ("t_s", t()),
+                    ("cycle", cycle()),
+                    ("e1_rad", num("turret error e1 = theta_hat1 - theta_d1, rad")),
+                    ("e1dot_rad_s", num("its rate, rad/s")),
+                    ("e2_rad", num("barrel error e2 = theta_hat2 - theta_d2, rad")),
+                    ("e2dot_rad_s", num("its rate, rad/s")),
+                    ("theta_hat1_rad", num("measured base-space turret angle, rad")),
+                    ("theta_hat2_rad", num("measured base-space barrel angle, rad")),
+                    ("theta_d1_rad", num_or_null("turret reference theta_d1(t), rad")),
+                    ("theta_d2_rad", num_or_null("barrel reference theta_d2(t), rad")),
+                    ("u_m_v", num("turret motor voltage, V")),
+                    ("u_c_v", num("barrel actuator voltage, V")),
+                    ("alpha_hat", num("adaptive gain estimate alpha-hat")),
+                    ("flags", int("trace flag bits (see the booleans)")),
+                    ("deadline_miss", boolean("command not published before t_(k+1)")),
+                    ("stale_input", boolean("no new state this cycle")),
+                    ("rejected_state", boolean("state rejected (NaN/Inf, range, stamp)")),
+                    ("safe_command", boolean("safe command published instead of the law's")),
+                    ("gain_capped", boolean("sampled ARC gain cap active")),
+                    ("saturated", boolean("actuator saturation clipped")),
+                    ("alpha_clamped", boolean("alpha-hat at its bound")),
+                    ("overrun_skipped", boolean("releases skipped after an overrun")),
+                ],
+            ),
+        ),
+        "timing" => (
+            "turret.Timing",
+            object(
+                "turret.Timing",
+                "one control cycle's timing, ns; null without a clock",
+                vec![
+                    ("t_s", t()),
+                    ("cycle", cycle()),
+                    ("wake_latency_ns", int_or_null("controller wake-up latency")),
+                    ("compute_ns", int_or_null("one law update")),
+                    ("response_ns", int_or_null("command publish - t_k")),
+                    ("state_age_ns", int_or_null("age of the state at use")),
+                    ("round_trip_ns", int_or_null("state sampled -> its command at the plant")),
+                    ("plant_wake_ns", int_or_null("plant wake-up latency")),
+                ],
+            ),
+        ),
+        "plant" => (
+            "turret.PlantState",
+            object(
+                "turret.PlantState",
+                "the plant's state as the controller received it; joint values reconstructed as theta_hat - \
+                 theta_bar from the configured road excitation",
+                vec![
+                    ("t_s", t()),
+                    ("cycle", cycle()),
+                    ("theta1_rad", num("turret joint angle, rad")),
+                    ("theta2_rad", num("barrel joint angle, rad")),
+                    ("theta1_dot_rad_s", num("turret joint rate, rad/s")),
+                    ("theta2_dot_rad_s", num("barrel joint rate, rad/s")),
+                    ("theta_bar1_rad", num("road excitation of the turret, rad")),
+                    ("theta_bar2_rad", num("road excitation of the barrel, rad")),
+                    ("theta_hat1_rad", num("measured base-space turret angle, rad")),
+                    ("theta_hat2_rad", num("measured base-space barrel angle, rad")),
+                    ("plant_wake_ns", int_or_null("the plant's wake-up latency of that tick")),
+                    ("round_trip_ns", int_or_null("round trip of the previous command")),
+                ],
+            ),
+        ),
+        "events" => (
+            "turret.Event",
+            object(
+                "turret.Event",
+                "a fault or event with its time",
+                vec![
+                    ("t_s", num("model time, s")),
+                    ("cycle", cycle()),
+                    ("process", string("controller, plant or bridge")),
+                    ("kind", string("peer_loss, peer_back, rejected_state, alpha_clamp, overrun, signal, ...")),
+                    ("detail", string("what happened")),
+                ],
+            ),
+        ),
+        "status" => {
+            let mut v = object(
+                "turret.Status",
+                "the run's status line: counters so far and the last second's wake-up latency",
+                vec![
+                    ("t_s", num("model time of the newest cycle, s")),
+                    ("cycles", int("cycles so far")),
+                    ("total_cycles", int("cycles the run is configured for, 0 if unknown")),
+                    ("deadline_misses", int("cycles so far with a deadline miss")),
+                    ("safe_commands", int("cycles so far with the safe command")),
+                    ("rejected_states", int("cycles so far with a rejected state")),
+                    ("alpha_hat", num("newest alpha-hat")),
+                    ("wake_p50_ns", int_or_null("wake-up latency p50 over the last second")),
+                    ("wake_p99_ns", int_or_null("wake-up latency p99 over the last second")),
+                    ("wake_max_ns", int_or_null("wake-up latency max over the last second")),
+                    ("counters", serde_json::json!({"type": "object", "description": "per process: its counters"})),
+                    ("state", string("running, or how each process ended")),
+                ],
+            );
+            v["properties"]["alpha_hat"]["type"] = serde_json::json!(["number", "null"]);
+            ("turret.Status", v)
+        }
+        _ => return None,
+    };
+    Some((name, value.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_channel_has_a_schema_naming_every_field() {
+        let row =
+            TraceRow { t_s: 0.25, x: [1.0, 2.0, 3.0, f64::NAN], flags: flags::SAFE_COMMAND, ..Default::default() };
+        let samples: [(&str, serde_json::Value); 5] = [
+            ("loop", serde_json::to_value(LoopMsg::from_row(&row, Some([5.0, 5.0]))).unwrap()),
+            ("timing", serde_json::to_value(TimingMsg::from_row(&row)).unwrap()),
+            ("plant", serde_json::to_value(PlantMsg::from_row(&row, &ProfileSample::default())).unwrap()),
+            (
+                "events",
+                serde_json::to_value(EventMsg::from_fault(
+                    "controller",
+                    &FaultEvent { t_s: 0.0, cycle: 0, kind: "x".into(), detail: "y".into() },
+                ))
+                .unwrap(),
+            ),
+            ("status", serde_json::to_value(StatusMsg::default()).unwrap()),
+        ];
+        for (channel, value) in samples {
+            let (_, schema) = schema(channel).unwrap();
+            let schema: serde_json::Value = serde_json::from_str(&schema).unwrap();
+            let props = schema["properties"].as_object().unwrap();
+            let fields = value.as_object().unwrap();
+            let mut a: Vec<&String> = props.keys().collect();
+            let mut b: Vec<&String> = fields.keys().collect();
+            a.sort();
+            b.sort();
+            assert_eq!(a, b, "channel {channel}");
+        }
+        assert!(schema("nope").is_none());
+        // A non-finite value is null in JSON, never an invalid document.
+        let text = serde_json::to_string(&LoopMsg::from_row(&row, None)).unwrap();
+        assert!(text.contains("\"e2dot_rad_s\":null"), "{text}");
+        assert!(text.contains("\"safe_command\":true"), "{text}");
+    }
+}

@@ -1,0 +1,311 @@
+//! `turret bridge --run DIR`: republishes a live run on Zenoh, read-only.
+//!
+//! The source is the run's growing trace.csv (written by the controller's non-RT writer thread) and, at the
+//! end, the two status files: the bridge opens no iceoryx2 port, so it cannot take a subscriber slot, hold a
+//! loaned sample or be waited for by the loop; killed or stalled, it leaves the run exactly as it was. Every
+//! cycle the trace holds is published (or one per 1/`--rate-hz` of model time), a few hundred ms after the
+//! cycle (the writer flushes in 64 KiB blocks).
+//!
+//! Nothing is read from the network: the bridge declares publishers only.
+
+use crate::UsageError;
+use crate::keys::{chunk_of, key, session_config};
+use anyhow::Context as _;
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+use turret_config::Config;
+use turret_telemetry::channels::{EventMsg, LoopMsg, PlantMsg, ProfileSample, StatusMsg, TimingMsg};
+use turret_telemetry::{ProcessStatus, TraceRow, TraceTail, flags, status_file_name};
+use zenoh::Wait as _;
+
+#[derive(Debug, clap::Args)]
+#[command(
+    about = "Republish a live run on Zenoh (read-only): turret/<prefix>/{loop,timing,plant,events,status}",
+    after_help = "Follows RUN_DIR/trace.csv as the controller's writer thread writes it and publishes, as JSON \
+                  (Zenoh encoding application/json; the fields and units of README's channel table, the same \
+                  messages as `turret export --mcap`): every cycle on .../loop, .../timing and .../plant (or \
+                  decimated with --rate-hz), flag onsets and at the end both processes' faults on .../events, and \
+                  10 times a second the status line with the last second's wake-up latency on .../status. \
+                  <prefix> is the run's service prefix (rt.service_prefix of RUN_DIR/config.toml).\n\n\
+                  A non-real-time process that opens no shared-memory port: the loop never waits for it, and it \
+                  can be killed at any time. Nothing from the network reaches the run. Listens on loopback \
+                  unless --listen says otherwise; for TLS and access control pass --zenoh-config (example: \
+                  tools/bridge/zenoh-bridge.example.json5). Exits 0 when the run has ended and everything is \
+                  published."
+)]
+pub struct Args {
+    /// The run directory to follow (`turret run --out DIR`, or runs/<stamp>).
+    #[arg(long, value_name = "DIR")]
+    pub run: PathBuf,
+    /// Zenoh endpoint to listen on (repeatable). Default tcp/127.0.0.1:7447, or the --zenoh-config file's.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Publish at most this many cycles per second of model time on loop/timing/plant (default: every cycle).
+    #[arg(long, value_name = "HZ")]
+    pub rate_hz: Option<f64>,
+    /// Key prefix instead of the run's service prefix.
+    #[arg(long, value_name = "NAME")]
+    pub key_prefix: Option<String>,
+    /// A Zenoh JSON5 configuration (TLS, access control, ...); --listen overrides its listen endpoints.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Publish the trace from its first cycle (default: from the cycles completed after the bridge started).
+    #[arg(long)]
+    pub from_start: bool,
+    /// Give up if no trace.csv appears in DIR within this many seconds.
+    #[arg(long, value_name = "S", default_value_t = 30.0)]
+    pub wait_s: f64,
+}
+
+pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+/// Status publications per second.
+const STATUS_HZ: f64 = 10.0;
+
+pub fn main(args: Args) -> anyhow::Result<()> {
+    if let Some(r) = args.rate_hz
+        && !(r.is_finite() && r > 0.0)
+    {
+        return Err(UsageError(format!("--rate-hz {r}: must be a positive number of cycles per second")).into());
+    }
+    if !(args.wait_s.is_finite() && args.wait_s >= 0.0) {
+        return Err(UsageError(format!("--wait-s {}: must be a number of seconds >= 0", args.wait_s)).into());
+    }
+    if !args.run.is_dir() {
+        return Err(UsageError(format!("--run {}: not a directory", args.run.display())).into());
+    }
+    let trace_path = args.run.join("trace.csv");
+    let t_wait = Instant::now();
+    while !trace_path.exists() {
+        if t_wait.elapsed().as_secs_f64() > args.wait_s {
+            anyhow::bail!("no {} after {} s: is a run writing there?", trace_path.display(), args.wait_s);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let config_path = args.run.join("config.toml");
+    let config = match std::fs::read_to_string(&config_path) {
+        Ok(text) => Config::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config_path.display()))?,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Config::default(),
+        Err(e) => return Err(anyhow::anyhow!("cannot read {}: {e}", config_path.display())),
+    };
+    let prefix = chunk_of(args.key_prefix.as_deref().unwrap_or(&config.rt.service_prefix));
+
+    let listen = if args.listen.is_empty() && args.zenoh_config.is_none() {
+        vec![DEFAULT_LISTEN.to_string()]
+    } else {
+        args.listen.clone()
+    };
+    let zconfig = session_config(args.zenoh_config.as_deref(), "router", &listen, &[])?;
+    let session = zenoh::open(zconfig)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session listening on {}: {e}", listen.join(", ")))?;
+    let publisher = |channel: &str| {
+        session
+            .declare_publisher(key(&prefix, channel))
+            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+            // A slow or dead subscriber costs it its samples, never the bridge its pace.
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot declare {}: {e}", key(&prefix, channel)))
+    };
+    let pubs = Publishers {
+        loop_: publisher("loop")?,
+        timing: publisher("timing")?,
+        plant: publisher("plant")?,
+        events: publisher("events")?,
+        status: publisher("status")?,
+    };
+    eprintln!(
+        "turret bridge: {} -> turret/{prefix}/{{loop,timing,plant,events,status}} on {}",
+        args.run.display(),
+        if listen.is_empty() { "the --zenoh-config endpoints".to_string() } else { listen.join(", ") }
+    );
+
+    let mut tail = if args.from_start {
+        TraceTail::new(&trace_path)
+    } else {
+        TraceTail::from_end(&trace_path).with_context(|| format!("cannot read {}", trace_path.display()))?
+    };
+    let mut state = Live::new(&config, args.rate_hz);
+    let mut rows = Vec::with_capacity(4096);
+    let mut last_status = Instant::now();
+    loop {
+        rows.clear();
+        tail.poll(&mut rows).with_context(|| format!("cannot read {}", trace_path.display()))?;
+        for row in &rows {
+            state.publish_row(row, &pubs)?;
+        }
+        let ended = ["controller", "plant"].iter().all(|p| args.run.join(status_file_name(p)).exists());
+        if last_status.elapsed().as_secs_f64() >= 1.0 / STATUS_HZ || ended {
+            last_status = Instant::now();
+            pubs.put(&pubs.status, &state.status("running", Default::default()))?;
+        }
+        if ended {
+            // The status files are written after the trace is flushed: one more read gets the last rows.
+            rows.clear();
+            tail.poll(&mut rows)?;
+            for row in &rows {
+                state.publish_row(row, &pubs)?;
+            }
+            let statuses = read_statuses(&args.run);
+            for (process, s) in &statuses {
+                for f in &s.faults {
+                    pubs.put(&pubs.events, &EventMsg::from_fault(process, f))?;
+                }
+            }
+            let state_text = statuses.iter().map(|(p, s)| format!("{p}: {}", s.exit)).collect::<Vec<_>>().join(", ");
+            let counters = statuses.iter().map(|(p, s)| (p.clone(), s.counters.clone())).collect();
+            pubs.put(&pubs.status, &state.status(&state_text, counters))?;
+            eprintln!("turret bridge: run ended ({state_text}); {} cycles published", state.published);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Let the last samples leave before the session closes.
+    std::thread::sleep(Duration::from_millis(200));
+    session.close().wait().map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))?;
+    Ok(())
+}
+
+fn read_statuses(dir: &std::path::Path) -> Vec<(String, ProcessStatus)> {
+    ["controller", "plant"]
+        .iter()
+        .filter_map(|p| {
+            let text = std::fs::read_to_string(dir.join(status_file_name(p))).ok()?;
+            Some((p.to_string(), serde_json::from_str(&text).ok()?))
+        })
+        .collect()
+}
+
+struct Publishers<'a> {
+    loop_: zenoh::pubsub::Publisher<'a>,
+    timing: zenoh::pubsub::Publisher<'a>,
+    plant: zenoh::pubsub::Publisher<'a>,
+    events: zenoh::pubsub::Publisher<'a>,
+    status: zenoh::pubsub::Publisher<'a>,
+}
+
+impl Publishers<'_> {
+    fn put<T: serde::Serialize>(&self, p: &zenoh::pubsub::Publisher<'_>, msg: &T) -> anyhow::Result<()> {
+        let bytes = serde_json::to_vec(msg)?;
+        p.put(bytes).wait().map_err(|e| anyhow::anyhow!("publishing on {}: {e}", p.key_expr()))
+    }
+}
+
+/// What the bridge keeps of the run: counters, the last second's wake-up latencies, flag onsets.
+struct Live {
+    config: Config,
+    min_interval_s: Option<f64>,
+    next_publish_t_s: f64,
+    published: u64,
+    rows: u64,
+    misses: u64,
+    safe: u64,
+    rejected: u64,
+    last: Option<TraceRow>,
+    /// (t_s, wake latency ns) of the last second of model time.
+    wake_window: VecDeque<(f64, u64)>,
+}
+
+impl Live {
+    fn new(config: &Config, rate_hz: Option<f64>) -> Self {
+        Self {
+            config: config.clone(),
+            min_interval_s: rate_hz.map(|r| 1.0 / r),
+            next_publish_t_s: f64::NEG_INFINITY,
+            published: 0,
+            rows: 0,
+            misses: 0,
+            safe: 0,
+            rejected: 0,
+            last: None,
+            wake_window: VecDeque::with_capacity(2048),
+        }
+    }
+
+    fn profiles(&self, t_s: f64) -> ProfileSample {
+        let sc = &self.config.scenario;
+        let (d1, d2) = (sc.reference1.eval(t_s), sc.reference2.eval(t_s));
+        let (b1, b2) = (sc.road1.eval3(t_s), sc.road2.eval3(t_s));
+        ProfileSample {
+            theta_d_rad: [d1.theta_d_rad, d2.theta_d_rad],
+            theta_d_dot_rad_s: [d1.theta_d_dot_rad_s, d2.theta_d_dot_rad_s],
+            theta_bar_rad: [b1[0], b2[0]],
+            theta_bar_dot_rad_s: [b1[1], b2[1]],
+        }
+    }
+
+    fn publish_row(&mut self, row: &TraceRow, pubs: &Publishers<'_>) -> anyhow::Result<()> {
+        self.rows += 1;
+        self.misses += u64::from(row.flags & flags::DEADLINE_MISS != 0);
+        self.safe += u64::from(row.flags & flags::SAFE_COMMAND != 0);
+        self.rejected += u64::from(row.flags & flags::REJECTED_STATE != 0);
+        if let Some(w) = row.wake_latency_ns {
+            self.wake_window.push_back((row.t_s, w));
+        }
+        while self.wake_window.front().is_some_and(|(t, _)| *t <= row.t_s - 1.0) {
+            self.wake_window.pop_front();
+        }
+        // Events: each deadline miss, and the onset of a safe command, a rejected state, the alpha clamp, an
+        // overrun skip.
+        let before = self.last.map_or(0, |r| r.flags);
+        let onsets = row.flags & !before;
+        for (bit, kind, detail) in [
+            (flags::DEADLINE_MISS, "deadline_miss", "command not published before t_(k+1)"),
+            (flags::SAFE_COMMAND, "safe_command", "the safe command is published (watchdog or rejected state)"),
+            (flags::REJECTED_STATE, "rejected_state", "the newest state was rejected"),
+            (flags::ALPHA_CLAMPED, "alpha_clamp", "alpha-hat reached controller.alpha_hat_max"),
+            (flags::OVERRUN_SKIPPED, "overrun", "releases skipped after an overrun"),
+        ] {
+            let fire = if bit == flags::DEADLINE_MISS { row.flags & bit != 0 } else { onsets & bit != 0 };
+            if fire {
+                let e = EventMsg {
+                    t_s: row.t_s,
+                    cycle: row.cycle,
+                    process: "controller".into(),
+                    kind: kind.into(),
+                    detail: detail.into(),
+                };
+                pubs.put(&pubs.events, &e)?;
+            }
+        }
+        self.last = Some(*row);
+        if let Some(dt) = self.min_interval_s {
+            if row.t_s < self.next_publish_t_s {
+                return Ok(());
+            }
+            // Stay on the decimated grid even after a gap.
+            self.next_publish_t_s = (self.next_publish_t_s + dt).max(row.t_s + dt * 0.5);
+        }
+        let p = self.profiles(row.t_s);
+        pubs.put(&pubs.loop_, &LoopMsg::from_row(row, Some(p.theta_d_rad)))?;
+        pubs.put(&pubs.timing, &TimingMsg::from_row(row))?;
+        pubs.put(&pubs.plant, &PlantMsg::from_row(row, &p))?;
+        self.published += 1;
+        Ok(())
+    }
+
+    fn status(
+        &self,
+        state: &str,
+        counters: std::collections::BTreeMap<String, std::collections::BTreeMap<String, u64>>,
+    ) -> StatusMsg {
+        let mut w: Vec<u64> = self.wake_window.iter().map(|(_, v)| *v).collect();
+        w.sort_unstable();
+        let q = |p: f64| (!w.is_empty()).then(|| w[((w.len() - 1) as f64 * p).round() as usize]);
+        StatusMsg {
+            t_s: self.last.map_or(0.0, |r| r.t_s),
+            cycles: self.last.map_or(0, |r| r.cycle + 1),
+            total_cycles: self.config.run.cycles(self.config.rt.period_ns),
+            deadline_misses: self.misses,
+            safe_commands: self.safe,
+            rejected_states: self.rejected,
+            alpha_hat: self.last.map_or(f64::NAN, |r| r.alpha_hat),
+            wake_p50_ns: q(0.5),
+            wake_p99_ns: q(0.99),
+            wake_max_ns: w.last().copied(),
+            counters,
+            state: state.to_string(),
+        }
+    }
+}

@@ -1,0 +1,254 @@
+//! `turret export RUN --mcap FILE`: a run directory as one MCAP file (chunked, zstd) that Foxglove and
+//! PlotJuggler open with named fields: the channels of `turret_telemetry::channels`, one JSON message per
+//! cycle on `/loop`, `/timing` and `/plant`, the faults of both processes on `/events`, their final counters
+//! on `/status`, and the configuration as MCAP metadata. Log times are on the run's grid (k T, ns).
+//!
+//! [`McapSink`] is also what `turret run --mcap` writes during a run, from the growing trace.
+
+use crate::report::load::{self, Problem};
+use anyhow::Context as _;
+use std::collections::BTreeMap;
+use std::io::{BufWriter, Write as _};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use turret_config::Config;
+use turret_telemetry::channels::{CHANNELS, EventMsg, LoopMsg, PlantMsg, ProfileSample, StatusMsg, TimingMsg, schema};
+use turret_telemetry::{FaultEvent, ProcessStatus, TraceRow};
+
+#[derive(Debug, clap::Args)]
+#[command(
+    about = "Write a run directory as one MCAP file for Foxglove and PlotJuggler",
+    after_help = "Reads RUN_DIR (config.toml, trace.csv, controller-status.json, plant-status.json) and writes \
+                  FILE: channels /loop (errors, measured angles, references, commands, alpha-hat, flags), \
+                  /timing (wake, compute, response, state age, round trip, plant wake; ns), /plant (the plant's \
+                  state as received), one JSON message per cycle each, /events (faults of both processes) and \
+                  /status (final counters), each with a JSON Schema; the configuration as metadata `config`. \
+                  Chunked, zstd-compressed; log times on the run's grid.\n\n\
+                  A missing trace.csv writes nothing; a bad line or a corrupt status file is named with file and \
+                  line, what is sound is still exported, and the exit code is 1."
+)]
+pub struct Args {
+    /// Run directory (written by `turret run` or `turret sim`).
+    #[arg(value_name = "RUN_DIR")]
+    pub run_dir: PathBuf,
+    /// The MCAP file to write (replaced if it exists).
+    #[arg(long, value_name = "FILE")]
+    pub mcap: PathBuf,
+}
+
+/// The files export reads; problems with other files (the interval logs) are the report's business.
+fn concerns_export(p: &Problem) -> bool {
+    p.file == "trace.csv" || p.file == "config.toml" || p.file.ends_with("-status.json")
+}
+
+pub fn main(args: Args) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let run = load::load_run(&args.run_dir, None)?;
+    let problems: Vec<&Problem> = run.problems.iter().filter(|p| concerns_export(p)).collect();
+    let Some(trace) = &run.trace else {
+        for p in &problems {
+            eprintln!("turret export: {}/{p}", args.run_dir.display());
+        }
+        anyhow::bail!("{}: no readable trace.csv, nothing exported", args.run_dir.display());
+    };
+    let config = run.config.clone().unwrap_or_default();
+    let mut sink = McapSink::create(&args.mcap, &config, Some(&run.source))?;
+    // Events go out in time order, each just before the first cycle at or after its time.
+    let mut pending = events_of(&run.status).into_iter().peekable();
+    for row in &trace.rows {
+        while let Some(e) = pending.next_if(|e| e.t_s <= row.t_s) {
+            sink.event(&e)?;
+        }
+        sink.row(row)?;
+    }
+    for e in pending {
+        sink.event(&e)?;
+    }
+    let last = trace.rows.last();
+    sink.status(&final_status(&run.status, last, config.run.cycles(config.rt.period_ns)))?;
+    let written = sink.finish()?;
+    let bytes = std::fs::metadata(&args.mcap).map(|m| m.len()).unwrap_or(0);
+    eprintln!(
+        "turret export: {} cycles, {} messages on {} channels -> {} ({:.1} MB) in {:.2} s",
+        trace.rows.len(),
+        written,
+        CHANNELS.len(),
+        args.mcap.display(),
+        bytes as f64 / 1e6,
+        t0.elapsed().as_secs_f64()
+    );
+    if !problems.is_empty() {
+        for p in &problems {
+            eprintln!("turret export: {}/{p}", args.run_dir.display());
+        }
+        anyhow::bail!(
+            "{} problem(s) in the run's files (named above); what was sound is in {}",
+            problems.len(),
+            args.mcap.display()
+        );
+    }
+    Ok(())
+}
+
+/// The end-of-run status message: the processes' own counters, the trace's last cycle.
+pub fn final_status(status: &BTreeMap<String, ProcessStatus>, last: Option<&TraceRow>, total: u64) -> StatusMsg {
+    let c = status.get("controller");
+    let counter = |name: &str| c.map_or(0, |s| s.counter(name));
+    StatusMsg {
+        t_s: last.map_or(0.0, |r| r.t_s),
+        cycles: c.map_or(last.map_or(0, |r| r.cycle + 1), |s| s.cycles),
+        total_cycles: total,
+        deadline_misses: counter("deadline_misses"),
+        safe_commands: counter("safe_commands"),
+        rejected_states: counter("rejected_states"),
+        alpha_hat: last.map_or(f64::NAN, |r| r.alpha_hat),
+        wake_p50_ns: None,
+        wake_p99_ns: None,
+        wake_max_ns: None,
+        counters: status.iter().map(|(p, s)| (p.clone(), s.counters.clone())).collect(),
+        state: if status.is_empty() {
+            "no status files".into()
+        } else {
+            status.iter().map(|(p, s)| format!("{p}: {}", s.exit)).collect::<Vec<_>>().join(", ")
+        },
+    }
+}
+
+/// An MCAP file being written: the five channels with their schemas, messages appended in time order.
+pub struct McapSink {
+    writer: mcap::Writer<BufWriter<std::fs::File>>,
+    path: PathBuf,
+    /// Channel ids in the order of [`CHANNELS`].
+    ids: [u16; 5],
+    config: Config,
+    period_ns: u64,
+    sequence: u32,
+    messages: u64,
+    last_log_ns: u64,
+    last_row: Option<TraceRow>,
+    buf: Vec<u8>,
+}
+
+impl std::fmt::Debug for McapSink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("McapSink").field("path", &self.path).field("messages", &self.messages).finish()
+    }
+}
+
+impl McapSink {
+    /// Creates `path` with the channels and the configuration as metadata `config`.
+    pub fn create(path: &Path, config: &Config, source: Option<&str>) -> anyhow::Result<Self> {
+        let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile("")
+            .library(concat!("turret-arc ", env!("CARGO_PKG_VERSION")));
+        let mut writer = options
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .with_context(|| format!("cannot start the MCAP file {}", path.display()))?;
+        let mut ids = [0u16; 5];
+        for (i, channel) in CHANNELS.iter().enumerate() {
+            let (name, schema) = schema(channel).expect("every channel has a schema");
+            let schema_id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
+            ids[i] = writer.add_channel(schema_id, &format!("/{channel}"), "json", &BTreeMap::new())?;
+        }
+        let mut metadata = BTreeMap::new();
+        metadata.insert("toml".to_string(), config.to_toml_string());
+        writer.write_metadata(&mcap::records::Metadata { name: "config".into(), metadata })?;
+        let mut run = BTreeMap::new();
+        run.insert("source".to_string(), source.unwrap_or("run").to_string());
+        run.insert("period_ns".to_string(), config.rt.period_ns.to_string());
+        writer.write_metadata(&mcap::records::Metadata { name: "run".into(), metadata: run })?;
+        Ok(Self {
+            writer,
+            path: path.to_path_buf(),
+            ids,
+            config: config.clone(),
+            period_ns: config.rt.period_ns.max(1),
+            sequence: 0,
+            messages: 0,
+            last_log_ns: 0,
+            last_row: None,
+            buf: Vec::with_capacity(1024),
+        })
+    }
+
+    /// The grid instant k T nearest to model time `t_s`, ns.
+    fn log_time_ns(&self, t_s: f64) -> u64 {
+        if !(t_s.is_finite() && t_s > 0.0) {
+            return 0;
+        }
+        let k = (t_s * 1e9 / self.period_ns as f64).round();
+        (k as u64).saturating_mul(self.period_ns)
+    }
+
+    fn put<T: serde::Serialize>(&mut self, channel: usize, log_ns: u64, msg: &T) -> anyhow::Result<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg)?;
+        let header = mcap::records::MessageHeader {
+            channel_id: self.ids[channel],
+            sequence: self.sequence,
+            log_time: log_ns,
+            publish_time: log_ns,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer
+            .write_to_known_channel(&header, &self.buf)
+            .with_context(|| format!("cannot write to {}", self.path.display()))?;
+        self.messages += 1;
+        self.last_log_ns = self.last_log_ns.max(log_ns);
+        Ok(())
+    }
+
+    /// One cycle: a message on /loop, /timing and /plant.
+    pub fn row(&mut self, r: &TraceRow) -> anyhow::Result<()> {
+        let sc = &self.config.scenario;
+        let (d1, d2) = (sc.reference1.eval(r.t_s), sc.reference2.eval(r.t_s));
+        let (b1, b2) = (sc.road1.eval3(r.t_s), sc.road2.eval3(r.t_s));
+        let p = ProfileSample {
+            theta_d_rad: [d1.theta_d_rad, d2.theta_d_rad],
+            theta_d_dot_rad_s: [d1.theta_d_dot_rad_s, d2.theta_d_dot_rad_s],
+            theta_bar_rad: [b1[0], b2[0]],
+            theta_bar_dot_rad_s: [b1[1], b2[1]],
+        };
+        let log_ns = self.log_time_ns(r.t_s);
+        self.last_row = Some(*r);
+        self.put(0, log_ns, &LoopMsg::from_row(r, Some(p.theta_d_rad)))?;
+        self.put(1, log_ns, &TimingMsg::from_row(r))?;
+        self.put(2, log_ns, &PlantMsg::from_row(r, &p))
+    }
+
+    /// The last cycle written.
+    pub fn last_row(&self) -> Option<&TraceRow> {
+        self.last_row.as_ref()
+    }
+
+    pub fn event(&mut self, e: &EventMsg) -> anyhow::Result<()> {
+        let log_ns = self.log_time_ns(e.t_s);
+        self.put(3, log_ns, e)
+    }
+
+    /// Logged at its own time, or after the last message when it has none.
+    pub fn status(&mut self, s: &StatusMsg) -> anyhow::Result<()> {
+        let log_ns = self.log_time_ns(s.t_s).max(self.last_log_ns);
+        self.put(4, log_ns, s)
+    }
+
+    /// Writes the summary and index; returns the number of messages.
+    pub fn finish(mut self) -> anyhow::Result<u64> {
+        self.writer.finish().with_context(|| format!("cannot finish {}", self.path.display()))?;
+        let mut inner = self.writer.into_inner();
+        inner.flush().with_context(|| format!("cannot write {}", self.path.display()))?;
+        Ok(self.messages)
+    }
+}
+
+/// The fault records of both status files as events, in time order.
+pub fn events_of(status: &BTreeMap<String, ProcessStatus>) -> Vec<EventMsg> {
+    let mut events: Vec<EventMsg> = status
+        .iter()
+        .flat_map(|(p, s)| s.faults.iter().map(move |f: &FaultEvent| EventMsg::from_fault(p, f)))
+        .collect();
+    events.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    events
+}
