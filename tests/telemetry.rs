@@ -225,7 +225,8 @@ fn bridge_on_loopback_carries_the_trace_and_its_sigkill_leaves_the_run_undisturb
         assert_eq!(v["response_ns"].as_u64(), r.response_ns, "cycle {}", r.cycle);
         timing += 1;
     }
-    assert_eq!(timing, loops.len(), "every cycle has its timing sample");
+    // The watch may stop between a cycle's loop and timing samples.
+    assert!(timing + 1 >= loops.len(), "{timing} timing samples for {} loop samples", loops.len());
     assert!(got.iter().any(|(k, _)| k.ends_with("/status")), "no status received");
     let prefix = &config.rt.service_prefix;
     assert!(got.iter().all(|(k, _)| k.starts_with(&format!("turret/{prefix}/"))), "keys: {:?}", got.first());

@@ -16,6 +16,4 @@ pub mod trace;
 
 pub use status::{ProcessStatus, status_file_name};
 pub use summary::{AlphaSummary, FaultEvent, MetricSummary, RtSettings, Summary, TrackingSummary};
-pub use trace::{
-    Decimation, TRACE_HEADER, TraceRow, TraceStats, TraceTail, TraceWriter, estimated_row_bytes, flags,
-};
+pub use trace::{Decimation, TRACE_HEADER, TraceRow, TraceStats, TraceTail, TraceWriter, estimated_row_bytes, flags};

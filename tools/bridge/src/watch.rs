@@ -46,9 +46,17 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         return Err(UsageError(format!("--duration {d}: must be a positive number of seconds")).into());
     }
     let config = session_config(args.zenoh_config.as_deref(), "client", &[], &args.connect)?;
-    let session = zenoh::open(config)
-        .wait()
-        .map_err(|e| anyhow::anyhow!("cannot reach a bridge at {}: {e}", args.connect.join(", ")))?;
+    // The bridge may be starting: retry the connection for --wait-s.
+    let t_connect = Instant::now();
+    let session = loop {
+        match zenoh::open(config.clone()).wait() {
+            Ok(s) => break s,
+            Err(e) if t_connect.elapsed().as_secs_f64() >= args.wait_s => {
+                anyhow::bail!("cannot reach a bridge at {} within {} s: {e}", args.connect.join(", "), args.wait_s)
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(200)),
+        }
+    };
     let prefix = args.key_prefix.as_deref().map_or_else(|| "*".to_string(), chunk_of);
     let key = format!("turret/{prefix}/**");
     let sub = session.declare_subscriber(&key).wait().map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))?;
