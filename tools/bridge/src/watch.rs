@@ -192,7 +192,7 @@ impl View {
             // Clear and redraw in place.
             write!(out, "\x1b[H\x1b[2J{text}")?;
         } else {
-            write!(out, "{text}--\n")?;
+            writeln!(out, "{text}--")?;
         }
         out.flush()
     }

@@ -414,11 +414,11 @@ fn supervise(
 
 /// Appends the rows to the MCAP recording; a failed write ends the recording, never the run.
 fn record(mcap: &mut Option<crate::export::McapSink>, rows: &[turret_telemetry::TraceRow]) {
-    if let Some(sink) = mcap {
-        if let Err(e) = rows.iter().try_for_each(|r| sink.row(r)) {
-            eprintln!("turret: error: MCAP recording stopped: {e:#}");
-            *mcap = None;
-        }
+    if let Some(sink) = mcap
+        && let Err(e) = rows.iter().try_for_each(|r| sink.row(r))
+    {
+        eprintln!("turret: error: MCAP recording stopped: {e:#}");
+        *mcap = None;
     }
 }
 
