@@ -10,6 +10,7 @@ mod out;
 mod config_cmd;
 mod driver_check;
 mod estimate;
+mod export;
 mod plot;
 mod replay;
 mod report;
@@ -17,6 +18,7 @@ mod run;
 mod rundir;
 mod sim;
 mod sweep;
+mod zenoh_cmd;
 
 /// An error that is the caller's to fix (bad argument, refused configuration): exit code 2.
 #[derive(Debug)]
@@ -39,7 +41,9 @@ impl std::error::Error for UsageError {}
                   shared/paper/arc-turret-barrel.md.\n\n\
                   `turret run` launches the real-time controller and plant-emu processes on the two cores and \
                   reports on the run; `turret sim` closes the loop offline and reproduces the paper's figures; \
-                  `turret report` reads a run directory; `turret replay` recomputes a run's commands bit for bit; `turret config` prints the effective configuration."
+                  `turret report` reads a run directory; `turret replay` recomputes a run's commands bit for \
+                  bit; `turret export` writes it as MCAP; `turret bridge` and `turret watch` show a live run \
+                  on other machines over Zenoh; `turret config` prints the effective configuration."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -60,6 +64,18 @@ enum Command {
     Replay(replay::Args),
     #[command(about = "Monte Carlo robustness campaign over drawn scenarios (and `merge` of its shards)")]
     Sweep(sweep::Args),
+    #[command(about = "Write a run directory as one MCAP file (Foxglove, PlotJuggler)")]
+    Export(export::Args),
+    #[command(
+        about = "Republish a live run on Zenoh, read-only (runs turret-bridge; `turret bridge --help`)",
+        disable_help_flag = true
+    )]
+    Bridge(zenoh_cmd::Args),
+    #[command(
+        about = "Show a bridged run from any machine: status, e1, e2, alpha-hat, latency (`turret watch --help`)",
+        disable_help_flag = true
+    )]
+    Watch(zenoh_cmd::Args),
     /// Print the effective configuration (embedded defaults overlaid with FILE), as TOML.
     Config(config_cmd::Args),
     #[command(about = "Check a running driver (plant-emu or your own) against the driver contract, clause by clause")]
@@ -76,6 +92,9 @@ fn main() -> ExitCode {
         Command::Sweep(a) => sweep::main(a),
         Command::Config(a) => config_cmd::main(a),
         Command::DriverCheck(a) => driver_check::main(a),
+        Command::Export(a) => export::main(a),
+        Command::Bridge(a) => zenoh_cmd::exec("bridge", a),
+        Command::Watch(a) => zenoh_cmd::exec("watch", a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

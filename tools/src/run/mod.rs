@@ -94,6 +94,10 @@ pub struct Args {
     /// TURRET_LOCKSTEP=1, TURRET_REQUIRE_RT=1 (docs/driver-contract.md). The controller is unchanged.
     #[arg(long, value_name = "CMD")]
     pub plant: Option<String>,
+    /// Also record the run as MCAP into FILE while it runs (what `turret export` writes), from the trace the
+    /// controller's writer thread writes; the events and final counters are added at the end.
+    #[arg(long, value_name = "FILE")]
+    pub mcap: Option<PathBuf>,
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
@@ -181,9 +185,28 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     };
     let controller_err = forward_stderr(&mut controller);
 
-    let outcome = supervise(&mut plant_child, &mut controller, &config, &dir, args.lockstep, &plant.name);
+    let mut mcap = match &args.mcap {
+        Some(path) => match crate::export::McapSink::create(path, &config, Some(mode)) {
+            Ok(sink) => Some(sink),
+            Err(e) => {
+                stop(&mut controller, "controller");
+                stop(&mut plant_child, &plant.name);
+                return Err(e);
+            }
+        },
+        None => None,
+    };
+    let outcome = supervise(&mut plant_child, &mut controller, &config, &dir, args.lockstep, &plant.name, &mut mcap);
     // Both processes have ended: the cores are free again (before any output, which may end us early).
     drop(reservation);
+    if let Some(sink) = mcap {
+        let written = finish_mcap(sink, &dir, &config);
+        match (&written, &args.mcap) {
+            (Ok(n), Some(path)) => errln!("turret: {n} MCAP messages in {}", path.display()),
+            (Err(e), Some(path)) => errln!("turret: error: the MCAP recording {} failed: {e:#}", path.display()),
+            _ => {}
+        }
+    }
     let stopped_by = turret_rt::signal::stop_signal().and_then(|s| Signal::try_from(s).ok());
     // Both have ended: their stderr pipes are at EOF.
     let plant_lines = plant_err.and_then(|h| h.join().ok()).unwrap_or_default();
@@ -493,6 +516,7 @@ fn supervise(
     dir: &Path,
     lockstep: bool,
     plant_name: &str,
+    mcap: &mut Option<crate::export::McapSink>,
 ) -> Outcome {
     let mut out = Outcome::default();
     let total = config.run.cycles(config.rt.period_ns);
@@ -560,6 +584,7 @@ fn supervise(
         if last_status.elapsed() >= Duration::from_secs(1) && !forwarded {
             last_status = Instant::now();
             live.update();
+            record(mcap, &live.new_rows);
         }
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -570,8 +595,36 @@ fn supervise(
         out.plant = stop(plant, plant_name);
     }
     live.update();
+    record(mcap, &live.new_rows);
     live.finish();
     out
+}
+
+/// Appends the rows to the MCAP recording; a failed write ends the recording, never the run.
+fn record(mcap: &mut Option<crate::export::McapSink>, rows: &[turret_telemetry::TraceRow]) {
+    if let Some(sink) = mcap
+        && let Err(e) = rows.iter().try_for_each(|r| sink.row(r))
+    {
+        errln!("turret: error: MCAP recording stopped: {e:#}");
+        *mcap = None;
+    }
+}
+
+/// The events of both status files and the final counters, then the MCAP summary.
+fn finish_mcap(mut sink: crate::export::McapSink, dir: &Path, config: &Config) -> anyhow::Result<u64> {
+    let mut status = std::collections::BTreeMap::new();
+    for p in crate::report::load::PROCESSES {
+        if let Ok(text) = std::fs::read_to_string(dir.join(turret_telemetry::status_file_name(p)))
+            && let Ok(s) = serde_json::from_str::<turret_telemetry::ProcessStatus>(&text)
+        {
+            status.insert(p.to_string(), s);
+        }
+    }
+    for e in crate::export::events_of(&status) {
+        sink.event(&e)?;
+    }
+    sink.status(&crate::export::final_status(&status, sink.last_row(), config.run.cycles(config.rt.period_ns)))?;
+    sink.finish()
 }
 
 fn describe(st: ExitStatus) -> String {
