@@ -241,3 +241,14 @@ fn a_refused_step_changes_nothing() {
     assert_eq!(outcome, Err(PlantError::NonFiniteState));
     assert_eq!(exploding.state(), last);
 }
+
+#[test]
+fn plant_errors_say_what_was_refused_and_the_period_is_the_configured_one() {
+    assert!(PlantError::NonFiniteInput.to_string().contains("non-finite input"));
+    assert!(PlantError::NonFiniteState.to_string().contains("non-finite state"));
+    let mut c = Config::default();
+    c.rt.period_ns = 250_000;
+    let plant = Plant::new(&c);
+    assert_eq!(plant.period_s(), 250e-6);
+    assert_eq!(plant.time_s(), 0.0);
+}
