@@ -252,3 +252,26 @@ fn plant_errors_say_what_was_refused_and_the_period_is_the_configured_one() {
     assert_eq!(plant.period_s(), 250e-6);
     assert_eq!(plant.time_s(), 0.0);
 }
+
+/// The full nonlinear plant, barrel and turret moving, with every Section VI uncertainty: no closed form, but
+/// RK4's own convergence shows its order - halving h divides the change of the end state by ~16.
+#[test]
+fn rk4_converges_at_fourth_order_on_the_moving_coupled_plant() {
+    let end_state = |period_ns: u64| {
+        let mut c = Config::default();
+        c.rt.period_ns = period_ns;
+        c.scenario.theta_hat0_rad = [0.5, 0.8];
+        c.scenario.theta_hat_dot0_rad_s = [3.0, -2.0];
+        let mut plant = Plant::new(&c);
+        for _ in 0..(0.4 / c.rt.period_s()).round() as usize {
+            plant.step([4.0e3, 2.0e5]).unwrap();
+        }
+        plant.state()
+    };
+    let runs = [end_state(8_000_000), end_state(4_000_000), end_state(2_000_000)];
+    for i in 0..4 {
+        let (coarse, fine) = ((runs[0][i] - runs[1][i]).abs(), (runs[1][i] - runs[2][i]).abs());
+        let ratio = coarse / fine;
+        assert!(ratio > 12.0 && ratio < 20.0, "component {i}: ratio {ratio} ({coarse:e} / {fine:e})");
+    }
+}
