@@ -72,7 +72,7 @@ proptest! {
         let prefix = format!("fuzz-states-{}-{}", std::process::id(), monotonic_now_ns());
         let node = ipc_types::create_node("fuzz_test").unwrap();
         let cmd_name = ipc_types::command_service_name(&prefix);
-        let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name).unwrap();
+        let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name, Config::default().rt.period_ns).unwrap();
         let publisher = ipc_types::create_publisher(&cmd_service, &cmd_name).unwrap();
         let plant_sub = ipc_types::create_subscriber(&cmd_service, &cmd_name).unwrap();
         let config = Config::default();
@@ -117,7 +117,8 @@ fn the_plausible_states_do_reach_the_law() {
     let prefix = format!("fuzz-guard-{}-{}", std::process::id(), monotonic_now_ns());
     let node = ipc_types::create_node("fuzz_guard").unwrap();
     let cmd_name = ipc_types::command_service_name(&prefix);
-    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name).unwrap();
+    let cmd_service =
+        ipc_types::open_service::<CommandSample>(&node, &cmd_name, Config::default().rt.period_ns).unwrap();
     let publisher = ipc_types::create_publisher(&cmd_service, &cmd_name).unwrap();
     let mut cyc = Cycle::new(SampledController::new(&Config::default()).unwrap(), 5);
     let (mut producer, _consumer) = RingBuffer::<Record>::new(64);

@@ -54,8 +54,8 @@ proptest! {
         let node = ipc_types::create_node("plant_fuzz").unwrap();
         let state_name = ipc_types::state_service_name(&prefix);
         let cmd_name = ipc_types::command_service_name(&prefix);
-        let state_service = ipc_types::open_service::<StateSample>(&node, &state_name).unwrap();
-        let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name).unwrap();
+        let state_service = ipc_types::open_service::<StateSample>(&node, &state_name, Config::default().rt.period_ns).unwrap();
+        let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name, Config::default().rt.period_ns).unwrap();
         let state_pub = ipc_types::create_publisher(&state_service, &state_name).unwrap();
         let state_sub = ipc_types::create_subscriber(&state_service, &state_name).unwrap();
         let cmd_pub = ipc_types::create_publisher(&cmd_service, &cmd_name).unwrap();
