@@ -253,11 +253,19 @@ fn unprivileged_default_run_uses_a_per_user_ipc_dir_and_reports_the_kernel() {
         std::fs::set_permissions("/tmp/iceoryx2", std::fs::Permissions::from_mode(0o750)).unwrap();
     }
     let tmp = TempDir::new("newcomer-nobody");
+    // Copies of the binaries nobody can reach, wherever the clone is (a 0700 home directory too).
+    let bin_dir = tmp.subdir("bin");
+    for name in ["controller", "plant-emu", "turret"] {
+        let to = bin_dir.join(name);
+        std::fs::copy(bin(name), &to).unwrap_or_else(|e| panic!("cannot copy {name} to {}: {e}", to.display()));
+        std::fs::set_permissions(&to, std::fs::Permissions::from_mode(0o755)).unwrap();
+    }
     tmp.open_to_everyone();
+    std::fs::set_permissions(&bin_dir, std::fs::Permissions::from_mode(0o755)).unwrap();
     let out = tmp.join("run");
     let args: Vec<std::ffi::OsString> =
         ["run", "--duration", "1", "--no-plots", "--out"].iter().map(Into::into).chain([out.clone().into()]).collect();
-    let mut cmd = as_nobody(&turret_bin(), &args);
+    let mut cmd = as_nobody(&bin_dir.join("turret"), &args);
     cmd.env_remove("XDG_RUNTIME_DIR");
     let r = run("nobody-run", cmd, &tmp);
     assert_eq!(r.code(), Some(0), "unprivileged default run:\n{}\n{}", r.stdout, r.stderr);
