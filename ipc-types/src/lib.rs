@@ -9,12 +9,14 @@
 //!   QoS, payload type and attributes are exactly the contract's);
 //! - [`create_publisher`]: refuses a second publisher on a service with a message naming it;
 //! - [`Grid`]: the shared time grid t_k = k T on CLOCK_MONOTONIC;
+//! - [`peer`]: the process publishing on a service (pid and liveness, for the peer-death watcher);
 //! - [`layout`]: every payload field's offset, size and C type, the one table the C header and the Python kit
 //!   are checked against.
 //!
 //! The wire contract in words: docs/driver-contract.md.
 
 pub mod layout;
+pub mod peer;
 
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;

@@ -7,15 +7,19 @@
 //! - [`hlog`]: HdrHistogram interval logs (V2 + DEFLATE, 1 s intervals) written off the RT thread;
 //! - [`cli`]: the options both binaries take, config loading with overrides, and the status file;
 //! - [`pool`]: the global allocator of both RT processes: TLSF over a locked pool on the RT threads;
-//! - [`ring`]: the fixed wait-free SPSC ring (rtrb) from the RT thread to its writer thread.
+//! - [`ring`]: the fixed wait-free SPSC ring (rtrb) from the RT thread to its writer thread;
+//! - [`watchdog`]: the peer watchdog (silence counted over the owner's on-time periods, death immediate);
+//! - [`peer`]: the peer-death watcher (a pidfd of the peer's process, blocked on by a non-RT thread).
 
 pub mod cli;
 pub mod hlog;
 pub mod kernel;
+pub mod peer;
 pub mod pool;
 pub mod setup;
 pub mod signal;
 pub mod ticker;
+pub mod watchdog;
 
 use std::sync::atomic::{AtomicI32, AtomicU64, Ordering};
 

@@ -10,7 +10,9 @@ use ipc_types::{CommandSample, Drained, StateSample, Svc, command_flags, state_f
 use nix::errno::Errno;
 use turret_config::{LiveParams, PeerLossPolicy, live_bits};
 use turret_rt::monotonic_now_ns;
+use turret_rt::peer::PeerFlag;
 use turret_rt::ring::Producer;
+use turret_rt::watchdog::{self, Cause, Transition, Watchdog};
 use turret_telemetry::TraceRow;
 use turret_telemetry::inputs::{CycleRecord, input, verdict};
 
@@ -43,6 +45,8 @@ pub enum Event {
     #[default]
     None,
     PeerLoss,
+    /// The plant's process ended (seen by the peer-death watcher).
+    PeerDeath,
     PeerBack,
     Rejected(Reject),
     AlphaClamp,
@@ -75,6 +79,8 @@ pub struct Counters {
     pub alpha_clamps: u64,
     pub overrun_skips: u64,
     pub peer_losses: u64,
+    /// Of the peer losses, those seen as the plant's process ending.
+    pub peer_deaths: u64,
     pub publish_failures: u64,
     pub receive_errors: u64,
     pub clock_faults: u64,
@@ -107,10 +113,9 @@ pub enum Outcome {
 pub struct Cycle {
     pub law: SampledController,
     pub counters: Counters,
-    watchdog_periods: u32,
     last_seq: Option<u64>,
-    periods_without_state: u32,
-    peer_lost: bool,
+    watchdog: Watchdog,
+    peer: PeerFlag,
     in_reject: bool,
     in_clamp: bool,
     in_receive_error: bool,
@@ -168,10 +173,9 @@ impl Cycle {
         Self {
             law,
             counters: Counters::default(),
-            watchdog_periods: watchdog_periods.max(1),
             last_seq: None,
-            periods_without_state: 0,
-            peer_lost: false,
+            watchdog: Watchdog::new(watchdog_periods),
+            peer: PeerFlag::never(),
             in_reject: false,
             in_clamp: false,
             in_receive_error: false,
@@ -190,6 +194,17 @@ impl Cycle {
         self
     }
 
+    /// The peer-death watcher's flag (run mode).
+    pub fn with_peer(mut self, peer: PeerFlag) -> Self {
+        self.peer = peer;
+        self
+    }
+
+    /// The longest silence of the plant seen while it was not lost, periods.
+    pub fn longest_silence(&self) -> u32 {
+        self.watchdog.longest_silence()
+    }
+
     pub fn on_peer_loss(&self) -> PeerLossPolicy {
         self.on_peer_loss
     }
@@ -199,7 +214,7 @@ impl Cycle {
     fn apply_block(&mut self, block: &LiveParams) {
         self.law.apply(block);
         if block.has(live_bits::WATCHDOG_PERIODS) {
-            self.watchdog_periods = block.watchdog_periods.max(1);
+            self.watchdog.set_window(block.watchdog_periods);
         }
         if block.has(live_bits::ON_PEER_LOSS) {
             self.on_peer_loss = block.on_peer_loss;
@@ -220,7 +235,13 @@ impl Cycle {
         clock: Option<Clocked>,
         input: Drained<StateSample>,
     ) -> Outcome {
-        let newest = input.newest;
+        // Watchdog: the plant's death at once; its silence only over cycles this controller ran on time. The
+        // last samples of a dead plant are not used.
+        let peer_dead = self.peer.is_dead();
+        let on_time =
+            clock.is_none_or(|c| watchdog::on_time(c.skipped, c.wake_ns.saturating_sub(c.release_ns), c.period_ns));
+        let newest = if peer_dead { None } else { input.newest };
+        let transition = self.watchdog.period(newest.is_some(), on_time, peer_dead);
         let cycle = self.counters.cycles;
         self.counters.cycles += 1;
         let mut schedule_set = 0;
@@ -268,9 +289,7 @@ impl Cycle {
 
         match newest {
             Some(s) => {
-                self.periods_without_state = 0;
-                if self.peer_lost {
-                    self.peer_lost = false;
+                if transition == Transition::Back {
                     event = Event::PeerBack;
                 }
                 if let Some(t) = t_poll_ns {
@@ -364,13 +383,15 @@ impl Cycle {
             }
             None => {
                 self.counters.stale_inputs += 1;
-                self.periods_without_state = self.periods_without_state.saturating_add(1);
                 extra_flags |= flags::STALE_INPUT;
-                if self.periods_without_state >= self.watchdog_periods {
-                    if !self.peer_lost {
-                        self.peer_lost = true;
+                if self.watchdog.is_lost() {
+                    if let Transition::Lost(cause) = transition {
                         self.counters.peer_losses += 1;
                         event = Event::PeerLoss;
+                        if cause == Cause::Death {
+                            self.counters.peer_deaths += 1;
+                            event = Event::PeerDeath;
+                        }
                     }
                     self.counters.safe_commands += 1;
                     extra_flags |= flags::SAFE_COMMAND;
@@ -380,7 +401,7 @@ impl Cycle {
                     outcome = Outcome::Stale;
                 }
                 row = TraceRow {
-                    u_v: if self.peer_lost { controller::safe_command() } else { self.last_u_v },
+                    u_v: if self.watchdog.is_lost() { controller::safe_command() } else { self.last_u_v },
                     alpha_hat: self.law.alpha_hat(),
                     cycle,
                     flags: extra_flags,

@@ -164,11 +164,20 @@ fn run(args: Args) -> Result<u8, Fail> {
         .map_err(|e| fail(e.exit_code(), e.to_string()))?;
     let publisher = ipc_types::create_publisher(&cmd_service, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
     let state_service = ipc_types::open_service::<StateSample>(&node, &state_name, config.rt.period_ns)
+        .map(std::sync::Arc::new)
         .map_err(|e| fail(e.exit_code(), e.to_string()))?;
     let subscriber = ipc_types::create_subscriber(&state_service, &state_name).map_err(|e| fail(1, e.to_string()))?;
 
     let mut cycle =
         Cycle::new(law, config.controller.watchdog_periods).with_schedule(schedule, config.controller.on_peer_loss);
+    // The plant's death, seen from its process (a pidfd of the state publisher's), off the RT thread.
+    let mut peer_watch = None;
+    if !lockstep {
+        let dir = ipc_types::peer::ServicePublisher::new(state_service.clone(), &node);
+        let w = turret_rt::peer::PeerWatch::spawn("controller-peer", dir).context("cannot start the peer watcher")?;
+        cycle = cycle.with_peer(w.flag());
+        peer_watch = Some(w);
+    }
 
     // Wait for the first state (before the run's first cycle), off the hot path.
     let t_connect = Instant::now();
@@ -304,6 +313,12 @@ fn run(args: Args) -> Result<u8, Fail> {
     for f in &rt_settings.failures {
         faults.push(turret_telemetry::FaultEvent { t_s: 0.0, cycle: 0, kind: "rt_setting".into(), detail: f.clone() });
     }
+    if let Some(detail) = peer_watch.as_mut().and_then(|w| {
+        w.stop();
+        w.fault()
+    }) {
+        faults.push(turret_telemetry::FaultEvent { t_s: 0.0, cycle: c.cycles, kind: "peer_watch".into(), detail });
+    }
     let status = ProcessStatus {
         process: NAME.into(),
         mode: if lockstep { "lockstep" } else { "run" }.into(),
@@ -318,6 +333,8 @@ fn run(args: Args) -> Result<u8, Fail> {
             ("alpha_clamps", c.alpha_clamps),
             ("overrun_skips", c.overrun_skips),
             ("peer_losses", c.peer_losses),
+            ("peer_deaths", c.peer_deaths),
+            ("longest_silence_periods", u64::from(cycle.longest_silence())),
             ("publish_failures", c.publish_failures),
             ("receive_errors", c.receive_errors),
             ("clock_faults", c.clock_faults),
@@ -337,6 +354,7 @@ fn run(args: Args) -> Result<u8, Fail> {
     if code == 3 {
         eprintln!("{NAME}: plant lost (no fresh state for {} periods); exiting", config.controller.watchdog_periods);
     }
+    drop(peer_watch);
     drop(subscriber);
     drop(publisher);
     drop(state_service);

@@ -71,8 +71,9 @@ fn fault_of(rec: &PlantRecord) -> Option<FaultEvent> {
     let (kind, detail): (&str, String) = match rec.event {
         PlantEvent::None => return None,
         PlantEvent::PeerLoss => {
-            ("peer_loss", "no fresh command within plant.watchdog_periods; safe command applied".into())
+            ("peer_loss", "no fresh command over plant.watchdog_periods on-time ticks; safe command applied".into())
         }
+        PlantEvent::PeerDeath => ("peer_loss", "the controller's process ended; safe command applied".into()),
         PlantEvent::PeerBack => ("peer_back", "fresh commands again; applying them".into()),
         PlantEvent::NonFiniteCommand => ("nonfinite_command", "command with NaN/Inf voltage refused".into()),
         PlantEvent::Overrun => ("overrun", "ticks skipped after an overrun".into()),
@@ -179,10 +180,19 @@ fn run(args: Args) -> Result<u8, Fail> {
         .map_err(|e| fail(e.exit_code(), e.to_string()))?;
     let publisher = ipc_types::create_publisher(&state_service, &state_name).map_err(|e| fail(1, e.to_string()))?;
     let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name, config.rt.period_ns)
+        .map(std::sync::Arc::new)
         .map_err(|e| fail(e.exit_code(), e.to_string()))?;
     let subscriber = ipc_types::create_subscriber(&cmd_service, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
 
     let mut pl = PlantLoop::new(Plant::new(&config), &config);
+    // The controller's death, seen from its process (a pidfd of the command publisher's), off the RT thread.
+    let mut peer_watch = None;
+    if !lockstep {
+        let dir = ipc_types::peer::ServicePublisher::new(cmd_service.clone(), &node);
+        let w = turret_rt::peer::PeerWatch::spawn("plant-peer", dir).context("cannot start the peer watcher")?;
+        pl = pl.with_peer(w.flag());
+        peer_watch = Some(w);
+    }
     let started = Instant::now();
     let max = Duration::from_secs_f64(max_duration_s);
     let mut exit = "completed".to_string();
@@ -279,6 +289,12 @@ fn run(args: Args) -> Result<u8, Fail> {
     for f in &rt_settings.failures {
         faults.push(FaultEvent { t_s: 0.0, cycle: 0, kind: "rt_setting".into(), detail: f.clone() });
     }
+    if let Some(detail) = peer_watch.as_mut().and_then(|w| {
+        w.stop();
+        w.fault()
+    }) {
+        faults.push(FaultEvent { t_s: 0.0, cycle: pl.plant().steps(), kind: "peer_watch".into(), detail });
+    }
     let status = ProcessStatus {
         process: "plant".into(),
         mode: if lockstep { "lockstep" } else { "run" }.into(),
@@ -291,6 +307,8 @@ fn run(args: Args) -> Result<u8, Fail> {
             ("lost_records", c.lost_records),
             ("overrun_skips", c.overrun_skips),
             ("peer_losses", c.peer_losses),
+            ("peer_deaths", c.peer_deaths),
+            ("longest_silence_periods", u64::from(pl.longest_silence())),
             ("publish_failures", c.publish_failures),
             ("receive_errors", c.receive_errors),
             ("clock_faults", c.clock_faults),
@@ -304,6 +322,7 @@ fn run(args: Args) -> Result<u8, Fail> {
         exit,
     };
     write_status(out, &status).with_context(|| format!("cannot write the status file in {}", out.display()))?;
+    drop(peer_watch);
     drop(subscriber);
     drop(publisher);
     drop(cmd_service);

@@ -8,14 +8,18 @@ use nix::errno::Errno;
 use plant_emu::Plant;
 use turret_config::{Config, SafeCommand};
 use turret_rt::monotonic_now_ns;
+use turret_rt::peer::PeerFlag;
 use turret_rt::ring::Producer;
 use turret_rt::ticker::Release;
+use turret_rt::watchdog::{self, Cause, Transition, Watchdog};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum PlantEvent {
     #[default]
     None,
     PeerLoss,
+    /// The controller's process ended (seen by the peer-death watcher).
+    PeerDeath,
     PeerBack,
     NonFiniteCommand,
     Overrun,
@@ -45,6 +49,8 @@ pub struct Counters {
     pub lost_records: u64,
     pub overrun_skips: u64,
     pub peer_losses: u64,
+    /// Of the peer losses, those seen as the controller's process ending.
+    pub peer_deaths: u64,
     pub publish_failures: u64,
     pub receive_errors: u64,
     pub clock_faults: u64,
@@ -63,13 +69,14 @@ pub struct PlantLoop {
     plant: Plant,
     pub counters: Counters,
     safe_command: SafeCommand,
-    watchdog_periods: u64,
+    period_ns: u64,
     /// Voltages applied over the current period.
     u_hold: [f64; 2],
     /// The model clock runs once the first command arrived.
     started: bool,
-    /// Executed ticks since the last on-time command (our own stalls do not count against the peer).
-    ticks_without_command: u64,
+    /// Silence counted over on-time ticks only (our own stalls do not count against the peer), death at once.
+    watchdog: Watchdog,
+    peer: PeerFlag,
     peer_lost: bool,
     /// Round trip of the last command taken, reported in the next state.
     round_trip_ns: Option<u64>,
@@ -88,10 +95,11 @@ impl PlantLoop {
             plant,
             counters: Counters::default(),
             safe_command: config.plant.safe_command,
-            watchdog_periods: u64::from(config.plant.watchdog_periods.max(1)),
+            period_ns: config.rt.period_ns,
             u_hold: [0.0; 2],
             started: false,
-            ticks_without_command: 0,
+            watchdog: Watchdog::new(config.plant.watchdog_periods),
+            peer: PeerFlag::never(),
             peer_lost: false,
             round_trip_ns: None,
             seq: 0,
@@ -116,6 +124,17 @@ impl PlantLoop {
             None => self.in_receive_error = false,
         }
         d.newest
+    }
+
+    /// The peer-death watcher's flag (run mode).
+    pub fn with_peer(mut self, peer: PeerFlag) -> Self {
+        self.peer = peer;
+        self
+    }
+
+    /// The longest silence of the controller seen while it was not lost, ticks.
+    pub fn longest_silence(&self) -> u32 {
+        self.watchdog.longest_silence()
     }
 
     pub fn plant(&self) -> &Plant {
@@ -273,22 +292,23 @@ impl PlantLoop {
                     self.u_hold = c.u_v;
                 }
             }
-            if fresh {
-                self.ticks_without_command = 0;
-                if self.peer_lost {
-                    self.peer_lost = false;
-                    event = PlantEvent::PeerBack;
-                }
-            } else if !self.peer_lost {
-                self.ticks_without_command += 1;
-                if self.ticks_without_command >= self.watchdog_periods {
-                    self.peer_lost = true;
+            // The controller's death at once (not when it just said END_OF_RUN); its silence over on-time ticks.
+            let dead = self.peer.is_dead() && result != Step::EndOfRun;
+            let on_time = watchdog::on_time(rel.skipped, rel.wake_latency_ns(), self.period_ns);
+            match self.watchdog.period(fresh, on_time, dead) {
+                Transition::Back => event = PlantEvent::PeerBack,
+                Transition::Lost(cause) => {
                     self.counters.peer_losses += 1;
                     event = PlantEvent::PeerLoss;
-                } else {
-                    self.counters.deadline_misses += 1;
+                    if cause == Cause::Death {
+                        self.counters.peer_deaths += 1;
+                        event = PlantEvent::PeerDeath;
+                    }
                 }
+                Transition::None if !fresh && !self.watchdog.is_lost() => self.counters.deadline_misses += 1,
+                Transition::None => {}
             }
+            self.peer_lost = self.watchdog.is_lost();
             if self.peer_lost {
                 self.counters.safe_commands += 1;
                 if self.safe_command == SafeCommand::Zero {

@@ -1,0 +1,309 @@
+//! Peer death, seen from the peer's process itself: a non-RT thread finds the process that publishes to us
+//! (through a [`PeerDirectory`], e.g. iceoryx2's record of the service's publisher and its node), opens a
+//! pidfd of it and blocks in `poll` on that pidfd. When the process ends (kill -9, crash or exit) the pidfd
+//! turns readable and the thread sets a flag that the RT loop reads with one atomic load per period: wait-free,
+//! no syscall on the RT thread, and independent of what the peer is (plant-emu, a driver in Python or C), as
+//! long as it publishes on our service.
+//!
+//! The peer may start after us and be restarted after its death: while no live peer is watched the thread looks
+//! for a new publisher every [`RESCAN`], and acquiring one clears the flag.
+//!
+//! A reused pid is not taken for the peer: after `pidfd_open` the directory confirms that the publisher's node
+//! is still alive by the IPC layer's own liveness check (a pidfd of a live process pins its pid).
+//!
+//! The thread runs SCHED_FIFO at priority 1 on every CPU when the process may (below both RT loops, above every
+//! best-effort task, so that its wake-up on a death is not queued behind a build), best-effort otherwise.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU8, AtomicU64, Ordering};
+use std::time::Duration;
+
+/// How often the thread looks for a new publisher while no live peer is watched (and how long it blocks on a
+/// watched peer's pidfd before it checks its stop flag).
+pub const RESCAN: Duration = Duration::from_millis(2);
+const BLOCK: Duration = Duration::from_millis(20);
+
+/// The process publishing to us, as the directory knows it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PeerProcess {
+    /// An id unique to the publisher's node (a restarted peer has a new one).
+    pub node: u128,
+    pub pid: i32,
+}
+
+/// Where the watcher learns who the peer is.
+pub trait PeerDirectory: Send + 'static {
+    /// The process publishing on the watched service now, None when there is none.
+    fn publisher(&mut self) -> Option<PeerProcess>;
+    /// Whether `node` is alive by the IPC layer's own liveness check; None when that cannot be told.
+    fn node_alive(&mut self, node: u128) -> Option<bool>;
+}
+
+impl<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static> PeerDirectory for ipc_types::peer::ServicePublisher<T> {
+    fn publisher(&mut self) -> Option<PeerProcess> {
+        ipc_types::peer::ServicePublisher::publisher(self).map(|(node, pid)| PeerProcess { node, pid })
+    }
+    fn node_alive(&mut self, node: u128) -> Option<bool> {
+        ipc_types::peer::ServicePublisher::node_alive(self, node)
+    }
+}
+
+// States of `Shared::state`; 0 (the default) = no peer acquired yet.
+const ALIVE: u8 = 1;
+const DEAD: u8 = 2;
+
+#[derive(Debug, Default)]
+struct Shared {
+    /// 0, ALIVE or DEAD.
+    state: AtomicU8,
+    stop: AtomicBool,
+    deaths: AtomicU64,
+    acquired: AtomicU64,
+    pid: AtomicI32,
+    /// errno of a failed pidfd_open on a live peer (then only the silence window detects a lost peer).
+    unwatchable: AtomicI32,
+}
+
+/// What the RT loop holds: one atomic load per period.
+#[derive(Debug, Clone)]
+pub struct PeerFlag(Arc<Shared>);
+
+impl PeerFlag {
+    /// The peer's process has ended and no successor has been acquired yet.
+    #[inline]
+    pub fn is_dead(&self) -> bool {
+        self.0.state.load(Ordering::Acquire) == DEAD
+    }
+
+    /// A flag that never reports a death (lock-step, unit tests).
+    pub fn never() -> Self {
+        PeerFlag(Arc::default())
+    }
+}
+
+/// The watcher thread; stopped and joined on [`PeerWatch::stop`] or drop.
+#[derive(Debug)]
+pub struct PeerWatch {
+    shared: Arc<Shared>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl PeerWatch {
+    /// Starts watching the peer `directory` names.
+    pub fn spawn(name: &str, directory: impl PeerDirectory) -> std::io::Result<PeerWatch> {
+        let shared = Arc::new(Shared::default());
+        let s = shared.clone();
+        let thread = std::thread::Builder::new().name(name.into()).spawn(move || {
+            leave_rt_cpu();
+            watch(&s, directory)
+        })?;
+        Ok(PeerWatch { shared, thread: Some(thread) })
+    }
+
+    pub fn flag(&self) -> PeerFlag {
+        PeerFlag(self.shared.clone())
+    }
+
+    /// Peer processes seen to end.
+    pub fn deaths(&self) -> u64 {
+        self.shared.deaths.load(Ordering::Relaxed)
+    }
+
+    /// Peer processes acquired (1 for a peer that never restarted).
+    pub fn acquired(&self) -> u64 {
+        self.shared.acquired.load(Ordering::Relaxed)
+    }
+
+    /// Why a live peer could not be watched, if it could not (then only the silence window applies).
+    pub fn fault(&self) -> Option<String> {
+        match self.shared.unwatchable.load(Ordering::Relaxed) {
+            0 => None,
+            e => {
+                let e = rustix::io::Errno::from_raw_os_error(e);
+                Some(format!(
+                    "pidfd_open of the peer (pid {}) failed with {e}; its death is seen only by the silence window",
+                    self.shared.pid.load(Ordering::Relaxed)
+                ))
+            }
+        }
+    }
+
+    pub fn stop(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for PeerWatch {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// Off the RT CPU and the RT priority the spawning thread may have passed on: every CPU, SCHED_FIFO 1 if
+/// allowed (a failure only costs wake-up latency on a loaded machine).
+fn leave_rt_cpu() {
+    use nix::sched::{CpuSet, sched_setaffinity};
+    use thread_priority::{
+        RealtimeThreadSchedulePolicy, ThreadPriority, ThreadSchedulePolicy, set_thread_priority_and_policy,
+        thread_native_id,
+    };
+    let mut all = CpuSet::new();
+    for cpu in 0..CpuSet::count() {
+        let _ = all.set(cpu);
+    }
+    let _ = sched_setaffinity(nix::unistd::Pid::from_raw(0), &all);
+    let fifo = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo);
+    // Where SCHED_FIFO is refused the spawning thread could not have it either: best-effort is what we have.
+    if let Ok(p) = ThreadPriority::try_from(1u8) {
+        let _ = set_thread_priority_and_policy(thread_native_id(), p, fifo);
+    }
+}
+
+fn timespec(d: Duration) -> rustix::event::Timespec {
+    rustix::event::Timespec { tv_sec: d.as_secs() as _, tv_nsec: d.subsec_nanos() as _ }
+}
+
+/// Blocks on `fd` up to `d`: true when the process ended.
+fn ended(fd: &rustix::fd::OwnedFd, d: Duration) -> bool {
+    use rustix::event::{PollFd, PollFlags, poll};
+    let mut fds = [PollFd::new(fd, PollFlags::IN)];
+    match poll(&mut fds, Some(&timespec(d))) {
+        Ok(n) => n > 0 && !fds[0].revents().is_empty(),
+        // EINTR and the like: look again on the next round.
+        Err(_) => false,
+    }
+}
+
+fn watch(s: &Shared, mut dir: impl PeerDirectory) {
+    let own_pid = std::process::id() as i32;
+    let mut watched: Option<(u128, rustix::fd::OwnedFd)> = None;
+    // The node last seen dead: its publisher stays listed until someone cleans it up.
+    let mut dead_node: Option<u128> = None;
+    let die = |s: &Shared| {
+        if s.state.swap(DEAD, Ordering::AcqRel) != DEAD {
+            s.deaths.fetch_add(1, Ordering::Relaxed);
+        }
+    };
+    while !s.stop.load(Ordering::Relaxed) {
+        if let Some((node, fd)) = &watched {
+            if ended(fd, BLOCK) {
+                dead_node = Some(*node);
+                watched = None;
+                die(s);
+            }
+            continue;
+        }
+        let Some(p) = dir.publisher().filter(|p| p.pid != own_pid && Some(p.node) != dead_node) else {
+            std::thread::sleep(RESCAN);
+            continue;
+        };
+        let opened = rustix::process::Pid::from_raw(p.pid)
+            .ok_or(rustix::io::Errno::SRCH)
+            .and_then(|pid| rustix::process::pidfd_open(pid, rustix::process::PidfdFlags::empty()));
+        match opened {
+            Ok(fd) if dir.node_alive(p.node) != Some(false) => {
+                s.pid.store(p.pid, Ordering::Relaxed);
+                s.acquired.fetch_add(1, Ordering::Relaxed);
+                s.state.store(ALIVE, Ordering::Release);
+                watched = Some((p.node, fd));
+            }
+            // Gone already (or its pid reused): a death, whether or not we had watched it before.
+            Ok(_) | Err(rustix::io::Errno::SRCH) => {
+                dead_node = Some(p.node);
+                die(s);
+            }
+            Err(e) => {
+                // Cannot be watched (no pidfd support, another pid namespace): report it, keep trying.
+                s.pid.store(p.pid, Ordering::Relaxed);
+                s.unwatchable.store(e.raw_os_error(), Ordering::Relaxed);
+                std::thread::sleep(BLOCK);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::process::{Command, Stdio};
+    use std::sync::Mutex;
+
+    /// A directory over a shared slot the test fills in.
+    struct Slot(Arc<Mutex<Option<PeerProcess>>>);
+
+    impl PeerDirectory for Slot {
+        fn publisher(&mut self) -> Option<PeerProcess> {
+            *self.0.lock().unwrap()
+        }
+        fn node_alive(&mut self, _: u128) -> Option<bool> {
+            None
+        }
+    }
+
+    fn wait_until(mut cond: impl FnMut() -> bool) -> bool {
+        let t = std::time::Instant::now();
+        while t.elapsed() < Duration::from_secs(10) {
+            if cond() {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        false
+    }
+
+    fn sleeper() -> std::process::Child {
+        Command::new("sleep").arg("30").stdin(Stdio::null()).spawn().expect("spawn sleep")
+    }
+
+    #[test]
+    fn a_killed_peer_is_seen_dead_and_a_restarted_one_is_acquired() {
+        let slot = Arc::new(Mutex::new(None));
+        let mut w = PeerWatch::spawn("peer-test", Slot(slot.clone())).unwrap();
+        let flag = w.flag();
+        assert!(!flag.is_dead(), "no peer yet is not a dead one");
+        for round in 1..=3u64 {
+            let mut child = sleeper();
+            *slot.lock().unwrap() = Some(PeerProcess { node: u128::from(round), pid: child.id() as i32 });
+            assert!(wait_until(|| w.acquired() == round), "peer {round} not acquired");
+            assert!(!flag.is_dead());
+            child.kill().unwrap();
+            // Not reaped yet: a zombie has ended as far as the pidfd is concerned.
+            assert!(wait_until(|| flag.is_dead()), "death {round} not seen");
+            assert_eq!(w.deaths(), round);
+            child.wait().unwrap();
+        }
+        assert_eq!(w.fault(), None);
+        w.stop();
+    }
+
+    #[test]
+    fn a_listed_publisher_whose_process_is_gone_is_dead_and_counted_once() {
+        let mut child = sleeper();
+        let pid = child.id() as i32;
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let slot = Arc::new(Mutex::new(Some(PeerProcess { node: 7, pid })));
+        let w = PeerWatch::spawn("peer-test", Slot(slot)).unwrap();
+        assert!(wait_until(|| w.flag().is_dead()));
+        std::thread::sleep(RESCAN * 5);
+        assert_eq!(w.deaths(), 1, "the same dead node is one death");
+        assert_eq!(w.acquired(), 0);
+    }
+
+    #[test]
+    fn our_own_pid_is_never_the_peer() {
+        let slot = Arc::new(Mutex::new(Some(PeerProcess { node: 1, pid: std::process::id() as i32 })));
+        let w = PeerWatch::spawn("peer-test", Slot(slot)).unwrap();
+        std::thread::sleep(RESCAN * 5);
+        assert_eq!(w.acquired(), 0);
+        assert!(!w.flag().is_dead());
+    }
+
+    #[test]
+    fn the_never_flag_is_never_dead() {
+        assert!(!PeerFlag::never().is_dead());
+    }
+}
