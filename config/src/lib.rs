@@ -207,7 +207,9 @@ pub struct PlantConfig {
     pub a0_rad: f64,
     pub ba_nm_s_per_rad: f64,
     pub bb_nm_s_per_rad: f64,
-    /// Periods without a fresh command before the emulator applies `safe_command`.
+    /// Silence window: ticks the emulator ran on time without a fresh command before it applies `safe_command`
+    /// (the controller's death is seen at once, whatever this is). 50: over twice the longest stall measured on
+    /// the 2-vCPU VM (26 ms), so a stall of the controller alone is not taken for a lost one (README, Faults).
     pub watchdog_periods: u32,
     pub safe_command: SafeCommand,
 }
@@ -237,7 +239,7 @@ impl Default for PlantConfig {
             a0_rad: 0.6f64.asin(),
             ba_nm_s_per_rad: 0.0153,
             bb_nm_s_per_rad: 0.0063,
-            watchdog_periods: 5,
+            watchdog_periods: 50,
             safe_command: SafeCommand::Zero,
         }
     }
@@ -314,7 +316,8 @@ pub struct ControllerConfig {
     /// LQR weights: Q~ = diag(lqr_q_diag), R~ = diag(lqr_r_diag).
     pub lqr_q_diag: [f64; 4],
     pub lqr_r_diag: [f64; 2],
-    /// Periods without a fresh state before the controller publishes the safe command.
+    /// Silence window: cycles the controller ran on time without a fresh state before it publishes the safe
+    /// command (the plant's death is seen at once, whatever this is). Default 50, as `plant.watchdog_periods`.
     pub watchdog_periods: u32,
     pub on_peer_loss: PeerLossPolicy,
     /// A state whose joint angle or rate exceeds these is rejected as out of range.
@@ -342,7 +345,7 @@ impl Default for ControllerConfig {
             alpha_hat_under_saturation: AlphaHatUnderSaturation::Paper,
             lqr_q_diag: [1.0; 4],
             lqr_r_diag: [1.0; 2],
-            watchdog_periods: 5,
+            watchdog_periods: 50,
             on_peer_loss: PeerLossPolicy::Wait,
             max_abs_angle_rad: 1.0e3,
             max_abs_rate_rad_s: 1.0e3,

@@ -179,7 +179,7 @@ fn ended(fd: &rustix::fd::OwnedFd, d: Duration) -> bool {
 
 fn watch(s: &Shared, mut dir: impl PeerDirectory) {
     let own_pid = std::process::id() as i32;
-    let mut watched: Option<(u128, rustix::fd::OwnedFd)> = None;
+    let mut watched: Option<(u128, i32, rustix::fd::OwnedFd)> = None;
     // The node last seen dead: its publisher stays listed until someone cleans it up.
     let mut dead_node: Option<u128> = None;
     let die = |s: &Shared| {
@@ -187,38 +187,54 @@ fn watch(s: &Shared, mut dir: impl PeerDirectory) {
             s.deaths.fetch_add(1, Ordering::Relaxed);
         }
     };
+    // A pidfd of another process than the peer's (the peer in another pid namespace): not watched again.
+    let mut unwatchable_node: Option<u128> = None;
+    let unwatchable = |s: &Shared, pid: i32, e: rustix::io::Errno| {
+        s.pid.store(pid, Ordering::Relaxed);
+        s.unwatchable.store(e.raw_os_error(), Ordering::Relaxed);
+    };
     while !s.stop.load(Ordering::Relaxed) {
-        if let Some((node, fd)) = &watched {
+        if let Some((node, pid, fd)) = &watched {
             if ended(fd, BLOCK) {
-                dead_node = Some(*node);
+                let (node, pid) = (*node, *pid);
                 watched = None;
-                die(s);
+                // The node's liveness lock is released before the pidfd turns readable: a node still alive
+                // means the pid was not the peer's.
+                if dir.node_alive(node) == Some(true) {
+                    unwatchable_node = Some(node);
+                    unwatchable(s, pid, rustix::io::Errno::SRCH);
+                } else {
+                    dead_node = Some(node);
+                    die(s);
+                }
             }
             continue;
         }
-        let Some(p) = dir.publisher().filter(|p| p.pid != own_pid && Some(p.node) != dead_node) else {
+        let Some(p) = dir
+            .publisher()
+            .filter(|p| p.pid != own_pid && Some(p.node) != dead_node && Some(p.node) != unwatchable_node)
+        else {
             std::thread::sleep(RESCAN);
             continue;
         };
         let opened = rustix::process::Pid::from_raw(p.pid)
             .ok_or(rustix::io::Errno::SRCH)
             .and_then(|pid| rustix::process::pidfd_open(pid, rustix::process::PidfdFlags::empty()));
-        match opened {
-            Ok(fd) if dir.node_alive(p.node) != Some(false) => {
-                s.pid.store(p.pid, Ordering::Relaxed);
-                s.acquired.fetch_add(1, Ordering::Relaxed);
-                s.state.store(ALIVE, Ordering::Release);
-                watched = Some((p.node, fd));
-            }
+        match (opened, dir.node_alive(p.node)) {
             // Gone already (or its pid reused): a death, whether or not we had watched it before.
-            Ok(_) | Err(rustix::io::Errno::SRCH) => {
+            (Ok(_), Some(false)) | (Err(rustix::io::Errno::SRCH), Some(false) | None) => {
                 dead_node = Some(p.node);
                 die(s);
             }
-            Err(e) => {
-                // Cannot be watched (no pidfd support, another pid namespace): report it, keep trying.
+            (Ok(fd), _) => {
                 s.pid.store(p.pid, Ordering::Relaxed);
-                s.unwatchable.store(e.raw_os_error(), Ordering::Relaxed);
+                s.acquired.fetch_add(1, Ordering::Relaxed);
+                s.state.store(ALIVE, Ordering::Release);
+                watched = Some((p.node, p.pid, fd));
+            }
+            // No such pid here yet a live node (another pid namespace), or no pidfd support: report, keep trying.
+            (Err(e), _) => {
+                unwatchable(s, p.pid, e);
                 std::thread::sleep(BLOCK);
             }
         }
@@ -231,15 +247,15 @@ mod tests {
     use std::process::{Command, Stdio};
     use std::sync::Mutex;
 
-    /// A directory over a shared slot the test fills in.
-    struct Slot(Arc<Mutex<Option<PeerProcess>>>);
+    /// A directory over a shared slot the test fills in; `alive` is what its liveness check answers.
+    struct Slot(Arc<Mutex<Option<PeerProcess>>>, Option<bool>);
 
     impl PeerDirectory for Slot {
         fn publisher(&mut self) -> Option<PeerProcess> {
             *self.0.lock().unwrap()
         }
         fn node_alive(&mut self, _: u128) -> Option<bool> {
-            None
+            self.1
         }
     }
 
@@ -261,7 +277,7 @@ mod tests {
     #[test]
     fn a_killed_peer_is_seen_dead_and_a_restarted_one_is_acquired() {
         let slot = Arc::new(Mutex::new(None));
-        let mut w = PeerWatch::spawn("peer-test", Slot(slot.clone())).unwrap();
+        let mut w = PeerWatch::spawn("peer-test", Slot(slot.clone(), None)).unwrap();
         let flag = w.flag();
         assert!(!flag.is_dead(), "no peer yet is not a dead one");
         for round in 1..=3u64 {
@@ -286,7 +302,7 @@ mod tests {
         child.kill().unwrap();
         child.wait().unwrap();
         let slot = Arc::new(Mutex::new(Some(PeerProcess { node: 7, pid })));
-        let w = PeerWatch::spawn("peer-test", Slot(slot)).unwrap();
+        let w = PeerWatch::spawn("peer-test", Slot(slot, None)).unwrap();
         assert!(wait_until(|| w.flag().is_dead()));
         std::thread::sleep(RESCAN * 5);
         assert_eq!(w.deaths(), 1, "the same dead node is one death");
@@ -296,10 +312,34 @@ mod tests {
     #[test]
     fn our_own_pid_is_never_the_peer() {
         let slot = Arc::new(Mutex::new(Some(PeerProcess { node: 1, pid: std::process::id() as i32 })));
-        let w = PeerWatch::spawn("peer-test", Slot(slot)).unwrap();
+        let w = PeerWatch::spawn("peer-test", Slot(slot, None)).unwrap();
         std::thread::sleep(RESCAN * 5);
         assert_eq!(w.acquired(), 0);
         assert!(!w.flag().is_dead());
+    }
+
+    #[test]
+    fn a_pid_that_is_not_the_live_nodes_is_reported_unwatchable_never_a_death() {
+        // The node is alive by the IPC layer's check, yet its pid names no process here or one that ends: the
+        // peer is in another pid namespace. Never a death (that would hold the safe state for good).
+        let mut child = sleeper();
+        let pid = child.id() as i32;
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let slot = Arc::new(Mutex::new(Some(PeerProcess { node: 9, pid })));
+        let w = PeerWatch::spawn("peer-test", Slot(slot.clone(), Some(true))).unwrap();
+        assert!(wait_until(|| w.fault().is_some()), "no fault for an unwatchable peer");
+        assert!(!w.flag().is_dead());
+        drop(w);
+        let mut other = sleeper();
+        *slot.lock().unwrap() = Some(PeerProcess { node: 10, pid: other.id() as i32 });
+        let w = PeerWatch::spawn("peer-test", Slot(slot, Some(true))).unwrap();
+        assert!(wait_until(|| w.acquired() == 1));
+        other.kill().unwrap();
+        assert!(wait_until(|| w.fault().is_some()), "an ended process of a live node is not the peer");
+        assert!(!w.flag().is_dead());
+        assert_eq!(w.deaths(), 0);
+        other.wait().unwrap();
     }
 
     #[test]
