@@ -41,9 +41,10 @@ struct Rng(u64);
 
 impl Rng {
     fn new(test: &str) -> Rng {
-        let seed = std::env::var("TURRET_KILL_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or_else(|| {
-            SystemTime::now().duration_since(UNIX_EPOCH).map_or(1, |d| d.as_nanos() as u64) | 1
-        });
+        let seed = std::env::var("TURRET_KILL_SEED")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or_else(|| SystemTime::now().duration_since(UNIX_EPOCH).map_or(1, |d| d.as_nanos() as u64) | 1);
         eprintln!("{test}: kill times seeded with TURRET_KILL_SEED={seed}");
         Rng(seed)
     }
@@ -104,13 +105,19 @@ fn plant_killed_ten_times_controller_is_safe_within_two_periods_and_resumes_with
             n + 1
         );
         for r in &rows[first_safe..start + len] {
-            assert!(r.flags & flags::SAFE_COMMAND != 0, "cycle {}: safe command not held while the plant is gone", r.cycle);
+            assert!(
+                r.flags & flags::SAFE_COMMAND != 0,
+                "cycle {}: safe command not held while the plant is gone",
+                r.cycle
+            );
             assert_eq!(r.u_v, [0.0, 0.0], "cycle {}: the safe command is zero volts", r.cycle);
         }
         // Resumed with the restarted plant: the law's commands on fresh states before the next outage.
         let next = outages.get(n + 1).map_or(rows.len(), |o| o.0);
-        let normal =
-            rows[start + len..next].iter().filter(|r| r.flags & (flags::STALE_INPUT | flags::SAFE_COMMAND) == 0).count();
+        let normal = rows[start + len..next]
+            .iter()
+            .filter(|r| r.flags & (flags::STALE_INPUT | flags::SAFE_COMMAND) == 0)
+            .count();
         assert!(normal >= 200, "kill {}: only {normal} normal cycles with plant {}", n + 1, n + 1);
     }
     let status = read_status(&c_args.out, "controller");
@@ -168,7 +175,8 @@ fn controller_killed_ten_times_plant_is_safe_within_two_periods_and_each_new_con
     let mut monitor = Proc::spawn("ipc-monitor", mcmd, tmp.path());
     std::thread::sleep(Duration::from_millis(200));
     for i in 1..=KILLS {
-        let mut c = spawn_controller(&format!("controller-{i}"), &args(&tmp, &cfg, &prefix, &format!("c{i}"), Some(60.0)));
+        let mut c =
+            spawn_controller(&format!("controller-{i}"), &args(&tmp, &cfg, &prefix, &format!("c{i}"), Some(60.0)));
         std::thread::sleep(rng.ms(400, 1200));
         assert!(c.is_running(), "controller {i} ended early:\n{}", c.stderr());
         c.kill9();
@@ -205,11 +213,18 @@ fn controller_killed_ten_times_plant_is_safe_within_two_periods_and_each_new_con
         }
         prev_safe = safe;
     }
-    assert_eq!(losses.len(), KILLS, "one safe run per kill expected, found (last command, first safe state) {losses:?}");
+    assert_eq!(
+        losses.len(),
+        KILLS,
+        "one safe run per kill expected, found (last command, first safe state) {losses:?}"
+    );
     for (n, &(l, first_safe)) in losses.iter().enumerate() {
         let applied_at = first_safe - 1;
         let after = applied_at - (l + 1);
-        eprintln!("controller kill {}: last command answered {l}, safe applied at tick {applied_at}: {after} period(s) after the last served", n + 1);
+        eprintln!(
+            "controller kill {}: last command answered {l}, safe applied at tick {applied_at}: {after} period(s) after the last served",
+            n + 1
+        );
         assert!(
             after <= BOUND,
             "kill {}: the plant applied its safe command {after} periods after the last tick the dead controller \
@@ -258,8 +273,7 @@ fn a_stopped_controller_is_silence_to_the_plant_and_no_peer_loss_to_itself() {
     let p = read_status(&p_args.out, "plant");
     assert_eq!(p.counter("peer_losses"), 1, "{:?} {:?}", p.counters, p.faults);
     assert_eq!(p.counter("peer_deaths"), 0, "a stopped controller is alive: {:?}", p.counters);
-    let kinds: Vec<&str> =
-        p.faults.iter().filter(|f| f.kind.starts_with("peer_")).map(|f| f.kind.as_str()).collect();
+    let kinds: Vec<&str> = p.faults.iter().filter(|f| f.kind.starts_with("peer_")).map(|f| f.kind.as_str()).collect();
     assert_eq!(kinds, ["peer_loss", "peer_back"], "{:?}", p.faults);
     assert_eq!(p.exit, "completed", "the plant recovered and ended on the controller's END_OF_RUN");
     let rows = read_trace(&c_args.out);

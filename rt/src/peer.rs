@@ -39,7 +39,9 @@ pub trait PeerDirectory: Send + 'static {
     fn node_alive(&mut self, node: u128) -> Option<bool>;
 }
 
-impl<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static> PeerDirectory for ipc_types::peer::ServicePublisher<T> {
+impl<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static> PeerDirectory
+    for ipc_types::peer::ServicePublisher<T>
+{
     fn publisher(&mut self) -> Option<PeerProcess> {
         ipc_types::peer::ServicePublisher::publisher(self).map(|(node, pid)| PeerProcess { node, pid })
     }

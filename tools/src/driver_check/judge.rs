@@ -41,7 +41,8 @@ const AFTER_SILENCE: u64 = 300;
 
 impl Plan {
     pub fn new(watchdog: u64, safe_zero: bool) -> Plan {
-        let silence_len = watchdog + 10;
+        // Slack for the ticks a driver may leave out of its count (its own late ticks, `excused_ticks`).
+        let silence_len = watchdog + 30;
         Plan {
             watchdog,
             safe_zero,
@@ -116,6 +117,26 @@ fn v2(u: [f64; 2]) -> String {
 
 /// At most this many failures are listed per clause.
 const SHOW: usize = 3;
+
+/// Ticks in (after, upto) that a driver may leave out of its watchdog count: those it skipped (a gap in seq)
+/// or woke half a period late for, each with the tick after it (plant-emu counts silence only over ticks it
+/// ran on time, after an on-time one: rt/src/watchdog.rs).
+fn excused_ticks(session: &[&SeenState], after: u64, upto: u64, period_ns: u64) -> u64 {
+    let mut excused = 0;
+    let mut prev: Option<u64> = None;
+    for x in session.iter().filter(|x| x.s.seq > after && x.s.seq < upto) {
+        if let Some(p) = prev
+            && x.s.seq > p + 1
+        {
+            excused += x.s.seq - p;
+        }
+        if x.s.plant_wake_ns >= period_ns / 2 {
+            excused += 2;
+        }
+        prev = Some(x.s.seq);
+    }
+    excused
+}
 
 pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
     let t = rec.period_ns;
@@ -372,7 +393,7 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
                         "no state flagged SAFE_APPLIED after the last command (answering seq {p}); expected from seq {due}"
                     ),
                 ),
-                Some(f) if f.s.seq + 1 < due || f.s.seq > due + 1 => (
+                Some(f) if f.s.seq + 1 < due || f.s.seq > due + 1 + excused_ticks(&session, p + 1, f.s.seq, t) => (
                     false,
                     format!(
                         "first SAFE_APPLIED state is seq {}, expected seq {due} (last command answered seq {p}, plant.watchdog_periods = {})",

@@ -26,9 +26,10 @@ pub struct WriterOutput {
 pub fn fault_of(event: Event, t_s: f64, cycle: u64) -> Option<FaultEvent> {
     let (kind, detail) = match event {
         Event::None => return None,
-        Event::PeerLoss => {
-            ("peer_loss", "no fresh state over controller.watchdog_periods on-time cycles; safe command published".into())
-        }
+        Event::PeerLoss => (
+            "peer_loss",
+            "no fresh state over controller.watchdog_periods on-time cycles; safe command published".into(),
+        ),
         Event::PeerDeath => ("peer_loss", "the plant's process ended; safe command published".into()),
         Event::PeerBack => ("peer_back", "states arrive again; control resumed".into()),
         Event::Rejected(Reject::Law(LawError::NonFiniteCommand)) => {
