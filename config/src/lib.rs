@@ -1,6 +1,6 @@
 //! The one configuration of turret-arc, shared by `controller`, `plant-emu` and `turret`.
 //!
-//! Every section has embedded defaults: the paper's Section VI scenario and parameters, DESIGN.md's
+//! Every section has embedded defaults: the paper's Section VI scenario and parameters, docs/design.md's
 //! sampled-data and timing defaults. A TOML file only needs the keys it changes; an unknown key, a wrong
 //! type or a value that breaks a rule is refused with a [`ConfigError`] that names the key and the rule.
 //!
@@ -141,7 +141,7 @@ pub struct UncertaintyConfig {
     pub d1_nm: Sinusoid,
     /// External disturbance on the barrel, N m.
     pub d2_nm: Sinusoid,
-    /// Section VI's f_t has no place in the model (DESIGN.md section 2); when enabled it is added to d2.
+    /// Section VI's f_t has no place in the model (docs/design.md section 2); when enabled it is added to d2.
     pub ft_nm: Sinusoid,
 }
 
@@ -247,7 +247,7 @@ impl Default for PlantConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Law {
-    /// Sampled ARC with the per-axis gain cap of DESIGN.md section 3.
+    /// Sampled ARC with the per-axis gain cap of docs/design.md section 3.
     Arc,
     /// The paper's continuous-time law (69)-(81) as printed; diverges when sampled.
     ArcPaper,

@@ -226,7 +226,7 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
                 &format!("controller.a[{i}], controller.b[{i}]"),
                 format!("({a}, {b})"),
                 "A = [0 1; -a -b] must be Hurwitz, which needs a > 0 and b > 0 \
-                 (the paper's printed a1 = 0, b1 = -1 is not: see DESIGN.md section 2)",
+                 (the paper's printed a1 = 0, b1 = -1 is not: see docs/design.md section 2)",
             ));
         }
     }
@@ -240,7 +240,7 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
             k.lambda_cap_per_s,
             &format!(
                 "lambda_cap * T = {lambda_t} must be < 1: with the one-sample delay of the real-time loop the \
-                 sampled boundary layer is unstable beyond that (DESIGN.md section 3)"
+                 sampled boundary layer is unstable beyond that (docs/design.md section 3)"
             ),
         ));
     }

@@ -1,4 +1,4 @@
-//! Adaptive robust control (69)-(81), paper-exact and with the sampled-data gain cap of DESIGN.md section 3.
+//! Adaptive robust control (69)-(81), paper-exact and with the sampled-data gain cap of docs/design.md section 3.
 
 use crate::model::NominalModel;
 use crate::solve::lyapunov2;

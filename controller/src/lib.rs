@@ -210,7 +210,7 @@ impl SampledController {
         }
     }
 
-    /// The command for one measurement, and alpha-hat advanced by one period (forward Euler, DESIGN.md
+    /// The command for one measurement, and alpha-hat advanced by one period (forward Euler, docs/design.md
     /// section 3). On error nothing changes and no command exists.
     #[inline]
     pub fn update(&mut self, m: &Measurement) -> Result<Command, LawError> {

@@ -1,7 +1,7 @@
 //! The nominal model in the paper's state-space form (26)-(50), x = [e1, e1', e2, e2'].
 //!
 //! Derived here from the paper's state-space definitions ((27)-(34), (38), (41)-(42), (46), (48) with the
-//! corrections of DESIGN.md section 2), independently of `plant-emu`'s physical form; tests cross-check the two.
+//! corrections of docs/design.md section 2), independently of `plant-emu`'s physical form; tests cross-check the two.
 //! Nominal parameters are Section VI's constant parts; the nominal disturbances d1bar, dtbar, d2bar are zero
 //! (Section VI's disturbances are zero-mean sinusoids).
 
@@ -114,7 +114,7 @@ impl NominalModel {
         let d_bar = 1.0 / (big_m1 + n2 * self.j_bar);
         let b12 = self.kt * self.n_gear * d_bar;
         let c12 = g1 * h1 - self.ke * n2 - n2 * self.bm_bar;
-        // (41)+(42): omega + f12; the road acceleration is "th1''" of (42), DESIGN.md section 2.
+        // (41)+(42): omega + f12; the road acceleration is "th1''" of (42), docs/design.md section 2.
         let drift12 = d_bar * c12 * th1d + m.theta_bar_ddot_rad_s2[0]
             - r[0].theta_d_ddot_rad_s2
             - d_bar * (self.d1_bar - self.dt_bar);

@@ -1,7 +1,7 @@
 //! Truth physics of the marching turret-barrel in physical form.
 //!
 //! Joint state z = [th1, th1', th2, th2']. The turret is (1a) with the motor and gear (2)-(5); the barrel is (1b)
-//! with the electric cylinder and its linkage (7)-(17), as corrected in DESIGN.md section 2. The time-varying
+//! with the electric cylinder and its linkage (7)-(17), as corrected in docs/design.md section 2. The time-varying
 //! modelling error, the disturbances and the road excitation are those of Section VI, each configurable.
 //!
 //! This crate is derived from the physical equations on purpose: the controller derives its model from the

@@ -50,7 +50,7 @@ fn huge_input_gives_an_error_not_a_nan_state() {
 }
 
 /// One RK4 step per millisecond against 16 steps per millisecond over 2 s: the open loop is not stiff, so
-/// the 1 ms step is accurate to far better than the 1e-7 rad DESIGN.md promises over 10 s.
+/// the 1 ms step is accurate to far better than the 1e-7 rad docs/design.md promises over 10 s.
 #[test]
 fn rk4_at_one_millisecond_is_converged() {
     let coarse_cfg = Config::default();

@@ -1,4 +1,4 @@
-//! Options both binaries take (RT_CONTRACT.md), the effective configuration, and the status file.
+//! Options both binaries take (docs/design.md section 4), the effective configuration, and the status file.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -73,7 +73,7 @@ pub fn write_status(dir: &Path, status: &ProcessStatus) -> std::io::Result<()> {
     std::fs::write(&path, text + "\n")
 }
 
-/// A stop with its exit code (RT_CONTRACT.md: 1 failure, 2 usage or refusal) and the message for stderr.
+/// A stop with its exit code (docs/design.md section 4: 1 failure, 2 usage or refusal) and the message for stderr.
 #[derive(Debug)]
 pub struct Fail {
     pub code: u8,
@@ -91,7 +91,7 @@ impl From<anyhow::Error> for Fail {
 }
 
 /// The `main` of both binaries: clap parsing (a usage error exits 2 with every line prefixed by `name`, as
-/// RT_CONTRACT.md asks of all their stderr; --help/--version go to stdout with 0), then `run`, whose
+/// docs/design.md section 4 asks of all their stderr; --help/--version go to stdout with 0), then `run`, whose
 /// [`Fail`] becomes one stderr line and the exit code.
 pub fn run_main<A: clap::Parser>(name: &str, run: impl FnOnce(A) -> Result<u8, Fail>) -> ExitCode {
     let args = match A::try_parse() {

@@ -1,4 +1,4 @@
-//! HdrHistogram interval logs (RT_CONTRACT.md): one metric per file, V2 + DEFLATE, 1 s intervals, tag =
+//! HdrHistogram interval logs (docs/design.md section 4): one metric per file, V2 + DEFLATE, 1 s intervals, tag =
 //! metric name, values in ns, bounds 1 ns .. 10 s, 3 significant digits, StartTime/BaseTime headers.
 //! Written by the non-RT writer thread from ring records, so the RT thread never touches a histogram.
 

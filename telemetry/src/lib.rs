@@ -1,6 +1,6 @@
 //! What a run records and how it is written down, shared by `controller`, `plant-emu`, `turret run`,
 //! `turret sim` and `turret report`:
-//! - [`TraceRow`] and [`TraceWriter`]: one `trace.csv` row per control cycle (DESIGN.md section 5);
+//! - [`TraceRow`] and [`TraceWriter`]: one `trace.csv` row per control cycle (docs/design.md section 5);
 //! - [`Summary`]: the schema of `summary.json`;
 //! - [`ProcessStatus`]: what each real-time process reports about itself at exit;
 //! - [`inputs`]: `inputs.bin`, what the law consumed each cycle, for `turret replay`;

@@ -1,4 +1,4 @@
-//! The schema of `summary.json` (DESIGN.md section 5). Latencies are in ns.
+//! The schema of `summary.json` (docs/design.md section 5). Latencies are in ns.
 
 use serde::{Deserialize, Deserializer, Serialize};
 use std::collections::BTreeMap;

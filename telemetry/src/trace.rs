@@ -1,4 +1,4 @@
-//! `trace.csv`: one row per control cycle. The first ten columns are the contract of DESIGN.md
+//! `trace.csv`: one row per control cycle. The first ten columns are the contract of docs/design.md
 //! section 5 (`t,e1,e1dot,e2,e2dot,theta_hat1,theta_hat2,u_m,u_c,alpha_hat`); then the cycle index,
 //! its flags and the timing columns, empty where a source has no clock (offline sim, lock-step).
 //!

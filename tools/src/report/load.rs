@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use turret_config::Config;
 use turret_telemetry::{ProcessStatus, Summary, TRACE_HEADER, TraceRow, status_file_name};
 
-/// The measured quantities of DESIGN.md section 4: (hlog file stem = Summary.metrics key, trace column).
+/// The measured quantities of docs/design.md section 4: (hlog file stem = Summary.metrics key, trace column).
 pub const METRICS: [(&str, &str); 6] = [
     ("wake_latency", "wake_latency_ns"),
     ("compute_time", "compute_ns"),
@@ -364,7 +364,7 @@ pub fn read_trace(bytes: &[u8], decimate: u64, problems: &mut Vec<Problem>) -> T
     data
 }
 
-/// The sigfig and range every `*.hlog` of a run uses (RT_CONTRACT.md); merged histograms auto-resize.
+/// The sigfig and range every `*.hlog` of a run uses (docs/design.md section 4); merged histograms auto-resize.
 fn empty_histogram() -> Histogram<u64> {
     let mut h = Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).expect("constant, valid bounds");
     h.auto(true);

@@ -1,4 +1,4 @@
-//! `turret report`: the latency and tracking report of a run directory (DESIGN.md sections 4-5).
+//! `turret report`: the latency and tracking report of a run directory (docs/design.md sections 4-5).
 //!
 //! Library side, for `turret run` and `turret sim`: [`finish_run`] turns a run directory into
 //! `summary.json`, `report.txt` and plots; [`render_summary`] prints a `summary.json` the same way.

@@ -28,7 +28,7 @@ const PLANT_END_GRACE: Duration = Duration::from_secs(2);
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum LawArg {
-    /// Sampled ARC with the per-axis gain cap (DESIGN.md section 3).
+    /// Sampled ARC with the per-axis gain cap (docs/design.md section 3).
     Arc,
     /// LQR baseline (100)-(102).
     Lqr,

@@ -27,7 +27,7 @@ use turret_telemetry::{Decimation, FaultEvent, Summary, TraceRow, TraceStats, Tr
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum LawArg {
-    /// Sampled ARC with the per-axis gain cap (DESIGN.md section 3).
+    /// Sampled ARC with the per-axis gain cap (docs/design.md section 3).
     Arc,
     /// The paper's law (69)-(81) as printed: diverges when sampled.
     ArcPaper,

@@ -1,6 +1,6 @@
 //! The sampled-data closed loop: the truth plant stepped one period at a time with zero-order hold, the
 //! sampled controller updated once per period, and the one-sample delay of the real-time loop
-//! (MATH_API.md / DESIGN.md section 4: command c_k, computed from state k, is applied on [t_{k+1}, t_{k+2});
+//! (docs/design.md sections 3-4: command c_k, computed from state k, is applied on [t_{k+1}, t_{k+2});
 //! 0 V before the first command). With `DelaySamples::Zero`, c_k is applied on [t_k, t_{k+1}).
 //!
 //! `[scenario.timing]` faults act here as they do on the real-time loop: a dropped state is a stale cycle (no

@@ -1,4 +1,4 @@
-//! `controller`: the 1 kHz real-time control process (DESIGN.md section 4, RT_CONTRACT.md).
+//! `controller`: the 1 kHz real-time control process (docs/design.md section 4).
 //!
 //! Set-up (config, ports, writer thread, RT settings) may allocate and print; the loop does neither.
 

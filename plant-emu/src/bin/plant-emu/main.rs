@@ -1,4 +1,4 @@
-//! `plant-emu`: the real-time plant emulator (DESIGN.md section 4, RT_CONTRACT.md).
+//! `plant-emu`: the real-time plant emulator (docs/design.md section 4).
 //!
 //! At every tick t_k it integrates [t_{k-1}, t_k] with the command it holds (RK4), samples, publishes
 //! state k, then takes the newest command: on time if it answers state k-1 and was published by t_k, and
