@@ -67,11 +67,20 @@ fn paper_exact_law_diverges_when_sampled() {
     assert!(k < 50, "diverged only at cycle {k}");
 }
 
+/// The paper's LQR baseline (100)-(102), Section VI-B: "e1 diverges" and "e2 close to 7.5 after 10 s". The same
+/// holds sampled at 1 kHz with the one-sample delay; the commands stay finite throughout.
 #[test]
-fn lqr_runs_and_stays_finite_or_reports_failure() {
+fn lqr_baseline_fails_as_the_paper_reports_e1_diverging_and_e2_near_7_5() {
     let mut c = Config::default();
     c.controller.law = Law::Lqr;
     let r = run(&c, 10_000);
-    // The paper reports LQR failing (e1 diverging). Whatever it does here, no command is ever non-finite.
+    assert_eq!(r.diverged_at, None, "the LQR loop is slow, not numerically unstable, over 10 s");
     assert!(r.commands.iter().all(|c| c.u_v.iter().all(|u| u.is_finite())));
+    let e1_at = |t_s: f64| r.commands[(t_s * 1e3) as usize - 1].x[0];
+    // Diverging: |e1| beyond its initial 5 rad and still growing over the last 5 s.
+    assert!(e1_at(10.0).abs() > 5.0, "e1(10 s) = {}", e1_at(10.0));
+    assert!(e1_at(10.0).abs() > e1_at(5.0).abs() + 1.0, "e1(5 s) = {}, e1(10 s) = {}", e1_at(5.0), e1_at(10.0));
+    let e2_late: Vec<f64> = r.commands[8_000..].iter().map(|c| c.x[2]).collect();
+    let e2_mean = e2_late.iter().sum::<f64>() / e2_late.len() as f64;
+    assert!((7.0..8.0).contains(&e2_mean), "mean e2 over 8-10 s = {e2_mean}, the paper says close to 7.5");
 }
