@@ -24,7 +24,11 @@ fn hostile_states_are_rejected_counted_and_never_reach_a_command() {
         .arg("--report")
         .arg(&report_path);
     let mut hostile = Proc::spawn("hostile-plant", hcmd, tmp.path());
-    std::thread::sleep(Duration::from_millis(100));
+    assert!(
+        wait_for(Duration::from_secs(10), || hostile.stderr().contains("publishing on")),
+        "hostile-plant did not open its services:\n{}",
+        hostile.stderr()
+    );
     let mut c_args = RtArgs::new(&tmp.subdir("controller"), &prefix);
     c_args.duration_s = Some(2.5);
     let mut controller = spawn_controller("controller", &c_args);

@@ -28,8 +28,8 @@ fn sigterm_stops_both_cleanly_with_outputs_flushed_and_no_leftovers() {
     c_args.duration_s = Some(10.0);
     let mut plant = spawn_plant("plant-emu", &p_args);
     let mut controller = spawn_controller("controller", &c_args);
-    std::thread::sleep(Duration::from_millis(1500));
-    assert!(controller.is_running() && plant.is_running(), "a process ended early");
+    wait_for_trace_rows(&mut controller, &c_args.out, 1000, Duration::from_secs(10));
+    assert!(plant.is_running(), "the plant ended early:\n{}", plant.stderr());
 
     controller.signal(Signal::SIGTERM);
     plant.signal(Signal::SIGTERM);
@@ -47,7 +47,7 @@ fn sigterm_stops_both_cleanly_with_outputs_flushed_and_no_leftovers() {
     let rows = read_trace(&c_args.out);
     assert_consecutive_cycles(&rows);
     assert_eq!(rows.len() as u64, status.cycles, "trace rows vs cycles the controller ran");
-    assert!((1000..9000).contains(&rows.len()), "stopped after {} cycles (expected ~1500)", rows.len());
+    assert!((1000..9000).contains(&rows.len()), "stopped after {} cycles (signalled once 1000 rows were on disk)", rows.len());
     for f in ["wake_latency", "compute_time", "response_time", "state_age"] {
         let len = std::fs::metadata(c_args.out.join(format!("{f}.hlog"))).map_or(0, |m| m.len());
         assert!(len > 0, "{f}.hlog empty or missing after SIGTERM");
@@ -70,8 +70,7 @@ fn turret_run_interrupted_still_reports_the_fault() {
     let mut cmd = Command::new(turret_bin());
     cmd.args(["run", "--duration", "10", "--no-plots", "--config"]).arg(&cfg).arg("--out").arg(&dir);
     let mut turret = Proc::spawn("turret-run", cmd, tmp.path());
-    std::thread::sleep(Duration::from_millis(2000));
-    assert!(turret.is_running(), "turret run ended early:\n{}", turret.stderr());
+    wait_for_trace_rows(&mut turret, &dir, 1000, Duration::from_secs(15));
     turret.signal(Signal::SIGINT);
     let st = turret.wait_or_kill(Duration::from_secs(20));
     assert_eq!(st.code(), Some(1), "an interrupted run is not a completed one ({st}):\n{}", turret.stderr());

@@ -39,15 +39,20 @@ fn plant_crash_controller_goes_safe_then_resumes_on_restart() {
 
     let mut plant1 = spawn_plant("plant-emu-1", &args(&tmp, &cfg, &prefix, "plant1", None));
     let mut controller = spawn_controller("controller", &c_args);
-    std::thread::sleep(Duration::from_millis(1500));
-    assert!(controller.is_running(), "controller ended early:\n{}", controller.stderr());
+    wait_for_trace_rows(&mut controller, &c_args.out, 1000, Duration::from_secs(10));
     assert!(plant1.is_running(), "plant ended early:\n{}", plant1.stderr());
     plant1.kill9();
+    let rows_at_kill = trace_rows_so_far(&c_args.out).len();
 
     // The controller waits (policy `wait`) under the safe command; a new plant with the same prefix cleans
-    // the dead one's leftovers and takes over without restarting the controller.
-    std::thread::sleep(Duration::from_millis(1000));
-    assert!(controller.is_running(), "controller did not survive the plant's crash:\n{}", controller.stderr());
+    // the dead one's leftovers and takes over without restarting the controller. Restart it once the trace
+    // shows the safe command held for a while (an outage of OUTAGE cycles at least).
+    const OUTAGE: usize = 600;
+    wait_for_trace_rows(&mut controller, &c_args.out, rows_at_kill + OUTAGE, Duration::from_secs(10));
+    assert!(
+        trace_rows_so_far(&c_args.out)[rows_at_kill..].iter().any(|r| r.flags & flags::SAFE_COMMAND != 0),
+        "no safe command in the {OUTAGE} cycles after the plant's crash"
+    );
     let mut plant2 = spawn_plant("plant-emu-2", &args(&tmp, &cfg, &prefix, "plant2", None));
     controller.expect_exit(Duration::from_secs(20), 0);
     plant2.expect_exit(Duration::from_secs(10), 0);
@@ -59,7 +64,7 @@ fn plant_crash_controller_goes_safe_then_resumes_on_restart() {
 
     // The outage is the longest run of stale cycles (~1 s; a VM hiccup is at most tens of ms).
     let (start, len) = flag_runs(&rows, flags::STALE_INPUT).into_iter().max_by_key(|r| r.1).expect("no stale cycle");
-    assert!(len >= 500, "the plant's crash should leave ~1000 stale cycles, found a longest run of {len}");
+    assert!(len >= OUTAGE - 100, "the plant's crash should leave >= {OUTAGE} stale cycles, found a longest run of {len}");
     let first_safe = (start..start + len)
         .find(|&i| rows[i].flags & flags::SAFE_COMMAND != 0)
         .unwrap_or_else(|| panic!("no safe command during the {len} stale cycles from cycle {start}"));
@@ -128,13 +133,30 @@ fn controller_crash_plant_goes_safe_then_new_controller_takes_over() {
         .arg("--stop-file")
         .arg(&stop_file);
     let mut monitor = Proc::spawn("ipc-monitor", mcmd, tmp.path());
-    std::thread::sleep(Duration::from_millis(200));
-    let mut controller1 = spawn_controller("controller-1", &args(&tmp, &cfg, &prefix, "controller1", Some(10.0)));
-    std::thread::sleep(Duration::from_millis(1500));
-    assert!(controller1.is_running(), "controller ended early:\n{}", controller1.stderr());
+    assert!(
+        wait_for(Duration::from_secs(10), || monitor.stderr().contains("watching")),
+        "ipc-monitor did not start:\n{}",
+        monitor.stderr()
+    );
+    let c1_args = args(&tmp, &cfg, &prefix, "controller1", Some(10.0));
+    let mut controller1 = spawn_controller("controller-1", &c1_args);
+    wait_for_trace_rows(&mut controller1, &c1_args.out, 1000, Duration::from_secs(10));
     controller1.kill9();
 
-    std::thread::sleep(Duration::from_millis(1000));
+    // Restart once the monitor has seen the plant hold its safe command for a while.
+    let safe_states_seen = || {
+        complete_lines(&monitor_log)
+            .iter()
+            .filter(|l| l.starts_with("state,"))
+            .filter_map(|l| l.split(',').nth(2)?.parse::<u32>().ok())
+            .filter(|f| f & ipc_types::state_flags::SAFE_APPLIED != 0)
+            .count()
+    };
+    assert!(
+        wait_for(Duration::from_secs(10), || safe_states_seen() >= 500),
+        "the monitor saw only {} safe states in 10 s after the controller's crash",
+        safe_states_seen()
+    );
     assert!(plant.is_running(), "the plant must keep emulating after the controller's crash:\n{}", plant.stderr());
     // Same prefix: the new controller must clean the dead one's command publisher (only one is allowed).
     let mut controller2 = spawn_controller("controller-2", &c2_args);
@@ -164,7 +186,7 @@ fn controller_crash_plant_goes_safe_then_new_controller_takes_over() {
         }
     }
     let (si, slen) = best.expect("the plant never flagged its safe command after the controller's crash");
-    assert!(slen >= 300, "the plant's safe run is only {slen} states; the controller was gone ~1 s");
+    assert!(slen >= 300, "the plant's safe run is only {slen} states; the monitor saw 500 before the restart");
     let (line_of_first_safe, first_safe) = states[si];
     let last_cmd = seen[..line_of_first_safe]
         .iter()
@@ -209,7 +231,8 @@ fn second_instance_with_the_same_prefix_is_refused() {
     let c_args = args(&tmp, &cfg, &prefix, "controller", Some(3.0));
     let mut plant = spawn_plant("plant-emu", &args(&tmp, &cfg, &prefix, "plant", None));
     let mut controller = spawn_controller("controller", &c_args);
-    std::thread::sleep(Duration::from_millis(700));
+    // The first pair owns both services once the controller's loop runs.
+    wait_for_trace_rows(&mut controller, &c_args.out, 300, Duration::from_secs(10));
 
     for (name, mut second, service) in [
         ("plant-emu", spawn_plant("plant-emu-second", &args(&tmp, &cfg, &prefix, "plant-second", None)), "state"),

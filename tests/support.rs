@@ -369,6 +369,32 @@ pub fn read_trace(dir: &Path) -> Vec<TraceRow> {
         .collect()
 }
 
+/// The complete lines of a file another process is still writing (it flushes in blocks, so a partial last
+/// line is left out); empty while the file does not exist yet.
+pub fn complete_lines(path: &Path) -> Vec<String> {
+    let Ok(text) = std::fs::read_to_string(path) else { return Vec::new() };
+    let end = text.rfind('\n').map_or(0, |i| i + 1);
+    text[..end].lines().map(str::to_string).collect()
+}
+
+/// The rows of DIR/trace.csv written so far by a running controller (complete lines only).
+pub fn trace_rows_so_far(dir: &Path) -> Vec<TraceRow> {
+    complete_lines(&dir.join("trace.csv")).iter().skip(1).filter_map(|l| TraceRow::parse_csv(l).ok()).collect()
+}
+
+/// Waits until a running controller's trace holds at least `rows` rows: proof that the loop runs, where a fixed
+/// sleep would only hope so. Panics naming the process if it does not come within `timeout`.
+pub fn wait_for_trace_rows(p: &mut Proc, dir: &Path, rows: usize, timeout: Duration) {
+    let ok = wait_for(timeout, || !p.is_running() || trace_rows_so_far(dir).len() >= rows);
+    let running = p.is_running();
+    assert!(
+        ok && running,
+        "{} has not written {rows} trace rows in {timeout:?} (running: {running}):\n{}",
+        p.name,
+        p.stderr()
+    );
+}
+
 /// DIR/<process>-status.json (`process` = "controller" or "plant").
 pub fn read_status(dir: &Path, process: &str) -> ProcessStatus {
     let p = dir.join(status_file_name(process));

@@ -96,6 +96,8 @@ fn run(args: Args) -> Result<(), String> {
     let command_service =
         open_service::<CommandSample>(&node, &command_name, args.period_ns).map_err(|e| e.to_string())?;
     let subscriber = create_subscriber(&command_service, &command_name).map_err(|e| e.to_string())?;
+    // The tests wait for this line (both services open) before starting the controller.
+    eprintln!("hostile-plant: publishing on `{state_name}`");
 
     let period = args.period_ns;
     let period_s = period as f64 * 1e-9;

@@ -69,11 +69,12 @@ fn run(args: Args) -> Result<(), String> {
             let _ = writeln!(out, "command,{},{},{},{}", c.answers_seq, c.flags, c.u_v[0], c.u_v[1]);
         }
         polls += 1;
-        if polls.is_multiple_of(1000)
-            && let Some(f) = &args.stop_file
-            && f.exists()
-        {
-            stop.store(true, Ordering::Relaxed);
+        if polls.is_multiple_of(1000) {
+            // Every ~0.2 s, so a test can wait for what the monitor has seen instead of sleeping.
+            let _ = out.flush();
+            if args.stop_file.as_ref().is_some_and(|f| f.exists()) {
+                stop.store(true, Ordering::Relaxed);
+            }
         }
         // Well under one period: the subscriber buffer holds two samples, so 0.2 ms polling loses none
         // except across a scheduling hiccup, which only makes a measured delay look longer, never shorter.
