@@ -47,7 +47,11 @@ fn sigterm_stops_both_cleanly_with_outputs_flushed_and_no_leftovers() {
     let rows = read_trace(&c_args.out);
     assert_consecutive_cycles(&rows);
     assert_eq!(rows.len() as u64, status.cycles, "trace rows vs cycles the controller ran");
-    assert!((1000..9000).contains(&rows.len()), "stopped after {} cycles (signalled once 1000 rows were on disk)", rows.len());
+    assert!(
+        (1000..9000).contains(&rows.len()),
+        "stopped after {} cycles (signalled once 1000 rows were on disk)",
+        rows.len()
+    );
     for f in ["wake_latency", "compute_time", "response_time", "state_age"] {
         let len = std::fs::metadata(c_args.out.join(format!("{f}.hlog"))).map_or(0, |m| m.len());
         assert!(len > 0, "{f}.hlog empty or missing after SIGTERM");

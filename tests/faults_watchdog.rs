@@ -64,7 +64,10 @@ fn plant_crash_controller_goes_safe_then_resumes_on_restart() {
 
     // The outage is the longest run of stale cycles (~1 s; a VM hiccup is at most tens of ms).
     let (start, len) = flag_runs(&rows, flags::STALE_INPUT).into_iter().max_by_key(|r| r.1).expect("no stale cycle");
-    assert!(len >= OUTAGE - 100, "the plant's crash should leave >= {OUTAGE} stale cycles, found a longest run of {len}");
+    assert!(
+        len >= OUTAGE - 100,
+        "the plant's crash should leave >= {OUTAGE} stale cycles, found a longest run of {len}"
+    );
     let first_safe = (start..start + len)
         .find(|&i| rows[i].flags & flags::SAFE_COMMAND != 0)
         .unwrap_or_else(|| panic!("no safe command during the {len} stale cycles from cycle {start}"));
