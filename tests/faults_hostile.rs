@@ -49,6 +49,9 @@ fn hostile_states_are_rejected_counted_and_never_reach_a_command() {
 
     let rows = read_trace(&c_args.out);
     assert_eq!(rows.len(), 2500);
+    // The rejected states and the safe commands they caused replay bit for bit (issue 12). The controller
+    // ran on its own, so replay uses the configuration recorded in inputs.bin.
+    assert_replays_identically(&c_args.out, 2500);
     assert_consecutive_cycles(&rows);
     for r in &rows {
         assert!(

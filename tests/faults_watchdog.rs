@@ -59,6 +59,8 @@ fn plant_crash_controller_goes_safe_then_resumes_on_restart() {
 
     let rows = read_trace(&c_args.out);
     assert_eq!(rows.len(), 5000, "one row per cycle, through the outage too");
+    // The outage (stale cycles, the watchdog, the safe command, the plant's return) replays bit for bit.
+    assert_replays_identically(&c_args.out, 5000);
     assert_consecutive_cycles(&rows);
     assert!(rows.iter().all(|r| r.u_v.iter().all(|u| u.is_finite())), "non-finite command in the trace");
 

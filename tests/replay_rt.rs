@@ -16,12 +16,6 @@ fn turret(tmp: &TempDir, name: &str, args: &[&str]) -> Finished {
     run_to_end(name, cmd, tmp.path(), Duration::from_secs(120))
 }
 
-fn replay_identical(tmp: &TempDir, dir: &std::path::Path, cycles: u64) {
-    let done = turret(tmp, "turret-replay", &["replay", dir.to_str().unwrap()]);
-    assert_eq!(done.code(), Some(0), "replay of {}:\n{}\n{}", dir.display(), done.stdout, done.stderr);
-    assert!(done.stdout.contains(&format!("replayed {cycles} cycles: identical")), "{}", done.stdout);
-}
-
 #[test]
 fn clocked_and_lockstep_runs_replay_identically_for_arc_and_lqr() {
     let _rt = rt_lock();
@@ -39,7 +33,7 @@ fn clocked_and_lockstep_runs_replay_identically_for_arc_and_lqr() {
         args.extend(["--out", dir.to_str().unwrap()]);
         let run = turret(&tmp, &format!("turret-run-{case}"), &args);
         assert_eq!(run.code(), Some(0), "{case}: {}\n{}", run.stderr, run.stdout);
-        replay_identical(&tmp, &dir, 600);
+        assert_replays_identically(&dir, 600);
         // The scheduled change is an event of the run at cycle 300, listed in the report, not a fault.
         let status = read_status(&dir, "controller");
         let changes: Vec<_> = status.faults.iter().filter(|f| f.kind == "change").collect();

@@ -395,6 +395,15 @@ pub fn wait_for_trace_rows(p: &mut Proc, dir: &Path, rows: usize, timeout: Durat
     );
 }
 
+/// `turret replay DIR` recomputes all `cycles` of the run bit for bit (stale, rejected and safe cycles too).
+pub fn assert_replays_identically(dir: &Path, cycles: u64) {
+    let mut cmd = Command::new(turret_bin());
+    cmd.arg("replay").arg(dir);
+    let done = run_to_end("turret-replay", cmd, dir, Duration::from_secs(120));
+    assert_eq!(done.code(), Some(0), "replay of {}:\n{}\n{}", dir.display(), done.stdout, done.stderr);
+    assert!(done.stdout.contains(&format!("replayed {cycles} cycles: identical")), "{}", done.stdout);
+}
+
 /// DIR/<process>-status.json (`process` = "controller" or "plant").
 pub fn read_status(dir: &Path, process: &str) -> ProcessStatus {
     let p = dir.join(status_file_name(process));

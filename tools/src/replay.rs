@@ -296,12 +296,20 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         return Err(UsageError(format!("{}: no such run directory", dir.display())).into());
     }
     let config_path = dir.join("config.toml");
-    let text =
-        std::fs::read_to_string(&config_path).with_context(|| format!("cannot read {}", config_path.display()))?;
-    let config = Config::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config_path.display()))?;
     let inputs_path = dir.join("inputs.bin");
     let bytes = std::fs::read(&inputs_path).with_context(|| format!("cannot read {}", inputs_path.display()))?;
     let inputs = read_inputs(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", inputs_path.display()))?;
+    // `turret run` writes config.toml; a controller started on its own (beside a driver, say) only records
+    // its configuration in inputs.bin, which is then the one to replay with.
+    let (text, config_path) = match std::fs::read_to_string(&config_path) {
+        Ok(text) => (text, config_path),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && inputs.config.is_some() => {
+            println!("{} is missing: replaying with the configuration recorded in inputs.bin", config_path.display());
+            (inputs.config.clone().unwrap_or_default(), inputs_path.clone())
+        }
+        Err(e) => return Err(anyhow::anyhow!("cannot read {}: {e}", config_path.display())),
+    };
+    let config = Config::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config_path.display()))?;
     if inputs.header.period_ns != config.rt.period_ns {
         anyhow::bail!(
             "{}: recorded with period {} ns, {} says rt.period_ns = {}",
