@@ -265,6 +265,13 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
     }
     let (mut latched, mut held, mut hostile) = (Tally::default(), Tally::default(), Tally::default());
     let mut skipped = 0usize;
+    // A driver that read its commands at tick m - 1 only after our command answering m - 1 was out took that
+    // one as the newest; answering m - 1, not m - 2, it is not on time at tick m - 1 (the contract's rule), so
+    // the driver held and drained both. Only its report tells this from a failed latch: state m shows the
+    // previous hold, and then state m + 1 must show it too (the command answering m - 1 is gone). Such states
+    // are counted, not judged; a driver doing it often reads too late to latch at all.
+    let mut discarded: BTreeSet<u64> = BTreeSet::new();
+    let mut overtaken = 0usize;
     let mut hold_u = [0.0f64; 2];
     let first_running = session.iter().find(|x| x.s.flags & state_flags::FROZEN == 0).map(|x| x.s.seq);
     let last = state_of.keys().next_back().copied().unwrap_or(0);
@@ -274,7 +281,12 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
         }
         // The command answering m - 2 is what the driver latches at tick m - 1 and reports applied in state m.
         let j = m - 2;
-        let cmd = by_answer.get(&j).copied().filter(|_| j + 1 >= first_running.unwrap_or(0));
+        let cmd = by_answer
+            .get(&j)
+            .copied()
+            .filter(|_| j + 1 >= first_running.unwrap_or(0))
+            .filter(|_| !discarded.contains(&j));
+        let hold_before = hold_u;
         let mut category = 'h';
         if let Some(c) = cmd {
             if on_time(c) && finite(c) {
@@ -286,18 +298,25 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
         }
         let Some(x) = state_of.get(&m).copied() else { continue };
         let prev = state_of.get(&(m - 1)).copied();
-        // Unjudgeable: a repeated or bad seq around it, its predecessor unseen, or a driver that read its
-        // commands at tick m-1 only after our next command was out (it then sees that one as the newest).
-        let ambiguous = count[&m] > 1
-            || dup_or_bad.contains(&m)
-            || dup_or_bad.contains(&(m - 1))
-            || prev.is_none()
-            || prev.zip(by_answer.get(&(m - 1))).is_some_and(|(p, next)| p.s.t_sample_ns >= next.c.t_publish_ns);
+        // Unjudgeable: a repeated or bad seq around it, or its predecessor unseen (a stall on either side).
+        let ambiguous =
+            count[&m] > 1 || dup_or_bad.contains(&m) || dup_or_bad.contains(&(m - 1)) || prev.is_none();
         if x.s.flags & state_flags::SAFE_APPLIED != 0 {
             continue;
         }
         if ambiguous {
             skipped += 1;
+            continue;
+        }
+        let got = x.s.applied_u_v;
+        if category == 'l'
+            && got != hold_u
+            && got == hold_before
+            && by_answer.get(&(m - 1)).is_some_and(|next| next.c.t_publish_ns < x.s.t_sample_ns)
+        {
+            hold_u = hold_before;
+            discarded.insert(m - 1);
+            overtaken += 1;
             continue;
         }
         let tally = match category {
@@ -306,7 +325,6 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
             _ => &mut held,
         };
         tally.evaluated += 1;
-        let got = x.s.applied_u_v;
         let ok = got.iter().all(|v| v.is_finite()) && got == hold_u;
         if !ok {
             tally.failures += 1;
@@ -333,12 +351,26 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
             clause(name, true, format!("{} states {what} ({skipped} ambiguous ones left out)", t.evaluated))
         }
     };
-    out.push(verdict(
-        "command latched at the next tick",
-        &latched,
-        100,
-        "applied exactly the command answering seq - 2",
-    ));
+    let mut latch_clause =
+        verdict("command latched at the next tick", &latched, 100, "applied exactly the command answering seq - 2");
+    if latch_clause.pass && overtaken > 0 {
+        if overtaken * 10 > latched.evaluated {
+            latch_clause = clause(
+                latch_clause.name,
+                false,
+                format!(
+                    "{overtaken} commands not latched because the driver read them only after the next one was out, \
+                     against {} latched: it reads its commands too late",
+                    latched.evaluated
+                ),
+            );
+        } else {
+            latch_clause.evidence.push_str(&format!(
+                "; {overtaken} read by the driver only after the next command was out, so held as the contract says"
+            ));
+        }
+    }
+    out.push(latch_clause);
     let need_held = if plan.watchdog > 1 { 1 } else { 0 };
     out.push(verdict(
         "previous command held when one is missing",
@@ -353,57 +385,95 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
         "after a NaN or Inf command applied finite, held voltages",
     ));
 
-    // 7. Safe state after the watchdog window.
+    // 7. Safe state after the watchdog window. The driver counts its ticks without an on-time command from the
+    // last command it latched, which need not be the last one we sent before the silence: a command published
+    // after its latch tick (a late cycle of ours, or a state the driver published so late that we answered it a
+    // period late) is, by the contract, a missing command to the driver and starts the count earlier. So the
+    // window starts at the newest on-time, finite command before the silence that the driver latched, as its
+    // state two ticks on reports (applied_u_v; where that state is unseen, the command is taken as latched).
+    // The first SAFE_APPLIED state is then due at seq q + 2 + W, q the seq it answered: the driver latches at
+    // q + 1 and its W-th tick without a command is q + 1 + W. A driver that counts only the ticks it ran (not
+    // the ones it skipped in a stall, as plant-emu) flags it that many seqs later, never earlier.
     {
-        let last_before = rec.commands.iter().rfind(|c| c.c.cycle < plan.silence_start && c.action == Action::Normal);
-        let ev_pass;
-        if let Some(lb) = last_before {
-            let p = lb.c.answers_seq;
-            let due = p + 2 + plan.watchdog;
-            let safe_u = if plan.safe_zero { [0.0; 2] } else { lb.c.u_v };
-            let first_safe = session.iter().find(|x| x.s.seq > p + 1 && x.s.flags & state_flags::SAFE_APPLIED != 0);
-            let after_safe: Vec<&&SeenState> =
-                session.iter().filter(|x| x.s.flags & state_flags::SAFE_APPLIED != 0 && x.s.seq > p + 1).collect();
-            let wrong = after_safe.iter().find(|x| x.s.applied_u_v != safe_u);
-            ev_pass = match first_safe {
-                None => (
-                    false,
-                    format!(
-                        "no state flagged SAFE_APPLIED after the last command (answering seq {p}); expected from seq {due}"
-                    ),
-                ),
-                Some(f) if f.s.seq + 1 < due || f.s.seq > due + 1 => (
-                    false,
-                    format!(
-                        "first SAFE_APPLIED state is seq {}, expected seq {due} (last command answered seq {p}, plant.watchdog_periods = {})",
-                        f.s.seq, plan.watchdog
-                    ),
-                ),
-                Some(_) if wrong.is_some() => {
-                    let w = wrong.unwrap();
-                    (
+        let latched_before = rec
+            .commands
+            .iter()
+            .rev()
+            .filter(|c| c.c.cycle < plan.silence_start && c.action == Action::Normal && on_time(c) && finite(c))
+            .take(plan.watchdog.max(1) as usize)
+            .find(|c| {
+                let shown = c.c.answers_seq + 2;
+                let clean = count.get(&shown) == Some(&1) && !dup_or_bad.contains(&shown);
+                state_of.get(&shown).filter(|_| clean).is_none_or(|x| x.s.applied_u_v == c.c.u_v)
+            });
+        let last_sent = rec.commands.iter().rfind(|c| c.c.cycle < plan.silence_start && c.action == Action::Normal);
+        let ev_pass = match latched_before {
+            None => (false, "no command reached the driver on time before the silence".to_string()),
+            Some(lb) => {
+                let q = lb.c.answers_seq;
+                let due = q + 2 + plan.watchdog;
+                let last_p = last_sent.map_or(q, |c| c.c.answers_seq);
+                let safe_u = if plan.safe_zero { [0.0; 2] } else { lb.c.u_v };
+                let first_safe = session.iter().position(|x| x.s.seq > q + 1 && x.s.flags & state_flags::SAFE_APPLIED != 0);
+                // The safe episode of the silence: from its first SAFE_APPLIED state to the first one without.
+                let episode: Vec<&SeenState> = first_safe.map_or(Vec::new(), |i| {
+                    session[i..].iter().take_while(|x| x.s.flags & state_flags::SAFE_APPLIED != 0).copied().collect()
+                });
+                // Ticks the driver skipped (seq jumps) between its last latch and the safe state.
+                let skipped_ticks: u64 = first_safe.map_or(0, |i| {
+                    session[..=i]
+                        .windows(2)
+                        .filter(|w| w[0].s.seq > q)
+                        .map(|w| w[1].s.seq.saturating_sub(w[0].s.seq + 1))
+                        .sum()
+                });
+                let window = if skipped_ticks > 0 {
+                    format!("seq {due}..={} ({skipped_ticks} ticks skipped by the driver)", due + skipped_ticks)
+                } else {
+                    format!("seq {due}")
+                };
+                let basis = format!(
+                    "the last command latched before the silence answered seq {q} (our cycle {}){}, \
+                     plant.watchdog_periods = {}",
+                    lb.c.cycle,
+                    if last_p != q {
+                        format!("; the later ones, up to the one answering seq {last_p}, were not latched (published after their latch tick, or read by the driver after the next one)")
+                    } else {
+                        String::new()
+                    },
+                    plan.watchdog
+                );
+                let wrong = episode.iter().find(|x| x.s.applied_u_v != safe_u);
+                match episode.first() {
+                    None => (false, format!("no state flagged SAFE_APPLIED after the silence; expected from {window}: {basis}")),
+                    Some(f) if f.s.seq < due || f.s.seq > due + skipped_ticks => (
                         false,
-                        format!(
-                            "seq {} is flagged SAFE_APPLIED but applied {} (plant.safe_command wants {})",
-                            w.s.seq,
-                            v2(w.s.applied_u_v),
-                            v2(safe_u)
-                        ),
-                    )
-                }
-                Some(f) => (
-                    true,
-                    format!(
-                        "last command answered seq {p}; seq {} onwards SAFE_APPLIED with {} applied ({} states)",
-                        f.s.seq,
-                        v2(safe_u),
-                        after_safe.len()
+                        format!("first SAFE_APPLIED state is seq {}, expected {window}: {basis}", f.s.seq),
                     ),
-                ),
-            };
-        } else {
-            ev_pass = (false, "no command was sent before the silence".to_string());
-        }
+                    Some(_) if wrong.is_some() => {
+                        let w = wrong.unwrap();
+                        (
+                            false,
+                            format!(
+                                "seq {} is flagged SAFE_APPLIED but applied {} (plant.safe_command wants {})",
+                                w.s.seq,
+                                v2(w.s.applied_u_v),
+                                v2(safe_u)
+                            ),
+                        )
+                    }
+                    Some(f) => (
+                        true,
+                        format!(
+                            "seq {} onwards SAFE_APPLIED with {} applied ({} states), as due: {basis}",
+                            f.s.seq,
+                            v2(safe_u),
+                            episode.len()
+                        ),
+                    ),
+                }
+            }
+        };
         out.push(clause("safe state after the watchdog window", ev_pass.0, ev_pass.1));
     }
 
@@ -472,4 +542,274 @@ pub fn write_csv(dir: &Path, rec: &Recorded) -> std::io::Result<()> {
         )?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    //! The judge against a contract driver on a simulated clock: on time, late by more than half a period
+    //! (so that we answer its states a period late), reading its commands late, and broken on purpose.
+
+    use super::*;
+    use ipc_types::command_flags;
+
+    const T: u64 = 1_000_000;
+    /// The grid tick of our cycle 0.
+    const K0: u64 = 1000;
+
+    /// How a simulated driver behaves at its tick k.
+    struct Behaviour {
+        /// Its lag behind t_k when it publishes state k, ns (wake-up plus work; below T).
+        lag_ns: Box<dyn Fn(u64) -> u64>,
+        /// From publishing state k to reading its commands, ns.
+        read_delay_ns: Box<dyn Fn(u64) -> u64>,
+        /// Its own watchdog window (the contract's is the plan's).
+        watchdog: u64,
+        safe_state: bool,
+    }
+
+    impl Behaviour {
+        fn on_time() -> Behaviour {
+            Behaviour { lag_ns: Box::new(|_| 80_000), read_delay_ns: Box::new(|_| 20_000), watchdog: 5, safe_state: true }
+        }
+    }
+
+    #[derive(Default)]
+    struct Driver {
+        started: bool,
+        first: Option<CommandSample>,
+        u_hold: [f64; 2],
+        without: u64,
+        peer_lost: bool,
+        steps: u64,
+        ended: bool,
+        drained: usize,
+    }
+
+    impl Driver {
+        /// Drains what was published by `now`; the newest.
+        fn newest(&mut self, sent: &[CommandSample], now: u64) -> Option<CommandSample> {
+            let visible = self.drained + sent[self.drained..].iter().take_while(|c| c.t_publish_ns <= now).count();
+            let newest = (visible > self.drained).then(|| sent[visible - 1]);
+            self.drained = visible;
+            newest
+        }
+    }
+
+    fn finite_u(c: &CommandSample) -> bool {
+        c.u_v.iter().all(|v| v.is_finite())
+    }
+
+    /// Plays the script of `mod.rs` against a driver behaving as told; what driver-check would record.
+    fn session(b: &Behaviour) -> (Plan, Recorded) {
+        let plan = Plan::new(5, true);
+        #[derive(Clone, Copy, PartialEq, PartialOrd)]
+        enum Ev {
+            Publish(u64),
+            Read(u64),
+            Cycle(u64),
+        }
+        let mut events: Vec<(u64, u8, Ev)> = Vec::new();
+        let last_tick = K0 + plan.total_cycles() + plan.listen_after_end_ms();
+        for k in K0 - 20..last_tick {
+            let publish = k * T + (b.lag_ns)(k);
+            events.push((publish, 0, Ev::Publish(k)));
+            events.push((publish + (b.read_delay_ns)(k), 1, Ev::Read(k)));
+        }
+        for n in 0..plan.total_cycles() {
+            events.push(((K0 + n) * T + T / 2, 2, Ev::Cycle(n)));
+        }
+        events.sort_by(|a, b| a.partial_cmp(b).unwrap());
+
+        let (mut d, mut rec) = (Driver::default(), Recorded { period_ns: T, ..Default::default() });
+        let mut published: Vec<StateSample> = Vec::new();
+        let mut sent: Vec<CommandSample> = Vec::new();
+        let (mut seen, mut last_seen_seq) = (0usize, None::<u64>);
+        for (now, _, ev) in events {
+            match ev {
+                Ev::Publish(k) if !d.ended => {
+                    let on_time = |c: &CommandSample| c.answers_seq + 1 == k && c.t_publish_ns < k * T;
+                    let applied = d.u_hold;
+                    if !d.started
+                        && let Some(c) = d.newest(&sent, now)
+                    {
+                        if c.flags & command_flags::END_OF_RUN != 0 {
+                            d.ended = true;
+                            continue;
+                        }
+                        if finite_u(&c) && on_time(&c) && c.flags & command_flags::SAFE_COMMAND == 0 {
+                            d.started = true;
+                            d.first = Some(c);
+                        }
+                    }
+                    d.steps += u64::from(d.started);
+                    let mut flags = 0;
+                    if !d.started {
+                        flags |= state_flags::FROZEN;
+                    }
+                    if d.peer_lost {
+                        flags |= state_flags::SAFE_APPLIED;
+                    }
+                    published.push(StateSample {
+                        seq: k,
+                        step: d.steps,
+                        t_sample_ns: now,
+                        t_s: d.steps as f64 * 1e-3,
+                        applied_u_v: applied,
+                        flags,
+                        ..Default::default()
+                    });
+                }
+                Ev::Read(k) if !d.ended && d.started => {
+                    let on_time = |c: &CommandSample| c.answers_seq + 1 == k && c.t_publish_ns < k * T;
+                    let taken = match d.first.take() {
+                        Some(c) => Some(c),
+                        None => d.newest(&sent, now),
+                    };
+                    let mut fresh = false;
+                    if let Some(c) = taken {
+                        d.ended = c.flags & command_flags::END_OF_RUN != 0;
+                        if finite_u(&c) && on_time(&c) {
+                            fresh = true;
+                            d.u_hold = c.u_v;
+                        }
+                    }
+                    if fresh {
+                        (d.without, d.peer_lost) = (0, false);
+                    } else if !d.peer_lost {
+                        d.without += 1;
+                        d.peer_lost = d.without >= b.watchdog;
+                    }
+                    if d.peer_lost && b.safe_state {
+                        d.u_hold = [0.0; 2];
+                    }
+                }
+                Ev::Cycle(n) => {
+                    let before = rec.states.len();
+                    for s in published[seen..].iter().take_while(|s| s.t_sample_ns <= now) {
+                        rec.states.push(SeenState { s: *s, cycle: n, t_recv_ns: now, our_late_ns: 0 });
+                        seen += 1;
+                    }
+                    let newest = rec.states[before..].iter().map(|x| x.s).max_by_key(|s| s.seq);
+                    let Some(action) = plan.action(n) else { continue };
+                    let (answers, t_state) = match newest {
+                        Some(s) if last_seen_seq.is_none_or(|l| s.seq > l) => {
+                            last_seen_seq = Some(s.seq);
+                            (s.seq, s.t_sample_ns)
+                        }
+                        _ if action == Action::EndOfRun => (last_seen_seq.unwrap_or(0), 0),
+                        _ => continue,
+                    };
+                    let mut c = CommandSample {
+                        answers_seq: answers,
+                        t_state_ns: t_state,
+                        cycle: n,
+                        u_v: super::super::test_voltage(n),
+                        t_publish_ns: now + 2_000,
+                        ..Default::default()
+                    };
+                    match action {
+                        Action::Normal => {}
+                        Action::Silent => continue,
+                        Action::NaN => c.u_v = [f64::NAN, 0.25],
+                        Action::Inf => c.u_v = [0.25, f64::INFINITY],
+                        Action::EndOfRun => {
+                            c.u_v = [0.0; 2];
+                            c.flags = command_flags::END_OF_RUN | command_flags::SAFE_COMMAND;
+                        }
+                    }
+                    sent.push(c);
+                    rec.commands.push(SentCommand { c, action });
+                }
+                _ => {}
+            }
+        }
+        for s in &published[seen..] {
+            rec.states.push(SeenState { s: *s, cycle: plan.total_cycles(), t_recv_ns: s.t_sample_ns, our_late_ns: 0 });
+        }
+        rec.end_sent_ns = rec.commands.iter().find(|c| c.action == Action::EndOfRun).map(|c| c.c.t_publish_ns);
+        (plan, rec)
+    }
+
+    /// The names of the clauses that failed, with the evidence of all of them for the message.
+    fn failed(b: &Behaviour) -> (Vec<&'static str>, String) {
+        let (plan, rec) = session(b);
+        let clauses = judge(&plan, &rec);
+        assert_eq!(clauses.len(), 8);
+        let text = clauses.iter().map(|c| format!("{} {}: {}\n", c.pass, c.name, c.evidence)).collect();
+        (clauses.iter().filter(|c| !c.pass).map(|c| c.name).collect(), text)
+    }
+
+    const SAFE: &str = "safe state after the watchdog window";
+    const LATCH: &str = "command latched at the next tick";
+
+    #[test]
+    fn a_driver_on_time_passes_every_clause() {
+        let (bad, text) = failed(&Behaviour::on_time());
+        assert!(bad.is_empty(), "{text}");
+    }
+
+    /// The case seen on the VM: the driver published the states before the silence later than half a period
+    /// after their ticks, so our last two commands answered them a period late. By the contract those are
+    /// missing commands to the driver, and it rightly applies its safe state two periods before the window
+    /// measured from the last command sent.
+    #[test]
+    fn a_driver_late_before_the_silence_goes_safe_from_its_last_on_time_command_and_passes() {
+        let silence = K0 + SILENCE_AT;
+        for late_ticks in [1, 2, 3, 6] {
+            let b = Behaviour {
+                lag_ns: Box::new(move |k| if (silence - late_ticks..silence).contains(&k) { 650_000 } else { 80_000 }),
+                ..Behaviour::on_time()
+            };
+            let (plan, rec) = session(&b);
+            let last_sent = rec.commands.iter().rfind(|c| c.c.cycle < SILENCE_AT).unwrap();
+            let late = rec.commands.iter().filter(|c| c.c.cycle < SILENCE_AT && c.c.t_publish_ns >= (c.c.answers_seq + 1) * T);
+            assert_eq!(late.count() as u64, late_ticks - 1, "the scenario is not the one meant");
+            let first_safe = rec.states.iter().find(|x| x.s.flags & state_flags::SAFE_APPLIED != 0).unwrap().s.seq;
+            assert_eq!(first_safe + late_ticks - 1, last_sent.c.answers_seq + 2 + plan.watchdog);
+            let (bad, text) = failed(&b);
+            assert!(bad.is_empty(), "{late_ticks} late ticks:\n{text}");
+        }
+    }
+
+    #[test]
+    fn a_watchdog_one_period_short_or_long_fails_the_safe_state_clause_only() {
+        for watchdog in [4, 6] {
+            let b = Behaviour { watchdog, ..Behaviour::on_time() };
+            let (bad, text) = failed(&b);
+            assert_eq!(bad, [SAFE], "watchdog {watchdog}:\n{text}");
+            assert!(text.contains("expected seq"), "{text}");
+        }
+        // Also when the driver is late before the silence (the window then starts earlier, not anywhere).
+        let silence = K0 + SILENCE_AT;
+        for watchdog in [4, 6] {
+            let b = Behaviour {
+                lag_ns: Box::new(move |k| if (silence - 3..silence).contains(&k) { 650_000 } else { 80_000 }),
+                watchdog,
+                ..Behaviour::on_time()
+            };
+            assert_eq!(failed(&b).0, [SAFE], "late, watchdog {watchdog}:\n{}", failed(&b).1);
+        }
+    }
+
+    #[test]
+    fn a_driver_that_flags_but_never_applies_the_safe_state_fails_that_clause_only() {
+        let b = Behaviour { safe_state: false, ..Behaviour::on_time() };
+        let (bad, text) = failed(&b);
+        assert_eq!(bad, [SAFE], "{text}");
+        assert!(text.contains("flagged SAFE_APPLIED but applied"), "{text}");
+    }
+
+    /// A driver that, now and then, reads its commands only after our next one is out holds (the newest
+    /// answers the wrong state): that is the contract's rule, and passes; one that always does fails.
+    #[test]
+    fn a_driver_reading_after_the_next_command_passes_now_and_then_and_fails_always() {
+        let b = Behaviour { read_delay_ns: Box::new(|k| if k % 100 == 7 { 480_000 } else { 20_000 }), ..Behaviour::on_time() };
+        let (bad, text) = failed(&b);
+        assert!(bad.is_empty(), "{text}");
+        assert!(text.contains("read by the driver only after the next command was out"), "{text}");
+
+        let b = Behaviour { read_delay_ns: Box::new(|_| 480_000), ..Behaviour::on_time() };
+        let (bad, text) = failed(&b);
+        assert!(bad.contains(&LATCH), "{text}");
+    }
 }
