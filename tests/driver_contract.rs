@@ -95,12 +95,10 @@ fn driver_check_passes_the_python_driver_and_it_reports_its_wake_latency() {
     let status = std::fs::read_to_string(tmp.join("python-driver/plant-status.json")).unwrap();
     let s: turret_telemetry::ProcessStatus = serde_json::from_str(&status).unwrap();
     assert_eq!(s.exit, "completed");
-    assert_eq!(s.counter("rejected_commands"), 2, "the NaN and the Inf command: {status}");
+    assert_eq!(s.counter("rejected_commands"), 4, "the two NaN and the two Inf commands: {status}");
 }
 
 #[test]
-#[ignore = "flaky on this VM: the Python ignore-end driver once applied its safe state 2 periods before the window \
-            driver-check expects (seq 9854191 vs 9854193); passes otherwise; run with --ignored until that is understood"]
 fn broken_drivers_fail_exactly_the_clauses_they_break() {
     let _rt = rt_lock();
     let tmp = TempDir::new("dc-broken");

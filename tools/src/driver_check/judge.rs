@@ -34,8 +34,9 @@ pub struct Plan {
 }
 
 const NORMAL_1: u64 = 300;
-const NAN_AT: u64 = 400;
-const INF_AT: u64 = 450;
+// Two of each, 25 cycles apart, so that a stall or a repeated seq around one leaves others to judge.
+const NAN_AT: [u64; 2] = [400, 450];
+const INF_AT: [u64; 2] = [425, 475];
 const SILENCE_AT: u64 = 550;
 const AFTER_SILENCE: u64 = 300;
 
@@ -67,8 +68,8 @@ impl Plan {
             c if c == self.end => Action::EndOfRun,
             c if c > self.end => return None,
             c if (NORMAL_1..NORMAL_1 + self.gap).contains(&c) => Action::Silent,
-            NAN_AT => Action::NaN,
-            INF_AT => Action::Inf,
+            c if NAN_AT.contains(&c) => Action::NaN,
+            c if INF_AT.contains(&c) => Action::Inf,
             c if (self.silence_start..self.silence_start + self.silence_len).contains(&c) => Action::Silent,
             _ => Action::Normal,
         })
@@ -273,6 +274,9 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
     let mut discarded: BTreeSet<u64> = BTreeSet::new();
     let mut overtaken = 0usize;
     let mut hold_u = [0.0f64; 2];
+    // Whether the driver's hold is known: a latch whose report (state m) we could not judge may or may not have
+    // happened, so the hold is unknown until the next latch; a held state then shows it, and is not judged.
+    let mut hold_known = true;
     let first_running = session.iter().find(|x| x.s.flags & state_flags::FROZEN == 0).map(|x| x.s.seq);
     let last = state_of.keys().next_back().copied().unwrap_or(0);
     for m in first_running.map_or(1, |f| f.max(2))..=last {
@@ -286,17 +290,20 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
             .copied()
             .filter(|_| j + 1 >= first_running.unwrap_or(0))
             .filter(|_| !discarded.contains(&j));
-        let hold_before = hold_u;
+        let (hold_before, known_before) = (hold_u, hold_known);
         let mut category = 'h';
         if let Some(c) = cmd {
             if on_time(c) && finite(c) {
-                hold_u = c.c.u_v;
+                (hold_u, hold_known) = (c.c.u_v, true);
                 category = 'l';
             } else if !finite(c) {
                 category = 'x';
             }
         }
-        let Some(x) = state_of.get(&m).copied() else { continue };
+        let Some(x) = state_of.get(&m).copied() else {
+            hold_known &= category != 'l';
+            continue;
+        };
         let prev = state_of.get(&(m - 1)).copied();
         // Unjudgeable: a repeated or bad seq around it, or its predecessor unseen (a stall on either side).
         let ambiguous =
@@ -304,17 +311,25 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
         if x.s.flags & state_flags::SAFE_APPLIED != 0 {
             continue;
         }
+        let got = x.s.applied_u_v;
         if ambiguous {
+            hold_known &= category != 'l';
             skipped += 1;
             continue;
         }
-        let got = x.s.applied_u_v;
+        if !hold_known && got.iter().all(|v| v.is_finite()) {
+            // Held or after a hostile command, with the hold unknown: the driver's report tells it.
+            (hold_u, hold_known) = (got, true);
+            skipped += 1;
+            continue;
+        }
         if category == 'l'
             && got != hold_u
-            && got == hold_before
+            && (got == hold_before || !known_before)
+            && got.iter().all(|v| v.is_finite())
             && by_answer.get(&(m - 1)).is_some_and(|next| next.c.t_publish_ns < x.s.t_sample_ns)
         {
-            hold_u = hold_before;
+            hold_u = got;
             discarded.insert(m - 1);
             overtaken += 1;
             continue;
@@ -565,11 +580,19 @@ mod tests {
         /// Its own watchdog window (the contract's is the plan's).
         watchdog: u64,
         safe_state: bool,
+        /// A stall: tick s publishes `d` ns after t_s, and the ticks it overran are skipped.
+        stall: Option<(u64, u64)>,
     }
 
     impl Behaviour {
         fn on_time() -> Behaviour {
-            Behaviour { lag_ns: Box::new(|_| 80_000), read_delay_ns: Box::new(|_| 20_000), watchdog: 5, safe_state: true }
+            Behaviour {
+                lag_ns: Box::new(|_| 80_000),
+                read_delay_ns: Box::new(|_| 20_000),
+                watchdog: 5,
+                safe_state: true,
+                stall: None,
+            }
         }
     }
 
@@ -610,10 +633,22 @@ mod tests {
         }
         let mut events: Vec<(u64, u8, Ev)> = Vec::new();
         let last_tick = K0 + plan.total_cycles() + plan.listen_after_end_ms();
-        for k in K0 - 20..last_tick {
-            let publish = k * T + (b.lag_ns)(k);
+        let mut k = K0 - 20;
+        let mut not_before = 0;
+        while k < last_tick {
+            let mut publish = (k * T + (b.lag_ns)(k)).max(not_before);
+            if let Some((s, d)) = b.stall
+                && s == k
+            {
+                publish = k * T + d;
+            }
+            let read = publish + (b.read_delay_ns)(k);
             events.push((publish, 0, Ev::Publish(k)));
-            events.push((publish + (b.read_delay_ns)(k), 1, Ev::Read(k)));
+            events.push((read, 1, Ev::Read(k)));
+            // As turret-rt's ticker and the Python kit's: a release already past runs at once, the ones before it
+            // are skipped.
+            k = (k + 1).max(read / T);
+            not_before = read + 50_000;
         }
         for n in 0..plan.total_cycles() {
             events.push(((K0 + n) * T + T / 2, 2, Ev::Cycle(n)));
@@ -768,6 +803,23 @@ mod tests {
             assert_eq!(first_safe + late_ticks - 1, last_sent.c.answers_seq + 2 + plan.watchdog);
             let (bad, text) = failed(&b);
             assert!(bad.is_empty(), "{late_ticks} late ticks:\n{text}");
+        }
+    }
+
+    /// Seen on the VM: the driver stalled 9.4 ms in a tick, published that tick's state late, read its commands
+    /// only after we had answered that state, and skipped the ticks it overran. It held, as the contract says.
+    #[test]
+    fn a_driver_stalled_in_a_tick_that_reads_after_our_answer_passes() {
+        for read_ns in [20_000, 70_000] {
+            let b = Behaviour {
+                stall: Some((K0 + 700, 9_448_000)),
+                read_delay_ns: Box::new(move |k| if k == K0 + 700 { read_ns } else { 20_000 }),
+                ..Behaviour::on_time()
+            };
+            let (_, rec) = session(&b);
+            assert!(rec.states.iter().all(|x| x.s.seq != K0 + 701), "ticks were not skipped");
+            let (bad, text) = failed(&b);
+            assert!(bad.is_empty(), "read {read_ns} ns after the stalled state:\n{text}");
         }
     }
 

@@ -2,7 +2,7 @@
 //! a driver already running on a service prefix, then judges what it recorded clause by clause.
 //!
 //! The session is a fixed script on the controller's grid (t_k + phase): commands with distinct test
-//! voltages, a two-command gap (the driver must hold), a NaN and an Inf command (rejected, held), a silence
+//! voltages, a two-command gap (the driver must hold), two NaN and two Inf commands (rejected, held), a silence
 //! longer than the driver's watchdog (safe state), commands again, then END_OF_RUN (the driver stops). The
 //! loop only records; [`judge`] reads the records afterwards, so the clauses are pure functions of them.
 
