@@ -2,12 +2,12 @@
 //! integrator), its trace and summary, and the paper's Figs 6-13 (`--figures`).
 
 mod continuous;
-mod divergence;
 mod figures;
 #[cfg(test)]
 mod realism_tests;
 mod rosenbrock;
-mod sampled;
+
+pub use turret_tools::{divergence, sampled};
 
 pub use divergence::Divergence;
 #[allow(unused_imports)] // for the lock-step comparison of `turret run`

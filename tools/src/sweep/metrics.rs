@@ -2,7 +2,7 @@
 //! `turret sweep` computes them for every scenario and `turret sim` for its own run (`metrics.json`), with
 //! this one accumulator, so a scenario's reproducer gives back its row exactly.
 
-use crate::sim::Divergence;
+use crate::divergence::Divergence;
 use serde::{Deserialize, Serialize};
 use turret_config::OutcomeConfig;
 use turret_telemetry::{TraceRow, TraceStats, flags};

@@ -2,7 +2,6 @@
 //! sharded across machines if need be, and `turret sweep merge` to put shards back together.
 
 mod draw;
-pub mod metrics;
 mod output;
 mod plots;
 mod spec;
@@ -10,9 +9,8 @@ mod spec;
 mod tests;
 
 use crate::UsageError;
-use crate::sim::{Divergence, sampled_rows};
+use crate::sim::sampled_rows;
 use anyhow::{Context, bail};
-use metrics::{Metrics, MetricsAcc};
 use output::{CampaignFile, Row};
 use spec::Spec;
 use std::io::IsTerminal;
@@ -21,6 +19,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, mpsc};
 use std::time::Instant;
 use turret_config::{AlphaHatUnderSaturation, Config, Law};
+pub use turret_tools::metrics;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum SweepLaw {
@@ -177,26 +176,7 @@ pub fn nominal_steady_state_v(duration_s: f64) -> anyhow::Result<[f64; 2]> {
     Ok(peak)
 }
 
-/// One scenario's closed loop, without a trace. A divergence is an outcome, never an error.
-pub fn run_scenario(config: &Config) -> Metrics {
-    let mut acc = MetricsAcc::new(&config.outcome);
-    let mut divergence = None;
-    match sampled_rows(config) {
-        Ok(run) => {
-            for item in run {
-                match item {
-                    Ok(row) => acc.push(&row),
-                    Err(d) => divergence = Some(d),
-                }
-            }
-        }
-        Err(e) => {
-            divergence =
-                Some(Divergence { t_s: 0.0, cycle: 0, quantity: "control design".to_string(), detail: e.to_string() })
-        }
-    }
-    acc.finish(divergence.as_ref())
-}
+pub use turret_tools::run_scenario;
 
 /// Shows progress: a bar on a terminal, a line per 10 % otherwise.
 struct Progress {

@@ -1,0 +1,37 @@
+//! The closed-loop core that `turret sim` and `turret sweep` run (the sampled loop with its one-sample delay,
+//! divergence as a value, the figures of a run), as a library so that the benches measure this very code, not a
+//! copy of it. The files stay next to the commands they belong to; the `turret` binary re-exports them.
+
+#[path = "sim/divergence.rs"]
+pub mod divergence;
+#[path = "sweep/metrics.rs"]
+pub mod metrics;
+#[path = "sim/sampled.rs"]
+pub mod sampled;
+
+pub use divergence::Divergence;
+use metrics::{Metrics, MetricsAcc};
+use sampled::sampled_rows;
+use turret_config::Config;
+
+/// One scenario's closed loop, without a trace: what `turret sweep` runs per scenario. A divergence is an
+/// outcome, never an error.
+pub fn run_scenario(config: &Config) -> Metrics {
+    let mut acc = MetricsAcc::new(&config.outcome);
+    let mut divergence = None;
+    match sampled_rows(config) {
+        Ok(run) => {
+            for item in run {
+                match item {
+                    Ok(row) => acc.push(&row),
+                    Err(d) => divergence = Some(d),
+                }
+            }
+        }
+        Err(e) => {
+            divergence =
+                Some(Divergence { t_s: 0.0, cycle: 0, quantity: "control design".to_string(), detail: e.to_string() })
+        }
+    }
+    acc.finish(divergence.as_ref())
+}
