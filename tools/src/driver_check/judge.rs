@@ -306,8 +306,7 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
         };
         let prev = state_of.get(&(m - 1)).copied();
         // Unjudgeable: a repeated or bad seq around it, or its predecessor unseen (a stall on either side).
-        let ambiguous =
-            count[&m] > 1 || dup_or_bad.contains(&m) || dup_or_bad.contains(&(m - 1)) || prev.is_none();
+        let ambiguous = count[&m] > 1 || dup_or_bad.contains(&m) || dup_or_bad.contains(&(m - 1)) || prev.is_none();
         if x.s.flags & state_flags::SAFE_APPLIED != 0 {
             continue;
         }
@@ -429,7 +428,8 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
                 let due = q + 2 + plan.watchdog;
                 let last_p = last_sent.map_or(q, |c| c.c.answers_seq);
                 let safe_u = if plan.safe_zero { [0.0; 2] } else { lb.c.u_v };
-                let first_safe = session.iter().position(|x| x.s.seq > q + 1 && x.s.flags & state_flags::SAFE_APPLIED != 0);
+                let first_safe =
+                    session.iter().position(|x| x.s.seq > q + 1 && x.s.flags & state_flags::SAFE_APPLIED != 0);
                 // The safe episode of the silence: from its first SAFE_APPLIED state to the first one without.
                 let episode: Vec<&SeenState> = first_safe.map_or(Vec::new(), |i| {
                     session[i..].iter().take_while(|x| x.s.flags & state_flags::SAFE_APPLIED != 0).copied().collect()
@@ -452,7 +452,9 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
                      plant.watchdog_periods = {}",
                     lb.c.cycle,
                     if last_p != q {
-                        format!("; the later ones, up to the one answering seq {last_p}, were not latched (published after their latch tick, or read by the driver after the next one)")
+                        format!(
+                            "; the later ones, up to the one answering seq {last_p}, were not latched (published after their latch tick, or read by the driver after the next one)"
+                        )
                     } else {
                         String::new()
                     },
@@ -460,11 +462,13 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
                 );
                 let wrong = episode.iter().find(|x| x.s.applied_u_v != safe_u);
                 match episode.first() {
-                    None => (false, format!("no state flagged SAFE_APPLIED after the silence; expected from {window}: {basis}")),
-                    Some(f) if f.s.seq < due || f.s.seq > due + skipped_ticks => (
+                    None => (
                         false,
-                        format!("first SAFE_APPLIED state is seq {}, expected {window}: {basis}", f.s.seq),
+                        format!("no state flagged SAFE_APPLIED after the silence; expected from {window}: {basis}"),
                     ),
+                    Some(f) if f.s.seq < due || f.s.seq > due + skipped_ticks => {
+                        (false, format!("first SAFE_APPLIED state is seq {}, expected {window}: {basis}", f.s.seq))
+                    }
                     Some(_) if wrong.is_some() => {
                         let w = wrong.unwrap();
                         (
@@ -797,7 +801,8 @@ mod tests {
             };
             let (plan, rec) = session(&b);
             let last_sent = rec.commands.iter().rfind(|c| c.c.cycle < SILENCE_AT).unwrap();
-            let late = rec.commands.iter().filter(|c| c.c.cycle < SILENCE_AT && c.c.t_publish_ns >= (c.c.answers_seq + 1) * T);
+            let late =
+                rec.commands.iter().filter(|c| c.c.cycle < SILENCE_AT && c.c.t_publish_ns >= (c.c.answers_seq + 1) * T);
             assert_eq!(late.count() as u64, late_ticks - 1, "the scenario is not the one meant");
             let first_safe = rec.states.iter().find(|x| x.s.flags & state_flags::SAFE_APPLIED != 0).unwrap().s.seq;
             assert_eq!(first_safe + late_ticks - 1, last_sent.c.answers_seq + 2 + plan.watchdog);
@@ -855,7 +860,10 @@ mod tests {
     /// answers the wrong state): that is the contract's rule, and passes; one that always does fails.
     #[test]
     fn a_driver_reading_after_the_next_command_passes_now_and_then_and_fails_always() {
-        let b = Behaviour { read_delay_ns: Box::new(|k| if k % 100 == 7 { 480_000 } else { 20_000 }), ..Behaviour::on_time() };
+        let b = Behaviour {
+            read_delay_ns: Box::new(|k| if k % 100 == 7 { 480_000 } else { 20_000 }),
+            ..Behaviour::on_time()
+        };
         let (bad, text) = failed(&b);
         assert!(bad.is_empty(), "{text}");
         assert!(text.contains("read by the driver only after the next command was out"), "{text}");
