@@ -37,8 +37,9 @@ impl std::error::Error for UsageError {}
     name = "turret",
     version,
     about = "Adaptive robust control (ARC) of a marching turret-barrel: real-time runs, offline simulation, latency reports",
-    long_about = "Adaptive robust control (ARC) of a marching turret-barrel, after the paper in \
-                  shared/paper/arc-turret-barrel.md.\n\n\
+    long_about = "Adaptive robust control (ARC) of a marching turret-barrel, after the paper \
+                  \"Adaptive Robust Control for Pointing Tracking of Marching Turret-Barrel Systems: Coupling, \
+                  Nonlinearity and Uncertainty\".\n\n\
                   `turret run` launches the real-time controller and plant-emu processes on the two cores and \
                   reports on the run; `turret sim` closes the loop offline and reproduces the paper's figures; \
                   `turret report` reads a run directory; `turret replay` recomputes a run's commands bit for \
