@@ -1,9 +1,9 @@
 //! Shared helpers of the benchmarks and the allocation tests: a counting global allocator and
 //! representative inputs for the pure cores.
 
-use controller::Measurement;
-use plant_emu::Plant;
 use turret_config::Config;
+use turret_law::Measurement;
+use turret_physics::Plant;
 
 pub mod counting_alloc {
     //! A global allocator that counts allocations per thread, so a test can prove that a code path
@@ -51,24 +51,16 @@ pub mod counting_alloc {
     }
 }
 
-/// The plant's sample as the controller's measurement (what the IPC sample carries).
+/// The plant's sample as the controller's measurement (what the IPC sample carries: one type throughout).
 pub fn measurement_of(plant: &Plant) -> Measurement {
-    let s = plant.sample();
-    Measurement {
-        t_s: s.t_s,
-        theta_rad: s.theta_rad,
-        theta_dot_rad_s: s.theta_dot_rad_s,
-        theta_bar_rad: s.theta_bar_rad,
-        theta_bar_dot_rad_s: s.theta_bar_dot_rad_s,
-        theta_bar_ddot_rad_s2: s.theta_bar_ddot_rad_s2,
-    }
+    plant.sample()
 }
 
 /// A measurement 1.5 s into the Section VI scenario (mid-transient, gain cap active), reached by running the
 /// 1 kHz closed loop from x(0).
-pub fn mid_transient(config: &Config) -> (Plant, controller::SampledController) {
+pub fn mid_transient(config: &Config) -> (Plant, turret_law::SampledController) {
     let mut plant = Plant::new(config);
-    let mut ctl = controller::SampledController::new(config).expect("default design");
+    let mut ctl = turret_law::SampledController::new(config).expect("default design");
     let mut applied = [0.0; 2];
     for _ in 0..1500 {
         let cmd = ctl.update(&measurement_of(&plant)).expect("finite");

@@ -1,9 +1,9 @@
 //! Closed loops of the pure cores, 1 kHz with the real-time system's one-sample delay: the settling the paper
 //! claims in Section VI-B, alpha-hat bounded, the paper-exact law diverging when sampled.
 
-use controller::{Command, SampledController};
-use plant_emu::Plant;
 use turret_config::{Config, Law};
+use turret_law::{Command, SampledController};
+use turret_physics::Plant;
 
 struct Run {
     commands: Vec<Command>,
@@ -17,15 +17,7 @@ fn run(config: &Config, cycles: usize) -> Run {
     let mut applied = [0.0; 2];
     let mut commands = Vec::with_capacity(cycles);
     for k in 0..cycles {
-        let s = plant.sample();
-        let m = controller::Measurement {
-            t_s: s.t_s,
-            theta_rad: s.theta_rad,
-            theta_dot_rad_s: s.theta_dot_rad_s,
-            theta_bar_rad: s.theta_bar_rad,
-            theta_bar_dot_rad_s: s.theta_bar_dot_rad_s,
-            theta_bar_ddot_rad_s2: s.theta_bar_ddot_rad_s2,
-        };
+        let m = plant.sample();
         let Ok(cmd) = ctl.update(&m) else { return Run { commands, diverged_at: Some(k) } };
         if plant.step(applied).is_err() {
             return Run { commands, diverged_at: Some(k) };

@@ -1,10 +1,10 @@
 //! The plant (physical form) and the controller's model (the paper's state-space form) are two independent
 //! derivations of the same dynamics: with the uncertainties off they must predict the same accelerations.
 
-use controller::{Measurement, NominalModel, References};
-use plant_emu::Plant;
 use proptest::prelude::*;
 use turret_config::{Config, Reference, UncertaintyConfig};
+use turret_law::{Measurement, NominalModel, References};
+use turret_physics::Plant;
 
 fn nominal_config() -> Config {
     let mut c = Config::default();

@@ -16,7 +16,7 @@ fn cores(c: &mut Criterion) {
 
     let mut lqr_cfg = config.clone();
     lqr_cfg.controller.law = Law::Lqr;
-    let mut lqr = controller::SampledController::new(&lqr_cfg).expect("LQR design");
+    let mut lqr = turret_law::SampledController::new(&lqr_cfg).expect("LQR design");
     c.bench_function("lqr_update", |b| b.iter(|| lqr.update(black_box(&m))));
 
     let u = [-123.0, 4.5e4];

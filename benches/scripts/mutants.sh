@@ -42,13 +42,13 @@ cargo mutants --version >/dev/null 2>&1 || {
 
 # The pure cores: the files cargo-mutants mutates.
 files=(
-    controller/src/arc.rs
-    controller/src/lib.rs
-    controller/src/model.rs
-    controller/src/lqr.rs
-    controller/src/solve.rs
-    plant-emu/src/lib.rs
-    plant-emu/src/physics.rs
+    controller/law/src/arc.rs
+    controller/law/src/lib.rs
+    controller/law/src/model.rs
+    controller/law/src/lqr.rs
+    controller/law/src/solve.rs
+    plant-emu/physics/src/lib.rs
+    plant-emu/physics/src/physics.rs
 )
 
 cd "$root"

@@ -11,8 +11,8 @@ static ALLOC: CountingAlloc = CountingAlloc;
 fn closed_loop_allocations(law: Law) -> u64 {
     let mut config = Config::default();
     config.controller.law = law;
-    let mut plant = plant_emu::Plant::new(&config);
-    let mut ctl = controller::SampledController::new(&config).unwrap();
+    let mut plant = turret_physics::Plant::new(&config);
+    let mut ctl = turret_law::SampledController::new(&config).unwrap();
     let mut applied = [0.0; 2];
     let before = allocations_on_this_thread();
     for _ in 0..5000 {

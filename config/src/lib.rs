@@ -201,7 +201,6 @@ pub struct PlantConfig {
     pub ph_m: f64,
     pub km_nm_per_a: f64,
     pub eta: f64,
-    pub l0_m: f64,
     pub ldt_m: f64,
     pub la_m: f64,
     pub a0_rad: f64,
@@ -231,7 +230,6 @@ impl Default for PlantConfig {
             ph_m: 0.2,
             km_nm_per_a: 2.7e-3,
             eta: 0.8,
-            l0_m: 0.3,
             ldt_m: 0.4,
             la_m: 0.5,
             a0_rad: 0.6f64.asin(),
@@ -240,6 +238,18 @@ impl Default for PlantConfig {
             watchdog_periods: 5,
             safe_command: SafeCommand::Zero,
         }
+    }
+}
+
+impl PlantConfig {
+    /// The linkage constants [s1, s2, s3] of (19) of the electric cylinder: the ONE computation, used by the
+    /// truth physics and by the controller's nominal model alike.
+    pub fn linkage_constants(&self) -> [f64; 3] {
+        use std::f64::consts::PI;
+        let k = 4.0 * PI * PI * self.eta * self.n_tilde * self.n_tilde * self.la_m * self.ldt_m * self.ldt_m
+            / (self.ph_m * self.ph_m);
+        let s1 = 2.0 * PI * self.eta * self.n_tilde * self.ldt_m * self.km_nm_per_a / self.ph_m;
+        [s1, k * (self.ja_kg_m2 + self.jb_kg_m2), k]
     }
 }
 
@@ -521,6 +531,18 @@ impl Config {
         let config: Config = toml::from_str(text).map_err(|e| toml_refusal(text, &e))?;
         config.validate()?;
         Ok(config)
+    }
+
+    /// The defaults overlaid by the TOML file `path`, validated; None: the defaults. The ONE loader of a
+    /// configuration file (the RT binaries and `turret` alike); a file that cannot be read is refused naming it.
+    pub fn load(path: Option<&std::path::Path>) -> Result<Self, ConfigError> {
+        let Some(path) = path else { return Ok(Config::default()) };
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            key: String::new(),
+            value: String::new(),
+            rule: format!("cannot read configuration file {}: {e}", path.display()),
+        })?;
+        Config::from_toml_str(&text)
     }
 
     /// The full effective configuration as TOML, defaults filled in (what `turret config` prints).

@@ -77,7 +77,6 @@ fn plant(table: &str, p: &PlantConfig) -> Result<(), ConfigError> {
         ("ph_m", p.ph_m),
         ("km_nm_per_a", p.km_nm_per_a),
         ("eta", p.eta),
-        ("l0_m", p.l0_m),
         ("ldt_m", p.ldt_m),
         ("la_m", p.la_m),
     ] {

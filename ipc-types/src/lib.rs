@@ -8,7 +8,6 @@
 //!   both sides, which then verifies what it opened (a service someone else created first is refused unless its
 //!   QoS, payload type and attributes are exactly the contract's);
 //! - [`create_publisher`]: refuses a second publisher on a service with a message naming it;
-//! - [`Grid`]: the shared time grid t_k = k T on CLOCK_MONOTONIC;
 //! - [`layout`]: every payload field's offset, size and C type, the one table the C header and the Python kit
 //!   are checked against.
 //!
@@ -39,25 +38,9 @@ pub const UNITS: &str = "angles rad, rates rad/s, accelerations rad/s^2, voltage
 /// The iceoryx2 service flavour of every turret service (inter-process, shared memory).
 pub type Svc = ipc::Service;
 
-/// State flag bits ([`StateSample::flags`]).
-pub mod state_flags {
-    /// The model clock is frozen at step 0: no command has arrived yet.
-    pub const FROZEN: u32 = 1 << 0;
-    /// `round_trip_ns` holds the round trip of the previous command.
-    pub const ROUND_TRIP_VALID: u32 = 1 << 1;
-    /// The plant is applying its safe command (its watchdog fired).
-    pub const SAFE_APPLIED: u32 = 1 << 2;
-    /// Lock-step mode: no clocks, timestamps are model time.
-    pub const LOCKSTEP: u32 = 1 << 3;
-}
-
-/// Command flag bits ([`CommandSample::flags`]).
-pub mod command_flags {
-    /// The controller's run is over; the plant stops cleanly.
-    pub const END_OF_RUN: u32 = 1 << 0;
-    /// This is the safe command (0 V), not the law's output.
-    pub const SAFE_COMMAND: u32 = 1 << 1;
-}
+pub use turret_signals::Measurement;
+/// State flag bits ([`StateSample::flags`]) and command flag bits ([`CommandSample::flags`]).
+pub use turret_signals::{command_flags, state_flags};
 
 /// One sample of the plant, published at tick `seq`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
@@ -85,6 +68,38 @@ pub struct StateSample {
     pub round_trip_ns: u64,
     pub flags: u32,
     pub reserved: u32,
+}
+
+impl StateSample {
+    /// The wire sample of measurement `m` at tick `seq`, model step `step`; the other fields (stamps, applied
+    /// voltages, timing, flags) zero. The ONE conversion from a [`Measurement`] to the wire.
+    #[inline]
+    pub fn new(seq: u64, step: u64, m: &Measurement) -> StateSample {
+        StateSample {
+            seq,
+            step,
+            t_s: m.t_s,
+            theta_rad: m.theta_rad,
+            theta_dot_rad_s: m.theta_dot_rad_s,
+            theta_bar_rad: m.theta_bar_rad,
+            theta_bar_dot_rad_s: m.theta_bar_dot_rad_s,
+            theta_bar_ddot_rad_s2: m.theta_bar_ddot_rad_s2,
+            ..StateSample::default()
+        }
+    }
+
+    /// What the controller sees of this sample: the ONE conversion from the wire to a [`Measurement`].
+    #[inline]
+    pub fn measurement(&self) -> Measurement {
+        Measurement {
+            t_s: self.t_s,
+            theta_rad: self.theta_rad,
+            theta_dot_rad_s: self.theta_dot_rad_s,
+            theta_bar_rad: self.theta_bar_rad,
+            theta_bar_dot_rad_s: self.theta_bar_dot_rad_s,
+            theta_bar_ddot_rad_s2: self.theta_bar_ddot_rad_s2,
+        }
+    }
 }
 
 /// The controller's answer to one state.
@@ -475,56 +490,16 @@ pub fn create_subscriber<T: Payload>(
         .map_err(|e| IpcError::Port { service: name.to_string(), reason: format!("{e:?}") })
 }
 
-/// The shared time grid: tick k at t_k = k T on CLOCK_MONOTONIC, no handshake needed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Grid {
-    pub period_ns: u64,
-}
-
-impl Grid {
-    pub fn new(period_ns: u64) -> Self {
-        assert!(period_ns > 0, "period must be positive");
-        Self { period_ns }
-    }
-
-    /// t_k, ns.
-    pub fn t_k(&self, k: u64) -> u64 {
-        k.saturating_mul(self.period_ns)
-    }
-
-    /// The tick whose period [t_k, t_{k+1}) contains `t_ns`.
-    pub fn tick_of(&self, t_ns: u64) -> u64 {
-        t_ns / self.period_ns
-    }
-
-    /// Release instant of tick k with an offset `phase_ns` after t_k.
-    pub fn release(&self, k: u64, phase_ns: u64) -> u64 {
-        self.t_k(k).saturating_add(phase_ns)
-    }
-
-    /// First tick whose release (t_k + phase) is strictly after `t_ns`.
-    pub fn next_release_tick(&self, t_ns: u64, phase_ns: u64) -> u64 {
-        if t_ns < phase_ns {
-            return 0;
-        }
-        (t_ns - phase_ns) / self.period_ns + 1
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn grid_ticks() {
-        let g = Grid::new(1_000_000);
-        assert_eq!(g.t_k(3), 3_000_000);
-        assert_eq!(g.tick_of(3_999_999), 3);
-        assert_eq!(g.tick_of(4_000_000), 4);
-        assert_eq!(g.release(3, 500_000), 3_500_000);
-        assert_eq!(g.next_release_tick(3_500_000, 500_000), 4);
-        assert_eq!(g.next_release_tick(3_499_999, 500_000), 3);
-        assert_eq!(g.next_release_tick(0, 500_000), 0);
+    fn a_measurement_crosses_the_wire_unchanged() {
+        let m = Measurement::from_fields(&[0.25, 1.0, -2.0, 3.0, -4.0, 0.5, -0.5, 0.125, -0.125, 7.0, -7.0]);
+        let s = StateSample::new(9, 4, &m);
+        assert_eq!((s.seq, s.step, s.t_sample_ns, s.flags, s.applied_u_v), (9, 4, 0, 0, [0.0; 2]));
+        assert_eq!(s.measurement(), m);
     }
 
     #[test]

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use turret_config::{Config, ConfigError};
+use turret_config::{Config, ConfigError, Law};
 use turret_telemetry::{ProcessStatus, status_file_name};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -27,19 +27,30 @@ pub struct CommonArgs {
     pub require_rt: bool,
 }
 
+/// `--law`: the control law on every command line that takes one (`controller`, `turret run`, `turret sim`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LawArg {
+    /// Sampled ARC with the per-axis gain cap (docs/design.md section 3).
+    Arc,
+    /// The paper's law (69)-(81) as printed: diverges when sampled.
+    ArcPaper,
+    /// LQR baseline (100)-(102).
+    Lqr,
+}
+
+impl From<LawArg> for Law {
+    fn from(l: LawArg) -> Law {
+        match l {
+            LawArg::Arc => Law::Arc,
+            LawArg::ArcPaper => Law::ArcPaper,
+            LawArg::Lqr => Law::Lqr,
+        }
+    }
+}
+
 /// Reads the file (if any), applies the command-line overrides and validates the result.
 pub fn effective_config(args: &CommonArgs) -> Result<Config, ConfigError> {
-    let mut config = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-                key: String::new(),
-                value: String::new(),
-                rule: format!("cannot read configuration file {}: {e}", path.display()),
-            })?;
-            Config::from_toml_str(&text)?
-        }
-        None => Config::default(),
-    };
+    let mut config = Config::load(args.config.as_deref())?;
     if let Some(p) = &args.service_prefix {
         config.rt.service_prefix = p.clone();
     }

@@ -3,6 +3,7 @@
 //! - [`TraceRow`] and [`TraceWriter`]: one `trace.csv` row per control cycle (docs/design.md section 5);
 //! - [`Summary`]: the schema of `summary.json`;
 //! - [`ProcessStatus`]: what each real-time process reports about itself at exit;
+//! - [`metrics`]: the one list of measured quantities (hlog stems, summary keys, trace columns);
 //! - [`inputs`]: `inputs.bin`, what the law consumed each cycle, for `turret replay`;
 //! - [`TraceStats`]: alpha-hat range and tracking figures accumulated row by row;
 //! - [`TraceTail`]: the rows of a growing trace.csv, for live readers;
@@ -10,10 +11,11 @@
 
 pub mod channels;
 pub mod inputs;
+pub mod metrics;
 pub mod status;
 pub mod summary;
 pub mod trace;
 
-pub use status::{ProcessStatus, status_file_name};
+pub use status::{ExitReason, ProcessStatus, status_file_name};
 pub use summary::{AlphaSummary, FaultEvent, MetricSummary, RtSettings, Summary, TrackingSummary};
 pub use trace::{Decimation, TRACE_HEADER, TraceRow, TraceStats, TraceTail, TraceWriter, estimated_row_bytes, flags};

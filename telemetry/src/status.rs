@@ -24,12 +24,90 @@ pub struct ProcessStatus {
     /// `safe_commands`, `alpha_clamps`, `overrun_skips`, `peer_losses`.
     pub counters: BTreeMap<String, u64>,
     pub faults: Vec<FaultEvent>,
-    /// Why the process stopped: `completed`, `signal SIGTERM`, `peer lost`, `error: ...`.
+    /// Why the process stopped: an [`ExitReason`] in its text form (`completed`, `signal SIGTERM`, `peer lost`,
+    /// `max duration`, `error: ...`); [`ProcessStatus::exit_reason`] reads it back.
     pub exit: String,
 }
 
 impl ProcessStatus {
+    /// The value of counter `name`, 0 when the process does not report it.
     pub fn counter(&self, name: &str) -> u64 {
         self.counters.get(name).copied().unwrap_or(0)
+    }
+
+    /// Why the process stopped, read back from [`exit`](Self::exit); None for a text no process writes.
+    pub fn exit_reason(&self) -> Option<ExitReason> {
+        ExitReason::parse(&self.exit)
+    }
+}
+
+/// Why a real-time process stopped. Its text form (Display, [`parse`](Self::parse)) is the `exit` of the
+/// status file, the contract `turret run`, `turret report` and the tests read.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ExitReason {
+    /// Ran to its end (the controller: all cycles; the plant: the controller's END_OF_RUN).
+    Completed,
+    /// Stopped by SIGINT/SIGTERM; the signal's name (e.g. `SIGTERM`).
+    Signal(String),
+    /// The peer stopped answering (controller.on_peer_loss = "exit", or lock-step silence).
+    PeerLost,
+    /// The plant reached its wall-time limit (--max-duration-s).
+    MaxDuration,
+    /// A failure, in words (e.g. `divergence`, or why writing the outputs failed).
+    Error(String),
+}
+
+impl ExitReason {
+    /// The integration produced a non-finite state (the plant's error exit).
+    pub fn divergence() -> ExitReason {
+        ExitReason::Error("divergence".into())
+    }
+
+    /// The reason written as `text`; None for a text no process writes.
+    pub fn parse(text: &str) -> Option<ExitReason> {
+        Some(match text {
+            "completed" => ExitReason::Completed,
+            "peer lost" => ExitReason::PeerLost,
+            "max duration" => ExitReason::MaxDuration,
+            _ => {
+                if let Some(sig) = text.strip_prefix("signal ") {
+                    ExitReason::Signal(sig.to_string())
+                } else {
+                    ExitReason::Error(text.strip_prefix("error: ")?.to_string())
+                }
+            }
+        })
+    }
+}
+
+impl std::fmt::Display for ExitReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ExitReason::Completed => f.write_str("completed"),
+            ExitReason::Signal(name) => write!(f, "signal {name}"),
+            ExitReason::PeerLost => f.write_str("peer lost"),
+            ExitReason::MaxDuration => f.write_str("max duration"),
+            ExitReason::Error(e) => write!(f, "error: {e}"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exit_reasons_read_back_from_their_text() {
+        for r in [
+            ExitReason::Completed,
+            ExitReason::Signal("SIGTERM".into()),
+            ExitReason::PeerLost,
+            ExitReason::MaxDuration,
+            ExitReason::divergence(),
+        ] {
+            assert_eq!(ExitReason::parse(&r.to_string()), Some(r));
+        }
+        assert_eq!(ExitReason::divergence().to_string(), "error: divergence");
+        assert_eq!(ExitReason::parse("exploded"), None);
     }
 }

@@ -9,29 +9,8 @@ use crate::{AlphaSummary, TrackingSummary};
 use std::io::{self, Write};
 use std::num::NonZeroU64;
 
-/// Per-cycle flag bits (the `flags` column).
-pub mod flags {
-    /// The command for this cycle was not published before t_{k+1}.
-    pub const DEADLINE_MISS: u32 = 1 << 0;
-    /// No new state arrived for this cycle; the previous one was reused.
-    pub const STALE_INPUT: u32 = 1 << 1;
-    /// The newest state was rejected (NaN/Inf, out of range, old or future stamp).
-    pub const REJECTED_STATE: u32 = 1 << 2;
-    /// The safe command was published instead of the law's output.
-    pub const SAFE_COMMAND: u32 = 1 << 3;
-    /// The sampled ARC's gain cap lambda_cap was active on at least one axis.
-    pub const GAIN_CAPPED: u32 = 1 << 4;
-    /// Actuator saturation clipped at least one axis.
-    pub const SATURATED: u32 = 1 << 5;
-    /// alpha-hat hit its configured bound.
-    pub const ALPHA_CLAMPED: u32 = 1 << 6;
-    /// Releases were skipped after an overrun (count-and-skip, never burst).
-    pub const OVERRUN_SKIPPED: u32 = 1 << 7;
-    /// The flags that mark an event worth keeping in a decimated trace. The gain cap and saturation are
-    /// operating regimes (the capped ARC is capped on most cycles), not events, so they do not count.
-    pub const EVENTS: u32 =
-        DEADLINE_MISS | STALE_INPUT | REJECTED_STATE | SAFE_COMMAND | ALPHA_CLAMPED | OVERRUN_SKIPPED;
-}
+/// Per-cycle flag bits (the `flags` column), defined with the other signals in `turret-signals`.
+pub use turret_signals::flags;
 
 pub const TRACE_HEADER: &str = "t,e1,e1dot,e2,e2dot,theta_hat1,theta_hat2,u_m,u_c,alpha_hat,cycle,flags,\
 wake_latency_ns,compute_ns,response_ns,state_age_ns,round_trip_ns,plant_wake_ns";

@@ -12,10 +12,11 @@ pub struct Args {
 
 /// Loads FILE over the defaults; a missing file or a refused key is a usage error naming it.
 pub fn load(file: Option<&Path>) -> anyhow::Result<Config> {
-    let Some(path) = file else { return Ok(Config::default()) };
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| UsageError(format!("cannot read config file {}: {e}", path.display())))?;
-    Config::from_toml_str(&text).map_err(|e| UsageError(format!("{}: {e}", path.display())).into())
+    Config::load(file).map_err(|e| match file {
+        // A parse or validation error names the key; say which file it is in.
+        Some(path) if !e.key.is_empty() => UsageError(format!("{}: {e}", path.display())).into(),
+        _ => UsageError(e.to_string()).into(),
+    })
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {

@@ -9,10 +9,10 @@
 
 use crate::UsageError;
 use anyhow::Context;
-use controller::{LawError, Measurement, SampledController};
 use std::path::PathBuf;
 use turret_config::live::{changes_from_text, prepare, scheduled_blocks};
 use turret_config::{Config, LiveParams};
+use turret_law::{LawError, Measurement, SampledController};
 use turret_telemetry::flags;
 use turret_telemetry::inputs::{CycleRecord, Inputs, input, read_inputs, verdict};
 
@@ -88,17 +88,6 @@ struct Computed {
     schedule_set: u32,
 }
 
-fn measurement(f: &[f64; 11]) -> Measurement {
-    Measurement {
-        t_s: f[0],
-        theta_rad: [f[1], f[2]],
-        theta_dot_rad_s: [f[3], f[4]],
-        theta_bar_rad: [f[5], f[6]],
-        theta_bar_dot_rad_s: [f[7], f[8]],
-        theta_bar_ddot_rad_s2: [f[9], f[10]],
-    }
-}
-
 fn law_verdict(e: LawError) -> u8 {
     match e {
         LawError::NonFiniteMeasurement => verdict::NON_FINITE_MEASUREMENT,
@@ -120,7 +109,7 @@ impl Replayer {
             last_seq: None,
             periods_without_state: 0,
             peer_lost: false,
-            last_u_v: controller::safe_command(),
+            last_u_v: turret_law::safe_command(),
         })
     }
 
@@ -144,7 +133,7 @@ impl Replayer {
             self.apply(block);
         }
         let alpha_hat_start = self.law.alpha_hat();
-        let safe = controller::safe_command();
+        let safe = turret_law::safe_command();
         let (verdict, flags, u_v) = if r.input == input::NONE {
             self.periods_without_state = self.periods_without_state.saturating_add(1);
             let mut f = flags::STALE_INPUT;
@@ -162,7 +151,7 @@ impl Replayer {
             } else if r.input == input::FUTURE_STATE {
                 Err(verdict::FUTURE_STAMP)
             } else {
-                self.law.update(&measurement(&r.measurement)).map_err(law_verdict)
+                self.law.update(&Measurement::from_fields(&r.measurement)).map_err(law_verdict)
             };
             if !matches!(verdict, Err(verdict::OLD_SEQ)) {
                 self.last_seq = Some(r.seq);

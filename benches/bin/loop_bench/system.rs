@@ -14,8 +14,7 @@ use std::time::{Duration, Instant};
 use turret_telemetry::{ProcessStatus, status_file_name};
 
 /// hlog stems of the contract (docs/design.md section 4), controller's then plant's.
-pub const METRICS: [&str; 6] =
-    ["wake_latency", "compute_time", "response_time", "state_age", "round_trip", "plant_wake_latency"];
+pub const METRICS: [&str; 6] = turret_telemetry::metrics::NAMES;
 
 #[derive(Debug)]
 pub struct SystemResult {

@@ -2,9 +2,9 @@
 //! formulas evaluated in `paper_tests`, and against closed forms.
 
 use crate::common::{close, config, design, instants, measurement, on_surface};
-use controller::{ArcLaw, ContinuousArc, LawError, SampledController, flags};
 use paper_tests::{Phys, arc, state_space};
 use turret_config::{Config, Law};
+use turret_law::{ArcLaw, ContinuousArc, LawError, SampledController, flags};
 
 fn sampled(c: &Config, alpha_hat0: f64) -> SampledController {
     let mut c = c.clone();
@@ -348,7 +348,7 @@ fn pure_gravity_case_has_the_closed_form_pi_hat_and_adaptive_rate() {
     let law = ArcLaw::new(&c).unwrap();
     let p = Phys::section_vi();
     for th2 in [0.3, 1.2, 2.0, -0.7] {
-        let m = controller::Measurement { t_s: 0.5, theta_rad: [5.0, th2], ..Default::default() };
+        let m = turret_law::Measurement { t_s: 0.5, theta_rad: [5.0, th2], ..Default::default() };
         let e2 = th2 - 5.0;
         let out = law.eval(&m, 2.0, false);
         let (kt_n, m1j) = (p.kt * p.n, p.m1_of(th2) + p.n * p.n * p.j);
@@ -374,7 +374,7 @@ fn every_measured_value_is_checked_for_nan_and_limits_are_inclusive() {
     let c = config();
     let i = instants()[1];
     let good = measurement(&i);
-    let fields: [fn(&mut controller::Measurement) -> &mut f64; 11] = [
+    let fields: [fn(&mut turret_law::Measurement) -> &mut f64; 11] = [
         |m| &mut m.t_s,
         |m| &mut m.theta_rad[0],
         |m| &mut m.theta_rad[1],
@@ -391,7 +391,7 @@ fn every_measured_value_is_checked_for_nan_and_limits_are_inclusive() {
         for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
             let mut m = good;
             *field(&mut m) = bad;
-            assert_eq!(controller::check_measurement(&m, 1e3, 1e3), Err(LawError::NonFiniteMeasurement), "field {n}");
+            assert_eq!(turret_law::check_measurement(&m, 1e3, 1e3), Err(LawError::NonFiniteMeasurement), "field {n}");
         }
     }
     // "Beyond" the limit is rejected; exactly at it is accepted, on every axis and with either sign.
@@ -400,14 +400,14 @@ fn every_measured_value_is_checked_for_nan_and_limits_are_inclusive() {
         for sign in [1.0, -1.0] {
             let mut m = good;
             m.theta_rad[axis] = sign * max_angle;
-            assert_eq!(controller::check_measurement(&m, max_angle, max_rate), Ok(()));
+            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Ok(()));
             m.theta_rad[axis] = sign * max_angle * (1.0 + f64::EPSILON);
-            assert_eq!(controller::check_measurement(&m, max_angle, max_rate), Err(LawError::AngleOutOfRange));
+            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Err(LawError::AngleOutOfRange));
             let mut m = good;
             m.theta_dot_rad_s[axis] = sign * max_rate;
-            assert_eq!(controller::check_measurement(&m, max_angle, max_rate), Ok(()));
+            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Ok(()));
             m.theta_dot_rad_s[axis] = sign * max_rate * (1.0 + f64::EPSILON);
-            assert_eq!(controller::check_measurement(&m, max_angle, max_rate), Err(LawError::RateOutOfRange));
+            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Err(LawError::RateOutOfRange));
         }
     }
     // The controller applies its configured limits before the law.
@@ -461,7 +461,7 @@ fn a_voltage_exactly_at_its_limit_is_not_saturated_and_both_signs_are_clipped() 
 
 #[test]
 fn the_safe_command_is_zero_volts() {
-    assert_eq!(controller::safe_command(), [0.0, 0.0]);
+    assert_eq!(turret_law::safe_command(), [0.0, 0.0]);
 }
 
 #[test]
@@ -474,7 +474,7 @@ fn errors_name_what_was_wrong() {
     ] {
         assert!(e.to_string().contains(key), "{e}");
     }
-    use controller::DesignError;
+    use turret_law::DesignError;
     for (e, key) in [
         (DesignError::NotHurwitz { axis: 2 }, "axis 2"),
         (DesignError::Lyapunov { axis: 1 }, "axis 1"),

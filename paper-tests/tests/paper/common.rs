@@ -1,9 +1,9 @@
 //! What the test modules share: the chosen instants, configurations that match them, and conversions.
 #![allow(dead_code)]
 
-use controller::Measurement;
 use paper_tests::{Design, Instant};
 use turret_config::{Config, Reference};
+use turret_law::Measurement;
 
 /// Sine references the tests evaluate by hand: offset + amp sin(w t + ph).
 pub const REF: [(f64, f64, f64, f64); 2] = [(1.0, 0.5, 2.0, 0.1), (0.2, 0.3, 1.5, -0.4)];

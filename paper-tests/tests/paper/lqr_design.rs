@@ -2,10 +2,10 @@
 //! form evaluated here, its Riccati solution by the residual computed here, its gain and its command.
 
 use crate::common::{close, config, reference};
-use controller::{Lqr, SampledController};
 use nalgebra::{Matrix2, Matrix4, SMatrix, Vector4};
 use paper_tests::{Instant, Phys, state_space};
 use turret_config::{Config, Law};
+use turret_law::{Lqr, SampledController};
 
 fn lqr_config() -> Config {
     let mut c = config();

@@ -2,9 +2,9 @@
 //! in physical form.
 
 use crate::common::{close, config, instants, measurement};
-use controller::NominalModel;
 use paper_tests::{Actual, Phys, joint_accelerations, state_space};
 use turret_config::Config;
+use turret_law::NominalModel;
 
 #[test]
 fn model_terms_are_27_to_48_at_chosen_states() {
@@ -12,7 +12,7 @@ fn model_terms_are_27_to_48_at_chosen_states() {
     let model = NominalModel::from_config(&c.plant);
     let p = Phys::of(&c.plant);
     for i in instants() {
-        let r = controller::References::from_config(&c).eval(i.t);
+        let r = turret_law::References::from_config(&c).eval(i.t);
         let t = model.terms(&measurement(&i), &r);
         let want = state_space(&p, &i);
         close(t.d_bar, want.d_bar, 1e-13, 0.0, "D-bar (35)");
@@ -37,7 +37,7 @@ fn predicted_error_acceleration_is_the_physical_form_plus_road_minus_reference()
     let model = NominalModel::from_config(&c.plant);
     let p = Phys::of(&c.plant);
     for i in instants() {
-        let r = controller::References::from_config(&c).eval(i.t);
+        let r = turret_law::References::from_config(&c).eval(i.t);
         let t = model.terms(&measurement(&i), &r);
         for u in [[0.0, 0.0], [2.0e3, -4.0e4], [-7.0e2, 9.0e5]] {
             let got = model.predict_x_ddot(&t, u);

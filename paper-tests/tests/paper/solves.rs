@@ -1,7 +1,7 @@
 //! The hand-written Lyapunov and Riccati solves against closed forms and residuals computed here.
 
-use controller::solve::{care_residual, care4, lyapunov_residual, lyapunov2, lyapunov4};
 use nalgebra::{Matrix2, Matrix4, Vector4};
+use turret_law::solve::{care_residual, care4, lyapunov_residual, lyapunov2, lyapunov4};
 
 #[test]
 fn lyapunov2_of_a_companion_matrix_is_the_closed_form() {

@@ -3,8 +3,8 @@
 
 use crate::common::close;
 use paper_tests::{Actual, Phys, joint_accelerations};
-use plant_emu::{Params, Plant, PlantError, linkage_constants};
 use turret_config::{Config, Sinusoid, UncertaintyConfig};
+use turret_physics::{Params, Plant, PlantError};
 
 fn states() -> Vec<[f64; 4]> {
     vec![
@@ -26,7 +26,7 @@ fn nominal_config() -> Config {
 fn linkage_constants_are_19() {
     let c = Config::default();
     let p = Phys::of(&c.plant);
-    let [s1, s2, s3] = linkage_constants(&c.plant);
+    let [s1, s2, s3] = c.plant.linkage_constants();
     close(s1, p.s1(), 1e-14, 0.0, "s1");
     close(s2, p.s2(), 1e-14, 0.0, "s2");
     close(s3, p.s3(), 1e-14, 0.0, "s3");

@@ -204,7 +204,7 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
     };
     if let Some(s) = ctrl
         && run.config.is_some()
-        && s.exit == "completed"
+        && s.exit_reason() == Some(turret_telemetry::ExitReason::Completed)
         && s.cycles != config.run.cycles(period_ns)
     {
         notes.push(format!(

@@ -14,14 +14,7 @@ use turret_config::Config;
 use turret_telemetry::{ProcessStatus, Summary, TRACE_HEADER, TraceRow, status_file_name};
 
 /// The measured quantities of docs/design.md section 4: (hlog file stem = Summary.metrics key, trace column).
-pub const METRICS: [(&str, &str); 6] = [
-    ("wake_latency", "wake_latency_ns"),
-    ("compute_time", "compute_ns"),
-    ("response_time", "response_ns"),
-    ("state_age", "state_age_ns"),
-    ("round_trip", "round_trip_ns"),
-    ("plant_wake_latency", "plant_wake_ns"),
-];
+pub use turret_telemetry::metrics::METRICS;
 
 /// The processes that write a status file.
 pub const PROCESSES: [&str; 2] = ["controller", "plant"];

@@ -16,8 +16,8 @@ use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
-use turret_config::{Config, Law};
-use turret_telemetry::{ProcessStatus, status_file_name};
+use turret_config::Config;
+use turret_telemetry::{ExitReason, ProcessStatus, status_file_name};
 
 /// How long the controller may wait for the plant's first state (its --connect-timeout-s default).
 const CONNECT_TIMEOUT_S: f64 = 5.0;
@@ -26,25 +26,7 @@ const STOP_GRACE: Duration = Duration::from_secs(5);
 /// After the controller ended, how long the plant gets to see END_OF_RUN and stop by itself.
 const PLANT_END_GRACE: Duration = Duration::from_secs(2);
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum LawArg {
-    /// Sampled ARC with the per-axis gain cap (docs/design.md section 3).
-    Arc,
-    /// LQR baseline (100)-(102).
-    Lqr,
-    /// The paper's continuous-time law as printed; diverges when sampled.
-    ArcPaper,
-}
-
-impl From<LawArg> for Law {
-    fn from(l: LawArg) -> Law {
-        match l {
-            LawArg::Arc => Law::Arc,
-            LawArg::Lqr => Law::Lqr,
-            LawArg::ArcPaper => Law::ArcPaper,
-        }
-    }
-}
+use turret_rt::cli::LawArg;
 
 #[derive(Debug, clap::Args)]
 #[command(long_about = "Launch plant-emu (first) and controller (second) as separate real-time processes, \
@@ -264,25 +246,10 @@ fn effective_config(args: &Args) -> anyhow::Result<Config> {
         config.run.plant_command = p.clone();
     }
     config.validate().map_err(|e| UsageError(e.to_string()))?;
-    let online = online_cpus();
     for (key, cpu) in [("rt.controller_cpu", config.rt.controller_cpu), ("rt.plant_cpu", config.rt.plant_cpu)] {
-        if cpu >= online {
-            return Err(UsageError(format!(
-                "config key `{key}` = {cpu}: this machine has {online} online CPUs (0..={}); pick one of them",
-                online.saturating_sub(1)
-            ))
-            .into());
-        }
+        turret_rt::cli::check_cpu(key, cpu).map_err(|e| UsageError(e.to_string()))?;
     }
     Ok(config)
-}
-
-/// Number of online CPUs (highest id + 1 of /sys/devices/system/cpu/online, e.g. "0-1" -> 2).
-fn online_cpus() -> usize {
-    let from_sysfs = std::fs::read_to_string("/sys/devices/system/cpu/online").ok().and_then(|s| {
-        s.trim().split(',').filter_map(|part| part.rsplit('-').next()?.parse::<usize>().ok()).max().map(|m| m + 1)
-    });
-    from_sysfs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }
 
 /// `controller` and `plant-emu` live next to `turret` (cargo puts all workspace binaries in one directory).
@@ -663,7 +630,7 @@ fn judge(dir: &Path, out: &Outcome, stopped_by: Option<Signal>, plant_name: &str
             .map_err(|e| e.to_string())
             .and_then(|s| serde_json::from_str::<ProcessStatus>(&s).map_err(|e| format!("unreadable: {e}")))
         {
-            Ok(status) if status.exit == "completed" => {}
+            Ok(status) if status.exit_reason() == Some(ExitReason::Completed) => {}
             Ok(status) => problems.push(format!("{name} stopped: {}", status.exit)),
             // A driver in plant-emu's place need not write a status file (docs/driver-contract.md).
             Err(_) if process == "plant" && plant_name != "plant-emu" && !path.exists() => {}
@@ -705,10 +672,5 @@ mod tests {
         let mut c = Config::default();
         c.rt.service_prefix = p;
         c.validate().unwrap();
-    }
-
-    #[test]
-    fn online_cpus_is_at_least_one() {
-        assert!(online_cpus() >= 1);
     }
 }

@@ -7,10 +7,10 @@
 use super::divergence::{Divergence, check_command};
 use super::rosenbrock::{Failure, Options, Rodas3, Stats};
 use super::sampled::trace_row;
-use controller::{Command, ContinuousArc, DesignError, LawError, Lqr, Measurement};
 use nalgebra::SVector;
-use plant_emu::Plant;
 use turret_config::{Config, Law};
+use turret_law::{Command, ContinuousArc, DesignError, LawError, Lqr, Measurement};
+use turret_physics::Plant;
 use turret_telemetry::TraceRow;
 
 pub const OUTPUT_STEP_S: f64 = 1e-3;

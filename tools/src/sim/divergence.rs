@@ -1,9 +1,9 @@
 //! Divergence is an error, never a NaN row: every command is checked before its row is written, and the
 //! first non-finite or absurd quantity stops the simulation with its time and name.
 
-use controller::{Command, LawError};
-use plant_emu::PlantError;
 use std::fmt;
+use turret_law::{Command, LawError};
+use turret_physics::PlantError;
 
 /// Beyond these a simulation is not tracking, it is blowing up (the paper's continuous law needs ~1e10 V
 /// for a few microseconds; nothing physical needs 1e12 V or an error of 1e6 rad).

@@ -11,9 +11,7 @@ mod sampled;
 
 pub use divergence::Divergence;
 #[allow(unused_imports)] // for the lock-step comparison of `turret run`
-pub use sampled::{
-    DelaySamples, SampledRun, measurement, sampled_rows, sampled_rows_with_delay, trace_decimation, trace_row,
-};
+pub use sampled::{DelaySamples, SampledRun, sampled_rows, sampled_rows_with_delay, trace_decimation, trace_row};
 
 use crate::UsageError;
 use anyhow::Context;
@@ -25,25 +23,7 @@ use turret_config::{Config, Law};
 use turret_telemetry::inputs::InputsWriter;
 use turret_telemetry::{Decimation, FaultEvent, Summary, TraceRow, TraceStats, TraceWriter, flags};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum LawArg {
-    /// Sampled ARC with the per-axis gain cap (docs/design.md section 3).
-    Arc,
-    /// The paper's law (69)-(81) as printed: diverges when sampled.
-    ArcPaper,
-    /// LQR baseline (100)-(102).
-    Lqr,
-}
-
-impl From<LawArg> for Law {
-    fn from(l: LawArg) -> Law {
-        match l {
-            LawArg::Arc => Law::Arc,
-            LawArg::ArcPaper => Law::ArcPaper,
-            LawArg::Lqr => Law::Lqr,
-        }
-    }
-}
+use turret_rt::cli::LawArg;
 
 #[derive(Debug, clap::Args)]
 #[command(long_about = "Offline closed loop of the truth plant and a control law.\n\n\

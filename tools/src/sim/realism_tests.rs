@@ -1,10 +1,10 @@
 //! `[truth]`, `[scenario.timing]`, `[scenario.sensor]` and the alpha-hat-under-saturation option in the
 //! sampled loop: off, nothing changes bit for bit; on, the loop does what each promises.
 
-use super::sampled::{measurement, sampled_rows, trace_row};
-use controller::{ArcLaw, SampledController};
-use plant_emu::Plant;
+use super::sampled::{sampled_rows, trace_row};
 use turret_config::{AlphaHatUnderSaturation, Config, TimingConfig, TimingFaults};
+use turret_law::{ArcLaw, SampledController};
+use turret_physics::Plant;
 use turret_telemetry::{TraceRow, flags};
 
 fn rows(config: &Config) -> Vec<TraceRow> {
@@ -52,7 +52,7 @@ fn truth_masses_change_the_plant_but_not_the_controller_model() {
     let mut ctl = SampledController::new(&short()).unwrap();
     let mut held = [0.0; 2];
     for (k, row) in got.iter().enumerate() {
-        let m = measurement(&plant.sample());
+        let m = plant.sample();
         let cmd = ctl.update(&m).unwrap();
         assert_eq!(*row, trace_row(&m, &cmd, k as u64), "row {k}");
         plant.step(held).unwrap();
@@ -104,7 +104,7 @@ fn late_and_dropped_cycles_make_the_plant_hold_its_command() {
     let (mut held, mut misses) = ([0.0; 2], 0);
     for (k, row) in got.iter().enumerate() {
         let e = f.next_cycle();
-        let m = measurement(&plant.sample());
+        let m = plant.sample();
         let mut latched = None;
         if !(e.drop_state || e.stall) {
             let cmd = ctl.update(&m).unwrap();
@@ -179,7 +179,7 @@ fn paper_option_is_the_papers_adaptive_law_bit_for_bit() {
     let (mut alpha, mut held) = (c.controller.alpha_hat0, [0.0; 2]);
     let t = c.rt.period_s();
     for (k, row) in got.iter().enumerate() {
-        let m = measurement(&plant.sample());
+        let m = plant.sample();
         let out = law.eval(&m, alpha, true);
         assert_eq!((row.alpha_hat, row.u_v), (alpha, out.u_v), "row {k}");
         alpha = (alpha + t * out.alpha_hat_dot).min(c.controller.alpha_hat_max).max(0.0);

@@ -13,9 +13,9 @@
 //! is built from exactly command k and the state k it answers.
 
 use super::divergence::{Divergence, check_command, law_error, plant_error};
-use controller::{Command, DesignError, Measurement, SampledController};
-use plant_emu::{Plant, PlantSample};
 use turret_config::{Config, ConfigError, CycleFaults, LiveParams, SafeCommand, SensorModel, TimingFaults};
+use turret_law::{Command, DesignError, Measurement, SampledController};
+use turret_physics::Plant;
 use turret_telemetry::inputs::{CycleRecord, input, verdict};
 use turret_telemetry::{TraceRow, flags};
 
@@ -35,40 +35,11 @@ impl std::fmt::Display for SetupError {
     }
 }
 
-/// The record fields of a measurement, in the order of [`CycleRecord::measurement`].
-pub fn measurement_fields(m: &Measurement) -> [f64; 11] {
-    [
-        m.t_s,
-        m.theta_rad[0],
-        m.theta_rad[1],
-        m.theta_dot_rad_s[0],
-        m.theta_dot_rad_s[1],
-        m.theta_bar_rad[0],
-        m.theta_bar_rad[1],
-        m.theta_bar_dot_rad_s[0],
-        m.theta_bar_dot_rad_s[1],
-        m.theta_bar_ddot_rad_s2[0],
-        m.theta_bar_ddot_rad_s2[1],
-    ]
-}
-
 /// How many periods pass between a state and the start of the hold interval of its command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DelaySamples {
     Zero,
     One,
-}
-
-/// What the controller sees of a plant sample (the fields are the same quantities).
-pub fn measurement(s: &PlantSample) -> Measurement {
-    Measurement {
-        t_s: s.t_s,
-        theta_rad: s.theta_rad,
-        theta_dot_rad_s: s.theta_dot_rad_s,
-        theta_bar_rad: s.theta_bar_rad,
-        theta_bar_dot_rad_s: s.theta_bar_dot_rad_s,
-        theta_bar_ddot_rad_s2: s.theta_bar_ddot_rad_s2,
-    }
 }
 
 /// The trace row of one cycle: command k and the measurement k it answers; no timing columns offline.
@@ -135,7 +106,7 @@ pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<S
         plant: Plant::new(config),
         controller,
         delay,
-        held_v: controller::safe_command(),
+        held_v: turret_law::safe_command(),
         faults: TimingFaults::new(&config.scenario.timing),
         sensor: SensorModel::new(&config.scenario.sensor),
         latch_misses: 0,
@@ -191,7 +162,8 @@ impl Iterator for SampledRun {
         }
         let fault = self.faults.next_cycle();
         let sample = self.plant.sample();
-        let mut m = measurement(&sample);
+        // What the sensors report of it ([scenario.sensor]); the divergence report names the true values.
+        let mut m = sample;
         (m.theta_rad, m.theta_dot_rad_s) = self.sensor.measure(m.theta_rad, m.theta_dot_rad_s);
         let alpha_hat_start = self.controller.alpha_hat();
         let fail = |this: &mut Self, d: Divergence| {
@@ -229,7 +201,7 @@ impl Iterator for SampledRun {
             seq: if stale { 0 } else { k + 1 },
             change_id: 0,
             schedule_set,
-            measurement: if stale { [0.0; 11] } else { measurement_fields(&m) },
+            measurement: if stale { [0.0; 11] } else { m.to_fields() },
             alpha_hat_start,
             u_v: row.u_v,
             alpha_hat_end: self.controller.alpha_hat(),
@@ -265,7 +237,7 @@ impl SampledRun {
             None => {
                 self.latch_misses = self.latch_misses.saturating_add(1);
                 if self.latch_misses >= self.plant_watchdog_periods && self.plant_safe == SafeCommand::Zero {
-                    self.held_v = controller::safe_command();
+                    self.held_v = turret_law::safe_command();
                 }
             }
         }
@@ -280,7 +252,7 @@ impl SampledRun {
         row.flags = if fault.stall { flags::OVERRUN_SKIPPED } else { flags::STALE_INPUT };
         if self.stale_cycles >= self.controller_watchdog_periods {
             row.flags |= flags::SAFE_COMMAND;
-            row.u_v = controller::safe_command();
+            row.u_v = turret_law::safe_command();
         }
         row
     }
@@ -303,10 +275,10 @@ mod tests {
         let mut ctrl = SampledController::new(&config).unwrap();
         let mut commands = Vec::new();
         for (k, row) in got.iter().enumerate() {
-            let m = measurement(&plant.sample());
+            let m = plant.sample();
             let c = ctrl.update(&m).unwrap();
             assert_eq!(*row, trace_row(&m, &c, k as u64), "row {k}");
-            let applied = if k == 0 { controller::safe_command() } else { commands[k - 1] };
+            let applied = if k == 0 { turret_law::safe_command() } else { commands[k - 1] };
             commands.push(c.u_v);
             plant.step(applied).unwrap();
         }
@@ -319,7 +291,7 @@ mod tests {
         let mut plant = Plant::new(&config);
         let mut ctrl = SampledController::new(&config).unwrap();
         for (k, row) in got.iter().enumerate() {
-            let m = measurement(&plant.sample());
+            let m = plant.sample();
             let c = ctrl.update(&m).unwrap();
             assert_eq!(*row, trace_row(&m, &c, k as u64), "row {k}");
             plant.step(c.u_v).unwrap();

@@ -10,9 +10,9 @@
 //! or the ring fails it. It prints the pool's use.
 
 use crate::cycle::{self, Clocked, Cycle, Record};
-use controller::SampledController;
 use ipc_types::{CommandSample, StateSample};
 use turret_config::Config;
+use turret_law::SampledController;
 use turret_rt::monotonic_now_ns;
 use turret_rt::pool::{self, RtScope};
 use turret_rt::ring::RingBuffer;

@@ -2,13 +2,13 @@
 //! poll the newest state (drain, keep the newest), validate, update the law, publish, hand a fixed record to
 //! the writer thread. No allocation, lock, log or syscall other than the clock and the ports.
 
-use controller::{LawError, Measurement, SampledController, flags};
 use iceoryx2::port::ReceiveError;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::{CommandSample, Drained, StateSample, Svc, command_flags, state_flags};
 use nix::errno::Errno;
 use turret_config::{LiveParams, PeerLossPolicy, live_bits};
+use turret_law::{LawError, SampledController, flags};
 use turret_rt::monotonic_now_ns;
 use turret_rt::ring::Producer;
 use turret_telemetry::TraceRow;
@@ -24,15 +24,12 @@ pub enum Reject {
     FutureStamp,
 }
 
-impl Reject {
-    pub fn describe(self) -> &'static str {
+impl std::fmt::Display for Reject {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Reject::Law(LawError::NonFiniteMeasurement) => "state holds NaN or Inf",
-            Reject::Law(LawError::AngleOutOfRange) => "joint angle beyond controller.max_abs_angle_rad",
-            Reject::Law(LawError::RateOutOfRange) => "joint rate beyond controller.max_abs_rate_rad_s",
-            Reject::Law(LawError::NonFiniteCommand) => "law produced a non-finite command (withheld)",
-            Reject::OldSeq => "repeated or old sequence number",
-            Reject::FutureStamp => "time stamp from the future",
+            Reject::Law(e) => e.fmt(f),
+            Reject::OldSeq => f.write_str("repeated or old sequence number"),
+            Reject::FutureStamp => f.write_str("time stamp from the future"),
         }
     }
 }
@@ -127,24 +124,6 @@ impl std::fmt::Debug for Cycle {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Cycle").field("counters", &self.counters).field("last_seq", &self.last_seq).finish()
     }
-}
-
-fn measurement(s: &StateSample) -> Measurement {
-    Measurement {
-        t_s: s.t_s,
-        theta_rad: s.theta_rad,
-        theta_dot_rad_s: s.theta_dot_rad_s,
-        theta_bar_rad: s.theta_bar_rad,
-        theta_bar_dot_rad_s: s.theta_bar_dot_rad_s,
-        theta_bar_ddot_rad_s2: s.theta_bar_ddot_rad_s2,
-    }
-}
-
-/// The measurement as the 11 fields of an input record (the order of `CycleRecord::measurement`).
-fn measurement_fields(m: &Measurement) -> [f64; 11] {
-    let [a, b] = [m.theta_rad, m.theta_dot_rad_s];
-    let [c, d, e] = [m.theta_bar_rad, m.theta_bar_dot_rad_s, m.theta_bar_ddot_rad_s2];
-    [m.t_s, a[0], a[1], b[0], b[1], c[0], c[1], d[0], d[1], e[0], e[1]]
 }
 
 /// Drains the subscriber and keeps the newest sample (by seq), with the receive error that ended the drain.
@@ -280,9 +259,9 @@ impl Cycle {
                         round_trip_ns = Some(s.round_trip_ns);
                     }
                 }
-                let m = measurement(&s);
+                let m = s.measurement();
                 rec_seq = s.seq;
-                rec_m = measurement_fields(&m);
+                rec_m = m.to_fields();
                 rec_input =
                     if t_poll_ns.is_some_and(|t| s.t_sample_ns > t) { input::FUTURE_STATE } else { input::STATE };
                 let verdict = if self.last_seq.is_some_and(|l| s.seq <= l) {
@@ -351,7 +330,7 @@ impl Cycle {
                         self.in_reject = true;
                         row = TraceRow {
                             t_s: if s.t_s.is_finite() { s.t_s } else { self.last_row.t_s },
-                            u_v: controller::safe_command(),
+                            u_v: turret_law::safe_command(),
                             alpha_hat: self.law.alpha_hat(),
                             cycle,
                             flags: flags::REJECTED_STATE | flags::SAFE_COMMAND | extra_flags,
@@ -380,7 +359,7 @@ impl Cycle {
                     outcome = Outcome::Stale;
                 }
                 row = TraceRow {
-                    u_v: if self.peer_lost { controller::safe_command() } else { self.last_u_v },
+                    u_v: if self.peer_lost { turret_law::safe_command() } else { self.last_u_v },
                     alpha_hat: self.law.alpha_hat(),
                     cycle,
                     flags: extra_flags,
@@ -444,7 +423,7 @@ impl Cycle {
             answers_seq,
             t_state_ns,
             cycle,
-            u_v: controller::safe_command(),
+            u_v: turret_law::safe_command(),
             alpha_hat: self.law.alpha_hat(),
             flags: command_flags::SAFE_COMMAND,
             ..Default::default()

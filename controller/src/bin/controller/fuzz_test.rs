@@ -4,10 +4,10 @@
 //! state the law did not act on is counted as rejected (rejected + law commands = states).
 
 use crate::cycle::{Clocked, Cycle, Record};
-use controller::SampledController;
 use ipc_types::{CommandSample, Drained, StateSample, command_flags};
 use proptest::prelude::*;
 use turret_config::Config;
+use turret_law::SampledController;
 use turret_rt::monotonic_now_ns;
 use turret_rt::ring::RingBuffer;
 

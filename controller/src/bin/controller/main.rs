@@ -11,14 +11,14 @@ mod writer;
 
 use anyhow::Context;
 use clap::Parser;
-use controller::SampledController;
 use cycle::{Clocked, Cycle, Outcome, Record};
 use ipc_types::{CommandSample, StateSample};
 use std::process::ExitCode;
 use std::time::{Duration, Instant, SystemTime};
 use turret_config::live::{change_set_line, scheduled_blocks, scheduled_change_sets};
-use turret_config::{Config, Law, PeerLossPolicy};
-use turret_rt::cli::{CommonArgs, Fail, check_cpu, effective_config, fail, run_main, write_status};
+use turret_config::{Config, PeerLossPolicy};
+use turret_law::SampledController;
+use turret_rt::cli::{CommonArgs, Fail, LawArg, check_cpu, effective_config, fail, run_main, write_status};
 use turret_rt::ring::RingBuffer;
 use turret_rt::setup::{RtRequest, apply};
 use turret_rt::signal;
@@ -30,13 +30,6 @@ use turret_telemetry::{Decimation, ProcessStatus, TraceWriter};
 const NAME: &str = "controller";
 /// Ring capacity in records: 4 s at 1 kHz, so a writer stall of seconds loses nothing.
 const RING_RECORDS: usize = 4096;
-
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-enum LawArg {
-    Arc,
-    ArcPaper,
-    Lqr,
-}
 
 /// The real-time controller: polls the newest plant state at t_k + phase, runs the sampled ARC (or LQR),
 /// publishes the command over iceoryx2 and times every cycle into HdrHistograms. Start plant-emu first.
@@ -66,11 +59,7 @@ fn main() -> ExitCode {
 fn config_of(args: &Args) -> Result<Config, Fail> {
     let mut config = effective_config(&args.common).map_err(|e| fail(2, format!("refused configuration: {e}")))?;
     if let Some(law) = args.law {
-        config.controller.law = match law {
-            LawArg::Arc => Law::Arc,
-            LawArg::ArcPaper => Law::ArcPaper,
-            LawArg::Lqr => Law::Lqr,
-        };
+        config.controller.law = law.into();
     }
     config.validate().map_err(|e| fail(2, format!("refused configuration: {e}")))?;
     check_cpu("rt.controller_cpu", config.rt.controller_cpu)

@@ -2,17 +2,18 @@
 //! 1 s interval logs, and turns events into fault records.
 
 use crate::cycle::{Event, Record, Reject};
-use controller::LawError;
 use std::fs::File;
 use std::io::BufWriter;
 use std::thread::JoinHandle;
 use std::time::Duration;
+use turret_law::LawError;
 use turret_rt::hlog::HlogStorage;
 use turret_rt::ring::Consumer;
 use turret_telemetry::inputs::InputsWriter;
 use turret_telemetry::{FaultEvent, TraceWriter};
 
-pub const METRICS: [&str; 4] = ["wake_latency", "compute_time", "response_time", "state_age"];
+/// The controller's histograms, in the order `spawn` records them.
+pub const METRICS: [&str; 4] = turret_telemetry::metrics::CONTROLLER;
 /// Fault events kept in the status file; counters keep counting past this.
 pub const MAX_FAULTS: usize = 1000;
 
@@ -33,7 +34,7 @@ pub fn fault_of(event: Event, t_s: f64, cycle: u64) -> Option<FaultEvent> {
         Event::Rejected(Reject::Law(LawError::NonFiniteCommand)) => {
             ("nonfinite_command", "law output was not finite; withheld, safe command published".into())
         }
-        Event::Rejected(r) => ("rejected_state", format!("{}; safe command held while they last", r.describe())),
+        Event::Rejected(r) => ("rejected_state", format!("{r}; safe command held while they last")),
         Event::AlphaClamp => ("alpha_clamp", "alpha_hat reached controller.alpha_hat_max".into()),
         Event::Overrun(n) => ("overrun", format!("{n} release(s) skipped after an overrun")),
         Event::ReceiveFailed(e) => {

@@ -5,9 +5,9 @@
 
 use crate::plant_loop::{PlantLoop, PlantRecord, Step};
 use ipc_types::{CommandSample, StateSample};
-use plant_emu::Plant;
 use proptest::prelude::*;
 use turret_config::Config;
+use turret_physics::Plant;
 use turret_rt::monotonic_now_ns;
 use turret_rt::ring::RingBuffer;
 use turret_rt::ticker::Release;

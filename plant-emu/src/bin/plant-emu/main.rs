@@ -12,11 +12,11 @@ mod plant_loop;
 use anyhow::Context;
 use clap::Parser;
 use ipc_types::{CommandSample, StateSample};
-use plant_emu::Plant;
 use plant_loop::{Counters, PlantEvent, PlantLoop, PlantRecord};
 use std::process::ExitCode;
 use std::time::{Duration, Instant, SystemTime};
 use turret_config::Config;
+use turret_physics::Plant;
 use turret_rt::cli::{CommonArgs, Fail, check_cpu, effective_config, fail, run_main, write_status};
 use turret_rt::hlog::HlogStorage;
 use turret_rt::monotonic_now_ns;
@@ -28,7 +28,8 @@ use turret_telemetry::{FaultEvent, ProcessStatus};
 
 const NAME: &str = "plant-emu";
 const RING_RECORDS: usize = 4096;
-const METRICS: [&str; 2] = ["round_trip", "plant_wake_latency"];
+/// The plant's histograms, in the order the writer records them.
+const METRICS: [&str; 2] = turret_telemetry::metrics::PLANT;
 const MAX_FAULTS: usize = 1000;
 
 /// The real-time plant emulator: integrates the truth physics one period per tick on the shared 1 kHz grid,

@@ -5,8 +5,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::{CommandSample, StateSample, Svc, command_flags, state_flags};
 use nix::errno::Errno;
-use plant_emu::Plant;
 use turret_config::{Config, SafeCommand};
+use turret_physics::Plant;
 use turret_rt::monotonic_now_ns;
 use turret_rt::ring::Producer;
 use turret_rt::ticker::Release;
@@ -123,7 +123,6 @@ impl PlantLoop {
     }
 
     fn state(&self, seq: u64, t_sample_ns: u64, applied_u_v: [f64; 2], flags: u32) -> StateSample {
-        let s = self.plant.sample();
         let mut flags = flags;
         if !self.started {
             flags |= state_flags::FROZEN;
@@ -135,20 +134,12 @@ impl PlantLoop {
             flags |= state_flags::ROUND_TRIP_VALID;
         }
         StateSample {
-            seq,
-            step: s.step,
             t_sample_ns,
-            t_s: s.t_s,
-            theta_rad: s.theta_rad,
-            theta_dot_rad_s: s.theta_dot_rad_s,
-            theta_bar_rad: s.theta_bar_rad,
-            theta_bar_dot_rad_s: s.theta_bar_dot_rad_s,
-            theta_bar_ddot_rad_s2: s.theta_bar_ddot_rad_s2,
             applied_u_v,
             plant_wake_ns: self.last_wake_ns,
             round_trip_ns: self.round_trip_ns.unwrap_or(0),
             flags,
-            reserved: 0,
+            ..StateSample::new(seq, self.plant.steps(), &self.plant.sample())
         }
     }
 

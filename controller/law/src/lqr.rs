@@ -10,6 +10,7 @@ use crate::{Command, DesignError, LawError, Measurement, References};
 use nalgebra::{Matrix2, Matrix4, SMatrix};
 use turret_config::Config;
 
+/// The LQR baseline: the gain K of (102) from the Riccati solution of the start-up linearisation.
 #[derive(Debug, Clone, Copy)]
 pub struct Lqr {
     model: NominalModel,
@@ -22,6 +23,7 @@ pub struct Lqr {
 }
 
 impl Lqr {
+    /// Linearises the nominal model of `config` and solves (101) for K.
     pub fn new(config: &Config) -> Result<Self, DesignError> {
         let model = NominalModel::from_config(&config.plant);
         let refs = References::from_config(config);
@@ -46,14 +48,17 @@ impl Lqr {
         (self.a, self.b)
     }
 
+    /// P of the Riccati equation (101).
     pub fn riccati_p(&self) -> Matrix4<f64> {
         self.p
     }
 
+    /// K = R^-1 B~^T P of (102).
     pub fn gain(&self) -> SMatrix<f64, 2, 4> {
         self.k
     }
 
+    /// The command u1 = -K x at one measurement (the caller checked it).
     #[inline]
     pub fn eval(&self, m: &Measurement) -> Result<Command, LawError> {
         let r = self.refs.eval(m.t_s);

@@ -45,6 +45,7 @@ pub fn lyapunov4(a: &Matrix4<f64>, q: &Matrix4<f64>) -> Option<Matrix4<f64>> {
     accept(lyapunov_residual(a, &p, q), a.norm(), p.norm(), q.norm()).then_some(p)
 }
 
+/// ||A^T P + P A + Q||, the unscaled residual of a Lyapunov solution.
 pub fn lyapunov_residual<const N: usize>(
     a: &SMatrix<f64, N, N>,
     p: &SMatrix<f64, N, N>,
@@ -112,6 +113,7 @@ fn newton_refine(a: &Matrix4<f64>, s: &Matrix4<f64>, q: &Matrix4<f64>, p: &Matri
     (care_residual(a, s, q, &next) <= care_residual(a, s, q, p)).then_some(next)
 }
 
+/// ||A^T P + P A - P S P + Q||, the unscaled residual of a Riccati solution.
 pub fn care_residual(a: &Matrix4<f64>, s: &Matrix4<f64>, q: &Matrix4<f64>, p: &Matrix4<f64>) -> f64 {
     (a.transpose() * p + p * a - p * s * p + q).norm()
 }

@@ -5,49 +5,78 @@ use turret_config::PlantConfig;
 /// Constant physical parameters, with the derived linkage constants s1, s2, s3 of (19).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Params {
+    /// Turret mass m1.
     pub m1_kg: f64,
+    /// Barrel mass m2.
     pub m2_kg: f64,
+    /// r1 of (1a).
     pub r1_m: f64,
+    /// r2 of (1b).
     pub r2_m: f64,
+    /// Gravity g.
     pub g_m_s2: f64,
+    /// Turret gear ratio N.
     pub n_gear: f64,
+    /// Motor torque constant kt.
     pub kt_nm_per_a: f64,
+    /// Motor back-EMF constant ke.
     pub ke_v_s_per_rad: f64,
+    /// Motor inertia J (nominal; Section VI varies it in time).
     pub j_kg_m2: f64,
+    /// Motor viscous friction Bm (nominal).
     pub bm_nm_s_per_rad: f64,
+    /// Viscous friction Ba (nominal).
     pub ba_nm_s_per_rad: f64,
+    /// Viscous friction Bb (nominal).
     pub bb_nm_s_per_rad: f64,
+    /// Linkage length la of (12).
     pub la_m: f64,
+    /// Linkage length ldt of (12).
     pub ldt_m: f64,
+    /// Linkage angle a0 of (12).
     pub a0_rad: f64,
+    /// Linkage constant s1 of (19).
     pub s1: f64,
+    /// Linkage constant s2 of (19).
     pub s2: f64,
+    /// Linkage constant s3 of (19).
     pub s3: f64,
 }
 
 /// The parameters that vary in time (Section VI), evaluated at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TimeVarying {
+    /// J(t).
     pub j_kg_m2: f64,
+    /// Bm(t).
     pub bm_nm_s_per_rad: f64,
+    /// Ba(t).
     pub ba_nm_s_per_rad: f64,
+    /// Bb(t).
     pub bb_nm_s_per_rad: f64,
+    /// Disturbance torque dt(t) of the motor.
     pub dt_nm: f64,
+    /// Disturbance torque d1(t) of the turret.
     pub d1_nm: f64,
+    /// Disturbance torque d2(t) of the barrel (with the cylinder's ft).
     pub d2_nm: f64,
 }
 
 /// Electric-cylinder linkage at one barrel angle: phi = th2 + a0 and the cylinder length L of (12).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Linkage {
+    /// sin(phi).
     pub sin_phi: f64,
+    /// cos(phi).
     pub cos_phi: f64,
+    /// Cylinder length L.
     pub l_m: f64,
 }
 
 impl Params {
+    /// The parameters of a `[plant]` (or truth) table, with s1, s2, s3 computed from it.
     pub fn from_config(p: &PlantConfig) -> Params {
-        let [s1, s2, s3] = crate::linkage_constants(p);
+        let [s1, s2, s3] = p.linkage_constants();
         Params {
             m1_kg: p.m1_kg,
             m2_kg: p.m2_kg,
@@ -83,6 +112,7 @@ impl Params {
         }
     }
 
+    /// The linkage at barrel angle `th2_rad`.
     #[inline]
     pub fn linkage(&self, th2_rad: f64) -> Linkage {
         let (sin_phi, cos_phi) = (th2_rad + self.a0_rad).sin_cos();

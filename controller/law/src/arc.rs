@@ -13,11 +13,15 @@ pub struct ArcOutput {
     pub u_v: [f64; 2],
     /// alpha-hat' of the adaptive law (80).
     pub alpha_hat_dot: f64,
+    /// Tracking-error state x = [e1, e1', e2, e2'].
     pub x: [f64; 4],
+    /// Measured base-space angles theta_hat = theta + theta_bar, rad.
     pub theta_hat_rad: [f64; 2],
+    /// Pi-hat of (79), the bound of the lumped uncertainty.
     pub pi_hat: f64,
     /// Effective per-axis gains K_1, K_2 (V per unit of s_i), after the cap when it applies.
     pub gain: [f64; 2],
+    /// [`flags`] bits: GAIN_CAPPED, SATURATED.
     pub flags: u32,
 }
 
@@ -38,6 +42,7 @@ pub struct ArcLaw {
 }
 
 impl ArcLaw {
+    /// Designs the law of `config`: P_i from the Lyapunov equation of each axis, the nominal model of `[plant]`.
     pub fn new(config: &Config) -> Result<Self, DesignError> {
         let c = &config.controller;
         let mut p = [Matrix2::zeros(); 2];
@@ -96,6 +101,7 @@ impl ArcLaw {
         self.p
     }
 
+    /// The nominal model the law is evaluated on.
     pub fn model(&self) -> &NominalModel {
         &self.model
     }
@@ -115,6 +121,8 @@ impl ArcLaw {
         let s =
             [self.p[0][(1, 0)] * x[0] + self.p[0][(1, 1)] * x[1], self.p[1][(1, 0)] * x[2] + self.p[1][(1, 1)] * x[3]];
         let b = [t.b12, t.b22];
+        // The cap lambda_cap / B_i2 and varpi divide by the input gains: positive for every physical state.
+        debug_assert!(b.iter().all(|v| v.is_nan() || *v > 0.0), "input gains B12, B22 must be positive: {b:?}");
         let phi = [2.0 * b[0] * s[0], 2.0 * b[1] * s[1]];
         let phi_norm = (phi[0] * phi[0] + phi[1] * phi[1]).sqrt();
         let big_pi = alpha_hat * pi_hat;
@@ -167,6 +175,7 @@ pub struct ContinuousArc {
 }
 
 impl ContinuousArc {
+    /// The continuous law of `config` (the sampled law's design, without the cap).
     pub fn new(config: &Config) -> Result<Self, DesignError> {
         Ok(ContinuousArc {
             law: ArcLaw::new(config)?,
@@ -175,6 +184,7 @@ impl ContinuousArc {
         })
     }
 
+    /// The law it evaluates.
     pub fn law(&self) -> &ArcLaw {
         &self.law
     }

@@ -6,7 +6,6 @@
 //! (Section VI's disturbances are zero-mean sinusoids).
 
 use crate::Measurement;
-use std::f64::consts::PI;
 use turret_config::{PlantConfig, ReferenceSample};
 
 /// Nominal constants of the model.
@@ -48,20 +47,23 @@ pub struct ModelTerms {
     pub m2_inv_inertia: f64,
     /// H2 of (33).
     pub h2: f64,
-    /// B12 = kt N D-bar (38), B22 = M2 s1 (46).
+    /// B12 = kt N D-bar (38).
     pub b12: f64,
+    /// B22 = M2 s1 (46).
     pub b22: f64,
-    /// omega + f12 of (41)-(42) and f22 of (48): the nominal drift of x12' and x22' with zero input.
+    /// omega + f12 of (41)-(42): the nominal drift of x12' with zero input.
     pub drift12: f64,
+    /// f22 of (48): the nominal drift of x22' with zero input.
     pub drift22: f64,
     /// G1 H1 - ke N^2 - N^2 Bm-bar, the rate coefficient in (37) and (69).
     pub c12: f64,
 }
 
 impl NominalModel {
+    /// The nominal model of the `[plant]` parameters, with zero nominal disturbances.
     pub fn from_config(p: &PlantConfig) -> NominalModel {
         // (19): s1, s2, s3 of the electric cylinder linkage.
-        let k3 = 4.0 * PI * PI * p.eta * p.n_tilde * p.n_tilde * p.la_m * p.ldt_m * p.ldt_m / (p.ph_m * p.ph_m);
+        let [s1, s2, s3] = p.linkage_constants();
         NominalModel {
             m1_kg: p.m1_kg,
             m2_kg: p.m2_kg,
@@ -78,9 +80,9 @@ impl NominalModel {
             la_m: p.la_m,
             ldt_m: p.ldt_m,
             a0_rad: p.a0_rad,
-            s1: 2.0 * PI * p.eta * p.n_tilde * p.ldt_m * p.km_nm_per_a / p.ph_m,
-            s2: k3 * (p.ja_kg_m2 + p.jb_kg_m2),
-            s3: k3,
+            s1,
+            s2,
+            s3,
             d1_bar: 0.0,
             dt_bar: 0.0,
             d2_bar: 0.0,

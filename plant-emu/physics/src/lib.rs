@@ -12,36 +12,17 @@
 //! one step per millisecond is accurate to ~1e-7 rad over 10 s; the stiff continuous closed loop is the
 //! simulator's business and uses [`Plant::derivative`].
 
-use std::f64::consts::PI;
+#![warn(missing_docs)]
+
 use std::fmt;
-use turret_config::{Config, PlantConfig, Sinusoid, UncertaintyConfig};
+use turret_config::{Config, Sinusoid, UncertaintyConfig};
+pub use turret_signals::Measurement;
 
 mod physics;
 
 pub use physics::{Linkage, Params};
 
-/// What an IMU and the joint encoders give at one sample.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct PlantSample {
-    /// Periods integrated since t = 0.
-    pub step: u64,
-    /// Model time, `step * T` (computed, never accumulated).
-    pub t_s: f64,
-    pub theta_rad: [f64; 2],
-    pub theta_dot_rad_s: [f64; 2],
-    /// Road excitation theta_bar and its two derivatives.
-    pub theta_bar_rad: [f64; 2],
-    pub theta_bar_dot_rad_s: [f64; 2],
-    pub theta_bar_ddot_rad_s2: [f64; 2],
-}
-
-impl PlantSample {
-    /// Base-space (measured) angles theta_hat = theta + theta_bar.
-    pub fn theta_hat_rad(&self) -> [f64; 2] {
-        [self.theta_rad[0] + self.theta_bar_rad[0], self.theta_rad[1] + self.theta_bar_rad[1]]
-    }
-}
-
+/// Why a step was not taken.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PlantError {
     /// The commanded voltage was NaN or infinite; the step was not taken.
@@ -97,14 +78,17 @@ impl Plant {
         }
     }
 
+    /// The integration period T (one RK4 step), s.
     pub fn period_s(&self) -> f64 {
         self.period_s
     }
 
+    /// Periods integrated since t = 0.
     pub fn steps(&self) -> u64 {
         self.steps
     }
 
+    /// Model time, `steps * T` (computed, never accumulated), s.
     pub fn time_s(&self) -> f64 {
         self.steps as f64 * self.period_s
     }
@@ -114,6 +98,7 @@ impl Plant {
         self.z
     }
 
+    /// The constant parameters (the truth plant's).
     pub fn params(&self) -> &Params {
         &self.params
     }
@@ -148,6 +133,7 @@ impl Plant {
             return Err(PlantError::NonFiniteInput);
         }
         let h = self.period_s;
+        debug_assert!(h > 0.0 && h.is_finite(), "the period is validated positive: {h}");
         let t = self.time_s();
         let z = self.z;
         let k1 = self.derivative(t, &z, u_v);
@@ -166,14 +152,14 @@ impl Plant {
         Ok(())
     }
 
-    /// The sample an IMU and the encoders would give now.
+    /// The sample an IMU and the encoders would give now (at model time [`time_s`](Self::time_s), step
+    /// [`steps`](Self::steps)).
     #[inline]
-    pub fn sample(&self) -> PlantSample {
+    pub fn sample(&self) -> Measurement {
         let t = self.time_s();
         let [b1, b1d, b1dd] = self.road[0].eval3(t);
         let [b2, b2d, b2dd] = self.road[1].eval3(t);
-        PlantSample {
-            step: self.steps,
+        Measurement {
             t_s: t,
             theta_rad: [self.z[0], self.z[2]],
             theta_dot_rad_s: [self.z[1], self.z[3]],
@@ -187,13 +173,6 @@ impl Plant {
 #[inline]
 fn axpy(z: &[f64; 4], a: f64, k: &[f64; 4]) -> [f64; 4] {
     [z[0] + a * k[0], z[1] + a * k[1], z[2] + a * k[2], z[3] + a * k[3]]
-}
-
-/// The linkage constants s1, s2, s3 of (19) for a parameter set.
-pub fn linkage_constants(p: &PlantConfig) -> [f64; 3] {
-    let k = 4.0 * PI * PI * p.eta * p.n_tilde * p.n_tilde * p.la_m * p.ldt_m * p.ldt_m / (p.ph_m * p.ph_m);
-    let s1 = 2.0 * PI * p.eta * p.n_tilde * p.ldt_m * p.km_nm_per_a / p.ph_m;
-    [s1, k * (p.ja_kg_m2 + p.jb_kg_m2), k]
 }
 
 #[cfg(test)]

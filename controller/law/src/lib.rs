@@ -1,8 +1,14 @@
 //! Nominal model of the marching turret-barrel in the paper's state-space form, and the control laws:
 //! adaptive robust control (ARC) paper-exact and sampled, and the LQR baseline.
 //!
+//! Where the paper's law is: `arc.rs` (ARC (69)-(81): the adaptive law (80), Pi-hat (79) through
+//! [`NominalModel::pi_hat`], the per-axis gain cap), `model.rs` (the state-space model), `lqr.rs`, `solve.rs`,
+//! and here the sampled step ([`SampledController::update`]: forward Euler of alpha-hat, its clamp).
+//!
 //! Pure: no I/O, no clocks, no allocation in [`SampledController::update`]. The shells (the real-time
 //! `controller` binary, `turret sim`) feed [`Measurement`]s and publish [`Command`]s.
+
+#![warn(missing_docs)]
 
 use std::fmt;
 use turret_config::{AlphaHatUnderSaturation, Config, Law, LiveParams, Reference, ReferenceSample, live_bits};
@@ -15,19 +21,7 @@ pub mod solve;
 pub use arc::{ArcLaw, ArcOutput, ContinuousArc};
 pub use lqr::Lqr;
 pub use model::{ModelTerms, NominalModel};
-pub use turret_telemetry::flags;
-
-/// What the plant publishes at one sample: joint encoders and the IMU's road excitation.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Measurement {
-    /// Model time of the sample, s; the references are evaluated here.
-    pub t_s: f64,
-    pub theta_rad: [f64; 2],
-    pub theta_dot_rad_s: [f64; 2],
-    pub theta_bar_rad: [f64; 2],
-    pub theta_bar_dot_rad_s: [f64; 2],
-    pub theta_bar_ddot_rad_s2: [f64; 2],
-}
+pub use turret_signals::{Measurement, flags};
 
 /// One command and what it was computed from.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -74,9 +68,15 @@ impl std::error::Error for LawError {}
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DesignError {
     /// A_i = [0 1; -a_i -b_i] is not Hurwitz, so the Lyapunov equation has no positive definite P_i (axis 1 or 2).
-    NotHurwitz { axis: u8 },
+    NotHurwitz {
+        /// 1 or 2.
+        axis: u8,
+    },
     /// The Lyapunov solve for axis `axis` failed its residual check.
-    Lyapunov { axis: u8 },
+    Lyapunov {
+        /// 1 or 2.
+        axis: u8,
+    },
     /// The LQR Riccati equation (101) has no stabilising solution that passes the residual check.
     Riccati,
 }
@@ -104,20 +104,7 @@ pub const fn safe_command() -> [f64; 2] {
 /// Rejects NaN/Inf and out-of-range joint values before any law sees them.
 #[inline]
 pub fn check_measurement(m: &Measurement, max_abs_angle_rad: f64, max_abs_rate_rad_s: f64) -> Result<(), LawError> {
-    let all = [
-        m.t_s,
-        m.theta_rad[0],
-        m.theta_rad[1],
-        m.theta_dot_rad_s[0],
-        m.theta_dot_rad_s[1],
-        m.theta_bar_rad[0],
-        m.theta_bar_rad[1],
-        m.theta_bar_dot_rad_s[0],
-        m.theta_bar_dot_rad_s[1],
-        m.theta_bar_ddot_rad_s2[0],
-        m.theta_bar_ddot_rad_s2[1],
-    ];
-    if !all.iter().all(|v| v.is_finite()) {
+    if !m.is_finite() {
         return Err(LawError::NonFiniteMeasurement);
     }
     if m.theta_rad.iter().any(|v| v.abs() > max_abs_angle_rad) {
@@ -134,10 +121,12 @@ pub fn check_measurement(m: &Measurement, max_abs_angle_rad: f64, max_abs_rate_r
 pub struct References(pub [Reference; 2]);
 
 impl References {
+    /// `scenario.reference1`, `scenario.reference2`.
     pub fn from_config(config: &Config) -> References {
         References([config.scenario.reference1, config.scenario.reference2])
     }
 
+    /// theta^d and its two derivatives of both axes at `t_s`.
     #[inline]
     pub fn eval(&self, t_s: f64) -> [ReferenceSample; 2] {
         [self.0[0].eval(t_s), self.0[1].eval(t_s)]
@@ -161,6 +150,7 @@ pub struct SampledController {
 }
 
 impl SampledController {
+    /// Designs the controller of `config` (ARC always, LQR when it is the law) with alpha-hat at alpha_hat0.
     pub fn new(config: &Config) -> Result<Self, DesignError> {
         let c = &config.controller;
         let arc = ArcLaw::new(config)?;
@@ -178,14 +168,17 @@ impl SampledController {
         })
     }
 
+    /// The law it runs.
     pub fn law(&self) -> Law {
         self.law
     }
 
+    /// alpha-hat now (the value the next update uses).
     pub fn alpha_hat(&self) -> f64 {
         self.alpha_hat
     }
 
+    /// The sampling period T of the forward-Euler step, s.
     pub fn period_s(&self) -> f64 {
         self.period_s
     }
@@ -236,6 +229,7 @@ impl SampledController {
         }
         // The leakage law keeps alpha-hat >= 0 from alpha(0) >= 0 in continuous time; Euler may undershoot.
         next = next.max(0.0);
+        debug_assert!(next.is_finite() && next >= 0.0 && next <= self.alpha_hat_max.max(0.0), "alpha-hat {next}");
         let cmd =
             Command { u_v: out.u_v, alpha_hat: self.alpha_hat, x: out.x, theta_hat_rad: out.theta_hat_rad, flags };
         self.alpha_hat = next;

@@ -8,7 +8,7 @@ fn plant(config: &Config) -> Plant {
 fn initial_state_is_section_vi() {
     let p = plant(&Config::default());
     let s = p.sample();
-    assert_eq!(s.step, 0);
+    assert_eq!(p.steps(), 0);
     assert_eq!(s.theta_hat_rad(), [10.0, 10.0]);
     // thb'(0) = 0.1 rad/s, so the joints start at -0.1 rad/s for th_hat'(0) = 0.
     assert!((s.theta_dot_rad_s[0] + 0.1).abs() < 1e-15 && (s.theta_dot_rad_s[1] + 0.1).abs() < 1e-15);
