@@ -10,6 +10,7 @@
 
 pub mod channels;
 pub mod inputs;
+mod json_text;
 pub mod status;
 pub mod summary;
 pub mod trace;

@@ -36,6 +36,9 @@ pub mod flags {
 pub const TRACE_HEADER: &str = "t,e1,e1dot,e2,e2dot,theta_hat1,theta_hat2,u_m,u_c,alpha_hat,cycle,flags,\
 wake_latency_ns,compute_ns,response_ns,state_age_ns,round_trip_ns,plant_wake_ns";
 
+/// Columns of [`TRACE_HEADER`].
+const TRACE_COLUMNS: usize = 18;
+
 /// One control cycle. `Copy` and pointer-free so the RT thread can hand it through a fixed ring.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TraceRow {
@@ -95,16 +98,25 @@ impl TraceRow {
 
     /// Parses one line written by [`TraceRow::write_csv`]; the error names the column.
     pub fn parse_csv(line: &str) -> Result<TraceRow, String> {
-        let cols: Vec<&str> = line.trim_end().split(',').collect();
-        let names: Vec<&str> = TRACE_HEADER.split(',').collect();
-        if cols.len() != names.len() {
-            return Err(format!("expected {} columns, found {}", names.len(), cols.len()));
+        // No allocation unless the line is bad: an export parses millions of these.
+        const N: usize = TRACE_COLUMNS;
+        let mut cols = [""; N];
+        let mut n = 0;
+        for c in line.trim_end().split(',') {
+            if n < N {
+                cols[n] = c;
+            }
+            n += 1;
         }
+        if n != N {
+            return Err(format!("expected {N} columns, found {n}"));
+        }
+        let name = |i: usize| TRACE_HEADER.split(',').nth(i).unwrap_or("?");
         let f = |i: usize| -> Result<f64, String> {
-            cols[i].parse::<f64>().map_err(|_| format!("column `{}`: not a number: {:?}", names[i], cols[i]))
+            cols[i].parse::<f64>().map_err(|_| format!("column `{}`: not a number: {:?}", name(i), cols[i]))
         };
         let u = |i: usize| -> Result<u64, String> {
-            cols[i].parse::<u64>().map_err(|_| format!("column `{}`: not an integer: {:?}", names[i], cols[i]))
+            cols[i].parse::<u64>().map_err(|_| format!("column `{}`: not an integer: {:?}", name(i), cols[i]))
         };
         let o =
             |i: usize| -> Result<Option<u64>, String> { if cols[i].is_empty() { Ok(None) } else { u(i).map(Some) } };
@@ -428,6 +440,13 @@ mod tests {
     fn parse_names_the_bad_column() {
         let e = TraceRow::parse_csv("0,1,2,3,4,5,6,7,8,x,0,0,,,,,,").unwrap_err();
         assert!(e.contains("alpha_hat"), "{e}");
+        assert_eq!(TRACE_COLUMNS, TRACE_HEADER.split(',').count());
+        for bad in ["0,1,2", "0,1,2,3,4,5,6,7,8,9,0,0,,,,,,,", "0,1,2,3,4,5,6,7,8,9,0,0,,,,,,,,,,,,"] {
+            let e = TraceRow::parse_csv(bad).unwrap_err();
+            assert!(e.contains("expected 18 columns"), "{bad}: {e}");
+        }
+        let e = TraceRow::parse_csv("0,1,2,3,4,5,6,7,8,9,0,0,,,,,,-5").unwrap_err();
+        assert!(e.contains("plant_wake_ns"), "{e}");
     }
 
     #[test]
