@@ -179,7 +179,12 @@ fn bridge_on_loopback_carries_the_trace_and_its_sigkill_leaves_the_run_undisturb
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let mut run = Proc::spawn("turret-run", turret_run(&cfg, &dir, 6, &[]), tmp.path());
     assert!(wait_for(Duration::from_secs(20), || dir.join("trace.csv").exists()), "the run wrote no trace");
-    let mut bridge = Proc::spawn("bridge", bridge(&dir, &endpoint, &["--from-start"]), tmp.path());
+    // Found by the run's own service prefix (what `turret run` prints), not by its directory.
+    let run_prefix = std::fs::read_to_string(dir.join("service-prefix")).expect("turret run names its prefix");
+    let run_prefix = run_prefix.trim().to_string();
+    let mut by_prefix = Command::new(turret_bin());
+    by_prefix.args(["bridge", "--prefix", &run_prefix, "--from-start", "--listen", &endpoint]);
+    let mut bridge = Proc::spawn("bridge", by_prefix, tmp.path());
     let mut watch_json = Command::new(turret_bin());
     watch_json.args(["watch", "--json", "--duration", "3", "--connect", &endpoint]);
     let mut watch_json = Proc::spawn("watch-json", watch_json, tmp.path());
@@ -228,8 +233,15 @@ fn bridge_on_loopback_carries_the_trace_and_its_sigkill_leaves_the_run_undisturb
     // The watch may stop between a cycle's loop and timing samples.
     assert!(timing + 1 >= loops.len(), "{timing} timing samples for {} loop samples", loops.len());
     assert!(got.iter().any(|(k, _)| k.ends_with("/status")), "no status received");
-    let prefix = &config.rt.service_prefix;
-    assert!(got.iter().all(|(k, _)| k.starts_with(&format!("turret/{prefix}/"))), "keys: {:?}", got.first());
+    // The keys carry the run's own prefix (the configured one made unique per run), so two runs never share them.
+    let base = &config.rt.service_prefix;
+    assert!(run_prefix.starts_with(&format!("{base}-")), "{run_prefix} is not made from {base}");
+    assert!(got.iter().all(|(k, _)| k.starts_with(&format!("turret/{run_prefix}/"))), "keys: {:?}", got.first());
+    assert!(
+        bridge.stderr().contains(&format!("{}", dir.display())),
+        "the bridge did not find the run:\n{}",
+        bridge.stderr()
+    );
 
     // The view showed the cycles advancing.
     let screen = view.stdout();
@@ -263,4 +275,17 @@ fn watch_names_an_unreachable_bridge_and_bad_arguments() {
     let r = run_to_end("bridge-rate", cmd, tmp.path(), Duration::from_secs(60));
     assert_eq!(r.code(), Some(2), "{}", r.stderr);
     assert!(r.stderr.contains("--rate-hz"), "{}", r.stderr);
+
+    // A prefix no running run has: exit 1 naming it; --run and --prefix together, or neither: usage.
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["bridge", "--prefix", "telemetry-no-such-run-prefix"]);
+    let r = run_to_end("bridge-prefix", cmd, tmp.path(), Duration::from_secs(60));
+    assert_eq!(r.code(), Some(1), "{}", r.stderr);
+    assert!(r.stderr.contains("--prefix telemetry-no-such-run-prefix"), "{}", r.stderr);
+    for args in [&["bridge", "--prefix", "p", "--run", "x"][..], &["bridge"][..]] {
+        let mut cmd = Command::new(turret_bin());
+        cmd.args(args);
+        let r = run_to_end("bridge-usage", cmd, tmp.path(), Duration::from_secs(60));
+        assert_eq!(r.code(), Some(2), "{args:?}: {}", r.stderr);
+    }
 }

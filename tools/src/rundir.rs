@@ -21,7 +21,8 @@ pub struct OutputArgs {
 }
 
 /// Names (or suffixes) of what `turret run`, `turret sim` and `turret report` write into a run directory.
-const RUN_FILES: [&str; 6] = ["config.toml", "trace.csv", "summary.json", "report.txt", "integrator.json", "rss.csv"];
+const RUN_FILES: [&str; 7] =
+    ["config.toml", "trace.csv", "summary.json", "report.txt", "integrator.json", "rss.csv", "service-prefix"];
 const RUN_SUFFIXES: [&str; 4] = [".hlog", "-status.json", ".svg", ".png"];
 
 fn is_run_file(name: &str) -> bool {

@@ -1,4 +1,4 @@
-//! `turret bridge --run DIR`: republishes a live run on Zenoh, read-only.
+//! `turret bridge --run DIR` (or `--prefix P`): republishes a live run on Zenoh, read-only.
 //!
 //! The source is the run's growing trace.csv (written by the controller's non-RT writer thread) and, at the
 //! end, the two status files: the bridge opens no iceoryx2 port, so it cannot take a subscriber slot, hold a
@@ -6,13 +6,20 @@
 //! cycle the trace holds is published (or one per 1/`--rate-hz` of model time), a few hundred ms after the
 //! cycle (the writer flushes in 64 KiB blocks).
 //!
+//! `--prefix P` finds the run by its service prefix rather than subscribing to `P/state` and `P/command`
+//! itself: those services carry the plant's state and the command, not the errors, the timing or the flags the
+//! loop channels publish (the RT thread computes them and only the trace records them), each allows
+//! `ipc_types::MAX_SUBSCRIBERS` = 2 subscribers (the peer process and one monitor slot, which the bridge would
+//! take from the tools that use it), and every extra subscriber is one more queue the RT publisher fills each
+//! cycle. The running `turret run` names its run directory and prefix in its core reservation file.
+//!
 //! Nothing is read from the network: the bridge declares publishers only.
 
 use crate::UsageError;
 use crate::keys::{chunk_of, key, session_config};
 use anyhow::Context as _;
 use std::collections::VecDeque;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use turret_config::Config;
 use turret_telemetry::channels::{EventMsg, LoopMsg, PlantMsg, ProfileSample, StatusMsg, TimingMsg};
@@ -27,7 +34,10 @@ use zenoh::Wait as _;
                   messages as `turret export --mcap`): every cycle on .../loop, .../timing and .../plant (or \
                   decimated with --rate-hz), flag onsets and at the end both processes' faults on .../events, and \
                   10 times a second the status line with the last second's wake-up latency on .../status. \
-                  <prefix> is the run's service prefix (rt.service_prefix of RUN_DIR/config.toml).\n\n\
+                  <prefix> is the run's own service prefix (RUN_DIR/service-prefix, which `turret run` writes; \
+                  rt.service_prefix of RUN_DIR/config.toml for a run without it). --prefix P finds the running \
+                  `turret run` whose service prefix is P (its core reservation in /tmp/turret-cores names the run \
+                  directory) and follows that.\n\n\
                   A non-real-time process that opens no shared-memory port: the loop never waits for it, and it \
                   can be killed at any time. Nothing from the network reaches the run. Listens on loopback \
                   unless --listen says otherwise; for TLS and access control pass --zenoh-config (example: \
@@ -36,8 +46,11 @@ use zenoh::Wait as _;
 )]
 pub struct Args {
     /// The run directory to follow (`turret run --out DIR`, or runs/<stamp>).
-    #[arg(long, value_name = "DIR")]
-    pub run: PathBuf,
+    #[arg(long, value_name = "DIR", required_unless_present = "prefix", conflicts_with = "prefix")]
+    pub run: Option<PathBuf>,
+    /// Follow the running `turret run` with this service prefix (the one it prints, `<base>-<pid>-<hex>`).
+    #[arg(long, value_name = "P")]
+    pub prefix: Option<String>,
     /// Zenoh endpoint to listen on (repeatable). Default tcp/127.0.0.1:7447, or the --zenoh-config file's.
     #[arg(long, value_name = "ENDPOINT")]
     pub listen: Vec<String>,
@@ -71,10 +84,15 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     if !(args.wait_s.is_finite() && args.wait_s >= 0.0) {
         return Err(UsageError(format!("--wait-s {}: must be a number of seconds >= 0", args.wait_s)).into());
     }
-    if !args.run.is_dir() {
-        return Err(UsageError(format!("--run {}: not a directory", args.run.display())).into());
+    let run_dir = match (&args.run, &args.prefix) {
+        (Some(dir), _) => dir.clone(),
+        (None, Some(p)) => find_run(Path::new(RESERVATIONS_DIR), p)?,
+        (None, None) => unreachable!("clap requires --run or --prefix"),
+    };
+    if !run_dir.is_dir() {
+        return Err(UsageError(format!("--run {}: not a directory", run_dir.display())).into());
     }
-    let trace_path = args.run.join("trace.csv");
+    let trace_path = run_dir.join("trace.csv");
     let t_wait = Instant::now();
     while !trace_path.exists() {
         if t_wait.elapsed().as_secs_f64() > args.wait_s {
@@ -82,13 +100,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    let config_path = args.run.join("config.toml");
+    let config_path = run_dir.join("config.toml");
     let config = match std::fs::read_to_string(&config_path) {
         Ok(text) => Config::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config_path.display()))?,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Config::default(),
         Err(e) => return Err(anyhow::anyhow!("cannot read {}: {e}", config_path.display())),
     };
-    let prefix = chunk_of(args.key_prefix.as_deref().unwrap_or(&config.rt.service_prefix));
+    let run_prefix = run_prefix(&run_dir, &config)?;
+    let prefix = chunk_of(args.key_prefix.as_deref().unwrap_or(&run_prefix));
 
     let listen = if args.listen.is_empty() && args.zenoh_config.is_none() {
         vec![DEFAULT_LISTEN.to_string()]
@@ -117,7 +136,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     };
     eprintln!(
         "turret bridge: {} -> turret/{prefix}/{{loop,timing,plant,events,status}} on {}",
-        args.run.display(),
+        run_dir.display(),
         if listen.is_empty() { "the --zenoh-config endpoints".to_string() } else { listen.join(", ") }
     );
 
@@ -135,7 +154,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         for row in &rows {
             state.publish_row(row, &pubs)?;
         }
-        let ended = ["controller", "plant"].iter().all(|p| args.run.join(status_file_name(p)).exists());
+        let ended = ["controller", "plant"].iter().all(|p| run_dir.join(status_file_name(p)).exists());
         if last_status.elapsed().as_secs_f64() >= 1.0 / STATUS_HZ || ended {
             last_status = Instant::now();
             pubs.put(&pubs.status, &state.status("running", Default::default()))?;
@@ -147,7 +166,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             for row in &rows {
                 state.publish_row(row, &pubs)?;
             }
-            let statuses = read_statuses(&args.run);
+            let statuses = read_statuses(&run_dir);
             for (process, s) in &statuses {
                 for f in &s.faults {
                     pubs.put(&pubs.events, &EventMsg::from_fault(process, f))?;
@@ -165,6 +184,53 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     std::thread::sleep(Duration::from_millis(200));
     session.close().wait().map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))?;
     Ok(())
+}
+
+/// Where `turret run` records its core reservations (tools/src/run/reserve.rs): one file per core naming the
+/// holder's `run_dir=` and `prefix=`, emptied when the run ends.
+const RESERVATIONS_DIR: &str = "/tmp/turret-cores";
+/// The file in a run directory naming the run's service prefix (`turret run` writes it).
+const SERVICE_PREFIX_FILE: &str = "service-prefix";
+
+/// The run's own service prefix: `turret run` makes the configured one unique per run and writes it to
+/// DIR/service-prefix; a run started otherwise uses its configuration's.
+fn run_prefix(dir: &Path, config: &Config) -> anyhow::Result<String> {
+    let path = dir.join(SERVICE_PREFIX_FILE);
+    match std::fs::read_to_string(&path) {
+        Ok(text) if !text.trim().is_empty() => Ok(text.trim().to_string()),
+        Ok(_) => anyhow::bail!("{} is empty: it should name the run's service prefix", path.display()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(config.rt.service_prefix.clone()),
+        Err(e) => Err(anyhow::anyhow!("cannot read {}: {e}", path.display())),
+    }
+}
+
+/// The run directory of the running `turret run` whose service prefix is `prefix`, from the core reservations
+/// in `reservations` (a run's files name its directory and prefix while it runs).
+pub fn find_run(reservations: &Path, prefix: &str) -> anyhow::Result<PathBuf> {
+    let mut running: Vec<(String, PathBuf)> = Vec::new();
+    if let Ok(entries) = std::fs::read_dir(reservations) {
+        for e in entries.flatten() {
+            let Ok(text) = std::fs::read_to_string(e.path()) else { continue };
+            let field = |k: &str| text.lines().find_map(|l| l.strip_prefix(k)?.strip_prefix('=').map(str::to_string));
+            if let (Some(p), Some(dir)) = (field("prefix"), field("run_dir"))
+                && !running.iter().any(|(q, _)| *q == p)
+            {
+                running.push((p, PathBuf::from(dir)));
+            }
+        }
+    }
+    if let Some((_, dir)) = running.iter().find(|(p, _)| p == prefix) {
+        return Ok(dir.clone());
+    }
+    let known = if running.is_empty() {
+        "none is running".to_string()
+    } else {
+        format!("running: {}", running.iter().map(|(p, _)| p.as_str()).collect::<Vec<_>>().join(", "))
+    };
+    anyhow::bail!(
+        "--prefix {prefix}: no running `turret run` has this service prefix ({known}; from {}); pass --run DIR",
+        reservations.display()
+    )
 }
 
 fn read_statuses(dir: &std::path::Path) -> Vec<(String, ProcessStatus)> {
@@ -307,5 +373,46 @@ impl Live {
             counters,
             state: state.to_string(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn prefix_finds_the_running_run_and_an_unknown_one_is_named() {
+        let d = std::env::temp_dir().join(format!("turret-bridge-find-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        let holder = |dir: &str, prefix: &str| format!("pid=1\nrun_dir={dir}\ncores=0,1\nprefix={prefix}\n");
+        std::fs::write(d.join("cpu0.lock"), holder("/runs/a", "turret-11-ab")).unwrap();
+        std::fs::write(d.join("cpu1.lock"), holder("/runs/a", "turret-11-ab")).unwrap();
+        std::fs::write(d.join("cpu2.lock"), holder("/runs/b", "turret-22-cd")).unwrap();
+        // A run that ended empties its files; an older launcher wrote no prefix.
+        std::fs::write(d.join("cpu3.lock"), "").unwrap();
+        std::fs::write(d.join("cpu4.lock"), "pid=3\nrun_dir=/runs/c\ncores=4\n").unwrap();
+        assert_eq!(find_run(&d, "turret-22-cd").unwrap(), PathBuf::from("/runs/b"));
+        assert_eq!(find_run(&d, "turret-11-ab").unwrap(), PathBuf::from("/runs/a"));
+        let e = find_run(&d, "turret").unwrap_err().to_string();
+        assert!(e.contains("--prefix turret") && e.contains("turret-11-ab") && e.contains("turret-22-cd"), "{e}");
+        assert!(!e.contains("/runs/c"), "{e}");
+        let e = find_run(&d.join("missing"), "x").unwrap_err().to_string();
+        assert!(e.contains("none is running"), "{e}");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn the_keys_use_the_run_s_own_prefix() {
+        let d = std::env::temp_dir().join(format!("turret-bridge-prefix-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        let config = Config::default();
+        assert_eq!(run_prefix(&d, &config).unwrap(), config.rt.service_prefix, "no file: the configuration's");
+        std::fs::write(d.join(SERVICE_PREFIX_FILE), "turret-42-beef\n").unwrap();
+        assert_eq!(run_prefix(&d, &config).unwrap(), "turret-42-beef");
+        std::fs::write(d.join(SERVICE_PREFIX_FILE), "\n").unwrap();
+        assert!(run_prefix(&d, &config).unwrap_err().to_string().contains("service-prefix"));
+        std::fs::remove_dir_all(&d).unwrap();
     }
 }

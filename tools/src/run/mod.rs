@@ -144,14 +144,18 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         );
     }
     let dir = make_run_dir(args.out.as_deref(), &config, args.output.overwrite)?;
+    let prefix = unique_prefix(&config.rt.service_prefix);
     reservation
-        .record(&dir, &cores)
+        .record(&dir, &cores, &prefix)
         .with_context(|| format!("cannot write the core reservation in {}", reserve::DIR))?;
     reservation.inherit_into_children().context("cannot pass the core reservation to the RT processes")?;
     let config_path = dir.join("config.toml");
     std::fs::write(&config_path, config.to_toml_string())
         .with_context(|| format!("cannot write {}", config_path.display()))?;
-    let prefix = unique_prefix(&config.rt.service_prefix);
+    // The run's own prefix, for `turret bridge` (its Zenoh keys; --prefix finds the run by it).
+    let prefix_path = dir.join(SERVICE_PREFIX_FILE);
+    std::fs::write(&prefix_path, format!("{prefix}\n"))
+        .with_context(|| format!("cannot write {}", prefix_path.display()))?;
     let mode = if args.lockstep { "lockstep" } else { "run" };
     errln!(
         "turret: {mode} of {} s ({} cycles, law {}) in {}, service prefix `{prefix}`{}",
@@ -351,6 +355,9 @@ fn utc_stamp(t: SystemTime) -> String {
     let year = yoe + era * 400 + i64::from(month <= 2);
     format!("{year:04}{month:02}{day:02}T{:02}{:02}{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
 }
+
+/// The run directory's file naming the service prefix the run's processes use (config.toml has the base).
+pub const SERVICE_PREFIX_FILE: &str = "service-prefix";
 
 /// The configured prefix made unique per run, so two runs (or a crashed run's leftovers) never share services.
 fn unique_prefix(base: &str) -> String {

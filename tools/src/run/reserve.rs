@@ -167,9 +167,15 @@ pub fn reserve(dir: &Path, cores: &[usize], allow_shared: bool) -> Result<Reserv
 
 impl Reservation {
     /// Writes the holder record (pid, run directory, all cores of the run) into each held file.
-    pub fn record(&mut self, run_dir: &Path, all_cores: &[usize]) -> std::io::Result<()> {
+    /// Names the holder; `prefix` (the run's service prefix) lets `turret bridge --prefix` find the run.
+    pub fn record(&mut self, run_dir: &Path, all_cores: &[usize], prefix: &str) -> std::io::Result<()> {
         let abs = std::path::absolute(run_dir).unwrap_or_else(|_| PathBuf::from(run_dir));
-        let text = format!("pid={}\nrun_dir={}\ncores={}\n", std::process::id(), abs.display(), core_list(all_cores));
+        let text = format!(
+            "pid={}\nrun_dir={}\ncores={}\nprefix={prefix}\n",
+            std::process::id(),
+            abs.display(),
+            core_list(all_cores)
+        );
         for (_, f) in &mut self.held {
             f.set_len(0)?;
             f.seek(SeekFrom::Start(0))?;
@@ -217,7 +223,7 @@ mod tests {
     fn a_held_core_is_refused_naming_the_holder_and_released_on_drop() {
         let d = tmp("held");
         let mut a = reserve(&d, &[1, 0], false).unwrap();
-        a.record(Path::new("/some/run"), &[0, 1]).unwrap();
+        a.record(Path::new("/some/run"), &[0, 1], "p-1-a").unwrap();
         assert_eq!(a.cores(), [0, 1]);
         // flock is per open file description: a second open in this process conflicts like another process.
         let e = reserve(&d, &[1, 2], false).unwrap_err();
