@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The bridge's cost on the loop: back-to-back `turret run`s of the same length, alternately without and with
 # `turret bridge --from-start` plus a `turret watch --json` subscriber receiving every cycle over loopback,
-# then the controller's wake-up latency and response time percentiles of each (from summary.json).
+# (the watch gives up 60 s after the run: its final status can be dropped), then the controller's wake-up latency and response time percentiles of each (from summary.json).
 #
 # usage: benches/scripts/bridge_cost.sh [--duration S] [--pairs N] [--out DIR]
 set -euo pipefail
@@ -27,7 +27,7 @@ for i in $(seq 1 "$pairs"); do
             mkdir -p "$dir"
             "$turret" bridge --run "$dir" --from-start --listen "tcp/127.0.0.1:$port" 2>"$out/$mode-$i.bridge.log" &
             bpid=$!
-            "$turret" watch --json --connect "tcp/127.0.0.1:$port" --wait-s 60 >"$out/$mode-$i.watch.jsonl" \
+            "$turret" watch --json --connect "tcp/127.0.0.1:$port" --wait-s 60 --duration $((duration + 60)) >"$out/$mode-$i.watch.jsonl" \
                 2>"$out/$mode-$i.watch.log" &
             wpid=$!
         fi
