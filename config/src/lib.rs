@@ -1,6 +1,6 @@
 //! The one configuration of turret-arc, shared by `controller`, `plant-emu` and `turret`.
 //!
-//! Every section has embedded defaults: the paper's Section VI scenario and parameters, DESIGN.md's
+//! Every section has embedded defaults: the paper's Section VI scenario and parameters, docs/design.md's
 //! sampled-data and timing defaults. A TOML file only needs the keys it changes; an unknown key, a wrong
 //! type or a value that breaks a rule is refused with a [`ConfigError`] that names the key and the rule.
 //!
@@ -141,7 +141,7 @@ pub struct UncertaintyConfig {
     pub d1_nm: Sinusoid,
     /// External disturbance on the barrel, N m.
     pub d2_nm: Sinusoid,
-    /// Section VI's f_t has no place in the model (DESIGN.md section 2); when enabled it is added to d2.
+    /// Section VI's f_t has no place in the model (docs/design.md section 2); when enabled it is added to d2.
     pub ft_nm: Sinusoid,
 }
 
@@ -201,7 +201,6 @@ pub struct PlantConfig {
     pub ph_m: f64,
     pub km_nm_per_a: f64,
     pub eta: f64,
-    pub l0_m: f64,
     pub ldt_m: f64,
     pub la_m: f64,
     pub a0_rad: f64,
@@ -231,7 +230,6 @@ impl Default for PlantConfig {
             ph_m: 0.2,
             km_nm_per_a: 2.7e-3,
             eta: 0.8,
-            l0_m: 0.3,
             ldt_m: 0.4,
             la_m: 0.5,
             a0_rad: 0.6f64.asin(),
@@ -243,11 +241,23 @@ impl Default for PlantConfig {
     }
 }
 
+impl PlantConfig {
+    /// The linkage constants [s1, s2, s3] of (19) of the electric cylinder: the ONE computation, used by the
+    /// truth physics and by the controller's nominal model alike.
+    pub fn linkage_constants(&self) -> [f64; 3] {
+        use std::f64::consts::PI;
+        let k = 4.0 * PI * PI * self.eta * self.n_tilde * self.n_tilde * self.la_m * self.ldt_m * self.ldt_m
+            / (self.ph_m * self.ph_m);
+        let s1 = 2.0 * PI * self.eta * self.n_tilde * self.ldt_m * self.km_nm_per_a / self.ph_m;
+        [s1, k * (self.ja_kg_m2 + self.jb_kg_m2), k]
+    }
+}
+
 /// The control law run by the controller.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Law {
-    /// Sampled ARC with the per-axis gain cap of DESIGN.md section 3.
+    /// Sampled ARC with the per-axis gain cap of docs/design.md section 3.
     Arc,
     /// The paper's continuous-time law (69)-(81) as printed; diverges when sampled.
     ArcPaper,
@@ -521,6 +531,18 @@ impl Config {
         let config: Config = toml::from_str(text).map_err(|e| toml_refusal(text, &e))?;
         config.validate()?;
         Ok(config)
+    }
+
+    /// The defaults overlaid by the TOML file `path`, validated; None: the defaults. The ONE loader of a
+    /// configuration file (the RT binaries and `turret` alike); a file that cannot be read is refused naming it.
+    pub fn load(path: Option<&std::path::Path>) -> Result<Self, ConfigError> {
+        let Some(path) = path else { return Ok(Config::default()) };
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            key: String::new(),
+            value: String::new(),
+            rule: format!("cannot read configuration file {}: {e}", path.display()),
+        })?;
+        Config::from_toml_str(&text)
     }
 
     /// The full effective configuration as TOML, defaults filled in (what `turret config` prints).

@@ -9,10 +9,10 @@
 
 use crate::UsageError;
 use anyhow::Context;
-use controller::{LawError, Measurement, SampledController};
 use std::path::PathBuf;
 use turret_config::live::{changes_from_text, prepare, scheduled_blocks};
 use turret_config::{Config, LiveParams};
+use turret_law::{LawError, Measurement, SampledController};
 use turret_telemetry::flags;
 use turret_telemetry::inputs::{CycleRecord, Inputs, input, read_inputs, verdict};
 
@@ -88,17 +88,6 @@ struct Computed {
     schedule_set: u32,
 }
 
-fn measurement(f: &[f64; 11]) -> Measurement {
-    Measurement {
-        t_s: f[0],
-        theta_rad: [f[1], f[2]],
-        theta_dot_rad_s: [f[3], f[4]],
-        theta_bar_rad: [f[5], f[6]],
-        theta_bar_dot_rad_s: [f[7], f[8]],
-        theta_bar_ddot_rad_s2: [f[9], f[10]],
-    }
-}
-
 fn law_verdict(e: LawError) -> u8 {
     match e {
         LawError::NonFiniteMeasurement => verdict::NON_FINITE_MEASUREMENT,
@@ -120,7 +109,7 @@ impl Replayer {
             last_seq: None,
             periods_without_state: 0,
             peer_lost: false,
-            last_u_v: controller::safe_command(),
+            last_u_v: turret_law::safe_command(),
         })
     }
 
@@ -144,7 +133,7 @@ impl Replayer {
             self.apply(block);
         }
         let alpha_hat_start = self.law.alpha_hat();
-        let safe = controller::safe_command();
+        let safe = turret_law::safe_command();
         let (verdict, flags, u_v) = if r.input == input::NONE {
             self.periods_without_state = self.periods_without_state.saturating_add(1);
             let mut f = flags::STALE_INPUT;
@@ -162,7 +151,7 @@ impl Replayer {
             } else if r.input == input::FUTURE_STATE {
                 Err(verdict::FUTURE_STAMP)
             } else {
-                self.law.update(&measurement(&r.measurement)).map_err(law_verdict)
+                self.law.update(&Measurement::from_fields(&r.measurement)).map_err(law_verdict)
             };
             if !matches!(verdict, Err(verdict::OLD_SEQ)) {
                 self.last_seq = Some(r.seq);
@@ -296,12 +285,20 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         return Err(UsageError(format!("{}: no such run directory", dir.display())).into());
     }
     let config_path = dir.join("config.toml");
-    let text =
-        std::fs::read_to_string(&config_path).with_context(|| format!("cannot read {}", config_path.display()))?;
-    let config = Config::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config_path.display()))?;
     let inputs_path = dir.join("inputs.bin");
     let bytes = std::fs::read(&inputs_path).with_context(|| format!("cannot read {}", inputs_path.display()))?;
     let inputs = read_inputs(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", inputs_path.display()))?;
+    // `turret run` writes config.toml; a controller started on its own (beside a driver, say) only records
+    // its configuration in inputs.bin, which is then the one to replay with.
+    let (text, config_path) = match std::fs::read_to_string(&config_path) {
+        Ok(text) => (text, config_path),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && inputs.config.is_some() => {
+            println!("{} is missing: replaying with the configuration recorded in inputs.bin", config_path.display());
+            (inputs.config.clone().unwrap_or_default(), inputs_path.clone())
+        }
+        Err(e) => return Err(anyhow::anyhow!("cannot read {}: {e}", config_path.display())),
+    };
+    let config = Config::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", config_path.display()))?;
     if inputs.header.period_ns != config.rt.period_ns {
         anyhow::bail!(
             "{}: recorded with period {} ns, {} says rt.period_ns = {}",

@@ -8,7 +8,7 @@ fn plant(config: &Config) -> Plant {
 fn initial_state_is_section_vi() {
     let p = plant(&Config::default());
     let s = p.sample();
-    assert_eq!(s.step, 0);
+    assert_eq!(p.steps(), 0);
     assert_eq!(s.theta_hat_rad(), [10.0, 10.0]);
     // thb'(0) = 0.1 rad/s, so the joints start at -0.1 rad/s for th_hat'(0) = 0.
     assert!((s.theta_dot_rad_s[0] + 0.1).abs() < 1e-15 && (s.theta_dot_rad_s[1] + 0.1).abs() < 1e-15);
@@ -50,7 +50,7 @@ fn huge_input_gives_an_error_not_a_nan_state() {
 }
 
 /// One RK4 step per millisecond against 16 steps per millisecond over 2 s: the open loop is not stiff, so
-/// the 1 ms step is accurate to far better than the 1e-7 rad DESIGN.md promises over 10 s.
+/// the 1 ms step is accurate to far better than the 1e-7 rad docs/design.md promises over 10 s.
 #[test]
 fn rk4_at_one_millisecond_is_converged() {
     let coarse_cfg = Config::default();
