@@ -11,6 +11,7 @@
 
 pub mod channels;
 pub mod inputs;
+mod json_text;
 pub mod metrics;
 pub mod status;
 pub mod summary;
