@@ -97,31 +97,6 @@ fn plant_crash_controller_goes_safe_then_resumes_on_restart() {
     assert_eq!(status.exit, "completed");
 }
 
-/// One line of the monitor's log.
-#[derive(Debug, Clone, Copy)]
-struct Seen {
-    state: bool,
-    seq: u64,
-    flags: u32,
-    u: [f64; 2],
-}
-
-fn read_monitor(path: &std::path::Path) -> Vec<Seen> {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    text.lines()
-        .skip(1)
-        .map(|l| {
-            let c: Vec<&str> = l.split(',').collect();
-            Seen {
-                state: c[0] == "state",
-                seq: c[1].parse().unwrap(),
-                flags: c[2].parse().unwrap(),
-                u: [c[3].parse().unwrap(), c[4].parse().unwrap()],
-            }
-        })
-        .collect()
-}
-
 #[test]
 fn controller_crash_plant_goes_safe_then_new_controller_takes_over() {
     let _rt = rt_lock();

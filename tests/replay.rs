@@ -93,13 +93,14 @@ fn a_flipped_bit_or_an_edited_config_is_found_and_named() {
 
 #[test]
 fn stale_cycles_watchdog_periods_and_sensor_noise_replay_identically() {
-    // Dropped states and stall bursts (long enough to fire the 5-period watchdog) with noisy sensors: the
+    // Dropped states and stall bursts (long enough to fire a 5-period watchdog, set here: the default is 50) with noisy sensors: the
     // replay recomputes the held and safe commands from its own cycle rules, not from the record.
     let tmp = TempDir::new("replay-sim-faults");
     let cfg = tmp.write_config(
         "faults.toml",
         &format!(
-            "[scenario.timing]\nseed = 7\ndrop_state_prob = 0.05\nstall_prob = 0.01\nstall_periods = [3, 12]\n\
+            "[controller]\nwatchdog_periods = 5\n[plant]\nwatchdog_periods = 5\n\
+             [scenario.timing]\nseed = 7\ndrop_state_prob = 0.05\nstall_prob = 0.01\nstall_periods = [3, 12]\n\
              [scenario.sensor]\nseed = 3\nangle_noise_rad = 1e-4\n{SCHEDULE}"
         ),
     );

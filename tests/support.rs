@@ -404,6 +404,40 @@ pub fn assert_replays_identically(dir: &Path, cycles: u64) {
     assert!(done.stdout.contains(&format!("replayed {cycles} cycles: identical")), "{}", done.stdout);
 }
 
+/// One line of ipc-monitor's log: a state or a command that crossed the services.
+#[derive(Debug, Clone, Copy)]
+pub struct Seen {
+    pub state: bool,
+    /// The state's seq, or the seq the command answers.
+    pub seq: u64,
+    pub flags: u32,
+    /// The state's applied voltages, or the command's.
+    pub u: [f64; 2],
+}
+
+/// ipc-monitor's whole log (after it exited).
+pub fn read_monitor(path: &Path) -> Vec<Seen> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    text.lines()
+        .skip(1)
+        .enumerate()
+        .map(|(i, l)| {
+            let c: Vec<&str> = l.split(',').collect();
+            fn field<T: std::str::FromStr>(c: &[&str], j: usize, path: &Path, line: usize) -> T {
+                c.get(j).and_then(|v| v.parse().ok()).unwrap_or_else(|| {
+                    panic!("{} line {line}: not kind,seq,flags,u_m,u_c: {:?}", path.display(), c.join(","))
+                })
+            }
+            Seen {
+                state: c[0] == "state",
+                seq: field(&c, 1, path, i + 2),
+                flags: field(&c, 2, path, i + 2),
+                u: [field(&c, 3, path, i + 2), field(&c, 4, path, i + 2)],
+            }
+        })
+        .collect()
+}
+
 /// DIR/<process>-status.json (`process` = "controller" or "plant").
 pub fn read_status(dir: &Path, process: &str) -> ProcessStatus {
     let p = dir.join(status_file_name(process));

@@ -9,7 +9,10 @@
 use std::io::{self, Write};
 
 pub const MAGIC: [u8; 8] = *b"TURRETIN";
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
+/// Version 1 lacks the watchdog bits of [`input`]; its runs counted every stale period, which is what a
+/// version-2 record with those bits clear means, so it is read as well.
+pub const OLDEST_READABLE: u32 = 1;
 pub const HEADER_SIZE: usize = 64;
 pub const RECORD_SIZE: usize = 160;
 /// Bytes of change text per change record.
@@ -30,6 +33,12 @@ pub mod input {
     /// A new state stamped after the instant the controller polled: refused on a clock the replay does not
     /// have, so the verdict is recorded as an input.
     pub const FUTURE_STATE: u8 = 2;
+    /// The low bits hold the kind above; the high bits are the watchdog's other two inputs (version 2).
+    pub const KIND_MASK: u8 = 0x0f;
+    /// The controller's own period was late or skipped, so it is no evidence of the plant's silence.
+    pub const OWNER_LATE: u8 = 0x40;
+    /// The death watcher reported the plant's process gone this cycle.
+    pub const PEER_DEAD: u8 = 0x80;
 }
 
 /// What the cycle did with it.
@@ -287,8 +296,8 @@ pub fn read_inputs(bytes: &[u8]) -> Result<Inputs, InputsError> {
         return Err(head("CRC mismatch: the header is damaged".into()));
     }
     let version = get_u32(h, 8);
-    if version != VERSION {
-        return Err(head(format!("version {version}, this build reads version {VERSION}")));
+    if !(OLDEST_READABLE..=VERSION).contains(&version) {
+        return Err(head(format!("version {version}, this build reads versions {OLDEST_READABLE} to {VERSION}")));
     }
     let size = get_u32(h, 12) as usize;
     if size != RECORD_SIZE {

@@ -13,6 +13,7 @@ use std::path::PathBuf;
 use turret_config::live::{changes_from_text, prepare, scheduled_blocks};
 use turret_config::{Config, LiveParams};
 use turret_law::{LawError, Measurement, SampledController};
+use turret_rt::watchdog::Watchdog;
 use turret_telemetry::flags;
 use turret_telemetry::inputs::{CycleRecord, Inputs, input, read_inputs, verdict};
 
@@ -72,8 +73,9 @@ struct Replayer {
     schedule: Vec<(u64, LiveParams)>,
     next_set: usize,
     last_seq: Option<u64>,
-    periods_without_state: u32,
-    peer_lost: bool,
+    /// The controller's own watchdog, fed the recorded inputs (the death watcher's flag, whether the
+    /// controller's period was on time).
+    watchdog: Watchdog,
     last_u_v: [f64; 2],
 }
 
@@ -107,8 +109,7 @@ impl Replayer {
             schedule,
             next_set: 0,
             last_seq: None,
-            periods_without_state: 0,
-            peer_lost: false,
+            watchdog: Watchdog::new(config.controller.watchdog_periods),
             last_u_v: turret_law::safe_command(),
         })
     }
@@ -117,10 +118,14 @@ impl Replayer {
         self.law.apply(block);
         if block.has(turret_config::live_bits::WATCHDOG_PERIODS) {
             self.config.controller.watchdog_periods = block.watchdog_periods;
+            self.watchdog.set_window(block.watchdog_periods);
         }
     }
 
     fn step(&mut self, r: &CycleRecord, live: Option<&LiveParams>) -> Computed {
+        // As the controller's cycle: the watchdog's period first, then the changes of the cycle's boundary.
+        let kind = r.input & input::KIND_MASK;
+        self.watchdog.period(kind != input::NONE, r.input & input::OWNER_LATE == 0, r.input & input::PEER_DEAD != 0);
         let mut schedule_set = 0;
         if let Some((at, block)) = self.schedule.get(self.next_set).copied()
             && at <= r.cycle
@@ -134,21 +139,17 @@ impl Replayer {
         }
         let alpha_hat_start = self.law.alpha_hat();
         let safe = turret_law::safe_command();
-        let (verdict, flags, u_v) = if r.input == input::NONE {
-            self.periods_without_state = self.periods_without_state.saturating_add(1);
+        let (verdict, flags, u_v) = if kind == input::NONE {
             let mut f = flags::STALE_INPUT;
-            if self.periods_without_state >= self.config.controller.watchdog_periods.max(1) {
-                self.peer_lost = true;
+            if self.watchdog.is_lost() {
                 f |= flags::SAFE_COMMAND;
                 self.last_u_v = safe;
             }
-            (verdict::NO_STATE, f, if self.peer_lost { safe } else { self.last_u_v })
+            (verdict::NO_STATE, f, if self.watchdog.is_lost() { safe } else { self.last_u_v })
         } else {
-            self.periods_without_state = 0;
-            self.peer_lost = false;
             let verdict = if self.last_seq.is_some_and(|l| r.seq <= l) {
                 Err(verdict::OLD_SEQ)
-            } else if r.input == input::FUTURE_STATE {
+            } else if kind == input::FUTURE_STATE {
                 Err(verdict::FUTURE_STAMP)
             } else {
                 self.law.update(&Measurement::from_fields(&r.measurement)).map_err(law_verdict)

@@ -455,7 +455,6 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
                 let episode: Vec<&SeenState> = first_safe.map_or(Vec::new(), |i| {
                     session[i..].iter().take_while(|x| x.s.flags & state_flags::SAFE_APPLIED != 0).copied().collect()
                 });
-                // Ticks the driver skipped (seq jumps) between its last latch and the safe state.
                 // Ticks the driver may leave out of its count between its last latch and the safe state.
                 let skipped_ticks: u64 = first_safe.map_or(0, |i| excused_ticks(&session, q, session[i].s.seq, t));
                 let window = if skipped_ticks > 0 {

@@ -221,6 +221,8 @@ impl Cycle {
             clock.is_none_or(|c| watchdog::on_time(c.skipped, c.wake_ns.saturating_sub(c.release_ns), c.period_ns));
         let newest = if peer_dead { None } else { input.newest };
         let transition = self.watchdog.period(newest.is_some(), on_time, peer_dead);
+        // The watchdog's two inputs besides the state, recorded so that replay runs the same watchdog.
+        let watchdog_bits = if on_time { 0 } else { input::OWNER_LATE } | if peer_dead { input::PEER_DEAD } else { 0 };
         let cycle = self.counters.cycles;
         self.counters.cycles += 1;
         let mut schedule_set = 0;
@@ -421,7 +423,7 @@ impl Cycle {
 
         let input = CycleRecord {
             cycle,
-            input: rec_input,
+            input: rec_input | watchdog_bits,
             verdict: rec_verdict,
             flags: row.flags,
             seq: rec_seq,
