@@ -80,8 +80,24 @@ pub fn check_cpu(key: &str, cpu: usize) -> Result<(), ConfigError> {
 /// Writes `<dir>/<process>-status.json`.
 pub fn write_status(dir: &Path, status: &ProcessStatus) -> std::io::Result<()> {
     let path = dir.join(status_file_name(&status.process));
-    let text = serde_json::to_string_pretty(status).map_err(std::io::Error::other)?;
-    std::fs::write(&path, text + "\n")
+    let text = serde_json::to_string_pretty(status).map_err(std::io::Error::other)? + "\n";
+    let reserve = status_reserve_path(dir, &status.process);
+    let first = std::fs::write(&path, &text);
+    // A full disk: give the status the room reserved for it at start-up, and try again.
+    let _ = std::fs::remove_file(&reserve);
+    first.or_else(|_| std::fs::write(&path, &text))
+}
+
+/// Bytes set aside at start-up so the status file can still be written on a disk the run has filled.
+pub const STATUS_RESERVE_BYTES: usize = 64 * 1024;
+
+fn status_reserve_path(dir: &Path, process: &str) -> std::path::PathBuf {
+    dir.join(format!(".{process}-status.reserve"))
+}
+
+/// Sets [`STATUS_RESERVE_BYTES`] aside in `dir` for `process`'s status file (`write_status` frees it).
+pub fn reserve_status(dir: &Path, process: &str) -> std::io::Result<()> {
+    std::fs::write(status_reserve_path(dir, process), vec![0u8; STATUS_RESERVE_BYTES])
 }
 
 /// A stop with its exit code (docs/design.md section 4: 1 failure, 2 usage or refusal) and the message for stderr.

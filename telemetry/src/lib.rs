@@ -10,6 +10,7 @@
 //! - [`channels`]: the JSON messages and schemas of the MCAP export and the Zenoh bridge.
 
 pub mod channels;
+pub mod fault_log;
 pub mod inputs;
 mod json_text;
 pub mod metrics;
@@ -17,6 +18,7 @@ pub mod status;
 pub mod summary;
 pub mod trace;
 
+pub use fault_log::FaultLog;
 pub use status::{ExitReason, ProcessStatus, status_file_name};
 pub use summary::{AlphaSummary, FaultEvent, MetricSummary, RtSettings, Summary, TrackingSummary};
 pub use trace::{Decimation, TRACE_HEADER, TraceRow, TraceStats, TraceTail, TraceWriter, estimated_row_bytes, flags};

@@ -148,13 +148,38 @@ impl Default for Decimation {
     }
 }
 
-/// Buffered `trace.csv` writer (header first), optionally decimated.
+/// Counts the bytes its writer accepted, i.e. what reached the file.
+#[derive(Debug)]
+struct Counting<W> {
+    inner: W,
+    bytes: u64,
+}
+
+impl<W: Write> Write for Counting<W> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.bytes += n as u64;
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+/// Buffered `trace.csv` writer (header first), optionally decimated. It knows which rows reached the file
+/// ([`rows_on_file`](Self::rows_on_file)), so after a write failure the rows lost with its buffer can be counted.
 #[derive(Debug)]
 pub struct TraceWriter<W: Write> {
-    out: io::BufWriter<W>,
+    out: io::BufWriter<Counting<W>>,
     decimation: Decimation,
     rows_seen: u64,
     rows_written: u64,
+    /// Bytes handed to `out` so far (the header included).
+    bytes_written: u64,
+    /// End offsets of the rows still (partly) in the buffer, oldest first: at most a buffer's worth.
+    pending_ends: std::collections::VecDeque<u64>,
+    line: Vec<u8>,
 }
 
 impl<W: Write> TraceWriter<W> {
@@ -164,9 +189,17 @@ impl<W: Write> TraceWriter<W> {
     }
 
     pub fn with_decimation(inner: W, decimation: Decimation) -> io::Result<Self> {
-        let mut out = io::BufWriter::with_capacity(1 << 16, inner);
+        let mut out = io::BufWriter::with_capacity(1 << 16, Counting { inner, bytes: 0 });
         writeln!(out, "{TRACE_HEADER}")?;
-        Ok(Self { out, decimation, rows_seen: 0, rows_written: 0 })
+        Ok(Self {
+            out,
+            decimation,
+            rows_seen: 0,
+            rows_written: 0,
+            bytes_written: TRACE_HEADER.len() as u64 + 1,
+            pending_ends: std::collections::VecDeque::new(),
+            line: Vec::with_capacity(512),
+        })
     }
 
     /// Writes the row if the decimation keeps it; returns whether it did.
@@ -175,13 +208,27 @@ impl<W: Write> TraceWriter<W> {
         if !self.decimation.keeps(row) {
             return Ok(false);
         }
-        row.write_csv(&mut self.out)?;
+        self.line.clear();
+        row.write_csv(&mut self.line)?;
+        self.out.write_all(&self.line)?;
         self.rows_written += 1;
+        self.bytes_written += self.line.len() as u64;
+        self.pending_ends.push_back(self.bytes_written);
+        let on_file = self.out.get_ref().bytes;
+        while self.pending_ends.front().is_some_and(|&end| end <= on_file) {
+            self.pending_ends.pop_front();
+        }
         Ok(true)
     }
 
     pub fn flush(&mut self) -> io::Result<()> {
         self.out.flush()
+    }
+
+    /// Drops the writer without writing out its buffer (after a write failure, so the file ends where it
+    /// failed and a full disk is not hit again).
+    pub fn abandon(self) {
+        let _ = self.out.into_parts();
     }
 
     pub fn decimation(&self) -> Decimation {
@@ -193,9 +240,61 @@ impl<W: Write> TraceWriter<W> {
         self.rows_seen
     }
 
-    /// Rows in the file (without the header).
+    /// Rows accepted (without the header); some may still be in the buffer.
     pub fn rows_written(&self) -> u64 {
         self.rows_written
+    }
+
+    /// Rows whole in the file now (the rest of [`rows_written`](Self::rows_written) is in the buffer).
+    pub fn rows_on_file(&self) -> u64 {
+        let on_file = self.out.get_ref().bytes;
+        self.rows_written - self.pending_ends.iter().filter(|&&end| end > on_file).count() as u64
+    }
+}
+
+#[cfg(test)]
+mod writer_tests {
+    use super::*;
+
+    /// Accepts `room` bytes, then fails as a full disk does.
+    struct SmallDisk {
+        data: Vec<u8>,
+        room: usize,
+    }
+
+    impl Write for SmallDisk {
+        fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+            let n = buf.len().min(self.room - self.data.len());
+            if n == 0 {
+                return Err(io::Error::from_raw_os_error(28));
+            }
+            self.data.extend_from_slice(&buf[..n]);
+            Ok(n)
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn after_a_write_failure_it_knows_the_rows_whole_on_file() {
+        let mut w = TraceWriter::new(SmallDisk { data: Vec::new(), room: 200_000 }).unwrap();
+        let mut row = TraceRow::default();
+        let mut failed = false;
+        for k in 0..10_000u64 {
+            row.cycle = k;
+            if w.write(&row).is_err() {
+                failed = true;
+                break;
+            }
+        }
+        assert!(failed, "the small disk never filled");
+        let on_file = w.rows_on_file();
+        let (counting, _) = w.out.into_parts();
+        let text = String::from_utf8(counting.inner.data).unwrap();
+        let whole = text.matches('\n').count() as u64 - 1;
+        assert_eq!(on_file, whole, "rows_on_file disagrees with the file");
+        assert!(on_file > 0 && on_file < 10_000);
     }
 }
 

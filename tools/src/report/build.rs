@@ -49,6 +49,9 @@ pub struct Report {
     /// plant-status.json counters (deadline_misses there = commands not on time at the latch).
     pub plant_counters: BTreeMap<String, u64>,
     pub process_exit: BTreeMap<String, String>,
+    /// Per process, fault events counted per kind (`faults.<kind>` in its status, the ones its list dropped
+    /// included) and `faults_dropped`, the number left out between the first and the latest kept.
+    pub fault_counts: BTreeMap<String, BTreeMap<String, u64>>,
     /// The slowest responses (trace response_ns), worst first.
     pub worst_responses: Vec<CycleEvent>,
     /// The first cycles flagged as deadline misses in the trace.
@@ -256,7 +259,22 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
     let mut faults = Vec::new();
     let mut events = Vec::new();
     let mut process_exit = BTreeMap::new();
+    let mut fault_counts = BTreeMap::new();
     for (p, s) in &run.status {
+        let counts: BTreeMap<String, u64> = s
+            .counters
+            .iter()
+            .filter_map(|(k, v)| {
+                if k == "faults_dropped" {
+                    Some((k.clone(), *v))
+                } else {
+                    k.strip_prefix("faults.").map(|k| (k.to_string(), *v))
+                }
+            })
+            .collect();
+        if !counts.is_empty() {
+            fault_counts.insert(p.clone(), counts);
+        }
         rt.insert(p.clone(), s.rt.clone());
         // A process lists its parameter changes with its faults (kind `change`); they are events.
         for f in &s.faults {
@@ -314,6 +332,7 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
         counters,
         plant_counters: plant.map(|p| p.counters.clone()).unwrap_or_default(),
         process_exit,
+        fault_counts,
         worst_responses,
         missed_cycles,
         trace_rows: rows.len() as u64,

@@ -323,13 +323,32 @@ pub fn render_report(r: &Report) -> String {
     let extra: Vec<String> = r
         .plant_counters
         .iter()
-        .filter(|(k, _)| k.as_str() != "deadline_misses")
+        .filter(|(k, _)| k.as_str() != "deadline_misses" && k.as_str() != "faults_dropped" && !k.starts_with("faults."))
         .map(|(k, v)| format!("{k} {v}"))
         .collect();
     if !extra.is_empty() {
         let _ = writeln!(out, "  plant: {}", extra.join(", "));
     }
-    let _ = writeln!(out, "  trace: {} rows, {} cycles missing from it\n", r.trace_rows, r.trace_missing_cycles);
+    let _ = writeln!(out, "  trace: {} rows, {} cycles missing from it", r.trace_rows, r.trace_missing_cycles);
+    for (process, counts) in &r.fault_counts {
+        let kinds: Vec<String> =
+            counts.iter().filter(|(k, _)| k.as_str() != "faults_dropped").map(|(k, v)| format!("{k} {v}")).collect();
+        let dropped = counts.get("faults_dropped").copied().unwrap_or(0);
+        if kinds.is_empty() && dropped == 0 {
+            continue;
+        }
+        let _ = writeln!(
+            out,
+            "  {process} fault events: {}{}",
+            if kinds.is_empty() { "none".to_string() } else { kinds.join(", ") },
+            if dropped > 0 {
+                format!(" ({dropped} left out of the status list between its first and latest)")
+            } else {
+                String::new()
+            }
+        );
+    }
+    let _ = writeln!(out);
 
     common_sections(&mut out, s);
 

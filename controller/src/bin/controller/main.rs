@@ -79,6 +79,8 @@ fn run(args: Args) -> Result<u8, Fail> {
     let law = SampledController::new(&config).map_err(|e| fail(2, format!("refused configuration: {e}")))?;
     let out = &args.common.out;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create output directory {}", out.display()))?;
+    turret_rt::cli::reserve_status(out, "controller")
+        .with_context(|| format!("cannot set the status file's room aside in {}", out.display()))?;
     signal::install_stop_handler().map_err(|e| fail(1, e))?;
 
     // Outputs and the writer thread, spawned before the RT set-up so it keeps SCHED_OTHER and all CPUs.
@@ -279,15 +281,25 @@ fn run(args: Args) -> Result<u8, Fail> {
 
     drop(producer);
     let written = writer.join().map_err(|_| fail(1, "the writer thread panicked"))?;
-    if let Some(e) = &written.error {
-        eprintln!("{NAME}: writing outputs failed: {e}");
-        if code == 0 {
-            code = 1;
-            exit = format!("error: {e}");
-        }
+    // A failed output does not end the run (issue 11): the status names it and its rows count as lost.
+    let mut c = cycle.counters;
+    c.lost_records += written.unwritten;
+    let mut faults = written.changes;
+    faults.extend(written.faults);
+    for e in &written.errors {
+        eprintln!("{NAME}: writing an output failed, the run went on without it: {e}");
+        let lost = if e.starts_with("trace.csv") {
+            format!("; {} trace row(s) not written, counted in lost_records", written.unwritten)
+        } else {
+            String::new()
+        };
+        faults.push(turret_telemetry::FaultEvent {
+            t_s: 0.0,
+            cycle: c.cycles,
+            kind: "write_error".into(),
+            detail: format!("{e}{lost}"),
+        });
     }
-    let c = cycle.counters;
-    let mut faults = written.faults;
     if let Some(sig) = signal::stop_signal() {
         faults.push(turret_telemetry::FaultEvent {
             t_s: c.cycles as f64 * config.rt.period_s(),
@@ -332,12 +344,13 @@ fn run(args: Args) -> Result<u8, Fail> {
         .into_iter()
         .chain(turret_rt::pool::status_counters())
         .map(|(k, v)| (k.to_string(), v))
+        .chain(written.fault_counters)
         .collect(),
         faults,
         exit: exit.clone(),
     };
     write_status(out, &status).with_context(|| format!("cannot write the status file in {}", out.display()))?;
-    if written.rows != c.cycles.saturating_sub(c.lost_records) {
+    if written.rows != c.cycles.saturating_sub(cycle.counters.lost_records) {
         eprintln!("{NAME}: trace has {} rows for {} cycles ({} lost records)", written.rows, c.cycles, c.lost_records);
     }
     if code == 3 {

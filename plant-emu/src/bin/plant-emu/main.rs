@@ -24,13 +24,14 @@ use turret_rt::ring::{Consumer, RingBuffer};
 use turret_rt::setup::{RtRequest, apply};
 use turret_rt::signal;
 use turret_rt::ticker::Ticker;
-use turret_telemetry::{FaultEvent, ProcessStatus};
+use turret_telemetry::{FaultEvent, FaultLog, ProcessStatus};
 
 const NAME: &str = "plant-emu";
 const RING_RECORDS: usize = 4096;
 /// The plant's histograms, in the order the writer records them.
 const METRICS: [&str; 2] = turret_telemetry::metrics::PLANT;
-const MAX_FAULTS: usize = 1000;
+/// Fault events kept at each end of the status file's list.
+const MAX_FAULTS: usize = turret_telemetry::fault_log::KEEP_EACH_END;
 
 /// The real-time plant emulator: integrates the truth physics one period per tick on the shared 1 kHz grid,
 /// publishes the state over iceoryx2 and latches the controller's command at the next tick. Start it before
@@ -65,6 +66,8 @@ fn config_of(args: &Args) -> Result<(Config, f64), Fail> {
 
 struct WriterOutput {
     faults: Vec<FaultEvent>,
+    fault_counters: Vec<(String, u64)>,
+    /// The first I/O error, naming the output; the ring is drained to the end regardless.
     error: Option<String>,
 }
 
@@ -93,39 +96,54 @@ fn spawn_writer(
     base_time: SystemTime,
     base_mono: u64,
 ) -> std::io::Result<std::thread::JoinHandle<WriterOutput>> {
+    const HLOGS: &str = "the interval logs (round_trip, plant_wake_latency .hlog)";
     std::thread::Builder::new().name("plant-writer".into()).spawn(move || {
-        let mut faults = Vec::new();
-        let result = (|| -> std::io::Result<()> {
-            let mut set = hlogs.begin(base_time, base_mono)?;
-            let mut last_t = base_mono;
-            loop {
-                let mut got = false;
-                while let Ok(rec) = ring.pop() {
-                    got = true;
-                    if rec.t_ns != 0 {
-                        last_t = rec.t_ns;
-                        if let Some(rt) = rec.round_trip_ns {
-                            set.record(0, rec.t_ns, rt)?;
+        let mut faults = FaultLog::new(MAX_FAULTS);
+        let mut error = None;
+        // After a failure the logs are given up but the ring is still drained, so the RT thread never stalls.
+        let mut set = match hlogs.begin(base_time, base_mono) {
+            Ok(s) => Some(s),
+            Err(e) => {
+                error = Some(format!("{HLOGS}: {e}"));
+                None
+            }
+        };
+        let mut last_t = base_mono;
+        loop {
+            let mut got = false;
+            while let Ok(rec) = ring.pop() {
+                got = true;
+                if rec.t_ns != 0 {
+                    last_t = rec.t_ns;
+                    if let Some(s) = set.as_mut() {
+                        let r = match rec.round_trip_ns {
+                            Some(rt) => s.record(0, rec.t_ns, rt),
+                            None => Ok(()),
                         }
-                        set.record(1, rec.t_ns, rec.wake_latency_ns)?;
-                    }
-                    if faults.len() < MAX_FAULTS
-                        && let Some(f) = fault_of(&rec)
-                    {
-                        faults.push(f);
+                        .and_then(|()| s.record(1, rec.t_ns, rec.wake_latency_ns));
+                        if let Err(e) = r {
+                            error.get_or_insert(format!("{HLOGS}: {e}"));
+                            set = None;
+                        }
                     }
                 }
-                if !got {
-                    if ring.is_abandoned() && ring.is_empty() {
-                        break;
-                    }
-                    std::thread::sleep(Duration::from_millis(2));
+                if let Some(f) = fault_of(&rec) {
+                    faults.push(f);
                 }
             }
-            set.finish(last_t)?;
-            hlogs.flush()
-        })();
-        WriterOutput { faults, error: result.err().map(|e| e.to_string()) }
+            if !got {
+                if ring.is_abandoned() && ring.is_empty() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        if let Some(s) = set
+            && let Err(e) = s.finish(last_t).and_then(|()| hlogs.flush())
+        {
+            error.get_or_insert(format!("{HLOGS}: {e}"));
+        }
+        WriterOutput { fault_counters: faults.counters(), faults: faults.into_events(), error }
     })
 }
 
@@ -134,6 +152,8 @@ fn run(args: Args) -> Result<u8, Fail> {
     let lockstep = args.common.lockstep;
     let out = &args.common.out;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create output directory {}", out.display()))?;
+    turret_rt::cli::reserve_status(out, "plant")
+        .with_context(|| format!("cannot set the status file's room aside in {}", out.display()))?;
     signal::install_stop_handler().map_err(|e| fail(1, e))?;
 
     let hlogs = HlogStorage::create(out, &METRICS).context("cannot create the interval logs")?;
@@ -267,15 +287,13 @@ fn run(args: Args) -> Result<u8, Fail> {
 
     drop(producer);
     let written = writer.join().map_err(|_| fail(1, "the writer thread panicked"))?;
-    if let Some(e) = &written.error {
-        eprintln!("{NAME}: writing outputs failed: {e}");
-        if code == 0 {
-            code = 1;
-            exit = format!("error: {e}");
-        }
-    }
     let c: Counters = pl.counters;
     let mut faults = written.faults;
+    // A failed output does not end the run (issue 11): the status names it.
+    if let Some(e) = &written.error {
+        eprintln!("{NAME}: writing outputs failed, the run went on without them: {e}");
+        faults.push(FaultEvent { t_s: 0.0, cycle: pl.plant().steps(), kind: "write_error".into(), detail: e.clone() });
+    }
     if let Some(sig) = signal::stop_signal() {
         faults.push(FaultEvent {
             t_s: pl.plant().time_s(),
@@ -318,6 +336,7 @@ fn run(args: Args) -> Result<u8, Fail> {
         .into_iter()
         .chain(turret_rt::pool::status_counters())
         .map(|(k, v)| (k.to_string(), v))
+        .chain(written.fault_counters)
         .collect(),
         faults,
         exit,
