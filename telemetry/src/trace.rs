@@ -542,7 +542,7 @@ mod tests {
         }
         assert_eq!((w.rows_seen(), w.rows_written()), (100, 12));
         w.flush().unwrap();
-        let text = String::from_utf8(w.out.into_inner().unwrap()).unwrap();
+        let text = String::from_utf8(w.out.into_inner().unwrap().inner).unwrap();
         let cycles: Vec<u64> = text.lines().skip(1).map(|l| TraceRow::parse_csv(l).unwrap().cycle).collect();
         assert_eq!(cycles, [0, 10, 13, 20, 27, 30, 40, 50, 60, 70, 80, 90]);
         assert_eq!(Decimation::every(0), None);
