@@ -18,7 +18,7 @@ pub const METRICS: [&str; 4] = turret_telemetry::metrics::CONTROLLER;
 pub const MAX_FAULTS: usize = turret_telemetry::fault_log::KEEP_EACH_END;
 
 /// The interval logs as a write failure names them.
-const HLOGS: &str = "the interval logs (wake_latency, compute, response, state_age .hlog)";
+const HLOGS: &str = "the interval logs (wake_latency, compute_time, response_time, state_age .hlog)";
 
 #[derive(Debug, Default)]
 pub struct WriterOutput {
