@@ -37,7 +37,7 @@ impl fmt::Display for Problem {
 }
 
 impl Problem {
-    fn new(file: &str, line: Option<usize>, message: impl Into<String>) -> Self {
+    pub(crate) fn new(file: &str, line: Option<usize>, message: impl Into<String>) -> Self {
         Self { file: file.to_string(), line, message: message.into() }
     }
 }
@@ -96,6 +96,13 @@ pub struct TraceData {
     pub disorder: u64,
 }
 
+impl RunData {
+    /// Whether the run wrote a trace, and every how many cycles (as [`load_run`] reads it).
+    pub fn trace_choice(&self, expect: Option<&str>) -> (bool, u64) {
+        trace_choice(self.config.as_ref(), expect, &self.status, self.previous_summary.as_ref())
+    }
+}
+
 impl TraceData {
     pub fn missing_cycles(&self) -> u64 {
         self.gaps.iter().map(CycleGap::missing).sum()
@@ -121,6 +128,12 @@ pub struct RunData {
 /// Reads what is there. `expect` is the source the caller knows (`run`, `lockstep`), or None to infer it;
 /// files the source requires and that are missing become problems, others notes.
 pub fn load_run(dir: &Path, expect: Option<&str>) -> anyhow::Result<RunData> {
+    load_run_with(dir, expect, true)
+}
+
+/// [`load_run`], with `read_trace` false leaving trace.csv to the caller (who streams it: see
+/// [`stream_trace`] and [`RunData::trace_choice`]); the figures that would come from it are then missing.
+pub fn load_run_with(dir: &Path, expect: Option<&str>, read_trace_csv: bool) -> anyhow::Result<RunData> {
     if !dir.is_dir() {
         anyhow::bail!("run directory {} does not exist or is not a directory", dir.display());
     }
@@ -161,7 +174,9 @@ pub fn load_run(dir: &Path, expect: Option<&str>) -> anyhow::Result<RunData> {
     }
 
     let (traced, decimate) = trace_choice(run.config.as_ref(), expect, &run.status, run.previous_summary.as_ref());
-    match std::fs::read(dir.join("trace.csv")) {
+    let trace_file = if read_trace_csv { std::fs::read(dir.join("trace.csv")) } else { Ok(Vec::new()) };
+    match trace_file {
+        Ok(_) if !read_trace_csv => {}
         Ok(bytes) => {
             let t = read_trace(&bytes, decimate, &mut run.problems);
             if decimate > 1 {
@@ -290,50 +305,72 @@ fn trace_choice(
 /// Parses trace.csv; bad rows are skipped and named, the cycle column is checked for jumps (beyond the
 /// trace's decimation: every `decimate`-th cycle is expected).
 pub fn read_trace(bytes: &[u8], decimate: u64, problems: &mut Vec<Problem>) -> TraceData {
+    let mut rows = Vec::new();
+    let mut data = stream_trace(bytes, decimate, problems, |r| rows.push(r)).expect("reading a slice cannot fail");
+    data.rows = rows;
+    data
+}
+
+/// [`read_trace`] line by line from `reader`, handing each sound row to `each` (in file order) instead of
+/// keeping it: the returned data has no rows. Memory stays bounded whatever the trace's length.
+pub fn stream_trace<R: std::io::BufRead>(
+    mut reader: R,
+    decimate: u64,
+    problems: &mut Vec<Problem>,
+    mut each: impl FnMut(TraceRow),
+) -> std::io::Result<TraceData> {
     const FILE: &str = "trace.csv";
     let mut data = TraceData { decimate: decimate.max(1), ..Default::default() };
-    let text = String::from_utf8_lossy(bytes);
-    let ends_with_newline = text.ends_with('\n');
-    let lines: Vec<&str> = text.lines().collect();
-    match lines.first() {
-        None => {
-            problems.push(Problem::new(FILE, None, "empty: not even the header"));
-            return data;
-        }
-        Some(h) if h.trim_end() != TRACE_HEADER => {
-            problems.push(Problem::new(FILE, Some(1), format!("header is not the trace header `{TRACE_HEADER}`")));
-            // Still try the rows: the columns may be right.
-        }
-        Some(_) => {}
-    }
+    let mut raw = Vec::with_capacity(512);
+    let mut line_no = 0usize;
     let mut bad_rows = 0usize;
-    for (i, line) in lines.iter().enumerate().skip(1) {
-        let line_no = i + 1;
+    let mut good_rows = 0u64;
+    let mut prev: Option<u64> = None;
+    loop {
+        raw.clear();
+        if reader.read_until(b'\n', &mut raw)? == 0 {
+            break;
+        }
+        line_no += 1;
+        let has_newline = raw.last() == Some(&b'\n');
+        let text = String::from_utf8_lossy(&raw);
+        // As str::lines: without the end of line, `\r\n` included.
+        let line = text.strip_suffix('\n').unwrap_or(&text);
+        let line = line.strip_suffix('\r').unwrap_or(line);
+        if line_no == 1 {
+            if line.trim_end() != TRACE_HEADER {
+                problems.push(Problem::new(FILE, Some(1), format!("header is not the trace header `{TRACE_HEADER}`")));
+                // Still try the rows: the columns may be right.
+            }
+            continue;
+        }
         if line.trim().is_empty() {
             continue;
         }
         match TraceRow::parse_csv(line) {
             Ok(row) => {
-                if let Some(prev) = data.rows.last() {
-                    if row.cycle > prev.cycle + 1 {
-                        data.gaps.extend(CycleGap::of(line_no, prev.cycle, row.cycle, data.decimate));
-                    } else if row.cycle <= prev.cycle {
+                if let Some(prev) = prev {
+                    if row.cycle > prev + 1 {
+                        data.gaps.extend(CycleGap::of(line_no, prev, row.cycle, data.decimate));
+                    } else if row.cycle <= prev {
                         data.disorder += 1;
                         if data.disorder <= 5 {
                             problems.push(Problem::new(
                                 FILE,
                                 Some(line_no),
-                                format!("cycle {} after cycle {}: cycles must increase by one", row.cycle, prev.cycle),
+                                format!("cycle {} after cycle {prev}: cycles must increase by one", row.cycle),
                             ));
                         }
                     }
                 }
-                data.rows.push(row);
+                prev = Some(row.cycle);
+                good_rows += 1;
+                each(row);
             }
             Err(e) => {
                 bad_rows += 1;
-                let last = line_no == lines.len();
-                let msg = if last && !ends_with_newline {
+                // Only the last line can lack its end of line.
+                let msg = if !has_newline {
                     format!("truncated last row (no end of line): {e}")
                 } else {
                     format!("bad row: {e}")
@@ -345,16 +382,20 @@ pub fn read_trace(bytes: &[u8], decimate: u64, problems: &mut Vec<Problem>) -> T
             }
         }
     }
+    if line_no == 0 {
+        problems.push(Problem::new(FILE, None, "empty: not even the header"));
+        return Ok(data);
+    }
     if bad_rows > 10 {
         problems.push(Problem::new(FILE, None, format!("{bad_rows} bad rows in all (first 10 named above)")));
     }
     if data.disorder > 5 {
         problems.push(Problem::new(FILE, None, format!("{} rows out of cycle order in all", data.disorder)));
     }
-    if data.rows.is_empty() && lines.len() > 1 {
+    if good_rows == 0 && line_no > 1 {
         problems.push(Problem::new(FILE, None, "no readable row"));
     }
-    data
+    Ok(data)
 }
 
 /// The sigfig and range every `*.hlog` of a run uses (docs/design.md section 4); merged histograms auto-resize.
