@@ -289,3 +289,29 @@ fn watch_names_an_unreachable_bridge_and_bad_arguments() {
         assert_eq!(r.code(), Some(2), "{args:?}: {}", r.stderr);
     }
 }
+
+#[test]
+fn watch_ends_with_a_clear_error_when_the_bridge_goes_without_its_final_status() {
+    let tmp = TempDir::new("telemetry-watch-bridge-gone");
+    let dir = tmp.join("run");
+    let mut sim = Command::new(turret_bin());
+    sim.args(["sim", "--duration", "1", "--out"]).arg(&dir);
+    let r = run_to_end("sim", sim, tmp.path(), Duration::from_secs(60));
+    assert_eq!(r.code(), Some(0), "{}", r.stderr);
+    // A simulated run has no status files: the bridge publishes its status until it is killed.
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut bridge = Proc::spawn("bridge", bridge(&dir, &endpoint, &["--from-start"]), tmp.path());
+    let mut watch = Command::new(turret_bin());
+    watch.args(["watch", "--json", "--wait-s", "3", "--connect", &endpoint]);
+    let mut watch = Proc::spawn("watch", watch, tmp.path());
+    assert!(
+        wait_for(Duration::from_secs(30), || watch.stdout().contains("/status")),
+        "the watch received no status:\n{}\n{}",
+        watch.stderr(),
+        bridge.stderr()
+    );
+    bridge.kill9();
+    watch.expect_exit(Duration::from_secs(30), 1);
+    let err = watch.stderr();
+    assert!(err.contains("the bridge has gone") && err.contains(&endpoint), "{err}");
+}

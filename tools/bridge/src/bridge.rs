@@ -174,7 +174,15 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             }
             let state_text = statuses.iter().map(|(p, s)| format!("{p}: {}", s.exit)).collect::<Vec<_>>().join(", ");
             let counters = statuses.iter().map(|(p, s)| (p.clone(), s.counters.clone())).collect();
-            pubs.put(&pubs.status, &state.status(&state_text, counters))?;
+            // The final status is what ends a `turret watch`: it may wait for room in the queue (Block), which the
+            // per-cycle samples may not; the run is over, so the bridge's pace no longer matters.
+            let status_key = key(&prefix, "status");
+            session
+                .put(&status_key, serde_json::to_vec(&state.status(&state_text, counters))?)
+                .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .wait()
+                .map_err(|e| anyhow::anyhow!("publishing on {status_key}: {e}"))?;
             eprintln!("turret bridge: run ended ({state_text}); {} cycles published", state.published);
             break;
         }

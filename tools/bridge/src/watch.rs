@@ -16,7 +16,8 @@ use zenoh::Wait as _;
     about = "Show a bridged run live: status line, e1, e2, alpha-hat, last-second latency percentiles, events",
     after_help = "Connects as a Zenoh client to a `turret bridge` (on this machine or another) and subscribes to \
                   turret/<prefix>/{status,loop,events}. Redraws the view 4 times a second; Ctrl-C ends it. Exit 1 \
-                  if the bridge cannot be reached or nothing arrives within --wait-s."
+                  if the bridge cannot be reached, or nothing arrives within --wait-s (at the start, or since the last \
+                  message: a bridge gone without its final status)."
 )]
 pub struct Args {
     /// The bridge's endpoint, e.g. tcp/192.168.1.20:7447 (repeatable).
@@ -34,7 +35,7 @@ pub struct Args {
     /// Stop after this many seconds (default: until the run ends or Ctrl-C).
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
-    /// Give up if no message arrives within this many seconds.
+    /// Give up if no message arrives within this many seconds (at the start, or after the last one).
     #[arg(long, value_name = "S", default_value_t = 10.0)]
     pub wait_s: f64,
 }
@@ -66,6 +67,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let tty = std::io::stdout().is_terminal();
     let mut out = std::io::stdout().lock();
     let mut got_any = false;
+    let mut last_sample = Instant::now();
     loop {
         if args.duration.is_some_and(|d| started.elapsed().as_secs_f64() >= d) {
             break;
@@ -77,9 +79,21 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                 args.wait_s
             );
         }
+        // The bridge publishes its status 10 times a second while the run goes on: this long a silence means it is
+        // gone (killed, or its final status was lost), and waiting on would be forever.
+        if got_any && last_sample.elapsed().as_secs_f64() > args.wait_s {
+            out.flush()?;
+            anyhow::bail!(
+                "nothing on {key} from {} for {} s: the bridge has gone without a final status; the run's end was \
+                 not seen",
+                args.connect.join(", "),
+                args.wait_s
+            );
+        }
         let sample = sub.recv_timeout(Duration::from_millis(50)).map_err(|e| anyhow::anyhow!("{e}"))?;
         if let Some(sample) = sample {
             got_any = true;
+            last_sample = Instant::now();
             let k = sample.key_expr().as_str().to_string();
             let payload = sample.payload().to_bytes();
             let value: serde_json::Value = match serde_json::from_slice(&payload) {
