@@ -357,6 +357,33 @@ pub fn scheduled_blocks(config: &Config) -> Result<Vec<(u64, LiveParams)>, Confi
     Ok(out)
 }
 
+/// The configuration's scheduled change sets as a loop applies them, one due check per cycle boundary: the
+/// controller's cycle, the simulator and replay share it, so they agree on which set applies at which cycle.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Schedule {
+    blocks: Vec<(u64, LiveParams)>,
+    next: usize,
+}
+
+impl Schedule {
+    /// The schedule of `config`, every block prepared (off the RT thread).
+    pub fn of(config: &Config) -> Result<Schedule, ConfigError> {
+        Ok(Schedule { blocks: scheduled_blocks(config)?, next: 0 })
+    }
+
+    /// The block due at the boundary before `cycle`, if any, with its number as the input record stores it
+    /// (1 + its index). At most one per call: sets are grouped by cycle, so two never share one.
+    #[inline]
+    pub fn due(&mut self, cycle: u64) -> Option<(u32, LiveParams)> {
+        let (at, block) = *self.blocks.get(self.next)?;
+        if at > cycle {
+            return None;
+        }
+        self.next += 1;
+        Some((self.next as u32, block))
+    }
+}
+
 /// A change the configuration file schedules at model time `at_s`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -8,6 +8,7 @@
 //!   both sides, which then verifies what it opened (a service someone else created first is refused unless its
 //!   QoS, payload type and attributes are exactly the contract's);
 //! - [`create_publisher`]: refuses a second publisher on a service with a message naming it;
+//! - [`live`]: the controller's live-change service `<prefix>/live` (`turret set`);
 //! - [`peer`]: the process publishing on a service (pid and liveness, for the peer-death watcher);
 //! - [`layout`]: every payload field's offset, size and C type, the one table the C header and the Python kit
 //!   are checked against.
@@ -15,6 +16,7 @@
 //! The wire contract in words: docs/driver-contract.md.
 
 pub mod layout;
+pub mod live;
 pub mod peer;
 
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
@@ -326,7 +328,7 @@ pub fn cleanup_dead_nodes(node: &Node<Svc>) -> (u64, u64) {
     (state.cleanups, state.failed_cleanups)
 }
 
-fn foreign(service: &str, setting: &str, expected: impl fmt::Display, found: impl fmt::Display) -> IpcError {
+pub(crate) fn foreign(service: &str, setting: &str, expected: impl fmt::Display, found: impl fmt::Display) -> IpcError {
     IpcError::Foreign {
         service: service.to_string(),
         setting: setting.to_string(),

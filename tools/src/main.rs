@@ -16,6 +16,7 @@ mod replay;
 mod report;
 mod run;
 mod rundir;
+mod set;
 mod sim;
 mod sweep;
 mod zenoh_cmd;
@@ -63,6 +64,8 @@ enum Command {
     Report(report::Args),
     #[command(about = "Recompute a run's commands from its config and input record and compare them bit for bit")]
     Replay(replay::Args),
+    #[command(about = "Change targets and gains of a running controller live (answers with the cycle it took effect)")]
+    Set(set::Args),
     #[command(about = "Monte Carlo robustness campaign over drawn scenarios (and `merge` of its shards)")]
     Sweep(sweep::Args),
     #[command(about = "Write a run directory as one MCAP file (Foxglove, PlotJuggler)")]
@@ -90,6 +93,7 @@ fn main() -> ExitCode {
         Command::Sim(a) => sim::main(a),
         Command::Report(a) => report::main(a),
         Command::Replay(a) => replay::main(a),
+        Command::Set(a) => set::main(a),
         Command::Sweep(a) => sweep::main(a),
         Command::Config(a) => config_cmd::main(a),
         Command::DriverCheck(a) => driver_check::main(a),

@@ -10,7 +10,7 @@
 use crate::UsageError;
 use anyhow::Context;
 use std::path::PathBuf;
-use turret_config::live::{changes_from_text, prepare, scheduled_blocks};
+use turret_config::live::{Schedule, changes_from_text, prepare};
 use turret_config::{Config, LiveParams};
 use turret_law::{LawError, Measurement, SampledController};
 use turret_rt::watchdog::Watchdog;
@@ -70,8 +70,7 @@ pub struct Damaged {
 struct Replayer {
     law: SampledController,
     config: Config,
-    schedule: Vec<(u64, LiveParams)>,
-    next_set: usize,
+    schedule: Schedule,
     last_seq: Option<u64>,
     /// The controller's own watchdog, fed the recorded inputs (the death watcher's flag, whether the
     /// controller's period was on time).
@@ -102,12 +101,11 @@ fn law_verdict(e: LawError) -> u8 {
 impl Replayer {
     fn new(config: &Config) -> anyhow::Result<Self> {
         let law = SampledController::new(config).map_err(|e| UsageError(format!("control design: {e}")))?;
-        let schedule = scheduled_blocks(config).map_err(|e| UsageError(format!("schedule: {e}")))?;
+        let schedule = Schedule::of(config).map_err(|e| UsageError(format!("schedule: {e}")))?;
         Ok(Replayer {
             law,
             config: config.clone(),
             schedule,
-            next_set: 0,
             last_seq: None,
             watchdog: Watchdog::new(config.controller.watchdog_periods),
             last_u_v: turret_law::safe_command(),
@@ -127,12 +125,9 @@ impl Replayer {
         let kind = r.input & input::KIND_MASK;
         self.watchdog.period(kind != input::NONE, r.input & input::OWNER_LATE == 0, r.input & input::PEER_DEAD != 0);
         let mut schedule_set = 0;
-        if let Some((at, block)) = self.schedule.get(self.next_set).copied()
-            && at <= r.cycle
-        {
+        if let Some((set, block)) = self.schedule.due(r.cycle) {
             self.apply(&block);
-            self.next_set += 1;
-            schedule_set = self.next_set as u32;
+            schedule_set = set;
         }
         if let Some(block) = live {
             self.apply(block);

@@ -1,5 +1,6 @@
 //! The plots of a run, SVG and PNG, into the run directory: latency percentile distribution (HdrHistogram
-//! style), latency over time (per-interval p99 and max) and the trajectories with alpha-hat.
+//! style), latency over time (per-interval p99 and max), the trajectories with alpha-hat, and the errors
+//! around parameter changes when a run has any.
 
 use super::build::Report;
 use super::load::{METRICS, RunData};
@@ -85,6 +86,43 @@ pub fn write_run_plots(run: &RunData, report: &Report) -> anyhow::Result<Vec<Pat
         ];
         let title = format!("trajectories ({}, {})", report.summary.source, report.summary.law);
         files.extend(write_figure(&run.dir.join("trajectories"), &title, &panels, 2, (1400, 1100))?);
+        if let Some(f) = changes_figure(run, report, rows)? {
+            files.extend(f);
+        }
     }
     Ok(files)
+}
+
+/// With parameter changes (`turret set`, `[[schedule]]`): e1, e2 and alpha-hat from 1 s before the first
+/// change to 2 s after the last, each change a dashed vertical line, into `changes.svg/png`.
+fn changes_figure(
+    run: &RunData,
+    report: &Report,
+    rows: &[turret_telemetry::TraceRow],
+) -> anyhow::Result<Option<Vec<PathBuf>>> {
+    let events = &report.summary.events;
+    let (Some(first), Some(last)) = (events.first(), events.last()) else { return Ok(None) };
+    let (lo, hi) = (first.t_s - 1.0, last.t_s + 2.0);
+    let window: Vec<_> = rows.iter().filter(|r| r.t_s >= lo && r.t_s <= hi).collect();
+    if window.is_empty() {
+        return Ok(None);
+    }
+    let col = |f: fn(&turret_telemetry::TraceRow) -> f64| window.iter().map(|r| (r.t_s, f(r))).collect::<Vec<_>>();
+    let panel = |title: &str, y: &str, name: &str, pts: Vec<(f64, f64)>| {
+        let (y0, y1) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+        let mut series = vec![Series::new(name, pts)];
+        for (i, e) in events.iter().enumerate() {
+            let label = if i == 0 { "change".to_string() } else { format!("change {}", i + 1) };
+            series.push(Series::new(label, vec![(e.t_s, y0), (e.t_s, y1)]).dashed());
+        }
+        Panel::new(title, "t (s)", y).series(series).x_range(lo, hi)
+    };
+    let panels = vec![
+        panel("turret error e1", "e1 (rad)", "e1", col(|r| r.x[0])),
+        panel("barrel error e2", "e2 (rad)", "e2", col(|r| r.x[2])),
+        panel("alpha-hat", "alpha_hat", "alpha_hat", col(|r| r.alpha_hat)),
+        panel("turret voltage", "u_m (V)", "u_m", col(|r| r.u_v[0])),
+    ];
+    let title = format!("around the parameter changes ({}, {})", report.summary.source, report.summary.law);
+    Ok(Some(write_figure(&run.dir.join("changes"), &title, &panels, 2, (1400, 750))?))
 }

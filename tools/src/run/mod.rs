@@ -4,7 +4,7 @@
 //! The launcher never touches the RT path: the live status is read off the growing `trace.csv` that the
 //! controller's non-RT writer thread produces.
 
-mod ipc_dir;
+pub mod ipc_dir;
 mod live;
 mod reserve;
 

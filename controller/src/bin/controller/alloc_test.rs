@@ -10,6 +10,7 @@
 //! or the ring fails it. It prints the pool's use.
 
 use crate::cycle::{self, Clocked, Cycle, Record};
+use crate::live::{LiveAck, LiveBlock, LiveLink};
 use ipc_types::{CommandSample, StateSample};
 use turret_config::Config;
 use turret_law::SampledController;
@@ -32,7 +33,15 @@ fn controller_cycle_allocates_nothing_from_the_system_and_only_the_iceoryx2_loan
     let subscriber = ipc_types::create_subscriber(&state_service, &state_name).unwrap();
 
     let config = Config::default();
-    let mut cyc = Cycle::new(SampledController::new(&config).unwrap(), 5);
+    // The live-change channel in the loop, as in a run: a change set handed over every 100 cycles.
+    let (mut live_tx, live_rx) = RingBuffer::<LiveBlock>::new(crate::live::LIVE_RING);
+    let (ack_tx, mut ack_rx) = RingBuffer::<LiveAck>::new(crate::live::LIVE_RING);
+    let link = LiveLink { blocks: live_rx, acks: ack_tx, cycle_now: Default::default() };
+    let (_, block) =
+        turret_config::live::prepare(&config, &[turret_config::Change::parse("controller.gamma=150").unwrap()])
+            .unwrap();
+    let mut cyc = Cycle::new(SampledController::new(&config).unwrap(), 5).with_live(link);
+    let mut live_applied = 0u64;
     let (mut producer, mut consumer) = RingBuffer::<Record>::new(64);
     let period = config.rt.period_ns;
 
@@ -68,6 +77,9 @@ fn controller_cycle_allocates_nothing_from_the_system_and_only_the_iceoryx2_loan
             }
             plant_pub.loan_uninit().unwrap().write_payload(s).send().unwrap();
         }
+        if i % 100 == 50 {
+            live_tx.push(LiveBlock { change_id: i as u32, block }).unwrap();
+        }
         let now = monotonic_now_ns();
         let t_k = now - now % period;
         let clock =
@@ -96,7 +108,12 @@ fn controller_cycle_allocates_nothing_from_the_system_and_only_the_iceoryx2_loan
             }
         }
         while consumer.pop().is_ok() {}
+        while let Ok(a) = ack_rx.pop() {
+            assert_eq!(u64::from(a.change_id), a.cycle, "a change set is applied at the next cycle boundary");
+            live_applied += 1;
+        }
     }
+    assert_eq!(live_applied, total / 100, "every handed-over change set applied");
     let c = cyc.counters;
     assert!(c.rejected_states > 0 && c.stale_inputs > 0 && c.peer_losses > 0, "{c:?}");
     assert!(answered > total / 2, "{answered}");

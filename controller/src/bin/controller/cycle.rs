@@ -2,11 +2,13 @@
 //! poll the newest state (drain, keep the newest), validate, update the law, publish, hand a fixed record to
 //! the writer thread. No allocation, lock, log or syscall other than the clock and the ports.
 
+use crate::live::LiveLink;
 use iceoryx2::port::ReceiveError;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::{CommandSample, Drained, StateSample, Svc, command_flags, state_flags};
 use nix::errno::Errno;
+use turret_config::live::Schedule;
 use turret_config::{LiveParams, PeerLossPolicy, live_bits};
 use turret_law::{LawError, SampledController, flags};
 use turret_rt::monotonic_now_ns;
@@ -107,6 +109,110 @@ pub enum Outcome {
     PeerLost,
 }
 
+/// What the watchdog step decided: the state to use (None when none came or the plant is dead), the
+/// watchdog's transition, and its inputs for the replay record.
+#[derive(Debug, Clone, Copy)]
+struct Watch {
+    newest: Option<StateSample>,
+    transition: Transition,
+    bits: u8,
+}
+
+/// The changes applied at the cycle's boundary, for the record.
+#[derive(Debug, Clone, Copy)]
+struct Boundary {
+    schedule_set: u32,
+    change_id: u32,
+}
+
+/// What the steps of one cycle add up: its index, the one event it reports, extra trace flags, and the
+/// input kind and verdict of the replay record.
+#[derive(Debug, Clone, Copy)]
+struct Step {
+    cycle: u64,
+    event: Event,
+    flags: u32,
+    input: u8,
+    verdict: u8,
+}
+
+/// The cycle's time, taken once: lock-step has no clock, so every check here is on time and every timing
+/// column empty; the steps ask this instead of each looking at the clock.
+#[derive(Debug)]
+struct Timing {
+    /// Whether the cycle ran on time (its period is evidence of the plant's silence).
+    on_time: bool,
+    /// When the state was polled (clocked only).
+    t_poll_ns: Option<u64>,
+    /// Grid tick t_k and period, for the response time and the deadline (clocked only).
+    grid: Option<(u64, u64)>,
+    skipped: u64,
+    sleep_error: Option<Errno>,
+    wake_latency_ns: Option<u64>,
+    /// The law's compute time, set by the law step.
+    compute_ns: std::cell::Cell<Option<u64>>,
+}
+
+impl Timing {
+    #[inline]
+    fn begin(clock: Option<Clocked>) -> Timing {
+        match clock {
+            None => Timing {
+                on_time: true,
+                t_poll_ns: None,
+                grid: None,
+                skipped: 0,
+                sleep_error: None,
+                wake_latency_ns: None,
+                compute_ns: Default::default(),
+            },
+            Some(c) => {
+                let late_ns = c.wake_ns.saturating_sub(c.release_ns);
+                Timing {
+                    on_time: watchdog::on_time(c.skipped, late_ns, c.period_ns),
+                    t_poll_ns: Some(monotonic_now_ns()),
+                    grid: Some((c.t_k_ns, c.period_ns)),
+                    skipped: c.skipped,
+                    sleep_error: c.sleep_error,
+                    wake_latency_ns: Some(late_ns),
+                    compute_ns: Default::default(),
+                }
+            }
+        }
+    }
+
+    /// Now, when there is a clock.
+    #[inline]
+    fn now(&self) -> Option<u64> {
+        self.grid.map(|_| monotonic_now_ns())
+    }
+
+    /// The timing columns of the trace row, all of this cycle when clocked (a column this cycle did not
+    /// measure is empty, never the previous row's); lock-step rows have none.
+    #[inline]
+    fn columns(&self, row: &mut TraceRow, response_ns: Option<u64>, state: Option<&StateSample>) {
+        let Some(t_poll) = self.t_poll_ns else { return };
+        row.wake_latency_ns = self.wake_latency_ns;
+        row.compute_ns = self.compute_ns.get();
+        row.response_ns = response_ns;
+        row.state_age_ns = state.map(|s| t_poll.saturating_sub(s.t_sample_ns));
+        row.plant_wake_ns = state.map(|s| s.plant_wake_ns);
+        row.round_trip_ns = state.filter(|s| s.flags & state_flags::ROUND_TRIP_VALID != 0).map(|s| s.round_trip_ns);
+    }
+}
+
+fn verdict_code(v: &Result<turret_law::Command, Reject>) -> u8 {
+    match v {
+        Ok(_) => verdict::LAW_OK,
+        Err(Reject::OldSeq) => verdict::OLD_SEQ,
+        Err(Reject::FutureStamp) => verdict::FUTURE_STAMP,
+        Err(Reject::Law(LawError::NonFiniteMeasurement)) => verdict::NON_FINITE_MEASUREMENT,
+        Err(Reject::Law(LawError::AngleOutOfRange)) => verdict::ANGLE_OUT_OF_RANGE,
+        Err(Reject::Law(LawError::RateOutOfRange)) => verdict::RATE_OUT_OF_RANGE,
+        Err(Reject::Law(LawError::NonFiniteCommand)) => verdict::NON_FINITE_COMMAND,
+    }
+}
+
 pub struct Cycle {
     pub law: SampledController,
     pub counters: Counters,
@@ -118,10 +224,10 @@ pub struct Cycle {
     in_receive_error: bool,
     last_row: TraceRow,
     last_u_v: [f64; 2],
-    /// The configuration's scheduled change sets (prepared before the loop), the next one due, and the
-    /// peer-loss policy (a live key).
-    schedule: Vec<(u64, LiveParams)>,
-    next_set: usize,
+    /// The configuration's scheduled change sets (prepared before the loop), the live channel of
+    /// `turret set`, and the peer-loss policy (a live key).
+    schedule: Schedule,
+    live: Option<LiveLink>,
     on_peer_loss: PeerLossPolicy,
 }
 
@@ -160,16 +266,22 @@ impl Cycle {
             in_receive_error: false,
             last_row: TraceRow::default(),
             last_u_v: [0.0; 2],
-            schedule: Vec::new(),
-            next_set: 0,
+            schedule: Schedule::default(),
+            live: None,
             on_peer_loss: PeerLossPolicy::Wait,
         }
     }
 
     /// The scheduled change sets, applied at the boundary before their cycle, and the peer-loss policy.
-    pub fn with_schedule(mut self, schedule: Vec<(u64, LiveParams)>, on_peer_loss: PeerLossPolicy) -> Self {
+    pub fn with_schedule(mut self, schedule: Schedule, on_peer_loss: PeerLossPolicy) -> Self {
         self.schedule = schedule;
         self.on_peer_loss = on_peer_loss;
+        self
+    }
+
+    /// The live-change channel (`turret set`): at most one change set per cycle boundary, after the schedule's.
+    pub fn with_live(mut self, link: LiveLink) -> Self {
+        self.live = Some(link);
         self
     }
 
@@ -205,7 +317,8 @@ impl Cycle {
     }
 
     /// One control cycle on `input` (from [`poll_newest`]; its newest is None when nothing new arrived).
-    /// `clock` is None in lock-step (no time checks, no timing columns).
+    /// `clock` is None in lock-step (no time checks, no timing columns). The steps, in order: the changes
+    /// at the boundary, the watchdog, validation and the law (or the stale path), publishing, accounting.
     #[inline]
     pub fn run(
         &mut self,
@@ -214,231 +327,272 @@ impl Cycle {
         clock: Option<Clocked>,
         input: Drained<StateSample>,
     ) -> Outcome {
-        // Watchdog: the plant's death at once; its silence only over cycles this controller ran on time. The
-        // last samples of a dead plant are not used.
-        let peer_dead = self.peer.is_dead();
-        let on_time =
-            clock.is_none_or(|c| watchdog::on_time(c.skipped, c.wake_ns.saturating_sub(c.release_ns), c.period_ns));
-        let newest = if peer_dead { None } else { input.newest };
-        let transition = self.watchdog.period(newest.is_some(), on_time, peer_dead);
-        // The watchdog's two inputs besides the state, recorded so that replay runs the same watchdog.
-        let watchdog_bits = if on_time { 0 } else { input::OWNER_LATE } | if peer_dead { input::PEER_DEAD } else { 0 };
+        let timing = Timing::begin(clock);
+        let watch = self.watch(&input, &timing);
         let cycle = self.counters.cycles;
         self.counters.cycles += 1;
-        let mut schedule_set = 0;
-        if let Some((at, block)) = self.schedule.get(self.next_set).copied()
-            && at <= cycle
-        {
-            self.apply_block(&block);
-            self.next_set += 1;
-            schedule_set = self.next_set as u32;
-        }
+        let boundary = self.boundary(cycle);
         let alpha_hat_start = self.law.alpha_hat();
-        let (mut rec_input, mut rec_verdict, mut rec_seq, mut rec_m) = (input::NONE, verdict::NO_STATE, 0, [0.0; 11]);
-        let t_poll_ns = clock.map(|_| monotonic_now_ns());
-        let mut event = Event::None;
-        let mut extra_flags = 0u32;
-        if let Some(c) = clock
-            && c.skipped > 0
-        {
-            self.counters.overrun_skips += c.skipped;
-            extra_flags |= flags::OVERRUN_SKIPPED;
-            event = Event::Overrun(c.skipped);
+        let mut acc = Step { cycle, event: Event::None, flags: 0, input: input::NONE, verdict: verdict::NO_STATE };
+        self.clock_faults(&timing, &mut acc);
+        self.receive_fault(input.error, &mut acc);
+
+        let (mut row, to_publish, outcome) = match watch.newest {
+            Some(s) => {
+                if watch.transition == Transition::Back {
+                    acc.event = Event::PeerBack;
+                }
+                let (row, cmd) = self.answer(&s, &timing, &mut acc);
+                (row, Some(cmd), Outcome::Answered)
+            }
+            None => self.stale(&watch, &mut acc),
+        };
+        let response_ns = to_publish.and_then(|cmd| self.publish_step(publisher, cmd, &timing, &mut row));
+        timing.columns(&mut row, response_ns, watch.newest.as_ref());
+        self.account(ring, row, &acc, &watch, &boundary, alpha_hat_start, clock);
+        outcome
+    }
+
+    /// Watchdog: the plant's death at once; its silence only over cycles this controller ran on time. The
+    /// last samples of a dead plant are not used.
+    #[inline]
+    fn watch(&mut self, input: &Drained<StateSample>, timing: &Timing) -> Watch {
+        let peer_dead = self.peer.is_dead();
+        let newest = if peer_dead { None } else { input.newest };
+        let transition = self.watchdog.period(newest.is_some(), timing.on_time, peer_dead);
+        // The watchdog's two inputs besides the state, recorded so that replay runs the same watchdog.
+        let bits = if timing.on_time { 0 } else { input::OWNER_LATE } | if peer_dead { input::PEER_DEAD } else { 0 };
+        Watch { newest, transition, bits }
+    }
+
+    /// The changes of the boundary before `cycle`: the schedule's set due, then a live one (`turret set`).
+    #[inline]
+    fn boundary(&mut self, cycle: u64) -> Boundary {
+        let mut b = Boundary { schedule_set: 0, change_id: 0 };
+        if let Some((set, block)) = self.schedule.due(cycle) {
+            self.apply_block(&block);
+            b.schedule_set = set;
         }
-        if let Some(e) = clock.and_then(|c| c.sleep_error) {
+        if let Some(live) = self.live.as_mut().and_then(|l| l.take()) {
+            self.apply_block(&live.block);
+            b.change_id = live.change_id;
+        }
+        b
+    }
+
+    /// The clocked loop's own faults of this cycle: releases skipped after an overrun, a failed sleep.
+    #[inline]
+    fn clock_faults(&mut self, timing: &Timing, acc: &mut Step) {
+        if timing.skipped > 0 {
+            self.counters.overrun_skips += timing.skipped;
+            acc.flags |= flags::OVERRUN_SKIPPED;
+            acc.event = Event::Overrun(timing.skipped);
+        }
+        if let Some(e) = timing.sleep_error {
             self.counters.clock_faults += 1;
-            event = Event::SleepFailed(e);
+            acc.event = Event::SleepFailed(e);
         }
-        match input.error {
+    }
+
+    /// A failed receive is counted every cycle it lasts, reported once.
+    #[inline]
+    fn receive_fault(&mut self, error: Option<ReceiveError>, acc: &mut Step) {
+        match error {
             Some(e) => {
                 self.counters.receive_errors += 1;
-                if !self.in_receive_error && event == Event::None {
-                    event = Event::ReceiveFailed(e);
+                if !self.in_receive_error && acc.event == Event::None {
+                    acc.event = Event::ReceiveFailed(e);
                 }
                 self.in_receive_error = true;
             }
             None => self.in_receive_error = false,
         }
+    }
 
-        let mut row;
-        let mut to_publish: Option<CommandSample> = None;
-        let mut compute_ns = None;
-        let mut state_age_ns = None;
-        let mut round_trip_ns = None;
-        let mut plant_wake_ns = None;
-        let outcome;
-
-        match newest {
-            Some(s) => {
-                if transition == Transition::Back {
-                    event = Event::PeerBack;
-                }
-                if let Some(t) = t_poll_ns {
-                    state_age_ns = Some(t.saturating_sub(s.t_sample_ns));
-                    plant_wake_ns = Some(s.plant_wake_ns);
-                    if s.flags & state_flags::ROUND_TRIP_VALID != 0 {
-                        round_trip_ns = Some(s.round_trip_ns);
+    /// Validation of a fresh state (sequence, stamp), then the law; a refused state gets the safe command.
+    #[inline]
+    fn answer(&mut self, s: &StateSample, timing: &Timing, acc: &mut Step) -> (TraceRow, CommandSample) {
+        let m = s.measurement();
+        let future = timing.t_poll_ns.is_some_and(|t| s.t_sample_ns > t);
+        acc.input = if future { input::FUTURE_STATE } else { input::STATE };
+        let verdict = self.validate(s.seq, future).and_then(|()| self.update_law(&m, timing));
+        acc.verdict = verdict_code(&verdict);
+        if !matches!(verdict, Err(Reject::OldSeq)) {
+            self.last_seq = Some(s.seq);
+        }
+        match verdict {
+            Ok(cmd) => {
+                self.in_reject = false;
+                if cmd.flags & flags::ALPHA_CLAMPED != 0 {
+                    self.counters.alpha_clamps += 1;
+                    if !self.in_clamp && acc.event == Event::None {
+                        acc.event = Event::AlphaClamp;
                     }
-                }
-                let m = s.measurement();
-                rec_seq = s.seq;
-                rec_m = m.to_fields();
-                rec_input =
-                    if t_poll_ns.is_some_and(|t| s.t_sample_ns > t) { input::FUTURE_STATE } else { input::STATE };
-                let verdict = if self.last_seq.is_some_and(|l| s.seq <= l) {
-                    Err(Reject::OldSeq)
-                } else if t_poll_ns.is_some_and(|t| s.t_sample_ns > t) {
-                    Err(Reject::FutureStamp)
+                    self.in_clamp = true;
                 } else {
-                    let t0 = clock.map(|_| monotonic_now_ns());
-                    let r = self.law.update(&m).map_err(Reject::Law);
-                    if let Some(t0) = t0 {
-                        compute_ns = Some(monotonic_now_ns().saturating_sub(t0));
-                    }
-                    r
-                };
-                rec_verdict = match verdict {
-                    Ok(_) => verdict::LAW_OK,
-                    Err(Reject::OldSeq) => verdict::OLD_SEQ,
-                    Err(Reject::FutureStamp) => verdict::FUTURE_STAMP,
-                    Err(Reject::Law(LawError::NonFiniteMeasurement)) => verdict::NON_FINITE_MEASUREMENT,
-                    Err(Reject::Law(LawError::AngleOutOfRange)) => verdict::ANGLE_OUT_OF_RANGE,
-                    Err(Reject::Law(LawError::RateOutOfRange)) => verdict::RATE_OUT_OF_RANGE,
-                    Err(Reject::Law(LawError::NonFiniteCommand)) => verdict::NON_FINITE_COMMAND,
-                };
-                if verdict.is_ok() || !matches!(verdict, Err(Reject::OldSeq)) {
-                    self.last_seq = Some(s.seq);
+                    self.in_clamp = false;
                 }
-                match verdict {
-                    Ok(cmd) => {
-                        self.in_reject = false;
-                        if cmd.flags & flags::ALPHA_CLAMPED != 0 {
-                            self.counters.alpha_clamps += 1;
-                            if !self.in_clamp && event == Event::None {
-                                event = Event::AlphaClamp;
-                            }
-                            self.in_clamp = true;
-                        } else {
-                            self.in_clamp = false;
-                        }
-                        row = TraceRow {
-                            t_s: s.t_s,
-                            x: cmd.x,
-                            theta_hat_rad: cmd.theta_hat_rad,
-                            u_v: cmd.u_v,
-                            alpha_hat: cmd.alpha_hat,
-                            cycle,
-                            flags: cmd.flags | extra_flags,
-                            ..Default::default()
-                        };
-                        to_publish = Some(CommandSample {
-                            answers_seq: s.seq,
-                            t_state_ns: s.t_sample_ns,
-                            cycle,
-                            u_v: cmd.u_v,
-                            alpha_hat: cmd.alpha_hat,
-                            flags: 0,
-                            law_flags: cmd.flags,
-                            ..Default::default()
-                        });
-                    }
-                    Err(reason) => {
-                        self.counters.rejected_states += 1;
-                        self.counters.safe_commands += 1;
-                        if !self.in_reject {
-                            event = Event::Rejected(reason);
-                        }
-                        self.in_reject = true;
-                        row = TraceRow {
-                            t_s: if s.t_s.is_finite() { s.t_s } else { self.last_row.t_s },
-                            u_v: turret_law::safe_command(),
-                            alpha_hat: self.law.alpha_hat(),
-                            cycle,
-                            flags: flags::REJECTED_STATE | flags::SAFE_COMMAND | extra_flags,
-                            ..self.last_row
-                        };
-                        to_publish = Some(self.safe(s.seq, s.t_sample_ns, cycle));
-                    }
-                }
-                outcome = Outcome::Answered;
+                let row = TraceRow {
+                    t_s: s.t_s,
+                    x: cmd.x,
+                    theta_hat_rad: cmd.theta_hat_rad,
+                    u_v: cmd.u_v,
+                    alpha_hat: cmd.alpha_hat,
+                    cycle: acc.cycle,
+                    flags: cmd.flags | acc.flags,
+                    ..Default::default()
+                };
+                let out = CommandSample {
+                    answers_seq: s.seq,
+                    t_state_ns: s.t_sample_ns,
+                    cycle: acc.cycle,
+                    u_v: cmd.u_v,
+                    alpha_hat: cmd.alpha_hat,
+                    flags: 0,
+                    law_flags: cmd.flags,
+                    ..Default::default()
+                };
+                (row, out)
             }
-            None => {
-                self.counters.stale_inputs += 1;
-                extra_flags |= flags::STALE_INPUT;
-                if self.watchdog.is_lost() {
-                    if let Transition::Lost(cause) = transition {
-                        self.counters.peer_losses += 1;
-                        event = Event::PeerLoss;
-                        if cause == Cause::Death {
-                            self.counters.peer_deaths += 1;
-                            event = Event::PeerDeath;
-                        }
-                    }
-                    self.counters.safe_commands += 1;
-                    extra_flags |= flags::SAFE_COMMAND;
-                    to_publish = Some(self.safe(self.last_seq.unwrap_or(0), 0, cycle));
-                    outcome = Outcome::PeerLost;
-                } else {
-                    outcome = Outcome::Stale;
+            Err(reason) => {
+                self.counters.rejected_states += 1;
+                self.counters.safe_commands += 1;
+                if !self.in_reject {
+                    acc.event = Event::Rejected(reason);
                 }
-                row = TraceRow {
-                    u_v: if self.watchdog.is_lost() { turret_law::safe_command() } else { self.last_u_v },
+                self.in_reject = true;
+                let row = TraceRow {
+                    t_s: if s.t_s.is_finite() { s.t_s } else { self.last_row.t_s },
+                    u_v: turret_law::safe_command(),
                     alpha_hat: self.law.alpha_hat(),
-                    cycle,
-                    flags: extra_flags,
+                    cycle: acc.cycle,
+                    flags: flags::REJECTED_STATE | flags::SAFE_COMMAND | acc.flags,
                     ..self.last_row
                 };
+                (row, self.safe(s.seq, s.t_sample_ns, acc.cycle))
             }
         }
+    }
 
-        let mut response_ns = None;
-        if let Some(cmd) = to_publish {
-            match publish(publisher, cmd) {
-                Some(t_pub) => {
-                    self.last_u_v = cmd.u_v;
-                    if let Some(c) = clock {
-                        response_ns = Some(t_pub.saturating_sub(c.t_k_ns));
-                        if t_pub >= c.t_k_ns + c.period_ns {
-                            self.counters.deadline_misses += 1;
-                            row.flags |= flags::DEADLINE_MISS;
-                        }
-                    }
+    /// The cycle's own checks of a state before the law's: a new sequence number, not stamped after the poll.
+    #[inline]
+    fn validate(&self, seq: u64, stamped_after_poll: bool) -> Result<(), Reject> {
+        if self.last_seq.is_some_and(|l| seq <= l) {
+            Err(Reject::OldSeq)
+        } else if stamped_after_poll {
+            Err(Reject::FutureStamp)
+        } else {
+            Ok(())
+        }
+    }
+
+    /// The law's update, timed when clocked (the compute_time histogram).
+    #[inline]
+    fn update_law(&mut self, m: &turret_law::Measurement, timing: &Timing) -> Result<turret_law::Command, Reject> {
+        let t0 = timing.now();
+        let r = self.law.update(m).map_err(Reject::Law);
+        if let Some(t0) = t0 {
+            timing.compute_ns.set(Some(monotonic_now_ns().saturating_sub(t0)));
+        }
+        r
+    }
+
+    /// No fresh state: the plant holds the last command, or after the watchdog's window the safe command.
+    #[inline]
+    fn stale(&mut self, watch: &Watch, acc: &mut Step) -> (TraceRow, Option<CommandSample>, Outcome) {
+        self.counters.stale_inputs += 1;
+        acc.flags |= flags::STALE_INPUT;
+        let lost = self.watchdog.is_lost();
+        let (publish, outcome) = if lost {
+            if let Transition::Lost(cause) = watch.transition {
+                self.counters.peer_losses += 1;
+                acc.event = Event::PeerLoss;
+                if cause == Cause::Death {
+                    self.counters.peer_deaths += 1;
+                    acc.event = Event::PeerDeath;
                 }
-                None => self.counters.publish_failures += 1,
             }
-        }
+            self.counters.safe_commands += 1;
+            acc.flags |= flags::SAFE_COMMAND;
+            (Some(self.safe(self.last_seq.unwrap_or(0), 0, acc.cycle)), Outcome::PeerLost)
+        } else {
+            (None, Outcome::Stale)
+        };
+        let row = TraceRow {
+            u_v: if lost { turret_law::safe_command() } else { self.last_u_v },
+            alpha_hat: self.law.alpha_hat(),
+            cycle: acc.cycle,
+            flags: acc.flags,
+            ..self.last_row
+        };
+        (row, publish, outcome)
+    }
 
-        if let Some(c) = clock {
-            row.wake_latency_ns = Some(c.wake_ns.saturating_sub(c.release_ns));
-            row.compute_ns = compute_ns;
-            row.response_ns = response_ns;
-            row.state_age_ns = state_age_ns;
-            row.round_trip_ns = round_trip_ns;
-            row.plant_wake_ns = plant_wake_ns;
+    /// Publishes the command (zero copy) and, when clocked, accounts its deadline; returns the response
+    /// time (publish - t_k) when clocked.
+    #[inline]
+    fn publish_step(
+        &mut self,
+        publisher: &Publisher<Svc, CommandSample, ()>,
+        cmd: CommandSample,
+        timing: &Timing,
+        row: &mut TraceRow,
+    ) -> Option<u64> {
+        let Some(t_pub) = publish(publisher, cmd) else {
+            self.counters.publish_failures += 1;
+            return None;
+        };
+        self.last_u_v = cmd.u_v;
+        let (t_k, period) = timing.grid?;
+        if t_pub >= t_k + period {
+            self.counters.deadline_misses += 1;
+            row.flags |= flags::DEADLINE_MISS;
         }
+        Some(t_pub.saturating_sub(t_k))
+    }
+
+    /// The cycle's record (trace row, event, replay input) to the writer thread; the live change's
+    /// acknowledgement with the model time it took effect at.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn account(
+        &mut self,
+        ring: &mut Producer<Record>,
+        row: TraceRow,
+        acc: &Step,
+        watch: &Watch,
+        boundary: &Boundary,
+        alpha_hat_start: f64,
+        clock: Option<Clocked>,
+    ) {
         // Keep the last good row's model data for the rows of cycles without a usable state.
         let mut keep = row;
         keep.flags = 0;
         self.last_row = keep;
-
+        if let Some(l) = self.live.as_mut() {
+            l.end_cycle(acc.cycle, boundary.change_id, row.t_s);
+        }
+        let (rec_seq, rec_m) = match watch.newest {
+            Some(s) => (s.seq, s.measurement().to_fields()),
+            None => (0, [0.0; 11]),
+        };
         let input = CycleRecord {
-            cycle,
-            input: rec_input | watchdog_bits,
-            verdict: rec_verdict,
+            cycle: acc.cycle,
+            input: acc.input | watch.bits,
+            verdict: acc.verdict,
             flags: row.flags,
             seq: rec_seq,
-            change_id: 0,
-            schedule_set,
+            change_id: boundary.change_id,
+            schedule_set: boundary.schedule_set,
             measurement: rec_m,
             alpha_hat_start,
             u_v: row.u_v,
             alpha_hat_end: self.law.alpha_hat(),
         };
-        let record = Record { row, t_ns: clock.map_or(0, |c| c.release_ns), event, input };
+        let record = Record { row, t_ns: clock.map_or(0, |c| c.release_ns), event: acc.event, input };
         if ring.push(record).is_err() {
             self.counters.lost_records += 1;
         }
-        outcome
     }
 
     fn safe(&self, answers_seq: u64, t_state_ns: u64, cycle: u64) -> CommandSample {

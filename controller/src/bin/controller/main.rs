@@ -7,6 +7,7 @@ mod alloc_test;
 mod cycle;
 #[cfg(test)]
 mod fuzz_test;
+mod live;
 mod writer;
 
 use anyhow::Context;
@@ -15,7 +16,7 @@ use cycle::{Clocked, Cycle, Outcome, Record};
 use ipc_types::{CommandSample, StateSample};
 use std::process::ExitCode;
 use std::time::{Duration, Instant, SystemTime};
-use turret_config::live::{change_set_line, scheduled_blocks, scheduled_change_sets};
+use turret_config::live::{Schedule, change_set_line, scheduled_change_sets};
 use turret_config::{Config, PeerLossPolicy};
 use turret_law::SampledController;
 use turret_rt::cli::{CommonArgs, Fail, LawArg, check_cpu, effective_config, fail, run_main, write_status};
@@ -104,14 +105,18 @@ fn run(args: Args) -> Result<u8, Fail> {
         .and_then(|mut w| w.config(&config.to_toml_string()).map(|()| w))
         .with_context(|| format!("cannot create {}", inputs_path.display()))?;
     // The schedule's change sets, prepared (and their event texts built) before the loop.
-    let schedule = scheduled_blocks(&config).map_err(|e| fail(2, format!("refused configuration: {e}")))?;
+    let schedule = Schedule::of(&config).map_err(|e| fail(2, format!("refused configuration: {e}")))?;
     let schedule_text: Vec<String> =
         scheduled_change_sets(&config).iter().map(|(_, set)| change_set_line(set)).collect();
     let (mut producer, consumer) = RingBuffer::<Record>::new(RING_RECORDS);
     let base_time = SystemTime::now();
     let base_mono = monotonic_now_ns();
-    let writer = writer::spawn(trace, hlogs, consumer, base_time, base_mono, inputs, schedule_text)
+    let live_texts = live::LiveTexts::default();
+    let changes = writer::ChangeTexts { schedule: schedule_text, live: live_texts.clone() };
+    let writer = writer::spawn(trace, hlogs, consumer, base_time, base_mono, inputs, changes)
         .context("cannot start the writer thread")?;
+    // `turret set`'s server, SCHED_OTHER like the writer; it opens its service after the RT set-up.
+    let live_pending = live::spawn(&config, live_texts).map_err(|e| fail(1, e))?;
 
     let rt_settings = if lockstep {
         // No clocks in lock-step; a short timer slack keeps the polling hand-over quick.
@@ -129,6 +134,7 @@ fn run(args: Args) -> Result<u8, Fail> {
             eprintln!("{NAME}: {f}");
         }
         if config.rt.require_rt && !s.failures.is_empty() {
+            drop(live_pending);
             drop(producer);
             let _ = writer.join();
             return Err(fail(2, "refusing to run without the RT settings above (--require-rt / rt.require_rt)"));
@@ -159,8 +165,10 @@ fn run(args: Args) -> Result<u8, Fail> {
         .map_err(|e| fail(e.exit_code(), e.to_string()))?;
     let subscriber = ipc_types::create_subscriber(&state_service, &state_name).map_err(|e| fail(1, e.to_string()))?;
 
-    let mut cycle =
-        Cycle::new(law, config.controller.watchdog_periods).with_schedule(schedule, config.controller.on_peer_loss);
+    let (live_server, live_link) = live_pending.start().map_err(|e| fail(1, e))?;
+    let mut cycle = Cycle::new(law, config.controller.watchdog_periods)
+        .with_schedule(schedule, config.controller.on_peer_loss)
+        .with_live(live_link);
     // The plant's death, seen from its process (a pidfd of the state publisher's), off the RT thread.
     let mut peer_watch = None;
     if !lockstep {
@@ -268,6 +276,8 @@ fn run(args: Args) -> Result<u8, Fail> {
         }
     }
     drop(rt_alloc);
+    // A change set still waiting is answered as not applied.
+    let live_counters = live_server.stop();
     if let Some(sig) = signal::stop_signal() {
         exit = format!("signal {}", signal::signal_name(sig));
         code = 0;
@@ -340,6 +350,8 @@ fn run(args: Args) -> Result<u8, Fail> {
             ("receive_errors", c.receive_errors),
             ("clock_faults", c.clock_faults),
             ("clock_read_errors", turret_rt::clock_read_errors().0),
+            ("live_changes_applied", live_counters.applied),
+            ("live_changes_refused", live_counters.refused),
         ]
         .into_iter()
         .chain(turret_rt::pool::status_counters())

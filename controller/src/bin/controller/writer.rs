@@ -2,6 +2,7 @@
 //! 1 s interval logs, and turns events into fault records.
 
 use crate::cycle::{Event, Record, Reject};
+use crate::live::LiveTexts;
 use std::fs::File;
 use std::io::BufWriter;
 use std::thread::JoinHandle;
@@ -9,7 +10,7 @@ use std::time::Duration;
 use turret_law::LawError;
 use turret_rt::hlog::HlogStorage;
 use turret_rt::ring::Consumer;
-use turret_telemetry::inputs::InputsWriter;
+use turret_telemetry::inputs::{ChangeText, InputsWriter};
 use turret_telemetry::{FaultEvent, FaultLog, TraceWriter};
 
 /// The controller's histograms, in the order `spawn` records them.
@@ -33,6 +34,14 @@ pub struct WriterOutput {
     pub errors: Vec<String>,
     /// Trace rows lost to a failed trace.csv (the decimation's kept ones): counted as lost records.
     pub unwritten: u64,
+}
+
+/// The texts of the run's parameter changes, for their events and inputs.bin: the schedule's sets in order,
+/// and the live ones by id (added by the live thread).
+#[derive(Debug, Default)]
+pub struct ChangeTexts {
+    pub schedule: Vec<String>,
+    pub live: LiveTexts,
 }
 
 pub fn fault_of(event: Event, t_s: f64, cycle: u64) -> Option<FaultEvent> {
@@ -65,8 +74,9 @@ pub fn spawn(
     base_time: std::time::SystemTime,
     base_mono_ns: u64,
     mut inputs: InputsWriter<BufWriter<File>>,
-    schedule_text: Vec<String>,
+    changes: ChangeTexts,
 ) -> std::io::Result<JoinHandle<WriterOutput>> {
+    let ChangeTexts { schedule: schedule_text, live: live_texts } = changes;
     std::thread::Builder::new().name("controller-writer".into()).spawn(move || {
         let mut out = WriterOutput::default();
         // With a trace, the rows it would keep once it failed are lost records.
@@ -107,6 +117,20 @@ pub fn spawn(
                     None if lost_decimation.is_some_and(|d| d.keeps(&rec.row)) => out.unwritten += 1,
                     _ => {}
                 }
+                // A live change's text goes before the first cycle record naming it (inputs.bin's layout).
+                let live_id = rec.input.change_id;
+                let live = (live_id != 0).then(|| {
+                    let found = live_texts.lock().ok().and_then(|t| t.iter().find(|x| x.change_id == live_id).cloned());
+                    found.map_or_else(|| (String::new(), "?".to_string()), |x| (x.text, x.line))
+                });
+                if let Some((text, _)) = &live
+                    && let Some(w) = inputs.as_mut()
+                    && let Err(e) =
+                        w.change(&ChangeText { change_id: live_id, cycle: rec.row.cycle, text: text.clone() })
+                {
+                    note("inputs.bin", e);
+                    inputs = None;
+                }
                 if let Some(w) = inputs.as_mut()
                     && let Err(e) = w.cycle(&rec.input)
                 {
@@ -124,6 +148,14 @@ pub fn spawn(
                         cycle: rec.row.cycle,
                         kind: "change".into(),
                         detail,
+                    });
+                }
+                if let Some((_, line)) = live {
+                    out.changes.push(FaultEvent {
+                        t_s: rec.row.t_s,
+                        cycle: rec.row.cycle,
+                        kind: "change".into(),
+                        detail: format!("live (turret set, change {live_id}): {line}"),
                     });
                 }
                 if rec.t_ns != 0 {
