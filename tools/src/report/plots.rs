@@ -94,7 +94,8 @@ pub fn write_run_plots(run: &RunData, report: &Report) -> anyhow::Result<Vec<Pat
 }
 
 /// With parameter changes (`turret set`, `[[schedule]]`): e1, e2 and alpha-hat from 1 s before the first
-/// change to 2 s after the last, each change a dashed vertical line, into `changes.svg/png`.
+/// change to 4 s after the last (a smooth step set now may start later), each change a dashed vertical line,
+/// into `changes.svg/png`.
 fn changes_figure(
     run: &RunData,
     report: &Report,
@@ -102,7 +103,7 @@ fn changes_figure(
 ) -> anyhow::Result<Option<Vec<PathBuf>>> {
     let events = &report.summary.events;
     let (Some(first), Some(last)) = (events.first(), events.last()) else { return Ok(None) };
-    let (lo, hi) = (first.t_s - 1.0, last.t_s + 2.0);
+    let (lo, hi) = (first.t_s - 1.0, last.t_s + 4.0);
     let window: Vec<_> = rows.iter().filter(|r| r.t_s >= lo && r.t_s <= hi).collect();
     if window.is_empty() {
         return Ok(None);
