@@ -179,3 +179,56 @@ fn lockstep_equals_simulator() {
     }
     assert_ne!(traces[2], traces[0], "the [truth] masses made no difference to the closed loop");
 }
+
+/// `[scenario.timing]` and `[scenario.sensor]` in lock-step: plant-emu and the controller draw the same seeded
+/// faults as `turret sim` (dropped states, late commands, stall bursts longer than both watchdog windows) and
+/// plant-emu's sensors quantise and add noise, so the lock-step trace equals the simulator's byte for byte; the
+/// trace's flagged rows are exactly the drawn events, and the run replays identically.
+#[test]
+fn lockstep_honours_timing_faults_and_sensor_realism_as_the_simulator() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("lockstep-faults");
+    let prefix = unique_prefix("lockstep-faults");
+    let faults = "[scenario.timing]\nseed = 11\ndrop_state_prob = 0.03\nlate_command_prob = 0.03\nstall_prob = 0.005\n\
+                  stall_periods = [3, 12]\n[scenario.sensor]\nseed = 5\nangle_quantum_rad = 1e-5\n\
+                  angle_noise_rad = 2e-5\nrate_noise_rad_s = 1e-3\n[controller]\nwatchdog_periods = 5\n\
+                  [plant]\nwatchdog_periods = 5\n";
+    let cfg = tmp.write_config("faults.toml", &format!("[rt]\nservice_prefix = \"{prefix}\"\n{faults}"));
+    let dir = tmp.join("lockstep");
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["run", "--lockstep", "--duration", "2", "--no-plots", "--config"]).arg(&cfg).arg("--out").arg(&dir);
+    let run = run_to_end("turret-lockstep-faults", cmd, tmp.path(), Duration::from_secs(60));
+    assert_eq!(run.code(), Some(0), "{}", run.stderr);
+    let sim_dir = tmp.join("sim");
+    let sim = run_sim(&tmp, &dir.join("config.toml"), 2.0, "arc", &sim_dir);
+    assert_eq!(sim.code(), Some(0), "{}", sim.stderr);
+    let (a, b) = (read_trace_text(&dir), read_trace_text(&sim_dir));
+    if let Some(i) = a.lines().zip(b.lines()).position(|(x, y)| x != y) {
+        panic!(
+            "lock-step and sim differ first at line {}:\n  {}\n  {}",
+            i + 1,
+            a.lines().nth(i).unwrap(),
+            b.lines().nth(i).unwrap()
+        );
+    }
+    assert_eq!(a.lines().count(), b.lines().count());
+
+    // The flagged rows are the drawn events, cycle by cycle.
+    let config = Config::from_toml_str(&std::fs::read_to_string(dir.join("config.toml")).unwrap()).unwrap();
+    let mut draws = turret_config::TimingFaults::new(&config.scenario.timing);
+    let rows = read_trace(&dir);
+    let (mut drops, mut lates, mut stalls) = (0, 0, 0);
+    for r in &rows {
+        let f = draws.next_cycle();
+        let flagged = |bit| r.flags & bit != 0;
+        assert_eq!(flagged(turret_telemetry::flags::STALE_INPUT), f.drop_state, "cycle {}: {f:?} {r:?}", r.cycle);
+        assert_eq!(flagged(turret_telemetry::flags::DEADLINE_MISS), f.late_command, "cycle {}: {f:?}", r.cycle);
+        assert_eq!(flagged(turret_telemetry::flags::OVERRUN_SKIPPED), f.stall, "cycle {}: {f:?}", r.cycle);
+        drops += usize::from(f.drop_state);
+        lates += usize::from(f.late_command);
+        stalls += usize::from(f.stall);
+    }
+    assert!(drops > 20 && lates > 20 && stalls > 10, "drops {drops}, lates {lates}, stalls {stalls}");
+    assert!(count_flag(&rows, turret_telemetry::flags::SAFE_COMMAND) > 0, "a stall burst outlasted the window");
+    assert_replays_identically(&dir, 2000);
+}

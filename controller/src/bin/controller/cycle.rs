@@ -9,7 +9,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::{CommandSample, Drained, StateSample, Svc, command_flags, state_flags};
 use nix::errno::Errno;
 use turret_config::live::Schedule;
-use turret_config::{LiveParams, PeerLossPolicy, live_bits};
+use turret_config::{CycleFaults, LiveParams, PeerLossPolicy, live_bits};
 use turret_law::{LawError, SampledController, flags};
 use turret_rt::monotonic_now_ns;
 use turret_rt::peer::PeerFlag;
@@ -134,6 +134,8 @@ struct Step {
     flags: u32,
     input: u8,
     verdict: u8,
+    /// A drawn stall (lock-step faults): the cycle did not run, so it is no stale input.
+    stall: bool,
 }
 
 /// The cycle's time, taken once: lock-step has no clock, so every check here is on time and every timing
@@ -327,13 +329,43 @@ impl Cycle {
         clock: Option<Clocked>,
         input: Drained<StateSample>,
     ) -> Outcome {
+        self.run_with_faults(publisher, ring, clock, CycleFaults::default(), input)
+    }
+
+    /// [`Cycle::run`] under a lock-step cycle's drawn `[scenario.timing]` faults, as `turret sim` applies
+    /// them: a dropped state is a stale cycle, a stall a cycle without any command (flagged OVERRUN_SKIPPED,
+    /// not STALE_INPUT), a late command is computed and published but flagged DEADLINE_MISS (the plant,
+    /// drawing the same faults, does not latch it).
+    #[inline]
+    pub fn run_with_faults(
+        &mut self,
+        publisher: &Publisher<Svc, CommandSample, ()>,
+        ring: &mut Producer<Record>,
+        clock: Option<Clocked>,
+        fault: CycleFaults,
+        mut input: Drained<StateSample>,
+    ) -> Outcome {
+        if fault.drop_state || fault.stall {
+            input.newest = None;
+        }
         let timing = Timing::begin(clock);
         let watch = self.watch(&input, &timing);
         let cycle = self.counters.cycles;
         self.counters.cycles += 1;
         let boundary = self.boundary(cycle);
         let alpha_hat_start = self.law.alpha_hat();
-        let mut acc = Step { cycle, event: Event::None, flags: 0, input: input::NONE, verdict: verdict::NO_STATE };
+        let mut acc = Step {
+            cycle,
+            event: Event::None,
+            flags: 0,
+            input: input::NONE,
+            verdict: verdict::NO_STATE,
+            stall: fault.stall,
+        };
+        if fault.stall {
+            self.counters.overrun_skips += 1;
+            acc.flags |= flags::OVERRUN_SKIPPED;
+        }
         self.clock_faults(&timing, &mut acc);
         self.receive_fault(input.error, &mut acc);
 
@@ -342,12 +374,20 @@ impl Cycle {
                 if watch.transition == Transition::Back {
                     acc.event = Event::PeerBack;
                 }
-                let (row, cmd) = self.answer(&s, &timing, &mut acc);
+                let (mut row, cmd) = self.answer(&s, &timing, &mut acc);
+                if fault.late_command {
+                    self.counters.deadline_misses += 1;
+                    row.flags |= flags::DEADLINE_MISS;
+                }
                 (row, Some(cmd), Outcome::Answered)
             }
             None => self.stale(&watch, &mut acc),
         };
-        let response_ns = to_publish.and_then(|cmd| self.publish_step(publisher, cmd, &timing, &mut row));
+        // A drawn drop or stall is a cycle whose command reaches no plant (as in `turret sim`): a watchdog's safe
+        // command of such a cycle stays in the trace, off the wire (lock-step would latch it as an answer).
+        let reaches_plant = !(fault.drop_state || fault.stall);
+        let response_ns =
+            to_publish.filter(|_| reaches_plant).and_then(|cmd| self.publish_step(publisher, cmd, &timing, &mut row));
         timing.columns(&mut row, response_ns, watch.newest.as_ref());
         self.account(ring, row, &acc, &watch, &boundary, alpha_hat_start, clock);
         outcome
@@ -500,8 +540,10 @@ impl Cycle {
     /// No fresh state: the plant holds the last command, or after the watchdog's window the safe command.
     #[inline]
     fn stale(&mut self, watch: &Watch, acc: &mut Step) -> (TraceRow, Option<CommandSample>, Outcome) {
-        self.counters.stale_inputs += 1;
-        acc.flags |= flags::STALE_INPUT;
+        if !acc.stall {
+            self.counters.stale_inputs += 1;
+            acc.flags |= flags::STALE_INPUT;
+        }
         let lost = self.watchdog.is_lost();
         let (publish, outcome) = if lost {
             if let Transition::Lost(cause) = watch.transition {

@@ -218,8 +218,18 @@ fn run(args: Args) -> Result<u8, Fail> {
         if lockstep {
             let mut pending = first;
             let wait_limit = timeout;
+            // [scenario.timing]: the same seeded draws as plant-emu's and `turret sim`'s, one per cycle.
+            let mut faults = turret_config::TimingFaults::new(&config.scenario.timing);
             'run: while cycle.counters.cycles < cycles {
-                // The next state is the one after the last answered (a republished state is not new).
+                let fault = faults.next_cycle();
+                if fault.drop_state || fault.stall {
+                    // The plant does not wait for this cycle's command, and the cycle uses no state.
+                    cycle.run_with_faults(&publisher, &mut producer, None, fault, ipc_types::Drained::of(None));
+                    continue;
+                }
+                // The next state is the one of this cycle (seq = cycle in lock-step): after the last answered
+                // (a republished state is not new) and not one a dropped cycle left behind.
+                let k = cycle.counters.cycles;
                 let mut waited = Instant::now();
                 let s = loop {
                     if signal::stop_requested() {
@@ -227,6 +237,7 @@ fn run(args: Args) -> Result<u8, Fail> {
                     }
                     if let Some(s) = pending.take().or_else(|| cycle::poll_newest(&subscriber).newest)
                         && cycle.last_seq().is_none_or(|l| s.seq > l)
+                        && s.seq >= k
                     {
                         break s;
                     }
@@ -244,7 +255,7 @@ fn run(args: Args) -> Result<u8, Fail> {
                         waited = Instant::now();
                     }
                 };
-                cycle.run(&publisher, &mut producer, None, ipc_types::Drained::of(Some(s)));
+                cycle.run_with_faults(&publisher, &mut producer, None, fault, ipc_types::Drained::of(Some(s)));
             }
             completed = cycle.counters.cycles >= cycles;
         } else {

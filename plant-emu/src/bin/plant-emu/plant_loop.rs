@@ -5,7 +5,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::{CommandSample, StateSample, Svc, command_flags, state_flags};
 use nix::errno::Errno;
-use turret_config::{Config, SafeCommand};
+use turret_config::{Config, CycleFaults, SafeCommand, SensorModel, TimingFaults};
 use turret_physics::Plant;
 use turret_rt::monotonic_now_ns;
 use turret_rt::peer::PeerFlag;
@@ -84,6 +84,14 @@ pub struct PlantLoop {
     seq: u64,
     last_wake_ns: u64,
     in_receive_error: bool,
+    /// Lock-step: `[scenario.timing]` drawn once per state (the controller draws the same sequence), and this
+    /// state's draw.
+    faults: TimingFaults,
+    fault: CycleFaults,
+    /// Lock-step: `[scenario.sensor]`, drawn once per state, and what the sensors report of this state
+    /// (angles, rates), republished unchanged.
+    sensor: SensorModel,
+    measured: ([f64; 2], [f64; 2]),
 }
 
 /// Skipped periods integrated after a stall, at most (each RK4 step costs ~0.8 us).
@@ -105,7 +113,25 @@ impl PlantLoop {
             seq: 0,
             last_wake_ns: 0,
             in_receive_error: false,
+            faults: TimingFaults::new(&config.scenario.timing),
+            fault: CycleFaults::default(),
+            sensor: SensorModel::new(&config.scenario.sensor),
+            measured: ([0.0; 2], [0.0; 2]),
         }
+        .with_lockstep_draws()
+    }
+
+    /// Lock-step: the timing fault and the sensor reading of the current state, drawn once per state in the
+    /// order `turret sim` draws them.
+    fn with_lockstep_draws(mut self) -> Self {
+        self.draw_lockstep();
+        self
+    }
+
+    fn draw_lockstep(&mut self) {
+        self.fault = self.faults.next_cycle();
+        let m = self.plant.sample();
+        self.measured = self.sensor.measure(m.theta_rad, m.theta_dot_rad_s);
     }
 
     /// Drains the subscriber, keeps the newest command (the last one received); a failed receive is counted
@@ -320,14 +346,19 @@ impl PlantLoop {
         result
     }
 
-    /// Lock-step: (re)publishes the current state; seq = step, stamps are model time.
+    /// Lock-step: (re)publishes the current state as its sensors report it; seq = step, stamps are model time.
     pub fn publish_lockstep(&mut self, publisher: &Publisher<Svc, StateSample, ()>) {
         let t_ns = (self.plant.time_s() * 1e9).round() as u64;
-        let state = self.state(self.seq, t_ns, self.u_hold, state_flags::LOCKSTEP);
+        let mut state = self.state(self.seq, t_ns, self.u_hold, state_flags::LOCKSTEP);
+        (state.theta_rad, state.theta_dot_rad_s) = self.measured;
         self.send(publisher, state, false);
     }
 
-    /// Lock-step: when the command answering the current state is there, advance one period.
+    /// Lock-step: when the command answering the current state is there, advance one period. Under
+    /// `[scenario.timing]` (the same seeded draws as the controller's and `turret sim`'s), a dropped state or a
+    /// stall is a period without a command (the plant does not wait for one), a late command is waited for
+    /// (the hand-over) but misses the latch; without a command the plant holds what it applies, and applies
+    /// `plant.safe_command` after `plant.watchdog_periods` such periods.
     pub fn lockstep_poll(
         &mut self,
         sub: &Subscriber<Svc, CommandSample, ()>,
@@ -353,15 +384,40 @@ impl PlantLoop {
                 }
             }
         }
-        let Some(c) = answer else { return Step::Waiting };
+        let no_command = self.fault.drop_state || self.fault.stall;
+        if answer.is_none() && !no_command {
+            return Step::Waiting;
+        }
         let mut event = PlantEvent::None;
         // c_k answers state k: it is applied on [t_{k+1}, t_{k+2}); [t_k, t_{k+1}] runs on c_{k-1}.
-        let next = if c.u_v.iter().all(|v| v.is_finite()) {
-            c.u_v
-        } else {
-            self.counters.rejected_commands += 1;
-            event = PlantEvent::NonFiniteCommand;
-            [0.0; 2]
+        let latched = match answer {
+            Some(c) if !no_command && !self.fault.late_command => Some(if c.u_v.iter().all(|v| v.is_finite()) {
+                c.u_v
+            } else {
+                self.counters.rejected_commands += 1;
+                event = PlantEvent::NonFiniteCommand;
+                [0.0; 2]
+            }),
+            _ => None,
+        };
+        let next = match latched {
+            Some(u) => {
+                self.watchdog.period(true, true, false);
+                self.peer_lost = false;
+                u
+            }
+            None => {
+                if let Transition::Lost(_) = self.watchdog.period(false, true, false) {
+                    self.counters.peer_losses += 1;
+                }
+                self.peer_lost = self.watchdog.is_lost();
+                if self.peer_lost && self.safe_command == SafeCommand::Zero {
+                    self.counters.safe_commands += 1;
+                    [0.0; 2]
+                } else {
+                    self.u_hold
+                }
+            }
         };
         self.started = true;
         if self.plant.step(self.u_hold).is_err() {
@@ -378,6 +434,7 @@ impl PlantLoop {
         }
         self.u_hold = next;
         self.seq += 1;
+        self.draw_lockstep();
         if event != PlantEvent::None {
             self.push(
                 ring,
