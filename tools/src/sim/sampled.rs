@@ -16,6 +16,7 @@ use super::divergence::{Divergence, check_command, law_error, plant_error};
 use turret_config::{Config, ConfigError, CycleFaults, LiveParams, SafeCommand, SensorModel, TimingFaults};
 use turret_law::{Command, DesignError, Measurement, SampledController};
 use turret_physics::Plant;
+use turret_rt::watchdog::Watchdog;
 use turret_telemetry::inputs::{CycleRecord, input, verdict};
 use turret_telemetry::{TraceRow, flags};
 
@@ -72,12 +73,13 @@ pub struct SampledRun {
     held_v: [f64; 2],
     faults: TimingFaults,
     sensor: SensorModel,
-    /// Consecutive cycles without a command at the plant's latch, and the plant's watchdog.
-    latch_misses: u32,
-    plant_watchdog_periods: u32,
+    /// The plant's watchdog over the cycles without a command at its latch (the RT plant's, with every period
+    /// on time and the peer never dead: there is no clock and no process here).
+    plant_watchdog: Watchdog,
     plant_safe: SafeCommand,
-    /// Consecutive cycles without a state at the controller, and its watchdog.
-    stale_cycles: u32,
+    /// The controller's watchdog over the cycles without a state, as the RT controller's (on time, never dead);
+    /// its window follows `controller_watchdog_periods`, which a scheduled change set may change.
+    controller_watchdog: Watchdog,
     controller_watchdog_periods: u32,
     /// The last row built from a state, repeated (re-flagged) on cycles without one, as the RT controller does.
     last_row: TraceRow,
@@ -109,10 +111,9 @@ pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<S
         held_v: turret_law::safe_command(),
         faults: TimingFaults::new(&config.scenario.timing),
         sensor: SensorModel::new(&config.scenario.sensor),
-        latch_misses: 0,
-        plant_watchdog_periods: config.plant.watchdog_periods,
+        plant_watchdog: Watchdog::new(config.plant.watchdog_periods),
         plant_safe: config.plant.safe_command,
-        stale_cycles: 0,
+        controller_watchdog: Watchdog::new(config.controller.watchdog_periods),
         controller_watchdog_periods: config.controller.watchdog_periods,
         last_row: TraceRow::default(),
         cycle: 0,
@@ -183,7 +184,7 @@ impl Iterator for SampledRun {
                 return fail(self, d);
             }
             let mut row = trace_row(&m, &command, k);
-            self.stale_cycles = 0;
+            self.controller_period(true);
             self.last_row = row;
             if fault.late_command {
                 row.flags |= flags::DEADLINE_MISS;
@@ -229,28 +230,30 @@ impl SampledRun {
     /// The plant's latch: a command that arrived is held from now on; without one the plant holds what it
     /// applied, and after its watchdog applies its safe command. Returns what is held.
     fn latch(&mut self, command: Option<[f64; 2]>) -> [f64; 2] {
+        self.plant_watchdog.period(command.is_some(), true, false);
         match command {
-            Some(u) => {
-                self.held_v = u;
-                self.latch_misses = 0;
+            Some(u) => self.held_v = u,
+            None if self.plant_watchdog.is_lost() && self.plant_safe == SafeCommand::Zero => {
+                self.held_v = turret_law::safe_command();
             }
-            None => {
-                self.latch_misses = self.latch_misses.saturating_add(1);
-                if self.latch_misses >= self.plant_watchdog_periods && self.plant_safe == SafeCommand::Zero {
-                    self.held_v = turret_law::safe_command();
-                }
-            }
+            None => {}
         }
         self.held_v
+    }
+
+    /// One period of the controller's watchdog: `fresh` when the cycle had a state.
+    fn controller_period(&mut self, fresh: bool) {
+        self.controller_watchdog.set_window(self.controller_watchdog_periods);
+        self.controller_watchdog.period(fresh, true, false);
     }
 
     /// The row of a cycle without a state (dropped) or without a controller (stalled): the last good row,
     /// flagged, with the safe command once the controller's watchdog has fired.
     fn stale_row(&mut self, k: u64, fault: CycleFaults) -> TraceRow {
-        self.stale_cycles = self.stale_cycles.saturating_add(1);
+        self.controller_period(false);
         let mut row = TraceRow { cycle: k, flags: 0, alpha_hat: self.controller.alpha_hat(), ..self.last_row };
         row.flags = if fault.stall { flags::OVERRUN_SKIPPED } else { flags::STALE_INPUT };
-        if self.stale_cycles >= self.controller_watchdog_periods {
+        if self.controller_watchdog.is_lost() {
             row.flags |= flags::SAFE_COMMAND;
             row.u_v = turret_law::safe_command();
         }
@@ -297,6 +300,46 @@ mod tests {
             plant.step(c.u_v).unwrap();
         }
         assert_ne!(got[1], rows(&config, DelaySamples::One, 2)[1], "the delay made no difference");
+    }
+
+    #[test]
+    fn the_controller_watchdog_holds_the_safe_command_from_the_window_th_cycle_without_a_state_on() {
+        let mut config = Config::default();
+        config.run.duration_s = 2.0;
+        config.controller.watchdog_periods = 3;
+        config.scenario.timing.seed = 11;
+        config.scenario.timing.drop_state_prob = 0.3;
+        config.scenario.timing.stall_prob = 0.01;
+        config.scenario.timing.stall_periods = [2, 6];
+        let got = rows(&config, DelaySamples::One, 2000);
+        // The rule written out: the n-th consecutive cycle without a state is safe once n >= the window.
+        let (mut run, mut safe_rows) = (0u32, 0);
+        for row in &got {
+            let stale = row.flags & (flags::STALE_INPUT | flags::OVERRUN_SKIPPED) != 0;
+            run = if stale { run + 1 } else { 0 };
+            let safe = row.flags & flags::SAFE_COMMAND != 0;
+            assert_eq!(safe, run >= 3, "cycle {}: {run} cycle(s) without a state", row.cycle);
+            if safe {
+                assert_eq!(row.u_v, turret_law::safe_command(), "cycle {}", row.cycle);
+                safe_rows += 1;
+            }
+        }
+        assert!(safe_rows > 0, "no stale run reached the window: the test proves nothing");
+    }
+
+    #[test]
+    fn the_plant_latch_holds_then_applies_its_safe_command_after_its_window() {
+        let mut config = Config::default();
+        config.plant.watchdog_periods = 3;
+        config.plant.safe_command = SafeCommand::Zero;
+        let mut run = sampled_rows(&config).unwrap();
+        assert_eq!(run.latch(Some([1.0, 2.0])), [1.0, 2.0]);
+        assert_eq!(run.latch(None), [1.0, 2.0]);
+        assert_eq!(run.latch(None), [1.0, 2.0]);
+        assert_eq!(run.latch(None), turret_law::safe_command(), "the third miss in a row trips the window");
+        assert_eq!(run.latch(None), turret_law::safe_command());
+        assert_eq!(run.latch(Some([3.0, 4.0])), [3.0, 4.0]);
+        assert_eq!(run.latch(None), [3.0, 4.0], "a command restarts the count");
     }
 
     #[test]
