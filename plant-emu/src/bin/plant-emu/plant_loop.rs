@@ -181,6 +181,21 @@ impl PlantLoop {
         }
     }
 
+    /// Records the divergence (a non-finite state out of the integration) at release `t_ns` (0 in lock-step)
+    /// and ends the run.
+    #[cold]
+    fn diverged(&mut self, ring: &mut Producer<PlantRecord>, t_ns: u64) -> Step {
+        let rec = PlantRecord {
+            t_ns,
+            step: self.plant.steps(),
+            t_s: self.plant.time_s(),
+            event: PlantEvent::Divergence,
+            ..Default::default()
+        };
+        self.push(ring, rec);
+        Step::Diverged
+    }
+
     /// One clocked tick (run mode).
     #[inline]
     pub fn tick(
@@ -212,15 +227,7 @@ impl PlantLoop {
             // stall costs at most ~1 ms of RK4 here (then model time lags, which the overrun fault records).
             for _ in 0..rel.skipped.min(MAX_CATCH_UP_PERIODS) {
                 if self.plant.step(self.u_hold).is_err() {
-                    let rec = PlantRecord {
-                        t_ns: t_k,
-                        step: self.plant.steps(),
-                        t_s: self.plant.time_s(),
-                        event: PlantEvent::Divergence,
-                        ..Default::default()
-                    };
-                    self.push(ring, rec);
-                    return Step::Diverged;
+                    return self.diverged(ring, t_k);
                 }
             }
         }
@@ -244,17 +251,7 @@ impl PlantLoop {
             }
         }
         if self.started && self.plant.step(self.u_hold).is_err() {
-            self.push(
-                ring,
-                PlantRecord {
-                    t_ns: t_k,
-                    step: self.plant.steps(),
-                    t_s: self.plant.time_s(),
-                    event: PlantEvent::Divergence,
-                    ..Default::default()
-                },
-            );
-            return Step::Diverged;
+            return self.diverged(ring, t_k);
         }
         let state = self.state(k, 0, applied, 0);
         self.send(publisher, state, true);
@@ -365,16 +362,8 @@ impl PlantLoop {
         };
         self.started = true;
         if self.plant.step(self.u_hold).is_err() {
-            self.push(
-                ring,
-                PlantRecord {
-                    step: self.plant.steps(),
-                    t_s: self.plant.time_s(),
-                    event: PlantEvent::Divergence,
-                    ..Default::default()
-                },
-            );
-            return Step::Diverged;
+            // No clock in lock-step: t_ns = 0 keeps the record out of the interval logs.
+            return self.diverged(ring, 0);
         }
         self.u_hold = next;
         self.seq += 1;
