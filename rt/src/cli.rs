@@ -111,6 +111,11 @@ pub fn fail(code: u8, msg: impl Into<String>) -> Fail {
     Fail { code, msg: msg.into() }
 }
 
+/// A refused configuration (exit 2), the message naming what was wrong.
+pub fn refused(e: impl std::fmt::Display) -> Fail {
+    fail(2, format!("refused configuration: {e}"))
+}
+
 impl From<anyhow::Error> for Fail {
     fn from(e: anyhow::Error) -> Self {
         fail(1, format!("{e:#}"))

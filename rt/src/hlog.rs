@@ -66,6 +66,11 @@ impl HlogStorage {
         Ok(HlogSet { names: self.names.clone(), writers, histograms, base_mono_ns, interval_start_ns: base_mono_ns })
     }
 
+    /// The logs as a write failure names them: "the interval logs (round_trip, plant_wake_latency .hlog)".
+    pub fn label(&self) -> String {
+        format!("the interval logs ({} .hlog)", self.names.join(", "))
+    }
+
     pub fn flush(&mut self) -> io::Result<()> {
         for f in &mut self.files {
             f.flush()?;

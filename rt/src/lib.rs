@@ -1,4 +1,8 @@
 //! What both real-time shells (`controller`, `plant-emu`) share:
+//! - [`process`]: the RT-process skeleton around each binary's own cycle: output directory, RT set-up and the
+//!   `--require-rt` refusal, ports and the dead nodes' clean-up, the peer watcher, the pool, the status file;
+//! - [`writer`]: the one non-RT writer thread: drains the ring, records the interval logs, keeps the fault list,
+//!   hands each record to the process's [`writer::Sink`];
 //! - [`setup`]: CPU affinity, SCHED_FIFO, mlockall with a prefaulted stack, /dev/cpu_dma_latency held at 0,
 //!   1 ns timer slack; each failure is a value (a line in `RtSettings.failures`), never a panic;
 //! - [`ticker`]: the absolute-deadline `clock_nanosleep` ticker on the grid t_k = k T with count-and-skip;
@@ -16,10 +20,12 @@ pub mod hlog;
 pub mod kernel;
 pub mod peer;
 pub mod pool;
+pub mod process;
 pub mod setup;
 pub mod signal;
 pub mod ticker;
 pub mod watchdog;
+pub mod writer;
 
 use std::sync::atomic::{AtomicI32, AtomicU64, Ordering};
 

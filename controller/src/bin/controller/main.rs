@@ -15,22 +15,20 @@ use clap::Parser;
 use cycle::{Clocked, Cycle, Outcome, Record};
 use ipc_types::{CommandSample, StateSample};
 use std::process::ExitCode;
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, Instant};
 use turret_config::live::{Schedule, change_set_line, scheduled_change_sets};
 use turret_config::{Config, PeerLossPolicy};
 use turret_law::SampledController;
-use turret_rt::cli::{CommonArgs, Fail, LawArg, check_cpu, effective_config, fail, run_main, write_status};
-use turret_rt::ring::RingBuffer;
-use turret_rt::setup::{RtRequest, apply};
+use turret_rt::cli::{CommonArgs, Fail, LawArg, check_cpu, effective_config, fail, refused, run_main};
+use turret_rt::process::{Identity, Ports, RunEnd, Shell};
 use turret_rt::signal;
 use turret_rt::ticker::Ticker;
 use turret_rt::{hlog::HlogStorage, monotonic_now_ns};
 use turret_telemetry::inputs::InputsWriter;
-use turret_telemetry::{Decimation, ProcessStatus, TraceWriter};
+use turret_telemetry::{Decimation, TraceWriter};
 
 const NAME: &str = "controller";
-/// Ring capacity in records: 4 s at 1 kHz, so a writer stall of seconds loses nothing.
-const RING_RECORDS: usize = 4096;
+const ID: Identity = Identity { name: NAME, process: "controller", node: "controller" };
 
 /// The real-time controller: polls the newest plant state at t_k + phase, runs the sampled ARC (or LQR),
 /// publishes the command over iceoryx2 and times every cycle into HdrHistograms. Start plant-emu first.
@@ -58,13 +56,12 @@ fn main() -> ExitCode {
 }
 
 fn config_of(args: &Args) -> Result<Config, Fail> {
-    let mut config = effective_config(&args.common).map_err(|e| fail(2, format!("refused configuration: {e}")))?;
+    let mut config = effective_config(&args.common).map_err(refused)?;
     if let Some(law) = args.law {
         config.controller.law = law.into();
     }
-    config.validate().map_err(|e| fail(2, format!("refused configuration: {e}")))?;
-    check_cpu("rt.controller_cpu", config.rt.controller_cpu)
-        .map_err(|e| fail(2, format!("refused configuration: {e}")))?;
+    config.validate().map_err(refused)?;
+    check_cpu("rt.controller_cpu", config.rt.controller_cpu).map_err(refused)?;
     if !(args.connect_timeout_s.is_finite() && args.connect_timeout_s > 0.0) {
         return Err(fail(
             2,
@@ -77,12 +74,9 @@ fn config_of(args: &Args) -> Result<Config, Fail> {
 fn run(args: Args) -> Result<u8, Fail> {
     let config = config_of(&args)?;
     let lockstep = args.common.lockstep;
-    let law = SampledController::new(&config).map_err(|e| fail(2, format!("refused configuration: {e}")))?;
+    let law = SampledController::new(&config).map_err(refused)?;
     let out = &args.common.out;
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create output directory {}", out.display()))?;
-    turret_rt::cli::reserve_status(out, "controller")
-        .with_context(|| format!("cannot set the status file's room aside in {}", out.display()))?;
-    signal::install_stop_handler().map_err(|e| fail(1, e))?;
+    let mut shell = Shell::prepare(ID, out, lockstep)?;
 
     // Outputs and the writer thread, spawned before the RT set-up so it keeps SCHED_OTHER and all CPUs.
     let trace_path = out.join("trace.csv");
@@ -105,77 +99,40 @@ fn run(args: Args) -> Result<u8, Fail> {
         .and_then(|mut w| w.config(&config.to_toml_string()).map(|()| w))
         .with_context(|| format!("cannot create {}", inputs_path.display()))?;
     // The schedule's change sets, prepared (and their event texts built) before the loop.
-    let schedule = Schedule::of(&config).map_err(|e| fail(2, format!("refused configuration: {e}")))?;
+    let schedule = Schedule::of(&config).map_err(refused)?;
     let schedule_text: Vec<String> =
         scheduled_change_sets(&config).iter().map(|(_, set)| change_set_line(set)).collect();
-    let (mut producer, consumer) = RingBuffer::<Record>::new(RING_RECORDS);
-    let base_time = SystemTime::now();
-    let base_mono = monotonic_now_ns();
     let live_texts = live::LiveTexts::default();
     let changes = writer::ChangeTexts { schedule: schedule_text, live: live_texts.clone() };
-    let writer = writer::spawn(trace, hlogs, consumer, base_time, base_mono, inputs, changes)
+    let sink = writer::ControllerSink::new(trace, inputs, changes);
+    let mut writer = turret_rt::writer::spawn::<Record, _>("controller-writer", sink, hlogs)
         .context("cannot start the writer thread")?;
     // `turret set`'s server, SCHED_OTHER like the writer; it opens its service after the RT set-up.
     let live_pending = live::spawn(&config, live_texts).map_err(|e| fail(1, e))?;
 
-    let rt_settings = if lockstep {
-        // No clocks in lock-step; a short timer slack keeps the polling hand-over quick.
-        let _ = nix::sys::prctl::set_timerslack(1);
-        turret_rt::setup::none()
-    } else {
-        let guard = apply(&RtRequest {
-            cpu: config.rt.controller_cpu,
-            priority: config.rt.controller_priority,
-            mlockall: config.rt.mlockall,
-            cpu_dma_latency: config.rt.cpu_dma_latency,
-        });
-        let s = guard.settings.clone();
-        for f in &s.failures {
-            eprintln!("{NAME}: {f}");
-        }
-        if config.rt.require_rt && !s.failures.is_empty() {
-            drop(live_pending);
-            drop(producer);
-            let _ = writer.join();
-            return Err(fail(2, "refusing to run without the RT settings above (--require-rt / rt.require_rt)"));
-        }
-        // Keep the guard (and /dev/cpu_dma_latency) for the whole run.
-        std::mem::forget(guard);
-        s
-    };
+    if let Err(refusal) = shell.enter_rt(config.rt.controller_cpu, config.rt.controller_priority, &config.rt) {
+        drop(live_pending);
+        return Err(writer.stop_with(refusal));
+    }
 
     // Ports after the RT set-up, so --require-rt refuses before touching shared memory.
-    // Ports. A crashed earlier instance or peer leaves resources: clean them before claiming the service.
     let prefix = &config.rt.service_prefix;
-    let node = ipc_types::create_node_in(NAME, &config.rt.ipc_root_dir).map_err(|e| fail(1, e.to_string()))?;
-    let (cleaned, failed) = ipc_types::cleanup_dead_nodes(&node);
-    if cleaned > 0 {
-        eprintln!("{NAME}: cleaned the stale resources of {cleaned} dead iceoryx2 node(s)");
-    }
-    if failed > 0 {
-        eprintln!("{NAME}: could not clean the resources of {failed} dead iceoryx2 node(s)");
-    }
-    let cmd_name = ipc_types::command_service_name(prefix);
-    let state_name = ipc_types::state_service_name(prefix);
-    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name, config.rt.period_ns)
-        .map_err(|e| fail(e.exit_code(), e.to_string()))?;
-    let publisher = ipc_types::create_publisher(&cmd_service, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
-    let state_service = ipc_types::open_service::<StateSample>(&node, &state_name, config.rt.period_ns)
-        .map(std::sync::Arc::new)
-        .map_err(|e| fail(e.exit_code(), e.to_string()))?;
-    let subscriber = ipc_types::create_subscriber(&state_service, &state_name).map_err(|e| fail(1, e.to_string()))?;
+    let ports = Ports::<CommandSample, StateSample>::open(
+        &ID,
+        &config.rt,
+        ipc_types::command_service_name(prefix),
+        ipc_types::state_service_name(prefix),
+    )?;
+    let (publisher, subscriber, state_name) = (&ports.publisher, &ports.subscriber, &ports.sub_name);
 
     let (live_server, live_link) = live_pending.start().map_err(|e| fail(1, e))?;
     let mut cycle = Cycle::new(law, config.controller.watchdog_periods)
         .with_schedule(schedule, config.controller.on_peer_loss)
         .with_live(live_link);
     // The plant's death, seen from its process (a pidfd of the state publisher's), off the RT thread.
-    let mut peer_watch = None;
-    if !lockstep {
-        let dir = ipc_types::peer::ServicePublisher::new(state_service.clone(), &node);
-        let w = turret_rt::peer::PeerWatch::spawn("controller-peer", dir).context("cannot start the peer watcher")?;
+    let mut peer_watch = shell.watch_peer(&ports, "controller-peer")?;
+    if let Some(w) = &peer_watch {
         cycle = cycle.with_peer(w.flag());
-        peer_watch = Some(w);
     }
 
     // Wait for the first state (before the run's first cycle), off the hot path.
@@ -187,17 +144,15 @@ fn run(args: Args) -> Result<u8, Fail> {
             break;
         }
         if t_connect.elapsed() > timeout {
-            drop(producer);
-            let _ = writer.join();
-            return Err(fail(
+            return Err(writer.stop_with(fail(
                 1,
                 format!(
                     "no state on service `{state_name}` within {} s: is plant-emu running with the same service prefix?",
                     args.connect_timeout_s
                 ),
-            ));
+            )));
         }
-        first = cycle::poll_newest(&subscriber).newest;
+        first = cycle::poll_newest(subscriber).newest;
         if first.is_none() {
             std::thread::sleep(Duration::from_millis(1));
         }
@@ -207,13 +162,10 @@ fn run(args: Args) -> Result<u8, Fail> {
     let mut exit = "completed".to_string();
     let mut code = 0u8;
     let mut completed = false;
+    let producer = &mut writer.producer;
 
     // The loop allocates from the locked TLSF pool (iceoryx2's per-loan Rc), nothing else.
-    let pool_warning = turret_rt::pool::install_default();
-    if let Some(w) = &pool_warning {
-        eprintln!("{NAME}: {w}");
-    }
-    let rt_alloc = turret_rt::pool::RtScope::enter();
+    let rt_alloc = shell.enter_pool();
     if !signal::stop_requested() {
         if lockstep {
             let mut pending = first;
@@ -225,7 +177,7 @@ fn run(args: Args) -> Result<u8, Fail> {
                     if signal::stop_requested() {
                         break 'run;
                     }
-                    if let Some(s) = pending.take().or_else(|| cycle::poll_newest(&subscriber).newest)
+                    if let Some(s) = pending.take().or_else(|| cycle::poll_newest(subscriber).newest)
                         && cycle.last_seq().is_none_or(|l| s.seq > l)
                     {
                         break s;
@@ -244,7 +196,7 @@ fn run(args: Args) -> Result<u8, Fail> {
                         waited = Instant::now();
                     }
                 };
-                cycle.run(&publisher, &mut producer, None, ipc_types::Drained::of(Some(s)));
+                cycle.run(publisher, producer, None, ipc_types::Drained::of(Some(s)));
             }
             completed = cycle.counters.cycles >= cycles;
         } else {
@@ -263,9 +215,9 @@ fn run(args: Args) -> Result<u8, Fail> {
                     sleep_error: rel.sleep_error,
                 };
                 // The state seen while connecting counts for the first cycle if nothing newer came.
-                let mut input = cycle::poll_newest(&subscriber);
+                let mut input = cycle::poll_newest(subscriber);
                 input.newest = input.newest.or(pending.take());
-                let outcome = cycle.run(&publisher, &mut producer, Some(clock), input);
+                let outcome = cycle.run(publisher, producer, Some(clock), input);
                 if outcome == Outcome::PeerLost && cycle.on_peer_loss() == PeerLossPolicy::Exit {
                     exit = "peer lost".to_string();
                     code = 3;
@@ -278,101 +230,65 @@ fn run(args: Args) -> Result<u8, Fail> {
     drop(rt_alloc);
     // A change set still waiting is answered as not applied.
     let live_counters = live_server.stop();
-    if let Some(sig) = signal::stop_signal() {
-        exit = format!("signal {}", signal::signal_name(sig));
+    if let Some(sig_exit) = turret_rt::process::signal_exit() {
+        exit = sig_exit;
         code = 0;
         completed = false;
     }
     // Tell the plant the run is over (END_OF_RUN) or, on any other stop, leave it the safe command.
     let final_cmd = cycle.final_command(completed);
-    if cycle::publish(&publisher, final_cmd).is_none() {
-        eprintln!("{NAME}: could not publish the final command on `{cmd_name}`");
+    if cycle::publish(publisher, final_cmd).is_none() {
+        eprintln!("{NAME}: could not publish the final command on `{}`", ports.pub_name);
     }
 
-    drop(producer);
-    let written = writer.join().map_err(|_| fail(1, "the writer thread panicked"))?;
+    let written = writer.finish()?;
     // A failed output does not end the run (issue 11): the status names it and its rows count as lost.
     let mut c = cycle.counters;
-    c.lost_records += written.unwritten;
-    let mut faults = written.changes;
+    c.lost_records += written.out.unwritten;
+    let mut faults = written.out.changes;
     faults.extend(written.faults);
-    for e in &written.errors {
-        eprintln!("{NAME}: writing an output failed, the run went on without it: {e}");
+    faults.extend(shell.write_error_faults(&written.errors, c.cycles, |e| {
         let lost = if e.starts_with("trace.csv") {
-            format!("; {} trace row(s) not written, counted in lost_records", written.unwritten)
+            format!("; {} trace row(s) not written, counted in lost_records", written.out.unwritten)
         } else {
             String::new()
         };
-        faults.push(turret_telemetry::FaultEvent {
-            t_s: 0.0,
-            cycle: c.cycles,
-            kind: "write_error".into(),
-            detail: format!("{e}{lost}"),
-        });
-    }
-    if let Some(sig) = signal::stop_signal() {
-        faults.push(turret_telemetry::FaultEvent {
-            t_s: c.cycles as f64 * config.rt.period_s(),
-            cycle: c.cycles,
-            kind: "signal".into(),
-            detail: format!("stopped by {}", signal::signal_name(sig)),
-        });
-    }
-    for (kind, detail) in turret_rt::process_faults().into_iter().chain(pool_warning.map(|w| ("rt_setting", w))) {
-        faults.push(turret_telemetry::FaultEvent { t_s: 0.0, cycle: c.cycles, kind: kind.into(), detail });
-    }
-    for f in &rt_settings.failures {
-        faults.push(turret_telemetry::FaultEvent { t_s: 0.0, cycle: 0, kind: "rt_setting".into(), detail: f.clone() });
-    }
-    if let Some(detail) = peer_watch.as_mut().and_then(|w| {
-        w.stop();
-        w.fault()
-    }) {
-        faults.push(turret_telemetry::FaultEvent { t_s: 0.0, cycle: c.cycles, kind: "peer_watch".into(), detail });
-    }
-    let status = ProcessStatus {
-        process: NAME.into(),
-        mode: if lockstep { "lockstep" } else { "run" }.into(),
-        rt: rt_settings,
+        format!("{e}{lost}")
+    }));
+    let end = RunEnd {
         cycles: c.cycles,
-        counters: [
-            ("deadline_misses", c.deadline_misses),
-            ("stale_inputs", c.stale_inputs),
-            ("lost_records", c.lost_records),
-            ("rejected_states", c.rejected_states),
-            ("safe_commands", c.safe_commands),
-            ("alpha_clamps", c.alpha_clamps),
-            ("overrun_skips", c.overrun_skips),
-            ("peer_losses", c.peer_losses),
-            ("peer_deaths", c.peer_deaths),
-            ("longest_silence_periods", u64::from(cycle.longest_silence())),
-            ("publish_failures", c.publish_failures),
-            ("receive_errors", c.receive_errors),
-            ("clock_faults", c.clock_faults),
-            ("clock_read_errors", turret_rt::clock_read_errors().0),
-            ("live_changes_applied", live_counters.applied),
-            ("live_changes_refused", live_counters.refused),
-        ]
-        .into_iter()
-        .chain(turret_rt::pool::status_counters())
-        .map(|(k, v)| (k.to_string(), v))
-        .chain(written.fault_counters)
-        .collect(),
-        faults,
+        t_s: c.cycles as f64 * config.rt.period_s(),
+        process_faults_t_s: 0.0,
         exit: exit.clone(),
     };
-    write_status(out, &status).with_context(|| format!("cannot write the status file in {}", out.display()))?;
-    if written.rows != c.cycles.saturating_sub(cycle.counters.lost_records) {
-        eprintln!("{NAME}: trace has {} rows for {} cycles ({} lost records)", written.rows, c.cycles, c.lost_records);
+    let counters = [
+        ("deadline_misses", c.deadline_misses),
+        ("stale_inputs", c.stale_inputs),
+        ("lost_records", c.lost_records),
+        ("rejected_states", c.rejected_states),
+        ("safe_commands", c.safe_commands),
+        ("alpha_clamps", c.alpha_clamps),
+        ("overrun_skips", c.overrun_skips),
+        ("peer_losses", c.peer_losses),
+        ("peer_deaths", c.peer_deaths),
+        ("longest_silence_periods", u64::from(cycle.longest_silence())),
+        ("publish_failures", c.publish_failures),
+        ("receive_errors", c.receive_errors),
+        ("clock_faults", c.clock_faults),
+        ("live_changes_applied", live_counters.applied),
+        ("live_changes_refused", live_counters.refused),
+    ];
+    shell.write_status(end, faults, counters, written.fault_counters, peer_watch.as_mut())?;
+    if written.out.rows != c.cycles.saturating_sub(cycle.counters.lost_records) {
+        eprintln!(
+            "{NAME}: trace has {} rows for {} cycles ({} lost records)",
+            written.out.rows, c.cycles, c.lost_records
+        );
     }
     if code == 3 {
         eprintln!("{NAME}: plant lost (no fresh state for {} periods); exiting", config.controller.watchdog_periods);
     }
     drop(peer_watch);
-    drop(subscriber);
-    drop(publisher);
-    drop(state_service);
-    drop(cmd_service);
-    drop(node);
+    drop(ports);
     Ok(code)
 }

@@ -1,37 +1,25 @@
-//! The non-RT writer thread: drains the ring, writes trace.csv, records the four controller histograms into
-//! 1 s interval logs, and turns events into fault records.
+//! The controller's sink on turret_rt's writer thread (`turret_rt::writer`): trace.csv, inputs.bin, the
+//! schedule's change events, the four controller histograms and the fault records of its events.
 
 use crate::cycle::{Event, Record, Reject};
 use crate::live::LiveTexts;
 use std::fs::File;
 use std::io::BufWriter;
-use std::thread::JoinHandle;
-use std::time::Duration;
 use turret_law::LawError;
-use turret_rt::hlog::HlogStorage;
-use turret_rt::ring::Consumer;
+use turret_rt::writer::{Errors, Sink};
 use turret_telemetry::inputs::{ChangeText, InputsWriter};
-use turret_telemetry::{FaultEvent, FaultLog, TraceWriter};
+use turret_telemetry::{Decimation, FaultEvent, TraceWriter};
 
-/// The controller's histograms, in the order `spawn` records them.
+/// The controller's histograms, in the order its sink hands their values over.
 pub const METRICS: [&str; 4] = turret_telemetry::metrics::CONTROLLER;
-/// Fault events kept at each end of the status file's list; counters keep counting past this.
-pub const MAX_FAULTS: usize = turret_telemetry::fault_log::KEEP_EACH_END;
 
-/// The interval logs as a write failure names them.
-const HLOGS: &str = "the interval logs (wake_latency, compute_time, response_time, state_age .hlog)";
-
+/// What the controller's sink hands back at the end of a run.
 #[derive(Debug, Default)]
 pub struct WriterOutput {
+    /// Rows handed over (the trace may keep fewer): cycles minus lost records.
     pub rows: u64,
-    /// The fault list (first and latest MAX_FAULTS, a `faults_dropped` marker between).
-    pub faults: Vec<FaultEvent>,
     /// Schedule changes, all kept (they are the run's plan, not its faults).
     pub changes: Vec<FaultEvent>,
-    /// `faults_dropped` and `faults.<kind>` for the status.
-    pub fault_counters: Vec<(String, u64)>,
-    /// The first I/O error of each failed output, naming it; the run goes on without those outputs.
-    pub errors: Vec<String>,
     /// Trace rows lost to a failed trace.csv (the decimation's kept ones): counted as lost records.
     pub unwritten: u64,
 }
@@ -67,146 +55,106 @@ pub fn fault_of(event: Event, t_s: f64, cycle: u64) -> Option<FaultEvent> {
     Some(FaultEvent { t_s, cycle, kind: kind.to_string(), detail })
 }
 
-pub fn spawn(
+/// The controller's outputs besides the interval logs. A failing output is given up (its rows counted as
+/// unwritten) while the ring is still drained to the end.
+#[derive(Debug)]
+pub struct ControllerSink {
     trace: Option<TraceWriter<File>>,
-    mut hlogs: HlogStorage,
-    mut ring: Consumer<Record>,
-    base_time: std::time::SystemTime,
-    base_mono_ns: u64,
-    mut inputs: InputsWriter<BufWriter<File>>,
+    /// With a trace, the rows it would keep once it failed are lost records.
+    lost_decimation: Option<Decimation>,
+    inputs: InputsWriter<BufWriter<File>>,
+    inputs_failed: bool,
+    /// The texts of the schedule's and the live change sets.
     changes: ChangeTexts,
-) -> std::io::Result<JoinHandle<WriterOutput>> {
-    let ChangeTexts { schedule: schedule_text, live: live_texts } = changes;
-    std::thread::Builder::new().name("controller-writer".into()).spawn(move || {
-        let mut out = WriterOutput::default();
-        // With a trace, the rows it would keep once it failed are lost records.
+    out: WriterOutput,
+}
+
+impl ControllerSink {
+    pub fn new(trace: Option<TraceWriter<File>>, inputs: InputsWriter<BufWriter<File>>, changes: ChangeTexts) -> Self {
         let lost_decimation = trace.as_ref().map(TraceWriter::decimation);
-        let mut faults = FaultLog::new(MAX_FAULTS);
-        let mut trace = trace;
-        let mut inputs = Some(&mut inputs);
-        // A failing output is given up (its rows counted as unwritten) and the ring still drained to the end,
-        // so the RT thread never sees a full ring because of the disk.
-        let mut errors: Vec<String> = Vec::new();
-        // The first error of each output (its name leads the text).
-        let mut note = |what: &str, e: std::io::Error| {
-            if !errors.iter().any(|m| m.starts_with(what)) {
-                errors.push(format!("{what}: {e}"));
+        Self { trace, lost_decimation, inputs, inputs_failed: false, changes, out: WriterOutput::default() }
+    }
+}
+
+impl Sink<Record> for ControllerSink {
+    type Values = [Option<u64>; 4];
+    type Output = WriterOutput;
+
+    fn write(&mut self, rec: &Record, errors: &mut Errors) {
+        match self.trace.as_mut().map(|t| t.write(&rec.row)) {
+            Some(Err(e)) => {
+                errors.note("trace.csv", e);
+                let Some(t) = self.trace.take() else { unreachable!() };
+                // This row and those accepted but still in the buffer are lost; the buffer is dropped
+                // unwritten, so the file ends at the failure.
+                self.out.unwritten += 1 + t.rows_written() - t.rows_on_file();
+                t.abandon();
             }
-        };
-        let mut set = match hlogs.begin(base_time, base_mono_ns) {
-            Ok(s) => Some(s),
-            Err(e) => {
-                note(HLOGS, e);
-                None
-            }
-        };
-        let mut last_t = base_mono_ns;
-        loop {
-            let mut got = false;
-            while let Ok(rec) = ring.pop() {
-                got = true;
-                match trace.as_mut().map(|t| t.write(&rec.row)) {
-                    Some(Err(e)) => {
-                        note("trace.csv", e);
-                        let Some(t) = trace.take() else { unreachable!() };
-                        // This row and those accepted but still in the buffer are lost; the buffer is dropped
-                        // unwritten, so the file ends at the failure.
-                        out.unwritten += 1 + t.rows_written() - t.rows_on_file();
-                        t.abandon();
-                    }
-                    None if lost_decimation.is_some_and(|d| d.keeps(&rec.row)) => out.unwritten += 1,
-                    _ => {}
-                }
-                // A live change's text goes before the first cycle record naming it (inputs.bin's layout).
-                let live_id = rec.input.change_id;
-                let live = (live_id != 0).then(|| {
-                    let found = live_texts.lock().ok().and_then(|t| t.iter().find(|x| x.change_id == live_id).cloned());
-                    found.map_or_else(|| (String::new(), "?".to_string()), |x| (x.text, x.line))
-                });
-                if let Some((text, _)) = &live
-                    && let Some(w) = inputs.as_mut()
-                    && let Err(e) =
-                        w.change(&ChangeText { change_id: live_id, cycle: rec.row.cycle, text: text.clone() })
-                {
-                    note("inputs.bin", e);
-                    inputs = None;
-                }
-                if let Some(w) = inputs.as_mut()
-                    && let Err(e) = w.cycle(&rec.input)
-                {
-                    note("inputs.bin", e);
-                    inputs = None;
-                }
-                // Rows handed over (the trace may keep fewer): cycles minus lost records.
-                out.rows += 1;
-                let sched = rec.input.schedule_set as usize;
-                if sched != 0 {
-                    let text = schedule_text.get(sched - 1).map_or("?", String::as_str);
-                    let detail = format!("schedule: {text}");
-                    out.changes.push(FaultEvent {
-                        t_s: rec.row.t_s,
-                        cycle: rec.row.cycle,
-                        kind: "change".into(),
-                        detail,
-                    });
-                }
-                if let Some((_, line)) = live {
-                    out.changes.push(FaultEvent {
-                        t_s: rec.row.t_s,
-                        cycle: rec.row.cycle,
-                        kind: "change".into(),
-                        detail: format!("live (turret set, change {live_id}): {line}"),
-                    });
-                }
-                if rec.t_ns != 0 {
-                    last_t = rec.t_ns;
-                    let r = &rec.row;
-                    if let Some(s) = set.as_mut() {
-                        for (i, v) in
-                            [r.wake_latency_ns, r.compute_ns, r.response_ns, r.state_age_ns].into_iter().enumerate()
-                        {
-                            if let Some(v) = v
-                                && let Err(e) = s.record(i, rec.t_ns, v)
-                            {
-                                note(HLOGS, e);
-                                set = None;
-                                break;
-                            }
-                        }
-                    }
-                }
-                if let Some(f) = fault_of(rec.event, rec.row.t_s, rec.row.cycle) {
-                    faults.push(f);
-                }
-            }
-            if !got {
-                if ring.is_abandoned() && ring.is_empty() {
-                    break;
-                }
-                std::thread::sleep(Duration::from_millis(2));
-            }
+            None if self.lost_decimation.is_some_and(|d| d.keeps(&rec.row)) => self.out.unwritten += 1,
+            _ => {}
         }
-        if let Some(s) = set
-            && let Err(e) = s.finish(last_t.max(turret_rt::monotonic_now_ns().min(last_t + 1_000_000_000)))
+        // A live change's text goes before the first cycle record naming it (inputs.bin's layout).
+        let live_id = rec.input.change_id;
+        let live = (live_id != 0).then(|| {
+            let found = self.changes.live.lock().ok().and_then(|t| t.iter().find(|x| x.change_id == live_id).cloned());
+            found.map_or_else(|| (String::new(), "?".to_string()), |x| (x.text, x.line))
+        });
+        if let Some((text, _)) = &live
+            && !self.inputs_failed
+            && let Err(e) =
+                self.inputs.change(&ChangeText { change_id: live_id, cycle: rec.row.cycle, text: text.clone() })
         {
-            note(HLOGS, e);
+            errors.note("inputs.bin", e);
+            self.inputs_failed = true;
         }
-        if let Some(t) = trace.as_mut()
+        if !self.inputs_failed
+            && let Err(e) = self.inputs.cycle(&rec.input)
+        {
+            errors.note("inputs.bin", e);
+            self.inputs_failed = true;
+        }
+        self.out.rows += 1;
+        let sched = rec.input.schedule_set as usize;
+        if sched != 0 {
+            let text = self.changes.schedule.get(sched - 1).map_or("?", String::as_str);
+            let detail = format!("schedule: {text}");
+            self.out.changes.push(FaultEvent { t_s: rec.row.t_s, cycle: rec.row.cycle, kind: "change".into(), detail });
+        }
+        if let Some((_, line)) = live {
+            self.out.changes.push(FaultEvent {
+                t_s: rec.row.t_s,
+                cycle: rec.row.cycle,
+                kind: "change".into(),
+                detail: format!("live (turret set, change {live_id}): {line}"),
+            });
+        }
+    }
+
+    fn hlog(&self, rec: &Record) -> Option<(u64, [Option<u64>; 4])> {
+        let r = &rec.row;
+        (rec.t_ns != 0).then_some((rec.t_ns, [r.wake_latency_ns, r.compute_ns, r.response_ns, r.state_age_ns]))
+    }
+
+    fn fault(&self, rec: &Record) -> Option<FaultEvent> {
+        fault_of(rec.event, rec.row.t_s, rec.row.cycle)
+    }
+
+    /// The last interval runs to now, at most 1 s past the last record.
+    fn logs_end_ns(&self, last_record_ns: u64) -> u64 {
+        last_record_ns.max(turret_rt::monotonic_now_ns().min(last_record_ns + 1_000_000_000))
+    }
+
+    fn finish(mut self, errors: &mut Errors) -> WriterOutput {
+        if let Some(t) = self.trace.as_mut()
             && let Err(e) = t.flush()
         {
-            note("trace.csv", e);
+            errors.note("trace.csv", e);
         }
-        if let Some(w) = inputs.as_mut()
-            && let Err(e) = w.flush()
+        if !self.inputs_failed
+            && let Err(e) = self.inputs.flush()
         {
-            note("inputs.bin", e);
+            errors.note("inputs.bin", e);
         }
-        if let Err(e) = hlogs.flush() {
-            note(HLOGS, e);
-        }
-        out.errors = errors;
-        out.fault_counters = faults.counters();
-        out.faults = faults.into_events();
-        out
-    })
+        self.out
+    }
 }

@@ -14,24 +14,22 @@ use clap::Parser;
 use ipc_types::{CommandSample, StateSample};
 use plant_loop::{Counters, PlantEvent, PlantLoop, PlantRecord};
 use std::process::ExitCode;
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, Instant};
 use turret_config::Config;
 use turret_physics::Plant;
-use turret_rt::cli::{CommonArgs, Fail, check_cpu, effective_config, fail, run_main, write_status};
+use turret_rt::cli::{CommonArgs, Fail, check_cpu, effective_config, fail, refused, run_main};
 use turret_rt::hlog::HlogStorage;
 use turret_rt::monotonic_now_ns;
-use turret_rt::ring::{Consumer, RingBuffer};
-use turret_rt::setup::{RtRequest, apply};
+use turret_rt::process::{Identity, Ports, RunEnd, Shell};
 use turret_rt::signal;
 use turret_rt::ticker::Ticker;
-use turret_telemetry::{FaultEvent, FaultLog, ProcessStatus};
+use turret_rt::writer::{Errors, Sink};
+use turret_telemetry::FaultEvent;
 
 const NAME: &str = "plant-emu";
-const RING_RECORDS: usize = 4096;
-/// The plant's histograms, in the order the writer records them.
+const ID: Identity = Identity { name: NAME, process: "plant", node: "plant_emu" };
+/// The plant's histograms, in the order its sink hands their values over.
 const METRICS: [&str; 2] = turret_telemetry::metrics::PLANT;
-/// Fault events kept at each end of the status file's list.
-const MAX_FAULTS: usize = turret_telemetry::fault_log::KEEP_EACH_END;
 
 /// The real-time plant emulator: integrates the truth physics one period per tick on the shared 1 kHz grid,
 /// publishes the state over iceoryx2 and latches the controller's command at the next tick. Start it before
@@ -55,20 +53,13 @@ fn main() -> ExitCode {
 }
 
 fn config_of(args: &Args) -> Result<(Config, f64), Fail> {
-    let config = effective_config(&args.common).map_err(|e| fail(2, format!("refused configuration: {e}")))?;
-    check_cpu("rt.plant_cpu", config.rt.plant_cpu).map_err(|e| fail(2, format!("refused configuration: {e}")))?;
+    let config = effective_config(&args.common).map_err(refused)?;
+    check_cpu("rt.plant_cpu", config.rt.plant_cpu).map_err(refused)?;
     let max = args.max_duration_s.unwrap_or(config.run.duration_s + 30.0);
     if !(max.is_finite() && max > 0.0) {
         return Err(fail(2, format!("--max-duration-s {max}: must be a positive number of seconds")));
     }
     Ok((config, max))
-}
-
-struct WriterOutput {
-    faults: Vec<FaultEvent>,
-    fault_counters: Vec<(String, u64)>,
-    /// The first I/O error, naming the output; the ring is drained to the end regardless.
-    error: Option<String>,
 }
 
 fn fault_of(rec: &PlantRecord) -> Option<FaultEvent> {
@@ -90,144 +81,68 @@ fn fault_of(rec: &PlantRecord) -> Option<FaultEvent> {
     Some(FaultEvent { t_s: rec.t_s, cycle: rec.step, kind: kind.into(), detail })
 }
 
-fn spawn_writer(
-    mut hlogs: HlogStorage,
-    mut ring: Consumer<PlantRecord>,
-    base_time: SystemTime,
-    base_mono: u64,
-) -> std::io::Result<std::thread::JoinHandle<WriterOutput>> {
-    const HLOGS: &str = "the interval logs (round_trip, plant_wake_latency .hlog)";
-    std::thread::Builder::new().name("plant-writer".into()).spawn(move || {
-        let mut faults = FaultLog::new(MAX_FAULTS);
-        let mut error = None;
-        // After a failure the logs are given up but the ring is still drained, so the RT thread never stalls.
-        let mut set = match hlogs.begin(base_time, base_mono) {
-            Ok(s) => Some(s),
-            Err(e) => {
-                error = Some(format!("{HLOGS}: {e}"));
-                None
-            }
-        };
-        let mut last_t = base_mono;
-        loop {
-            let mut got = false;
-            while let Ok(rec) = ring.pop() {
-                got = true;
-                if rec.t_ns != 0 {
-                    last_t = rec.t_ns;
-                    if let Some(s) = set.as_mut() {
-                        let r = match rec.round_trip_ns {
-                            Some(rt) => s.record(0, rec.t_ns, rt),
-                            None => Ok(()),
-                        }
-                        .and_then(|()| s.record(1, rec.t_ns, rec.wake_latency_ns));
-                        if let Err(e) = r {
-                            error.get_or_insert(format!("{HLOGS}: {e}"));
-                            set = None;
-                        }
-                    }
-                }
-                if let Some(f) = fault_of(&rec) {
-                    faults.push(f);
-                }
-            }
-            if !got {
-                if ring.is_abandoned() && ring.is_empty() {
-                    break;
-                }
-                std::thread::sleep(Duration::from_millis(2));
-            }
-        }
-        if let Some(s) = set
-            && let Err(e) = s.finish(last_t).and_then(|()| hlogs.flush())
-        {
-            error.get_or_insert(format!("{HLOGS}: {e}"));
-        }
-        WriterOutput { fault_counters: faults.counters(), faults: faults.into_events(), error }
-    })
+/// The plant writes no output of its own: its records are interval-log values and fault events.
+#[derive(Debug)]
+struct PlantSink;
+
+impl Sink<PlantRecord> for PlantSink {
+    type Values = [Option<u64>; 2];
+    type Output = ();
+
+    fn write(&mut self, _: &PlantRecord, _: &mut Errors) {}
+
+    fn hlog(&self, rec: &PlantRecord) -> Option<(u64, [Option<u64>; 2])> {
+        (rec.t_ns != 0).then_some((rec.t_ns, [rec.round_trip_ns, Some(rec.wake_latency_ns)]))
+    }
+
+    fn fault(&self, rec: &PlantRecord) -> Option<FaultEvent> {
+        fault_of(rec)
+    }
+
+    fn finish(self, _: &mut Errors) {}
 }
 
 fn run(args: Args) -> Result<u8, Fail> {
     let (config, max_duration_s) = config_of(&args)?;
     let lockstep = args.common.lockstep;
     let out = &args.common.out;
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create output directory {}", out.display()))?;
-    turret_rt::cli::reserve_status(out, "plant")
-        .with_context(|| format!("cannot set the status file's room aside in {}", out.display()))?;
-    signal::install_stop_handler().map_err(|e| fail(1, e))?;
+    let mut shell = Shell::prepare(ID, out, lockstep)?;
 
     let hlogs = HlogStorage::create(out, &METRICS).context("cannot create the interval logs")?;
-    let (mut producer, consumer) = RingBuffer::<PlantRecord>::new(RING_RECORDS);
-    let base_time = SystemTime::now();
-    let base_mono = monotonic_now_ns();
-    let writer = spawn_writer(hlogs, consumer, base_time, base_mono).context("cannot start the writer thread")?;
+    let mut writer = turret_rt::writer::spawn::<PlantRecord, _>("plant-writer", PlantSink, hlogs)
+        .context("cannot start the writer thread")?;
 
-    let rt_settings = if lockstep {
-        let _ = nix::sys::prctl::set_timerslack(1);
-        turret_rt::setup::none()
-    } else {
-        let guard = apply(&RtRequest {
-            cpu: config.rt.plant_cpu,
-            priority: config.rt.plant_priority,
-            mlockall: config.rt.mlockall,
-            cpu_dma_latency: config.rt.cpu_dma_latency,
-        });
-        let s = guard.settings.clone();
-        for f in &s.failures {
-            eprintln!("{NAME}: {f}");
-        }
-        if config.rt.require_rt && !s.failures.is_empty() {
-            drop(producer);
-            let _ = writer.join();
-            return Err(fail(2, "refusing to run without the RT settings above (--require-rt / rt.require_rt)"));
-        }
-        std::mem::forget(guard);
-        s
-    };
+    if let Err(refusal) = shell.enter_rt(config.rt.plant_cpu, config.rt.plant_priority, &config.rt) {
+        return Err(writer.stop_with(refusal));
+    }
 
     // Ports after the RT set-up, so --require-rt refuses before touching shared memory.
     let prefix = &config.rt.service_prefix;
-    let node = ipc_types::create_node_in("plant_emu", &config.rt.ipc_root_dir).map_err(|e| fail(1, e.to_string()))?;
-    let (cleaned, failed) = ipc_types::cleanup_dead_nodes(&node);
-    if cleaned > 0 {
-        eprintln!("{NAME}: cleaned the stale resources of {cleaned} dead iceoryx2 node(s)");
-    }
-    if failed > 0 {
-        eprintln!("{NAME}: could not clean the resources of {failed} dead iceoryx2 node(s)");
-    }
-    let state_name = ipc_types::state_service_name(prefix);
-    let cmd_name = ipc_types::command_service_name(prefix);
-    let state_service = ipc_types::open_service::<StateSample>(&node, &state_name, config.rt.period_ns)
-        .map_err(|e| fail(e.exit_code(), e.to_string()))?;
-    let publisher = ipc_types::create_publisher(&state_service, &state_name).map_err(|e| fail(1, e.to_string()))?;
-    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name, config.rt.period_ns)
-        .map(std::sync::Arc::new)
-        .map_err(|e| fail(e.exit_code(), e.to_string()))?;
-    let subscriber = ipc_types::create_subscriber(&cmd_service, &cmd_name).map_err(|e| fail(1, e.to_string()))?;
+    let ports = Ports::<StateSample, CommandSample>::open(
+        &ID,
+        &config.rt,
+        ipc_types::state_service_name(prefix),
+        ipc_types::command_service_name(prefix),
+    )?;
+    let (publisher, subscriber) = (&ports.publisher, &ports.subscriber);
 
     let mut pl = PlantLoop::new(Plant::new(&config), &config);
     // The controller's death, seen from its process (a pidfd of the command publisher's), off the RT thread.
-    let mut peer_watch = None;
-    if !lockstep {
-        let dir = ipc_types::peer::ServicePublisher::new(cmd_service.clone(), &node);
-        let w = turret_rt::peer::PeerWatch::spawn("plant-peer", dir).context("cannot start the peer watcher")?;
+    let mut peer_watch = shell.watch_peer(&ports, "plant-peer")?;
+    if let Some(w) = &peer_watch {
         pl = pl.with_peer(w.flag());
-        peer_watch = Some(w);
     }
     let started = Instant::now();
     let max = Duration::from_secs_f64(max_duration_s);
     let mut exit = "completed".to_string();
     let mut code = 0u8;
+    let producer = &mut writer.producer;
 
     // The loop allocates from the locked TLSF pool (iceoryx2's per-loan Rc), nothing else.
-    let pool_warning = turret_rt::pool::install_default();
-    if let Some(w) = &pool_warning {
-        eprintln!("{NAME}: {w}");
-    }
-    let rt_alloc = turret_rt::pool::RtScope::enter();
+    let rt_alloc = shell.enter_pool();
     if lockstep {
         let mut last_publish = Instant::now();
-        pl.publish_lockstep(&publisher);
+        pl.publish_lockstep(publisher);
         loop {
             if signal::stop_requested() {
                 break;
@@ -236,7 +151,7 @@ fn run(args: Args) -> Result<u8, Fail> {
                 exit = "max duration".into();
                 break;
             }
-            match pl.lockstep_poll(&subscriber, &mut producer) {
+            match pl.lockstep_poll(subscriber, producer) {
                 plant_loop::Step::EndOfRun => break,
                 plant_loop::Step::Diverged => {
                     exit = "error: divergence".into();
@@ -244,13 +159,13 @@ fn run(args: Args) -> Result<u8, Fail> {
                     break;
                 }
                 plant_loop::Step::Advanced => {
-                    pl.publish_lockstep(&publisher);
+                    pl.publish_lockstep(publisher);
                     last_publish = Instant::now();
                 }
                 plant_loop::Step::Waiting => {
                     // Republish now and then so a controller that joined late gets the current state.
                     if last_publish.elapsed() > Duration::from_millis(10) {
-                        pl.publish_lockstep(&publisher);
+                        pl.publish_lockstep(publisher);
                         last_publish = Instant::now();
                     }
                     std::thread::sleep(Duration::from_micros(20));
@@ -265,7 +180,7 @@ fn run(args: Args) -> Result<u8, Fail> {
                 break;
             }
             let Some(rel) = ticker.wait(signal::stop_requested) else { break };
-            match pl.tick(&publisher, &subscriber, &mut producer, rel) {
+            match pl.tick(publisher, subscriber, producer, rel) {
                 plant_loop::Step::EndOfRun => break,
                 plant_loop::Step::Diverged => {
                     exit = "error: divergence".into();
@@ -277,76 +192,36 @@ fn run(args: Args) -> Result<u8, Fail> {
         }
     }
     drop(rt_alloc);
-    if let Some(sig) = signal::stop_signal() {
-        exit = format!("signal {}", signal::signal_name(sig));
+    if let Some(sig_exit) = turret_rt::process::signal_exit() {
+        exit = sig_exit;
         code = 0;
     }
     if code == 1 {
         eprintln!("{NAME}: the integration produced a non-finite state at t = {} s; stopped", pl.plant().time_s());
     }
 
-    drop(producer);
-    let written = writer.join().map_err(|_| fail(1, "the writer thread panicked"))?;
+    let written = writer.finish()?;
     let c: Counters = pl.counters;
+    let (steps, t_s) = (pl.plant().steps(), pl.plant().time_s());
     let mut faults = written.faults;
     // A failed output does not end the run (issue 11): the status names it.
-    if let Some(e) = &written.error {
-        eprintln!("{NAME}: writing outputs failed, the run went on without them: {e}");
-        faults.push(FaultEvent { t_s: 0.0, cycle: pl.plant().steps(), kind: "write_error".into(), detail: e.clone() });
-    }
-    if let Some(sig) = signal::stop_signal() {
-        faults.push(FaultEvent {
-            t_s: pl.plant().time_s(),
-            cycle: pl.plant().steps(),
-            kind: "signal".into(),
-            detail: format!("stopped by {}", signal::signal_name(sig)),
-        });
-    }
-    for (kind, detail) in turret_rt::process_faults().into_iter().chain(pool_warning.map(|w| ("rt_setting", w))) {
-        faults.push(FaultEvent { t_s: pl.plant().time_s(), cycle: pl.plant().steps(), kind: kind.into(), detail });
-    }
-    for f in &rt_settings.failures {
-        faults.push(FaultEvent { t_s: 0.0, cycle: 0, kind: "rt_setting".into(), detail: f.clone() });
-    }
-    if let Some(detail) = peer_watch.as_mut().and_then(|w| {
-        w.stop();
-        w.fault()
-    }) {
-        faults.push(FaultEvent { t_s: 0.0, cycle: pl.plant().steps(), kind: "peer_watch".into(), detail });
-    }
-    let status = ProcessStatus {
-        process: "plant".into(),
-        mode: if lockstep { "lockstep" } else { "run" }.into(),
-        rt: rt_settings,
-        cycles: pl.plant().steps(),
-        counters: [
-            ("deadline_misses", c.deadline_misses),
-            ("safe_commands", c.safe_commands),
-            ("rejected_commands", c.rejected_commands),
-            ("lost_records", c.lost_records),
-            ("overrun_skips", c.overrun_skips),
-            ("peer_losses", c.peer_losses),
-            ("peer_deaths", c.peer_deaths),
-            ("longest_silence_periods", u64::from(pl.longest_silence())),
-            ("publish_failures", c.publish_failures),
-            ("receive_errors", c.receive_errors),
-            ("clock_faults", c.clock_faults),
-            ("clock_read_errors", turret_rt::clock_read_errors().0),
-        ]
-        .into_iter()
-        .chain(turret_rt::pool::status_counters())
-        .map(|(k, v)| (k.to_string(), v))
-        .chain(written.fault_counters)
-        .collect(),
-        faults,
-        exit,
-    };
-    write_status(out, &status).with_context(|| format!("cannot write the status file in {}", out.display()))?;
+    faults.extend(shell.write_error_faults(&written.errors, steps, str::to_string));
+    let end = RunEnd { cycles: steps, t_s, process_faults_t_s: t_s, exit };
+    let counters = [
+        ("deadline_misses", c.deadline_misses),
+        ("safe_commands", c.safe_commands),
+        ("rejected_commands", c.rejected_commands),
+        ("lost_records", c.lost_records),
+        ("overrun_skips", c.overrun_skips),
+        ("peer_losses", c.peer_losses),
+        ("peer_deaths", c.peer_deaths),
+        ("longest_silence_periods", u64::from(pl.longest_silence())),
+        ("publish_failures", c.publish_failures),
+        ("receive_errors", c.receive_errors),
+        ("clock_faults", c.clock_faults),
+    ];
+    shell.write_status(end, faults, counters, written.fault_counters, peer_watch.as_mut())?;
     drop(peer_watch);
-    drop(subscriber);
-    drop(publisher);
-    drop(cmd_service);
-    drop(state_service);
-    drop(node);
+    drop(ports);
     Ok(code)
 }

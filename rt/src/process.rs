@@ -1,0 +1,251 @@
+//! The RT-process skeleton both binaries run on (docs/design.md section 4, "Process conventions"): everything
+//! of a run but the process's own cycle. In the order a `run` takes it:
+//! 1. [`Shell::prepare`]: the output directory, the status file's reserved room, the stop handler;
+//! 2. the process's outputs and its writer thread ([`crate::writer::spawn`]), before the RT set-up so the writer
+//!    keeps SCHED_OTHER and every CPU;
+//! 3. [`Shell::enter_rt`]: the RT settings (none in lock-step) and the `--require-rt` refusal, before any shared
+//!    memory is touched;
+//! 4. [`Ports::open`]: the iceoryx2 node, the dead nodes' clean-up, one publisher and one subscriber;
+//!    [`Shell::watch_peer`]: the peer-death watcher (run mode);
+//! 5. [`Shell::enter_pool`]: the locked allocation pool, entered for the loop;
+//! 6. the process's loop;
+//! 7. [`Shell::write_error_faults`] and [`Shell::write_status`]: the status file, with the faults and counters
+//!    every process reports.
+
+use crate::cli::{Fail, fail};
+use crate::peer::PeerWatch;
+use crate::setup::RtRequest;
+use crate::signal;
+use anyhow::Context;
+use iceoryx2::node::Node;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use ipc_types::{Payload, Svc};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use turret_config::RtConfig;
+use turret_telemetry::{FaultEvent, ProcessStatus, RtSettings};
+
+/// Who a process is, in its outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Identity {
+    /// The program's name, the prefix of its every stderr line (`controller`, `plant-emu`).
+    pub name: &'static str,
+    /// Its name in the status file and the file's name, `<process>-status.json` (`controller`, `plant`).
+    pub process: &'static str,
+    /// Its iceoryx2 node name.
+    pub node: &'static str,
+}
+
+/// Where a run ended, for the faults that the status file adds at the end.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunEnd {
+    /// Cycles run (the controller's commands, the plant's integrated periods).
+    pub cycles: u64,
+    /// The run's time at its end, s: the time of a stop by signal.
+    pub t_s: f64,
+    /// The time the process-wide faults (clock reads, the RT pool) are reported at, s.
+    pub process_faults_t_s: f64,
+    /// The exit reason's text (`turret_telemetry::ExitReason`).
+    pub exit: String,
+}
+
+/// The skeleton's state over one run: who, in which mode, the RT settings in force.
+#[derive(Debug)]
+pub struct Shell {
+    /// Who the process is.
+    pub id: Identity,
+    /// `--lockstep`: no clocks, no RT settings, no peer-death watcher.
+    pub lockstep: bool,
+    /// The output directory.
+    pub out: PathBuf,
+    /// The RT settings in force ([`crate::setup::none`] until [`Shell::enter_rt`]).
+    pub rt: RtSettings,
+    /// Why the locked pool could not be had, if so ([`crate::pool::install_default`]).
+    pool_warning: Option<String>,
+}
+
+impl Shell {
+    /// Creates the output directory `out`, sets the status file's room aside (a full disk still gets a status)
+    /// and installs the SIGINT/SIGTERM stop handler.
+    pub fn prepare(id: Identity, out: &Path, lockstep: bool) -> Result<Shell, Fail> {
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create output directory {}", out.display()))?;
+        crate::cli::reserve_status(out, id.process)
+            .with_context(|| format!("cannot set the status file's room aside in {}", out.display()))?;
+        signal::install_stop_handler().map_err(|e| fail(1, e))?;
+        Ok(Shell { id, lockstep, out: out.to_path_buf(), rt: crate::setup::none(), pool_warning: None })
+    }
+
+    /// The RT settings of the calling thread on `cpu` at SCHED_FIFO `priority`, with `rt`'s mlockall and
+    /// cpu_dma_latency; in lock-step none, only a 1 ns timer slack so the polling hand-over is quick. Each
+    /// setting that failed is said on stderr; with `rt.require_rt` any failure is a refusal (exit 2). On a
+    /// refusal stop the writer ([`crate::writer::Writer::stop_with`]).
+    pub fn enter_rt(&mut self, cpu: usize, priority: u8, rt: &RtConfig) -> Result<(), Fail> {
+        if self.lockstep {
+            let _ = nix::sys::prctl::set_timerslack(1);
+            self.rt = crate::setup::none();
+            return Ok(());
+        }
+        let guard = crate::setup::apply(&RtRequest {
+            cpu,
+            priority,
+            mlockall: rt.mlockall,
+            cpu_dma_latency: rt.cpu_dma_latency,
+        });
+        let s = guard.settings.clone();
+        for f in &s.failures {
+            eprintln!("{}: {f}", self.id.name);
+        }
+        if rt.require_rt && !s.failures.is_empty() {
+            return Err(fail(2, "refusing to run without the RT settings above (--require-rt / rt.require_rt)"));
+        }
+        // Keep the guard (and /dev/cpu_dma_latency) for the whole run.
+        std::mem::forget(guard);
+        self.rt = s;
+        Ok(())
+    }
+
+    /// The peer-death watcher of the publisher on `ports`' subscribed service, on its own non-RT thread
+    /// `thread_name`; None in lock-step (the peer's silence there is the lock-step wait's business).
+    pub fn watch_peer<P: Payload, S: Payload>(
+        &self,
+        ports: &Ports<P, S>,
+        thread_name: &str,
+    ) -> Result<Option<PeerWatch>, Fail> {
+        if self.lockstep {
+            return Ok(None);
+        }
+        let dir = ipc_types::peer::ServicePublisher::new(ports.sub_service.clone(), &ports.node);
+        Ok(Some(PeerWatch::spawn(thread_name, dir).context("cannot start the peer watcher")?))
+    }
+
+    /// The locked TLSF pool for the loop (iceoryx2's per-loan Rc is its only use), entered on the calling thread
+    /// until the scope is dropped. A pool that could not be had is said on stderr and reported in the status.
+    pub fn enter_pool(&mut self) -> crate::pool::RtScope {
+        self.pool_warning = crate::pool::install_default();
+        if let Some(w) = &self.pool_warning {
+            eprintln!("{}: {w}", self.id.name);
+        }
+        crate::pool::RtScope::enter()
+    }
+
+    /// One `write_error` fault per failed output (the run went on without it, issue 11), each said on stderr;
+    /// `detail` adds what the process lost with that output.
+    pub fn write_error_faults(
+        &self,
+        errors: &[String],
+        cycle: u64,
+        detail: impl Fn(&str) -> String,
+    ) -> Vec<FaultEvent> {
+        errors
+            .iter()
+            .map(|e| {
+                eprintln!("{}: writing an output failed, the run went on without it: {e}", self.id.name);
+                FaultEvent { t_s: 0.0, cycle, kind: "write_error".into(), detail: detail(e) }
+            })
+            .collect()
+    }
+
+    /// Writes `<process>-status.json`: `faults` (the process's own, then the write errors) followed by the stop
+    /// signal, the process-wide faults, the RT settings that failed and a failed peer watcher; `counters` (the
+    /// process's own) followed by the clock and pool counters and the fault list's `fault_counters`.
+    pub fn write_status(
+        &self,
+        end: RunEnd,
+        mut faults: Vec<FaultEvent>,
+        counters: impl IntoIterator<Item = (&'static str, u64)>,
+        fault_counters: Vec<(String, u64)>,
+        peer_watch: Option<&mut PeerWatch>,
+    ) -> Result<(), Fail> {
+        if let Some(sig) = signal::stop_signal() {
+            faults.push(FaultEvent {
+                t_s: end.t_s,
+                cycle: end.cycles,
+                kind: "signal".into(),
+                detail: format!("stopped by {}", signal::signal_name(sig)),
+            });
+        }
+        let process_faults =
+            crate::process_faults().into_iter().chain(self.pool_warning.clone().map(|w| ("rt_setting", w)));
+        for (kind, detail) in process_faults {
+            faults.push(FaultEvent { t_s: end.process_faults_t_s, cycle: end.cycles, kind: kind.into(), detail });
+        }
+        for f in &self.rt.failures {
+            faults.push(FaultEvent { t_s: 0.0, cycle: 0, kind: "rt_setting".into(), detail: f.clone() });
+        }
+        if let Some(detail) = peer_watch.and_then(|w| {
+            w.stop();
+            w.fault()
+        }) {
+            faults.push(FaultEvent { t_s: 0.0, cycle: end.cycles, kind: "peer_watch".into(), detail });
+        }
+        let status = ProcessStatus {
+            process: self.id.process.into(),
+            mode: if self.lockstep { "lockstep" } else { "run" }.into(),
+            rt: self.rt.clone(),
+            cycles: end.cycles,
+            counters: counters
+                .into_iter()
+                .chain([("clock_read_errors", crate::clock_read_errors().0)])
+                .chain(crate::pool::status_counters())
+                .map(|(k, v)| (k.to_string(), v))
+                .chain(fault_counters)
+                .collect(),
+            faults,
+            exit: end.exit,
+        };
+        crate::cli::write_status(&self.out, &status)
+            .with_context(|| format!("cannot write the status file in {}", self.out.display()))?;
+        Ok(())
+    }
+}
+
+/// The exit reason of a run stopped by SIGINT/SIGTERM, None otherwise.
+pub fn signal_exit() -> Option<String> {
+    signal::stop_signal().map(|sig| format!("signal {}", signal::signal_name(sig)))
+}
+
+/// A process's iceoryx2 ports: one publisher (the one allowed on its service) and one subscriber of the peer's.
+/// The field order is the drop order: the ports, then their services, then the node.
+#[derive(Debug)]
+pub struct Ports<P: Payload, S: Payload> {
+    /// The subscriber of the peer's service.
+    pub subscriber: Subscriber<Svc, S, ()>,
+    /// The publisher of this process's service.
+    pub publisher: Publisher<Svc, P, ()>,
+    /// The peer's service (shared with the peer-death watcher).
+    pub sub_service: Arc<PortFactory<Svc, S, ()>>,
+    /// This process's service.
+    pub pub_service: PortFactory<Svc, P, ()>,
+    /// The node both services belong to.
+    pub node: Node<Svc>,
+    /// The published service's name.
+    pub pub_name: String,
+    /// The subscribed service's name.
+    pub sub_name: String,
+}
+
+impl<P: Payload, S: Payload> Ports<P, S> {
+    /// Creates the node under `rt.ipc_root_dir`, cleans the resources dead nodes left (a crashed earlier
+    /// instance or peer), then opens and verifies service `pub_name` with its one publisher and `sub_name` with
+    /// a subscriber. A foreign pre-created service is refused with its own exit code (2).
+    pub fn open(id: &Identity, rt: &RtConfig, pub_name: String, sub_name: String) -> Result<Self, Fail> {
+        let node = ipc_types::create_node_in(id.node, &rt.ipc_root_dir).map_err(|e| fail(1, e.to_string()))?;
+        let (cleaned, failed) = ipc_types::cleanup_dead_nodes(&node);
+        if cleaned > 0 {
+            eprintln!("{}: cleaned the stale resources of {cleaned} dead iceoryx2 node(s)", id.name);
+        }
+        if failed > 0 {
+            eprintln!("{}: could not clean the resources of {failed} dead iceoryx2 node(s)", id.name);
+        }
+        let pub_service = ipc_types::open_service::<P>(&node, &pub_name, rt.period_ns)
+            .map_err(|e| fail(e.exit_code(), e.to_string()))?;
+        let publisher = ipc_types::create_publisher(&pub_service, &pub_name).map_err(|e| fail(1, e.to_string()))?;
+        let sub_service = ipc_types::open_service::<S>(&node, &sub_name, rt.period_ns)
+            .map(Arc::new)
+            .map_err(|e| fail(e.exit_code(), e.to_string()))?;
+        let subscriber = ipc_types::create_subscriber(&sub_service, &sub_name).map_err(|e| fail(1, e.to_string()))?;
+        Ok(Ports { subscriber, publisher, sub_service, pub_service, node, pub_name, sub_name })
+    }
+}
