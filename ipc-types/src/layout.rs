@@ -8,11 +8,15 @@ use std::mem::{offset_of, size_of};
 /// One field of a payload.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Field {
+    /// The field's name, as in the Rust struct and the C header.
     pub name: &'static str,
+    /// Its offset from the start of the payload, bytes.
     pub offset: usize,
+    /// Its size, bytes.
     pub size: usize,
     /// The C declaration's type and array suffix, e.g. ("double", "[2]").
     pub c_type: &'static str,
+    /// The array suffix of the C declaration, "" for a scalar.
     pub c_array: &'static str,
 }
 

@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! Zero-copy samples exchanged between `controller` and `plant-emu`, their service names and QoS.
 //!
 //! - [`StateSample`]: what the plant publishes at every tick t_k (the joint state, the road excitation as an
@@ -59,10 +60,15 @@ pub struct StateSample {
     pub t_sample_ns: u64,
     /// Model time of the sample, s (the plant's own step * T, passed on bit for bit).
     pub t_s: f64,
+    /// Joint angles [theta_1, theta_2] (turret, barrel), rad.
     pub theta_rad: [f64; 2],
+    /// Joint rates, rad/s.
     pub theta_dot_rad_s: [f64; 2],
+    /// Road excitation theta_bar of both axes, rad (as an IMU gives it).
     pub theta_bar_rad: [f64; 2],
+    /// Its first derivative, rad/s.
     pub theta_bar_dot_rad_s: [f64; 2],
+    /// Its second derivative, rad/s^2.
     pub theta_bar_ddot_rad_s2: [f64; 2],
     /// Voltages [u_m, u_c] applied over the period that ended with this sample.
     pub applied_u_v: [f64; 2],
@@ -70,7 +76,9 @@ pub struct StateSample {
     pub plant_wake_ns: u64,
     /// Round trip of the previous command as the plant saw it (its publish stamp - its state's sample stamp).
     pub round_trip_ns: u64,
+    /// State flag bits ([`state_flags`]).
     pub flags: u32,
+    /// Zero: pads the payload to a multiple of 8 bytes (the fixed layout of docs/driver-contract.md).
     pub reserved: u32,
 }
 
@@ -121,7 +129,9 @@ pub struct CommandSample {
     pub cycle: u64,
     /// Voltages [u_m, u_c] to apply.
     pub u_v: [f64; 2],
+    /// The adaptive gain alpha-hat after this cycle's update (dimensionless), for monitoring.
     pub alpha_hat: f64,
+    /// Command flag bits ([`command_flags`]).
     pub flags: u32,
     /// The law's per-cycle flags (turret_telemetry::flags), for monitoring.
     pub law_flags: u32,
@@ -165,12 +175,19 @@ impl Payload for CommandSample {
 /// The QoS of every turret service, the ONE definition both sides use to create and then to verify.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Qos {
+    /// Publishers the service allows (the one-writer rule: 1).
     pub max_publishers: usize,
+    /// Subscribers it allows.
     pub max_subscribers: usize,
+    /// Nodes that may open it.
     pub max_nodes: usize,
+    /// Samples a subscriber's buffer holds before the oldest is overwritten.
     pub subscriber_max_buffer_size: usize,
+    /// Samples a subscriber may hold borrowed at once.
     pub subscriber_max_borrowed_samples: usize,
+    /// Samples a late subscriber is handed on connecting (0: none).
     pub history_size: usize,
+    /// A full subscriber buffer loses its oldest sample instead of blocking the publisher.
     pub safe_overflow: bool,
 }
 
@@ -200,31 +217,47 @@ pub fn attributes(type_name: &str, period_ns: u64) -> [(&'static str, String); 4
 /// What went wrong setting up a port, naming the service.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum IpcError {
+    /// The service name is not one iceoryx2 accepts.
     BadName {
+        /// The service.
         service: String,
+        /// iceoryx2's reason.
         reason: String,
     },
+    /// iceoryx2 could not open or create the service.
     Service {
+        /// The service.
         service: String,
+        /// iceoryx2's reason.
         reason: String,
     },
     /// The service exists but is not the contract's: someone else created it with another QoS, payload type or
     /// attributes. Running on it would lift a rule (e.g. one publisher) or read garbage: refused.
     Foreign {
+        /// The service.
         service: String,
+        /// The setting that differs (a QoS limit, the payload type, an attribute).
         setting: String,
+        /// The contract's value.
         expected: String,
+        /// The service's value.
         found: String,
     },
     /// A live publisher already owns the service (only one allowed).
     PublisherTaken {
+        /// The service.
         service: String,
     },
+    /// iceoryx2 could not create the publisher or subscriber.
     Port {
+        /// The service.
         service: String,
+        /// iceoryx2's reason.
         reason: String,
     },
+    /// iceoryx2 could not create the node.
     Node {
+        /// iceoryx2's reason.
         reason: String,
     },
 }
@@ -483,6 +516,7 @@ pub fn create_publisher<T: Payload>(
     })
 }
 
+/// A subscriber of service `name` with the contract's buffer.
 pub fn create_subscriber<T: Payload>(
     service: &PubSubFactory<Svc, T, ()>,
     name: &str,

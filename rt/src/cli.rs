@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use turret_config::{Config, ConfigError, Law};
 use turret_telemetry::{ProcessStatus, status_file_name};
 
+/// The options both RT binaries take (docs/design.md section 4, "Process conventions").
 #[derive(Debug, Clone, clap::Args)]
 pub struct CommonArgs {
     /// TOML configuration; keys it does not set keep their embedded defaults (the paper's Section VI).
@@ -103,10 +104,13 @@ pub fn reserve_status(dir: &Path, process: &str) -> std::io::Result<()> {
 /// A stop with its exit code (docs/design.md section 4: 1 failure, 2 usage or refusal) and the message for stderr.
 #[derive(Debug)]
 pub struct Fail {
+    /// The exit code: 1 failure, 2 usage or refusal.
     pub code: u8,
+    /// The one stderr line, without the program's name.
     pub msg: String,
 }
 
+/// A [`Fail`] with exit code `code` and message `msg`.
 pub fn fail(code: u8, msg: impl Into<String>) -> Fail {
     Fail { code, msg: msg.into() }
 }

@@ -10,9 +10,13 @@ use std::io::{self, BufWriter, Write};
 use std::path::Path;
 use std::time::{Duration, SystemTime};
 
+/// The lowest value a histogram tells apart, ns.
 pub const LOWEST_NS: u64 = 1;
+/// The highest value a histogram holds, ns (10 s; larger values saturate to it).
 pub const HIGHEST_NS: u64 = 10_000_000_000;
+/// Significant decimal digits kept per value.
 pub const SIGFIG: u8 = 3;
+/// Length of one interval of the logs, ns (1 s).
 pub const INTERVAL_NS: u64 = 1_000_000_000;
 
 /// A histogram with the contract's bounds.
@@ -71,6 +75,7 @@ impl HlogStorage {
         format!("the interval logs ({} .hlog)", self.names.join(", "))
     }
 
+    /// Flushes every log file.
     pub fn flush(&mut self) -> io::Result<()> {
         for f in &mut self.files {
             f.flush()?;

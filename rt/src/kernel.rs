@@ -12,6 +12,7 @@ pub struct Preemption {
 }
 
 impl Preemption {
+    /// Whether this model preempts the kernel for a woken RT task at once ([`is_realtime_capable`]).
     pub fn is_realtime_capable(&self) -> bool {
         is_realtime_capable(&self.model)
     }

@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! What both real-time shells (`controller`, `plant-emu`) share:
 //! - [`process`]: the RT-process skeleton around each binary's own cycle: output directory, RT set-up and the
 //!   `--require-rt` refusal, ports and the dead nodes' clean-up, the peer watcher, the pool, the status file;

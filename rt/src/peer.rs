@@ -28,6 +28,7 @@ const BLOCK: Duration = Duration::from_millis(20);
 pub struct PeerProcess {
     /// An id unique to the publisher's node (a restarted peer has a new one).
     pub node: u128,
+    /// Its process id, for the pidfd.
     pub pid: i32,
 }
 
@@ -102,6 +103,7 @@ impl PeerWatch {
         Ok(PeerWatch { shared, thread: Some(thread) })
     }
 
+    /// The flag the RT loop reads every period: set while the peer's process is gone.
     pub fn flag(&self) -> PeerFlag {
         PeerFlag(self.shared.clone())
     }
@@ -130,6 +132,7 @@ impl PeerWatch {
         }
     }
 
+    /// Stops the watcher thread and waits for it (also done on drop).
     pub fn stop(&mut self) {
         self.shared.stop.store(true, Ordering::Relaxed);
         if let Some(t) = self.thread.take() {

@@ -17,15 +17,20 @@ use turret_telemetry::RtSettings;
 /// What a shell asks for.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RtRequest {
+    /// The CPU the calling thread is pinned to.
     pub cpu: usize,
+    /// Its SCHED_FIFO priority (1..=99).
     pub priority: u8,
+    /// Lock all current and future pages of the process (mlockall), the stack prefaulted first.
     pub mlockall: bool,
+    /// Hold /dev/cpu_dma_latency at 0 (no deep C-states) while the guard lives.
     pub cpu_dma_latency: bool,
 }
 
 /// Settings in force; keeps /dev/cpu_dma_latency open (the kernel drops the request when it is closed).
 #[derive(Debug)]
 pub struct RtGuard {
+    /// What was applied and, one line each, what failed and why.
     pub settings: RtSettings,
     _cpu_dma_latency: Option<File>,
 }

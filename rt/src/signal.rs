@@ -30,6 +30,7 @@ pub fn stop_signal() -> Option<i32> {
     }
 }
 
+/// Whether SIGINT/SIGTERM (or [`request_stop`]) asked the loops to stop; one relaxed load, for the RT loops.
 pub fn stop_requested() -> bool {
     STOP_SIGNAL.load(Ordering::Relaxed) != 0
 }

@@ -30,6 +30,7 @@ pub struct Release {
 }
 
 impl Release {
+    /// How late the thread woke after the release, ns (0 if early).
     pub fn wake_latency_ns(&self) -> u64 {
         self.wake_ns.saturating_sub(self.release_ns)
     }
@@ -50,6 +51,7 @@ pub fn sleep_error_message(e: Errno) -> String {
     )
 }
 
+/// The absolute-deadline ticker on the grid t_k = k T + phase of CLOCK_MONOTONIC (docs/design.md section 4).
 #[derive(Debug, Clone)]
 pub struct Ticker {
     period_ns: u64,
@@ -66,6 +68,7 @@ impl Ticker {
         Self { period_ns, phase_ns, next_k, sleep: clock_nanosleep_abs }
     }
 
+    /// The release instant of tick `k`, ns: k T + phase.
     pub fn release_ns(&self, k: u64) -> u64 {
         k.saturating_mul(self.period_ns).saturating_add(self.phase_ns)
     }

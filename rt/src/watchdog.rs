@@ -27,6 +27,7 @@ pub enum Cause {
 /// What a period changed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Transition {
+    /// Nothing changed.
     None,
     /// The peer was declared lost this period.
     Lost(Cause),
@@ -34,6 +35,7 @@ pub enum Transition {
     Back,
 }
 
+/// The peer watchdog of one RT loop: silence over the owner's evidence periods, death at once.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Watchdog {
     window: u32,
@@ -101,6 +103,7 @@ impl Watchdog {
         self.lost.is_some()
     }
 
+    /// Why the peer is lost now, None while it is not.
     pub fn cause(&self) -> Option<Cause> {
         self.lost
     }

@@ -16,42 +16,68 @@ pub const CHANNELS: [&str; 5] = ["loop", "timing", "plant", "events", "status"];
 pub struct LoopMsg {
     /// Model time of the state the command answers, s.
     pub t_s: f64,
+    /// Controller cycle index.
     pub cycle: u64,
+    /// Turret error e1 = theta_hat1 - theta_d1, rad.
     pub e1_rad: f64,
+    /// Its rate, rad/s.
     pub e1dot_rad_s: f64,
+    /// Barrel error e2 = theta_hat2 - theta_d2, rad.
     pub e2_rad: f64,
+    /// Its rate, rad/s.
     pub e2dot_rad_s: f64,
     /// Measured base-space angles theta_hat = theta + theta_bar.
     pub theta_hat1_rad: f64,
+    /// The barrel's (theta_hat1_rad above: the turret's), rad.
     pub theta_hat2_rad: f64,
     /// References theta^d_i(t) (from the run's configuration; null without one).
     pub theta_d1_rad: Option<f64>,
+    /// The barrel's reference, rad.
     pub theta_d2_rad: Option<f64>,
+    /// Turret motor voltage u_m, V.
     pub u_m_v: f64,
+    /// Barrel actuator voltage u_c, V.
     pub u_c_v: f64,
+    /// The adaptive gain estimate alpha-hat (dimensionless).
     pub alpha_hat: f64,
     /// The trace's flag bits; the booleans below spell them out.
     pub flags: u32,
+    /// The command was not published before t_(k+1).
     pub deadline_miss: bool,
+    /// No new state this cycle.
     pub stale_input: bool,
+    /// The state was rejected (NaN/Inf, range, stamp).
     pub rejected_state: bool,
+    /// The safe command was published instead of the law's.
     pub safe_command: bool,
+    /// The sampled ARC's gain cap was active.
     pub gain_capped: bool,
+    /// Actuator saturation clipped the command.
     pub saturated: bool,
+    /// alpha-hat was at its bound.
     pub alpha_clamped: bool,
+    /// Releases were skipped after an overrun.
     pub overrun_skipped: bool,
 }
 
 /// Per-cycle timing, ns (null where the source has no clock or the cycle had no such value).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TimingMsg {
+    /// Model time of the state the cycle answers, s.
     pub t_s: f64,
+    /// Controller cycle index.
     pub cycle: u64,
+    /// The controller's wake-up latency.
     pub wake_latency_ns: Option<u64>,
+    /// One law update.
     pub compute_ns: Option<u64>,
+    /// Command publish - t_k.
     pub response_ns: Option<u64>,
+    /// Age of the state at use.
     pub state_age_ns: Option<u64>,
+    /// State sampled -> its command at the plant.
     pub round_trip_ns: Option<u64>,
+    /// The plant's wake-up latency.
     pub plant_wake_ns: Option<u64>,
 }
 
@@ -60,45 +86,69 @@ pub struct TimingMsg {
 /// agree with the plant's own samples to rounding.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PlantMsg {
+    /// Model time of the state, s.
     pub t_s: f64,
+    /// Controller cycle index.
     pub cycle: u64,
+    /// Turret joint angle, rad.
     pub theta1_rad: f64,
+    /// Barrel joint angle, rad.
     pub theta2_rad: f64,
+    /// Turret joint rate, rad/s.
     pub theta1_dot_rad_s: f64,
+    /// Barrel joint rate, rad/s.
     pub theta2_dot_rad_s: f64,
+    /// Road excitation of the turret, rad.
     pub theta_bar1_rad: f64,
+    /// Road excitation of the barrel, rad.
     pub theta_bar2_rad: f64,
+    /// Measured base-space turret angle, rad.
     pub theta_hat1_rad: f64,
+    /// Measured base-space barrel angle, rad.
     pub theta_hat2_rad: f64,
+    /// The plant's wake-up latency of that tick, ns.
     pub plant_wake_ns: Option<u64>,
+    /// Round trip of the previous command, ns.
     pub round_trip_ns: Option<u64>,
 }
 
 /// A fault or other event with its time (peer loss, rejected states, alpha clamp, overruns, signals, ...).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EventMsg {
+    /// Model time, s.
     pub t_s: f64,
+    /// Controller cycle index (the plant's step for its events).
     pub cycle: u64,
     /// `controller`, `plant` or `bridge`.
     pub process: String,
+    /// The event's kind (`peer_loss`, `rejected_state`, ...).
     pub kind: String,
+    /// What happened, in words.
     pub detail: String,
 }
 
 /// The run's status: counters so far (live) or at exit (export).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct StatusMsg {
+    /// Model time, s.
     pub t_s: f64,
+    /// Cycles run so far.
     pub cycles: u64,
     /// Cycles the run is configured for (0 if unknown).
     pub total_cycles: u64,
+    /// Commands not published before the next tick.
     pub deadline_misses: u64,
+    /// Cycles that published the safe command.
     pub safe_commands: u64,
+    /// States rejected (NaN/Inf, range, stamp).
     pub rejected_states: u64,
+    /// The latest alpha-hat (dimensionless).
     pub alpha_hat: f64,
     /// Wake-up latency over the last second, ns (null before any clocked cycle).
     pub wake_p50_ns: Option<u64>,
+    /// Its 99th percentile, ns.
     pub wake_p99_ns: Option<u64>,
+    /// Its maximum, ns.
     pub wake_max_ns: Option<u64>,
     /// The processes' own counters when their status files exist (end of run), by process.
     pub counters: BTreeMap<String, BTreeMap<String, u64>>,
@@ -138,6 +188,7 @@ impl LoopMsg {
 }
 
 impl TimingMsg {
+    /// The timing columns of trace row `r`.
     pub fn from_row(r: &TraceRow) -> Self {
         Self {
             t_s: r.t_s,
@@ -157,13 +208,16 @@ impl TimingMsg {
 pub struct ProfileSample {
     /// theta^d_i and its rate.
     pub theta_d_rad: [f64; 2],
+    /// The references' rates, rad/s.
     pub theta_d_dot_rad_s: [f64; 2],
     /// theta_bar_i and its rate.
     pub theta_bar_rad: [f64; 2],
+    /// The road excitation's rates, rad/s.
     pub theta_bar_dot_rad_s: [f64; 2],
 }
 
 impl PlantMsg {
+    /// The plant's state of trace row `r`, with the references and road values `p` at its time.
     pub fn from_row(r: &TraceRow, p: &ProfileSample) -> Self {
         // theta_hat' = e' + theta_d'; theta' = theta_hat' - theta_bar'.
         let rate = |i: usize| r.x[2 * i + 1] + p.theta_d_dot_rad_s[i] - p.theta_bar_dot_rad_s[i];
@@ -185,6 +239,7 @@ impl PlantMsg {
 }
 
 impl EventMsg {
+    /// The event of fault `f` of process `process`.
     pub fn from_fault(process: &str, f: &FaultEvent) -> Self {
         Self {
             t_s: f.t_s,

@@ -11,6 +11,7 @@ pub const KEEP_EACH_END: usize = 1000;
 /// The kind of the marker event [`FaultLog::into_events`] puts where events were dropped.
 pub const DROPPED_KIND: &str = "faults_dropped";
 
+/// A run's fault list, bounded: the first and the latest events, every one counted by kind.
 #[derive(Debug, Clone)]
 pub struct FaultLog {
     keep: usize,
@@ -26,6 +27,7 @@ impl FaultLog {
         Self { keep, first: Vec::new(), latest: VecDeque::new(), dropped: 0, per_kind: BTreeMap::new() }
     }
 
+    /// Counts `event` and keeps it if it is among the first or the latest.
     pub fn push(&mut self, event: FaultEvent) {
         *self.per_kind.entry(event.kind.clone()).or_insert(0) += 1;
         if self.first.len() < self.keep {

@@ -8,17 +8,23 @@
 
 use std::io::{self, Write};
 
+/// The file's first 8 bytes (docs/input-record.md).
 pub const MAGIC: [u8; 8] = *b"TURRETIN";
+/// The record layout version written.
 pub const VERSION: u32 = 2;
 /// Version 1 lacks the watchdog bits of [`input`]; its runs counted every stale period, which is what a
 /// version-2 record with those bits clear means, so it is read as well.
 pub const OLDEST_READABLE: u32 = 1;
+/// Bytes of the header.
 pub const HEADER_SIZE: usize = 64;
+/// Bytes of every record after it (CRC-32 in the last 4).
 pub const RECORD_SIZE: usize = 160;
 /// Bytes of change text per change record.
 pub const CHANGE_CHUNK: usize = 132;
 
+/// Record kind: one control cycle ([`CycleRecord`]).
 pub const KIND_CYCLE: u8 = 1;
+/// Record kind: a chunk of a change set's text ([`ChangeText`]).
 pub const KIND_CHANGE: u8 = 2;
 /// The effective configuration of the run (`Config::to_toml_string`), written once after the header, so
 /// replay can name the keys in which a run directory's config.toml differs from what was run.
@@ -43,15 +49,24 @@ pub mod input {
 
 /// What the cycle did with it.
 pub mod verdict {
+    /// The law ran on the state and its command was published.
     pub const LAW_OK: u8 = 0;
+    /// Rejected: the state holds NaN/Inf.
     pub const NON_FINITE_MEASUREMENT: u8 = 1;
+    /// Rejected: an angle out of range.
     pub const ANGLE_OUT_OF_RANGE: u8 = 2;
+    /// Rejected: a rate out of range.
     pub const RATE_OUT_OF_RANGE: u8 = 3;
+    /// The law's command was not finite: withheld, the safe command published.
     pub const NON_FINITE_COMMAND: u8 = 4;
+    /// Rejected: a sequence number not newer than the last one.
     pub const OLD_SEQ: u8 = 5;
+    /// Rejected: stamped after the instant the controller polled.
     pub const FUTURE_STAMP: u8 = 6;
+    /// No new state (a stale cycle).
     pub const NO_STATE: u8 = 7;
 
+    /// The verdict in words, for replay's reports.
     pub fn name(v: u8) -> &'static str {
         match v {
             LAW_OK => "law ok",
@@ -71,6 +86,7 @@ pub mod verdict {
 /// changes applied at its boundary) and its outputs (verdict, command, alpha-hat at the end, flags).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct CycleRecord {
+    /// Controller cycle index.
     pub cycle: u64,
     /// [`input`] kind.
     pub input: u8,
@@ -87,23 +103,31 @@ pub struct CycleRecord {
     /// t_s, theta_rad[2], theta_dot_rad_s[2], theta_bar_rad[2], theta_bar_dot_rad_s[2],
     /// theta_bar_ddot_rad_s2[2] of the state (zeros without one).
     pub measurement: [f64; 11],
+    /// alpha-hat before the cycle's update (dimensionless).
     pub alpha_hat_start: f64,
     /// The command of the cycle (published, or held by the plant on a stale cycle).
     pub u_v: [f64; 2],
+    /// alpha-hat after it.
     pub alpha_hat_end: f64,
 }
 
 /// The text of a live change set (one `key = value` per line) and the cycle it took effect at.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ChangeText {
+    /// The change set's id (the cycle records' `change_id`).
     pub change_id: u32,
+    /// The cycle at whose start it took effect.
     pub cycle: u64,
+    /// One `key = value` per line.
     pub text: String,
 }
 
+/// The header of an input record file.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Header {
+    /// The layout version it was written with.
     pub version: u32,
+    /// The control period T of the run, ns.
     pub period_ns: u64,
     /// Who wrote it: `sim`, `run`, `lockstep`.
     pub source: String,
@@ -114,6 +138,7 @@ pub struct Header {
 pub struct InputsError {
     /// Record index (0 = the first after the header); None for the header or the file as a whole.
     pub record: Option<u64>,
+    /// What is wrong, in words.
     pub what: String,
 }
 
@@ -161,6 +186,7 @@ fn sealed(b: &[u8]) -> bool {
 }
 
 impl CycleRecord {
+    /// The record as its fixed bytes, CRC-sealed (docs/input-record.md).
     pub fn encode(&self) -> [u8; RECORD_SIZE] {
         let mut b = [0u8; RECORD_SIZE];
         b[0] = KIND_CYCLE;
@@ -211,6 +237,7 @@ pub struct InputsWriter<W: Write> {
 }
 
 impl<W: Write> InputsWriter<W> {
+    /// Writes the header of a run with period `period_ns` written by `source` (`sim`, `run`, `lockstep`).
     pub fn new(mut out: W, period_ns: u64, source: &str) -> io::Result<Self> {
         let mut h = [0u8; HEADER_SIZE];
         h[..8].copy_from_slice(&MAGIC);
@@ -225,6 +252,7 @@ impl<W: Write> InputsWriter<W> {
         Ok(InputsWriter { out, records: 0 })
     }
 
+    /// One cycle's record.
     pub fn cycle(&mut self, r: &CycleRecord) -> io::Result<()> {
         self.records += 1;
         self.out.write_all(&r.encode())
@@ -260,10 +288,12 @@ impl<W: Write> InputsWriter<W> {
         Ok(())
     }
 
+    /// Flushes `W`.
     pub fn flush(&mut self) -> io::Result<()> {
         self.out.flush()
     }
 
+    /// Records written after the header.
     pub fn records(&self) -> u64 {
         self.records
     }
@@ -272,8 +302,11 @@ impl<W: Write> InputsWriter<W> {
 /// A whole input record file, checked.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Inputs {
+    /// The file's header.
     pub header: Header,
+    /// Its cycle records, in order.
     pub cycles: Vec<CycleRecord>,
+    /// Its change sets' texts, reassembled.
     pub changes: Vec<ChangeText>,
     /// The configuration the run was started with, as recorded.
     pub config: Option<String>,

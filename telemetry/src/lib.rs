@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! What a run records and how it is written down, shared by `controller`, `plant-emu`, `turret run`,
 //! `turret sim` and `turret report`:
 //! - [`TraceRow`] and [`TraceWriter`]: one `trace.csv` row per control cycle (docs/design.md section 5);

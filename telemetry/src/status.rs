@@ -10,6 +10,7 @@ pub fn status_file_name(process: &str) -> String {
     format!("{process}-status.json")
 }
 
+/// `<process>-status.json`: what one RT process reports about itself at exit (docs/design.md section 4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct ProcessStatus {
     /// `controller` or `plant`.
@@ -23,6 +24,7 @@ pub struct ProcessStatus {
     /// Named counters, e.g. `deadline_misses`, `stale_inputs`, `lost_records`, `rejected_states`,
     /// `safe_commands`, `alpha_clamps`, `overrun_skips`, `peer_losses`.
     pub counters: BTreeMap<String, u64>,
+    /// Its faults and events, in order (the first and latest of each end when there were many).
     pub faults: Vec<FaultEvent>,
     /// Why the process stopped: an [`ExitReason`] in its text form (`completed`, `signal SIGTERM`, `peer lost`,
     /// `max duration`, `error: ...`); [`ProcessStatus::exit_reason`] reads it back.

@@ -12,6 +12,8 @@ use std::num::NonZeroU64;
 /// Per-cycle flag bits (the `flags` column), defined with the other signals in `turret-signals`.
 pub use turret_signals::flags;
 
+/// The header line of trace.csv: the columns of [`TraceRow`] in order (docs/design.md section 5), units in the
+/// timing columns' names.
 pub const TRACE_HEADER: &str = "t,e1,e1dot,e2,e2dot,theta_hat1,theta_hat2,u_m,u_c,alpha_hat,cycle,flags,\
 wake_latency_ns,compute_ns,response_ns,state_age_ns,round_trip_ns,plant_wake_ns";
 
@@ -25,17 +27,27 @@ pub struct TraceRow {
     pub t_s: f64,
     /// x = [e1, e1', e2, e2'].
     pub x: [f64; 4],
+    /// Measured base-space angles theta_hat = theta + theta_bar (turret, barrel), rad.
     pub theta_hat_rad: [f64; 2],
     /// Applied voltages [u_m, u_c].
     pub u_v: [f64; 2],
+    /// The adaptive gain alpha-hat after the cycle (dimensionless).
     pub alpha_hat: f64,
+    /// Controller cycle index k.
     pub cycle: u64,
+    /// Per-cycle [`flags`] bits.
     pub flags: u32,
+    /// The controller's wake-up latency, ns (None without a clock, as are the timing columns below).
     pub wake_latency_ns: Option<u64>,
+    /// One law update, ns.
     pub compute_ns: Option<u64>,
+    /// Command publish - t_k, ns.
     pub response_ns: Option<u64>,
+    /// Age of the state at use, ns.
     pub state_age_ns: Option<u64>,
+    /// State sampled -> its command received, as the plant saw it, ns.
     pub round_trip_ns: Option<u64>,
+    /// The plant's wake-up latency of the tick that sampled the state, ns.
     pub plant_wake_ns: Option<u64>,
 }
 
@@ -133,10 +145,12 @@ impl Decimation {
         NonZeroU64::new(n).map(|every| Decimation { every })
     }
 
+    /// Every how many cycles a row is kept.
     pub fn n(&self) -> u64 {
         self.every.get()
     }
 
+    /// Whether `row` is kept: its cycle is a multiple of n, or it carries an event flag.
     pub fn keeps(&self, row: &TraceRow) -> bool {
         row.cycle.is_multiple_of(self.every.get()) || row.flags & flags::EVENTS != 0
     }
@@ -188,6 +202,7 @@ impl<W: Write> TraceWriter<W> {
         Self::with_decimation(inner, Decimation::ALL)
     }
 
+    /// A writer that keeps the rows `decimation` keeps.
     pub fn with_decimation(inner: W, decimation: Decimation) -> io::Result<Self> {
         let mut out = io::BufWriter::with_capacity(1 << 16, Counting { inner, bytes: 0 });
         writeln!(out, "{TRACE_HEADER}")?;
@@ -221,6 +236,7 @@ impl<W: Write> TraceWriter<W> {
         Ok(true)
     }
 
+    /// Writes out the buffered rows.
     pub fn flush(&mut self) -> io::Result<()> {
         self.out.flush()
     }
@@ -231,6 +247,7 @@ impl<W: Write> TraceWriter<W> {
         let _ = self.out.into_parts();
     }
 
+    /// The decimation the writer applies.
     pub fn decimation(&self) -> Decimation {
         self.decimation
     }
@@ -428,6 +445,7 @@ impl TraceStats {
         (0.02 * self.e_initial[axis].abs()).max(1e-3)
     }
 
+    /// Accounts one row.
     pub fn push(&mut self, row: &TraceRow) {
         let e = [row.x[0], row.x[2]];
         if self.rows == 0 {
@@ -453,10 +471,12 @@ impl TraceStats {
         self.rows += 1;
     }
 
+    /// Rows accounted.
     pub fn rows(&self) -> u64 {
         self.rows
     }
 
+    /// alpha-hat's range and final value, and whether it stayed within `bound`.
     pub fn alpha(&self, bound: f64) -> AlphaSummary {
         AlphaSummary {
             min: self.alpha_min,
@@ -467,6 +487,7 @@ impl TraceStats {
         }
     }
 
+    /// The tracking figures of the rows so far.
     pub fn tracking(&self) -> TrackingSummary {
         // Settled at the first sample after the last excursion, if the run ended inside the band.
         let settling = |i: usize| match (self.last_outside[i], self.last_t) {
