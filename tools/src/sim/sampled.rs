@@ -13,7 +13,8 @@
 //! is built from exactly command k and the state k it answers.
 
 use super::divergence::{Divergence, check_command, law_error, plant_error};
-use turret_config::{Config, ConfigError, CycleFaults, LiveParams, SafeCommand, SensorModel, TimingFaults};
+use turret_config::live::Schedule;
+use turret_config::{Config, ConfigError, CycleFaults, SafeCommand, SensorModel, TimingFaults};
 use turret_law::{Command, DesignError, Measurement, SampledController};
 use turret_physics::Plant;
 use turret_rt::watchdog::Watchdog;
@@ -89,9 +90,8 @@ pub struct SampledRun {
     /// A plant failure after the last good row, reported by the next call.
     pending: Option<Divergence>,
     done: bool,
-    /// The configuration's scheduled change sets, by cycle, and the next one due.
-    schedule: Vec<(u64, LiveParams)>,
-    next_set: usize,
+    /// The configuration's scheduled change sets (the controller's and replay's `Schedule`).
+    schedule: Schedule,
     /// The input record of the last cycle returned.
     last_input: CycleRecord,
 }
@@ -103,7 +103,7 @@ pub fn sampled_rows(config: &Config) -> Result<SampledRun, SetupError> {
 
 pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<SampledRun, SetupError> {
     let controller = SampledController::new(config).map_err(SetupError::Design)?;
-    let schedule = turret_config::live::scheduled_blocks(config).map_err(SetupError::Schedule)?;
+    let schedule = Schedule::of(config).map_err(SetupError::Schedule)?;
     Ok(SampledRun {
         plant: Plant::new(config),
         controller,
@@ -122,7 +122,6 @@ pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<S
         pending: None,
         done: false,
         schedule,
-        next_set: 0,
         last_input: CycleRecord::default(),
     })
 }
@@ -148,9 +147,7 @@ impl Iterator for SampledRun {
         let k = self.cycle;
         // A scheduled change set takes effect at the boundary before its cycle, as in the controller.
         let mut schedule_set = 0;
-        if let Some((at, block)) = self.schedule.get(self.next_set).copied()
-            && at <= k
-        {
+        if let Some((set, block)) = self.schedule.due(k) {
             self.controller.apply(&block);
             if block.has(turret_config::live_bits::WATCHDOG_PERIODS) {
                 self.controller_watchdog_periods = block.watchdog_periods;
@@ -158,8 +155,7 @@ impl Iterator for SampledRun {
             if block.has(turret_config::live_bits::ALPHA_HAT_MAX) {
                 self.alpha_hat_max = block.alpha_hat_max;
             }
-            self.next_set += 1;
-            schedule_set = self.next_set as u32;
+            schedule_set = set;
         }
         let fault = self.faults.next_cycle();
         let sample = self.plant.sample();
