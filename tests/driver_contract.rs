@@ -99,10 +99,6 @@ fn driver_check_passes_the_python_driver_and_it_reports_its_wake_latency() {
 }
 
 #[test]
-#[ignore = "flaky under load: on 2026-12-17 (load ~7) the ignore-end driver failed `previous command held when one \
-            is missing` once: seq 6896473 applied the command the judge counted late (answering 6896471, published \
-            after t_6896472 by the judge's grid), 1 of 67 held states; 14 earlier runs passed. The judge's on-time \
-            rule and the Python driver's differ at the boundary under a late tick; run with --ignored"]
 fn broken_drivers_fail_exactly_the_clauses_they_break() {
     let _rt = rt_lock();
     let tmp = TempDir::new("dc-broken");

@@ -287,12 +287,19 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
     }
     let (mut latched, mut held, mut hostile) = (Tally::default(), Tally::default(), Tally::default());
     let mut skipped = 0usize;
-    // A driver that read its commands at tick m - 1 only after our command answering m - 1 was out took that
-    // one as the newest; answering m - 1, not m - 2, it is not on time at tick m - 1 (the contract's rule), so
-    // the driver held and drained both. Only its report tells this from a failed latch: state m shows the
-    // previous hold, and then state m + 1 must show it too (the command answering m - 1 is gone). Such states
-    // are counted, not judged; a driver doing it often reads too late to latch at all.
+    // A driver reads its commands after it published its state, so a read can come after a command it was not
+    // yet due to latch, which it then takes as the newest and drains without latching it (not on time there, the
+    // contract's rule). State m then shows the previous hold where the command answering m - 2 was due, in one
+    // of two ways, and the driver's report two ticks on tells which:
+    // (a) it read at tick m - 1 only after our command answering m - 1 was out: that one overtook the one
+    //     answering m - 2, and is gone, so state m + 1 shows the hold again;
+    // (b) it read at tick m - 2 only after our command answering m - 2 was out (we answered its state at once,
+    //     after a late wake of ours): that one is gone, and the one answering m - 1, if on time, is latched at
+    //     tick m as usual, so state m + 1 shows it.
+    // Such states are counted, not judged; a driver doing it often reads too late to latch at all. Where only
+    // (a) is possible the command answering m - 1 is `discarded`; where both are, state m + 1 may show either.
     let mut discarded: BTreeSet<u64> = BTreeSet::new();
+    let mut either_at: Option<u64> = None;
     let mut overtaken = 0usize;
     let mut hold_u = [0.0f64; 2];
     // Whether the driver's hold is known: a latch whose report (state m) we could not judge may or may not have
@@ -321,6 +328,15 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
                 category = 'x';
             }
         }
+        // Case (a) or (b) above at state m - 1: a hold is as right as the latch here.
+        if either_at == Some(m)
+            && category == 'l'
+            && known_before
+            && state_of.get(&m).is_some_and(|x| x.s.applied_u_v == hold_before)
+        {
+            hold_u = hold_before;
+            category = 'h';
+        }
         let Some(x) = state_of.get(&m).copied() else {
             hold_known &= category != 'l';
             continue;
@@ -343,16 +359,22 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
             skipped += 1;
             continue;
         }
-        if category == 'l'
-            && got != hold_u
-            && (got == hold_before || !known_before)
-            && got.iter().all(|v| v.is_finite())
-            && by_answer.get(&(m - 1)).is_some_and(|next| next.c.t_publish_ns < x.s.t_sample_ns)
+        if category == 'l' && got != hold_u && (got == hold_before || !known_before) && got.iter().all(|v| v.is_finite())
         {
-            hold_u = got;
-            discarded.insert(m - 1);
-            overtaken += 1;
-            continue;
+            // (a): the driver read at tick m - 1, before sampling state m, after the command answering m - 1 was
+            // out; (b): it read at tick m - 2, before sampling state m - 1, after the one answering m - 2 was.
+            let a = by_answer.get(&(m - 1)).is_some_and(|next| next.c.t_publish_ns < x.s.t_sample_ns);
+            let b = cmd.zip(prev).is_some_and(|(c, p)| c.c.t_publish_ns < p.s.t_sample_ns);
+            if a || b {
+                hold_u = got;
+                if a && b {
+                    either_at = Some(m + 1);
+                } else if a {
+                    discarded.insert(m - 1);
+                }
+                overtaken += 1;
+                continue;
+            }
         }
         let tally = match category {
             'l' => &mut latched,
@@ -604,6 +626,10 @@ mod tests {
         safe_state: bool,
         /// A stall: tick s publishes `d` ns after t_s, and the ticks it overran are skipped.
         stall: Option<(u64, u64)>,
+        /// Holds the previous voltages when it reads no command (the contract); false: applies 0 V then.
+        holds: bool,
+        /// When our cycle n runs, ns (default t_(K0+n) + T/2: our phase).
+        our_cycle_ns: Box<dyn Fn(u64) -> u64>,
     }
 
     impl Behaviour {
@@ -614,6 +640,8 @@ mod tests {
                 watchdog: 5,
                 safe_state: true,
                 stall: None,
+                holds: true,
+                our_cycle_ns: Box::new(|n| (K0 + n) * T + T / 2),
             }
         }
     }
@@ -673,7 +701,7 @@ mod tests {
             not_before = read + 50_000;
         }
         for n in 0..plan.total_cycles() {
-            events.push(((K0 + n) * T + T / 2, 2, Ev::Cycle(n)));
+            events.push(((b.our_cycle_ns)(n), 2, Ev::Cycle(n)));
         }
         events.sort_by(|a, b| a.partial_cmp(b).unwrap());
 
@@ -729,6 +757,9 @@ mod tests {
                             fresh = true;
                             d.u_hold = c.u_v;
                         }
+                    }
+                    if taken.is_none() && !b.holds {
+                        d.u_hold = [0.0; 2];
                     }
                     if fresh {
                         (d.without, d.peer_lost) = (0, false);
@@ -872,6 +903,66 @@ mod tests {
         let (bad, text) = failed(&b);
         assert_eq!(bad, [SAFE], "{text}");
         assert!(text.contains("flagged SAFE_APPLIED but applied"), "{text}");
+    }
+
+    const HELD: &str = "previous command held when one is missing";
+
+    /// Issue 13, the flake seen on the VM (seq 6896473): our cycle woke late, answered the state before the
+    /// late one at once, then the driver's newest state 24 us after the driver published it; the driver read
+    /// its commands after that answer, so it took the command answering its current state as the newest (not
+    /// on time there), drained it and held twice. The command answering the next state was on time and it
+    /// latched that one: its report two ticks on shows it. The judge had taken the double hold for the other
+    /// overtaking (the driver reading after our next command) and wanted a third hold.
+    #[test]
+    fn a_driver_that_read_our_late_answer_to_its_current_state_holds_then_latches_the_next_and_passes() {
+        let n0 = 200;
+        // The tick whose state we answer 10 us after the driver published it.
+        let j = K0 + n0 + 1;
+        let b = Behaviour {
+            our_cycle_ns: Box::new(move |n| match n {
+                n if n < n0 => (K0 + n) * T + T / 2,
+                // Woken late: the state of tick j - 1 is answered after t_j (late), then state j at once.
+                n if n == n0 => j * T + 10_000,
+                n if n == n0 + 1 => j * T + 90_000,
+                // Back on our phase, one tick behind the script's numbering.
+                n => (K0 + n - 1) * T + T / 2,
+            }),
+            ..Behaviour::on_time()
+        };
+        let (_, rec) = session(&b);
+        let answering = |s: u64| rec.commands.iter().find(|c| c.c.answers_seq == s).unwrap();
+        let applied = |s: u64| rec.states.iter().find(|x| x.s.seq == s).unwrap().s.applied_u_v;
+        // The scenario meant: the answer to j - 1 late, the answer to j on time but published before the driver
+        // read at tick j (80 + 20 us after t_j), the driver holding twice, then latching the answer to j + 1.
+        assert!(answering(j - 1).c.t_publish_ns >= j * T);
+        assert!(answering(j).c.t_publish_ns < j * T + 100_000);
+        assert_eq!(applied(j + 1), applied(j));
+        assert_eq!(applied(j + 2), applied(j));
+        assert_eq!(applied(j + 3), answering(j + 1).c.u_v);
+        let (bad, text) = failed(&b);
+        assert!(bad.is_empty(), "{text}");
+    }
+
+    /// The held clause still fails a driver that applies 0 V instead of holding when no command came.
+    #[test]
+    fn a_driver_that_does_not_hold_fails_the_held_clause_only() {
+        let (bad, text) = failed(&Behaviour { holds: false, ..Behaviour::on_time() });
+        assert_eq!(bad, [HELD], "{text}");
+        // Also when the late answer above is in the session (its missing hold then shows as a missed latch too).
+        let n0 = 200;
+        let j = K0 + n0 + 1;
+        let b = Behaviour {
+            holds: false,
+            our_cycle_ns: Box::new(move |n| match n {
+                n if n < n0 => (K0 + n) * T + T / 2,
+                n if n == n0 => j * T + 10_000,
+                n if n == n0 + 1 => j * T + 90_000,
+                n => (K0 + n - 1) * T + T / 2,
+            }),
+            ..Behaviour::on_time()
+        };
+        let (bad, text) = failed(&b);
+        assert!(bad.contains(&HELD) && bad.iter().all(|c| [HELD, LATCH].contains(c)), "{text}");
     }
 
     /// A driver that, now and then, reads its commands only after our next one is out holds (the newest
