@@ -423,6 +423,14 @@ pub struct RunConfig {
     pub trace: bool,
     /// Keep every N-th cycle in trace.csv, and every cycle flagged with an event (`--decimate N`).
     pub trace_decimate: u64,
+    /// Rotation: write the trace as segments `trace-000000.csv`, ... (no `trace.csv`), a new one before a
+    /// segment would exceed this many KiB; 0 = no size bound (with `trace_rotate_s` 0 too: one trace.csv).
+    pub trace_rotate_kib: u64,
+    /// Rotation: a new segment for each span of this many seconds of model time; 0 = no time bound.
+    pub trace_rotate_s: f64,
+    /// With rotation, keep only the newest K segments (older ones are deleted as new ones start), so the
+    /// trace stays bounded on disk; 0 = keep all.
+    pub trace_keep_segments: u64,
     /// Above this estimated output, MiB, `turret run` and `turret sim` warn before they start.
     pub output_warn_mib: u64,
     /// The plant side `turret run` starts: empty = plant-emu, else a shell command of a driver that follows
@@ -437,6 +445,9 @@ impl Default for RunConfig {
             out_dir: "runs".to_string(),
             trace: true,
             trace_decimate: 1,
+            trace_rotate_kib: 0,
+            trace_rotate_s: 0.0,
+            trace_keep_segments: 0,
             output_warn_mib: 1024,
             plant_command: String::new(),
         }
@@ -447,6 +458,11 @@ impl RunConfig {
     /// Number of control periods in a run of `duration_s` with period `period_ns`.
     pub fn cycles(&self, period_ns: u64) -> u64 {
         (self.duration_s * 1e9 / period_ns as f64).round() as u64
+    }
+
+    /// Whether the trace is written as rotated segments.
+    pub fn trace_rotates(&self) -> bool {
+        self.trace_rotate_kib > 0 || self.trace_rotate_s > 0.0
     }
 }
 

@@ -303,6 +303,27 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
     if run.trace_decimate == 0 {
         return Err(err("run.trace_decimate", 0, "must be at least 1 (1 keeps every cycle)"));
     }
+    if run.trace_rotate_kib.checked_mul(1024).is_none() {
+        return Err(err("run.trace_rotate_kib", run.trace_rotate_kib, "is too large (over 2^54 KiB)"));
+    }
+    finite("run.trace_rotate_s", run.trace_rotate_s)?;
+    if run.trace_rotate_s < 0.0 {
+        return Err(err("run.trace_rotate_s", run.trace_rotate_s, "must be >= 0 (0 = no time bound)"));
+    }
+    if run.trace_rotate_s > 0.0 && run.trace_rotate_s * 1e9 < c.rt.period_ns as f64 {
+        return Err(err(
+            "run.trace_rotate_s",
+            run.trace_rotate_s,
+            &format!("must be 0 (off) or at least one period (rt.period_ns = {} ns)", c.rt.period_ns),
+        ));
+    }
+    if run.trace_keep_segments > 0 && !run.trace_rotates() {
+        return Err(err(
+            "run.trace_keep_segments",
+            run.trace_keep_segments,
+            "needs rotation: set run.trace_rotate_kib or run.trace_rotate_s too (0 keeps every segment)",
+        ));
+    }
     Ok(())
 }
 
@@ -375,6 +396,24 @@ mod tests {
         assert_eq!(refused("[run]\nduration_s = 0.0\n").key, "run.duration_s");
         assert_eq!(refused("[run]\nduration_s = -3.0\n").key, "run.duration_s");
         assert_eq!(refused("[run]\ntrace_decimate = 0\n").key, "run.trace_decimate");
+        for (toml, key) in [
+            ("[run]\ntrace_rotate_kib = 18014398509481984\n", "run.trace_rotate_kib"),
+            ("[run]\ntrace_rotate_s = -1.0\n", "run.trace_rotate_s"),
+            ("[run]\ntrace_rotate_s = nan\n", "run.trace_rotate_s"),
+            ("[run]\ntrace_rotate_s = 1e-4\n", "run.trace_rotate_s"),
+            ("[run]\ntrace_keep_segments = 3\n", "run.trace_keep_segments"),
+            ("[run]\ntrace_rotate_kib = -1\n", "run.trace_rotate_kib"),
+        ] {
+            let e = refused(toml);
+            assert_eq!(e.key, key, "{toml}: {e}");
+            assert!(e.to_string().contains(key), "{e}");
+        }
+        for ok in [
+            "[run]\ntrace_rotate_kib = 65536\ntrace_keep_segments = 24\n",
+            "[run]\ntrace_rotate_s = 3600.0\ntrace_keep_segments = 168\ntrace_decimate = 10\n",
+        ] {
+            Config::from_toml_str(ok).unwrap_or_else(|e| panic!("{ok}: {e}"));
+        }
     }
 
     #[test]

@@ -9,7 +9,8 @@
 //! - [`pool`]: the global allocator of both RT processes: TLSF over a locked pool on the RT threads;
 //! - [`ring`]: the fixed wait-free SPSC ring (rtrb) from the RT thread to its writer thread;
 //! - [`watchdog`]: the peer watchdog (silence counted over the owner's on-time periods, death immediate);
-//! - [`peer`]: the peer-death watcher (a pidfd of the peer's process, blocked on by a non-RT thread).
+//! - [`peer`]: the peer-death watcher (a pidfd of the peer's process, blocked on by a non-RT thread);
+//! - [`trace_out`]: the trace's layout (decimation, rotation) from the configuration.
 
 pub mod cli;
 pub mod hlog;
@@ -19,6 +20,7 @@ pub mod pool;
 pub mod setup;
 pub mod signal;
 pub mod ticker;
+pub mod trace_out;
 pub mod watchdog;
 
 use std::sync::atomic::{AtomicI32, AtomicU64, Ordering};

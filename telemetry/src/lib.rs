@@ -6,7 +6,8 @@
 //! - [`metrics`]: the one list of measured quantities (hlog stems, summary keys, trace columns);
 //! - [`inputs`]: `inputs.bin`, what the law consumed each cycle, for `turret replay`;
 //! - [`TraceStats`]: alpha-hat range and tracking figures accumulated row by row;
-//! - [`TraceTail`]: the rows of a growing trace.csv, for live readers;
+//! - [`TraceTail`]: the rows of a growing trace.csv (or of its segments), for live readers;
+//! - [`segments`]: where a rotated trace's segments lie and how readers list them;
 //! - [`channels`]: the JSON messages and schemas of the MCAP export and the Zenoh bridge.
 
 pub mod channels;
@@ -14,6 +15,7 @@ pub mod fault_log;
 pub mod inputs;
 mod json_text;
 pub mod metrics;
+pub mod segments;
 pub mod status;
 pub mod summary;
 pub mod trace;
@@ -21,4 +23,6 @@ pub mod trace;
 pub use fault_log::FaultLog;
 pub use status::{ExitReason, ProcessStatus, status_file_name};
 pub use summary::{AlphaSummary, FaultEvent, MetricSummary, RtSettings, Summary, TrackingSummary};
-pub use trace::{Decimation, TRACE_HEADER, TraceRow, TraceStats, TraceTail, TraceWriter, estimated_row_bytes, flags};
+pub use trace::{
+    Decimation, TRACE_HEADER, TraceOptions, TraceRow, TraceStats, TraceTail, TraceWriter, estimated_row_bytes, flags,
+};

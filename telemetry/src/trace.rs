@@ -148,6 +148,56 @@ impl Default for Decimation {
     }
 }
 
+/// How the trace goes to disk: which rows ([`Decimation`]), and whether it is cut into segments (a size or a
+/// model-time bound per segment) with only the newest K kept, so that a long deployment is bounded on disk
+/// (`run.trace_decimate`, `run.trace_rotate_kib`, `run.trace_rotate_s`, `run.trace_keep_segments`). The
+/// default is one `trace.csv` of every row.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TraceOptions {
+    pub decimation: Decimation,
+    /// A new segment starts before one would grow past this many bytes (header included); 0: no size bound.
+    pub rotate_bytes: u64,
+    /// A new segment starts with the first row of each such span of model time (`t_s`), s; 0: no time bound.
+    pub rotate_s: f64,
+    /// Only the newest this many segments are kept, older ones deleted as new ones start; 0: all kept.
+    pub keep_segments: u64,
+}
+
+impl TraceOptions {
+    /// Whether the trace is written as segments (`trace-000000.csv`, ...) instead of one `trace.csv`.
+    pub fn rotates(&self) -> bool {
+        self.rotate_bytes > 0 || self.rotate_s > 0.0
+    }
+}
+
+/// Where the segments go and when the next one starts.
+#[derive(Debug)]
+struct Rotation<W> {
+    /// The trace's `trace.csv` path: segments are named after it.
+    trace_path: std::path::PathBuf,
+    opts: TraceOptions,
+    open: fn(&std::path::Path) -> io::Result<W>,
+    index: u64,
+    rows_in_segment: u64,
+    /// The `rotate_s` span of the current segment's rows.
+    span: Option<i64>,
+}
+
+impl<W> Rotation<W> {
+    fn span_of(&self, row: &TraceRow) -> Option<i64> {
+        // Model time, not the cycle index: a sampled run faster than 1 kHz and the continuous simulator number
+        // their rows differently, their t_s is the same clock. Saturating cast: a NaN time stays in its span.
+        (self.opts.rotate_s > 0.0).then(|| (row.t_s / self.opts.rotate_s).floor() as i64)
+    }
+
+    /// Whether `row` (`line_len` bytes) starts a new segment. A segment always holds at least one row.
+    fn due(&self, row: &TraceRow, segment_bytes: u64, line_len: u64) -> bool {
+        let too_big = self.opts.rotate_bytes > 0 && segment_bytes + line_len > self.opts.rotate_bytes;
+        let new_span = self.span.is_some() && self.span_of(row) != self.span;
+        self.rows_in_segment > 0 && (too_big || new_span)
+    }
+}
+
 /// Counts the bytes its writer accepted, i.e. what reached the file.
 #[derive(Debug)]
 struct Counting<W> {
@@ -180,6 +230,33 @@ pub struct TraceWriter<W: Write> {
     /// End offsets of the rows still (partly) in the buffer, oldest first: at most a buffer's worth.
     pending_ends: std::collections::VecDeque<u64>,
     line: Vec<u8>,
+    rotation: Option<Rotation<W>>,
+}
+
+impl TraceWriter<std::fs::File> {
+    /// The trace of a run at `trace_path` (`<run dir>/trace.csv`) as `opts` asks: that one file, or its
+    /// segments beside it (`trace-000000.csv`, ..., see [`crate::segments`]). An earlier trace there, in
+    /// either layout, is removed first, so the files found afterwards are this run's only.
+    pub fn create(trace_path: &std::path::Path, opts: TraceOptions) -> io::Result<Self> {
+        crate::segments::remove_trace(trace_path)?;
+        let open = |p: &std::path::Path| {
+            std::fs::File::create(p).map_err(|e| io::Error::new(e.kind(), format!("cannot create {}: {e}", p.display())))
+        };
+        if !opts.rotates() {
+            return Self::with_decimation(open(trace_path)?, opts.decimation);
+        }
+        let first = crate::segments::segment_path(trace_path, 0);
+        let mut w = Self::with_decimation(open(&first)?, opts.decimation)?;
+        w.rotation = Some(Rotation {
+            trace_path: trace_path.to_path_buf(),
+            opts,
+            open,
+            index: 0,
+            rows_in_segment: 0,
+            span: None,
+        });
+        Ok(w)
+    }
 }
 
 impl<W: Write> TraceWriter<W> {
@@ -199,10 +276,13 @@ impl<W: Write> TraceWriter<W> {
             bytes_written: TRACE_HEADER.len() as u64 + 1,
             pending_ends: std::collections::VecDeque::new(),
             line: Vec::with_capacity(512),
+            rotation: None,
         })
     }
 
-    /// Writes the row if the decimation keeps it; returns whether it did.
+    /// Writes the row if the decimation keeps it; returns whether it did. With rotation, the row may first
+    /// close the current segment (written out whole) and start the next one; an error there leaves the rows
+    /// on file counted as before ([`rows_on_file`](Self::rows_on_file)), this row not written.
     pub fn write(&mut self, row: &TraceRow) -> io::Result<bool> {
         self.rows_seen += 1;
         if !self.decimation.keeps(row) {
@@ -210,6 +290,13 @@ impl<W: Write> TraceWriter<W> {
         }
         self.line.clear();
         row.write_csv(&mut self.line)?;
+        if self.rotation.as_ref().is_some_and(|r| r.due(row, self.bytes_written, self.line.len() as u64)) {
+            self.rotate()?;
+        }
+        if let Some(r) = self.rotation.as_mut() {
+            r.rows_in_segment += 1;
+            r.span = r.span_of(row);
+        }
         self.out.write_all(&self.line)?;
         self.rows_written += 1;
         self.bytes_written += self.line.len() as u64;
@@ -223,6 +310,39 @@ impl<W: Write> TraceWriter<W> {
 
     pub fn flush(&mut self) -> io::Result<()> {
         self.out.flush()
+    }
+
+    /// Closes the current segment (flushed whole) and starts the next, deleting the one that falls out of
+    /// the `keep_segments` newest.
+    fn rotate(&mut self) -> io::Result<()> {
+        self.out.flush()?;
+        let Some(r) = self.rotation.as_mut() else { return Ok(()) };
+        // Everything accepted is on file now: the new segment's byte count starts afresh.
+        self.pending_ends.clear();
+        let next = r.index + 1;
+        let inner = (r.open)(&crate::segments::segment_path(&r.trace_path, next))?;
+        let mut out = io::BufWriter::with_capacity(1 << 16, Counting { inner, bytes: 0 });
+        writeln!(out, "{TRACE_HEADER}")?;
+        // The old segment was flushed above: dropping its writer only closes the file.
+        drop(std::mem::replace(&mut self.out, out));
+        self.bytes_written = TRACE_HEADER.len() as u64 + 1;
+        r.index = next;
+        r.rows_in_segment = 0;
+        if r.opts.keep_segments > 0 && next >= r.opts.keep_segments {
+            let old = crate::segments::segment_path(&r.trace_path, next - r.opts.keep_segments);
+            match std::fs::remove_file(&old) {
+                Err(e) if e.kind() != io::ErrorKind::NotFound => {
+                    return Err(io::Error::new(e.kind(), format!("cannot remove {}: {e}", old.display())));
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// Segments started so far (1 without rotation: the one file).
+    pub fn segments(&self) -> u64 {
+        self.rotation.as_ref().map_or(1, |r| r.index + 1)
     }
 
     /// Drops the writer without writing out its buffer (after a write failure, so the file ends where it
@@ -296,6 +416,124 @@ mod writer_tests {
         assert_eq!(on_file, whole, "rows_on_file disagrees with the file");
         assert!(on_file > 0 && on_file < 10_000);
     }
+
+    fn temp_dir(name: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("turret-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    fn row(k: u64) -> TraceRow {
+        TraceRow { t_s: k as f64 * 1e-3, cycle: k, alpha_hat: k as f64 * 0.5, x: [1.0 / (k + 1) as f64; 4], ..Default::default() }
+    }
+
+    /// The rows of each file, in the order given; asserts each starts with the header and ends with a whole row.
+    fn rows_of(files: &[std::path::PathBuf]) -> Vec<Vec<TraceRow>> {
+        files
+            .iter()
+            .map(|f| {
+                let text = std::fs::read_to_string(f).unwrap();
+                assert!(text.starts_with(&format!("{TRACE_HEADER}\n")), "{}: no header", f.display());
+                assert!(text.ends_with('\n'), "{}: ends inside a row", f.display());
+                text.lines().skip(1).map(|l| TraceRow::parse_csv(l).unwrap()).collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn rotation_by_size_cuts_whole_rows_under_the_bound_and_loses_none() {
+        let dir = temp_dir("rotate-size");
+        let path = dir.join("trace.csv");
+        let opts = TraceOptions { rotate_bytes: 4096, ..Default::default() };
+        let mut w = TraceWriter::create(&path, opts).unwrap();
+        for k in 0..1000 {
+            w.write(&row(k)).unwrap();
+        }
+        w.flush().unwrap();
+        assert!(!path.exists(), "a rotated trace writes segments only");
+        let files = crate::segments::trace_files(&path).unwrap().unwrap();
+        assert_eq!(files.indices.len() as u64, w.segments());
+        assert!(files.files.len() > 10, "{} segments", files.files.len());
+        for f in &files.files {
+            assert!(std::fs::metadata(f).unwrap().len() <= 4096, "{} over the bound", f.display());
+        }
+        let all: Vec<TraceRow> = rows_of(&files.files).concat();
+        assert_eq!(all, (0..1000).map(row).collect::<Vec<_>>());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn rotation_by_model_time_starts_a_segment_per_span() {
+        let dir = temp_dir("rotate-time");
+        let path = dir.join("trace.csv");
+        let mut w = TraceWriter::create(&path, TraceOptions { rotate_s: 0.25, ..Default::default() }).unwrap();
+        // 1 s at 1 ms, starting at t = 0.1 s.
+        for k in 100..1100 {
+            w.write(&row(k)).unwrap();
+        }
+        w.flush().unwrap();
+        let files = crate::segments::trace_files(&path).unwrap().unwrap();
+        let segs = rows_of(&files.files);
+        // [0.1, 0.25), [0.25, 0.5), ..., [1.0, 1.1).
+        assert_eq!(segs.iter().map(Vec::len).collect::<Vec<_>>(), [150, 250, 250, 250, 100]);
+        for seg in &segs {
+            let span = (seg[0].t_s / 0.25).floor();
+            assert!(seg.iter().all(|r| (r.t_s / 0.25).floor() == span));
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn keep_last_k_deletes_the_oldest_and_decimation_keeps_every_flagged_row() {
+        let dir = temp_dir("rotate-keep");
+        let path = dir.join("trace.csv");
+        // An earlier run's files there are replaced, whatever their layout.
+        std::fs::write(&path, "old").unwrap();
+        std::fs::write(crate::segments::segment_path(&path, 7), "old").unwrap();
+        let opts = TraceOptions {
+            decimation: Decimation::every(10).unwrap(),
+            rotate_bytes: 2048,
+            keep_segments: 3,
+            ..Default::default()
+        };
+        let mut w = TraceWriter::create(&path, opts).unwrap();
+        let flagged = |k: u64| k % 37 == 5;
+        for k in 0..5000 {
+            let flags = if flagged(k) { flags::DEADLINE_MISS } else { 0 };
+            w.write(&TraceRow { flags, ..row(k) }).unwrap();
+        }
+        w.flush().unwrap();
+        assert!(!path.exists());
+        let files = crate::segments::trace_files(&path).unwrap().unwrap();
+        let last = w.segments() - 1;
+        assert!(last > 5, "only {} segments", last + 1);
+        assert_eq!(files.indices, [Some(last - 2), Some(last - 1), Some(last)]);
+        assert_eq!(files.dropped_before(), last - 2);
+        let kept: Vec<TraceRow> = rows_of(&files.files).concat();
+        let from = kept[0].cycle;
+        let want: Vec<u64> = (from..5000).filter(|&k| k % 10 == 0 || flagged(k)).collect();
+        assert_eq!(kept.iter().map(|r| r.cycle).collect::<Vec<_>>(), want);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn without_rotation_it_is_one_trace_csv_as_before() {
+        let dir = temp_dir("rotate-none");
+        let path = dir.join("trace.csv");
+        std::fs::write(crate::segments::segment_path(&path, 0), "stale").unwrap();
+        let mut w = TraceWriter::create(&path, TraceOptions::default()).unwrap();
+        let mut plain = TraceWriter::new(Vec::new()).unwrap();
+        for k in 0..3000 {
+            w.write(&row(k)).unwrap();
+            plain.write(&row(k)).unwrap();
+        }
+        w.flush().unwrap();
+        assert_eq!(crate::segments::segments(&path).unwrap(), vec![], "stale segments left");
+        let plain = plain.out.into_inner().unwrap().inner;
+        assert_eq!(std::fs::read(&path).unwrap(), plain);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
 
 /// Bytes of one `trace.csv` row, for estimates before a run. Measured on this project's traces: 1 kHz ARC
@@ -307,10 +545,18 @@ pub const fn estimated_row_bytes(timed: bool) -> u64 {
 
 /// Follows a growing `trace.csv` (the writer thread flushes it in blocks, not lines): each [`TraceTail::poll`]
 /// returns the rows completed since the last call. Readers of a live run (`turret run`'s status line, the
-/// bridge) use it, so watching a run costs the RT loop nothing.
+/// bridge) use it, so watching a run costs the RT loop nothing. A rotated trace is followed segment by
+/// segment: the writer finishes one (whole rows) before it starts the next, so once the next exists the
+/// current one is read to its end and left. A segment deleted (`run.trace_keep_segments`) before it was read
+/// is skipped.
 #[derive(Debug)]
 pub struct TraceTail {
+    /// The trace's `trace.csv` path.
     path: std::path::PathBuf,
+    /// The segment followed (None: `trace.csv` itself, or not decided until a file appears).
+    segment: Option<u64>,
+    /// Whether `trace.csv` or a segment has been found (the layout is then fixed).
+    found: bool,
     offset: u64,
     /// Bytes after the last complete line.
     partial: Vec<u8>,
@@ -319,20 +565,40 @@ pub struct TraceTail {
 }
 
 impl TraceTail {
-    /// Reads from the start of the file.
+    /// Reads from the start of the trace (its first segment left, when rotated).
     pub fn new(path: impl Into<std::path::PathBuf>) -> Self {
-        Self { path: path.into(), offset: 0, partial: Vec::new(), header_seen: false, bad_rows: 0 }
+        Self {
+            path: path.into(),
+            segment: None,
+            found: false,
+            offset: 0,
+            partial: Vec::new(),
+            header_seen: false,
+            bad_rows: 0,
+        }
     }
 
-    /// Skips the complete lines the file holds now: only rows completed later are returned.
+    /// Skips the complete lines the trace holds now: only rows completed later are returned.
     pub fn from_end(path: impl Into<std::path::PathBuf>) -> io::Result<Self> {
         use std::io::{Read as _, Seek as _, SeekFrom};
         let mut tail = Self::new(path);
-        let mut f = match std::fs::File::open(&tail.path) {
+        let file = if tail.path.is_file() {
+            tail.path.clone()
+        } else {
+            match crate::segments::segments(&tail.path)?.pop() {
+                Some((i, p)) => {
+                    tail.segment = Some(i);
+                    p
+                }
+                None => return Ok(tail),
+            }
+        };
+        let mut f = match std::fs::File::open(&file) {
             Ok(f) => f,
-            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(tail),
+            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Self::new(tail.path)),
             Err(e) => return Err(e),
         };
+        tail.found = true;
         let len = f.metadata()?.len();
         // The last line end lies within the last block the writer flushed (64 KiB; rows are ~200 bytes).
         let from = len.saturating_sub(1 << 17);
@@ -351,12 +617,50 @@ impl TraceTail {
         self.bad_rows
     }
 
+    /// The file followed now; None while there is none.
+    fn current(&mut self) -> io::Result<Option<std::path::PathBuf>> {
+        if !self.found {
+            if self.path.is_file() {
+                self.found = true;
+            } else if let Some((i, _)) = crate::segments::segments(&self.path)?.first() {
+                (self.found, self.segment) = (true, Some(*i));
+            } else {
+                return Ok(None);
+            }
+        }
+        Ok(Some(match self.segment {
+            Some(i) => crate::segments::segment_path(&self.path, i),
+            None => self.path.clone(),
+        }))
+    }
+
     /// Appends the rows completed since the last call to `out`; Ok(0) when nothing new (or no file yet).
     pub fn poll(&mut self, out: &mut Vec<TraceRow>) -> io::Result<usize> {
+        let before = out.len();
+        while let Some(file) = self.current()? {
+            self.read(&file, out)?;
+            let Some(cur) = self.segment else { break };
+            let Some((next, _)) = crate::segments::segments(&self.path)?.into_iter().find(|(i, _)| *i > cur) else {
+                break;
+            };
+            // The next segment exists, so this one was complete when it was started: read what is left of it.
+            self.read(&file, out)?;
+            if self.partial.iter().any(|b| !b.is_ascii_whitespace()) {
+                self.bad_rows += 1;
+            }
+            (self.segment, self.offset, self.header_seen) = (Some(next), 0, false);
+            self.partial.clear();
+        }
+        Ok(out.len() - before)
+    }
+
+    /// Reads `file` on from the offset, parsing its complete lines; a missing file (a deleted segment) reads as
+    /// empty.
+    fn read(&mut self, file: &std::path::Path, out: &mut Vec<TraceRow>) -> io::Result<()> {
         use std::io::{Read as _, Seek as _, SeekFrom};
-        let mut f = match std::fs::File::open(&self.path) {
+        let mut f = match std::fs::File::open(file) {
             Ok(f) => f,
-            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(0),
+            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(()),
             Err(e) => return Err(e),
         };
         f.seek(SeekFrom::Start(self.offset))?;
@@ -364,9 +668,8 @@ impl TraceTail {
         let n = f.read_to_end(&mut self.partial)?;
         self.offset += n as u64;
         let Some(last_nl) = self.partial[start..].iter().rposition(|&b| b == b'\n').map(|i| i + start) else {
-            return Ok(0);
+            return Ok(());
         };
-        let before = out.len();
         for line in self.partial[..last_nl].split(|&b| b == b'\n') {
             let Ok(line) = std::str::from_utf8(line) else {
                 self.bad_rows += 1;
@@ -387,7 +690,7 @@ impl TraceTail {
             }
         }
         self.partial.drain(..=last_nl);
-        Ok(out.len() - before)
+        Ok(())
     }
 }
 
@@ -599,6 +902,56 @@ mod tests {
         std::fs::write(&path, [text.clone(), b"garbage\n".to_vec()].concat()).unwrap();
         assert_eq!(tail.poll(&mut got).unwrap(), 0);
         assert_eq!(tail.bad_rows(), 1);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn tail_follows_segments_as_they_are_written_and_deleted() {
+        let dir = std::env::temp_dir().join(format!("turret-tail-seg-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("trace.csv");
+        let row = |k: u64| TraceRow { t_s: k as f64 * 1e-3, cycle: k, ..Default::default() };
+        let opts = TraceOptions { rotate_bytes: 1024, keep_segments: 2, ..Default::default() };
+        let mut w = TraceWriter::create(&path, opts).unwrap();
+        let mut tail = TraceTail::new(&path);
+        let mut got = Vec::new();
+        for k in 0..200 {
+            w.write(&row(k)).unwrap();
+            if k % 3 == 0 {
+                w.flush().unwrap();
+                tail.poll(&mut got).unwrap();
+            }
+        }
+        w.flush().unwrap();
+        tail.poll(&mut got).unwrap();
+        assert!(w.segments() > 5);
+        assert!(got == (0..200).map(row).collect::<Vec<_>>(), "polled often enough, every row once: {}", got.len());
+        assert_eq!(tail.bad_rows(), 0);
+        // A late joiner from the end of the newest segment gets only what comes after.
+        let mut late = TraceTail::from_end(&path).unwrap();
+        for k in 200..205 {
+            w.write(&row(k)).unwrap();
+        }
+        w.flush().unwrap();
+        let mut a = Vec::new();
+        late.poll(&mut a).unwrap();
+        let cycles = |v: &[TraceRow]| v.iter().map(|r| r.cycle).collect::<Vec<_>>();
+        assert_eq!(cycles(&a), (200..205).collect::<Vec<_>>());
+        // One that lags behind the deletions sees the rows of the segments left.
+        let mut lagging = TraceTail::new(&path);
+        for k in 205..400 {
+            w.write(&row(k)).unwrap();
+        }
+        w.flush().unwrap();
+        let mut b = Vec::new();
+        lagging.poll(&mut b).unwrap();
+        let first_left = crate::segments::trace_files(&path).unwrap().unwrap().files[0].clone();
+        let first_cycle = TraceRow::parse_csv(std::fs::read_to_string(first_left).unwrap().lines().nth(1).unwrap())
+            .unwrap()
+            .cycle;
+        assert!(first_cycle > 205, "nothing deleted: {first_cycle}");
+        assert_eq!(cycles(&b), (first_cycle..400).collect::<Vec<_>>());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

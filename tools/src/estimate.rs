@@ -27,6 +27,18 @@ impl Estimate {
     }
 }
 
+/// The trace rows that stay on disk out of `rows`: with rotation and `run.trace_keep_segments` = K, at most K
+/// segments of (the size bound / `row_bytes`) or (the time bound x `rows_per_s`) rows each.
+pub fn rows_kept(run: &turret_config::RunConfig, rows: u64, row_bytes: u64, rows_per_s: f64) -> u64 {
+    if run.trace_keep_segments == 0 || !run.trace_rotates() {
+        return rows;
+    }
+    let by_size = (run.trace_rotate_kib > 0).then(|| (run.trace_rotate_kib.saturating_mul(1024) / row_bytes.max(1)).max(1));
+    let by_time = (run.trace_rotate_s > 0.0).then(|| ((run.trace_rotate_s * rows_per_s).ceil() as u64).max(1));
+    let per_segment = by_size.into_iter().chain(by_time).min().unwrap_or(rows);
+    rows.min(per_segment.saturating_mul(run.trace_keep_segments))
+}
+
 /// `1.2 GB`-style size (decimal units, as `df -H`).
 pub fn human(bytes: u64) -> String {
     let b = bytes as f64;
@@ -87,6 +99,17 @@ mod tests {
         let msg = e.to_string();
         assert!(msg.contains("would need about") && msg.contains("free") && msg.contains("many rows"), "{msg}");
         let small = Estimate { trace_rows: 10, row_bytes: 210, hlog_lines: 6 };
+        // A week at 1 kHz, 24 segments of 64 MiB kept: bounded by the segments, not the week.
+        let run = turret_config::RunConfig {
+            trace_rotate_kib: 65_536,
+            trace_keep_segments: 24,
+            ..Default::default()
+        };
+        let week = 7 * 86_400 * 1000;
+        assert_eq!(rows_kept(&run, week, 245, 1000.0), 24 * ((64 << 20) / 245));
+        let run = turret_config::RunConfig { trace_rotate_s: 3600.0, trace_keep_segments: 2, ..Default::default() };
+        assert_eq!(rows_kept(&run, week, 245, 1000.0), 2 * 3_600_000);
+        assert_eq!(rows_kept(&turret_config::RunConfig::default(), week, 245, 1000.0), week);
         assert_eq!(check(Path::new("/tmp"), &small, 1024, "x").unwrap(), None);
         let warn = check(Path::new("/tmp"), &small, 0, "x").unwrap().unwrap();
         assert!(warn.contains("warning") && warn.contains("run.output_warn_mib"), "{warn}");

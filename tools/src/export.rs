@@ -18,8 +18,9 @@ use turret_telemetry::{FaultEvent, ProcessStatus, TraceRow};
 #[derive(Debug, clap::Args)]
 #[command(
     about = "Write a run directory as one MCAP file for Foxglove and PlotJuggler",
-    after_help = "Reads RUN_DIR (config.toml, trace.csv, controller-status.json, plant-status.json) and writes \
-                  FILE: channels /loop (errors, measured angles, references, commands, alpha-hat, flags), \
+    after_help = "Reads RUN_DIR (config.toml, trace.csv or its rotated segments trace-*.csv, \
+                  controller-status.json, plant-status.json) and writes FILE: channels /loop (errors, measured \
+                  angles, references, commands, alpha-hat, flags), \
                   /timing (wake, compute, response, state age, round trip, plant wake; ns), /plant (the plant's \
                   state as received), one JSON message per cycle each, /events (faults of both processes) and \
                   /status (final counters), each with a JSON Schema; the configuration as metadata `config`. \
@@ -38,7 +39,7 @@ pub struct Args {
 
 /// The files export reads; problems with other files (the interval logs) are the report's business.
 fn concerns_export(p: &Problem) -> bool {
-    p.file == "trace.csv" || p.file == "config.toml" || p.file.ends_with("-status.json")
+    load::is_trace_problem(p) || p.file == "config.toml" || p.file.ends_with("-status.json")
 }
 
 /// Cycles per batch handed from the encoder to the writer: big enough that a hand-off costs nothing next to
@@ -53,7 +54,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let mut run = load::load_run_with(&args.run_dir, None, false)?;
     let (_, decimate) = run.trace_choice(None);
     let trace_path = args.run_dir.join("trace.csv");
-    let file = match std::fs::File::open(&trace_path) {
+    // A rotated trace is exported from all the segments left, in order.
+    let files = match load::trace_files_of(&args.run_dir) {
         Ok(f) => f,
         Err(e) => {
             let what = if e.kind() == std::io::ErrorKind::NotFound {
@@ -82,7 +84,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             }
             Ok(sink)
         });
-        let encoded = encode_trace(file, decimate, &encoder, events, tx);
+        let encoded = encode_trace(&files, decimate, &encoder, events, tx);
         (encoded, writer.join().expect("the MCAP writer thread does not panic"))
     });
     // A writer error ends the queue, which the encoder sees as a send error: the writer's is the cause.
@@ -122,7 +124,7 @@ type Encoded = (Vec<Problem>, Option<TraceRow>, u64);
 /// Streams trace.csv into batches on `tx`; events go out in time order, each just before the first cycle at or
 /// after its time, the rest after the last cycle.
 fn encode_trace(
-    file: std::fs::File,
+    files: &load::TraceFiles,
     decimate: u64,
     encoder: &Encoder,
     events: Vec<EventMsg>,
@@ -135,8 +137,7 @@ fn encode_trace(
     let mut rows = 0u64;
     // Once the writer has failed (its error is reported), the rest is only read through.
     let mut writer_gone = false;
-    let reader = std::io::BufReader::with_capacity(1 << 20, file);
-    load::stream_trace(reader, decimate, &mut problems, |row| {
+    load::stream_trace_files(files, decimate, &mut problems, |row| {
         while let Some(e) = pending.next_if(|e| e.t_s <= row.t_s) {
             encoder.event(&e, &mut batch);
         }

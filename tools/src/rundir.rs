@@ -26,7 +26,9 @@ const RUN_FILES: [&str; 7] =
 const RUN_SUFFIXES: [&str; 4] = [".hlog", "-status.json", ".svg", ".png"];
 
 fn is_run_file(name: &str) -> bool {
-    RUN_FILES.contains(&name) || RUN_SUFFIXES.iter().any(|s| name.ends_with(s))
+    RUN_FILES.contains(&name)
+        || RUN_SUFFIXES.iter().any(|s| name.ends_with(s))
+        || turret_telemetry::segments::is_trace_file(name)
 }
 
 /// The run files directly in `dir`, sorted; empty when `dir` is missing.

@@ -94,9 +94,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     }
     let trace_path = run_dir.join("trace.csv");
     let t_wait = Instant::now();
-    while !trace_path.exists() {
+    // trace.csv, or the segments of a rotated trace (TraceTail follows them).
+    while !turret_telemetry::segments::trace_files(&trace_path).is_ok_and(|f| f.is_some()) {
         if t_wait.elapsed().as_secs_f64() > args.wait_s {
-            anyhow::bail!("no {} after {} s: is a run writing there?", trace_path.display(), args.wait_s);
+            anyhow::bail!(
+                "no {} (nor its segments trace-*.csv) after {} s: is a run writing there?",
+                trace_path.display(),
+                args.wait_s
+            );
         }
         std::thread::sleep(Duration::from_millis(50));
     }

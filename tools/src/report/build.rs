@@ -106,6 +106,8 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
     let period_ns = config.rt.period_ns;
     let rows: &[TraceRow] = run.trace.as_ref().map_or(&[], |t| &t.rows);
     let missing = run.trace.as_ref().map_or(0, |t| t.missing_cycles());
+    // Cycles before the first segment left of a rotated trace (run.trace_keep_segments): not in the trace.
+    let before = run.trace.as_ref().map_or(0, |t| t.cycles_before);
     let ctrl = run.status.get("controller");
     let plant = run.status.get("plant");
 
@@ -132,7 +134,7 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
         let value = status.unwrap_or(0).max(trace_flags.unwrap_or(0));
         if let (Some(s), Some(t)) = (status, trace_flags) {
             // Rows lost from the trace may carry flags the trace cannot show.
-            let consistent = if name == "lost_records" { t <= s } else { t <= s && s <= t + missing };
+            let consistent = if name == "lost_records" { t <= s } else { t <= s && s <= t + missing + before };
             if !consistent {
                 let msg = format!(
                     "controller-status.json counts {name} = {s}, trace.csv {} {t}{}",
@@ -156,7 +158,7 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
         if missing > lost {
             for g in t.gaps.iter().take(10) {
                 problems.push(Problem {
-                    file: "trace.csv".into(),
+                    file: t.file_name(g.file).into(),
                     line: Some(g.line),
                     message: format!(
                         "cycle jumps from {} to {} ({} cycles missing)",
@@ -185,15 +187,16 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
     let decimate = run.trace.as_ref().map_or(1, |t| t.decimate);
     let trace_cycles = match rows.last() {
         Some(r) if decimate > 1 => (r.cycle / decimate + 1) * decimate,
-        _ => rows.len() as u64 + missing,
+        _ => before + rows.len() as u64 + missing,
     };
     let cycles = match ctrl {
         Some(s) => {
             if have_trace && trace_cycles + (decimate - 1) + counter("lost_records").saturating_sub(missing) < s.cycles
             {
                 problems.push(Problem {
-                    file: "trace.csv".into(),
-                    line: Some(rows.len() + 1),
+                    file: run.trace.as_ref().map_or("trace.csv", |t| t.last_file()).into(),
+                    // The line after the last row, when the trace is one file.
+                    line: run.trace.as_ref().is_none_or(|t| t.files.len() <= 1).then_some(rows.len() + 1),
                     message: format!(
                         "ends after {} rows, but controller-status.json reports {} cycles (truncated trace?)",
                         rows.len(),

@@ -64,6 +64,9 @@ pub struct MetricData {
 /// The gaps found in the trace's cycle column.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct CycleGap {
+    /// The file of `line`: an index into [`TraceData::files`] (0: trace.csv, or the first segment read).
+    #[serde(skip)]
+    pub file: usize,
     pub line: usize,
     pub after_cycle: u64,
     pub next_cycle: u64,
@@ -78,7 +81,7 @@ impl CycleGap {
         let n = n.max(1);
         // Multiples of n strictly between after and next.
         let missing = next.saturating_sub(1) / n - after / n;
-        (next > after + 1 && missing > 0).then_some(CycleGap { line, after_cycle: after, next_cycle: next, missing })
+        (next > after + 1 && missing > 0).then_some(CycleGap { file: 0, line, after_cycle: after, next_cycle: next, missing })
     }
 
     pub fn missing(&self) -> u64 {
@@ -94,6 +97,12 @@ pub struct TraceData {
     pub gaps: Vec<CycleGap>,
     /// Rows whose cycle does not increase (duplicates or going back).
     pub disorder: u64,
+    /// The files read, in order: `trace.csv`, or a rotated trace's segments (`trace-000000.csv`, ...).
+    pub files: Vec<String>,
+    /// Segments deleted before the first one read (`run.trace_keep_segments`): the trace starts late.
+    pub dropped_segments: u64,
+    /// The first cycle read, when earlier segments were deleted: the cycles before it are not in the trace.
+    pub cycles_before: u64,
 }
 
 impl RunData {
@@ -107,6 +116,21 @@ impl TraceData {
     pub fn missing_cycles(&self) -> u64 {
         self.gaps.iter().map(CycleGap::missing).sum()
     }
+
+    /// The name of file `i` of the trace, for a message.
+    pub fn file_name(&self, i: usize) -> &str {
+        self.files.get(i).map_or("trace.csv", String::as_str)
+    }
+
+    /// The name of the last file read (where a truncated trace ends).
+    pub fn last_file(&self) -> &str {
+        self.files.last().map_or("trace.csv", String::as_str)
+    }
+}
+
+/// Whether a problem's file is the trace (`trace.csv` or one of its segments).
+pub fn is_trace_problem(p: &Problem) -> bool {
+    turret_telemetry::segments::is_trace_file(&p.file)
 }
 
 /// Everything read from a run directory.
@@ -132,7 +156,7 @@ pub fn load_run(dir: &Path, expect: Option<&str>) -> anyhow::Result<RunData> {
 }
 
 /// [`load_run`], with `read_trace` false leaving trace.csv to the caller (who streams it: see
-/// [`stream_trace`] and [`RunData::trace_choice`]); the figures that would come from it are then missing.
+/// [`stream_trace_files`] and [`RunData::trace_choice`]); the figures that would come from it are then missing.
 pub fn load_run_with(dir: &Path, expect: Option<&str>, read_trace_csv: bool) -> anyhow::Result<RunData> {
     if !dir.is_dir() {
         anyhow::bail!("run directory {} does not exist or is not a directory", dir.display());
@@ -174,11 +198,19 @@ pub fn load_run_with(dir: &Path, expect: Option<&str>, read_trace_csv: bool) -> 
     }
 
     let (traced, decimate) = trace_choice(run.config.as_ref(), expect, &run.status, run.previous_summary.as_ref());
-    let trace_file = if read_trace_csv { std::fs::read(dir.join("trace.csv")) } else { Ok(Vec::new()) };
-    match trace_file {
+    let trace_files = if read_trace_csv { trace_files_of(dir) } else { Ok(TraceFiles::empty()) };
+    match trace_files {
         Ok(_) if !read_trace_csv => {}
-        Ok(bytes) => {
-            let t = read_trace(&bytes, decimate, &mut run.problems);
+        Ok(files) => {
+            let mut rows = Vec::new();
+            let t = match stream_trace_files(&files, decimate, &mut run.problems, |r| rows.push(r)) {
+                Ok(t) => TraceData { rows, ..t },
+                Err(e) => {
+                    run.problems.push(Problem::new("trace.csv", None, format!("cannot read: {e}")));
+                    TraceData { rows, decimate: decimate.max(1), ..Default::default() }
+                }
+            };
+            run.notes.extend(segment_notes(&files, &t, run.config.as_ref()));
             if decimate > 1 {
                 run.notes.push(format!(
                     "trace.csv keeps one cycle in {decimate} and every flagged one: tracking and alpha-hat are \
@@ -302,100 +334,187 @@ fn trace_choice(
     (c.run.trace, c.run.trace_decimate.max(1) * per_row)
 }
 
-/// Parses trace.csv; bad rows are skipped and named, the cycle column is checked for jumps (beyond the
-/// trace's decimation: every `decimate`-th cycle is expected).
-pub fn read_trace(bytes: &[u8], decimate: u64, problems: &mut Vec<Problem>) -> TraceData {
-    let mut rows = Vec::new();
-    let mut data = stream_trace(bytes, decimate, problems, |r| rows.push(r)).expect("reading a slice cannot fail");
-    data.rows = rows;
-    data
+/// The trace files of a run directory: `trace.csv`, or a rotated trace's segments in order.
+pub use turret_telemetry::segments::TraceFiles;
+
+trait Empty {
+    fn empty() -> Self;
 }
 
-/// [`read_trace`] line by line from `reader`, handing each sound row to `each` (in file order) instead of
-/// keeping it: the returned data has no rows. Memory stays bounded whatever the trace's length.
-pub fn stream_trace<R: std::io::BufRead>(
-    mut reader: R,
+impl Empty for TraceFiles {
+    fn empty() -> Self {
+        TraceFiles { files: Vec::new(), indices: Vec::new() }
+    }
+}
+
+/// The trace of `dir`: `trace.csv` or its segments; NotFound when there is neither.
+pub fn trace_files_of(dir: &Path) -> std::io::Result<TraceFiles> {
+    turret_telemetry::segments::trace_files(&dir.join("trace.csv"))?.ok_or_else(|| {
+        std::io::Error::new(std::io::ErrorKind::NotFound, "neither trace.csv nor trace segments (trace-*.csv)")
+    })
+}
+
+/// What the report says about a rotated trace: nothing when every segment is there (it reads as one trace),
+/// else which segments are gone and what the figures then cover.
+fn segment_notes(files: &TraceFiles, t: &TraceData, config: Option<&Config>) -> Vec<String> {
+    let mut notes = Vec::new();
+    if t.dropped_segments > 0 {
+        let keep = config.map_or(String::new(), |c| format!(" (run.trace_keep_segments = {})", c.run.trace_keep_segments));
+        notes.push(format!(
+            "trace rotated: its first {} segment(s) were deleted{keep}, so it starts at cycle {}: tracking and \
+             alpha-hat are figures of the {} segment(s) left ({} .. {})",
+            t.dropped_segments,
+            t.cycles_before,
+            t.files.len(),
+            t.files.first().map_or("", String::as_str),
+            t.last_file()
+        ));
+    }
+    let holes = files.holes();
+    if !holes.is_empty() {
+        notes.push(format!(
+            "trace segment(s) {} missing between the first and the last one: their cycles show as gaps",
+            holes.iter().take(10).map(|i| i.to_string()).collect::<Vec<_>>().join(", ")
+        ));
+    }
+    notes
+}
+
+/// Parses the files of a trace in order, handing each sound row to `each` (the returned data has no rows, so
+/// memory stays bounded whatever the trace's length). Bad rows are skipped and named, the cycle column is
+/// checked for jumps beyond the decimation (every `decimate`-th cycle is expected). A rotated trace's
+/// segments read as one trace: the cycle checks run across them, each problem names its segment and line.
+pub fn stream_trace_files(
+    files: &TraceFiles,
     decimate: u64,
     problems: &mut Vec<Problem>,
     mut each: impl FnMut(TraceRow),
 ) -> std::io::Result<TraceData> {
-    const FILE: &str = "trace.csv";
-    let mut data = TraceData { decimate: decimate.max(1), ..Default::default() };
-    let mut raw = Vec::with_capacity(512);
-    let mut line_no = 0usize;
-    let mut bad_rows = 0usize;
-    let mut good_rows = 0u64;
-    let mut prev: Option<u64> = None;
-    loop {
-        raw.clear();
-        if reader.read_until(b'\n', &mut raw)? == 0 {
-            break;
+    let mut scan = TraceScan::new(decimate);
+    scan.data.dropped_segments = files.dropped_before();
+    for (i, path) in files.files.iter().enumerate() {
+        let f = std::fs::File::open(path)
+            .map_err(|e| std::io::Error::new(e.kind(), format!("cannot open {}: {e}", path.display())))?;
+        scan.file(&files.name(i), std::io::BufReader::with_capacity(1 << 16, f), problems, &mut each)?;
+    }
+    Ok(scan.finish(problems))
+}
+
+/// The checks of a trace read file after file.
+struct TraceScan {
+    data: TraceData,
+    bad_rows: usize,
+    good_rows: u64,
+    /// Lines after a header were read (in some file).
+    any_body: bool,
+    prev: Option<u64>,
+}
+
+impl TraceScan {
+    fn new(decimate: u64) -> TraceScan {
+        TraceScan {
+            data: TraceData { decimate: decimate.max(1), ..Default::default() },
+            bad_rows: 0,
+            good_rows: 0,
+            any_body: false,
+            prev: None,
         }
-        line_no += 1;
-        let has_newline = raw.last() == Some(&b'\n');
-        let text = String::from_utf8_lossy(&raw);
-        // As str::lines: without the end of line, `\r\n` included.
-        let line = text.strip_suffix('\n').unwrap_or(&text);
-        let line = line.strip_suffix('\r').unwrap_or(line);
-        if line_no == 1 {
-            if line.trim_end() != TRACE_HEADER {
-                problems.push(Problem::new(FILE, Some(1), format!("header is not the trace header `{TRACE_HEADER}`")));
-                // Still try the rows: the columns may be right.
+    }
+
+    fn finish(mut self, problems: &mut Vec<Problem>) -> TraceData {
+        let file = self.data.last_file().to_string();
+        if self.bad_rows > 10 {
+            problems.push(Problem::new(&file, None, format!("{} bad rows in all (first 10 named above)", self.bad_rows)));
+        }
+        if self.data.disorder > 5 {
+            problems.push(Problem::new(&file, None, format!("{} rows out of cycle order in all", self.data.disorder)));
+        }
+        if self.good_rows == 0 && self.any_body {
+            problems.push(Problem::new(&file, None, "no readable row"));
+        }
+        std::mem::take(&mut self.data)
+    }
+
+    /// Reads one file (`trace.csv` or a segment) on from the files before it.
+    fn file<R: std::io::BufRead>(
+        &mut self,
+        name: &str,
+        mut reader: R,
+        problems: &mut Vec<Problem>,
+        mut each: impl FnMut(TraceRow),
+    ) -> std::io::Result<()> {
+        let file_index = self.data.files.len();
+        self.data.files.push(name.to_string());
+        let mut raw = Vec::with_capacity(512);
+        let mut line_no = 0usize;
+        loop {
+            raw.clear();
+            if reader.read_until(b'\n', &mut raw)? == 0 {
+                break;
             }
-            continue;
-        }
-        if line.trim().is_empty() {
-            continue;
-        }
-        match TraceRow::parse_csv(line) {
-            Ok(row) => {
-                if let Some(prev) = prev {
-                    if row.cycle > prev + 1 {
-                        data.gaps.extend(CycleGap::of(line_no, prev, row.cycle, data.decimate));
-                    } else if row.cycle <= prev {
-                        data.disorder += 1;
-                        if data.disorder <= 5 {
-                            problems.push(Problem::new(
-                                FILE,
-                                Some(line_no),
-                                format!("cycle {} after cycle {prev}: cycles must increase by one", row.cycle),
-                            ));
+            line_no += 1;
+            let has_newline = raw.last() == Some(&b'\n');
+            let text = String::from_utf8_lossy(&raw);
+            // As str::lines: without the end of line, `\r\n` included.
+            let line = text.strip_suffix('\n').unwrap_or(&text);
+            let line = line.strip_suffix('\r').unwrap_or(line);
+            if line_no == 1 {
+                if line.trim_end() != TRACE_HEADER {
+                    problems.push(Problem::new(name, Some(1), format!("header is not the trace header `{TRACE_HEADER}`")));
+                    // Still try the rows: the columns may be right.
+                }
+                continue;
+            }
+            self.any_body = true;
+            if line.trim().is_empty() {
+                continue;
+            }
+            match TraceRow::parse_csv(line) {
+                Ok(row) => {
+                    let data = &mut self.data;
+                    match self.prev {
+                        Some(prev) if row.cycle > prev + 1 => data
+                            .gaps
+                            .extend(CycleGap::of(line_no, prev, row.cycle, data.decimate).map(|g| CycleGap { file: file_index, ..g })),
+                        Some(prev) if row.cycle <= prev => {
+                            data.disorder += 1;
+                            if data.disorder <= 5 {
+                                problems.push(Problem::new(
+                                    name,
+                                    Some(line_no),
+                                    format!("cycle {} after cycle {prev}: cycles must increase by one", row.cycle),
+                                ));
+                            }
                         }
+                        Some(_) => {}
+                        // Earlier segments deleted: the trace starts at this cycle.
+                        None if data.dropped_segments > 0 => data.cycles_before = row.cycle,
+                        None => {}
+                    }
+                    self.prev = Some(row.cycle);
+                    self.good_rows += 1;
+                    each(row);
+                }
+                Err(e) => {
+                    self.bad_rows += 1;
+                    // Only the last line can lack its end of line.
+                    let msg = if !has_newline {
+                        format!("truncated last row (no end of line): {e}")
+                    } else {
+                        format!("bad row: {e}")
+                    };
+                    // The first few are named; the total is given once.
+                    if self.bad_rows <= 10 {
+                        problems.push(Problem::new(name, Some(line_no), msg));
                     }
                 }
-                prev = Some(row.cycle);
-                good_rows += 1;
-                each(row);
-            }
-            Err(e) => {
-                bad_rows += 1;
-                // Only the last line can lack its end of line.
-                let msg = if !has_newline {
-                    format!("truncated last row (no end of line): {e}")
-                } else {
-                    format!("bad row: {e}")
-                };
-                // The first few are named; the total is given once.
-                if bad_rows <= 10 {
-                    problems.push(Problem::new(FILE, Some(line_no), msg));
-                }
             }
         }
+        if line_no == 0 {
+            problems.push(Problem::new(name, None, "empty: not even the header"));
+        }
+        Ok(())
     }
-    if line_no == 0 {
-        problems.push(Problem::new(FILE, None, "empty: not even the header"));
-        return Ok(data);
-    }
-    if bad_rows > 10 {
-        problems.push(Problem::new(FILE, None, format!("{bad_rows} bad rows in all (first 10 named above)")));
-    }
-    if data.disorder > 5 {
-        problems.push(Problem::new(FILE, None, format!("{} rows out of cycle order in all", data.disorder)));
-    }
-    if good_rows == 0 && line_no > 1 {
-        problems.push(Problem::new(FILE, None, "no readable row"));
-    }
-    Ok(data)
 }
 
 /// The sigfig and range every `*.hlog` of a run uses (docs/design.md section 4); merged histograms auto-resize.

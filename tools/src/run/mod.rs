@@ -278,9 +278,12 @@ fn find_binaries() -> anyhow::Result<(PathBuf, PathBuf)> {
 fn estimate(config: &Config) -> crate::estimate::Estimate {
     let cycles = config.run.cycles(config.rt.period_ns);
     let rows = if config.run.trace { cycles.div_ceil(config.run.trace_decimate.max(1)) } else { 0 };
+    let row_bytes = turret_telemetry::estimated_row_bytes(true);
+    let rows_per_s = 1e9 / config.rt.period_ns as f64 / config.run.trace_decimate.max(1) as f64;
     crate::estimate::Estimate {
-        trace_rows: rows,
-        row_bytes: turret_telemetry::estimated_row_bytes(true),
+        // Rotation with run.trace_keep_segments bounds what stays on disk.
+        trace_rows: crate::estimate::rows_kept(&config.run, rows, row_bytes, rows_per_s),
+        row_bytes,
         hlog_lines: 6 * (config.run.duration_s.ceil() as u64 + 1),
     }
 }

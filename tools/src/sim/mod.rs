@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use turret_config::{Config, Law};
 use turret_telemetry::inputs::InputsWriter;
-use turret_telemetry::{Decimation, FaultEvent, Summary, TraceRow, TraceStats, TraceWriter, flags};
+use turret_telemetry::{Decimation, FaultEvent, Summary, TraceOptions, TraceRow, TraceStats, TraceWriter, flags};
 
 use turret_rt::cli::LawArg;
 
@@ -147,9 +147,13 @@ impl Case {
     }
 
     pub fn estimate(&self) -> crate::estimate::Estimate {
+        let row_bytes = turret_telemetry::estimated_row_bytes(false);
+        // One row per 1 ms before decimation.
+        let rows_per_s = 1000.0 / self.trace.decimation.n() as f64;
+        let rows = self.trace.rows_of(self.output_rows());
         crate::estimate::Estimate {
-            trace_rows: self.trace.rows_of(self.output_rows()),
-            row_bytes: turret_telemetry::estimated_row_bytes(false),
+            trace_rows: crate::estimate::rows_kept(&self.config.run, rows, row_bytes, rows_per_s),
+            row_bytes,
             hlog_lines: 0,
         }
     }
@@ -292,11 +296,9 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
         Decimation::every(case.trace.decimation.n() * trace_decimation(config.rt.period_ns)).unwrap_or_default()
     };
     let mut writer = if case.trace.write {
-        let file = File::create(&trace_path).with_context(|| format!("cannot create {}", trace_path.display()))?;
-        Some(
-            TraceWriter::with_decimation(file, decimation)
-                .with_context(|| format!("cannot write {}", trace_path.display()))?,
-        )
+        // Rotation as the controller's (run.trace_rotate_*): segments beside where trace.csv would be.
+        let opts = TraceOptions { decimation, ..turret_rt::trace_out::trace_options(&config.run) };
+        Some(TraceWriter::create(&trace_path, opts).with_context(|| format!("cannot create {}", trace_path.display()))?)
     } else {
         None
     };

@@ -25,7 +25,7 @@ use turret_rt::signal;
 use turret_rt::ticker::Ticker;
 use turret_rt::{hlog::HlogStorage, monotonic_now_ns};
 use turret_telemetry::inputs::InputsWriter;
-use turret_telemetry::{Decimation, ProcessStatus, TraceWriter};
+use turret_telemetry::{ProcessStatus, TraceWriter};
 
 const NAME: &str = "controller";
 /// Ring capacity in records: 4 s at 1 kHz, so a writer stall of seconds loses nothing.
@@ -85,13 +85,10 @@ fn run(args: Args) -> Result<u8, Fail> {
 
     // Outputs and the writer thread, spawned before the RT set-up so it keeps SCHED_OTHER and all CPUs.
     let trace_path = out.join("trace.csv");
-    // run.trace / run.trace_decimate: `turret run --no-trace / --decimate N`.
+    // run.trace / run.trace_decimate / run.trace_rotate_*: `turret run --no-trace / --decimate N`, segments.
     let trace = match config.run.trace {
         true => Some(
-            std::fs::File::create(&trace_path)
-                .and_then(|f| {
-                    TraceWriter::with_decimation(f, Decimation::every(config.run.trace_decimate).unwrap_or_default())
-                })
+            TraceWriter::create(&trace_path, turret_rt::trace_out::trace_options(&config.run))
                 .with_context(|| format!("cannot create {}", trace_path.display()))?,
         ),
         false => None,
