@@ -59,8 +59,10 @@ struct Runs {
 impl Runs {
     /// `turret run --lockstep` of `duration` s with `[run]` keys `run_keys`; the run directory.
     fn lockstep(&self, name: &str, duration: &str, run_keys: &str, extra: &[&str]) -> (PathBuf, Finished) {
-        let cfg =
-            self.tmp.write_config(&format!("{name}.toml"), &format!("[rt]\nservice_prefix = \"{}\"\n[run]\n{run_keys}", self.prefix));
+        let cfg = self.tmp.write_config(
+            &format!("{name}.toml"),
+            &format!("[rt]\nservice_prefix = \"{}\"\n[run]\n{run_keys}", self.prefix),
+        );
         let dir = self.tmp.join(name);
         let mut c = turret(&["run", "--lockstep", "--duration", duration, "--no-plots", "--config"]);
         c.arg(&cfg).arg("--out").arg(&dir).args(extra);
@@ -110,16 +112,26 @@ fn a_rotated_lockstep_run_reports_exactly_what_the_unrotated_one_does() {
         assert_eq!(summary, plain_summary, "{name}: summary.json differs");
 
         // `turret report` again, and the export, read the segments as one trace.
-        let r = run_to_end(&format!("{name}-report"), turret(&["report", dir.to_str().unwrap()]), runs.tmp.path(), Duration::from_secs(60));
+        let r = run_to_end(
+            &format!("{name}-report"),
+            turret(&["report", dir.to_str().unwrap()]),
+            runs.tmp.path(),
+            Duration::from_secs(60),
+        );
         assert_eq!(r.code(), Some(0), "{}\n{}", r.stdout, r.stderr);
         let export = |d: &Path, tag: &str| {
-            let mcap = runs.tmp.join(&format!("{tag}.mcap"));
+            let mcap = runs.tmp.join(format!("{tag}.mcap"));
             let mut c = turret(&["export", d.to_str().unwrap(), "--mcap"]);
             c.arg(&mcap);
             let r = run_to_end(tag, c, runs.tmp.path(), Duration::from_secs(60));
             assert_eq!(r.code(), Some(0), "{tag}: {}", r.stderr);
             // "turret export: N cycles, M messages on C channels -> ..."
-            let line = r.stderr.lines().find(|l| l.contains(" cycles, ")).unwrap_or_else(|| panic!("{}", r.stderr)).to_string();
+            let line = r
+                .stderr
+                .lines()
+                .find(|l| l.contains(" cycles, "))
+                .unwrap_or_else(|| panic!("{}", r.stderr))
+                .to_string();
             line.split(" -> ").next().unwrap().to_string()
         };
         assert_eq!(export(&dir, name), export(&plain, &format!("{name}-plain")));

@@ -240,7 +240,8 @@ impl TraceWriter<std::fs::File> {
     pub fn create(trace_path: &std::path::Path, opts: TraceOptions) -> io::Result<Self> {
         crate::segments::remove_trace(trace_path)?;
         let open = |p: &std::path::Path| {
-            std::fs::File::create(p).map_err(|e| io::Error::new(e.kind(), format!("cannot create {}: {e}", p.display())))
+            std::fs::File::create(p)
+                .map_err(|e| io::Error::new(e.kind(), format!("cannot create {}: {e}", p.display())))
         };
         if !opts.rotates() {
             return Self::with_decimation(open(trace_path)?, opts.decimation);
@@ -425,7 +426,13 @@ mod writer_tests {
     }
 
     fn row(k: u64) -> TraceRow {
-        TraceRow { t_s: k as f64 * 1e-3, cycle: k, alpha_hat: k as f64 * 0.5, x: [1.0 / (k + 1) as f64; 4], ..Default::default() }
+        TraceRow {
+            t_s: k as f64 * 1e-3,
+            cycle: k,
+            alpha_hat: k as f64 * 0.5,
+            x: [1.0 / (k + 1) as f64; 4],
+            ..Default::default()
+        }
     }
 
     /// The rows of each file, in the order given; asserts each starts with the header and ends with a whole row.
@@ -947,9 +954,8 @@ mod tests {
         let mut b = Vec::new();
         lagging.poll(&mut b).unwrap();
         let first_left = crate::segments::trace_files(&path).unwrap().unwrap().files[0].clone();
-        let first_cycle = TraceRow::parse_csv(std::fs::read_to_string(first_left).unwrap().lines().nth(1).unwrap())
-            .unwrap()
-            .cycle;
+        let first_cycle =
+            TraceRow::parse_csv(std::fs::read_to_string(first_left).unwrap().lines().nth(1).unwrap()).unwrap().cycle;
         assert!(first_cycle > 205, "nothing deleted: {first_cycle}");
         assert_eq!(cycles(&b), (first_cycle..400).collect::<Vec<_>>());
         std::fs::remove_dir_all(&dir).unwrap();

@@ -33,7 +33,8 @@ pub fn rows_kept(run: &turret_config::RunConfig, rows: u64, row_bytes: u64, rows
     if run.trace_keep_segments == 0 || !run.trace_rotates() {
         return rows;
     }
-    let by_size = (run.trace_rotate_kib > 0).then(|| (run.trace_rotate_kib.saturating_mul(1024) / row_bytes.max(1)).max(1));
+    let by_size =
+        (run.trace_rotate_kib > 0).then(|| (run.trace_rotate_kib.saturating_mul(1024) / row_bytes.max(1)).max(1));
     let by_time = (run.trace_rotate_s > 0.0).then(|| ((run.trace_rotate_s * rows_per_s).ceil() as u64).max(1));
     let per_segment = by_size.into_iter().chain(by_time).min().unwrap_or(rows);
     rows.min(per_segment.saturating_mul(run.trace_keep_segments))
@@ -100,11 +101,7 @@ mod tests {
         assert!(msg.contains("would need about") && msg.contains("free") && msg.contains("many rows"), "{msg}");
         let small = Estimate { trace_rows: 10, row_bytes: 210, hlog_lines: 6 };
         // A week at 1 kHz, 24 segments of 64 MiB kept: bounded by the segments, not the week.
-        let run = turret_config::RunConfig {
-            trace_rotate_kib: 65_536,
-            trace_keep_segments: 24,
-            ..Default::default()
-        };
+        let run = turret_config::RunConfig { trace_rotate_kib: 65_536, trace_keep_segments: 24, ..Default::default() };
         let week = 7 * 86_400 * 1000;
         assert_eq!(rows_kept(&run, week, 245, 1000.0), 24 * ((64 << 20) / 245));
         let run = turret_config::RunConfig { trace_rotate_s: 3600.0, trace_keep_segments: 2, ..Default::default() };

@@ -359,7 +359,10 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
             skipped += 1;
             continue;
         }
-        if category == 'l' && got != hold_u && (got == hold_before || !known_before) && got.iter().all(|v| v.is_finite())
+        if category == 'l'
+            && got != hold_u
+            && (got == hold_before || !known_before)
+            && got.iter().all(|v| v.is_finite())
         {
             // (a): the driver read at tick m - 1, before sampling state m, after the command answering m - 1 was
             // out; (b): it read at tick m - 2, before sampling state m - 1, after the one answering m - 2 was.

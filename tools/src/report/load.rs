@@ -81,7 +81,13 @@ impl CycleGap {
         let n = n.max(1);
         // Multiples of n strictly between after and next.
         let missing = next.saturating_sub(1) / n - after / n;
-        (next > after + 1 && missing > 0).then_some(CycleGap { file: 0, line, after_cycle: after, next_cycle: next, missing })
+        (next > after + 1 && missing > 0).then_some(CycleGap {
+            file: 0,
+            line,
+            after_cycle: after,
+            next_cycle: next,
+            missing,
+        })
     }
 
     pub fn missing(&self) -> u64 {
@@ -359,7 +365,8 @@ pub fn trace_files_of(dir: &Path) -> std::io::Result<TraceFiles> {
 fn segment_notes(files: &TraceFiles, t: &TraceData, config: Option<&Config>) -> Vec<String> {
     let mut notes = Vec::new();
     if t.dropped_segments > 0 {
-        let keep = config.map_or(String::new(), |c| format!(" (run.trace_keep_segments = {})", c.run.trace_keep_segments));
+        let keep =
+            config.map_or(String::new(), |c| format!(" (run.trace_keep_segments = {})", c.run.trace_keep_segments));
         notes.push(format!(
             "trace rotated: its first {} segment(s) were deleted{keep}, so it starts at cycle {}: tracking and \
              alpha-hat are figures of the {} segment(s) left ({} .. {})",
@@ -424,7 +431,11 @@ impl TraceScan {
     fn finish(mut self, problems: &mut Vec<Problem>) -> TraceData {
         let file = self.data.last_file().to_string();
         if self.bad_rows > 10 {
-            problems.push(Problem::new(&file, None, format!("{} bad rows in all (first 10 named above)", self.bad_rows)));
+            problems.push(Problem::new(
+                &file,
+                None,
+                format!("{} bad rows in all (first 10 named above)", self.bad_rows),
+            ));
         }
         if self.data.disorder > 5 {
             problems.push(Problem::new(&file, None, format!("{} rows out of cycle order in all", self.data.disorder)));
@@ -460,7 +471,11 @@ impl TraceScan {
             let line = line.strip_suffix('\r').unwrap_or(line);
             if line_no == 1 {
                 if line.trim_end() != TRACE_HEADER {
-                    problems.push(Problem::new(name, Some(1), format!("header is not the trace header `{TRACE_HEADER}`")));
+                    problems.push(Problem::new(
+                        name,
+                        Some(1),
+                        format!("header is not the trace header `{TRACE_HEADER}`"),
+                    ));
                     // Still try the rows: the columns may be right.
                 }
                 continue;
@@ -473,9 +488,10 @@ impl TraceScan {
                 Ok(row) => {
                     let data = &mut self.data;
                     match self.prev {
-                        Some(prev) if row.cycle > prev + 1 => data
-                            .gaps
-                            .extend(CycleGap::of(line_no, prev, row.cycle, data.decimate).map(|g| CycleGap { file: file_index, ..g })),
+                        Some(prev) if row.cycle > prev + 1 => data.gaps.extend(
+                            CycleGap::of(line_no, prev, row.cycle, data.decimate)
+                                .map(|g| CycleGap { file: file_index, ..g }),
+                        ),
                         Some(prev) if row.cycle <= prev => {
                             data.disorder += 1;
                             if data.disorder <= 5 {

@@ -298,7 +298,10 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
     let mut writer = if case.trace.write {
         // Rotation as the controller's (run.trace_rotate_*): segments beside where trace.csv would be.
         let opts = TraceOptions { decimation, ..turret_rt::trace_out::trace_options(&config.run) };
-        Some(TraceWriter::create(&trace_path, opts).with_context(|| format!("cannot create {}", trace_path.display()))?)
+        Some(
+            TraceWriter::create(&trace_path, opts)
+                .with_context(|| format!("cannot create {}", trace_path.display()))?,
+        )
     } else {
         None
     };
