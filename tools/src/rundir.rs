@@ -25,8 +25,20 @@ const RUN_FILES: [&str; 7] =
     ["config.toml", "trace.csv", "summary.json", "report.txt", "integrator.json", "rss.csv", "service-prefix"];
 const RUN_SUFFIXES: [&str; 4] = [".hlog", "-status.json", ".svg", ".png"];
 
+/// What a process sets aside at start-up for its status file (`turret_rt::cli::reserve_status`), left behind
+/// when it stops before writing the status.
+const STATUS_RESERVES: [&str; 2] = [".controller-status.reserve", ".plant-status.reserve"];
+
+/// Removes the status reserves left in `dir` (call it once both processes have ended).
+pub fn remove_status_reserves(dir: &Path) {
+    for f in STATUS_RESERVES {
+        let _ = std::fs::remove_file(dir.join(f));
+    }
+}
+
 fn is_run_file(name: &str) -> bool {
-    RUN_FILES.contains(&name)
+    STATUS_RESERVES.contains(&name)
+        || RUN_FILES.contains(&name)
         || RUN_SUFFIXES.iter().any(|s| name.ends_with(s))
         || turret_telemetry::segments::is_trace_file(name)
 }
@@ -92,6 +104,21 @@ mod tests {
         claim(&d, true).unwrap();
         assert_eq!(run_files(&d), Vec::<String>::new());
         assert_eq!(std::fs::read_to_string(d.join("notes.md")).unwrap(), "mine");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn trace_segments_and_status_reserves_belong_to_the_run() {
+        let d = std::env::temp_dir().join(format!("turret-rundir-seg-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        for f in ["trace-000003.csv", ".plant-status.reserve", ".controller-status.reserve"] {
+            std::fs::write(d.join(f), "x").unwrap();
+        }
+        assert_eq!(run_files(&d), [".controller-status.reserve", ".plant-status.reserve", "trace-000003.csv"]);
+        remove_status_reserves(&d);
+        assert_eq!(run_files(&d), ["trace-000003.csv"]);
+        claim(&d, true).unwrap();
+        assert_eq!(run_files(&d), Vec::<String>::new());
         std::fs::remove_dir_all(&d).unwrap();
     }
 }

@@ -197,6 +197,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     // Both have ended: their stderr pipes are at EOF.
     let plant_lines = plant_err.and_then(|h| h.join().ok()).unwrap_or_default();
     let controller_lines = controller_err.and_then(|h| h.join().ok()).unwrap_or_default();
+    // A process that stopped before writing its status (a refusal, a crash) leaves the room it set aside for it
+    // (turret_rt::cli::reserve_status); both have ended, so it serves nothing now.
+    crate::rundir::remove_status_reserves(&dir);
 
     let verdict = judge(&dir, &outcome, stopped_by, &plant.name);
     if let Some(refused) = verdict.refused {
