@@ -38,7 +38,7 @@ pub fn is_trace_file(name: &str) -> bool {
 }
 
 /// The files of one trace, in order.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct TraceFiles {
     /// Paths in cycle order (one: `trace.csv`, unrotated).
     pub files: Vec<PathBuf>,

@@ -204,7 +204,7 @@ pub fn load_run_with(dir: &Path, expect: Option<&str>, read_trace_csv: bool) -> 
     }
 
     let (traced, decimate) = trace_choice(run.config.as_ref(), expect, &run.status, run.previous_summary.as_ref());
-    let trace_files = if read_trace_csv { trace_files_of(dir) } else { Ok(TraceFiles::empty()) };
+    let trace_files = if read_trace_csv { trace_files_of(dir) } else { Ok(TraceFiles::default()) };
     match trace_files {
         Ok(_) if !read_trace_csv => {}
         Ok(files) => {
@@ -342,16 +342,6 @@ fn trace_choice(
 
 /// The trace files of a run directory: `trace.csv`, or a rotated trace's segments in order.
 pub use turret_telemetry::segments::TraceFiles;
-
-trait Empty {
-    fn empty() -> Self;
-}
-
-impl Empty for TraceFiles {
-    fn empty() -> Self {
-        TraceFiles { files: Vec::new(), indices: Vec::new() }
-    }
-}
 
 /// The trace of `dir`: `trace.csv` or its segments; NotFound when there is neither.
 pub fn trace_files_of(dir: &Path) -> std::io::Result<TraceFiles> {
