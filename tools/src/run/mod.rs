@@ -197,6 +197,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     // Both have ended: their stderr pipes are at EOF.
     let plant_lines = plant_err.and_then(|h| h.join().ok()).unwrap_or_default();
     let controller_lines = controller_err.and_then(|h| h.join().ok()).unwrap_or_default();
+    // A process that stopped before writing its status (a refusal, a crash) leaves the room it set aside for it
+    // (turret_rt::cli::reserve_status); both have ended, so it serves nothing now.
+    crate::rundir::remove_status_reserves(&dir);
 
     let verdict = judge(&dir, &outcome, stopped_by, &plant.name);
     if let Some(refused) = verdict.refused {
@@ -278,9 +281,12 @@ fn find_binaries() -> anyhow::Result<(PathBuf, PathBuf)> {
 fn estimate(config: &Config) -> crate::estimate::Estimate {
     let cycles = config.run.cycles(config.rt.period_ns);
     let rows = if config.run.trace { cycles.div_ceil(config.run.trace_decimate.max(1)) } else { 0 };
+    let row_bytes = turret_telemetry::estimated_row_bytes(true);
+    let rows_per_s = 1e9 / config.rt.period_ns as f64 / config.run.trace_decimate.max(1) as f64;
     crate::estimate::Estimate {
-        trace_rows: rows,
-        row_bytes: turret_telemetry::estimated_row_bytes(true),
+        // Rotation with run.trace_keep_segments bounds what stays on disk.
+        trace_rows: crate::estimate::rows_kept(&config.run, rows, row_bytes, rows_per_s),
+        row_bytes,
         hlog_lines: 6 * (config.run.duration_s.ceil() as u64 + 1),
     }
 }
