@@ -6,10 +6,12 @@
 # "missed" one; equivalent mutants are excluded in .cargo/mutants.toml, each with its reason.
 # Not part of .ci/run: about an hour on the 2-core VM (README, "Mutation testing").
 #
-# usage: benches/scripts/mutants.sh [--jobs N] [--out DIR] [--iterate] [-- more cargo-mutants options]
+# usage: benches/scripts/mutants.sh [--group NAME]... [--jobs N] [--out DIR] [--iterate] [-- more cargo-mutants options]
+#   --group NAME one file group (repeatable; default all): law, model, physics, lqr-solve (against paper-tests),
+#                watchdog (rt/src/watchdog.rs against turret-rt's unit tests of the watchdog)
 #   --jobs N     parallel build directories (default 2; each is a copy of the tree with its own target/)
-#   --out DIR    where mutants.out/ goes (default target/mutants-run)
-#   --iterate    only the mutants not caught by the previous run in DIR (after adding tests)
+#   --out DIR    where each group's mutants.out/ goes, as DIR/NAME/mutants.out (default target/mutants-run)
+#   --iterate    only the mutants not caught by the previous run in DIR/NAME (after adding tests)
 # Needs cargo-mutants: cargo install --locked cargo-mutants (27.1 was used). Exit 0: no mutant missed.
 set -euo pipefail
 
@@ -18,14 +20,17 @@ root=$(cd "$here/../.." && pwd)
 jobs=2
 out="$root/target/mutants-run"
 iterate=()
+groups=()
+all_groups=(law model physics lqr-solve watchdog)
 
 usage() {
-    sed -n '2,13p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'
+    sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'
     exit "${1:-2}"
 }
 
 while [ $# -gt 0 ]; do
     case "$1" in
+    --group) groups+=("${2:?--group needs a name}"); shift 2 ;;
     --jobs) jobs=${2:?--jobs needs a number}; shift 2 ;;
     --out) out=${2:?--out needs a directory}; shift 2 ;;
     --iterate) iterate=(--iterate); shift ;;
@@ -35,33 +40,49 @@ while [ $# -gt 0 ]; do
     esac
 done
 case "$jobs" in '' | *[!0-9]* | 0) echo "mutants.sh: --jobs takes a positive whole number, not '$jobs'" >&2; exit 2 ;; esac
+[ ${#groups[@]} -gt 0 ] || groups=("${all_groups[@]}")
 cargo mutants --version >/dev/null 2>&1 || {
     echo "mutants.sh: cargo-mutants not found: cargo install --locked cargo-mutants" >&2
     exit 1
 }
 
-# The pure cores: the files cargo-mutants mutates.
-files=(
-    controller/law/src/arc.rs
-    controller/law/src/lib.rs
-    controller/law/src/model.rs
-    controller/law/src/lqr.rs
-    controller/law/src/solve.rs
-    plant-emu/physics/src/lib.rs
-    plant-emu/physics/src/physics.rs
-)
+# The file groups: the files cargo-mutants mutates, and the tests each group's mutants run against.
+files_of() {
+    case "$1" in
+    law) echo controller/law/src/arc.rs controller/law/src/lib.rs ;;
+    model) echo controller/law/src/model.rs ;;
+    physics) echo plant-emu/physics/src/lib.rs plant-emu/physics/src/physics.rs ;;
+    lqr-solve) echo controller/law/src/lqr.rs controller/law/src/solve.rs ;;
+    watchdog) echo rt/src/watchdog.rs ;;
+    *) return 1 ;;
+    esac
+}
+for g in "${groups[@]}"; do
+    files_of "$g" >/dev/null || { echo "mutants.sh: unknown group '$g' (one of: ${all_groups[*]})" >&2; exit 2; }
+done
 
 cd "$root"
-# cargo-mutants' baseline would run the mutated packages' own tests, not the selection: check the selection
-# on the unmutated tree here instead, with the profile the mutants use.
-echo "mutants.sh: unmutated tree: cargo test --profile mutants -p paper-tests"
-cargo test --profile mutants -p paper-tests --quiet >/dev/null
-
-args=()
-for f in "${files[@]}"; do args+=(-f "$f"); done
-start=$(date +%s)
 status=0
-cargo mutants --profile mutants --jobs "$jobs" --baseline skip --test-package paper-tests \
-    --timeout 120 --build-timeout 900 --output "$out" "${iterate[@]}" "${args[@]}" "$@" || status=$?
-echo "mutants.sh: $(( ($(date +%s) - start) / 60 )) min; results in $out/mutants.out (caught.txt, missed.txt, unviable.txt, timeout.txt)"
+for g in "${groups[@]}"; do
+    args=()
+    for f in $(files_of "$g"); do args+=(-f "$f"); done
+    if [ "$g" = watchdog ]; then
+        # The watchdog is a pure state machine in turret-rt: its own unit tests are the fast selection (rt's
+        # other tests take the shared RT lock and iceoryx2 services).
+        selection=(--test-package turret-rt)
+        test_args=(--lib watchdog::)
+    else
+        # The paper's formulas evaluated independently, closed forms, RK4's known solution.
+        selection=(--test-package paper-tests)
+        test_args=()
+    fi
+    start=$(date +%s)
+    echo "mutants.sh: group $g: ${args[*]}; load $(cut -d' ' -f1-3 /proc/loadavg)"
+    # The baseline builds the copy and runs the selection on the unmutated tree (it must pass) before any mutant.
+    cargo mutants --profile mutants --jobs "$jobs" --baseline run "${selection[@]}" \
+        --timeout 120 --build-timeout 900 --output "$out/$g" "${iterate[@]}" "${args[@]}" "$@" \
+        -- "${test_args[@]}" || status=$?
+    echo "mutants.sh: group $g: $(( ($(date +%s) - start) / 60 )) min, load $(cut -d' ' -f1-3 /proc/loadavg);" \
+        "results in $out/$g/mutants.out (caught.txt, missed.txt, unviable.txt, timeout.txt)"
+done
 exit "$status"
