@@ -27,6 +27,28 @@ fn pi_hat_is_79_over_rho_1_to_8_of_69_to_76() {
     }
 }
 
+/// With Section VI's masses rho_3 = N^2 |th1'| / B12 outweighs rho_2 = D-bar rho_3 by 1/D-bar ~ 1e5, so a wrong
+/// rho_2 moves Pi-hat by less than rounding. A light turret, M1 + N^2 J ~ 1, makes D-bar ~ 1 and rho_2 count.
+#[test]
+fn pi_hat_is_79_on_a_light_turret_where_rho_2_counts() {
+    let mut c = config();
+    let pc = &mut c.plant;
+    (pc.m1_kg, pc.m2_kg, pc.r1_m, pc.r2_m, pc.j_kg_m2) = (1.0, 1.0, 0.5, 0.5, 1e-3);
+    let law = ArcLaw::new(&c).unwrap();
+    let p = Phys::of(&c.plant);
+    for i in instants() {
+        let want = arc(&p, &design(), &i, 0.5);
+        let d_bar = state_space(&p, &i).d_bar;
+        assert!(d_bar > 0.5 && d_bar < 2.0, "D-bar = {d_bar}");
+        // Losing rho_2 moves Pi-hat by share / 2 relative: at least ten times the tolerance.
+        let tol = 1e-12;
+        let share = want.rho[1].powi(2) / want.pi_hat.powi(2);
+        assert!(share / 2.0 > 10.0 * tol, "rho_2 is {share:e} of Pi-hat^2: the test would not see it");
+        let out = law.eval(&measurement(&i), 0.5, false);
+        close(out.pi_hat, want.pi_hat, tol, 0.0, "Pi-hat (79), light turret");
+    }
+}
+
 #[test]
 fn adaptive_law_is_80_with_its_leakage_term() {
     let c = config();
