@@ -193,6 +193,18 @@ mod tests {
         assert_eq!(w.period(false, true, false), Transition::Lost(Cause::Silence));
     }
 
+    /// A live window of 0 is one period, like a configured one: periods that are no evidence never trip it
+    /// (a window of 0 would trip on any period, the owner's own stall included).
+    #[test]
+    fn a_live_window_of_zero_is_one_period_of_evidence() {
+        let mut w = Watchdog::new(5);
+        w.set_window(0);
+        assert_eq!(w.period(false, false, false), Transition::None, "a late period is no evidence");
+        assert_eq!(w.period(false, true, false), Transition::None, "nor the first on-time one after it");
+        assert_eq!(w.period(false, true, false), Transition::Lost(Cause::Silence));
+        assert_eq!(w.longest_silence(), 1);
+    }
+
     #[test]
     fn on_time_means_no_skip_and_woken_within_half_a_period() {
         assert!(on_time(0, 0, 1_000_000));
