@@ -4,7 +4,8 @@
 # physics and RK4 is built and run against the fast test selection, the `paper-tests` package (the paper's
 # formulas evaluated again, closed forms, RK4's known solution). A mutant those tests do not notice is a
 # "missed" one; equivalent mutants are excluded in .cargo/mutants.toml, each with its reason.
-# Not part of .ci/run: about an hour on the 2-core VM (README, "Mutation testing").
+# The peer watchdog (rt/src/watchdog.rs) is its own group, run against its unit tests.
+# Not part of .ci/run: 74 min for the five groups on the shared 2-core VM at load 3-10 (README, "Mutation testing").
 #
 # usage: benches/scripts/mutants.sh [--group NAME]... [--jobs N] [--out DIR] [--iterate] [-- more cargo-mutants options]
 #   --group NAME one file group (repeatable; default all): law, model, physics, lqr-solve (against paper-tests),
@@ -62,6 +63,16 @@ for g in "${groups[@]}"; do
 done
 
 cd "$root"
+# cargo-mutants' baseline runs the mutated package's own tests (turret-law's, turret-physics'), not the
+# selection: check the selection on the unmutated tree here, with the profile the mutants use. (The watchdog's
+# baseline is its selection: the mutated package is the tested one.)
+for g in "${groups[@]}"; do
+    if [ "$g" != watchdog ]; then
+        echo "mutants.sh: unmutated tree: cargo test --profile mutants -p paper-tests"
+        cargo test --profile mutants -p paper-tests --quiet >/dev/null
+        break
+    fi
+done
 status=0
 for g in "${groups[@]}"; do
     args=()
@@ -78,7 +89,7 @@ for g in "${groups[@]}"; do
     fi
     start=$(date +%s)
     echo "mutants.sh: group $g: ${args[*]}; load $(cut -d' ' -f1-3 /proc/loadavg)"
-    # The baseline builds the copy and runs the selection on the unmutated tree (it must pass) before any mutant.
+    # The baseline builds the copy and runs the mutated package's tests on it (they must pass) before any mutant.
     cargo mutants --profile mutants --jobs "$jobs" --baseline run "${selection[@]}" \
         --timeout 120 --build-timeout 900 --output "$out/$g" "${iterate[@]}" "${args[@]}" "$@" \
         -- "${test_args[@]}" || status=$?

@@ -1,7 +1,7 @@
 //! The ARC law (69)-(81), its sampled step (forward Euler of (80), the cap, the clamps) against the paper's
 //! formulas evaluated in `paper_tests`, and against closed forms.
 
-use crate::common::{close, config, design, instants, measurement, on_surface};
+use crate::common::{close, config, design, instant, instants, measurement, on_surface};
 use paper_tests::{Phys, arc, state_space};
 use turret_config::{Config, Law};
 use turret_law::{ArcLaw, ContinuousArc, LawError, SampledController, flags};
@@ -29,6 +29,8 @@ fn pi_hat_is_79_over_rho_1_to_8_of_69_to_76() {
 
 /// With Section VI's masses rho_3 = N^2 |th1'| / B12 outweighs rho_2 = D-bar rho_3 by 1/D-bar ~ 1e5, so a wrong
 /// rho_2 moves Pi-hat by less than rounding. A light turret, M1 + N^2 J ~ 1, makes D-bar ~ 1 and rho_2 count.
+/// The light barrel's inertia m2 R2^2 / 3 + s2 sin(phi) / L stays positive only with the linkage in its working
+/// range, 0 < phi < pi, so the instants keep th2 + a0 there.
 #[test]
 fn pi_hat_is_79_on_a_light_turret_where_rho_2_counts() {
     let mut c = config();
@@ -36,10 +38,17 @@ fn pi_hat_is_79_on_a_light_turret_where_rho_2_counts() {
     (pc.m1_kg, pc.m2_kg, pc.r1_m, pc.r2_m, pc.j_kg_m2) = (1.0, 1.0, 0.5, 0.5, 1e-3);
     let law = ArcLaw::new(&c).unwrap();
     let p = Phys::of(&c.plant);
-    for i in instants() {
+    let instants = [
+        instant(0.37, [1.2, 0.4], [0.8, -0.6], [0.03, -0.02, 0.09, 0.05, -0.04, 0.07]),
+        instant(1.9, [-2.5, -0.3], [-1.7, 2.2], [-0.08, 0.06, -0.03, 0.02, 0.08, -0.09]),
+        instant(4.25, [0.1, 1.3], [-0.5, 0.4], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        instant(12.0, [6.0, 2.2], [3.0, -1.1], [0.05, 0.01, -0.07, 0.0, 0.02, 0.03]),
+    ];
+    for i in instants {
+        let ss = state_space(&p, &i);
+        assert!(ss.d_bar > 0.5 && ss.d_bar < 2.0, "D-bar = {}", ss.d_bar);
+        assert!(ss.b22 > 0.0, "the light barrel's inertia must stay positive: B22 = {}", ss.b22);
         let want = arc(&p, &design(), &i, 0.5);
-        let d_bar = state_space(&p, &i).d_bar;
-        assert!(d_bar > 0.5 && d_bar < 2.0, "D-bar = {d_bar}");
         // Losing rho_2 moves Pi-hat by share / 2 relative: at least ten times the tolerance.
         let tol = 1e-12;
         let share = want.rho[1].powi(2) / want.pi_hat.powi(2);
