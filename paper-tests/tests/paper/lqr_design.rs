@@ -4,7 +4,7 @@
 use crate::common::{close, config, reference};
 use nalgebra::{Matrix2, Matrix4, SMatrix, Vector4};
 use paper_tests::{Instant, Phys, state_space};
-use turret_config::{Config, Law};
+use turret_config::{Config, Law, LiveParams, Reference, live_bits};
 use turret_law::{Lqr, SampledController};
 
 fn lqr_config() -> Config {
@@ -113,4 +113,36 @@ fn lqr_command_is_minus_k_x_applied_directly() {
     }
     // The LQR controller keeps no alpha-hat.
     assert_eq!(ctl.alpha_hat(), c.controller.alpha_hat0);
+}
+
+/// A live reference change (`turret set scenario.reference1=...`) is tracked with the start-up gain (K is not
+/// re-solved live): after it the command is -K x with x measured against the new reference, axis by axis.
+#[test]
+fn a_live_reference_is_tracked_with_the_start_up_gain() {
+    let c = lqr_config();
+    let k = Lqr::new(&c).unwrap().gain();
+    let mut ctl = SampledController::new(&c).unwrap();
+    let value_rad = [0.7, -0.4];
+    let mut after = c.clone();
+    after.scenario.reference1 = Reference::Constant { value_rad: value_rad[0] };
+    after.scenario.reference2 = Reference::Constant { value_rad: value_rad[1] };
+    let mut live = LiveParams::of_changes(&after, &[]);
+    let before = instant_at(&c, [0.3, -0.2, 1.1, 0.4], 0.8);
+    for (bit, changed_axes) in [(live_bits::REFERENCE1, 1), (live_bits::REFERENCE2, 2)] {
+        live.mask = bit;
+        ctl.apply(&live);
+        // The same physical state, measured against the references in force now.
+        let mut i = before;
+        for axis in 0..changed_axes {
+            (i.thd[axis], i.thd_dot[axis], i.thd_ddot[axis]) = (value_rad[axis], 0.0, 0.0);
+        }
+        let cmd = ctl.update(&crate::common::measurement(&before)).unwrap();
+        let xv = Vector4::from_column_slice(&i.x());
+        for row in 0..2 {
+            close(cmd.u_v[row], -(k.row(row) * xv)[0], 1e-12, 1e-9, "u = -K x against the new reference");
+        }
+        for n in 0..4 {
+            close(cmd.x[n], i.x()[n], 1e-12, 1e-12, "x against the new reference");
+        }
+    }
 }
