@@ -569,3 +569,95 @@ fn frozen_alpha_hat_under_saturation_may_decay_but_not_grow() {
     // Both branches of min(): the adaptive input wins at small alpha-hat, the leakage at large.
     assert_eq!(signs, [true, true, false]);
 }
+
+/// A block of live values (`turret set`) as the RT loop applies it: all of `bits`, with the values of `after`.
+fn live(after: &Config, bits: u32) -> turret_config::LiveParams {
+    let mut p = turret_config::LiveParams::of_changes(after, &[]);
+    p.mask = bits;
+    p
+}
+
+/// Live gamma, k1, k2 and references: the next command is (81) + varpi and the next alpha-hat the Euler step of
+/// (80), evaluated with the new values and x measured against the new references; alpha-hat is kept.
+#[test]
+fn live_gains_and_references_give_81_and_80_with_the_new_values() {
+    use turret_config::{Reference, live_bits as bit};
+    let mut c = config();
+    c.controller.law = Law::ArcPaper;
+    let p = Phys::of(&c.plant);
+    let period = c.rt.period_s();
+    let value_rad = [0.7, -0.4];
+    let mut after = c.clone();
+    (after.controller.gamma, after.controller.k1, after.controller.k2) = (30.0, 0.11, 2.2);
+    after.scenario.reference1 = Reference::Constant { value_rad: value_rad[0] };
+    after.scenario.reference2 = Reference::Constant { value_rad: value_rad[1] };
+    let d = paper_tests::Design { gamma: 30.0, k1: 0.11, k2: 2.2, ..design() };
+    for i in instants() {
+        let mut ctl = sampled(&c, 0.5);
+        ctl.apply(&live(&after, bit::GAMMA | bit::K1 | bit::K2 | bit::REFERENCE1 | bit::REFERENCE2));
+        let mut moved = i;
+        for axis in 0..2 {
+            (moved.thd[axis], moved.thd_dot[axis], moved.thd_ddot[axis]) = (value_rad[axis], 0.0, 0.0);
+        }
+        let cmd = ctl.update(&measurement(&i)).unwrap();
+        let want = arc(&p, &d, &moved, 0.5);
+        for k in 0..2 {
+            let expect = want.u[k] + want.varpi[k];
+            close(cmd.u_v[k], expect, 1e-12, want.u[k].abs() + want.varpi[k].abs(), "u1 with the live values");
+        }
+        assert_eq!(cmd.alpha_hat, 0.5, "alpha-hat is kept across the change");
+        close(ctl.alpha_hat(), 0.5 + period * want.alpha_hat_dot, 1e-12, 0.0, "alpha-hat(k+1) with the live k1, k2");
+    }
+}
+
+/// Live cap, saturation, alpha-hat bound and measurement limits take effect at the next update: the capped axis
+/// closes at the new lambda_cap (B_i2 (u_i - varpi_i) = -lambda_cap s_i), the voltage is clipped at the new
+/// limits, alpha-hat stops at the new bound, and a measurement beyond the new limits is refused.
+#[test]
+fn live_cap_saturation_and_bounds_take_effect_at_the_next_update() {
+    use turret_config::live_bits as bit;
+    let c = config();
+    let d = design();
+    let p = Phys::of(&c.plant);
+    let i = instants()[1];
+    let (ss, want, x) = (state_space(&p, &i), arc(&p, &d, &i, 50.0), i.x());
+    let lambda = c.controller.lambda_cap_per_s / 4.0;
+    let mut after = c.clone();
+    after.controller.lambda_cap_per_s = lambda;
+    let mut ctl = sampled(&c, 50.0);
+    ctl.apply(&live(&after, bit::LAMBDA_CAP));
+    let cmd = ctl.update(&measurement(&i)).unwrap();
+    for (axis, b) in [(0, ss.b12), (1, ss.b22)] {
+        let pi = d.p(axis);
+        let s = pi[1][0] * x[2 * axis] + pi[1][1] * x[2 * axis + 1];
+        close(b * (cmd.u_v[axis] - want.varpi[axis]), -lambda * s, 1e-9, 1e-9, "B_i2 (u_i - varpi_i), live cap");
+    }
+    // Saturation switched on live, at a third of each capped voltage.
+    let free = cmd.u_v;
+    (after.controller.saturate, after.controller.um_max_v, after.controller.uc_max_v) =
+        (true, free[0].abs() / 3.0, free[1].abs() / 3.0);
+    let mut ctl = sampled(&c, 50.0);
+    ctl.apply(&live(&after, bit::LAMBDA_CAP | bit::SATURATION));
+    let cmd = ctl.update(&measurement(&i)).unwrap();
+    assert_eq!(cmd.u_v, [free[0].signum() * free[0].abs() / 3.0, free[1].signum() * free[1].abs() / 3.0]);
+    assert_ne!(cmd.flags & flags::SATURATED, 0);
+    // A lower alpha-hat bound: the next alpha-hat is that bound, flagged.
+    after.controller.alpha_hat_max = 10.0;
+    let mut ctl = sampled(&c, 50.0);
+    ctl.apply(&live(&after, bit::ALPHA_HAT_MAX));
+    let cmd = ctl.update(&measurement(&i)).unwrap();
+    assert_eq!((cmd.alpha_hat, ctl.alpha_hat()), (50.0, 10.0));
+    assert_ne!(cmd.flags & flags::ALPHA_CLAMPED, 0);
+    // Limits below this measurement's |theta| = 2.5 rad and |theta'| = 2.2 rad/s (instants()[2]).
+    let m = measurement(&instants()[2]);
+    assert!(sampled(&c, 1.0).update(&m).is_ok());
+    after.controller.max_abs_angle_rad = 2.4;
+    let mut ctl = sampled(&c, 1.0);
+    ctl.apply(&live(&after, bit::MAX_ABS_ANGLE));
+    assert_eq!(ctl.update(&m), Err(LawError::AngleOutOfRange));
+    after.controller.max_abs_angle_rad = c.controller.max_abs_angle_rad;
+    after.controller.max_abs_rate_rad_s = 2.1;
+    let mut ctl = sampled(&c, 1.0);
+    ctl.apply(&live(&after, bit::MAX_ABS_RATE));
+    assert_eq!(ctl.update(&m), Err(LawError::RateOutOfRange));
+}
