@@ -146,3 +146,50 @@ fn a_live_reference_is_tracked_with_the_start_up_gain() {
         }
     }
 }
+
+/// (100) linearised where the road is not at zero at t = 0 (phased road profiles): the barrel's angle at the
+/// linearisation point is x21 - thb2(0) + thd2(0), so A~ is still the Jacobian computed here.
+#[test]
+fn linearisation_holds_with_the_road_away_from_zero_at_t0() {
+    let mut c = lqr_config();
+    c.scenario.road1.phase_rad = 0.9;
+    c.scenario.road2 = turret_config::Sinusoid { enabled: true, amplitude: 0.6, freq_rad_s: 1.0, phase_rad: 1.2 };
+    let (a, _) = Lqr::new(&c).unwrap().linearisation();
+    let h = 1e-4;
+    for j in 0..4 {
+        let (mut xp, mut xm) = ([0.0; 4], [0.0; 4]);
+        xp[j] = h;
+        xm[j] = -h;
+        let (fp, fm) = (x_dot(&c, xp), x_dot(&c, xm));
+        for i in 0..4 {
+            close(a[(i, j)], (fp[i] - fm[i]) / (2.0 * h), 1e-6, 1e-6, &format!("A~({i},{j}), phased road"));
+        }
+    }
+}
+
+/// A command that overflows on one axis only is withheld: u = -K x with one entry of x (through the road
+/// angle, which no limit bounds) so large that |K_rj x_j| exceeds f64::MAX on one row and not on the other.
+#[test]
+fn an_lqr_command_non_finite_on_one_axis_is_withheld() {
+    let c = lqr_config();
+    let k = Lqr::new(&c).unwrap().gain();
+    let mut ctl = SampledController::new(&c).unwrap();
+    // A column of K with one row at least four times the other (the axes are nearly decoupled).
+    let (row, col) = (0..4)
+        .flat_map(|j| [(0, j), (1, j)])
+        .find(|&(r, j)| k[(r, j)].abs() > 2.0 && k[(r, j)].abs() > 4.0 * k[(1 - r, j)].abs())
+        .expect("a column of K dominated by one row");
+    let x_big = 1.5 * (f64::MAX / k[(row, col)].abs());
+    assert!(x_big.is_finite() && (k[(1 - row, col)] * x_big).is_finite() && !(k[(row, col)] * x_big).is_finite());
+    let i = instant_at(&c, [0.0; 4], 0.5);
+    let mut m = crate::common::measurement(&i);
+    // x = theta + theta_bar - theta_d: the road entries move x_col alone.
+    match col {
+        0 => m.theta_bar_rad[0] += x_big,
+        1 => m.theta_bar_dot_rad_s[0] += x_big,
+        2 => m.theta_bar_rad[1] += x_big,
+        _ => m.theta_bar_dot_rad_s[1] += x_big,
+    }
+    assert!(m.is_finite());
+    assert_eq!(ctl.update(&m), Err(turret_law::LawError::NonFiniteCommand), "K = {k}, column {col}");
+}
