@@ -136,3 +136,41 @@ fn care4_refuses_an_unstabilisable_pair() {
     let s = Matrix4::from_diagonal(&Vector4::new(0.0, 1.0, 1.0, 1.0));
     assert!(care4(&a, &s, &Matrix4::identity()).is_none());
 }
+
+/// The sign iteration's determinant scaling needs det(H) > 0 in floating point; with the Hamiltonian's eigenvalues
+/// ~1e-45 it underflows to 0 and the iteration runs unscaled, which still converges: the decoupled stabilising
+/// roots (a + sqrt(a^2 + s q)) / s come out as for well-scaled data.
+#[test]
+fn care4_solves_a_system_whose_hamiltonian_determinant_underflows() {
+    let tiny = 1e-45;
+    let a = [1.0, -2.0, 0.0, 3.0].map(|v| v * tiny);
+    let s = [1.0, 2.0, 0.5, 1.0].map(|v| v * tiny);
+    let q = [1.0, 0.5, 2.0, 3.0].map(|v| v * tiny);
+    let d = |v: [f64; 4]| Matrix4::from_diagonal(&Vector4::from_column_slice(&v));
+    let mut h = nalgebra::SMatrix::<f64, 8, 8>::zeros();
+    for i in 0..4 {
+        (h[(i, i)], h[(i, i + 4)], h[(i + 4, i)], h[(i + 4, i + 4)]) = (a[i], -s[i], -q[i], -a[i]);
+    }
+    assert_eq!(h.determinant(), 0.0, "det(H) must underflow for this test to mean anything");
+    let p = care4(&d(a), &d(s), &d(q)).expect("solved unscaled");
+    for i in 0..4 {
+        let want = (a[i] + (a[i] * a[i] + s[i] * q[i]).sqrt()) / s[i];
+        assert!((p[(i, i)] - want).abs() < 1e-10 * want, "p{i}{i} = {} want {want}", p[(i, i)]);
+    }
+}
+
+/// Widely spread scales: one decoupled pair with a = 1e60, the others ~1. Unscaled, the sign iteration would
+/// need ~log2(1e60) ~ 200 halvings for the large eigenvalue; the determinant scaling (det(H) = 1e240 is
+/// representable) brings it within the iteration limit, and the roots (a + sqrt(a^2 + s q)) / s come out.
+#[test]
+fn care4_solves_decoupled_scalars_spread_over_sixty_decades() {
+    let a = [1e60, -1.0, 0.5, 2.0];
+    let s = [1.0, 2.0, 0.5, 1.0];
+    let q = [1.0, 0.5, 2.0, 3.0];
+    let d = |v: [f64; 4]| Matrix4::from_diagonal(&Vector4::from_column_slice(&v));
+    let p = care4(&d(a), &d(s), &d(q)).expect("solved");
+    for i in 0..4 {
+        let want = (a[i] + (a[i] * a[i] + s[i] * q[i]).sqrt()) / s[i];
+        assert!((p[(i, i)] - want).abs() < 1e-10 * want, "p{i}{i} = {} want {want}", p[(i, i)]);
+    }
+}
