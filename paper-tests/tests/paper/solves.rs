@@ -174,3 +174,14 @@ fn care4_solves_decoupled_scalars_spread_over_sixty_decades() {
         assert!((p[(i, i)] - want).abs() < 1e-10 * want, "p{i}{i} = {} want {want}", p[(i, i)]);
     }
 }
+
+/// Numerical failure is a value: a Q holding NaN gives a NaN P from the linear solve, which the residual check
+/// refuses (the 2x2 and the 4x4 solve alike).
+#[test]
+fn a_lyapunov_solve_with_a_nan_q_is_refused() {
+    let q2 = Matrix2::new(1.0, 0.0, 0.0, f64::NAN);
+    assert!(lyapunov2(&Matrix2::new(0.0, 1.0, -1.0, -2.0), &q2).is_none());
+    let mut q4 = Matrix4::identity();
+    q4[(2, 1)] = f64::NAN;
+    assert!(lyapunov4(&Matrix4::from_diagonal(&Vector4::new(-1.0, -2.0, -3.0, -4.0)), &q4).is_none());
+}
