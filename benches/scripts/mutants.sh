@@ -5,7 +5,7 @@
 # formulas evaluated again, closed forms, RK4's known solution). A mutant those tests do not notice is a
 # "missed" one; equivalent mutants are excluded in .cargo/mutants.toml, each with its reason.
 # The peer watchdog (rt/src/watchdog.rs) is its own group, run against its unit tests.
-# Not part of .ci/run: 74 min for the five groups on the shared 2-core VM at load 3-10 (README, "Mutation testing").
+# Not part of .ci/run: 82 min for the five groups on the shared 2-core VM at load 3-10 (README, "Mutation testing").
 #
 # usage: benches/scripts/mutants.sh [--group NAME]... [--jobs N] [--out DIR] [--iterate] [-- more cargo-mutants options]
 #   --group NAME one file group (repeatable; default all): law, model, physics, lqr-solve (against paper-tests),
