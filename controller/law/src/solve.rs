@@ -21,7 +21,7 @@ pub fn lyapunov2(a: &Matrix2<f64>, q: &Matrix2<f64>) -> Option<Matrix2<f64>> {
     let rhs = -Vector3::new(q[(0, 0)], 0.5 * (q[(0, 1)] + q[(1, 0)]), q[(1, 1)]);
     let p = m.lu().solve(&rhs)?;
     let p = Matrix2::new(p[0], p[1], p[1], p[2]);
-    accept(lyapunov_residual(a, &p, q), a.norm(), p.norm(), q.norm()).then_some(p)
+    lyapunov_accepts(lyapunov_residual(a, &p, q), a.norm(), p.norm(), q.norm()).then_some(p)
 }
 
 /// P with A^T P + P A + Q = 0 for a 4x4 A (no eigenvalue pair summing to 0), by the Kronecker form
@@ -42,7 +42,7 @@ pub fn lyapunov4(a: &Matrix4<f64>, q: &Matrix4<f64>) -> Option<Matrix4<f64>> {
     let v = k.lu().solve(&rhs)?;
     let p = Matrix4::from_iterator(v.iter().copied());
     let p = 0.5 * (p + p.transpose());
-    accept(lyapunov_residual(a, &p, q), a.norm(), p.norm(), q.norm()).then_some(p)
+    lyapunov_accepts(lyapunov_residual(a, &p, q), a.norm(), p.norm(), q.norm()).then_some(p)
 }
 
 /// ||A^T P + P A + Q||, the unscaled residual of a Lyapunov solution.
@@ -102,9 +102,15 @@ pub fn care4(a: &Matrix4<f64>, s: &Matrix4<f64>, q: &Matrix4<f64>) -> Option<Mat
     if let Some(refined) = newton_refine(a, s, q, &p) {
         p = refined;
     }
-    let res = care_residual(a, s, q, &p);
+    care_accepts(a, s, q, &p).then_some(p)
+}
+
+/// The Riccati solvers' acceptance rule: ||A^T P + P A - P S P + Q|| <= RESIDUAL_TOL (2 ||A^T P|| + ||P S P|| +
+/// ||Q||), the residual relative to the size of the equation's terms.
+pub fn care_accepts(a: &Matrix4<f64>, s: &Matrix4<f64>, q: &Matrix4<f64>, p: &Matrix4<f64>) -> bool {
+    let res = care_residual(a, s, q, p);
     let scale = 2.0 * (a.transpose() * p).norm() + (p * s * p).norm() + q.norm();
-    (res <= RESIDUAL_TOL * scale).then_some(p)
+    res <= RESIDUAL_TOL * scale
 }
 
 fn newton_refine(a: &Matrix4<f64>, s: &Matrix4<f64>, q: &Matrix4<f64>, p: &Matrix4<f64>) -> Option<Matrix4<f64>> {
@@ -118,7 +124,9 @@ pub fn care_residual(a: &Matrix4<f64>, s: &Matrix4<f64>, q: &Matrix4<f64>, p: &M
     (a.transpose() * p + p * a - p * s * p + q).norm()
 }
 
-fn accept(residual: f64, a_norm: f64, p_norm: f64, q_norm: f64) -> bool {
+/// The Lyapunov solvers' acceptance rule: a finite residual <= RESIDUAL_TOL (2 ||A|| ||P|| + ||Q||), given the
+/// residual and the three Frobenius norms.
+pub fn lyapunov_accepts(residual: f64, a_norm: f64, p_norm: f64, q_norm: f64) -> bool {
     residual.is_finite() && residual <= RESIDUAL_TOL * (2.0 * a_norm * p_norm + q_norm)
 }
 

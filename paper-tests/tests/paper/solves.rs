@@ -1,7 +1,9 @@
 //! The hand-written Lyapunov and Riccati solves against closed forms and residuals computed here.
 
 use nalgebra::{Matrix2, Matrix4, Vector4};
-use turret_law::solve::{care_residual, care4, lyapunov_residual, lyapunov2, lyapunov4};
+use turret_law::solve::{
+    RESIDUAL_TOL, care_accepts, care_residual, care4, lyapunov_accepts, lyapunov_residual, lyapunov2, lyapunov4,
+};
 
 #[test]
 fn lyapunov2_of_a_companion_matrix_is_the_closed_form() {
@@ -184,4 +186,42 @@ fn a_lyapunov_solve_with_a_nan_q_is_refused() {
     let mut q4 = Matrix4::identity();
     q4[(2, 1)] = f64::NAN;
     assert!(lyapunov4(&Matrix4::from_diagonal(&Vector4::new(-1.0, -2.0, -3.0, -4.0)), &q4).is_none());
+}
+
+/// The Lyapunov acceptance rule is the one its documentation states: a residual just under
+/// RESIDUAL_TOL (2 ||A|| ||P|| + ||Q||) is accepted, just over is refused, and a non-finite one never is.
+/// The norms are chosen so that each term and factor of the scale moves it by far more than the 1 % margins.
+#[test]
+fn lyapunov_acceptance_is_the_relative_residual_bound() {
+    for (a, p, q) in [(3.0, 5.0, 7.0), (0.5, 40.0, 3.0), (10.0, 0.2, 9.0)] {
+        let bound = RESIDUAL_TOL * (2.0 * a * p + q);
+        assert!(lyapunov_accepts(0.99 * bound, a, p, q), "{a} {p} {q}");
+        assert!(!lyapunov_accepts(1.01 * bound, a, p, q), "{a} {p} {q}");
+        assert!(!lyapunov_accepts(f64::NAN, a, p, q) && !lyapunov_accepts(f64::INFINITY, a, p, q));
+    }
+}
+
+/// The Riccati acceptance rule: a P whose residual is just under RESIDUAL_TOL (2 ||A^T P|| + ||P S P|| + ||Q||)
+/// is accepted and just over refused. The residual is made to measure: for chosen A, S, P and a residual
+/// matrix E, Q := E - (A^T P + P A - P S P) makes A^T P + P A - P S P + Q = E exactly (up to rounding far below
+/// the 1 % margins). The three terms of the scale are of one size, so every term and factor counts.
+#[test]
+fn care_acceptance_is_the_relative_residual_bound() {
+    let a = Matrix4::new(0.0, 1.0, 0.0, 0.0, -2.0, -0.3, 0.5, 0.0, 0.0, 0.0, 0.0, 1.0, 0.4, 0.0, -3.0, -0.7);
+    let s = Matrix4::from_diagonal(&Vector4::new(0.0, 0.8, 0.0, 1.3));
+    let p = Matrix4::new(2.0, 0.3, 0.1, 0.0, 0.3, 1.5, 0.0, 0.2, 0.1, 0.0, 1.8, 0.4, 0.0, 0.2, 0.4, 1.1);
+    let e_dir: Matrix4<f64> = Matrix4::from_fn(|i, j| if i == j { 1.0 } else { 0.25 });
+    let terms = a.transpose() * p + p * a - p * s * p;
+    let q_of = |r: f64| e_dir * (r / e_dir.norm()) - terms;
+    // The scale with Q at zero residual; E changes ||Q|| by ~1e-9 of itself.
+    let q0 = q_of(0.0);
+    let scale = 2.0 * (a.transpose() * p).norm() + (p * s * p).norm() + q0.norm();
+    let (t1, t2, t3) = (2.0 * (a.transpose() * p).norm(), (p * s * p).norm(), q0.norm());
+    assert!(t1.min(t2).min(t3) > 0.1 * scale, "each term matters: {t1} {t2} {t3}");
+    for (factor, accepted) in [(0.99, true), (1.01, false)] {
+        let q = q_of(factor * RESIDUAL_TOL * scale);
+        let r = care_residual(&a, &s, &q, &p);
+        assert!((r / (factor * RESIDUAL_TOL * scale) - 1.0).abs() < 1e-3, "residual made to measure: {r}");
+        assert_eq!(care_accepts(&a, &s, &q, &p), accepted, "residual {factor} of the bound");
+    }
 }
