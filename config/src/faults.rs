@@ -31,6 +31,7 @@ pub struct TimingFaults {
 }
 
 impl TimingFaults {
+    /// The fault schedule of `config`, its draws seeded with `config.seed`.
     pub fn new(config: &TimingConfig) -> Self {
         TimingFaults { config: config.clone(), rng: Xoshiro256PlusPlus::seed_from_u64(config.seed), stall_left: 0 }
     }
@@ -66,6 +67,7 @@ pub struct SensorModel {
 }
 
 impl SensorModel {
+    /// The sensor model of `config`, its draws seeded with `config.seed`.
     pub fn new(config: &SensorConfig) -> Self {
         SensorModel { config: config.clone(), rng: Xoshiro256PlusPlus::seed_from_u64(config.seed) }
     }

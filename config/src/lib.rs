@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! The one configuration of turret-arc, shared by `controller`, `plant-emu` and `turret`.
 //!
 //! Every section has embedded defaults: the paper's Section VI scenario and parameters, docs/design.md's
@@ -23,14 +24,19 @@ pub use profile::{Reference, ReferenceSample, Sinusoid};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
+    /// `[scenario]`: references, initial state, uncertainty, road excitation, timing faults and sensor model.
     pub scenario: ScenarioConfig,
+    /// `[plant]`: the nominal physical parameters (the controller's model) and the emulator's fault policy.
     pub plant: PlantConfig,
     /// The truth plant's parameters where they differ from the controller's nominal model: any physical key
     /// of `[plant]` (an f64), overlaid on `[plant]` for the plant (plant-emu, `turret sim`, `turret sweep`)
     /// while the controller keeps `[plant]`. Empty = the truth equals the nominal model.
     pub truth: std::collections::BTreeMap<String, f64>,
+    /// `[controller]`: the control law and its parameters.
     pub controller: ControllerConfig,
+    /// `[rt]`: the real-time settings of both processes and the shared time grid.
     pub rt: RtConfig,
+    /// `[run]`: the length of a run and what it writes.
     pub run: RunConfig,
     /// Changes applied at given model times (`[[schedule]]` with `at_s`, `key`, `value`), honoured alike by
     /// `turret sim`, lock-step and clocked runs.
@@ -52,9 +58,11 @@ pub struct ScenarioConfig {
     pub theta_hat0_rad: [f64; 2],
     /// Base-space rates at t = 0; the joint rates start at this minus theta_bar'(0).
     pub theta_hat_dot0_rad_s: [f64; 2],
+    /// `scenario.uncertainty`: the modelling error and external disturbances of Section VI.
     pub uncertainty: UncertaintyConfig,
     /// Road excitation theta_bar_i(t) of the turret (index 0) and barrel (index 1).
     pub road1: Sinusoid,
+    /// `scenario.road2`: road excitation theta_bar_2(t) of the barrel, rad.
     pub road2: Sinusoid,
     /// Timing faults of the deterministic loop (off by default).
     pub timing: TimingConfig,
@@ -88,7 +96,9 @@ impl Default for ScenarioConfig {
 pub struct TimingConfig {
     /// Seed of the fault draws (below 2^63, as TOML integers are signed).
     pub seed: u64,
+    /// `scenario.timing.drop_state_prob`: probability per cycle that the controller sees no new state.
     pub drop_state_prob: f64,
+    /// `scenario.timing.late_command_prob`: probability per cycle that the command misses the plant's latch.
     pub late_command_prob: f64,
     /// Probability per cycle that a stall burst starts.
     pub stall_prob: f64,
@@ -103,6 +113,7 @@ impl Default for TimingConfig {
 }
 
 impl TimingConfig {
+    /// Whether any timing fault is on (a probability above 0).
     pub fn enabled(&self) -> bool {
         self.drop_state_prob > 0.0 || self.late_command_prob > 0.0 || self.stall_prob > 0.0
     }
@@ -114,13 +125,18 @@ impl TimingConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct SensorConfig {
+    /// `scenario.sensor.seed`: seed of the noise draws.
     pub seed: u64,
+    /// `scenario.sensor.angle_quantum_rad`: encoder quantum of the joint angles, rad per count; 0 = none.
     pub angle_quantum_rad: f64,
+    /// `scenario.sensor.angle_noise_rad`: standard deviation of the angle noise, rad; 0 = none.
     pub angle_noise_rad: f64,
+    /// `scenario.sensor.rate_noise_rad_s`: standard deviation of the rate noise, rad/s; 0 = none.
     pub rate_noise_rad_s: f64,
 }
 
 impl SensorConfig {
+    /// Whether quantisation or any noise is on.
     pub fn enabled(&self) -> bool {
         self.angle_quantum_rad > 0.0 || self.angle_noise_rad > 0.0 || self.rate_noise_rad_s > 0.0
     }
@@ -131,9 +147,13 @@ impl SensorConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct UncertaintyConfig {
+    /// `scenario.uncertainty.j_rel`: relative variation of the motor inertia J.
     pub j_rel: Sinusoid,
+    /// `scenario.uncertainty.bm_rel`: relative variation of the motor viscous friction Bm.
     pub bm_rel: Sinusoid,
+    /// `scenario.uncertainty.ba_rel`: relative variation of the viscous friction Ba.
     pub ba_rel: Sinusoid,
+    /// `scenario.uncertainty.bb_rel`: relative variation of the viscous friction Bb.
     pub bb_rel: Sinusoid,
     /// Transmission error d_t of the turret gear, N m.
     pub dt_nm: Sinusoid,
@@ -182,34 +202,53 @@ pub enum SafeCommand {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlantConfig {
+    /// `plant.m1_kg`: turret mass m1, kg.
     pub m1_kg: f64,
+    /// `plant.m2_kg`: barrel mass m2, kg.
     pub m2_kg: f64,
+    /// `plant.r1_m`: R1 of (1a), m.
     pub r1_m: f64,
+    /// `plant.r2_m`: R2 of (1b), m.
     pub r2_m: f64,
+    /// `plant.g_m_s2`: gravity g, m/s^2.
     pub g_m_s2: f64,
     /// Turret gear ratio N.
     pub n_gear: f64,
+    /// `plant.kt_nm_per_a`: motor torque constant kt, N m/A.
     pub kt_nm_per_a: f64,
+    /// `plant.ke_v_s_per_rad`: motor back-EMF constant ke, V s/rad.
     pub ke_v_s_per_rad: f64,
+    /// `plant.j_kg_m2`: motor inertia J (nominal; `scenario.uncertainty.j_rel` varies it), kg m^2.
     pub j_kg_m2: f64,
+    /// `plant.bm_nm_s_per_rad`: motor viscous friction Bm (nominal), N m s/rad.
     pub bm_nm_s_per_rad: f64,
+    /// `plant.ja_kg_m2`: inertia Ja of the electric cylinder (Ja + Jb enters s2 of (19)), kg m^2.
     pub ja_kg_m2: f64,
+    /// `plant.jb_kg_m2`: inertia Jb of the electric cylinder (Ja + Jb enters s2 of (19)), kg m^2.
     pub jb_kg_m2: f64,
     /// Electric cylinder transmission ratio N~.
     pub n_tilde: f64,
     /// Screw lead P_h.
     pub ph_m: f64,
+    /// `plant.km_nm_per_a`: torque constant km of the electric cylinder (enters s1 of (19)), N m/A.
     pub km_nm_per_a: f64,
+    /// `plant.eta`: transmission efficiency eta of the electric cylinder, in (0, 1].
     pub eta: f64,
+    /// `plant.ldt_m`: linkage length ldt of (12), m.
     pub ldt_m: f64,
+    /// `plant.la_m`: linkage length la of (12), m.
     pub la_m: f64,
+    /// `plant.a0_rad`: linkage angle a0 of (12) (phi = theta_2 + a0), rad.
     pub a0_rad: f64,
+    /// `plant.ba_nm_s_per_rad`: viscous friction Ba (nominal), N m s/rad.
     pub ba_nm_s_per_rad: f64,
+    /// `plant.bb_nm_s_per_rad`: viscous friction Bb (nominal), N m s/rad.
     pub bb_nm_s_per_rad: f64,
     /// Silence window: ticks the emulator ran on time without a fresh command before it applies `safe_command`
     /// (the controller's death is seen at once, whatever this is). 50: over twice the longest stall measured on
     /// the 2-vCPU VM (26 ms), so a stall of the controller alone is not taken for a lost one (README, Faults).
     pub watchdog_periods: u32,
+    /// `plant.safe_command`: what the emulator applies once its watchdog fires (`zero` or `hold`).
     pub safe_command: SafeCommand,
 }
 
@@ -268,6 +307,7 @@ pub enum Law {
 }
 
 impl Law {
+    /// The law's name as the configuration spells it (`arc`, `arc-paper`, `lqr`).
     pub fn as_str(self) -> &'static str {
         match self {
             Law::Arc => "arc",
@@ -297,41 +337,52 @@ pub enum PeerLossPolicy {
     Exit,
 }
 
+/// The control law and its parameters (`[controller]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ControllerConfig {
+    /// `controller.law`: the control law the controller runs (`arc`, `arc-paper` or `lqr`).
     pub law: Law,
     /// gamma of (81).
     pub gamma: f64,
     /// k1, k2 of the adaptive law (80).
     pub k1: f64,
+    /// `controller.k2`: the leakage gain k2 of the adaptive law (80).
     pub k2: f64,
+    /// `controller.alpha_hat0`: the initial alpha_hat, alpha_hat(0) (>= 0).
     pub alpha_hat0: f64,
     /// alpha_hat is clamped to [0, alpha_hat_max]; hitting the bound is a counted fault.
     pub alpha_hat_max: f64,
     /// f_i2bar = -a_i x_i1 - b_i x_i2, i = 1 (turret), 2 (barrel); both must be > 0 (Hurwitz).
     pub a: [f64; 2],
+    /// `controller.b`: b_i of f_i2bar, turret then barrel (> 0).
     pub b: [f64; 2],
     /// Q_i of A_i^T P_i + P_i A_i + Q_i = 0 (symmetric positive definite).
     pub q1: [[f64; 2]; 2],
+    /// `controller.q2`: Q_2, the barrel's Q (symmetric positive definite).
     pub q2: [[f64; 2]; 2],
     /// Closed-loop rate cap of the sampled ARC, 1/s; lambda_cap * T must be < 1 (one-sample delay).
     pub lambda_cap_per_s: f64,
     /// Actuator saturation |u_m| <= um_max_v, |u_c| <= uc_max_v (off by default, as in the paper).
     pub saturate: bool,
+    /// `controller.um_max_v`: the turret motor's voltage limit Um, V (applied when `saturate`).
     pub um_max_v: f64,
+    /// `controller.uc_max_v`: the electric cylinder's voltage limit Uc, V (applied when `saturate`).
     pub uc_max_v: f64,
     /// Beyond the paper: the adaptive law while saturated (`paper` by default).
     pub alpha_hat_under_saturation: AlphaHatUnderSaturation,
     /// LQR weights: Q~ = diag(lqr_q_diag), R~ = diag(lqr_r_diag).
     pub lqr_q_diag: [f64; 4],
+    /// `controller.lqr_r_diag`: the diagonal of the LQR weight R~.
     pub lqr_r_diag: [f64; 2],
     /// Silence window: cycles the controller ran on time without a fresh state before it publishes the safe
     /// command (the plant's death is seen at once, whatever this is). Default 50, as `plant.watchdog_periods`.
     pub watchdog_periods: u32,
+    /// `controller.on_peer_loss`: what the controller does after its watchdog fired (`wait` or `exit`).
     pub on_peer_loss: PeerLossPolicy,
     /// A state whose joint angle or rate exceeds these is rejected as out of range.
     pub max_abs_angle_rad: f64,
+    /// `controller.max_abs_rate_rad_s`: a state with a larger |joint rate| is rejected, rad/s.
     pub max_abs_rate_rad_s: f64,
 }
 
@@ -371,11 +422,15 @@ pub struct RtConfig {
     pub period_ns: u64,
     /// Controller release offset after each tick t_k, ns; 0 < phase < period.
     pub phase_ns: u64,
+    /// `rt.controller_cpu`: the CPU core the controller's real-time thread is pinned to.
     pub controller_cpu: usize,
+    /// `rt.plant_cpu`: the CPU core the plant's real-time thread is pinned to.
     pub plant_cpu: usize,
     /// SCHED_FIFO priorities, 1..=99; the plant runs below the controller.
     pub controller_priority: u8,
+    /// `rt.plant_priority`: the plant's SCHED_FIFO priority, below `rt.controller_priority`.
     pub plant_priority: u8,
+    /// `rt.mlockall`: lock all current and future pages of each process (mlockall).
     pub mlockall: bool,
     /// Hold /dev/cpu_dma_latency at 0 while running.
     pub cpu_dma_latency: bool,
@@ -407,11 +462,13 @@ impl Default for RtConfig {
 }
 
 impl RtConfig {
+    /// The control period T, s.
     pub fn period_s(&self) -> f64 {
         self.period_ns as f64 * 1e-9
     }
 }
 
+/// The length of a run and what it writes (`[run]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RunConfig {
@@ -470,7 +527,9 @@ impl RunConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OutcomeConfig {
+    /// `outcome.settle_s`: the time from which |e_i| is checked against `bound_rad`, s.
     pub settle_s: f64,
+    /// `outcome.bound_rad`: the bound on |e_i| from `settle_s` on, rad.
     pub bound_rad: f64,
 }
 
@@ -485,7 +544,9 @@ impl Default for OutcomeConfig {
 pub struct ConfigError {
     /// Dotted key, e.g. `controller.lambda_cap_per_s`; empty when the file as a whole is unreadable.
     pub key: String,
+    /// The refused value as text.
     pub value: String,
+    /// The rule the value breaks, or why the file is unreadable.
     pub rule: String,
 }
 

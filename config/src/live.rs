@@ -31,7 +31,9 @@ pub const LIVE_KEYS: &[&str] = &[
 /// One key and its new value, e.g. `controller.gamma` = 50.0 or `scenario.reference1` = an inline table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Change {
+    /// Dotted key, e.g. `controller.gamma`.
     pub key: String,
+    /// The new value.
     pub value: toml::Value,
 }
 
@@ -192,18 +194,29 @@ impl Config {
 
 /// Which live values a [`LiveParams`] block carries (its `mask`).
 pub mod live_bits {
+    /// `scenario.reference1`.
     pub const REFERENCE1: u32 = 1 << 0;
+    /// `scenario.reference2`.
     pub const REFERENCE2: u32 = 1 << 1;
+    /// `controller.gamma`.
     pub const GAMMA: u32 = 1 << 2;
+    /// `controller.k1`.
     pub const K1: u32 = 1 << 3;
+    /// `controller.k2`.
     pub const K2: u32 = 1 << 4;
+    /// `controller.lambda_cap_per_s`.
     pub const LAMBDA_CAP: u32 = 1 << 5;
     /// saturate, um_max_v and uc_max_v together: they form one limit.
     pub const SATURATION: u32 = 1 << 6;
+    /// `controller.alpha_hat_max`.
     pub const ALPHA_HAT_MAX: u32 = 1 << 7;
+    /// `controller.max_abs_angle_rad`.
     pub const MAX_ABS_ANGLE: u32 = 1 << 8;
+    /// `controller.max_abs_rate_rad_s`.
     pub const MAX_ABS_RATE: u32 = 1 << 9;
+    /// `controller.watchdog_periods`.
     pub const WATCHDOG_PERIODS: u32 = 1 << 10;
+    /// `controller.on_peer_loss`.
     pub const ON_PEER_LOSS: u32 = 1 << 11;
 }
 
@@ -235,18 +248,31 @@ fn live_bit(key: &str) -> u32 {
 pub struct LiveParams {
     /// [`live_bits`] of the values this block sets.
     pub mask: u32,
+    /// `scenario.reference1`, `scenario.reference2`: theta_1^d(t) of the turret, theta_2^d(t) of the barrel.
     pub references: [crate::Reference; 2],
+    /// `controller.gamma`: the gain gamma of (81).
     pub gamma: f64,
+    /// `controller.k1`: k1 of the adaptive law (80).
     pub k1: f64,
+    /// `controller.k2`: k2 of the adaptive law (80).
     pub k2: f64,
+    /// `controller.lambda_cap_per_s`: the closed-loop rate cap lambda_cap, 1/s.
     pub lambda_cap_per_s: f64,
+    /// `controller.saturate`: whether the actuator voltages are limited.
     pub saturate: bool,
+    /// `controller.um_max_v`: the turret motor's voltage limit Um, V.
     pub um_max_v: f64,
+    /// `controller.uc_max_v`: the electric cylinder's voltage limit Uc, V.
     pub uc_max_v: f64,
+    /// `controller.alpha_hat_max`: the upper clamp of alpha_hat.
     pub alpha_hat_max: f64,
+    /// `controller.max_abs_angle_rad`: the largest accepted |joint angle|, rad.
     pub max_abs_angle_rad: f64,
+    /// `controller.max_abs_rate_rad_s`: the largest accepted |joint rate|, rad/s.
     pub max_abs_rate_rad_s: f64,
+    /// `controller.watchdog_periods`: the controller's silence window, periods.
     pub watchdog_periods: u32,
+    /// `controller.on_peer_loss`: what the controller does after its watchdog fired.
     pub on_peer_loss: crate::PeerLossPolicy,
 }
 
@@ -272,6 +298,7 @@ impl LiveParams {
         }
     }
 
+    /// Whether this block sets the value(s) of `bit`, a [`live_bits`] constant.
     pub fn has(&self, bit: u32) -> bool {
         self.mask & bit != 0
     }
@@ -340,6 +367,7 @@ pub fn changes_to_text(changes: &[Change]) -> String {
     changes.iter().map(|c| c.to_line() + "\n").collect()
 }
 
+/// The change set of a text written by [`changes_to_text`].
 pub fn changes_from_text(text: &str) -> Result<Vec<Change>, ConfigError> {
     text.lines().filter(|l| !l.trim().is_empty()).map(|l| Change::parse(&l.replacen(" = ", "=", 1))).collect()
 }
@@ -388,8 +416,11 @@ impl Schedule {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ScheduleEntry {
+    /// `at_s` of a `[[schedule]]` entry: the model time of the change, s.
     pub at_s: f64,
+    /// `key` of a `[[schedule]]` entry: the dotted key to change (a live key).
     pub key: String,
+    /// `value` of a `[[schedule]]` entry: the key's new value.
     pub value: toml::Value,
 }
 

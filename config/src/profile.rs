@@ -7,9 +7,13 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Sinusoid {
+    /// Off (false): the profile is 0.
     pub enabled: bool,
+    /// Amplitude, in the unit of the profiled quantity (rad, N m, or relative).
     pub amplitude: f64,
+    /// Angular frequency, rad/s.
     pub freq_rad_s: f64,
+    /// Phase at t = 0, rad.
     pub phase_rad: f64,
 }
 
@@ -20,14 +24,17 @@ impl Default for Sinusoid {
 }
 
 impl Sinusoid {
+    /// An enabled sinusoid of phase 0.
     pub const fn new(amplitude: f64, freq_rad_s: f64) -> Self {
         Self { enabled: true, amplitude, freq_rad_s, phase_rad: 0.0 }
     }
 
+    /// The disabled sinusoid (value 0).
     pub const fn off() -> Self {
         Self { enabled: false, amplitude: 0.0, freq_rad_s: 0.0, phase_rad: 0.0 }
     }
 
+    /// The value at time `t_s`, s.
     #[inline]
     pub fn value(&self, t_s: f64) -> f64 {
         if self.enabled { self.amplitude * (self.freq_rad_s * t_s + self.phase_rad).sin() } else { 0.0 }
@@ -48,8 +55,11 @@ impl Sinusoid {
 /// theta^d, its rate and acceleration at one instant.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ReferenceSample {
+    /// theta^d, rad.
     pub theta_d_rad: f64,
+    /// Rate of theta^d, rad/s.
     pub theta_d_dot_rad_s: f64,
+    /// Acceleration of theta^d, rad/s^2.
     pub theta_d_ddot_rad_s2: f64,
 }
 
@@ -57,26 +67,38 @@ pub struct ReferenceSample {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Reference {
+    /// Constant theta^d = `value_rad`.
     Constant {
+        /// The angle, rad.
         value_rad: f64,
     },
     /// Quintic (C2) transition from `from_rad` to `to_rad` over [start_s, start_s + duration_s].
     SmoothStep {
+        /// Angle before the transition, rad.
         from_rad: f64,
+        /// Angle after the transition, rad.
         to_rad: f64,
+        /// Start of the transition, s.
         start_s: f64,
+        /// Length of the transition, s (> 0).
         duration_s: f64,
     },
+    /// theta^d = offset_rad + amplitude_rad sin(freq_rad_s t + phase_rad).
     Sine {
+        /// Mean angle, rad.
         offset_rad: f64,
+        /// Amplitude, rad.
         amplitude_rad: f64,
+        /// Angular frequency, rad/s.
         freq_rad_s: f64,
+        /// Phase at t = 0, rad (default 0).
         #[serde(default)]
         phase_rad: f64,
     },
 }
 
 impl Reference {
+    /// theta^d, its rate and acceleration at time `t_s`, s.
     #[inline]
     pub fn eval(&self, t_s: f64) -> ReferenceSample {
         match *self {
