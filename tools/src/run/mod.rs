@@ -411,7 +411,16 @@ fn did_not_start(dir: &Path, out: &Outcome, plant: &[String], controller: &[Stri
         let text = std::fs::read_to_string(dir.join(status_file_name(process))).ok()?;
         serde_json::from_str(&text).ok()
     };
-    let ran = status("controller").is_some_and(|s| s.cycles > 0);
+    // A controller killed with -9 writes no status: its trace rows (any segment holding one) say it ran.
+    let traced = || {
+        turret_telemetry::segments::trace_files(&dir.join("trace.csv")).ok().flatten().is_some_and(|t| {
+            t.files.iter().any(|f| {
+                use std::io::BufRead;
+                std::fs::File::open(f).is_ok_and(|f| std::io::BufReader::new(f).lines().nth(1).is_some())
+            })
+        })
+    };
+    let ran = status("controller").is_some_and(|s| s.cycles > 0) || traced();
     if ran {
         return None;
     }
