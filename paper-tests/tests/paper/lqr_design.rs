@@ -47,21 +47,26 @@ fn x_dot(c: &Config, x: [f64; 4]) -> [f64; 4] {
     [x[1], ss.omega_f12, x[3], ss.f22]
 }
 
-#[test]
-fn linearisation_is_the_jacobian_of_the_state_space_form_at_zero() {
-    let c = lqr_config();
-    let (a, b) = Lqr::new(&c).unwrap().linearisation();
+/// A~ of `c`'s LQR against the central-difference Jacobian of [`x_dot`] at x = 0; returns B~.
+fn assert_a_is_the_jacobian(c: &Config, what: &str) -> SMatrix<f64, 4, 2> {
+    let (a, b) = Lqr::new(c).unwrap().linearisation();
     let h = 1e-4;
     for j in 0..4 {
         let (mut xp, mut xm) = ([0.0; 4], [0.0; 4]);
         xp[j] = h;
         xm[j] = -h;
-        let (fp, fm) = (x_dot(&c, xp), x_dot(&c, xm));
+        let (fp, fm) = (x_dot(c, xp), x_dot(c, xm));
         for i in 0..4 {
-            let want = (fp[i] - fm[i]) / (2.0 * h);
-            close(a[(i, j)], want, 1e-6, 1e-6, &format!("A~({i},{j})"));
+            close(a[(i, j)], (fp[i] - fm[i]) / (2.0 * h), 1e-6, 1e-6, &format!("A~({i},{j}){what}"));
         }
     }
+    b
+}
+
+#[test]
+fn linearisation_is_the_jacobian_of_the_state_space_form_at_zero() {
+    let c = lqr_config();
+    let b = assert_a_is_the_jacobian(&c, "");
     let ss = state_space(&Phys::of(&c.plant), &instant_at(&c, [0.0; 4], 0.0));
     let mut want_b = SMatrix::<f64, 4, 2>::zeros();
     want_b[(1, 0)] = ss.b12;
@@ -154,17 +159,7 @@ fn linearisation_holds_with_the_road_away_from_zero_at_t0() {
     let mut c = lqr_config();
     c.scenario.road1.phase_rad = 0.9;
     c.scenario.road2 = turret_config::Sinusoid { enabled: true, amplitude: 0.6, freq_rad_s: 1.0, phase_rad: 1.2 };
-    let (a, _) = Lqr::new(&c).unwrap().linearisation();
-    let h = 1e-4;
-    for j in 0..4 {
-        let (mut xp, mut xm) = ([0.0; 4], [0.0; 4]);
-        xp[j] = h;
-        xm[j] = -h;
-        let (fp, fm) = (x_dot(&c, xp), x_dot(&c, xm));
-        for i in 0..4 {
-            close(a[(i, j)], (fp[i] - fm[i]) / (2.0 * h), 1e-6, 1e-6, &format!("A~({i},{j}), phased road"));
-        }
-    }
+    assert_a_is_the_jacobian(&c, ", phased road");
 }
 
 /// A command that overflows on one axis only is withheld: u = -K x with one entry of x (through the road

@@ -916,22 +916,28 @@ mod tests {
     /// on time there), drained it and held twice. The command answering the next state was on time and it
     /// latched that one: its report two ticks on shows it. The judge had taken the double hold for the other
     /// overtaking (the driver reading after our next command) and wanted a third hold.
-    #[test]
-    fn a_driver_that_read_our_late_answer_to_its_current_state_holds_then_latches_the_next_and_passes() {
+    /// A session in which we wake late once: the state of tick j - 1 is answered after t_j (late), the state
+    /// of j at once, 10 us after the driver published it; then back on our phase, one tick behind the script's
+    /// numbering. Returns the behaviour (of a driver that holds or not) and j.
+    fn late_answer(holds: bool) -> (Behaviour, u64) {
         let n0 = 200;
-        // The tick whose state we answer 10 us after the driver published it.
         let j = K0 + n0 + 1;
         let b = Behaviour {
+            holds,
             our_cycle_ns: Box::new(move |n| match n {
                 n if n < n0 => (K0 + n) * T + T / 2,
-                // Woken late: the state of tick j - 1 is answered after t_j (late), then state j at once.
                 n if n == n0 => j * T + 10_000,
                 n if n == n0 + 1 => j * T + 90_000,
-                // Back on our phase, one tick behind the script's numbering.
                 n => (K0 + n - 1) * T + T / 2,
             }),
             ..Behaviour::on_time()
         };
+        (b, j)
+    }
+
+    #[test]
+    fn a_driver_that_read_our_late_answer_to_its_current_state_holds_then_latches_the_next_and_passes() {
+        let (b, j) = late_answer(true);
         let (_, rec) = session(&b);
         let answering = |s: u64| rec.commands.iter().find(|c| c.c.answers_seq == s).unwrap();
         let applied = |s: u64| rec.states.iter().find(|x| x.s.seq == s).unwrap().s.applied_u_v;
@@ -952,18 +958,7 @@ mod tests {
         let (bad, text) = failed(&Behaviour { holds: false, ..Behaviour::on_time() });
         assert_eq!(bad, [HELD], "{text}");
         // Also when the late answer above is in the session (its missing hold then shows as a missed latch too).
-        let n0 = 200;
-        let j = K0 + n0 + 1;
-        let b = Behaviour {
-            holds: false,
-            our_cycle_ns: Box::new(move |n| match n {
-                n if n < n0 => (K0 + n) * T + T / 2,
-                n if n == n0 => j * T + 10_000,
-                n if n == n0 + 1 => j * T + 90_000,
-                n => (K0 + n - 1) * T + T / 2,
-            }),
-            ..Behaviour::on_time()
-        };
+        let (b, _) = late_answer(false);
         let (bad, text) = failed(&b);
         assert!(bad.contains(&HELD) && bad.iter().all(|c| [HELD, LATCH].contains(c)), "{text}");
     }
