@@ -109,24 +109,17 @@ pub enum Outcome {
     PeerLost,
 }
 
-/// What the watchdog step decided: the state to use (None when none came or the plant is dead), the
-/// watchdog's transition, and its inputs for the replay record.
+/// What the watchdog step decided: the state to use (None when none came or the plant is dead) and the
+/// watchdog's transition.
 #[derive(Debug, Clone, Copy)]
 struct Watch {
     newest: Option<StateSample>,
     transition: Transition,
-    bits: u8,
 }
 
-/// The changes applied at the cycle's boundary, for the record.
-#[derive(Debug, Clone, Copy)]
-struct Boundary {
-    schedule_set: u32,
-    change_id: u32,
-}
-
-/// What the steps of one cycle add up: its index, the one event it reports, extra trace flags, and the
-/// input kind and verdict of the replay record.
+/// What the steps of one cycle add up: its index, the one event it reports, extra trace flags, and what the
+/// replay record needs of the steps (input kind with the watchdog's bits, verdict, the state's sequence number
+/// and measurement, the changes applied at the boundary, alpha-hat at the start).
 #[derive(Debug, Clone, Copy)]
 struct Step {
     cycle: u64,
@@ -134,6 +127,11 @@ struct Step {
     flags: u32,
     input: u8,
     verdict: u8,
+    seq: u64,
+    measurement: [f64; 11],
+    schedule_set: u32,
+    change_id: u32,
+    alpha_hat_start: f64,
     /// A drawn stall (lock-step faults): the cycle did not run, so it is no stale input.
     stall: bool,
 }
@@ -142,65 +140,45 @@ struct Step {
 /// column empty; the steps ask this instead of each looking at the clock.
 #[derive(Debug)]
 struct Timing {
+    clock: Option<Clocked>,
     /// Whether the cycle ran on time (its period is evidence of the plant's silence).
     on_time: bool,
     /// When the state was polled (clocked only).
     t_poll_ns: Option<u64>,
-    /// Grid tick t_k and period, for the response time and the deadline (clocked only).
-    grid: Option<(u64, u64)>,
-    skipped: u64,
-    sleep_error: Option<Errno>,
-    wake_latency_ns: Option<u64>,
-    /// The law's compute time, set by the law step.
-    compute_ns: std::cell::Cell<Option<u64>>,
+    /// The law's compute time, set by the law step (clocked only).
+    compute_ns: Option<u64>,
 }
 
 impl Timing {
     #[inline]
     fn begin(clock: Option<Clocked>) -> Timing {
-        match clock {
-            None => Timing {
-                on_time: true,
-                t_poll_ns: None,
-                grid: None,
-                skipped: 0,
-                sleep_error: None,
-                wake_latency_ns: None,
-                compute_ns: Default::default(),
-            },
-            Some(c) => {
-                let late_ns = c.wake_ns.saturating_sub(c.release_ns);
-                Timing {
-                    on_time: watchdog::on_time(c.skipped, late_ns, c.period_ns),
-                    t_poll_ns: Some(monotonic_now_ns()),
-                    grid: Some((c.t_k_ns, c.period_ns)),
-                    skipped: c.skipped,
-                    sleep_error: c.sleep_error,
-                    wake_latency_ns: Some(late_ns),
-                    compute_ns: Default::default(),
-                }
-            }
-        }
+        let on_time = clock.is_none_or(|c| watchdog::on_time(c.skipped, wake_latency_ns(&c), c.period_ns));
+        Timing { clock, on_time, t_poll_ns: clock.map(|_| monotonic_now_ns()), compute_ns: None }
     }
 
     /// Now, when there is a clock.
     #[inline]
     fn now(&self) -> Option<u64> {
-        self.grid.map(|_| monotonic_now_ns())
+        self.clock.map(|_| monotonic_now_ns())
     }
 
     /// The timing columns of the trace row, all of this cycle when clocked (a column this cycle did not
     /// measure is empty, never the previous row's); lock-step rows have none.
     #[inline]
     fn columns(&self, row: &mut TraceRow, response_ns: Option<u64>, state: Option<&StateSample>) {
-        let Some(t_poll) = self.t_poll_ns else { return };
-        row.wake_latency_ns = self.wake_latency_ns;
-        row.compute_ns = self.compute_ns.get();
+        let (Some(c), Some(t_poll)) = (self.clock, self.t_poll_ns) else { return };
+        row.wake_latency_ns = Some(wake_latency_ns(&c));
+        row.compute_ns = self.compute_ns;
         row.response_ns = response_ns;
         row.state_age_ns = state.map(|s| t_poll.saturating_sub(s.t_sample_ns));
         row.plant_wake_ns = state.map(|s| s.plant_wake_ns);
         row.round_trip_ns = state.filter(|s| s.flags & state_flags::ROUND_TRIP_VALID != 0).map(|s| s.round_trip_ns);
     }
+}
+
+#[inline]
+fn wake_latency_ns(c: &Clocked) -> u64 {
+    c.wake_ns.saturating_sub(c.release_ns)
 }
 
 fn verdict_code(v: &Result<turret_law::Command, Reject>) -> u8 {
@@ -345,23 +323,31 @@ impl Cycle {
         fault: CycleFaults,
         mut input: Drained<StateSample>,
     ) -> Outcome {
-        if fault.drop_state || fault.stall {
+        // A drawn drop or stall is a cycle whose command reaches no plant (as in `turret sim`): it uses no state,
+        // and a watchdog's safe command of such a cycle stays in the trace, off the wire (lock-step would latch
+        // it as an answer).
+        let reaches_plant = !(fault.drop_state || fault.stall);
+        if !reaches_plant {
             input.newest = None;
         }
-        let timing = Timing::begin(clock);
-        let watch = self.watch(&input, &timing);
-        let cycle = self.counters.cycles;
-        self.counters.cycles += 1;
-        let boundary = self.boundary(cycle);
-        let alpha_hat_start = self.law.alpha_hat();
+        let mut timing = Timing::begin(clock);
         let mut acc = Step {
-            cycle,
+            cycle: self.counters.cycles,
             event: Event::None,
             flags: 0,
             input: input::NONE,
             verdict: verdict::NO_STATE,
+            seq: 0,
+            measurement: [0.0; 11],
+            schedule_set: 0,
+            change_id: 0,
+            alpha_hat_start: 0.0,
             stall: fault.stall,
         };
+        let watch = self.watch(&input, &timing, &mut acc);
+        self.counters.cycles += 1;
+        self.boundary(&mut acc);
+        acc.alpha_hat_start = self.law.alpha_hat();
         if fault.stall {
             self.counters.overrun_skips += 1;
             acc.flags |= flags::OVERRUN_SKIPPED;
@@ -374,7 +360,7 @@ impl Cycle {
                 if watch.transition == Transition::Back {
                     acc.event = Event::PeerBack;
                 }
-                let (mut row, cmd) = self.answer(&s, &timing, &mut acc);
+                let (mut row, cmd) = self.answer(&s, &mut timing, &mut acc);
                 if fault.late_command {
                     self.counters.deadline_misses += 1;
                     row.flags |= flags::DEADLINE_MISS;
@@ -383,52 +369,48 @@ impl Cycle {
             }
             None => self.stale(&watch, &mut acc),
         };
-        // A drawn drop or stall is a cycle whose command reaches no plant (as in `turret sim`): a watchdog's safe
-        // command of such a cycle stays in the trace, off the wire (lock-step would latch it as an answer).
-        let reaches_plant = !(fault.drop_state || fault.stall);
         let response_ns =
             to_publish.filter(|_| reaches_plant).and_then(|cmd| self.publish_step(publisher, cmd, &timing, &mut row));
         timing.columns(&mut row, response_ns, watch.newest.as_ref());
-        self.account(ring, row, &acc, &watch, &boundary, alpha_hat_start, clock);
+        self.account(ring, row, &acc, &timing);
         outcome
     }
 
     /// Watchdog: the plant's death at once; its silence only over cycles this controller ran on time. The
     /// last samples of a dead plant are not used.
     #[inline]
-    fn watch(&mut self, input: &Drained<StateSample>, timing: &Timing) -> Watch {
+    fn watch(&mut self, input: &Drained<StateSample>, timing: &Timing, acc: &mut Step) -> Watch {
         let peer_dead = self.peer.is_dead();
         let newest = if peer_dead { None } else { input.newest };
         let transition = self.watchdog.period(newest.is_some(), timing.on_time, peer_dead);
         // The watchdog's two inputs besides the state, recorded so that replay runs the same watchdog.
-        let bits = if timing.on_time { 0 } else { input::OWNER_LATE } | if peer_dead { input::PEER_DEAD } else { 0 };
-        Watch { newest, transition, bits }
+        acc.input |= if timing.on_time { 0 } else { input::OWNER_LATE } | if peer_dead { input::PEER_DEAD } else { 0 };
+        Watch { newest, transition }
     }
 
-    /// The changes of the boundary before `cycle`: the schedule's set due, then a live one (`turret set`).
+    /// The changes of the boundary before the cycle: the schedule's set due, then a live one (`turret set`).
     #[inline]
-    fn boundary(&mut self, cycle: u64) -> Boundary {
-        let mut b = Boundary { schedule_set: 0, change_id: 0 };
-        if let Some((set, block)) = self.schedule.due(cycle) {
+    fn boundary(&mut self, acc: &mut Step) {
+        if let Some((set, block)) = self.schedule.due(acc.cycle) {
             self.apply_block(&block);
-            b.schedule_set = set;
+            acc.schedule_set = set;
         }
         if let Some(live) = self.live.as_mut().and_then(|l| l.take()) {
             self.apply_block(&live.block);
-            b.change_id = live.change_id;
+            acc.change_id = live.change_id;
         }
-        b
     }
 
     /// The clocked loop's own faults of this cycle: releases skipped after an overrun, a failed sleep.
     #[inline]
     fn clock_faults(&mut self, timing: &Timing, acc: &mut Step) {
-        if timing.skipped > 0 {
-            self.counters.overrun_skips += timing.skipped;
+        let Some(c) = timing.clock else { return };
+        if c.skipped > 0 {
+            self.counters.overrun_skips += c.skipped;
             acc.flags |= flags::OVERRUN_SKIPPED;
-            acc.event = Event::Overrun(timing.skipped);
+            acc.event = Event::Overrun(c.skipped);
         }
-        if let Some(e) = timing.sleep_error {
+        if let Some(e) = c.sleep_error {
             self.counters.clock_faults += 1;
             acc.event = Event::SleepFailed(e);
         }
@@ -451,10 +433,12 @@ impl Cycle {
 
     /// Validation of a fresh state (sequence, stamp), then the law; a refused state gets the safe command.
     #[inline]
-    fn answer(&mut self, s: &StateSample, timing: &Timing, acc: &mut Step) -> (TraceRow, CommandSample) {
+    fn answer(&mut self, s: &StateSample, timing: &mut Timing, acc: &mut Step) -> (TraceRow, CommandSample) {
         let m = s.measurement();
         let future = timing.t_poll_ns.is_some_and(|t| s.t_sample_ns > t);
-        acc.input = if future { input::FUTURE_STATE } else { input::STATE };
+        acc.input |= if future { input::FUTURE_STATE } else { input::STATE };
+        acc.seq = s.seq;
+        acc.measurement = m.to_fields();
         let verdict = self.validate(s.seq, future).and_then(|()| self.update_law(&m, timing));
         acc.verdict = verdict_code(&verdict);
         if !matches!(verdict, Err(Reject::OldSeq)) {
@@ -528,12 +512,10 @@ impl Cycle {
 
     /// The law's update, timed when clocked (the compute_time histogram).
     #[inline]
-    fn update_law(&mut self, m: &turret_law::Measurement, timing: &Timing) -> Result<turret_law::Command, Reject> {
+    fn update_law(&mut self, m: &turret_law::Measurement, timing: &mut Timing) -> Result<turret_law::Command, Reject> {
         let t0 = timing.now();
         let r = self.law.update(m).map_err(Reject::Law);
-        if let Some(t0) = t0 {
-            timing.compute_ns.set(Some(monotonic_now_ns().saturating_sub(t0)));
-        }
+        timing.compute_ns = t0.map(|t0| monotonic_now_ns().saturating_sub(t0));
         r
     }
 
@@ -585,7 +567,8 @@ impl Cycle {
             return None;
         };
         self.last_u_v = cmd.u_v;
-        let (t_k, period) = timing.grid?;
+        let c = timing.clock?;
+        let (t_k, period) = (c.t_k_ns, c.period_ns);
         if t_pub >= t_k + period {
             self.counters.deadline_misses += 1;
             row.flags |= flags::DEADLINE_MISS;
@@ -596,42 +579,28 @@ impl Cycle {
     /// The cycle's record (trace row, event, replay input) to the writer thread; the live change's
     /// acknowledgement with the model time it took effect at.
     #[inline]
-    #[allow(clippy::too_many_arguments)]
-    fn account(
-        &mut self,
-        ring: &mut Producer<Record>,
-        row: TraceRow,
-        acc: &Step,
-        watch: &Watch,
-        boundary: &Boundary,
-        alpha_hat_start: f64,
-        clock: Option<Clocked>,
-    ) {
+    fn account(&mut self, ring: &mut Producer<Record>, row: TraceRow, acc: &Step, timing: &Timing) {
         // Keep the last good row's model data for the rows of cycles without a usable state.
         let mut keep = row;
         keep.flags = 0;
         self.last_row = keep;
         if let Some(l) = self.live.as_mut() {
-            l.end_cycle(acc.cycle, boundary.change_id, row.t_s);
+            l.end_cycle(acc.cycle, acc.change_id, row.t_s);
         }
-        let (rec_seq, rec_m) = match watch.newest {
-            Some(s) => (s.seq, s.measurement().to_fields()),
-            None => (0, [0.0; 11]),
-        };
         let input = CycleRecord {
             cycle: acc.cycle,
-            input: acc.input | watch.bits,
+            input: acc.input,
             verdict: acc.verdict,
             flags: row.flags,
-            seq: rec_seq,
-            change_id: boundary.change_id,
-            schedule_set: boundary.schedule_set,
-            measurement: rec_m,
-            alpha_hat_start,
+            seq: acc.seq,
+            change_id: acc.change_id,
+            schedule_set: acc.schedule_set,
+            measurement: acc.measurement,
+            alpha_hat_start: acc.alpha_hat_start,
             u_v: row.u_v,
             alpha_hat_end: self.law.alpha_hat(),
         };
-        let record = Record { row, t_ns: clock.map_or(0, |c| c.release_ns), event: acc.event, input };
+        let record = Record { row, t_ns: timing.clock.map_or(0, |c| c.release_ns), event: acc.event, input };
         if ring.push(record).is_err() {
             self.counters.lost_records += 1;
         }
