@@ -10,6 +10,23 @@ pub fn status_file_name(process: &str) -> String {
     format!("{process}-status.json")
 }
 
+/// The file in a run directory naming the run's own service prefix (`turret run` writes it: it makes the
+/// configured prefix unique per run).
+pub const SERVICE_PREFIX_FILE: &str = "service-prefix";
+
+/// The service prefix of the run in `dir`: DIR/service-prefix, or `configured` (its configuration's
+/// `rt.service_prefix`) for a run started otherwise, without that file. An empty or unreadable file is an
+/// error naming it.
+pub fn run_service_prefix(dir: &std::path::Path, configured: &str) -> Result<String, String> {
+    let path = dir.join(SERVICE_PREFIX_FILE);
+    match std::fs::read_to_string(&path) {
+        Ok(text) if !text.trim().is_empty() => Ok(text.trim().to_string()),
+        Ok(_) => Err(format!("{} is empty: it should name the run's service prefix", path.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(configured.to_string()),
+        Err(e) => Err(format!("cannot read {}: {e}", path.display())),
+    }
+}
+
 /// `<process>-status.json`: what one RT process reports about itself at exit (docs/design.md section 4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct ProcessStatus {

@@ -3,7 +3,6 @@
 //! with that cycle; this side only finds the service, sends the text and prints the answer.
 
 use crate::UsageError;
-use crate::run::SERVICE_PREFIX_FILE;
 use crate::run::ipc_dir;
 use ipc_types::live::{LiveRequest, LiveStatus, live_service_name, open_live_service};
 use std::path::{Path, PathBuf};
@@ -81,10 +80,7 @@ fn run_address(dir: &Path) -> anyhow::Result<(String, String)> {
             .into());
         }
     };
-    let prefix = match std::fs::read_to_string(dir.join(SERVICE_PREFIX_FILE)) {
-        Ok(p) if !p.trim().is_empty() => p.trim().to_string(),
-        _ => config.rt.service_prefix.clone(),
-    };
+    let prefix = turret_telemetry::run_service_prefix(dir, &config.rt.service_prefix).map_err(UsageError)?;
     Ok((prefix, default_root(&config.rt.ipc_root_dir)?))
 }
 

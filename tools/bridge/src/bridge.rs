@@ -202,19 +202,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
 /// Where `turret run` records its core reservations (tools/src/run/reserve.rs): one file per core naming the
 /// holder's `run_dir=` and `prefix=`, emptied when the run ends.
 const RESERVATIONS_DIR: &str = "/tmp/turret-cores";
-/// The file in a run directory naming the run's service prefix (`turret run` writes it).
-const SERVICE_PREFIX_FILE: &str = "service-prefix";
-
-/// The run's own service prefix: `turret run` makes the configured one unique per run and writes it to
-/// DIR/service-prefix; a run started otherwise uses its configuration's.
+/// The run's own service prefix (`turret_telemetry::run_service_prefix`).
 fn run_prefix(dir: &Path, config: &Config) -> anyhow::Result<String> {
-    let path = dir.join(SERVICE_PREFIX_FILE);
-    match std::fs::read_to_string(&path) {
-        Ok(text) if !text.trim().is_empty() => Ok(text.trim().to_string()),
-        Ok(_) => anyhow::bail!("{} is empty: it should name the run's service prefix", path.display()),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(config.rt.service_prefix.clone()),
-        Err(e) => Err(anyhow::anyhow!("cannot read {}: {e}", path.display())),
-    }
+    turret_telemetry::run_service_prefix(dir, &config.rt.service_prefix).map_err(anyhow::Error::msg)
 }
 
 /// The run directory of the running `turret run` whose service prefix is `prefix`, from the core reservations
@@ -392,6 +382,7 @@ impl Live {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use turret_telemetry::SERVICE_PREFIX_FILE;
 
     #[test]
     fn prefix_finds_the_running_run_and_an_unknown_one_is_named() {

@@ -329,8 +329,7 @@ fn utc_stamp(t: SystemTime) -> String {
     format!("{year:04}{month:02}{day:02}T{:02}{:02}{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
 }
 
-/// The run directory's file naming the service prefix the run's processes use (config.toml has the base).
-pub const SERVICE_PREFIX_FILE: &str = "service-prefix";
+use turret_telemetry::SERVICE_PREFIX_FILE;
 
 /// The configured prefix made unique per run, so two runs (or a crashed run's leftovers) never share services.
 fn unique_prefix(base: &str) -> String {
