@@ -462,6 +462,24 @@ fn explain_refusal<T: Payload>(
     verify_static::<T>(name, &details.static_details, period_ns).err()
 }
 
+/// The service name and the verifier requiring each of `attributes` (key, value), for opening a turret
+/// service; a name or attribute iceoryx2 cannot take is an error naming the service.
+pub(crate) fn name_and_verifier(
+    name: &str,
+    attributes: &[(&'static str, String)],
+) -> Result<(ServiceName, AttributeVerifier), IpcError> {
+    let service_name = ServiceName::new(name)
+        .map_err(|e| IpcError::BadName { service: name.to_string(), reason: format!("{e:?}") })?;
+    let mut verifier = AttributeVerifier::new();
+    for (key, value) in attributes {
+        let bad = |e: String| IpcError::Service { service: name.to_string(), reason: format!("attribute {key}: {e}") };
+        let k = AttributeKey::try_from(*key).map_err(|e| bad(format!("{e:?}")))?;
+        let v = AttributeValue::try_from(value.as_str()).map_err(|e| bad(format!("{e:?}")))?;
+        verifier = verifier.require(&k, &v).map_err(|e| bad(format!("{e:?}")))?;
+    }
+    Ok((service_name, verifier))
+}
+
 /// Opens (or creates) the publish-subscribe service `name` with THE QoS of every turret service ([`QOS`]) and
 /// the contract attributes ([`attributes`]), then verifies that what it opened is exactly that: a service that
 /// another process created first with other settings (e.g. iceoryx2's defaults of 2 publishers) is refused with
@@ -471,15 +489,7 @@ pub fn open_service<T: Payload>(
     name: &str,
     period_ns: u64,
 ) -> Result<PubSubFactory<Svc, T, ()>, IpcError> {
-    let service_name = ServiceName::new(name)
-        .map_err(|e| IpcError::BadName { service: name.to_string(), reason: format!("{e:?}") })?;
-    let mut verifier = AttributeVerifier::new();
-    for (key, value) in attributes(T::TYPE_NAME, period_ns) {
-        let bad = |e: String| IpcError::Service { service: name.to_string(), reason: format!("attribute {key}: {e}") };
-        let k = AttributeKey::try_from(key).map_err(|e| bad(format!("{e:?}")))?;
-        let v = AttributeValue::try_from(value.as_str()).map_err(|e| bad(format!("{e:?}")))?;
-        verifier = verifier.require(&k, &v).map_err(|e| bad(format!("{e:?}")))?;
-    }
+    let (service_name, verifier) = name_and_verifier(name, &attributes(T::TYPE_NAME, period_ns))?;
     let opened = node
         .service_builder(&service_name)
         .publish_subscribe::<T>()

@@ -8,7 +8,6 @@
 
 use crate::{IpcError, Svc, foreign};
 use iceoryx2::prelude::*;
-use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use iceoryx2::service::port_factory::request_response::PortFactory as ReqResFactory;
 use iceoryx2::service::static_config::request_response::StaticConfig as ReqResConfig;
 
@@ -178,15 +177,8 @@ pub fn verify_live(service: &str, found: &ReqResConfig) -> Result<(), IpcError> 
 /// Opens `<prefix>/live`: the controller creates it (`create = true`, opening an existing one only if it is
 /// exactly the contract's), `turret set` only opens it (a missing service means no such run).
 pub fn open_live_service(node: &Node<Svc>, name: &str, create: bool) -> Result<LiveService, IpcError> {
-    let service_name = ServiceName::new(name)
-        .map_err(|e| IpcError::BadName { service: name.to_string(), reason: format!("{e:?}") })?;
+    let (service_name, verifier) = crate::name_and_verifier(name, &live_attributes())?;
     let bad = |e: String| IpcError::Service { service: name.to_string(), reason: e };
-    let mut verifier = AttributeVerifier::new();
-    for (key, value) in live_attributes() {
-        let k = AttributeKey::try_from(key).map_err(|e| bad(format!("attribute {key}: {e:?}")))?;
-        let v = AttributeValue::try_from(value.as_str()).map_err(|e| bad(format!("attribute {key}: {e:?}")))?;
-        verifier = verifier.require(&k, &v).map_err(|e| bad(format!("attribute {key}: {e:?}")))?;
-    }
     let builder = node
         .service_builder(&service_name)
         .request_response::<LiveRequest, LiveAnswer>()
@@ -207,6 +199,7 @@ pub fn open_live_service(node: &Node<Svc>, name: &str, create: bool) -> Result<L
 #[cfg(test)]
 mod tests {
     use super::*;
+    use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 
     #[test]
     fn texts_round_trip_and_too_long_is_refused() {
