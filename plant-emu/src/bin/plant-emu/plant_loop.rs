@@ -99,7 +99,7 @@ const MAX_CATCH_UP_PERIODS: u64 = 1000;
 
 impl PlantLoop {
     pub fn new(plant: Plant, config: &Config) -> Self {
-        Self {
+        let mut pl = Self {
             plant,
             counters: Counters::default(),
             safe_command: config.plant.safe_command,
@@ -117,17 +117,13 @@ impl PlantLoop {
             fault: CycleFaults::default(),
             sensor: SensorModel::new(&config.scenario.sensor),
             measured: ([0.0; 2], [0.0; 2]),
-        }
-        .with_lockstep_draws()
+        };
+        pl.draw_lockstep();
+        pl
     }
 
     /// Lock-step: the timing fault and the sensor reading of the current state, drawn once per state in the
     /// order `turret sim` draws them.
-    fn with_lockstep_draws(mut self) -> Self {
-        self.draw_lockstep();
-        self
-    }
-
     fn draw_lockstep(&mut self) {
         self.fault = self.faults.next_cycle();
         let m = self.plant.sample();
@@ -309,26 +305,7 @@ impl PlantLoop {
             // The controller's death at once (not when it just said END_OF_RUN); its silence over on-time ticks.
             let dead = self.peer.is_dead() && result != Step::EndOfRun;
             let on_time = watchdog::on_time(rel.skipped, rel.wake_latency_ns(), self.period_ns);
-            match self.watchdog.period(fresh, on_time, dead) {
-                Transition::Back => event = PlantEvent::PeerBack,
-                Transition::Lost(cause) => {
-                    self.counters.peer_losses += 1;
-                    event = PlantEvent::PeerLoss;
-                    if cause == Cause::Death {
-                        self.counters.peer_deaths += 1;
-                        event = PlantEvent::PeerDeath;
-                    }
-                }
-                Transition::None if !fresh && !self.watchdog.is_lost() => self.counters.deadline_misses += 1,
-                Transition::None => {}
-            }
-            self.peer_lost = self.watchdog.is_lost();
-            if self.peer_lost {
-                self.counters.safe_commands += 1;
-                if self.safe_command == SafeCommand::Zero {
-                    self.u_hold = [0.0; 2];
-                }
-            }
+            self.watch_controller(fresh, on_time, dead, &mut event);
         }
         self.round_trip_ns = round_trip.or(if self.started { None } else { self.round_trip_ns });
         let rec = PlantRecord {
@@ -341,6 +318,32 @@ impl PlantLoop {
         };
         self.push(ring, rec);
         result
+    }
+
+    /// One period of the controller's watchdog (`fresh`: a command was latched) and what follows from it, in
+    /// both modes: the loss and return events and counters, a missed latch, and the safe command applied
+    /// (`plant.safe_command`) while the controller is lost.
+    fn watch_controller(&mut self, fresh: bool, on_time: bool, dead: bool, event: &mut PlantEvent) {
+        match self.watchdog.period(fresh, on_time, dead) {
+            Transition::Back => *event = PlantEvent::PeerBack,
+            Transition::Lost(cause) => {
+                self.counters.peer_losses += 1;
+                *event = PlantEvent::PeerLoss;
+                if cause == Cause::Death {
+                    self.counters.peer_deaths += 1;
+                    *event = PlantEvent::PeerDeath;
+                }
+            }
+            Transition::None if !fresh && !self.watchdog.is_lost() => self.counters.deadline_misses += 1,
+            Transition::None => {}
+        }
+        self.peer_lost = self.watchdog.is_lost();
+        if self.peer_lost {
+            self.counters.safe_commands += 1;
+            if self.safe_command == SafeCommand::Zero {
+                self.u_hold = [0.0; 2];
+            }
+        }
     }
 
     /// Lock-step: (re)publishes the current state as its sensors report it; seq = step, stamps are model time.
@@ -397,31 +400,16 @@ impl PlantLoop {
             }),
             _ => None,
         };
-        let next = match latched {
-            Some(u) => {
-                self.watchdog.period(true, true, false);
-                self.peer_lost = false;
-                u
-            }
-            None => {
-                if let Transition::Lost(_) = self.watchdog.period(false, true, false) {
-                    self.counters.peer_losses += 1;
-                }
-                self.peer_lost = self.watchdog.is_lost();
-                if self.peer_lost && self.safe_command == SafeCommand::Zero {
-                    self.counters.safe_commands += 1;
-                    [0.0; 2]
-                } else {
-                    self.u_hold
-                }
-            }
-        };
         self.started = true;
         if self.plant.step(self.u_hold).is_err() {
             // No clock in lock-step: t_ns = 0 keeps the record out of the interval logs.
             return self.diverged(ring, 0);
         }
-        self.u_hold = next;
+        if let Some(u) = latched {
+            self.u_hold = u;
+        }
+        // Every lock-step period is on time; the controller's death is its END_OF_RUN or the wait limit.
+        self.watch_controller(latched.is_some(), true, false, &mut event);
         self.seq += 1;
         self.draw_lockstep();
         if event != PlantEvent::None {
