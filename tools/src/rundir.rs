@@ -21,8 +21,15 @@ pub struct OutputArgs {
 }
 
 /// Names (or suffixes) of what `turret run`, `turret sim` and `turret report` write into a run directory.
-const RUN_FILES: [&str; 7] =
-    ["config.toml", "trace.csv", "summary.json", "report.txt", "integrator.json", "rss.csv", "service-prefix"];
+const RUN_FILES: [&str; 7] = [
+    "config.toml",
+    "trace.csv",
+    "summary.json",
+    "report.txt",
+    "integrator.json",
+    "rss.csv",
+    turret_telemetry::SERVICE_PREFIX_FILE,
+];
 const RUN_SUFFIXES: [&str; 4] = [".hlog", "-status.json", ".svg", ".png"];
 
 /// What a process sets aside at start-up for its status file (`turret_rt::cli::reserve_status`), left behind
@@ -93,7 +100,7 @@ mod tests {
     fn a_run_is_refused_other_files_are_not_runs_and_overwrite_keeps_them() {
         let d = std::env::temp_dir().join(format!("turret-rundir-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
-        std::fs::write(d.join("notes.md"), "mine").unwrap();
+        std::fs::write(d.join("my-own-file.txt"), "mine").unwrap();
         claim(&d, false).unwrap();
         std::fs::write(d.join("trace.csv"), "x").unwrap();
         std::fs::write(d.join("wake_latency.hlog"), "x").unwrap();
@@ -103,7 +110,7 @@ mod tests {
         assert!(msg.contains("already holds a run") && msg.contains("trace.csv, wake_latency.hlog"), "{msg}");
         claim(&d, true).unwrap();
         assert_eq!(run_files(&d), Vec::<String>::new());
-        assert_eq!(std::fs::read_to_string(d.join("notes.md")).unwrap(), "mine");
+        assert_eq!(std::fs::read_to_string(d.join("my-own-file.txt")).unwrap(), "mine");
         std::fs::remove_dir_all(&d).unwrap();
     }
 

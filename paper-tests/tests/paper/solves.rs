@@ -155,6 +155,12 @@ fn care4_solves_a_system_whose_hamiltonian_determinant_underflows() {
     }
     assert_eq!(h.determinant(), 0.0, "det(H) must underflow for this test to mean anything");
     let p = care4(&d(a), &d(s), &d(q)).expect("solved unscaled");
+    assert_decoupled_roots(&p, a, s, q);
+}
+
+/// P of decoupled scalar Riccati equations 2 a p - s p^2 + q = 0: each diagonal entry is the stabilising
+/// root (a + sqrt(a^2 + s q)) / s, to 1e-10.
+fn assert_decoupled_roots(p: &Matrix4<f64>, a: [f64; 4], s: [f64; 4], q: [f64; 4]) {
     for i in 0..4 {
         let want = (a[i] + (a[i] * a[i] + s[i] * q[i]).sqrt()) / s[i];
         assert!((p[(i, i)] - want).abs() < 1e-10 * want, "p{i}{i} = {} want {want}", p[(i, i)]);
@@ -171,10 +177,7 @@ fn care4_solves_decoupled_scalars_spread_over_sixty_decades() {
     let q = [1.0, 0.5, 2.0, 3.0];
     let d = |v: [f64; 4]| Matrix4::from_diagonal(&Vector4::from_column_slice(&v));
     let p = care4(&d(a), &d(s), &d(q)).expect("solved");
-    for i in 0..4 {
-        let want = (a[i] + (a[i] * a[i] + s[i] * q[i]).sqrt()) / s[i];
-        assert!((p[(i, i)] - want).abs() < 1e-10 * want, "p{i}{i} = {} want {want}", p[(i, i)]);
-    }
+    assert_decoupled_roots(&p, a, s, q);
 }
 
 /// Numerical failure is a value: a Q holding NaN gives a NaN P from the linear solve, which the residual check

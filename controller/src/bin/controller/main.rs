@@ -285,6 +285,7 @@ fn run(args: Args) -> Result<u8, Fail> {
         ("clock_faults", c.clock_faults),
         ("live_changes_applied", live_counters.applied),
         ("live_changes_refused", live_counters.refused),
+        ("live_receive_errors", live_counters.receive_errors),
     ];
     shell.write_status(end, faults, counters, written.fault_counters, peer_watch.as_mut())?;
     if written.out.rows != c.cycles.saturating_sub(cycle.counters.lost_records) {
