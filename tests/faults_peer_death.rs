@@ -3,7 +3,8 @@
 //! - kill -9 of either process at a random cycle, 10 times in a row with the peer restarted each time: the
 //!   survivor applies its safe state within [`BOUND`] periods of the last period the dead peer served, counted
 //!   in sequence numbers and cycles (never wall time), with a silence window of 1000 periods, so that only the
-//!   death watcher can have been that fast;
+//!   death watcher can have been that fast; and every death was told by the dead process's life lock (the
+//!   kernel's robust-futex release at the start of the exit, rt/src/life.rs), not by the slower pidfd;
 //! - SIGSTOP of the controller for three silence windows, then SIGCONT: the controller reports no peer loss (it
 //!   was the one stopped, the plant kept publishing), the plant reports one (silence, not death) and recovers.
 
@@ -19,8 +20,8 @@ const KILLS: usize = 10;
 /// At most this many periods from the last period the dead peer served to the survivor's safe state: a quarter
 /// of the window, so a safe state within it can only have come from the death watcher, never from the silence
 /// count. Not a latency bound (tests never assert one): the figure itself is printed and reported in README
-/// ("The watchdog"): 2 to 7 periods on this VM, issue 11 asks for 2, and a loaded VM has given 11 (the kernel
-/// takes 1.3 to 6 ms and more from SIGKILL to the pidfd's notice for our RT processes, 0.24 ms for `sleep`).
+/// ("The watchdog"): 0 to 1 periods on this VM by the life lock (issue 11 asks for 2); the pidfd alone gave 2
+/// to 7 (the kernel takes 1.3 to 6 ms from SIGKILL to the pidfd's notice for our mlocked RT processes).
 const BOUND: u64 = LONG_WINDOW / 4;
 
 fn config(tmp: &TempDir, prefix: &str, window: Option<u64>) -> PathBuf {
@@ -126,6 +127,7 @@ fn plant_killed_ten_times_controller_goes_safe_on_the_death_not_the_window_and_r
     }
     let status = read_status(&c_args.out, "controller");
     assert_eq!(status.counter("peer_deaths"), KILLS as u64, "{:?}", status.counters);
+    assert_eq!(status.counter("peer_deaths_by_lock"), KILLS as u64, "every death told by the plant's life lock");
     assert_eq!(status.counter("peer_losses"), KILLS as u64, "{:?}", status.counters);
     let deaths = status.faults.iter().filter(|f| f.kind == "peer_loss" && f.detail.contains("process ended")).count();
     assert_eq!(deaths, KILLS, "peer_loss faults naming the death: {:?}", status.faults);
@@ -214,6 +216,7 @@ fn controller_killed_ten_times_plant_goes_safe_on_the_death_not_the_window_and_e
 
     let status = read_status(&p_args.out, "plant");
     assert_eq!(status.counter("peer_deaths"), KILLS as u64, "{:?}", status.counters);
+    assert_eq!(status.counter("peer_deaths_by_lock"), KILLS as u64, "every death told by the controller's life lock");
     assert_eq!(status.counter("peer_losses"), KILLS as u64, "{:?}", status.counters);
     let backs = status.faults.iter().filter(|f| f.kind == "peer_back").count();
     assert_eq!(backs, KILLS, "each new controller took over: {:?}", status.faults);

@@ -14,12 +14,16 @@
 //! - [`pool`]: the global allocator of both RT processes: TLSF over a locked pool on the RT threads;
 //! - [`ring`]: the fixed wait-free SPSC ring (rtrb) from the RT thread to its writer thread;
 //! - [`watchdog`]: the peer watchdog (silence counted over the owner's on-time periods, death immediate);
-//! - [`peer`]: the peer-death watcher (a pidfd of the peer's process, blocked on by a non-RT thread);
+//! - [`peer`]: the peer-death watcher (the peer's life lock or a pidfd of its process, blocked on by a non-RT
+//!   thread);
+//! - [`life`]: the life lock, a robust process-shared mutex each RT process holds, released by the kernel first
+//!   thing when the process dies;
 //! - [`trace_out`]: the trace's layout (decimation, rotation) from the configuration.
 
 pub mod cli;
 pub mod hlog;
 pub mod kernel;
+pub mod life;
 pub mod peer;
 pub mod pool;
 pub mod process;

@@ -1,9 +1,16 @@
 //! Peer death, seen from the peer's process itself: a non-RT thread finds the process that publishes to us
-//! (through a [`PeerDirectory`], e.g. iceoryx2's record of the service's publisher and its node), opens a
-//! pidfd of it and blocks in `poll` on that pidfd. When the process ends (kill -9, crash or exit) the pidfd
-//! turns readable and the thread sets a flag that the RT loop reads with one atomic load per period: wait-free,
-//! no syscall on the RT thread, and independent of what the peer is (plant-emu, a driver in Python or C), as
-//! long as it publishes on our service.
+//! (through a [`PeerDirectory`], e.g. iceoryx2's record of the service's publisher and its node) and blocks
+//! until that process ends (kill -9, crash or exit), then sets a flag that the RT loop reads with one atomic
+//! load per period: wait-free, no syscall on the RT thread.
+//!
+//! Two signals, the faster one first:
+//! - the peer's **life lock** ([`crate::life`]), when the peer's process holds its role's slot: the kernel
+//!   releases it first thing in the exit, about 0.1 ms after a kill -9. plant-emu and the controller hold one;
+//! - a **pidfd** of the publisher's process, for any peer (a driver in Python or C that holds no life lock):
+//!   it turns readable only after the kernel tore the address space down (1.3-6 ms for an mlocked process).
+//!
+//! The lock is watched only once its holder's pid is the publisher's, and an orderly release (unlock) sends the
+//! watcher back to the pidfd, so a lock never speaks for another process than the one publishing.
 //!
 //! The peer may start after us and be restarted after its death: while no live peer is watched the thread looks
 //! for a new publisher every [`RESCAN`], and acquiring one clears the flag.
@@ -17,6 +24,8 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU8, AtomicU64, Ordering};
 use std::time::Duration;
+
+use crate::life::{Holder, LifeSegment, Role, Wait};
 
 /// How often the thread looks for a new publisher while no live peer is watched (and how long it blocks on a
 /// watched peer's pidfd before it checks its stop flag).
@@ -65,6 +74,10 @@ struct Shared {
     pid: AtomicI32,
     /// errno of a failed pidfd_open on a live peer (then only the silence window detects a lost peer).
     unwatchable: AtomicI32,
+    /// Deaths told by the peer's life lock (the rest by its pidfd).
+    deaths_by_lock: AtomicU64,
+    /// Error number of a life lock that could not be waited on (then the pidfd watched that peer).
+    lock_broken: AtomicI32,
 }
 
 /// What the RT loop holds: one atomic load per period.
@@ -92,13 +105,23 @@ pub struct PeerWatch {
 }
 
 impl PeerWatch {
-    /// Starts watching the peer `directory` names.
+    /// Starts watching the peer `directory` names, by its pidfd only.
     pub fn spawn(name: &str, directory: impl PeerDirectory) -> std::io::Result<PeerWatch> {
+        Self::spawn_with_life(name, directory, None)
+    }
+
+    /// Starts watching the peer `directory` names, by the slot `life` of the segment where its process holds
+    /// one, by its pidfd where not.
+    pub fn spawn_with_life(
+        name: &str,
+        directory: impl PeerDirectory,
+        life: Option<(LifeSegment, Role)>,
+    ) -> std::io::Result<PeerWatch> {
         let shared = Arc::new(Shared::default());
         let s = shared.clone();
         let thread = std::thread::Builder::new().name(name.into()).spawn(move || {
             leave_rt_cpu();
-            watch(&s, directory)
+            watch(&s, directory, life)
         })?;
         Ok(PeerWatch { shared, thread: Some(thread) })
     }
@@ -113,6 +136,11 @@ impl PeerWatch {
         self.shared.deaths.load(Ordering::Relaxed)
     }
 
+    /// Of [`PeerWatch::deaths`], those told by the peer's life lock.
+    pub fn deaths_by_lock(&self) -> u64 {
+        self.shared.deaths_by_lock.load(Ordering::Relaxed)
+    }
+
     /// Peer processes acquired (1 for a peer that never restarted).
     pub fn acquired(&self) -> u64 {
         self.shared.acquired.load(Ordering::Relaxed)
@@ -121,7 +149,13 @@ impl PeerWatch {
     /// Why a live peer could not be watched, if it could not (then only the silence window applies).
     pub fn fault(&self) -> Option<String> {
         match self.shared.unwatchable.load(Ordering::Relaxed) {
-            0 => None,
+            0 => match self.shared.lock_broken.load(Ordering::Relaxed) {
+                0 => None,
+                e => Some(format!(
+                    "the peer's life lock could not be waited on ({}); its death was seen by its pidfd",
+                    rustix::io::Errno::from_raw_os_error(e)
+                )),
+            },
             e => {
                 let e = rustix::io::Errno::from_raw_os_error(e);
                 Some(format!(
@@ -182,9 +216,41 @@ fn ended(fd: &rustix::fd::OwnedFd, d: Duration) -> bool {
     }
 }
 
-fn watch(s: &Shared, mut dir: impl PeerDirectory) {
+/// The peer's slot in the life segment; reopened when the segment was made anew (its last user removed it).
+struct Life {
+    seg: LifeSegment,
+    role: Role,
+}
+
+impl Life {
+    /// Whether the slot is held by `pid` now, or `pid` died holding it (then `Err`).
+    fn held_by(&mut self, pid: i32) -> Result<bool, ()> {
+        if !self.seg.is_current()
+            && let Ok(seg) = LifeSegment::open(self.seg.path())
+        {
+            self.seg = seg;
+        }
+        match self.seg.holder(self.role) {
+            Holder::Held(p) => Ok(p == pid),
+            Holder::Died(p) if p == pid => Err(()),
+            Holder::Died(_) | Holder::Free => Ok(false),
+        }
+    }
+}
+
+/// The peer being watched.
+struct Watched {
+    node: u128,
+    pid: i32,
+    fd: rustix::fd::OwnedFd,
+    /// Its process holds its life lock: wait on that, not on the pidfd.
+    by_lock: bool,
+}
+
+fn watch(s: &Shared, mut dir: impl PeerDirectory, life: Option<(LifeSegment, Role)>) {
+    let mut life = life.map(|(seg, role)| Life { seg, role });
     let own_pid = std::process::id() as i32;
-    let mut watched: Option<(u128, i32, rustix::fd::OwnedFd)> = None;
+    let mut watched: Option<Watched> = None;
     // The node last seen dead: its publisher stays listed until someone cleans it up.
     let mut dead_node: Option<u128> = None;
     let die = |s: &Shared| {
@@ -199,9 +265,40 @@ fn watch(s: &Shared, mut dir: impl PeerDirectory) {
         s.unwatchable.store(e.raw_os_error(), Ordering::Relaxed);
     };
     while !s.stop.load(Ordering::Relaxed) {
-        if let Some((node, pid, fd)) = &watched {
-            if ended(fd, BLOCK) {
-                let (node, pid) = (*node, *pid);
+        if let Some(w) = &mut watched {
+            // The peer may take its lock after it started publishing: look each round until it holds it.
+            let mut lock_death = false;
+            if !w.by_lock
+                && let Some(l) = &mut life
+            {
+                match l.held_by(w.pid) {
+                    Ok(held) => w.by_lock = held,
+                    Err(()) => lock_death = true,
+                }
+            }
+            if !lock_death && w.by_lock {
+                let l = life.as_mut().expect("by_lock is set only with a life segment");
+                match l.seg.wait(l.role, BLOCK) {
+                    Wait::Held => {}
+                    Wait::Died(_) => lock_death = true,
+                    // An orderly end (or a lock no longer usable): the pidfd tells when the process is gone.
+                    Wait::Released => w.by_lock = false,
+                    Wait::Broken(e) => {
+                        s.lock_broken.store(e, Ordering::Relaxed);
+                        w.by_lock = false;
+                        life = None;
+                    }
+                }
+            }
+            if lock_death {
+                // The kernel marks the lock only when its holder thread dies: no liveness check needed (the
+                // node's own lock is released later in the same exit).
+                dead_node = Some(w.node);
+                watched = None;
+                s.deaths_by_lock.fetch_add(u64::from(s.state.load(Ordering::Acquire) != DEAD), Ordering::Relaxed);
+                die(s);
+            } else if !w.by_lock && ended(&w.fd, BLOCK) {
+                let (node, pid) = (w.node, w.pid);
                 watched = None;
                 // The node's liveness lock is released before the pidfd turns readable: a node still alive
                 // means the pid was not the peer's.
@@ -235,7 +332,7 @@ fn watch(s: &Shared, mut dir: impl PeerDirectory) {
                 s.pid.store(p.pid, Ordering::Relaxed);
                 s.acquired.fetch_add(1, Ordering::Relaxed);
                 s.state.store(ALIVE, Ordering::Release);
-                watched = Some((p.node, p.pid, fd));
+                watched = Some(Watched { node: p.node, pid: p.pid, fd, by_lock: false });
             }
             // No such pid here yet a live node (another pid namespace), or no pidfd support: report, keep trying.
             (Err(e), _) => {

@@ -6,13 +6,14 @@
 //! 3. [`Shell::enter_rt`]: the RT settings (none in lock-step) and the `--require-rt` refusal, before any shared
 //!    memory is touched;
 //! 4. [`Ports::open`]: the iceoryx2 node, the dead nodes' clean-up, one publisher and one subscriber;
-//!    [`Shell::watch_peer`]: the peer-death watcher (run mode);
+//!    [`Shell::watch_peer`]: this process's life lock and the peer-death watcher (run mode);
 //! 5. [`Shell::enter_pool`]: the locked allocation pool, entered for the loop;
 //! 6. the process's loop;
 //! 7. [`Shell::write_error_faults`] and [`Shell::write_status`]: the status file, with the faults and counters
-//!    every process reports.
+//!    every process reports; [`Shell::release_life`]: the orderly end, last.
 
 use crate::cli::{Fail, fail};
+use crate::life::{LifeHold, LifeSegment, Role};
 use crate::peer::PeerWatch;
 use crate::setup::RtRequest;
 use crate::signal;
@@ -64,6 +65,10 @@ pub struct Shell {
     pub rt: RtSettings,
     /// Why the locked pool could not be had, if so ([`crate::pool::install_default`]).
     pool_warning: Option<String>,
+    /// This process's role in the life segment, held by the thread that runs the loop ([`Shell::watch_peer`]).
+    life: Option<LifeHold>,
+    /// Why the life segment could not be used, if so: the peer then sees our death, and we its, by pidfd only.
+    life_warning: Option<String>,
 }
 
 impl Shell {
@@ -74,7 +79,15 @@ impl Shell {
         crate::cli::reserve_status(out, id.process)
             .with_context(|| format!("cannot set the status file's room aside in {}", out.display()))?;
         signal::install_stop_handler().map_err(|e| fail(1, e))?;
-        Ok(Shell { id, lockstep, out: out.to_path_buf(), rt: crate::setup::none(), pool_warning: None })
+        Ok(Shell {
+            id,
+            lockstep,
+            out: out.to_path_buf(),
+            rt: crate::setup::none(),
+            pool_warning: None,
+            life: None,
+            life_warning: None,
+        })
     }
 
     /// The RT settings of the calling thread on `cpu` at SCHED_FIFO `priority`, with `rt`'s mlockall and
@@ -106,18 +119,54 @@ impl Shell {
         Ok(())
     }
 
-    /// The peer-death watcher of the publisher on `ports`' subscribed service, on its own non-RT thread
-    /// `thread_name`; None in lock-step (the peer's silence there is the lock-step wait's business).
+    /// Takes this process's `role` in the life segment of `rt`'s service prefix on the calling thread (the one
+    /// that runs the loop, until [`Shell::release_life`] or the process's end), so that the peer sees our death
+    /// at its start; then the peer-death watcher of the publisher on `ports`' subscribed service, on its own
+    /// non-RT thread `thread_name`, by the peer's slot of the same segment where it holds one and by its pidfd.
+    /// None in lock-step (the peer's silence there is the lock-step wait's business). A segment that cannot be
+    /// used is said on stderr and in the status (`life_lock`); deaths are then seen by pidfd only.
     pub fn watch_peer<P: Payload, S: Payload>(
-        &self,
+        &mut self,
         ports: &Ports<P, S>,
         thread_name: &str,
+        role: Role,
+        rt: &RtConfig,
     ) -> Result<Option<PeerWatch>, Fail> {
         if self.lockstep {
             return Ok(None);
         }
+        let path = crate::life::segment_path(&rt.ipc_root_dir, &rt.service_prefix);
+        let watched = match LifeHold::acquire(&path, role) {
+            Ok(hold) => {
+                self.life = Some(hold);
+                LifeSegment::open(&path).map(|seg| (seg, role.other()))
+            }
+            Err(e) => Err(e),
+        };
+        let life = match watched {
+            Ok(w) => Some(w),
+            Err(e) => {
+                let w = format!(
+                    "life segment {} unusable for the {} role: {e}; deaths are seen by pidfd only (slower)",
+                    path.display(),
+                    role.name()
+                );
+                eprintln!("{}: {w}", self.id.name);
+                self.life_warning = Some(w);
+                None
+            }
+        };
         let dir = ipc_types::peer::ServicePublisher::new(ports.sub_service.clone(), &ports.node);
-        Ok(Some(PeerWatch::spawn(thread_name, dir).context("cannot start the peer watcher")?))
+        Ok(Some(PeerWatch::spawn_with_life(thread_name, dir, life).context("cannot start the peer watcher")?))
+    }
+
+    /// The orderly end of a run: gives this process's life-segment role back, so the peer reads the end that
+    /// follows as an exit, not a crash (it then learns of it by pidfd). Without it the process's end releases
+    /// the role as a death (an error exit is one, for the peer).
+    pub fn release_life(&mut self) {
+        if let Some(h) = self.life.take() {
+            h.release();
+        }
     }
 
     /// The locked TLSF pool for the loop (iceoryx2's per-loan Rc is its only use), entered on the calling thread
@@ -174,8 +223,13 @@ impl Shell {
         for f in &self.rt.failures {
             faults.push(FaultEvent { t_s: 0.0, cycle: 0, kind: "rt_setting".into(), detail: f.clone() });
         }
+        if let Some(w) = &self.life_warning {
+            faults.push(FaultEvent { t_s: 0.0, cycle: 0, kind: "life_lock".into(), detail: w.clone() });
+        }
+        let mut deaths_by_lock = None;
         if let Some(detail) = peer_watch.and_then(|w| {
             w.stop();
+            deaths_by_lock = Some(w.deaths_by_lock());
             w.fault()
         }) {
             faults.push(FaultEvent { t_s: 0.0, cycle: end.cycles, kind: "peer_watch".into(), detail });
@@ -188,6 +242,7 @@ impl Shell {
             counters: counters
                 .into_iter()
                 .chain([("clock_read_errors", crate::clock_read_errors().0)])
+                .chain(deaths_by_lock.map(|n| ("peer_deaths_by_lock", n)))
                 .chain(crate::pool::status_counters())
                 .map(|(k, v)| (k.to_string(), v))
                 .chain(fault_counters)

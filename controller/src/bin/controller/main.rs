@@ -126,8 +126,9 @@ fn run(args: Args) -> Result<u8, Fail> {
     let mut cycle = Cycle::new(law, config.controller.watchdog_periods)
         .with_schedule(schedule, config.controller.on_peer_loss)
         .with_live(live_link);
-    // The plant's death, seen from its process (a pidfd of the state publisher's), off the RT thread.
-    let mut peer_watch = shell.watch_peer(&ports, "controller-peer")?;
+    // Our life lock for the plant to watch; the plant's death seen from its process (its life lock, else a pidfd
+    // of the state publisher's), off the RT thread.
+    let mut peer_watch = shell.watch_peer(&ports, "controller-peer", turret_rt::life::Role::Controller, &config.rt)?;
     if let Some(w) = &peer_watch {
         cycle = cycle.with_peer(w.flag());
     }
@@ -299,5 +300,6 @@ fn run(args: Args) -> Result<u8, Fail> {
     }
     drop(peer_watch);
     drop(ports);
+    shell.release_life();
     Ok(code)
 }

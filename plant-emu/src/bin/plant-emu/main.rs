@@ -127,8 +127,9 @@ fn run(args: Args) -> Result<u8, Fail> {
     let (publisher, subscriber) = (&ports.publisher, &ports.subscriber);
 
     let mut pl = PlantLoop::new(Plant::new(&config), &config);
-    // The controller's death, seen from its process (a pidfd of the command publisher's), off the RT thread.
-    let mut peer_watch = shell.watch_peer(&ports, "plant-peer")?;
+    // Our life lock for the controller to watch; the controller's death seen from its process (its life lock,
+    // else a pidfd of the command publisher's), off the RT thread.
+    let mut peer_watch = shell.watch_peer(&ports, "plant-peer", turret_rt::life::Role::Plant, &config.rt)?;
     if let Some(w) = &peer_watch {
         pl = pl.with_peer(w.flag());
     }
@@ -223,5 +224,6 @@ fn run(args: Args) -> Result<u8, Fail> {
     shell.write_status(end, faults, counters, written.fault_counters, peer_watch.as_mut())?;
     drop(peer_watch);
     drop(ports);
+    shell.release_life();
     Ok(code)
 }
