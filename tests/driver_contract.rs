@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 use turret_tests::{
-    Finished, Proc, RtArgs, TempDir, rt_lock, run_to_end, spawn_plant, turret_bin, unique_prefix, workspace_root,
+    Finished, Proc, RtArgs, TempDir, flag_runs, flags, read_status, read_trace, rt_lock, run_to_end, spawn_controller,
+    spawn_plant, turret_bin, unique_prefix, workspace_root,
 };
 
 const CLAUSES: [&str; 8] = [
@@ -219,4 +220,56 @@ fn python_driver_in_lockstep_gives_the_simulators_trace() {
         }
     }
     eprintln!("python lock-step vs sim: largest angle difference {worst:e} rad over {} rows", a.len());
+}
+
+/// The Python driver holds its life lock (docs/driver-contract.md, "The life lock"): killed with -9 while the
+/// controller runs with a silence window of 1000 periods, its death is told by the lock (the kernel's release
+/// at the start of the exit), the controller holds the safe command, and the segment is removed at the end.
+#[test]
+fn a_killed_python_driver_is_seen_dead_by_its_life_lock() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("py-kill9");
+    let prefix = unique_prefix("py-kill9");
+    let cfg = tmp.write_config(
+        "cfg.toml",
+        &format!(
+            "[rt]\nservice_prefix = \"{prefix}\"\n[controller]\nwatchdog_periods = 1000\non_peer_loss = \"wait\"\n"
+        ),
+    );
+    let cfg_s = cfg.to_str().unwrap().to_string();
+    let mut driver = start_python(&tmp, "python-driver", &python_driver(), &["--config", &cfg_s], &prefix);
+    let mut c_args = RtArgs::new(&tmp.subdir("controller"), &prefix);
+    c_args.config = Some(cfg.clone());
+    c_args.duration_s = Some(60.0);
+    let mut controller = spawn_controller("controller", &c_args);
+    std::thread::sleep(Duration::from_millis(2500));
+    assert!(driver.is_running(), "the driver ended early:\n{}", driver.stderr());
+    assert!(!driver.stderr().contains("no life lock"), "{}", driver.stderr());
+    driver.kill9();
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(controller.is_running(), "controller ended early:\n{}", controller.stderr());
+    controller.signal(nix::sys::signal::Signal::SIGTERM);
+    controller.expect_exit(Duration::from_secs(20), 0);
+
+    let status = read_status(&c_args.out, "controller");
+    assert_eq!(status.counter("peer_deaths"), 1, "{:?}", status.counters);
+    assert_eq!(status.counter("peer_deaths_by_lock"), 1, "told by the driver's life lock: {:?}", status.counters);
+    let rows = read_trace(&c_args.out);
+    let stale = flag_runs(&rows, flags::STALE_INPUT).into_iter().max_by_key(|r| r.1).expect("an outage");
+    let first_safe = (stale.0..stale.0 + stale.1).find(|&i| rows[i].flags & flags::SAFE_COMMAND != 0);
+    let first_safe = first_safe.expect("the safe command after the driver's death");
+    eprintln!("python driver kill: safe command {} cycle(s) after its last state", first_safe + 1 - stale.0);
+    assert!(first_safe + 1 - stale.0 <= 250, "safe command by the death, not the 1000-period window");
+    assert!(rows[first_safe..].iter().all(|r| r.flags & flags::SAFE_COMMAND != 0 && r.u_v == [0.0, 0.0]));
+    let readable: String = prefix
+        .chars()
+        .take(64)
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .collect();
+    let left: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&format!("turret-life.{readable}.")))
+        .collect();
+    assert!(left.is_empty(), "the controller, last out, removes the life segment: {left:?}");
 }

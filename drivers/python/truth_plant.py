@@ -378,6 +378,14 @@ def main(argv=None, faults=None):
         eprint(str(e))
         return 1
 
+    life = None
+    if not args.lockstep:
+        # The controller then sees this driver's death at its start, not after the kernel's whole exit.
+        try:
+            life = td.hold_life_lock(rt["service_prefix"], rt.get("ipc_root_dir", ""))
+        except OSError as e:
+            eprint("no life lock (%s); the controller sees this driver's death by its pidfd only" % e)
+
     drv = Driver(TruthPlant(cfg), ports, cfg, faults)
     started = time.monotonic()
     exit_reason, code = "completed", 0
@@ -420,6 +428,8 @@ def main(argv=None, faults=None):
     if code == 1:
         eprint("the integration produced a non-finite state at t = %s s; stopped" % drv.plant.time_s())
     ports.close()
+    if life is not None:
+        life.release()
 
     wake = percentiles(drv.wakes)
     if wake:

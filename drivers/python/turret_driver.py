@@ -8,6 +8,9 @@ drivers/python/requirements.txt; the services of two iceoryx2 versions need not 
     ports = td.open_driver_ports(prefix, period_ns)      # raises td.ContractError on a foreign service
     ports.publish_state(td.StateSample(seq=k, ...))
     cmd = ports.newest_command()                          # None when nothing arrived
+    life = td.hold_life_lock(prefix)                      # the controller sees a crash at once (optional)
+    ...
+    life.release()                                        # only on an orderly end
 
 A ContractError names the service and the setting; a driver should print it and exit 2, as the Rust
 processes do.
@@ -251,6 +254,133 @@ class DriverPorts:
 
 def open_driver_ports(prefix, period_ns, root_dir="", node_name="python_driver"):
     return DriverPorts(prefix, period_ns, root_dir, node_name)
+
+
+# --- the life lock (docs/driver-contract.md, "The life lock") ----------------------------------------------
+
+_LIFE_MAGIC = b"TURRLIFE"
+_LIFE_VERSION = 1
+_LIFE_BYTES = 4096
+_LIFE_SLOT = {"controller": 16, "plant": 64}
+_EBUSY, _EOWNERDEAD = 16, 130
+
+
+def life_segment_path(prefix, root_dir=""):
+    """/dev/shm/turret-life.<readable prefix>.<FNV-1a 64 of root, NUL, prefix>."""
+    readable = "".join(c if (c.isascii() and c.isalnum()) or c in "-_" else "_" for c in prefix[:64])
+    h = 0xCBF29CE484222325
+    for b in root_dir.encode() + b"\0" + prefix.encode():
+        h = ((h ^ b) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
+    return "/dev/shm/turret-life.%s.%016x" % (readable, h)
+
+
+def _create_life_segment(path):
+    import mmap
+
+    tmp = "%s.tmp-%d-py" % (path, os.getpid())
+    fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        os.ftruncate(fd, _LIFE_BYTES)
+        m = mmap.mmap(fd, _LIFE_BYTES)
+        buf = (ctypes.c_char * _LIFE_BYTES).from_buffer(m)
+        base = ctypes.addressof(buf)
+        ctypes.memmove(base, _LIFE_MAGIC, 8)
+        ctypes.c_uint32.from_address(base + 8).value = _LIFE_VERSION
+        ctypes.c_uint32.from_address(base + 12).value = 40
+        attr = ctypes.create_string_buffer(8)
+        _libc.pthread_mutexattr_init(attr)
+        _libc.pthread_mutexattr_setpshared(attr, 1)  # PTHREAD_PROCESS_SHARED
+        _libc.pthread_mutexattr_setrobust(attr, 1)  # PTHREAD_MUTEX_ROBUST
+        for off in _LIFE_SLOT.values():
+            if _libc.pthread_mutex_init(ctypes.c_void_p(base + off), attr) != 0:
+                raise OSError("pthread_mutex_init failed for the life segment %s" % path)
+        _libc.pthread_mutexattr_destroy(attr)
+        del buf
+        m.close()
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            pass
+    finally:
+        os.close(fd)
+        os.unlink(tmp)
+
+
+class LifeLock:
+    """This process's role held in the life segment: the controller sees our death at its start (the kernel
+    releases a dead thread's robust mutexes first thing). Hold it on the thread that runs the loop."""
+
+    def __init__(self, path, role="plant"):
+        import mmap
+
+        self.path, self.role = path, role
+        deadline = time.monotonic() + 0.2
+        while True:
+            try:
+                fd = os.open(path, os.O_RDWR)
+            except FileNotFoundError:
+                _create_life_segment(path)
+                continue
+            st = os.fstat(fd)
+            if st.st_size != _LIFE_BYTES or st.st_uid != os.geteuid():
+                os.close(fd)
+                raise OSError("%s is not a life segment of this user (size %d, uid %d)" % (path, st.st_size, st.st_uid))
+            self._map = mmap.mmap(fd, _LIFE_BYTES)
+            os.close(fd)
+            self._buf = (ctypes.c_char * _LIFE_BYTES).from_buffer(self._map)
+            base = ctypes.addressof(self._buf)
+            if (ctypes.string_at(base, 8) != _LIFE_MAGIC or ctypes.c_uint32.from_address(base + 8).value != _LIFE_VERSION
+                    or ctypes.c_uint32.from_address(base + 12).value != 40):
+                raise OSError("%s is not a turret-arc life segment of this version" % path)
+            self._mutex = ctypes.c_void_p(base + _LIFE_SLOT[role])
+            self._pid = ctypes.c_int32.from_address(base + _LIFE_SLOT[role] + 40)
+            r = _libc.pthread_mutex_trylock(self._mutex)
+            if r == _EOWNERDEAD:
+                _libc.pthread_mutex_consistent(self._mutex)
+            elif r == _EBUSY and time.monotonic() < deadline:
+                self._drop_map()
+                time.sleep(0.001)
+                continue
+            elif r != 0:
+                self._drop_map()
+                raise OSError("the %s role of %s is held by another live process (trylock: %d)" % (role, path, r))
+            if not os.path.exists(path) or os.stat(path).st_ino != st.st_ino:
+                # Removed by the other side's orderly end meanwhile: lock the file there is now.
+                _libc.pthread_mutex_unlock(self._mutex)
+                self._drop_map()
+                continue
+            self._pid.value = os.getpid()
+            return
+
+    def _drop_map(self):
+        self._mutex = self._pid = None
+        del self._buf
+        self._map.close()
+
+    def release(self):
+        """The orderly end. Never call it on an error exit: the lock left held tells the controller."""
+        if self._mutex is None:
+            return
+        self._pid.value = 0
+        # The last one out removes the file: both slots ours means nobody else uses it.
+        other = "controller" if self.role == "plant" else "plant"
+        other_mutex = ctypes.c_void_p(ctypes.addressof(self._buf) + _LIFE_SLOT[other])
+        r = _libc.pthread_mutex_trylock(other_mutex)
+        if r == _EOWNERDEAD:
+            _libc.pthread_mutex_consistent(other_mutex)
+        if r in (0, _EOWNERDEAD):
+            try:
+                os.unlink(self.path)
+            except OSError:
+                pass
+            _libc.pthread_mutex_unlock(other_mutex)
+        _libc.pthread_mutex_unlock(self._mutex)
+        self._drop_map()
+
+
+def hold_life_lock(prefix, root_dir="", role="plant"):
+    """Holds ``role``'s slot of the prefix's life segment; raises OSError naming the file when it cannot."""
+    return LifeLock(life_segment_path(prefix, root_dir), role)
 
 
 # --- clocks --------------------------------------------------------------------------------------------------

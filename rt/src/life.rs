@@ -578,6 +578,22 @@ mod tests {
     }
 
     #[test]
+    fn the_layout_is_the_one_docs_driver_contract_gives_drivers() {
+        assert_eq!(std::mem::offset_of!(Segment, version), 8);
+        assert_eq!(std::mem::offset_of!(Segment, mutex_bytes), 12);
+        assert_eq!(std::mem::offset_of!(Segment, slots), 16);
+        assert_eq!(size_of::<libc::pthread_mutex_t>(), 40);
+        assert_eq!(size_of::<Slot>(), 48);
+        assert_eq!(std::mem::offset_of!(Slot, holder_pid), 40);
+        assert_eq!(std::mem::offset_of!(Segment, releases), 112);
+        // The path's hash, computed by hand for a prefix of one byte and an empty root: FNV-1a over [0, b'a'].
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        h = (h ^ 0).wrapping_mul(0x0100_0000_01b3);
+        h = (h ^ u64::from(b'a')).wrapping_mul(0x0100_0000_01b3);
+        assert_eq!(segment_path("", "a"), PathBuf::from(format!("/dev/shm/turret-life.a.{h:016x}")));
+    }
+
+    #[test]
     fn paths_differ_by_prefix_and_root_and_keep_to_one_file_name() {
         let a = segment_path("", "turret/a");
         assert_ne!(a, segment_path("", "turret_a"), "prefixes that read alike");
