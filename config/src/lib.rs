@@ -245,8 +245,9 @@ pub struct PlantConfig {
     /// `plant.bb_nm_s_per_rad`: viscous friction Bb (nominal), N m s/rad.
     pub bb_nm_s_per_rad: f64,
     /// Silence window: ticks the emulator ran on time without a fresh command before it applies `safe_command`
-    /// (the controller's death is seen at once, whatever this is). 50: over twice the longest stall measured on
-    /// the 2-vCPU VM (26 ms), so a stall of the controller alone is not taken for a lost one (README, Faults).
+    /// (the controller's death is seen at once, whatever this is). 200: twice the longest stall of one process
+    /// measured on the 2-vCPU VM (100 ms), so a stall of the controller alone is not taken for a lost one
+    /// (README, "The watchdog").
     pub watchdog_periods: u32,
     /// `plant.safe_command`: what the emulator applies once its watchdog fires (`zero` or `hold`).
     pub safe_command: SafeCommand,
@@ -276,7 +277,7 @@ impl Default for PlantConfig {
             a0_rad: 0.6f64.asin(),
             ba_nm_s_per_rad: 0.0153,
             bb_nm_s_per_rad: 0.0063,
-            watchdog_periods: 50,
+            watchdog_periods: 200,
             safe_command: SafeCommand::Zero,
         }
     }
@@ -376,7 +377,7 @@ pub struct ControllerConfig {
     /// `controller.lqr_r_diag`: the diagonal of the LQR weight R~.
     pub lqr_r_diag: [f64; 2],
     /// Silence window: cycles the controller ran on time without a fresh state before it publishes the safe
-    /// command (the plant's death is seen at once, whatever this is). Default 50, as `plant.watchdog_periods`.
+    /// command (the plant's death is seen at once, whatever this is). Default 200, as `plant.watchdog_periods`.
     pub watchdog_periods: u32,
     /// `controller.on_peer_loss`: what the controller does after its watchdog fired (`wait` or `exit`).
     pub on_peer_loss: PeerLossPolicy,
@@ -406,7 +407,7 @@ impl Default for ControllerConfig {
             alpha_hat_under_saturation: AlphaHatUnderSaturation::Paper,
             lqr_q_diag: [1.0; 4],
             lqr_r_diag: [1.0; 2],
-            watchdog_periods: 50,
+            watchdog_periods: 200,
             on_peer_loss: PeerLossPolicy::Wait,
             max_abs_angle_rad: 1.0e3,
             max_abs_rate_rad_s: 1.0e3,
