@@ -4,12 +4,16 @@
 # physics and RK4 is built and run against the fast test selection, the `paper-tests` package (the paper's
 # formulas evaluated again, closed forms, RK4's known solution). A mutant those tests do not notice is a
 # "missed" one; equivalent mutants are excluded in .cargo/mutants.toml, each with its reason.
-# The peer watchdog (rt/src/watchdog.rs) is its own group, run against its unit tests.
-# Not part of .ci/run: 82 min for the five groups on the shared 2-core VM at load 3-10 (README, "Mutation testing").
+# The peer watchdog (rt/src/watchdog.rs) is its own group, run against its unit tests, and so is the controller
+# cycle's pure core (controller/src/bin/controller/cycle/decide.rs: admission of a state, the watchdog's inputs,
+# the command, flags, counters, event and replay record), against its unit tests in the controller binary.
+# Not part of .ci/run: 82 min for the first five groups on the shared 2-core VM at load 3-10 (README,
+# "Mutation testing").
 #
 # usage: benches/scripts/mutants.sh [--group NAME]... [--jobs N] [--out DIR] [--iterate] [-- more cargo-mutants options]
 #   --group NAME one file group (repeatable; default all): law, model, physics, lqr-solve (against paper-tests),
-#                watchdog (rt/src/watchdog.rs against turret-rt's unit tests of the watchdog)
+#                watchdog (rt/src/watchdog.rs against turret-rt's unit tests of the watchdog), cycle (the
+#                controller cycle's decide.rs against its unit tests, `--bin controller cycle::decide::`)
 #   --jobs N     parallel build directories (default 2; each is a copy of the tree with its own target/)
 #   --out DIR    where each group's mutants.out/ goes, as DIR/NAME/mutants.out (default target/mutants-run)
 #   --iterate    only the mutants not caught by the previous run in DIR/NAME (after adding tests)
@@ -22,10 +26,10 @@ jobs=2
 out="$root/target/mutants-run"
 iterate=()
 groups=()
-all_groups=(law model physics lqr-solve watchdog)
+all_groups=(law model physics lqr-solve watchdog cycle)
 
 usage() {
-    sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'
+    sed -n '2,20p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'
     exit "${1:-2}"
 }
 
@@ -55,6 +59,7 @@ files_of() {
     physics) echo plant-emu/physics/src/lib.rs plant-emu/physics/src/physics.rs ;;
     lqr-solve) echo controller/law/src/lqr.rs controller/law/src/solve.rs ;;
     watchdog) echo rt/src/watchdog.rs ;;
+    cycle) echo controller/src/bin/controller/cycle/decide.rs ;;
     *) return 1 ;;
     esac
 }
@@ -65,9 +70,9 @@ done
 cd "$root"
 # cargo-mutants' baseline runs the mutated package's own tests (turret-law's, turret-physics'), not the
 # selection: check the selection on the unmutated tree here, with the profile the mutants use. (The watchdog's
-# baseline is its selection: the mutated package is the tested one.)
+# and the cycle's baselines are their selections: the mutated package is the tested one.)
 for g in "${groups[@]}"; do
-    if [ "$g" != watchdog ]; then
+    if [ "$g" != watchdog ] && [ "$g" != cycle ]; then
         echo "mutants.sh: unmutated tree: cargo test --profile mutants -p paper-tests"
         cargo test --profile mutants -p paper-tests --quiet >/dev/null
         break
@@ -82,6 +87,11 @@ for g in "${groups[@]}"; do
         # other tests take the shared RT lock and iceoryx2 services).
         selection=(--test-package turret-rt)
         test_args=(--lib watchdog::)
+    elif [ "$g" = cycle ]; then
+        # The cycle's pure core, in the controller binary: its unit tests (no port, clock or RT lock; the
+        # binary's allocation and fuzz tests open iceoryx2 services and are left out).
+        selection=(--test-package controller)
+        test_args=(--bin controller cycle::decide::)
     else
         # The paper's formulas evaluated independently, closed forms, RK4's known solution.
         selection=(--test-package paper-tests)
