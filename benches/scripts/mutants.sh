@@ -68,6 +68,8 @@ for g in "${groups[@]}"; do
 done
 
 cd "$root"
+# cargo-mutants creates its output directory, not the parents: a fresh tree has no target/mutants-run yet.
+mkdir -p "$out"
 # cargo-mutants' baseline runs the mutated package's own tests (turret-law's, turret-physics'), not the
 # selection: check the selection on the unmutated tree here, with the profile the mutants use. (The watchdog's
 # and the cycle's baselines are their selections: the mutated package is the tested one.)
