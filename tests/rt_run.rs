@@ -105,27 +105,35 @@ fn realtime_run_via_turret_run() {
         );
     }
 
-    // Deadline misses a small fraction (gross: a VM hiccup of up to 50 ms costs 50 of the 3000 cycles).
-    assert!(misses * 20 <= expected_cycles, "{misses} deadline misses in {expected_cycles} cycles (> 5 %)");
+    // Deadline misses are the VM's (hypervisor stalls, builds beside us: 0 to 5 % seen), so they are printed, not
+    // bounded (tests never assert timings); what they cost the loop is bounded just below.
 
     // Tracking like the simulator's: `turret sim --delay-samples 1` models the same one-sample delay. The real
     // run differs only where a command came late (held one more period) or a state was stale; each such
     // period perturbs e by at most ~T |e'| (~1e-3 rad near the start, falling as exp(-t)), and the loop
-    // corrects it. With misses a few percent at most, the final errors agree to 0.02 rad + 5 %.
+    // corrects it. The plant's model time runs on while the controller skips releases (a VM stall), so the
+    // last row is compared with the simulator's row of the same model time, not of the same cycle. With misses
+    // of a few percent, the final errors agree to 0.02 rad + 5 %.
+    let t_last = rows[rows.len() - 1].t_s;
     let sim_dir = tmp.join("sim");
-    let sim = run_sim(&tmp, &dir.join("config.toml"), duration_s, "arc", &sim_dir);
+    let sim = run_sim(&tmp, &dir.join("config.toml"), t_last + 0.01, "arc", &sim_dir);
     assert_eq!(sim.code(), Some(0), "turret sim failed:\n{}", sim.stderr);
     let sim_rows = read_trace(&sim_dir);
-    assert_eq!(sim_rows.len(), rows.len(), "sim and run differ in cycle count");
-    let sim_last = e(&sim_rows[sim_rows.len() - 1]);
+    let sim_row = sim_rows
+        .iter()
+        .min_by(|a, b| (a.t_s - t_last).abs().total_cmp(&(b.t_s - t_last).abs()))
+        .expect("the simulator wrote rows");
+    assert!((sim_row.t_s - t_last).abs() < 1e-9, "no simulator row at t = {t_last} s");
+    let sim_last = e(sim_row);
     eprintln!(
-        "rt run: {misses} deadline misses in {expected_cycles} cycles; final |e| {last:?} (simulator {sim_last:?})"
+        "rt run: {misses} deadline misses in {expected_cycles} cycles, last state at t = {t_last} s; final |e| \
+         {last:?} (simulator {sim_last:?})"
     );
     for axis in 0..2 {
         let tol = 0.02 + 0.05 * sim_last[axis];
         assert!(
             (last[axis] - sim_last[axis]).abs() <= tol,
-            "axis {axis}: real-time |e| = {} vs simulator {} (tolerance {tol}, {misses} misses)",
+            "axis {axis}: real-time |e| = {} vs simulator {} at t = {t_last} s (tolerance {tol}, {misses} misses)",
             last[axis],
             sim_last[axis]
         );

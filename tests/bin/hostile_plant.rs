@@ -66,6 +66,8 @@ struct Report {
     commands_received: u64,
     nonfinite_commands: u64,
     safe_commands_received: u64,
+    /// Commands received that answer a tick of a bad burst (safe or not): the check below was exercised.
+    commands_answering_bad_ticks: u64,
     /// Commands received that answer a tick of a bad burst (the law must not act on those).
     commands_answering_bad_ticks_not_safe: u64,
     end_of_run: bool,
@@ -171,8 +173,9 @@ fn run(args: Args) -> Result<(), String> {
             }
             let safe = c.flags & command_flags::SAFE_COMMAND != 0;
             report.safe_commands_received += u64::from(safe);
-            if !safe && report.bursts.iter().any(|(_, a, b)| (*a..=*b).contains(&c.answers_seq)) {
-                report.commands_answering_bad_ticks_not_safe += 1;
+            if report.bursts.iter().any(|(_, a, b)| (*a..=*b).contains(&c.answers_seq)) {
+                report.commands_answering_bad_ticks += 1;
+                report.commands_answering_bad_ticks_not_safe += u64::from(!safe);
             }
             if c.flags & command_flags::END_OF_RUN != 0 {
                 report.end_of_run = true;

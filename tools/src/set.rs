@@ -73,7 +73,8 @@ fn run_address(dir: &Path) -> anyhow::Result<(String, String)> {
         Ok(text) => Config::from_toml_str(&text).map_err(|e| UsageError(format!("{}: {e}", config_path.display())))?,
         Err(e) => {
             return Err(UsageError(format!(
-                "--run {}: cannot read {} ({e}): not a run directory of `turret run`",
+                "--run {}: no such run: cannot read {} ({e}); not a run directory of `turret run`, or its run \
+                 has not started yet",
                 dir.display(),
                 config_path.display()
             ))

@@ -131,13 +131,15 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         .record(&dir, &cores, &prefix)
         .with_context(|| format!("cannot write the core reservation in {}", reserve::DIR))?;
     reservation.inherit_into_children().context("cannot pass the core reservation to the RT processes")?;
-    let config_path = dir.join("config.toml");
-    std::fs::write(&config_path, config.to_toml_string())
-        .with_context(|| format!("cannot write {}", config_path.display()))?;
-    // The run's own prefix, for `turret bridge` (its Zenoh keys; --prefix finds the run by it).
+    // The run's own prefix, for `turret bridge` (its Zenoh keys; --prefix finds the run by it) and `turret set`;
+    // then config.toml. Each appears whole (written aside, renamed), config.toml last: a reader that finds it
+    // (`turret set --run` during the start) finds a complete run directory.
     let prefix_path = dir.join(SERVICE_PREFIX_FILE);
-    std::fs::write(&prefix_path, format!("{prefix}\n"))
+    write_whole(&prefix_path, format!("{prefix}\n").as_bytes())
         .with_context(|| format!("cannot write {}", prefix_path.display()))?;
+    let config_path = dir.join("config.toml");
+    write_whole(&config_path, config.to_toml_string().as_bytes())
+        .with_context(|| format!("cannot write {}", config_path.display()))?;
     let mode = if args.lockstep { "lockstep" } else { "run" };
     errln!(
         "turret: {mode} of {} s ({} cycles, law {}) in {}, service prefix `{prefix}`{}",
@@ -330,6 +332,14 @@ fn utc_stamp(t: SystemTime) -> String {
 }
 
 use turret_telemetry::SERVICE_PREFIX_FILE;
+
+/// Writes `path` under a temporary name beside it, then renames it into place: readers see all of it or none.
+fn write_whole(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".partial");
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
+}
 
 /// The configured prefix made unique per run, so two runs (or a crashed run's leftovers) never share services.
 fn unique_prefix(base: &str) -> String {
