@@ -5,13 +5,20 @@
 //! Cycle records are `Copy` and pointer-free: the RT thread fills one per cycle into the same ring as the
 //! trace row, and the writer thread encodes it. A change record holds the text of a live change set; it is
 //! written before the first cycle record that names its id.
+//!
+//! With rotation (`run.trace_rotate_kib` / `_s`, the trace's keys) the record is written as segments
+//! `inputs-000000.bin`, ... ([`InputsFile`]), cut at the trace's segment boundaries, each a whole file of its
+//! own (header with its first cycle, the configuration, the live changes applied before it), and
+//! `run.trace_keep_segments` deletes the oldest; [`read_run_inputs`] reads them back as one record.
 
 use std::io::{self, Write};
+use std::path::{Path, PathBuf};
 
 /// The file's first 8 bytes (docs/input-record.md).
 pub const MAGIC: [u8; 8] = *b"TURRETIN";
-/// The record layout version written.
-pub const VERSION: u32 = 2;
+/// The record layout version written (3: the header holds the file's first cycle, so a segment of a rotated
+/// record starts past 0).
+pub const VERSION: u32 = 3;
 /// Version 1 lacks the watchdog bits of [`input`]; its runs counted every stale period, which is what a
 /// version-2 record with those bits clear means, so it is read as well.
 pub const OLDEST_READABLE: u32 = 1;
@@ -131,6 +138,8 @@ pub struct Header {
     pub period_ns: u64,
     /// Who wrote it: `sim`, `run`, `lockstep`.
     pub source: String,
+    /// The first cycle of the file: 0, or where a segment of a rotated record starts (version 3; 0 before).
+    pub first_cycle: u64,
 }
 
 /// A damaged or unreadable input record file, named by what and where.
@@ -238,12 +247,18 @@ pub struct InputsWriter<W: Write> {
 
 impl<W: Write> InputsWriter<W> {
     /// Writes the header of a run with period `period_ns` written by `source` (`sim`, `run`, `lockstep`).
-    pub fn new(mut out: W, period_ns: u64, source: &str) -> io::Result<Self> {
+    pub fn new(out: W, period_ns: u64, source: &str) -> io::Result<Self> {
+        Self::starting_at(out, period_ns, source, 0)
+    }
+
+    /// The header of a file whose first cycle record is `first_cycle` (a later segment of a rotated record).
+    pub fn starting_at(mut out: W, period_ns: u64, source: &str, first_cycle: u64) -> io::Result<Self> {
         let mut h = [0u8; HEADER_SIZE];
         h[..8].copy_from_slice(&MAGIC);
         put_u32(&mut h, 8, VERSION);
         put_u32(&mut h, 12, RECORD_SIZE as u32);
         put_u64(&mut h, 16, period_ns);
+        put_u64(&mut h, 24, first_cycle);
         let src = source.as_bytes();
         let n = src.len().min(28);
         h[32..32 + n].copy_from_slice(&src[..n]);
@@ -315,7 +330,7 @@ pub struct Inputs {
 }
 
 /// Decodes and checks a file: magic, version, record size, every CRC, change chunks in order, cycles
-/// consecutive from 0 (a gap means lost records: replay cannot recompute past it).
+/// consecutive from the header's first cycle (a gap means lost records: replay cannot recompute past it).
 pub fn read_inputs(bytes: &[u8]) -> Result<Inputs, InputsError> {
     let head = |what: String| InputsError { record: None, what };
     if bytes.len() < HEADER_SIZE {
@@ -337,7 +352,9 @@ pub fn read_inputs(bytes: &[u8]) -> Result<Inputs, InputsError> {
         return Err(head(format!("record size {size}, expected {RECORD_SIZE}")));
     }
     let source = String::from_utf8_lossy(&h[32..60]).trim_end_matches('\0').to_string();
-    let header = Header { version, period_ns: get_u64(h, 16), source };
+    // Versions 1 and 2 kept these bytes 0: their files start at cycle 0.
+    let first_cycle = if version >= 3 { get_u64(h, 24) } else { 0 };
+    let header = Header { version, period_ns: get_u64(h, 16), source, first_cycle };
     let body = &bytes[HEADER_SIZE..];
     if !body.len().is_multiple_of(RECORD_SIZE) {
         return Err(InputsError {
@@ -359,7 +376,7 @@ pub fn read_inputs(bytes: &[u8]) -> Result<Inputs, InputsError> {
                     return Err(bad("a change record set is incomplete before this cycle record".into()));
                 }
                 let r = CycleRecord::decode(b);
-                let expected = out.cycles.len() as u64;
+                let expected = out.header.first_cycle + out.cycles.len() as u64;
                 if r.cycle != expected {
                     return Err(bad(format!(
                         "cycle {} where cycle {expected} was due: records were lost, replay cannot go past them",
@@ -411,6 +428,289 @@ pub fn read_inputs(bytes: &[u8]) -> Result<Inputs, InputsError> {
     Ok(out)
 }
 
+/// Records of `c`'s text (at least one, for an empty text).
+fn text_records(c: &ChangeText) -> u64 {
+    c.text.len().div_ceil(CHANGE_CHUNK).max(1) as u64
+}
+
+/// A run's input record on disk: one `inputs.bin`, or with rotation (the trace's keys, [`crate::TraceOptions`])
+/// segments `inputs-000000.bin`, ... beside it. Every segment is a whole input file: its header names its first
+/// cycle, then the run's configuration, the text of every live change applied before that cycle (so the file
+/// says which settings were in force), then its own records. The segments are cut where the caller says
+/// ([`start_segment`](Self::start_segment): at the trace's cuts) or where this file's own bound is due
+/// ([`due`](Self::due)); `keep_segments` deletes the oldest as a new one starts.
+#[derive(Debug)]
+pub struct InputsFile {
+    path: PathBuf,
+    period_ns: u64,
+    source: String,
+    config: String,
+    opts: crate::TraceOptions,
+    w: InputsWriter<io::BufWriter<std::fs::File>>,
+    index: u64,
+    cycles_in_segment: u64,
+    /// The `rotate_s` span of the current segment's cycles.
+    span: Option<i64>,
+    /// The live changes applied so far (rotated records only: each new segment repeats them).
+    applied: Vec<ChangeText>,
+}
+
+impl InputsFile {
+    /// The record of a run at `path` (`<run dir>/inputs.bin`), its header and configuration written. An earlier
+    /// record there, in either layout, is removed first.
+    pub fn create(
+        path: &Path,
+        period_ns: u64,
+        source: &str,
+        config_toml: &str,
+        opts: crate::TraceOptions,
+    ) -> io::Result<Self> {
+        crate::segments::remove_trace(path)?;
+        let first = if opts.rotates() { crate::segments::segment_path(path, 0) } else { path.to_path_buf() };
+        let w = Self::open(&first, period_ns, source, 0, config_toml, &[])?;
+        Ok(InputsFile {
+            path: path.to_path_buf(),
+            period_ns,
+            source: source.to_string(),
+            config: config_toml.to_string(),
+            opts,
+            w,
+            index: 0,
+            cycles_in_segment: 0,
+            span: None,
+            applied: Vec::new(),
+        })
+    }
+
+    fn open(
+        p: &Path,
+        period_ns: u64,
+        source: &str,
+        first_cycle: u64,
+        config: &str,
+        applied: &[ChangeText],
+    ) -> io::Result<InputsWriter<io::BufWriter<std::fs::File>>> {
+        let named = |e: io::Error| io::Error::new(e.kind(), format!("{}: {e}", p.display()));
+        let f = std::fs::File::create(p).map_err(named)?;
+        let mut w = InputsWriter::starting_at(io::BufWriter::with_capacity(1 << 16, f), period_ns, source, first_cycle)?;
+        w.config(config)?;
+        for c in applied {
+            w.change(c)?;
+        }
+        Ok(w)
+    }
+
+    /// Whether the record is written as segments.
+    pub fn rotates(&self) -> bool {
+        self.opts.rotates()
+    }
+
+    /// The index of the segment being written (0 without rotation).
+    pub fn index(&self) -> u64 {
+        self.index
+    }
+
+    fn span_of(&self, t_s: f64) -> Option<i64> {
+        // As the trace's: model time, a saturating cast (a NaN time stays in its span).
+        (self.opts.rotate_s > 0.0).then(|| (t_s / self.opts.rotate_s).floor() as i64)
+    }
+
+    /// Whether the next cycle (model time `t_s`, with `change`'s text before it) must start a new segment: the
+    /// current one would grow past `rotate_bytes`, or `t_s` is in a new `rotate_s` span. A segment holds at
+    /// least one cycle.
+    pub fn due(&self, t_s: f64, change: Option<&ChangeText>) -> bool {
+        if !self.opts.rotates() || self.cycles_in_segment == 0 {
+            return false;
+        }
+        let records = 1 + change.map_or(0, text_records);
+        let bytes = HEADER_SIZE as u64 + (self.w.records() + records) * RECORD_SIZE as u64;
+        let too_big = self.opts.rotate_bytes > 0 && bytes > self.opts.rotate_bytes;
+        let new_span = self.span.is_some() && self.span_of(t_s) != self.span;
+        too_big || new_span
+    }
+
+    /// Closes the current segment (flushed whole) and starts segment `index` at cycle `first_cycle`, deleting
+    /// the one that falls out of the `keep_segments` newest. On an error the record is to be given up.
+    pub fn start_segment(&mut self, index: u64, first_cycle: u64) -> io::Result<()> {
+        self.w.flush()?;
+        let p = crate::segments::segment_path(&self.path, index);
+        let w = Self::open(&p, self.period_ns, &self.source, first_cycle, &self.config, &self.applied)?;
+        // The old segment was flushed above: dropping its writer only closes the file.
+        drop(std::mem::replace(&mut self.w, w));
+        let keep = self.opts.keep_segments;
+        if keep > 0 {
+            // Kept: the `keep` up to `index`. Deleted: those that were kept up to the last one (indices may jump).
+            for old in (self.index + 1).saturating_sub(keep)..(index + 1).saturating_sub(keep) {
+                let old = crate::segments::segment_path(&self.path, old);
+                match std::fs::remove_file(&old) {
+                    Err(e) if e.kind() != io::ErrorKind::NotFound => {
+                        return Err(io::Error::new(e.kind(), format!("cannot remove {}: {e}", old.display())));
+                    }
+                    _ => {}
+                }
+            }
+        }
+        self.index = index;
+        self.cycles_in_segment = 0;
+        Ok(())
+    }
+
+    /// The segment the next cycle starts, if it starts one: the trace's current segment index when the trace
+    /// was cut past this record's (its own bound, or `own_due` forced it), else the next one when `own_due`
+    /// (no trace to follow).
+    pub fn cut_to(&self, own_due: bool, trace_index: Option<u64>) -> Option<u64> {
+        match trace_index {
+            Some(t) if t > self.index => Some(t),
+            _ if own_due => Some(self.index + 1),
+            _ => None,
+        }
+    }
+
+    /// A live change set's text (before the first cycle record naming it).
+    pub fn change(&mut self, c: &ChangeText) -> io::Result<()> {
+        if self.opts.rotates() {
+            self.applied.push(c.clone());
+        }
+        self.w.change(c)
+    }
+
+    /// One cycle's record; `t_s` is its model time (the trace row's), for `rotate_s`.
+    pub fn cycle(&mut self, r: &CycleRecord, t_s: f64) -> io::Result<()> {
+        self.cycles_in_segment += 1;
+        self.span = self.span_of(t_s);
+        self.w.cycle(r)
+    }
+
+    /// Writes out the buffered records.
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.w.flush()
+    }
+}
+
+/// One file of a run's record as read: its name, first cycle and number of cycles.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct InputsSpan {
+    /// `inputs.bin` or `inputs-000003.bin`.
+    pub name: String,
+    /// Its first cycle.
+    pub first_cycle: u64,
+    /// Its cycle records.
+    pub cycles: u64,
+}
+
+/// Why a run's record cannot be read as one from cycle 0.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RunInputsError {
+    /// Neither `inputs.bin` nor a segment of it is there.
+    NotFound,
+    /// A file cannot be read.
+    Unreadable {
+        /// Its name.
+        file: String,
+        /// The error in words.
+        what: String,
+    },
+    /// A file is damaged ([`read_inputs`]'s error).
+    Damaged {
+        /// Its name.
+        file: String,
+        /// What and where.
+        error: InputsError,
+    },
+    /// Cycles `from..=to` are in no file.
+    Missing {
+        /// First cycle missing.
+        from: u64,
+        /// Last cycle missing.
+        to: u64,
+        /// Indices of the segments gone (first, last).
+        segments: (u64, u64),
+        /// They were the first ones, as `run.trace_keep_segments` deletes them (else a hole between two left).
+        oldest: bool,
+        /// The file found after them.
+        first_left: String,
+    },
+}
+
+impl std::fmt::Display for RunInputsError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunInputsError::NotFound => write!(f, "no inputs.bin and no inputs-NNNNNN.bin segment"),
+            RunInputsError::Unreadable { file, what } => write!(f, "{file}: cannot read: {what}"),
+            RunInputsError::Damaged { file, error } => write!(f, "{file}: {error}"),
+            RunInputsError::Missing { from, to, segments: (a, b), oldest, first_left } => {
+                let segs = if a == b { format!("segment {a:06}") } else { format!("segments {a:06} to {b:06}") };
+                if *oldest {
+                    write!(
+                        f,
+                        "the record of cycles {from} to {to} is missing: its {segs} (inputs-*.bin) were deleted as \
+                         the oldest (run.trace_keep_segments); the first left, {first_left}, starts at cycle {}",
+                        to + 1
+                    )
+                } else {
+                    write!(f, "the record of cycles {from} to {to} is missing: {segs} not found before {first_left}")
+                }
+            }
+        }
+    }
+}
+
+impl std::error::Error for RunInputsError {}
+
+/// Reads the record of the run at `path` (`<run dir>/inputs.bin`): that file, or its segments in order as one
+/// record (each checked as [`read_inputs`] does, their cycles consecutive from 0, the live changes each repeats
+/// from earlier segments taken once). Also returns every file's span, so a cycle can be named by its file
+/// ([`Inputs::cycle_record_index`] is the record index within it).
+pub fn read_run_inputs(path: &Path) -> Result<(Inputs, Vec<InputsSpan>), RunInputsError> {
+    let files: Vec<(Option<u64>, PathBuf)> = if path.is_file() {
+        vec![(None, path.to_path_buf())]
+    } else {
+        let segs = crate::segments::segments(path)
+            .map_err(|e| RunInputsError::Unreadable { file: path.display().to_string(), what: e.to_string() })?;
+        segs.into_iter().map(|(i, p)| (Some(i), p)).collect()
+    };
+    if files.is_empty() {
+        return Err(RunInputsError::NotFound);
+    }
+    let mut all: Option<Inputs> = None;
+    let mut spans = Vec::new();
+    let mut last_index: Option<u64> = None;
+    for (index, p) in files {
+        let name = p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
+        let bytes =
+            std::fs::read(&p).map_err(|e| RunInputsError::Unreadable { file: name.clone(), what: e.to_string() })?;
+        let one = read_inputs(&bytes).map_err(|error| RunInputsError::Damaged { file: name.clone(), error })?;
+        let next = all.as_ref().map_or(0, |a| a.header.first_cycle + a.cycles.len() as u64);
+        if one.header.first_cycle != next {
+            let oldest = all.is_none();
+            let from_index = last_index.map_or(0, |i| i + 1);
+            let to_index = index.map_or(from_index, |i| i.saturating_sub(1).max(from_index));
+            return Err(RunInputsError::Missing {
+                from: next,
+                to: one.header.first_cycle.saturating_sub(1),
+                segments: (from_index, to_index),
+                oldest,
+                first_left: name,
+            });
+        }
+        spans.push(InputsSpan { name, first_cycle: one.header.first_cycle, cycles: one.cycles.len() as u64 });
+        last_index = index;
+        match all.as_mut() {
+            None => all = Some(one),
+            Some(a) => {
+                a.cycles.extend(one.cycles);
+                a.cycle_record_index.extend(one.cycle_record_index);
+                for c in one.changes {
+                    if !a.changes.iter().any(|x| x.change_id == c.change_id && x.cycle == c.cycle) {
+                        a.changes.push(c);
+                    }
+                }
+            }
+        }
+    }
+    Ok((all.unwrap_or_else(|| unreachable!("files is not empty")), spans))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -444,7 +744,10 @@ mod tests {
     #[test]
     fn round_trip() {
         let inputs = read_inputs(&file()).unwrap();
-        assert_eq!(inputs.header, Header { version: VERSION, period_ns: 1_000_000, source: "sim".into() });
+        assert_eq!(
+            inputs.header,
+            Header { version: VERSION, period_ns: 1_000_000, source: "sim".into(), first_cycle: 0 }
+        );
         assert_eq!(inputs.cycles, vec![sample(0), CycleRecord { change_id: 1, ..sample(1) }]);
         assert_eq!(inputs.changes.len(), 1);
         assert_eq!(inputs.changes[0].text, "controller.gamma = 50.0\n".repeat(10));

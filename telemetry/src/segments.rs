@@ -1,20 +1,27 @@
-//! Where a run's trace lies on disk: one `trace.csv`, or (with rotation, `run.trace_rotate_kib` /
-//! `run.trace_rotate_s`) segments `trace-000000.csv`, `trace-000001.csv`, ... beside where `trace.csv` would
-//! be, each a whole trace file (header, then whole rows), in cycle order by their index. With
-//! `run.trace_keep_segments` = K the writer deletes the oldest beyond K, so the first one left may have an
-//! index above 0. Every reader (report, export, the live tails) lists them through [`trace_files`].
+//! Where a run's growing files lie on disk: one `trace.csv` (`inputs.bin`, `wake_latency.hlog`, ...), or
+//! (with rotation, `run.trace_rotate_kib` / `run.trace_rotate_s`) segments `trace-000000.csv`,
+//! `trace-000001.csv`, ... beside where `trace.csv` would be, each a whole file of its kind (header, then whole
+//! rows or records), in cycle order by their index. With `run.trace_keep_segments` = K the writer deletes the
+//! oldest beyond K, so the first one left may have an index above 0. Every reader (report, export, replay, the
+//! live tails) lists them through [`trace_files`] (any of these paths, not only the trace's).
 
 use std::io;
 use std::path::{Path, PathBuf};
 
-/// The stem of `trace.csv` (or of another trace path), for its segments' names.
+/// The stem of `trace.csv` (or of another path: `inputs.bin`, `wake_latency.hlog`), for its segments' names.
 fn stem_of(trace_path: &Path) -> &str {
     trace_path.file_stem().and_then(|s| s.to_str()).unwrap_or("trace")
 }
 
-/// The file name of segment `index` of the trace at `trace_path` (`trace.csv` -> `trace-000042.csv`).
+/// The extension of `trace.csv` (`csv`; `bin`, `hlog` for the other growing files).
+fn ext_of(trace_path: &Path) -> &str {
+    trace_path.extension().and_then(|s| s.to_str()).unwrap_or("csv")
+}
+
+/// The file name of segment `index` of the file at `trace_path` (`trace.csv` -> `trace-000042.csv`,
+/// `inputs.bin` -> `inputs-000042.bin`).
 pub fn segment_name(trace_path: &Path, index: u64) -> String {
-    format!("{}-{index:06}.csv", stem_of(trace_path))
+    format!("{}-{index:06}.{}", stem_of(trace_path), ext_of(trace_path))
 }
 
 /// The path of segment `index`, beside `trace_path`.
@@ -24,7 +31,11 @@ pub fn segment_path(trace_path: &Path, index: u64) -> PathBuf {
 
 /// The index of a segment of the trace at `trace_path`, if `name` is one (`trace-<digits>.csv`).
 pub fn segment_index(trace_path: &Path, name: &str) -> Option<u64> {
-    let digits = name.strip_prefix(stem_of(trace_path))?.strip_prefix('-')?.strip_suffix(".csv")?;
+    let digits = name
+        .strip_prefix(stem_of(trace_path))?
+        .strip_prefix('-')?
+        .strip_suffix(ext_of(trace_path))?
+        .strip_suffix('.')?;
     if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
         return None;
     }
@@ -35,6 +46,11 @@ pub fn segment_index(trace_path: &Path, name: &str) -> Option<u64> {
 pub fn is_trace_file(name: &str) -> bool {
     let trace = Path::new("trace.csv");
     name == "trace.csv" || segment_index(trace, name).is_some()
+}
+
+/// Whether `name` is `inputs.bin` or one of its segments (`inputs-000003.bin`): a run file too.
+pub fn is_inputs_file(name: &str) -> bool {
+    name == "inputs.bin" || segment_index(Path::new("inputs.bin"), name).is_some()
 }
 
 /// The files of one trace, in order.
@@ -135,6 +151,11 @@ mod tests {
             assert_eq!(segment_index(t, not), None, "{not}");
         }
         assert!(is_trace_file("trace.csv") && is_trace_file("trace-000000.csv") && !is_trace_file("trace.svg"));
+        assert!(is_inputs_file("inputs.bin") && is_inputs_file("inputs-000007.bin") && !is_inputs_file("inputs-7.csv"));
+        let h = Path::new("/r/wake_latency.hlog");
+        assert_eq!(segment_name(h, 3), "wake_latency-000003.hlog");
+        assert_eq!(segment_index(h, "wake_latency-000003.hlog"), Some(3));
+        assert_eq!(segment_index(h, "wake_latency-000003.csv"), None);
     }
 
     #[test]

@@ -330,6 +330,12 @@ impl<W: Write> TraceWriter<W> {
         self.out.flush()
     }
 
+    /// Starts the next segment now (a rotated trace only; else nothing), so the next row is its first: the
+    /// controller cuts the trace where its input record's own bound is due, to keep both cut alike.
+    pub fn start_segment(&mut self) -> io::Result<()> {
+        if self.rotation.is_some() { self.rotate() } else { Ok(()) }
+    }
+
     /// Closes the current segment (flushed whole) and starts the next, deleting the one that falls out of
     /// the `keep_segments` newest.
     fn rotate(&mut self) -> io::Result<()> {

@@ -8,22 +8,23 @@
 //! after the controller's poll) is an input.
 
 use crate::UsageError;
-use anyhow::Context;
 use std::path::PathBuf;
 use turret_config::live::{Schedule, changes_from_text, prepare};
 use turret_config::{Config, LiveParams};
 use turret_law::{LawError, Measurement, SampledController};
 use turret_rt::watchdog::Watchdog;
 use turret_telemetry::flags;
-use turret_telemetry::inputs::{CycleRecord, Inputs, input, read_inputs, verdict};
+use turret_telemetry::inputs::{CycleRecord, Inputs, InputsSpan, RunInputsError, input, read_run_inputs, verdict};
 
 #[derive(Debug, clap::Args)]
-#[command(long_about = "Replays a run's input record (RUN/inputs.bin) through the law rebuilt from \
+#[command(long_about = "Replays a run's input record (RUN/inputs.bin, or a rotated run's segments \
+                  inputs-NNNNNN.bin as one) through the law rebuilt from \
                   RUN/config.toml and the recorded changes, and compares every cycle's command, alpha-hat, \
                   verdict and flags with the recorded ones, bit for bit.\n\n\
                   Prints `replayed N cycles: identical`, or the first cycle that differs with the fields that \
                   differ and both values. Exit 0 identical, 1 on a difference or a damaged input (named by \
-                  file and record), 2 on bad arguments.")]
+                  file and record, or a record whose oldest segments were deleted: replay needs it from cycle 0), 2 on \
+                  bad arguments.")]
 pub struct Args {
     /// Run directory (of `turret run`, `turret run --lockstep` or `turret sim`).
     pub run: PathBuf,
@@ -45,7 +46,7 @@ pub struct FieldDiff {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Difference {
     pub cycle: u64,
-    /// Record index in inputs.bin.
+    /// Record index in its file (inputs.bin, or the segment holding the cycle).
     pub record: u64,
     pub t_s: f64,
     pub fields: Vec<FieldDiff>,
@@ -61,6 +62,7 @@ pub enum Verdict {
 /// A record the replay cannot use (a change it cannot find or apply), named by record.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Damaged {
+    pub cycle: u64,
     pub record: u64,
     pub what: String,
 }
@@ -206,6 +208,7 @@ pub fn replay(config: &Config, inputs: &Inputs) -> anyhow::Result<Result<Verdict
         } else {
             let Some(ch) = inputs.changes.iter().find(|c| c.change_id == r.change_id) else {
                 return Ok(Err(Damaged {
+                    cycle: r.cycle,
                     record,
                     what: format!("names change {} which is not recorded", r.change_id),
                 }));
@@ -218,6 +221,7 @@ pub fn replay(config: &Config, inputs: &Inputs) -> anyhow::Result<Result<Verdict
                 }
                 Err(e) => {
                     return Ok(Err(Damaged {
+                        cycle: r.cycle,
                         record,
                         what: format!("change {} ({}) does not apply: {e}", ch.change_id, ch.text.trim()),
                     }));
@@ -275,15 +279,46 @@ fn config_differences(recorded: &str, config: &Config) -> Vec<String> {
         .collect()
 }
 
+/// The run's input record, `inputs.bin` or its segments as one. Replay recomputes every cycle from cycle 0 (the
+/// law's state is not checkpointed), so a record whose oldest segments were deleted is refused, naming the
+/// cycles missing.
+fn read_record(dir: &std::path::Path) -> anyhow::Result<(Inputs, Vec<InputsSpan>)> {
+    let inputs_path = dir.join("inputs.bin");
+    match read_run_inputs(&inputs_path) {
+        Ok(found) => Ok(found),
+        Err(RunInputsError::NotFound) => {
+            anyhow::bail!("cannot read {}: no such file, nor segments inputs-NNNNNN.bin", inputs_path.display())
+        }
+        Err(RunInputsError::Damaged { file, error }) => anyhow::bail!("{}: {error}", dir.join(file).display()),
+        Err(e @ RunInputsError::Missing { oldest: true, .. }) => {
+            let keep = std::fs::read_to_string(dir.join("config.toml"))
+                .ok()
+                .and_then(|t| Config::from_toml_str(&t).ok())
+                .map_or(String::new(), |c| format!(" = {}", c.run.trace_keep_segments));
+            anyhow::bail!(
+                "{}: {e}; replay recomputes every cycle from cycle 0 (the law's state is not checkpointed), so a \
+                 record whose oldest segments were deleted cannot be replayed (run.trace_keep_segments{keep}; \
+                 0 keeps them all)",
+                dir.display()
+            )
+        }
+        Err(e) => anyhow::bail!("{}: {e}", dir.display()),
+    }
+}
+
 pub fn main(args: Args) -> anyhow::Result<()> {
     let dir = &args.run;
     if !dir.is_dir() {
         return Err(UsageError(format!("{}: no such run directory", dir.display())).into());
     }
     let config_path = dir.join("config.toml");
-    let inputs_path = dir.join("inputs.bin");
-    let bytes = std::fs::read(&inputs_path).with_context(|| format!("cannot read {}", inputs_path.display()))?;
-    let inputs = read_inputs(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", inputs_path.display()))?;
+    let (inputs, spans) = read_record(dir)?;
+    // The file a cycle's record is in (inputs.bin, or its segment).
+    let file_of = |cycle: u64| {
+        let span = spans.iter().rev().find(|s| s.first_cycle <= cycle).unwrap_or(&spans[0]);
+        dir.join(&span.name)
+    };
+    let inputs_path = file_of(0);
     // `turret run` writes config.toml; a controller started on its own (beside a driver, say) only records
     // its configuration in inputs.bin, which is then the one to replay with.
     let (text, config_path) = match std::fs::read_to_string(&config_path) {
@@ -324,7 +359,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         );
     }
     match verdict {
-        Err(d) => anyhow::bail!("{}: record {}: {}", inputs_path.display(), d.record, d.what),
+        Err(d) => anyhow::bail!("{}: record {}: {}", file_of(d.cycle).display(), d.record, d.what),
         Ok(Verdict::Identical { cycles }) => {
             println!("replayed {cycles} cycles: identical");
             Ok(())
@@ -334,7 +369,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                 "replay differs at cycle {} (t = {} s, {} record {}):",
                 d.cycle,
                 d.t_s,
-                inputs_path.display(),
+                file_of(d.cycle).display(),
                 d.record
             );
             for f in &d.fields {

@@ -48,6 +48,7 @@ fn is_run_file(name: &str) -> bool {
         || RUN_FILES.contains(&name)
         || RUN_SUFFIXES.iter().any(|s| name.ends_with(s))
         || turret_telemetry::segments::is_trace_file(name)
+        || turret_telemetry::segments::is_inputs_file(name)
 }
 
 /// The run files directly in `dir`, sorted; empty when `dir` is missing.

@@ -15,12 +15,11 @@ pub use sampled::{DelaySamples, SampledRun, sampled_rows, sampled_rows_with_dela
 
 use crate::UsageError;
 use anyhow::Context;
-use std::fs::File;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use turret_config::{Config, Law};
-use turret_telemetry::inputs::InputsWriter;
+use turret_telemetry::inputs::InputsFile;
 use turret_telemetry::{Decimation, FaultEvent, Summary, TraceOptions, TraceRow, TraceStats, TraceWriter, flags};
 
 use turret_rt::cli::LawArg;
@@ -346,23 +345,19 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
         let inputs_path = dir.join("inputs.bin");
         let inputs_err =
             |e: std::io::Error| anyhow::Error::new(e).context(format!("cannot write {}", inputs_path.display()));
-        let file = File::create(&inputs_path).map_err(inputs_err)?;
+        // Segments as the trace's, cut at the same cycles (docs/input-record.md).
+        let opts = turret_rt::trace_out::trace_options(&config.run);
         let mut inputs =
-            InputsWriter::new(std::io::BufWriter::new(file), config.rt.period_ns, "sim").map_err(inputs_err)?;
-        inputs.config(&config.to_toml_string()).map_err(inputs_err)?;
+            InputsFile::create(&inputs_path, config.rt.period_ns, "sim", &config.to_toml_string(), opts)
+                .map_err(inputs_err)?;
         let mut run = run;
         while let Some(item) = run.next() {
             match item {
                 Ok(row) => {
-                    inputs.cycle(run.last_input()).map_err(inputs_err)?;
-                    let rec = run.last_input();
-                    if rec.schedule_set != 0 {
-                        events.push(schedule_event(config, rec.schedule_set as usize - 1, rec.cycle, row.t_s));
-                    }
-                    cycles += 1;
-                    metrics.push(&row);
-                    if row.flags & flags::ALPHA_CLAMPED != 0 {
-                        alpha_clamps += 1;
+                    let rec = *run.last_input();
+                    let own_cut = inputs.due(row.t_s, None);
+                    if own_cut && let Some(w) = writer.as_mut() {
+                        w.start_segment().map_err(write_err)?;
                     }
                     if row.cycle % every == 0 {
                         if let Some(w) = writer.as_mut() {
@@ -375,6 +370,18 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
                         if row.cycle % 1000 == 0 {
                             progress.update(row.t_s);
                         }
+                    }
+                    if let Some(i) = inputs.cut_to(own_cut, writer.as_ref().map(|w| w.segments() - 1)) {
+                        inputs.start_segment(i, rec.cycle).map_err(inputs_err)?;
+                    }
+                    inputs.cycle(&rec, row.t_s).map_err(inputs_err)?;
+                    if rec.schedule_set != 0 {
+                        events.push(schedule_event(config, rec.schedule_set as usize - 1, rec.cycle, row.t_s));
+                    }
+                    cycles += 1;
+                    metrics.push(&row);
+                    if row.flags & flags::ALPHA_CLAMPED != 0 {
+                        alpha_clamps += 1;
                     }
                 }
                 Err(d) => divergence = Some(d),

@@ -25,7 +25,7 @@ use turret_rt::signal;
 use turret_rt::ticker::Ticker;
 use turret_rt::{hlog::HlogStorage, monotonic_now_ns};
 use turret_telemetry::TraceWriter;
-use turret_telemetry::inputs::InputsWriter;
+use turret_telemetry::inputs::InputsFile;
 
 const NAME: &str = "controller";
 const ID: Identity = Identity { name: NAME, process: "controller", node: "controller" };
@@ -90,10 +90,9 @@ fn run(args: Args) -> Result<u8, Fail> {
     };
     let hlogs = HlogStorage::create(out, &writer::METRICS).context("cannot create the interval logs")?;
     let inputs_path = out.join("inputs.bin");
-    let inputs = std::fs::File::create(&inputs_path)
-        .map(std::io::BufWriter::new)
-        .and_then(|f| InputsWriter::new(f, config.rt.period_ns, if lockstep { "lockstep" } else { "run" }))
-        .and_then(|mut w| w.config(&config.to_toml_string()).map(|()| w))
+    let source = if lockstep { "lockstep" } else { "run" };
+    let rotation = turret_rt::trace_out::trace_options(&config.run);
+    let inputs = InputsFile::create(&inputs_path, config.rt.period_ns, source, &config.to_toml_string(), rotation)
         .with_context(|| format!("cannot create {}", inputs_path.display()))?;
     // The schedule's change sets, prepared (and their event texts built) before the loop.
     let schedule = Schedule::of(&config).map_err(refused)?;

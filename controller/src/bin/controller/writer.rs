@@ -4,10 +4,9 @@
 use crate::cycle::{Event, Record, Reject};
 use crate::live::LiveTexts;
 use std::fs::File;
-use std::io::BufWriter;
 use turret_law::LawError;
 use turret_rt::writer::{Errors, Sink};
-use turret_telemetry::inputs::{ChangeText, InputsWriter};
+use turret_telemetry::inputs::{ChangeText, InputsFile};
 use turret_telemetry::{Decimation, FaultEvent, TraceWriter};
 
 /// The controller's histograms, in the order its sink hands their values over.
@@ -62,7 +61,7 @@ pub struct ControllerSink {
     trace: Option<TraceWriter<File>>,
     /// With a trace, the rows it would keep once it failed are lost records.
     lost_decimation: Option<Decimation>,
-    inputs: InputsWriter<BufWriter<File>>,
+    inputs: InputsFile,
     inputs_failed: bool,
     /// The texts of the schedule's and the live change sets.
     changes: ChangeTexts,
@@ -70,7 +69,7 @@ pub struct ControllerSink {
 }
 
 impl ControllerSink {
-    pub fn new(trace: Option<TraceWriter<File>>, inputs: InputsWriter<BufWriter<File>>, changes: ChangeTexts) -> Self {
+    pub fn new(trace: Option<TraceWriter<File>>, inputs: InputsFile, changes: ChangeTexts) -> Self {
         let lost_decimation = trace.as_ref().map(TraceWriter::decimation);
         Self { trace, lost_decimation, inputs, inputs_failed: false, changes, out: WriterOutput::default() }
     }
@@ -81,7 +80,24 @@ impl Sink<Record> for ControllerSink {
     type Output = WriterOutput;
 
     fn write(&mut self, rec: &Record, errors: &mut Errors) {
-        match self.trace.as_mut().map(|t| t.write(&rec.row)) {
+        // A live change's text goes before the first cycle record naming it (inputs.bin's layout).
+        let live_id = rec.input.change_id;
+        let live = (live_id != 0).then(|| {
+            let found = self.changes.live.lock().ok().and_then(|t| t.iter().find(|x| x.change_id == live_id).cloned());
+            found.map_or_else(|| (String::new(), "?".to_string()), |x| (x.text, x.line))
+        });
+        let change =
+            live.as_ref().map(|(text, _)| ChangeText { change_id: live_id, cycle: rec.row.cycle, text: text.clone() });
+        // With rotation the trace and the input record are cut at the same cycles: where the trace's bound is
+        // due, or where the record's own is (then the trace is cut too).
+        let own_cut = !self.inputs_failed && self.inputs.due(rec.row.t_s, change.as_ref());
+        let written = self.trace.as_mut().map(|t| {
+            if own_cut {
+                t.start_segment()?;
+            }
+            t.write(&rec.row)
+        });
+        match written {
             Some(Err(e)) => {
                 errors.note("trace.csv", e);
                 let Some(t) = self.trace.take() else { unreachable!() };
@@ -93,25 +109,21 @@ impl Sink<Record> for ControllerSink {
             None if self.lost_decimation.is_some_and(|d| d.keeps(&rec.row)) => self.out.unwritten += 1,
             _ => {}
         }
-        // A live change's text goes before the first cycle record naming it (inputs.bin's layout).
-        let live_id = rec.input.change_id;
-        let live = (live_id != 0).then(|| {
-            let found = self.changes.live.lock().ok().and_then(|t| t.iter().find(|x| x.change_id == live_id).cloned());
-            found.map_or_else(|| (String::new(), "?".to_string()), |x| (x.text, x.line))
-        });
-        if let Some((text, _)) = &live
-            && !self.inputs_failed
-            && let Err(e) =
-                self.inputs.change(&ChangeText { change_id: live_id, cycle: rec.row.cycle, text: text.clone() })
-        {
-            errors.note("inputs.bin", e);
-            self.inputs_failed = true;
-        }
-        if !self.inputs_failed
-            && let Err(e) = self.inputs.cycle(&rec.input)
-        {
-            errors.note("inputs.bin", e);
-            self.inputs_failed = true;
+        if !self.inputs_failed {
+            let trace_index = self.trace.as_ref().map(|t| t.segments() - 1);
+            let mut put = || -> std::io::Result<()> {
+                if let Some(i) = self.inputs.cut_to(own_cut, trace_index) {
+                    self.inputs.start_segment(i, rec.row.cycle)?;
+                }
+                if let Some(c) = &change {
+                    self.inputs.change(c)?;
+                }
+                self.inputs.cycle(&rec.input, rec.row.t_s)
+            };
+            if let Err(e) = put() {
+                errors.note("inputs.bin", e);
+                self.inputs_failed = true;
+            }
         }
         self.out.rows += 1;
         let sched = rec.input.schedule_set as usize;
