@@ -1,5 +1,6 @@
 //! The trace's layout on disk from the configuration (`run.trace_decimate`, `run.trace_rotate_kib`,
 //! `run.trace_rotate_s`, `run.trace_keep_segments`), the one mapping both the controller and `turret sim` use.
+//! The same rotation keys bound the run's other growing files: inputs.bin and the interval logs.
 
 use turret_config::RunConfig;
 use turret_telemetry::{Decimation, TraceOptions};
@@ -13,6 +14,11 @@ pub fn trace_options(run: &RunConfig) -> TraceOptions {
         rotate_s: run.trace_rotate_s,
         keep_segments: run.trace_keep_segments,
     }
+}
+
+/// The interval logs' rotation: the trace's keys ([`crate::hlog::HlogRotation`]).
+pub fn hlog_rotation(run: &RunConfig) -> crate::hlog::HlogRotation {
+    crate::hlog::HlogRotation::of(&trace_options(run))
 }
 
 #[cfg(test)]

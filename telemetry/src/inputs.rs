@@ -492,7 +492,8 @@ impl InputsFile {
     ) -> io::Result<InputsWriter<io::BufWriter<std::fs::File>>> {
         let named = |e: io::Error| io::Error::new(e.kind(), format!("{}: {e}", p.display()));
         let f = std::fs::File::create(p).map_err(named)?;
-        let mut w = InputsWriter::starting_at(io::BufWriter::with_capacity(1 << 16, f), period_ns, source, first_cycle)?;
+        let mut w =
+            InputsWriter::starting_at(io::BufWriter::with_capacity(1 << 16, f), period_ns, source, first_cycle)?;
         w.config(config)?;
         for c in applied {
             w.change(c)?;

@@ -236,21 +236,59 @@ pub fn load_run_with(dir: &Path, expect: Option<&str>, read_trace_csv: bool) -> 
         Err(e) => run.problems.push(Problem::new("trace.csv", None, format!("cannot read: {e}"))),
     }
 
+    let mut hlogs_dropped = 0;
     for (metric, _) in METRICS {
         let name = format!("{metric}.hlog");
-        match std::fs::read(dir.join(&name)) {
-            Ok(bytes) => {
-                if let Some(m) = read_hlog(&name, metric, &bytes, &mut run.problems) {
-                    run.metrics.insert(metric.to_string(), m);
-                }
+        // `<metric>.hlog`, or a rotated log's segments (`<metric>-000003.hlog`, ...) read as one log.
+        let files = match turret_telemetry::segments::trace_files(&dir.join(&name)) {
+            Ok(Some(f)) => f,
+            Ok(None) => continue,
+            Err(e) => {
+                run.problems.push(Problem::new(&name, None, format!("cannot read: {e}")));
+                continue;
             }
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(e) => run.problems.push(Problem::new(&name, None, format!("cannot read: {e}"))),
+        };
+        hlogs_dropped = hlogs_dropped.max(files.dropped_before());
+        let mut merged: Option<MetricData> = None;
+        for (i, path) in files.files.iter().enumerate() {
+            let file = files.name(i);
+            match std::fs::read(path) {
+                Ok(bytes) => {
+                    if let Some(m) = read_hlog(&file, metric, &bytes, &mut run.problems) {
+                        match merged.as_mut() {
+                            None => merged = Some(m),
+                            Some(all) => {
+                                if let Err(e) = all.hist.add(&m.hist) {
+                                    run.problems.push(Problem::new(&file, None, format!("cannot be merged: {e:?}")));
+                                }
+                                all.intervals.extend(m.intervals);
+                            }
+                        }
+                    }
+                }
+                Err(e) => run.problems.push(Problem::new(&file, None, format!("cannot read: {e}"))),
+            }
         }
+        if let Some(m) = merged {
+            run.metrics.insert(metric.to_string(), m);
+        }
+    }
+    if hlogs_dropped > 0 {
+        let keep = run
+            .config
+            .as_ref()
+            .map_or(String::new(), |c| format!(" (run.trace_keep_segments = {})", c.run.trace_keep_segments));
+        let from = run.metrics.values().filter_map(|m| m.intervals.first().map(|i| i.t_s)).fold(f64::NAN, f64::min);
+        run.notes.push(format!(
+            "interval logs rotated: their first {hlogs_dropped} segment(s) were deleted{keep}, so the latency \
+             distributions cover the run from t = {from:.0} s on (the status files still count every cycle)"
+        ));
     }
 
     // Which files this kind of directory must have.
-    let any_hlog = METRICS.iter().any(|(m, _)| dir.join(format!("{m}.hlog")).exists());
+    let hlog_exists =
+        |m: &str| turret_telemetry::segments::trace_files(&dir.join(format!("{m}.hlog"))).is_ok_and(|f| f.is_some());
+    let any_hlog = METRICS.iter().any(|(m, _)| hlog_exists(m));
     let source = expect
         .map(str::to_string)
         .or_else(|| PROCESSES.iter().find_map(|p| run.status.get(*p).map(|s| s.mode.clone())))
@@ -278,14 +316,18 @@ pub fn load_run_with(dir: &Path, expect: Option<&str>, read_trace_csv: bool) -> 
             ("round_trip.hlog".to_string(), "round-trip interval log"),
             ("plant_wake_latency.hlog".to_string(), "wake-up interval log"),
         ] {
-            if !dir.join(&file).exists() {
+            let exists = match file.strip_suffix(".hlog") {
+                Some(m) => hlog_exists(m),
+                None => dir.join(&file).exists(),
+            };
+            if !exists {
                 run.notes.push(format!("the plant side `{d}` wrote no {file} (its {what}): not required of a driver"));
             }
         }
     }
     let optional = |file: &str| {
         driver.is_some()
-            && !dir.join(file).exists()
+            && !file.strip_suffix(".hlog").map_or_else(|| dir.join(file).exists(), hlog_exists)
             && [status_file_name("plant").as_str(), "round_trip.hlog", "plant_wake_latency.hlog"].contains(&file)
     };
     if needs_status {

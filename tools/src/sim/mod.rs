@@ -347,9 +347,8 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
             |e: std::io::Error| anyhow::Error::new(e).context(format!("cannot write {}", inputs_path.display()));
         // Segments as the trace's, cut at the same cycles (docs/input-record.md).
         let opts = turret_rt::trace_out::trace_options(&config.run);
-        let mut inputs =
-            InputsFile::create(&inputs_path, config.rt.period_ns, "sim", &config.to_toml_string(), opts)
-                .map_err(inputs_err)?;
+        let mut inputs = InputsFile::create(&inputs_path, config.rt.period_ns, "sim", &config.to_toml_string(), opts)
+            .map_err(inputs_err)?;
         let mut run = run;
         while let Some(item) = run.next() {
             match item {

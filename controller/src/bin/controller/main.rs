@@ -88,7 +88,8 @@ fn run(args: Args) -> Result<u8, Fail> {
         ),
         false => None,
     };
-    let hlogs = HlogStorage::create(out, &writer::METRICS).context("cannot create the interval logs")?;
+    let hlogs = HlogStorage::create_rotated(out, &writer::METRICS, turret_rt::trace_out::hlog_rotation(&config.run))
+        .context("cannot create the interval logs")?;
     let inputs_path = out.join("inputs.bin");
     let source = if lockstep { "lockstep" } else { "run" };
     let rotation = turret_rt::trace_out::trace_options(&config.run);

@@ -108,7 +108,8 @@ fn run(args: Args) -> Result<u8, Fail> {
     let out = &args.common.out;
     let mut shell = Shell::prepare(ID, out, lockstep)?;
 
-    let hlogs = HlogStorage::create(out, &METRICS).context("cannot create the interval logs")?;
+    let hlogs = HlogStorage::create_rotated(out, &METRICS, turret_rt::trace_out::hlog_rotation(&config.run))
+        .context("cannot create the interval logs")?;
     let mut writer = turret_rt::writer::spawn::<PlantRecord, _>("plant-writer", PlantSink, hlogs)
         .context("cannot start the writer thread")?;
 
