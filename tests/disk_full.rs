@@ -67,6 +67,11 @@ fn a_full_disk_drops_and_counts_records_and_the_run_goes_on_to_its_end() {
     assert!(write_error.detail.contains("No space left on device"), "{}", write_error.detail);
     let lost = status.counter("lost_records");
     assert!(lost > 0, "nothing counted lost: {:?}", status.counters);
+    // Lost to the disk, told apart from lost to a full ring: the writer drained the ring to the end, so all of
+    // them are the writer's, and the total is the sum of the two.
+    let (ring_full, write_failed) = (status.counter("lost_ring_full"), status.counter("lost_write_failed"));
+    assert!(write_failed > 0, "the disk's losses are not in lost_write_failed: {:?}", status.counters);
+    assert_eq!(ring_full + write_failed, lost, "lost_records is not their total: {:?}", status.counters);
     // The run went on: every cycle ran (4 s at 1 kHz), far more than the disk could hold.
     assert!(status.cycles >= 3000, "{} cycles", status.cycles);
     let plant_status = read_status(&p_args.out, "plant");
@@ -93,7 +98,7 @@ fn a_full_disk_drops_and_counts_records_and_the_run_goes_on_to_its_end() {
     // Every cycle is either whole in the trace or counted lost (the cut row and the dropped buffer among them).
     assert_eq!(rows.len() as u64 + lost, status.cycles, "{} rows + {lost} lost", rows.len());
     eprintln!(
-        "disk_full: {} of {} cycles in the trace, {lost} lost; {}: {}",
+        "disk_full: {} of {} cycles in the trace, {lost} lost ({write_failed} not written, {ring_full} ring full); {}: {}",
         rows.len(),
         status.cycles,
         write_error.kind,

@@ -20,8 +20,15 @@ pub struct Summary {
     pub deadline_misses: u64,
     /// Cycles without a new state.
     pub stale_inputs: u64,
-    /// Records the ring or a failed output lost (trace rows missing for them).
+    /// Records the ring or a failed output lost (trace rows missing for them): `lost_ring_full` +
+    /// `lost_write_failed`.
     pub lost_records: u64,
+    /// Records the RT thread could not hand to the writer (its ring full).
+    #[serde(default)]
+    pub lost_ring_full: u64,
+    /// Trace rows the writer could not write (a full or failing disk).
+    #[serde(default)]
+    pub lost_write_failed: u64,
     /// States rejected (NaN/Inf, range, sequence, stamp).
     #[serde(default)]
     pub rejected_states: u64,

@@ -309,6 +309,8 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
         deadline_misses: counter("deadline_misses"),
         stale_inputs: counter("stale_inputs"),
         lost_records: counter("lost_records"),
+        lost_ring_full: ctrl.map_or(0, |s| s.counter("lost_ring_full")),
+        lost_write_failed: ctrl.map_or(0, |s| s.counter("lost_write_failed")),
         rejected_states: counter("rejected_states"),
         safe_commands: counter("safe_commands"),
         alpha_clamps: counter("alpha_clamps"),

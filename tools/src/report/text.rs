@@ -230,12 +230,14 @@ pub fn render_summary(s: &Summary, title: &str) -> String {
         let _ = writeln!(out, "cycles");
         let _ = writeln!(
             out,
-            "  deadline misses {} ({}), stale inputs {}, lost records {}, rejected states {}, safe commands {}, \
-             alpha clamps {}, overrun skips {}\n",
+            "  deadline misses {} ({}), stale inputs {}, lost records {} (ring full {}, write failed {}), \
+             rejected states {}, safe commands {}, alpha clamps {}, overrun skips {}\n",
             s.deadline_misses,
             pct(s.deadline_misses, s.cycles),
             s.stale_inputs,
             s.lost_records,
+            s.lost_ring_full,
+            s.lost_write_failed,
             s.rejected_states,
             s.safe_commands,
             s.alpha_clamps,
@@ -420,6 +422,8 @@ pub fn render_compare(a: &Report, b: &Report) -> String {
         ("deadline misses", a.summary.deadline_misses, b.summary.deadline_misses),
         ("stale inputs", a.summary.stale_inputs, b.summary.stale_inputs),
         ("lost records", a.summary.lost_records, b.summary.lost_records),
+        ("  ring full", a.summary.lost_ring_full, b.summary.lost_ring_full),
+        ("  write failed", a.summary.lost_write_failed, b.summary.lost_write_failed),
         ("rejected states", a.summary.rejected_states, b.summary.rejected_states),
         ("safe commands", a.summary.safe_commands, b.summary.safe_commands),
     ] {

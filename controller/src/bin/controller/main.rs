@@ -258,7 +258,10 @@ fn run(args: Args) -> Result<u8, Fail> {
     faults.extend(written.faults);
     faults.extend(shell.write_error_faults(&written.errors, c.cycles, |e| {
         let lost = if e.starts_with("trace.csv") {
-            format!("; {} trace row(s) not written, counted in lost_records", written.out.unwritten)
+            format!(
+                "; {} trace row(s) not written, counted in lost_write_failed (and lost_records)",
+                written.out.unwritten
+            )
         } else {
             String::new()
         };
@@ -274,6 +277,8 @@ fn run(args: Args) -> Result<u8, Fail> {
         ("deadline_misses", c.deadline_misses),
         ("stale_inputs", c.stale_inputs),
         ("lost_records", c.lost_records),
+        ("lost_ring_full", cycle.counters.lost_records),
+        ("lost_write_failed", written.out.unwritten),
         ("rejected_states", c.rejected_states),
         ("safe_commands", c.safe_commands),
         ("alpha_clamps", c.alpha_clamps),

@@ -214,6 +214,9 @@ fn run(args: Args) -> Result<u8, Fail> {
         ("safe_commands", c.safe_commands),
         ("rejected_commands", c.rejected_commands),
         ("lost_records", c.lost_records),
+        // The plant writes no per-record output: every lost record is one its ring could not take.
+        ("lost_ring_full", c.lost_records),
+        ("lost_write_failed", 0),
         ("overrun_skips", c.overrun_skips),
         ("peer_losses", c.peer_losses),
         ("peer_deaths", c.peer_deaths),
