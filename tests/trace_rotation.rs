@@ -2,6 +2,8 @@
 //! (`run.trace_keep_segments`), through the release binaries. Lock-step is deterministic, so a rotated run
 //! must report exactly what the same run unrotated reports; the segments hold whole rows and together the
 //! unrotated trace; the readers (report, export, sim) take segments; bad keys are refused naming the key.
+//! The same keys bound the replay record (inputs-NNNNNN.bin, cut where the trace is cut, replayed as one; refused
+//! naming the cycles once its oldest segments are deleted) and the interval logs (read by the report).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -27,6 +29,52 @@ fn segments(dir: &Path) -> Vec<PathBuf> {
         .collect();
     segs.sort();
     segs.into_iter().map(|(_, p)| p).collect()
+}
+
+/// The segments named `<stem>-NNNNNN.<ext>` in DIR, in index order, with their indices.
+fn named_segments(dir: &Path, stem: &str, ext: &str) -> Vec<(u64, PathBuf)> {
+    let mut segs: Vec<(u64, PathBuf)> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().into_string().ok()?;
+            let digits = name.strip_prefix(&format!("{stem}-"))?.strip_suffix(&format!(".{ext}"))?;
+            Some((digits.parse().ok()?, e.path()))
+        })
+        .collect();
+    segs.sort();
+    segs
+}
+
+/// Values in the intervals of one interval log (HdrHistogram's own reader, not the report's).
+fn hlog_values(log: &[u8]) -> u64 {
+    use hdrhistogram::serialization::Deserializer;
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut de = Deserializer::new();
+    let mut n = 0;
+    for e in IntervalLogIterator::new(log) {
+        if let Ok(LogEntry::Interval(iv)) = e {
+            let (mut bytes, mut acc, mut bits) = (Vec::new(), 0u32, 0);
+            for c in iv.encoded_histogram().bytes() {
+                let Some(v) = T.iter().position(|&x| x == c) else { continue };
+                acc = (acc << 6) | v as u32;
+                bits += 6;
+                if bits >= 8 {
+                    bits -= 8;
+                    bytes.push((acc >> bits) as u8);
+                }
+            }
+            let h: hdrhistogram::Histogram<u64> = de.deserialize(&mut &bytes[..]).unwrap();
+            n += h.len();
+        }
+    }
+    n
+}
+
+/// `turret replay DIR`.
+fn replay(runs: &Runs, dir: &Path, tag: &str) -> Finished {
+    run_to_end(tag, turret(&["replay", dir.to_str().unwrap()]), runs.tmp.path(), Duration::from_secs(120))
 }
 
 /// Each segment's text: the trace header, then whole rows (it ends with an end of line).
@@ -111,6 +159,30 @@ fn a_rotated_lockstep_run_reports_exactly_what_the_unrotated_one_does() {
         assert_eq!(strip(&text), strip(&plain_text), "{name}: report.txt differs");
         assert_eq!(summary, plain_summary, "{name}: summary.json differs");
 
+        // The replay record is cut where the trace is: segment i of both starts at the same cycle, each is a
+        // whole input file, and together they replay exactly as the unrotated inputs.bin does.
+        assert!(!dir.join("inputs.bin").exists(), "{name}: a rotated run writes input segments only");
+        let inputs = named_segments(&dir, "inputs", "bin");
+        assert_eq!(inputs.len(), segs.len(), "{name}: {inputs:?}");
+        for (i, ((index, seg), trace_seg)) in inputs.iter().zip(&segs).enumerate() {
+            assert_eq!(*index, i as u64);
+            let one = turret_telemetry::inputs::read_inputs(&std::fs::read(seg).unwrap())
+                .unwrap_or_else(|e| panic!("{}: not a whole input file: {e}", seg.display()));
+            let first_row = turret_telemetry::TraceRow::parse_csv(&segment_rows(trace_seg)[0]).unwrap();
+            assert_eq!(one.header.first_cycle, first_row.cycle, "{name}: {} is cut elsewhere", seg.display());
+            assert!(one.config.is_some(), "{}: no configuration record", seg.display());
+            if n_segments.is_none() {
+                assert!(std::fs::metadata(seg).unwrap().len() <= 64 * 1024, "{} over 64 KiB", seg.display());
+            }
+        }
+        let (rotated, _) = turret_telemetry::inputs::read_run_inputs(&dir.join("inputs.bin")).unwrap();
+        let (unrotated, _) = turret_telemetry::inputs::read_run_inputs(&plain.join("inputs.bin")).unwrap();
+        assert!(rotated.cycles == unrotated.cycles, "{name}: the segments' cycle records are not the unrotated ones");
+        let (r, p) = (replay(&runs, &dir, name), replay(&runs, &plain, "plain"));
+        assert_eq!((r.code(), p.code()), (Some(0), Some(0)), "{name}: {}\n{}\n{}", r.stdout, r.stderr, p.stderr);
+        assert_eq!(r.stdout, p.stdout, "{name}: the rotated record replays differently");
+        assert!(r.stdout.contains("replayed 3000 cycles: identical"), "{}", r.stdout);
+
         // `turret report` again, and the export, read the segments as one trace.
         let r = run_to_end(
             &format!("{name}-report"),
@@ -163,6 +235,52 @@ fn keep_last_k_bounds_the_trace_and_the_report_says_what_it_covers() {
         "{report}\n{}",
         r.stdout
     );
+    // The replay record is bounded alike: the same 3 segments are left, and replay, which needs the record
+    // from cycle 0, refuses it with exit 1 naming the cycles gone.
+    let inputs = named_segments(&dir, "inputs", "bin");
+    assert_eq!(inputs.iter().map(|(i, _)| *i).collect::<Vec<_>>(), (first..first + 3).collect::<Vec<_>>());
+    let done = replay(&runs, &dir, "replay-keep");
+    assert_eq!(done.code(), Some(1), "{}\n{}", done.stdout, done.stderr);
+    let missing = format!("the record of cycles 0 to {} is missing", rows[0].cycle - 1);
+    assert!(
+        done.stderr.contains(&missing)
+            && done.stderr.contains("run.trace_keep_segments = 3")
+            && done.stderr.contains("from cycle 0"),
+        "{}",
+        done.stderr
+    );
+}
+
+#[test]
+fn rotated_interval_logs_are_bounded_and_read_by_the_report() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("rotation-hlog");
+    let prefix = unique_prefix("rotation-hlog");
+    // A clocked run (lock-step has no clocks, so no intervals): one segment per second of log time, 2 kept.
+    let cfg = tmp.write_config(
+        "hlog.toml",
+        &format!("[rt]\nservice_prefix = \"{prefix}\"\n[run]\ntrace_rotate_s = 1.0\ntrace_keep_segments = 2\n"),
+    );
+    let dir = tmp.join("clocked");
+    let mut c = turret(&["run", "--duration", "4", "--no-plots", "--config"]);
+    c.arg(&cfg).arg("--out").arg(&dir);
+    let r = run_to_end("clocked", c, tmp.path(), Duration::from_secs(180));
+    assert_eq!(r.code(), Some(0), "{}\n{}", r.stdout, r.stderr);
+    let summary = read_summary(&dir);
+    for (metric, _) in turret_telemetry::metrics::METRICS {
+        assert!(!dir.join(format!("{metric}.hlog")).exists(), "{metric}: a rotated run writes log segments only");
+        let segs = named_segments(&dir, metric, "hlog");
+        assert_eq!(segs.len(), 2, "{metric}: {segs:?}");
+        assert!(segs[0].0 >= 2, "{metric}: the oldest log segments should be gone: {segs:?}");
+        // The report's distribution is that of the intervals kept: fewer values than cycles, all of them read.
+        let kept: u64 = segs.iter().map(|(_, p)| hlog_values(&std::fs::read(p).unwrap())).sum();
+        let m = &summary.metrics[metric];
+        assert!(kept > 0 && m.count == kept, "{metric}: the report counts {}, the kept segments hold {kept}", m.count);
+        assert!(m.count < summary.cycles, "{metric}: {} values for {} cycles", m.count, summary.cycles);
+    }
+    let report = std::fs::read_to_string(dir.join("report.txt")).unwrap();
+    assert!(report.contains("interval logs rotated: their first"), "{report}");
+    assert_eq!(summary.cycles, 4000, "the status still counts every cycle");
 }
 
 #[test]

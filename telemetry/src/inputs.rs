@@ -757,6 +757,55 @@ mod tests {
     }
 
     #[test]
+    fn segments_read_back_as_one_record_and_a_deleted_oldest_is_named() {
+        let dir = std::env::temp_dir().join(format!("turret-inputs-seg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("inputs.bin");
+        std::fs::write(&path, "an earlier run's").unwrap();
+        let record = |keep: u64| {
+            let opts = crate::TraceOptions { rotate_s: 1.0, keep_segments: keep, ..Default::default() };
+            let mut f = InputsFile::create(&path, 1_000_000, "sim", "[run]\n", opts).unwrap();
+            let mut want = Vec::new();
+            for k in 0..35u64 {
+                let t_s = k as f64 / 10.0 + 0.05;
+                let change =
+                    (k == 12).then(|| ChangeText { change_id: 1, cycle: k, text: "controller.gamma = 5.0\n".into() });
+                let own = f.due(t_s, change.as_ref());
+                if let Some(i) = f.cut_to(own, None) {
+                    f.start_segment(i, k).unwrap();
+                }
+                if let Some(c) = &change {
+                    f.change(c).unwrap();
+                }
+                let r = CycleRecord { change_id: if k == 12 { 1 } else { 0 }, ..sample(k) };
+                f.cycle(&r, t_s).unwrap();
+                want.push(r);
+            }
+            f.flush().unwrap();
+            want
+        };
+        let want = record(0);
+        assert!(!path.exists(), "a rotated record writes segments only");
+        let (all, spans) = read_run_inputs(&path).unwrap();
+        assert_eq!(all.cycles, want);
+        assert_eq!(
+            spans.iter().map(|s| (s.first_cycle, s.cycles)).collect::<Vec<_>>(),
+            [(0, 10), (10, 10), (20, 10), (30, 5)]
+        );
+        assert_eq!(all.changes.len(), 1, "a change repeated by later segments is read once");
+        // Every segment on its own: its first cycle, the configuration, the changes before it.
+        let third = read_inputs(&std::fs::read(crate::segments::segment_path(&path, 2)).unwrap()).unwrap();
+        assert_eq!((third.header.first_cycle, third.config.as_deref()), (20, Some("[run]\n")));
+        assert_eq!(third.changes[0].cycle, 12);
+        // Keep 2: the oldest are deleted, and the reader names the cycles gone.
+        record(2);
+        let e = read_run_inputs(&path).unwrap_err();
+        assert!(matches!(e, RunInputsError::Missing { from: 0, to: 19, segments: (0, 1), oldest: true, .. }), "{e}");
+        assert!(e.to_string().contains("cycles 0 to 19 is missing"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
     fn every_flipped_bit_is_named() {
         let good = file();
         for byte in [3, 40, HEADER_SIZE + 100, HEADER_SIZE + RECORD_SIZE + 30, HEADER_SIZE + 3 * RECORD_SIZE + 5] {
