@@ -296,9 +296,8 @@ fn read_record(dir: &std::path::Path) -> anyhow::Result<(Inputs, Vec<InputsSpan>
                 .and_then(|t| Config::from_toml_str(&t).ok())
                 .map_or(String::new(), |c| format!(" = {}", c.run.trace_keep_segments));
             anyhow::bail!(
-                "{}: {e}; replay recomputes every cycle from cycle 0 (the law's state is not checkpointed), so a \
-                 record whose oldest segments were deleted cannot be replayed (run.trace_keep_segments{keep}; \
-                 0 keeps them all)",
+                "{}: {e}; replay recomputes every cycle from cycle 0 (the law's state is not checkpointed), so it \
+                 cannot replay this record (run.trace_keep_segments{keep} keeps the newest only; 0 keeps all)",
                 dir.display()
             )
         }

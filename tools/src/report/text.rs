@@ -321,6 +321,11 @@ pub fn render_report(r: &Report) -> String {
             continue;
         }
         let _ = writeln!(out, "  {:<16}{:>10}  ({} / {})", c.name, c.value, show(c.status), show(c.trace_flags));
+        if c.name == "lost_records" {
+            // Told apart: the RT thread's ring was full, or the writer could not write (a full or failing disk).
+            let s = &r.summary;
+            let _ = writeln!(out, "    ring full {}, write failed {}", s.lost_ring_full, s.lost_write_failed);
+        }
     }
     let extra: Vec<String> = r
         .plant_counters
