@@ -482,6 +482,7 @@ pub struct RunConfig {
     pub trace_decimate: u64,
     /// Rotation: write the trace as segments `trace-000000.csv`, ... (no `trace.csv`), a new one before a
     /// segment would exceed this many KiB; 0 = no size bound (with `trace_rotate_s` 0 too: one trace.csv).
+    /// The rotation keys cut inputs.bin (`inputs-000000.bin`, at the trace's cycles) and the interval logs too.
     pub trace_rotate_kib: u64,
     /// Rotation: a new segment for each span of this many seconds of model time; 0 = no time bound.
     pub trace_rotate_s: f64,
