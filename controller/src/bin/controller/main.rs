@@ -25,7 +25,7 @@ use turret_rt::signal;
 use turret_rt::ticker::Ticker;
 use turret_rt::{hlog::HlogStorage, monotonic_now_ns};
 use turret_telemetry::TraceWriter;
-use turret_telemetry::inputs::InputsWriter;
+use turret_telemetry::inputs::InputsFile;
 
 const NAME: &str = "controller";
 const ID: Identity = Identity { name: NAME, process: "controller", node: "controller" };
@@ -88,12 +88,12 @@ fn run(args: Args) -> Result<u8, Fail> {
         ),
         false => None,
     };
-    let hlogs = HlogStorage::create(out, &writer::METRICS).context("cannot create the interval logs")?;
+    let hlogs = HlogStorage::create_rotated(out, &writer::METRICS, turret_rt::trace_out::hlog_rotation(&config.run))
+        .context("cannot create the interval logs")?;
     let inputs_path = out.join("inputs.bin");
-    let inputs = std::fs::File::create(&inputs_path)
-        .map(std::io::BufWriter::new)
-        .and_then(|f| InputsWriter::new(f, config.rt.period_ns, if lockstep { "lockstep" } else { "run" }))
-        .and_then(|mut w| w.config(&config.to_toml_string()).map(|()| w))
+    let source = if lockstep { "lockstep" } else { "run" };
+    let rotation = turret_rt::trace_out::trace_options(&config.run);
+    let inputs = InputsFile::create(&inputs_path, config.rt.period_ns, source, &config.to_toml_string(), rotation)
         .with_context(|| format!("cannot create {}", inputs_path.display()))?;
     // The schedule's change sets, prepared (and their event texts built) before the loop.
     let schedule = Schedule::of(&config).map_err(refused)?;
@@ -258,7 +258,10 @@ fn run(args: Args) -> Result<u8, Fail> {
     faults.extend(written.faults);
     faults.extend(shell.write_error_faults(&written.errors, c.cycles, |e| {
         let lost = if e.starts_with("trace.csv") {
-            format!("; {} trace row(s) not written, counted in lost_records", written.out.unwritten)
+            format!(
+                "; {} trace row(s) not written, counted in lost_write_failed (and lost_records)",
+                written.out.unwritten
+            )
         } else {
             String::new()
         };
@@ -274,6 +277,8 @@ fn run(args: Args) -> Result<u8, Fail> {
         ("deadline_misses", c.deadline_misses),
         ("stale_inputs", c.stale_inputs),
         ("lost_records", c.lost_records),
+        ("lost_ring_full", cycle.counters.lost_records),
+        ("lost_write_failed", written.out.unwritten),
         ("rejected_states", c.rejected_states),
         ("safe_commands", c.safe_commands),
         ("alpha_clamps", c.alpha_clamps),
