@@ -588,7 +588,7 @@ mod tests {
         assert_eq!(std::mem::offset_of!(Segment, releases), 112);
         // The path's hash, computed by hand for a prefix of one byte and an empty root: FNV-1a over [0, b'a'].
         let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        h = (h ^ 0).wrapping_mul(0x0100_0000_01b3);
+        h = h.wrapping_mul(0x0100_0000_01b3); // the NUL between root and prefix: h ^ 0 = h
         h = (h ^ u64::from(b'a')).wrapping_mul(0x0100_0000_01b3);
         assert_eq!(segment_path("", "a"), PathBuf::from(format!("/dev/shm/turret-life.a.{h:016x}")));
     }
