@@ -463,31 +463,42 @@ mod tests {
         Tmp(segment_path("/test-root", &format!("life-test-{name}-{}", std::process::id())))
     }
 
+    /// A thread that holds `role` until told to go, then ends the hold with `end`; returned once it holds.
+    fn holder_thread(path: &Path, role: Role, end: fn(LifeHold)) -> (std::thread::JoinHandle<()>, mpsc::Sender<()>) {
+        let path = path.to_path_buf();
+        let (held, go) = (mpsc::channel(), mpsc::channel::<()>());
+        let holder = std::thread::spawn(move || {
+            let hold = LifeHold::acquire(&path, role).unwrap();
+            held.0.send(()).unwrap();
+            go.1.recv().unwrap();
+            end(hold);
+        });
+        held.1.recv().unwrap();
+        (holder, go.0)
+    }
+
+    /// Waits (up to 10 s) for `role`'s holder to end its hold: what the wait saw.
+    fn wait_past_held(seg: &LifeSegment, role: Role) -> Wait {
+        for _ in 0..500 {
+            let seen = seg.wait(role, Duration::from_millis(20));
+            if seen != Wait::Held {
+                return seen;
+            }
+        }
+        Wait::Held
+    }
+
     #[test]
     fn a_holder_thread_that_ends_holding_the_role_is_seen_dead_by_a_waiter() {
         let t = tmp("died");
-        let path = t.0.clone();
-        let (held, go) = (mpsc::channel(), mpsc::channel::<()>());
-        let holder = std::thread::spawn(move || {
-            let hold = LifeHold::acquire(&path, Role::Plant).unwrap();
-            held.0.send(()).unwrap();
-            go.1.recv().unwrap();
-            // Ends without releasing: the kernel's robust-list walk marks the mutex, as at a kill -9.
-            std::mem::forget(hold);
-        });
-        held.1.recv().unwrap();
+        // Ends without releasing: the kernel's robust-list walk marks the mutex, as at a kill -9.
+        let (holder, go) = holder_thread(&t.0, Role::Plant, std::mem::forget);
         let seg = LifeSegment::open(&t.0).unwrap();
         assert_eq!(seg.holder(Role::Plant), Holder::Held(std::process::id() as i32));
         assert_eq!(seg.holder(Role::Controller), Holder::Free);
         assert_eq!(seg.wait(Role::Plant, Duration::from_millis(5)), Wait::Held, "a live holder times the wait out");
-        go.0.send(()).unwrap();
-        let mut seen = Wait::Held;
-        for _ in 0..500 {
-            seen = seg.wait(Role::Plant, Duration::from_millis(20));
-            if seen != Wait::Held {
-                break;
-            }
-        }
+        go.send(()).unwrap();
+        let seen = wait_past_held(&seg, Role::Plant);
         holder.join().unwrap();
         assert_eq!(seen, Wait::Died(std::process::id() as i32));
         assert_eq!(seg.holder(Role::Plant), Holder::Free, "the waiter made the dead holder's slot usable again");
@@ -519,24 +530,10 @@ mod tests {
     #[test]
     fn an_orderly_release_wakes_the_waiter_as_released_and_the_last_one_out_removes_the_file() {
         let t = tmp("release");
-        let path = t.0.clone();
-        let (held, go) = (mpsc::channel(), mpsc::channel::<()>());
-        let holder = std::thread::spawn(move || {
-            let hold = LifeHold::acquire(&path, Role::Controller).unwrap();
-            held.0.send(()).unwrap();
-            go.1.recv().unwrap();
-            hold.release();
-        });
-        held.1.recv().unwrap();
+        let (holder, go) = holder_thread(&t.0, Role::Controller, LifeHold::release);
         let seg = LifeSegment::open(&t.0).unwrap();
-        go.0.send(()).unwrap();
-        let mut seen = Wait::Held;
-        for _ in 0..500 {
-            seen = seg.wait(Role::Controller, Duration::from_millis(20));
-            if seen != Wait::Held {
-                break;
-            }
-        }
+        go.send(()).unwrap();
+        let seen = wait_past_held(&seg, Role::Controller);
         holder.join().unwrap();
         assert_eq!(seen, Wait::Released);
         assert_eq!(seg.releases(), 1);
