@@ -1,11 +1,37 @@
 //! The payload layout as a foreign driver sees it equals the Rust one: the C header (compiled by the system C
 //! compiler, `offsetof`/`sizeof` printed) and the Python kit's ctypes mirrors, field by field, against
-//! `ipc_types::layout` (which ipc-types itself pins to the layout version).
+//! `ipc_types::layout` (which ipc-types itself pins to the layout version); and the C life lock
+//! (`drivers/c/turret_life.h`) against `turret_rt::life`: layout, path, and a C holder's death and orderly end
+//! as the Rust watcher sees them.
 
 use ipc_types::layout::Field;
 use ipc_types::{CommandSample, Payload, StateSample};
-use std::process::Command;
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+use turret_rt::life::{Holder, LifeHold, LifeSegment, Role, Wait, layout, segment_path};
 use turret_tests::{TempDir, workspace_root};
+
+/// Compiles `src` (which may include the drivers' C headers) with the system C compiler as C `std`, warnings
+/// as errors.
+fn compile_c(tmp: &TempDir, name: &str, std: &str, src: &str) -> PathBuf {
+    let c_file = tmp.join(format!("{name}.c"));
+    std::fs::write(&c_file, src).unwrap();
+    let exe = tmp.join(name);
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let out = Command::new(&cc)
+        .arg(format!("-std={std}"))
+        .args(["-Wall", "-Wextra", "-Werror", "-pthread", "-I"])
+        .arg(workspace_root().join("drivers/c"))
+        .arg(&c_file)
+        .arg("-o")
+        .arg(&exe)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run the C compiler `{cc}` (install gcc; .ci/run does): {e}"));
+    assert!(out.status.success(), "{cc} failed on {name}.c:\n{}", String::from_utf8_lossy(&out.stderr));
+    exe
+}
 
 /// `(struct, field, offset, size)` for both payloads, in declaration order.
 fn rust_layout() -> Vec<(String, String, usize, usize)> {
@@ -46,7 +72,6 @@ fn expected_meta() -> Vec<String> {
 #[test]
 fn c_header_offsets_and_sizes_equal_the_rust_layout() {
     let tmp = TempDir::new("c_header");
-    let header_dir = workspace_root().join("drivers/c");
     let mut src =
         String::from("#include <stdio.h>\n#include <stddef.h>\n#include \"turret_contract.h\"\nint main(void) {\n");
     src.push_str(
@@ -67,19 +92,7 @@ fn c_header_offsets_and_sizes_equal_the_rust_layout() {
         src.push_str(&format!("printf(\"{tag} <sizeof> 0 %zu\\n\", sizeof({c_struct}));\n"));
     }
     src.push_str("return 0;\n}\n");
-    let c_file = tmp.join("layout.c");
-    std::fs::write(&c_file, src).unwrap();
-    let exe = tmp.join("layout");
-    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
-    let out = Command::new(&cc)
-        .args(["-std=c11", "-Wall", "-Werror", "-I"])
-        .arg(&header_dir)
-        .arg(&c_file)
-        .arg("-o")
-        .arg(&exe)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run the C compiler `{cc}` (install gcc; .ci/run does): {e}"));
-    assert!(out.status.success(), "{cc} failed on the header:\n{}", String::from_utf8_lossy(&out.stderr));
+    let exe = compile_c(&tmp, "layout", "c11", &src);
     let run = Command::new(&exe).output().unwrap();
     assert!(run.status.success());
     let text = String::from_utf8(run.stdout).unwrap();
@@ -114,4 +127,159 @@ for tag, cls in (("state", t.StateSample), ("command", t.CommandSample)):
     let text = String::from_utf8(out.stdout).unwrap();
     assert_eq!(meta(&text), expected_meta(), "versions or type names of the Python kit differ");
     assert_eq!(parse(&text), rust_layout(), "the Python kit's ctypes layout differs from ipc-types'");
+}
+
+/// The C life lock's layout and segment path are the Rust ones, for prefixes with every kind of character.
+#[test]
+fn c_life_header_layout_and_path_equal_the_rust_ones() {
+    let tmp = TempDir::new("c_life_layout");
+    let src = r#"#include <stdio.h>
+#include "turret_life.h"
+int main(int argc, char **argv) {
+    printf("version %zu\n", offsetof(TurretLifeSegment, version));
+    printf("mutex_bytes_field %zu\n", offsetof(TurretLifeSegment, mutex_bytes));
+    printf("mutex_bytes %zu\n", sizeof(pthread_mutex_t));
+    printf("controller_slot %zu\n", offsetof(TurretLifeSegment, slots[TURRET_LIFE_ROLE_CONTROLLER]));
+    printf("plant_slot %zu\n", offsetof(TurretLifeSegment, slots[TURRET_LIFE_ROLE_PLANT]));
+    printf("holder_pid_in_slot %zu\n", offsetof(TurretLifeSlot, holder_pid));
+    printf("releases %zu\n", offsetof(TurretLifeSegment, releases));
+    for (int i = 1; i + 1 < argc; i += 2) {
+        char path[128];
+        turret_life_segment_path(path, sizeof path, argv[i], argv[i + 1]);
+        printf("path %s\n", path);
+    }
+    return 0;
+}
+"#;
+    let exe = compile_c(&tmp, "life_layout", "gnu11", src);
+    let long = "p".repeat(40) + &"é".repeat(40);
+    let cases: [(&str, &str); 5] = [
+        ("", "turret/run-1"),
+        ("/tmp/iceoryx2-other", "turret/run-1"),
+        ("", "a.b c:d"),
+        ("", "émission/ünï-😀_x"),
+        ("", &long),
+    ];
+    let mut cmd = Command::new(&exe);
+    for (root, prefix) in cases {
+        cmd.arg(root).arg(prefix);
+    }
+    let run = cmd.output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let text = String::from_utf8(run.stdout).unwrap();
+    let mut expected = vec![
+        format!("version {}", layout::VERSION),
+        format!("mutex_bytes_field {}", layout::MUTEX_BYTES_FIELD),
+        format!("mutex_bytes {}", layout::MUTEX_BYTES),
+        format!("controller_slot {}", layout::CONTROLLER_SLOT),
+        format!("plant_slot {}", layout::PLANT_SLOT),
+        format!("holder_pid_in_slot {}", layout::HOLDER_PID_IN_SLOT),
+        format!("releases {}", layout::RELEASES),
+    ];
+    expected.extend(cases.iter().map(|(root, prefix)| format!("path {}", segment_path(root, prefix).display())));
+    assert_eq!(text.lines().collect::<Vec<_>>(), expected, "the C life lock differs from turret_rt::life");
+}
+
+/// Removes the life segment a test made, also when it fails.
+struct RemoveOnDrop(PathBuf);
+impl Drop for RemoveOnDrop {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+/// A C program that holds the plant's slot of `argv[1]`'s life segment, says so, and then either waits to be
+/// killed (`hold`) or releases it in order when a line arrives on stdin (`release`).
+const C_HOLDER: &str = r#"#include <stdio.h>
+#include "turret_life.h"
+int main(int argc, char **argv) {
+    if (argc != 3) return 2;
+    TurretLifeLock life;
+    int err = turret_life_hold(&life, "", argv[1], TURRET_LIFE_ROLE_PLANT);
+    if (err) {
+        fprintf(stderr, "life lock %s: %s\n", life.path, strerror(err));
+        return 1;
+    }
+    printf("held %d %s\n", (int)getpid(), life.path);
+    fflush(stdout);
+    if (strcmp(argv[2], "release") == 0) {
+        char line[8];
+        if (!fgets(line, sizeof line, stdin)) return 1;
+        turret_life_release(&life);
+        printf("released\n");
+        return 0;
+    }
+    for (;;) pause();
+}
+"#;
+
+/// Starts the C holder and reads its "held PID PATH" line.
+fn start_c_holder(
+    exe: &Path,
+    prefix: &str,
+    mode: &str,
+) -> (std::process::Child, BufReader<std::process::ChildStdout>, i32) {
+    let mut child = Command::new(exe)
+        .args([prefix, mode])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    let words: Vec<&str> = line.split_whitespace().collect();
+    assert_eq!(words.len(), 3, "the C holder did not hold its lock: {line:?}");
+    assert_eq!(words[0], "held");
+    let pid: i32 = words[1].parse().unwrap();
+    assert_eq!(pid, child.id() as i32);
+    assert_eq!(Path::new(words[2]), segment_path("", prefix), "the C holder's segment path");
+    (child, out, pid)
+}
+
+/// The protocol across languages, in one segment: the Rust side holds the controller's slot; a C plant killed
+/// with -9 is seen dead (its pid) by the Rust watcher's wait, a second C plant takes the dead one's slot over
+/// and its orderly release reads as a release, not a death, and leaves the file to the controller, whose own
+/// orderly end then removes it.
+#[test]
+fn a_killed_c_holder_is_seen_dead_and_an_orderly_one_released() {
+    let tmp = TempDir::new("c_life_hold");
+    let exe = compile_c(&tmp, "life_holder", "gnu11", C_HOLDER);
+    let prefix = format!("turret-test/c-life-{}", std::process::id());
+    let path = segment_path("", &prefix);
+    let _cleanup = RemoveOnDrop(path.clone());
+    let _ = std::fs::remove_file(&path);
+    let controller = LifeHold::acquire(&path, Role::Controller).expect("the controller's slot");
+    let seg = LifeSegment::open(&path).unwrap();
+    // Ample: the wait returns at the death or the release, this only bounds a broken test.
+    let patience = Duration::from_secs(30);
+
+    let (mut killed, _out, pid) = start_c_holder(&exe, &prefix, "hold");
+    assert_eq!(seg.holder(Role::Plant), Holder::Held(pid));
+    std::thread::scope(|s| {
+        let waiter = s.spawn(|| seg.wait(Role::Plant, patience));
+        std::thread::sleep(Duration::from_millis(50)); // let the waiter block first (either order passes)
+        killed.kill().unwrap();
+        assert_eq!(waiter.join().unwrap(), Wait::Died(pid), "a killed C holder is a death");
+    });
+    killed.wait().unwrap();
+    assert_eq!(seg.holder(Role::Plant), Holder::Free, "made consistent by the waiter");
+
+    let (mut orderly, mut out, pid2) = start_c_holder(&exe, &prefix, "release");
+    assert_eq!(seg.holder(Role::Plant), Holder::Held(pid2));
+    std::thread::scope(|s| {
+        let waiter = s.spawn(|| seg.wait(Role::Plant, patience));
+        std::thread::sleep(Duration::from_millis(50));
+        orderly.stdin.take().unwrap().write_all(b"go\n").unwrap();
+        assert_eq!(waiter.join().unwrap(), Wait::Released, "an orderly C end is a release");
+    });
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    assert_eq!(line, "released\n");
+    assert!(orderly.wait().unwrap().success());
+    assert_eq!(seg.releases(), 1);
+    assert!(path.exists(), "the controller still holds its slot: the C plant left the file");
+    controller.release();
+    assert!(!path.exists(), "the last one out removes the file");
 }

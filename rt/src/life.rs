@@ -90,6 +90,27 @@ struct Segment {
 
 const _: () = assert!(size_of::<Segment>() <= SEGMENT_BYTES);
 
+/// Byte offsets of the segment's fields, the layout docs/driver-contract.md gives, for the drivers' mirrors
+/// (`drivers/c/turret_life.h`, the Python kit) to be checked against.
+pub mod layout {
+    use super::{Segment, Slot};
+    use std::mem::offset_of;
+    /// The version field.
+    pub const VERSION: usize = offset_of!(Segment, version);
+    /// The `sizeof(pthread_mutex_t)` field.
+    pub const MUTEX_BYTES_FIELD: usize = offset_of!(Segment, mutex_bytes);
+    /// `sizeof(pthread_mutex_t)` of this C library.
+    pub const MUTEX_BYTES: usize = size_of::<libc::pthread_mutex_t>();
+    /// The controller's slot (its mutex first).
+    pub const CONTROLLER_SLOT: usize = offset_of!(Segment, slots);
+    /// The plant's slot.
+    pub const PLANT_SLOT: usize = offset_of!(Segment, slots) + size_of::<Slot>();
+    /// The holder's pid within a slot.
+    pub const HOLDER_PID_IN_SLOT: usize = offset_of!(Slot, holder_pid);
+    /// The orderly-release counter.
+    pub const RELEASES: usize = offset_of!(Segment, releases);
+}
+
 /// Why the life segment could not be used (then deaths are seen by the pidfd alone).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LifeError {
