@@ -93,6 +93,7 @@ fn an_output_that_cannot_fit_is_refused_before_writing_and_a_large_one_warned() 
     let r = run("huge-run", turret(&["run", "--duration", "1e8", "--out", out.to_str().unwrap()]), &tmp);
     assert_eq!(r.code(), Some(2), "{}", r.stderr);
     assert!(r.stderr.contains("would need about") && r.stderr.contains(" free"), "{}", r.stderr);
+    assert!(r.stderr.contains("records of inputs.bin"), "the replay record is counted too: {}", r.stderr);
     assert!(!out.exists());
 
     let cfg = tmp.write_config("warn.toml", "[run]\noutput_warn_mib = 0\n");

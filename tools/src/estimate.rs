@@ -7,6 +7,8 @@ use std::path::Path;
 /// Bytes of one interval line of a `*.hlog` (1 s, V2 + DEFLATE + base64), rounded up: the six logs of a 1 s
 /// default run are 0.5-1.1 kB each, header included.
 pub const HLOG_INTERVAL_BYTES: u64 = 600;
+/// Bytes of one cycle record of inputs.bin (docs/input-record.md).
+pub const INPUT_RECORD_BYTES: u64 = turret_telemetry::inputs::RECORD_SIZE as u64;
 /// summary.json, report.txt, config.toml, status files and the plots of one run (a 1 s run without plots:
 /// 0.26 MB in all).
 pub const FIXED_BYTES: u64 = 2 << 20;
@@ -16,6 +18,8 @@ pub struct Estimate {
     pub trace_rows: u64,
     pub row_bytes: u64,
     pub hlog_lines: u64,
+    /// Cycle records of inputs.bin (every cycle, whatever the trace's decimation: replay needs each one).
+    pub input_records: u64,
 }
 
 impl Estimate {
@@ -23,12 +27,14 @@ impl Estimate {
         self.trace_rows
             .saturating_mul(self.row_bytes)
             .saturating_add(self.hlog_lines.saturating_mul(HLOG_INTERVAL_BYTES))
+            .saturating_add(self.input_records.saturating_mul(INPUT_RECORD_BYTES))
             .saturating_add(FIXED_BYTES)
     }
 }
 
-/// The trace rows that stay on disk out of `rows`: with rotation and `run.trace_keep_segments` = K, at most K
-/// segments of (the size bound / `row_bytes`) or (the time bound x `rows_per_s`) rows each.
+/// The trace rows (or inputs.bin records) that stay on disk out of `rows`: with rotation and
+/// `run.trace_keep_segments` = K, at most K segments of (the size bound / `row_bytes`) or (the time bound x
+/// `rows_per_s`) rows each. An upper bound: a segment may be cut sooner by the other file's bound.
 pub fn rows_kept(run: &turret_config::RunConfig, rows: u64, row_bytes: u64, rows_per_s: f64) -> u64 {
     if run.trace_keep_segments == 0 || !run.trace_rotates() {
         return rows;
@@ -69,7 +75,8 @@ pub fn check(dir: &Path, est: &Estimate, warn_mib: u64, what: &str) -> anyhow::R
     {
         return Err(UsageError(format!(
             "the output would need about {} ({what}) but the filesystem of {} has {} free; shorten --duration, \
-             use --decimate N or --no-trace, or choose another --out",
+             use --decimate N or --no-trace (the trace), bound every file with run.trace_rotate_kib and \
+             run.trace_keep_segments, or choose another --out",
             human(need),
             dir.display(),
             human(free)
@@ -80,7 +87,8 @@ pub fn check(dir: &Path, est: &Estimate, warn_mib: u64, what: &str) -> anyhow::R
         let free = free.map_or("unknown free space".to_string(), |f| format!("{} free", human(f)));
         return Ok(Some(format!(
             "turret: warning: this writes about {} ({what}) into {} ({free}); --decimate N or --no-trace write \
-             less (run.output_warn_mib = {warn_mib} sets this warning)",
+             a smaller trace, run.trace_rotate_kib with run.trace_keep_segments bounds every file \
+             (run.output_warn_mib = {warn_mib} sets this warning)",
             human(need),
             dir.display()
         )));
@@ -94,12 +102,12 @@ mod tests {
 
     #[test]
     fn an_impossible_output_is_refused_naming_estimate_and_free_space() {
-        let est = Estimate { trace_rows: u64::MAX / 1000, row_bytes: 210, hlog_lines: 0 };
+        let est = Estimate { trace_rows: u64::MAX / 1000, row_bytes: 210, hlog_lines: 0, input_records: 0 };
         let e = check(Path::new("/tmp/definitely/not/there"), &est, 1024, "many rows").unwrap_err();
         assert!(e.downcast_ref::<UsageError>().is_some());
         let msg = e.to_string();
         assert!(msg.contains("would need about") && msg.contains("free") && msg.contains("many rows"), "{msg}");
-        let small = Estimate { trace_rows: 10, row_bytes: 210, hlog_lines: 6 };
+        let small = Estimate { trace_rows: 10, row_bytes: 210, hlog_lines: 6, input_records: 10 };
         // A week at 1 kHz, 24 segments of 64 MiB kept: bounded by the segments, not the week.
         let run = turret_config::RunConfig { trace_rotate_kib: 65_536, trace_keep_segments: 24, ..Default::default() };
         let week = 7 * 86_400 * 1000;

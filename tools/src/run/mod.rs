@@ -102,9 +102,12 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let parent = args.out.clone().unwrap_or_else(|| PathBuf::from(&config.run.out_dir));
     let est = estimate(&config);
     let what = if config.run.trace {
-        format!("{} rows of trace.csv and six interval logs", est.trace_rows)
+        format!(
+            "{} rows of trace.csv, {} records of inputs.bin and six interval logs",
+            est.trace_rows, est.input_records
+        )
     } else {
-        "six interval logs, no trace".to_string()
+        format!("{} records of inputs.bin and six interval logs, no trace", est.input_records)
     };
     if let Some(w) = crate::estimate::check(&parent, &est, config.run.output_warn_mib, &what)? {
         errln!("{w}");
@@ -279,7 +282,7 @@ fn find_binaries() -> anyhow::Result<(PathBuf, PathBuf)> {
     Ok((find("controller")?, find("plant-emu")?))
 }
 
-/// What the run writes: the controller's trace rows and the six interval logs of 1 s.
+/// What the run writes: the controller's trace rows, inputs.bin's cycle records and the six interval logs of 1 s.
 fn estimate(config: &Config) -> crate::estimate::Estimate {
     let cycles = config.run.cycles(config.rt.period_ns);
     let rows = if config.run.trace { cycles.div_ceil(config.run.trace_decimate.max(1)) } else { 0 };
@@ -290,6 +293,13 @@ fn estimate(config: &Config) -> crate::estimate::Estimate {
         trace_rows: crate::estimate::rows_kept(&config.run, rows, row_bytes, rows_per_s),
         row_bytes,
         hlog_lines: 6 * (config.run.duration_s.ceil() as u64 + 1),
+        // Every cycle, whatever the trace's decimation (replay needs each), bounded by the same rotation.
+        input_records: crate::estimate::rows_kept(
+            &config.run,
+            cycles,
+            crate::estimate::INPUT_RECORD_BYTES,
+            1e9 / config.rt.period_ns as f64,
+        ),
     }
 }
 
@@ -703,5 +713,24 @@ mod tests {
         let mut c = Config::default();
         c.rt.service_prefix = p;
         c.validate().unwrap();
+    }
+
+    /// inputs.bin has a record per cycle whatever the trace's decimation (replay needs each), 160 bytes, and
+    /// the trace's rotation bounds it too.
+    #[test]
+    fn the_estimate_counts_every_cycle_of_inputs_bin() {
+        let mut c = Config::default();
+        c.run.duration_s = 3600.0;
+        c.run.trace_decimate = 10;
+        let est = estimate(&c);
+        assert_eq!(est.trace_rows, 360_000);
+        assert_eq!(est.input_records, 3_600_000);
+        // The measured 0.58 GB of inputs.bin per hour (README "Long runs").
+        assert_eq!(est.input_records * crate::estimate::INPUT_RECORD_BYTES, 576_000_000);
+        c.run.trace = false;
+        assert_eq!((estimate(&c).trace_rows, estimate(&c).input_records), (0, 3_600_000));
+        c.run.trace_rotate_kib = 1024;
+        c.run.trace_keep_segments = 3;
+        assert_eq!(estimate(&c).input_records, 3 * (1024 * 1024 / 160));
     }
 }

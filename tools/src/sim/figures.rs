@@ -338,6 +338,7 @@ pub fn main(base: &Config, args: &Args, out: &Path) -> anyhow::Result<()> {
         trace_rows: cases.iter().map(|(_, c)| c.trace.rows_of(c.output_rows()) + c.output_rows()).sum(),
         row_bytes: turret_telemetry::estimated_row_bytes(false),
         hlog_lines: 0,
+        input_records: cases.iter().map(|(_, c)| c.input_records()).sum(),
     };
     let warn = base.run.output_warn_mib;
     if let Some(w) = crate::estimate::check(out, &est, warn, "three traces and the figure data")? {

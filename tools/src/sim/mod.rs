@@ -154,7 +154,18 @@ impl Case {
             trace_rows: crate::estimate::rows_kept(&self.config.run, rows, row_bytes, rows_per_s),
             row_bytes,
             hlog_lines: 0,
+            input_records: self.input_records(),
         }
+    }
+
+    /// The inputs.bin cycle records kept on disk: one per sampled cycle (continuous time writes none).
+    pub fn input_records(&self) -> u64 {
+        let c = &self.config;
+        if self.continuous {
+            return 0;
+        }
+        let per_s = 1e9 / c.rt.period_ns as f64;
+        crate::estimate::rows_kept(&c.run, c.run.cycles(c.rt.period_ns), crate::estimate::INPUT_RECORD_BYTES, per_s)
     }
 }
 
@@ -523,13 +534,12 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Case { config, continuous: args.continuous, delay, rtol: args.rtol, atol: args.atol, trace, keep_rows: false };
     // Nothing is written before both checks pass: an earlier run stays as it was.
     crate::rundir::claim_check(&out, args.output.overwrite)?;
-    let rows = case.trace.rows_of(case.output_rows());
-    if let Some(w) = crate::estimate::check(
-        &out,
-        &case.estimate(),
-        case.config.run.output_warn_mib,
-        &format!("{rows} rows of trace.csv"),
-    )? {
+    let est = case.estimate();
+    let what = match est.input_records {
+        0 => format!("{} rows of trace.csv", est.trace_rows),
+        n => format!("{} rows of trace.csv and {n} records of inputs.bin", est.trace_rows),
+    };
+    if let Some(w) = crate::estimate::check(&out, &est, case.config.run.output_warn_mib, &what)? {
         errln!("{w}");
     }
     crate::rundir::claim(&out, args.output.overwrite)?;
