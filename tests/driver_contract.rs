@@ -51,6 +51,16 @@ fn verdicts(stdout: &str) -> Vec<(&'static str, bool)> {
         .collect()
 }
 
+/// driver-check found the driver's process holding its life lock (a report line, not a clause).
+fn assert_life_lock_held(r: &Finished, who: &str) {
+    let line = r
+        .stdout
+        .lines()
+        .find(|l| l.starts_with("life lock: "))
+        .unwrap_or_else(|| panic!("{who}: no life lock line:\n{}", r.stdout));
+    assert!(line.starts_with("life lock: held by the driver (pid "), "{who}: {line}");
+}
+
 fn assert_all_pass(who: &str, r: &Finished) {
     let failed: Vec<_> = verdicts(&r.stdout).into_iter().filter(|(_, p)| !p).collect();
     assert!(failed.is_empty() && r.code() == Some(0), "{who}: {failed:?}\n{}\n{}", r.stdout, r.stderr);
@@ -66,6 +76,7 @@ fn driver_check_passes_plant_emu() {
     let mut plant = spawn_plant("plant-emu", &args);
     let r = driver_check(&tmp, "check", &prefix);
     assert_all_pass("plant-emu", &r);
+    assert_life_lock_held(&r, "plant-emu");
     // END_OF_RUN: plant-emu stops by itself.
     plant.expect_exit(Duration::from_secs(5), 0);
 }
@@ -86,6 +97,7 @@ fn driver_check_passes_the_python_driver_and_it_reports_its_wake_latency() {
     let mut driver = start_python(&tmp, "python-driver", &python_driver(), &[], &prefix);
     let r = driver_check(&tmp, "check", &prefix);
     assert_all_pass("the Python driver", &r);
+    assert_life_lock_held(&r, "the Python driver");
     driver.expect_exit(Duration::from_secs(10), 0);
     // Its timing is Python's: reported (measured), not judged.
     let wake =
@@ -108,11 +120,14 @@ fn broken_drivers_fail_exactly_the_clauses_they_break() {
         ("skip-seq", "one state per tick, seq + 1"),
         ("no-safe-state", "safe state after the watchdog window"),
         ("ignore-end", "END_OF_RUN ends it"),
+        // The life lock is optional: no clause breaks, driver-check reports it.
+        ("no-life-lock", ""),
     ] {
         let prefix = unique_prefix(&format!("dc-{fault}"));
         let mut driver = start_python(&tmp, &format!("driver-{fault}"), &script, &[fault], &prefix);
         let r = driver_check(&tmp, &format!("check-{fault}"), &prefix);
-        assert_eq!(r.code(), Some(1), "{fault}: driver-check should fail:\n{}\n{}", r.stdout, r.stderr);
+        let code = if broken.is_empty() { 0 } else { 1 };
+        assert_eq!(r.code(), Some(code), "{fault}: driver-check's exit:\n{}\n{}", r.stdout, r.stderr);
         for (clause, pass) in verdicts(&r.stdout) {
             assert_eq!(
                 pass,
@@ -121,6 +136,11 @@ fn broken_drivers_fail_exactly_the_clauses_they_break() {
                 if pass { "passed" } else { "failed" },
                 r.stdout
             );
+        }
+        if fault == "no-life-lock" {
+            assert!(r.stdout.contains("life lock: not held (no life segment "), "{}", r.stdout);
+        } else {
+            assert_life_lock_held(&r, fault);
         }
         driver.signal(nix::sys::signal::Signal::SIGTERM);
         driver.wait_or_kill(Duration::from_secs(10));

@@ -379,7 +379,7 @@ def main(argv=None, faults=None):
         return 1
 
     life = None
-    if not args.lockstep:
+    if not args.lockstep and "no-life-lock" not in (faults or set()):
         # The controller then sees this driver's death at its start, not after the kernel's whole exit.
         try:
             life = td.hold_life_lock(rt["service_prefix"], rt.get("ipc_root_dir", ""))

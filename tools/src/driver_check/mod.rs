@@ -23,7 +23,9 @@ use turret_rt::ticker::Ticker;
     and check it clause by clause: frozen until the first command, one state per tick with seq + 1, stamps \
     monotonic and on the grid, the command latched at the next tick, the previous command held when one is \
     missing, NaN/Inf commands rejected, the safe state after the watchdog window, END_OF_RUN ends it. Prints \
-    PASS/FAIL per clause with the evidence (cycle, values). Takes about 1.5 s plus the connection.\n\n\
+    PASS/FAIL per clause with the evidence (cycle, values), and whether the driver holds its life lock (optional: \
+    a driver that holds it is seen dead at the start of its exit, one that does not by its pidfd, milliseconds \
+    later). Takes about 1.5 s plus the connection.\n\n\
     Start the driver first, with the same configuration (period, watchdog, safe command). Exit 0 when every \
     clause passes, 1 when one fails or no driver answers, 2 for bad arguments or a service that is not the \
     contract's.")]
@@ -85,7 +87,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     };
     let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name, period).map_err(refuse)?;
     let publisher = ipc_types::create_publisher(&cmd_service, &cmd_name).map_err(refuse)?;
-    let state_service = ipc_types::open_service::<StateSample>(&node, &state_name, period).map_err(refuse)?;
+    let state_service =
+        std::sync::Arc::new(ipc_types::open_service::<StateSample>(&node, &state_name, period).map_err(refuse)?);
     let subscriber = ipc_types::create_subscriber(&state_service, &state_name).map_err(refuse)?;
 
     let mut rec = Recorded::default();
@@ -112,6 +115,11 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         std::thread::sleep(Duration::from_millis(1));
     }
     eprintln!("turret driver-check: driver found; running the {}-cycle script", plan.total_cycles());
+    // The driver is in its loop now: a driver that takes its life lock holds it.
+    let life = life_lock_note(
+        &mut ipc_types::peer::ServicePublisher::new(state_service.clone(), &node),
+        &turret_rt::life::segment_path(&config.rt.ipc_root_dir, &args.prefix),
+    );
 
     let mut ticker = Ticker::starting_after(monotonic_now_ns(), period, phase);
     let mut last_seen_seq: Option<u64> = None;
@@ -178,6 +186,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         }
         println!("{} {}: {}", if c.pass { "PASS" } else { "FAIL" }, c.name, c.evidence);
     }
+    println!("life lock: {life}");
     drop(subscriber);
     drop(publisher);
     if failed > 0 {
@@ -185,4 +194,30 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     }
     println!("all {} clauses pass", clauses.len());
     Ok(())
+}
+
+/// What the plant slot of the driver's life segment says, for the report (not a clause: the lock is optional).
+/// Never creates the segment: a driver that takes no lock leaves none to find.
+fn life_lock_note(publisher: &mut ipc_types::peer::ServicePublisher<StateSample>, path: &std::path::Path) -> String {
+    use turret_rt::life::{Holder, LifeSegment, Role};
+    let not_held = "a crash of the driver is seen by its pidfd only, some milliseconds after its exit \
+                    (docs/driver-contract.md, \"The life lock\")";
+    let Some((_, pid)) = publisher.publisher() else {
+        return "not judged: iceoryx2 lists no publisher on the state service".to_string();
+    };
+    if !path.exists() {
+        return format!("not held (no life segment {}): {not_held}", path.display());
+    }
+    match LifeSegment::open(path).map(|seg| seg.holder(Role::Plant)) {
+        Err(e) => format!("unusable: {}: {e}; {not_held}", path.display()),
+        Ok(Holder::Held(p)) if p == pid => {
+            format!("held by the driver (pid {pid}, the state publisher): a crash is seen at the start of its exit")
+        }
+        Ok(Holder::Held(p)) => format!(
+            "held by pid {p}, not by the state publisher (pid {pid}): the controller ignores such a lock; {not_held}"
+        ),
+        Ok(Holder::Free | Holder::Died(_)) => {
+            format!("not held (the plant slot of {} is free): {not_held}", path.display())
+        }
+    }
 }
