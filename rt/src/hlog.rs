@@ -138,11 +138,10 @@ impl HlogStorage {
     /// `keep_segments` newest.
     fn rotate(&mut self) -> io::Result<()> {
         let Some(rot) = self.rotation else { return Ok(()) };
-        let next = self.index + 1;
+        let (previous, next) = (self.index, self.index + 1);
         for i in 0..self.files.len() {
             self.files[i].flush()?;
-            let path =
-                turret_telemetry::segments::segment_path(&self.dir.join(format!("{}.hlog", self.names[i])), next);
+            let path = turret_telemetry::segments::segment_path(&self.log_path(i), next);
             // The old segment was flushed above: dropping its writer only closes the file.
             drop(std::mem::replace(&mut self.files[i], create_file(&path)?));
         }
@@ -150,18 +149,14 @@ impl HlogStorage {
         self.intervals_in_segment = 0;
         for i in 0..self.files.len() {
             self.write_headers(i)?;
-            if rot.keep_segments > 0 && next >= rot.keep_segments {
-                let log = self.dir.join(format!("{}.hlog", self.names[i]));
-                let old = turret_telemetry::segments::segment_path(&log, next - rot.keep_segments);
-                match std::fs::remove_file(&old) {
-                    Err(e) if e.kind() != io::ErrorKind::NotFound => {
-                        return Err(io::Error::new(e.kind(), format!("cannot remove {}: {e}", old.display())));
-                    }
-                    _ => {}
-                }
-            }
+            turret_telemetry::segments::delete_beyond_keep(&self.log_path(i), previous, next, rot.keep_segments)?;
         }
         Ok(())
+    }
+
+    /// Where log `i` would be unrotated (`<dir>/<name>.hlog`); its segments are named after it.
+    fn log_path(&self, i: usize) -> std::path::PathBuf {
+        self.dir.join(format!("{}.hlog", self.names[i]))
     }
 
     /// The logs as a write failure names them: "the interval logs (round_trip, plant_wake_latency .hlog)".

@@ -538,22 +538,9 @@ impl InputsFile {
         let w = Self::open(&p, self.period_ns, &self.source, first_cycle, &self.config, &self.applied)?;
         // The old segment was flushed above: dropping its writer only closes the file.
         drop(std::mem::replace(&mut self.w, w));
-        let keep = self.opts.keep_segments;
-        if keep > 0 {
-            // Kept: the `keep` up to `index`. Deleted: those that were kept up to the last one (indices may jump).
-            for old in (self.index + 1).saturating_sub(keep)..(index + 1).saturating_sub(keep) {
-                let old = crate::segments::segment_path(&self.path, old);
-                match std::fs::remove_file(&old) {
-                    Err(e) if e.kind() != io::ErrorKind::NotFound => {
-                        return Err(io::Error::new(e.kind(), format!("cannot remove {}: {e}", old.display())));
-                    }
-                    _ => {}
-                }
-            }
-        }
-        self.index = index;
+        let previous = std::mem::replace(&mut self.index, index);
         self.cycles_in_segment = 0;
-        Ok(())
+        crate::segments::delete_beyond_keep(&self.path, previous, index, self.opts.keep_segments)
     }
 
     /// The segment the next cycle starts, if it starts one: the trace's current segment index when the trace

@@ -29,6 +29,25 @@ pub fn segment_path(trace_path: &Path, index: u64) -> PathBuf {
     trace_path.with_file_name(segment_name(trace_path, index))
 }
 
+/// Deletes the segments of the file at `trace_path` that fall out of the `keep` newest (0: keep all) as
+/// segment `new` starts after segment `previous`: every one kept up to `previous` and no longer (indices may
+/// jump). One already gone is not an error; another failure names the file.
+pub fn delete_beyond_keep(trace_path: &Path, previous: u64, new: u64, keep: u64) -> io::Result<()> {
+    if keep == 0 {
+        return Ok(());
+    }
+    for old in (previous + 1).saturating_sub(keep)..(new + 1).saturating_sub(keep) {
+        let old = segment_path(trace_path, old);
+        match std::fs::remove_file(&old) {
+            Err(e) if e.kind() != io::ErrorKind::NotFound => {
+                return Err(io::Error::new(e.kind(), format!("cannot remove {}: {e}", old.display())));
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 /// The index of a segment of the trace at `trace_path`, if `name` is one (`trace-<digits>.csv`).
 pub fn segment_index(trace_path: &Path, name: &str) -> Option<u64> {
     let digits = name

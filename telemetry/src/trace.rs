@@ -350,18 +350,9 @@ impl<W: Write> TraceWriter<W> {
         // The old segment was flushed above: dropping its writer only closes the file.
         drop(std::mem::replace(&mut self.out, out));
         self.bytes_written = TRACE_HEADER.len() as u64 + 1;
-        r.index = next;
+        let previous = std::mem::replace(&mut r.index, next);
         r.rows_in_segment = 0;
-        if r.opts.keep_segments > 0 && next >= r.opts.keep_segments {
-            let old = crate::segments::segment_path(&r.trace_path, next - r.opts.keep_segments);
-            match std::fs::remove_file(&old) {
-                Err(e) if e.kind() != io::ErrorKind::NotFound => {
-                    return Err(io::Error::new(e.kind(), format!("cannot remove {}: {e}", old.display())));
-                }
-                _ => {}
-            }
-        }
-        Ok(())
+        crate::segments::delete_beyond_keep(&r.trace_path, previous, next, r.opts.keep_segments)
     }
 
     /// Segments started so far (1 without rotation: the one file).
