@@ -46,6 +46,13 @@ pub fn rows_kept(run: &turret_config::RunConfig, rows: u64, row_bytes: u64, rows
     rows.min(per_segment.saturating_mul(run.trace_keep_segments))
 }
 
+/// The inputs.bin cycle records of a sampled run of `config` that stay on disk: one per cycle, whatever the
+/// trace's decimation (replay needs each), bounded by the same rotation.
+pub fn input_records(config: &turret_config::Config) -> u64 {
+    let per_s = 1e9 / config.rt.period_ns as f64;
+    rows_kept(&config.run, config.run.cycles(config.rt.period_ns), INPUT_RECORD_BYTES, per_s)
+}
+
 /// `1.2 GB`-style size (decimal units, as `df -H`).
 pub fn human(bytes: u64) -> String {
     let b = bytes as f64;

@@ -293,13 +293,7 @@ fn estimate(config: &Config) -> crate::estimate::Estimate {
         trace_rows: crate::estimate::rows_kept(&config.run, rows, row_bytes, rows_per_s),
         row_bytes,
         hlog_lines: 6 * (config.run.duration_s.ceil() as u64 + 1),
-        // Every cycle, whatever the trace's decimation (replay needs each), bounded by the same rotation.
-        input_records: crate::estimate::rows_kept(
-            &config.run,
-            cycles,
-            crate::estimate::INPUT_RECORD_BYTES,
-            1e9 / config.rt.period_ns as f64,
-        ),
+        input_records: crate::estimate::input_records(config),
     }
 }
 

@@ -160,12 +160,7 @@ impl Case {
 
     /// The inputs.bin cycle records kept on disk: one per sampled cycle (continuous time writes none).
     pub fn input_records(&self) -> u64 {
-        let c = &self.config;
-        if self.continuous {
-            return 0;
-        }
-        let per_s = 1e9 / c.rt.period_ns as f64;
-        crate::estimate::rows_kept(&c.run, c.run.cycles(c.rt.period_ns), crate::estimate::INPUT_RECORD_BYTES, per_s)
+        if self.continuous { 0 } else { crate::estimate::input_records(&self.config) }
     }
 }
 
