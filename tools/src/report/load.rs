@@ -237,11 +237,16 @@ pub fn load_run_with(dir: &Path, expect: Option<&str>, read_trace_csv: bool) -> 
     }
 
     let mut hlogs_dropped = 0;
+    // The metrics whose log (or a segment of it) is there, listed once for the checks below.
+    let mut hlogs_found: Vec<&str> = Vec::new();
     for (metric, _) in METRICS {
         let name = format!("{metric}.hlog");
         // `<metric>.hlog`, or a rotated log's segments (`<metric>-000003.hlog`, ...) read as one log.
         let files = match turret_telemetry::segments::trace_files(&dir.join(&name)) {
-            Ok(Some(f)) => f,
+            Ok(Some(f)) => {
+                hlogs_found.push(metric);
+                f
+            }
             Ok(None) => continue,
             Err(e) => {
                 run.problems.push(Problem::new(&name, None, format!("cannot read: {e}")));
@@ -286,9 +291,8 @@ pub fn load_run_with(dir: &Path, expect: Option<&str>, read_trace_csv: bool) -> 
     }
 
     // Which files this kind of directory must have.
-    let hlog_exists =
-        |m: &str| turret_telemetry::segments::trace_files(&dir.join(format!("{m}.hlog"))).is_ok_and(|f| f.is_some());
-    let any_hlog = METRICS.iter().any(|(m, _)| hlog_exists(m));
+    let hlog_exists = |m: &str| hlogs_found.contains(&m);
+    let any_hlog = !hlogs_found.is_empty();
     let source = expect
         .map(str::to_string)
         .or_else(|| PROCESSES.iter().find_map(|p| run.status.get(*p).map(|s| s.mode.clone())))
