@@ -597,13 +597,15 @@ mod tests {
 
     #[test]
     fn the_layout_is_the_one_docs_driver_contract_gives_drivers() {
-        assert_eq!(std::mem::offset_of!(Segment, version), 8);
-        assert_eq!(std::mem::offset_of!(Segment, mutex_bytes), 12);
-        assert_eq!(std::mem::offset_of!(Segment, slots), 16);
-        assert_eq!(size_of::<libc::pthread_mutex_t>(), 40);
+        // The offsets the drivers' mirrors are checked against (tests/driver_layout.rs), as documented.
+        assert_eq!(layout::VERSION, 8);
+        assert_eq!(layout::MUTEX_BYTES_FIELD, 12);
+        assert_eq!(layout::MUTEX_BYTES, 40);
+        assert_eq!(layout::CONTROLLER_SLOT, 16);
+        assert_eq!(layout::PLANT_SLOT, 64);
         assert_eq!(size_of::<Slot>(), 48);
-        assert_eq!(std::mem::offset_of!(Slot, holder_pid), 40);
-        assert_eq!(std::mem::offset_of!(Segment, releases), 112);
+        assert_eq!(layout::HOLDER_PID_IN_SLOT, 40);
+        assert_eq!(layout::RELEASES, 112);
         // The path's hash, computed by hand for a prefix of one byte and an empty root: FNV-1a over [0, b'a'].
         let mut h: u64 = 0xcbf2_9ce4_8422_2325;
         h = h.wrapping_mul(0x0100_0000_01b3); // the NUL between root and prefix: h ^ 0 = h

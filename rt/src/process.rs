@@ -136,13 +136,11 @@ impl Shell {
             return Ok(None);
         }
         let path = crate::life::segment_path(&rt.ipc_root_dir, &rt.service_prefix);
-        let watched = match LifeHold::acquire(&path, role) {
-            Ok(hold) => {
-                self.life = Some(hold);
-                LifeSegment::open(&path).map(|seg| (seg, role.other()))
-            }
-            Err(e) => Err(e),
-        };
+        // The watcher thread needs a mapping of its own: the hold is bound to this thread.
+        let watched = LifeHold::acquire(&path, role).and_then(|hold| {
+            self.life = Some(hold);
+            LifeSegment::open(&path).map(|seg| (seg, role.other()))
+        });
         let life = match watched {
             Ok(w) => Some(w),
             Err(e) => {
