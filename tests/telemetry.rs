@@ -11,7 +11,7 @@ use turret_telemetry::TraceRow;
 use turret_tests::*;
 
 /// A run configuration with its own service prefix and a watchdog of 50 periods: this VM stalls for
-/// 5-20 ms now and then (README), and a peer loss here must come from the bridge or not at all.
+/// 5-20 ms now and then (docs/results.md), and a peer loss here must come from the bridge or not at all.
 fn config(tmp: &TempDir, test: &str) -> PathBuf {
     let prefix = unique_prefix(test);
     tmp.write_config(

@@ -6,7 +6,7 @@ exit is complete, after the mlocked address space was torn down). With and witho
 
 usage: benches/scripts/exit_latency.py [--trials N] [--plant-emu PATH]
 Needs a release build (target/release/plant-emu) and glibc. Prints the sorted latencies in ms per setting; no
-assertion (README, "The watchdog").
+assertion (docs/faults.md, "The watchdog").
 """
 import argparse
 import ctypes

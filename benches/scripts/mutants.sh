@@ -7,7 +7,7 @@
 # The peer watchdog (rt/src/watchdog.rs) is its own group, run against its unit tests, and so is the controller
 # cycle's pure core (controller/src/bin/controller/cycle/decide.rs: admission of a state, the watchdog's inputs,
 # the command, flags, counters, event and replay record), against its unit tests in the controller binary.
-# Not part of .ci/run: 82 min for the first five groups on the shared 2-core VM at load 3-10 (README,
+# Not part of .ci/run: 82 min for the first five groups on the shared 2-core VM at load 3-10 (docs/testing.md,
 # "Mutation testing").
 #
 # usage: benches/scripts/mutants.sh [--group NAME]... [--jobs N] [--out DIR] [--iterate] [-- more cargo-mutants options]

@@ -247,7 +247,7 @@ pub struct PlantConfig {
     /// Silence window: ticks the emulator ran on time without a fresh command before it applies `safe_command`
     /// (the controller's death is seen at once, whatever this is). 200: twice the longest stall of one process
     /// measured on the 2-vCPU VM (100 ms), so a stall of the controller alone is not taken for a lost one
-    /// (README, "The watchdog").
+    /// (docs/faults.md, "The watchdog").
     pub watchdog_periods: u32,
     /// `plant.safe_command`: what the emulator applies once its watchdog fires (`zero` or `hold`).
     pub safe_command: SafeCommand,

@@ -1,5 +1,5 @@
 //! The paper's formulas written out a second time, straight from its printed equations (with the misprints
-//! resolved as README's "The mathematics, and where the paper is wrong" says), sharing no code with
+//! resolved as docs/results.md's "The mathematics, and where the paper is wrong" says), sharing no code with
 //! `controller` or `plant-emu`. The tests in `tests/` hold the pure cores to these expectations, so that a
 //! changed operator or constant in a core is noticed (`benches/scripts/mutants.sh` checks that it is).
 //!

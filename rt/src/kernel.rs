@@ -27,7 +27,7 @@ pub fn is_realtime_capable(model: &str) -> bool {
 /// The one warning line for a kernel that is not fully preemptible.
 pub const NOT_PREEMPTIBLE_WARNING: &str = "the kernel is not fully preemptible: a woken real-time task waits \
     for the running kernel code to yield (under bulk I/O: milliseconds) whatever its priority; use a PREEMPT_RT \
-    kernel or boot with preempt=full (README, Deployment)";
+    kernel or boot with preempt=full (docs/deployment.md)";
 
 /// `none voluntary (full) lazy` -> `full` (debugfs marks the model in force with parentheses).
 pub fn parse_debugfs(text: &str) -> Option<String> {

@@ -3,7 +3,7 @@
 //! its loop) for the whole run, and waited on by the other process's death watcher ([`crate::peer`]).
 //!
 //! Why: a pidfd turns readable only once the kernel has torn the dead process's address space down, which for
-//! our mlocked RT processes takes 1.3-6 ms on this VM (README, "The watchdog"), more than the 2 periods issue 11
+//! our mlocked RT processes takes 1.3-6 ms on this VM (docs/faults.md, "The watchdog"), more than the 2 periods issue 11
 //! allows. The kernel walks a dying thread's robust-futex list first thing in its exit (`exit_mm_release`,
 //! before the address space goes): it marks each mutex the thread held OWNER_DIED and wakes one waiter, so the
 //! watcher blocked on the mutex returns `EOWNERDEAD` about 0.1 ms after `kill -9`, however much memory the

@@ -30,7 +30,7 @@ use zenoh::Wait as _;
 #[command(
     about = "Republish a live run on Zenoh (read-only): turret/<prefix>/{loop,timing,plant,events,status}",
     after_help = "Follows RUN_DIR/trace.csv as the controller's writer thread writes it and publishes, as JSON \
-                  (Zenoh encoding application/json; the fields and units of README's channel table, the same \
+                  (Zenoh encoding application/json; the fields and units of docs/telemetry.md's channel table, the same \
                   messages as `turret export --mcap`): every cycle on .../loop, .../timing and .../plant (or \
                   decimated with --rate-hz), flag onsets and at the end both processes' faults on .../events, and \
                   10 times a second the status line with the last second's wake-up latency on .../status. \

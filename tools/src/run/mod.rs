@@ -719,7 +719,7 @@ mod tests {
         let est = estimate(&c);
         assert_eq!(est.trace_rows, 360_000);
         assert_eq!(est.input_records, 3_600_000);
-        // The measured 0.58 GB of inputs.bin per hour (README "Long runs").
+        // The measured 0.58 GB of inputs.bin per hour (docs/long-runs.md).
         assert_eq!(est.input_records * crate::estimate::INPUT_RECORD_BYTES, 576_000_000);
         c.run.trace = false;
         assert_eq!((estimate(&c).trace_rows, estimate(&c).input_records), (0, 3_600_000));
