@@ -1,4 +1,4 @@
-//! Issue 6 item 5: the deployment example in deploy/ is sound.
+//! The deployment example in deploy/ is sound.
 //! - `systemd-analyze verify` accepts the units (on temporary copies whose ExecStart/ExecStartPre point at the
 //!   built binaries and the repository's run-dir script, as verify checks that they exist), and a broken
 //!   copy is rejected, so the check can fail;

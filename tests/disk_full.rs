@@ -1,4 +1,4 @@
-//! Issue 11 item 3: a full disk never stalls the RT thread or ends the run. Both processes write into a
+//! A full disk never stalls the RT thread or ends the run. Both processes write into a
 //! 256 KiB tmpfs that the controller's trace fills within a second or so; both must run to their end and exit
 //! 0, the controller's status must name the write failure and count the unwritten rows as lost, and the trace
 //! must be intact up to where the disk filled.

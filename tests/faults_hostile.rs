@@ -1,4 +1,4 @@
-//! Issue 5 item 4: hostile states (NaN, Inf, out-of-range angle or rate, repeated or old sequence number,
+//! Hostile states (NaN, Inf, out-of-range angle or rate, repeated or old sequence number,
 //! future time stamp) are rejected and counted; the controller holds the safe command while they last and
 //! never publishes a non-finite command.
 
@@ -51,7 +51,8 @@ fn hostile_states_are_rejected_counted_and_never_reach_a_command() {
 
     let rows = read_trace(&c_args.out);
     assert_eq!(rows.len(), 2500);
-    // The rejected states and the safe commands they caused replay bit for bit (issue 12). The controller
+    // The rejected states and the safe commands they caused replay bit for bit (every cycle is
+    // replayable, refusals included). The controller
     // ran on its own, so replay uses the configuration recorded in inputs.bin.
     assert_replays_identically(&c_args.out, 2500);
     assert_consecutive_cycles(&rows);

@@ -1,4 +1,4 @@
-//! Issue 11 item 1: death and silence told apart.
+//! Death and silence told apart (docs/faults.md, "The watchdog").
 //!
 //! - kill -9 of either process at a random cycle, 10 times in a row with the peer restarted each time: the
 //!   survivor applies its safe state within [`BOUND`] periods of the last period the dead peer served, counted
@@ -17,11 +17,11 @@ use turret_tests::*;
 /// The silence window of the kill tests: far longer than the bound asserted, so the bound is the death path's.
 const LONG_WINDOW: u64 = 1000;
 const KILLS: usize = 10;
-/// At most this many periods from the last period the dead peer served to the survivor's safe state: a quarter
-/// of the window, so a safe state within it can only have come from the death watcher, never from the silence
-/// count. Not a latency bound (tests never assert one): the figure itself is printed and reported in README
-/// ("The watchdog"): 0 to 1 periods on this VM by the life lock (issue 11 asks for 2); the pidfd alone gave 2
-/// to 7 (the kernel takes 1.3 to 6 ms from SIGKILL to the pidfd's notice for our mlocked RT processes).
+/// At most this many periods from the last period the dead peer served to the survivor's safe state: a quarter of the
+/// window, so a safe state within it can only have come from the death watcher, never from the silence count. Not a
+/// latency bound (tests never assert one): the figure itself is printed and reported in docs/faults.md ("The
+/// watchdog"): 0 to 1 periods on this VM by the life lock (the target is 2); the pidfd alone gave 2 to 7 (the kernel
+/// takes 1.3 to 6 ms from SIGKILL to the pidfd's notice for our mlocked RT processes).
 const BOUND: u64 = LONG_WINDOW / 4;
 
 fn config(tmp: &TempDir, prefix: &str, window: Option<u64>) -> PathBuf {

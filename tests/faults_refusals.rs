@@ -1,4 +1,4 @@
-//! Issue 5 item 5: every bad configuration is refused at start with exit code 2 and a message naming the
+//! Every bad configuration is refused at start with exit code 2 and a message naming the
 //! key (and the value where there is one), by `controller`, by `plant-emu` and by `turret run`.
 
 use std::process::Command;

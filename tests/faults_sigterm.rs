@@ -1,4 +1,4 @@
-//! Issue 5 item 3: SIGTERM/SIGINT stop both processes promptly, every output flushed, no shared-memory
+//! SIGTERM/SIGINT stop both processes promptly, every output flushed, no shared-memory
 //! leftovers; a run ended by a signal still gets its summary and report, naming the fault.
 
 use nix::sys::signal::Signal;

@@ -1,4 +1,4 @@
-//! Issue 5 item 6: without privileges (user nobody via setpriv) SCHED_FIFO and cpu_dma_latency fail, mlockall
+//! Without privileges (user nobody via setpriv) SCHED_FIFO and cpu_dma_latency fail, mlockall
 //! may fail (it depends on RLIMIT_MEMLOCK); each failure is one stderr line naming the setting, the run goes
 //! on best-effort and records it, and --require-rt refuses with exit 2.
 //!

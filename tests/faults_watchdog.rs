@@ -1,4 +1,4 @@
-//! Issue 5 items 1-2: watchdogs both ways, crash (kill -9) and restart of either side, a second instance
+//! Watchdogs both ways, crash (kill -9) and restart of either side, a second instance
 //! with the same prefix refused.
 
 use std::process::Command;

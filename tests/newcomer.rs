@@ -1,7 +1,7 @@
-//! Issue 15, a newcomer's first hour, through the release binaries: an earlier run is never overwritten, an
-//! output that cannot fit is refused before anything is written, --no-trace / --decimate, core reservations
-//! (an overlapping run refused, a stale reservation taken over), an unprivileged default run, a process that
-//! cannot start (one line, no report), the kernel's preemption model in the report, and `| head`.
+//! A newcomer's first hour (docs/running.md, "A newcomer's safety rails"), through the release binaries: an earlier run
+//! is never overwritten, an output that cannot fit is refused before anything is written, --no-trace / --decimate, core
+//! reservations (an overlapping run refused, a stale reservation taken over), an unprivileged default run, a process
+//! that cannot start (one line, no report), the kernel's preemption model in the report, and `| head`.
 
 use std::collections::BTreeMap;
 use std::io::{BufRead as _, BufReader, Read as _};

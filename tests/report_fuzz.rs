@@ -1,4 +1,5 @@
-//! The report's readers on truncated and corrupted files (issue 11 item 5): a synthetic run directory, then
+//! The report's readers on truncated and corrupted files (a
+//! broken input is named, never a panic): a synthetic run directory, then
 //! one of its trace, hlog or status files cut at a random byte or overwritten with random bytes at a random
 //! place, then `turret report --json`. Properties: never a panic or abort (exit 0 or 1 only); exit 1 comes with
 //! problems that each name a file of the run; a problem about the damaged file names it, and for the

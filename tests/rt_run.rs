@@ -1,4 +1,4 @@
-//! Issue 3: a real-time run through `turret run`, and lock-step against the offline simulator.
+//! A real-time run through `turret run`, and lock-step against the offline simulator.
 
 use std::process::Command;
 use std::time::Duration;

@@ -1,4 +1,4 @@
-//! Issue 10: `turret sweep` - determinism over seeds, --jobs and shards, reproducers that `turret sim`
+//! `turret sweep` (the robustness campaign) - determinism over seeds, --jobs and shards, reproducers that `turret sim`
 //! replays exactly, refusals of bad sweep files, and divergence as a row. Small campaigns (tens of
 //! scenarios, 1 s each) so the suite stays fast; no timing is asserted.
 

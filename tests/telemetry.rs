@@ -1,4 +1,4 @@
-//! Issue 14: a run as MCAP (`turret export`, `turret run --mcap`) read back by an independent reader (PyPI's
+//! A run as MCAP (`turret export`, `turret run --mcap`) read back by an independent reader (PyPI's
 //! `mcap`, tests/python/read_mcap.py), and the live Zenoh bridge: values received on loopback equal the
 //! trace, SIGKILL of the bridge leaves the run undisturbed, `turret watch` shows the cycles advancing in a pty.
 

@@ -1,6 +1,6 @@
-//! Issue 11, long runs: trace rotation (`run.trace_rotate_kib`, `run.trace_rotate_s`) and the keep-last-K bound
-//! (`run.trace_keep_segments`), through the release binaries. Lock-step is deterministic, so a rotated run
-//! must report exactly what the same run unrotated reports; the segments hold whole rows and together the
+//! Long runs (docs/long-runs.md): trace rotation (`run.trace_rotate_kib`, `run.trace_rotate_s`) and the keep-last-K
+//! bound (`run.trace_keep_segments`), through the release binaries. Lock-step is deterministic, so a rotated run must
+//! report exactly what the same run unrotated reports; the segments hold whole rows and together the
 //! unrotated trace; the readers (report, export, sim) take segments; bad keys are refused naming the key.
 //! The same keys bound the replay record (inputs-NNNNNN.bin, cut where the trace is cut, replayed as one; refused
 //! naming the cycles once its oldest segments are deleted) and the interval logs (read by the report).

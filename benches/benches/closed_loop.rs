@@ -1,4 +1,5 @@
-//! Closed-loop simulation speed at 1 kHz without trace output (issue 10's benchmark: at least 1000 simulated
+//! Closed-loop simulation speed at 1 kHz without trace output (the sweep's speed target, so that a campaign of a
+//! thousand 10 s scenarios takes seconds: at least 1000 simulated
 //! seconds per wall second per core, i.e. one simulated second in at most 1 ms). Each iteration is one
 //! closed-loop second of the sampled ARC law on the RK4 truth plant with the one-sample delay, through the code
 //! `turret sweep` runs, not a copy: `turret_tools::run_scenario` (the loop and the run's figures, what a sweep

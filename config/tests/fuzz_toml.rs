@@ -1,4 +1,5 @@
-//! Fuzzed configuration documents (issue 11 item 5): generated TOML with the real keys and invented ones,
+//! Fuzzed configuration documents (bad input gets a clear
+//! error naming the key, never a panic): generated TOML with the real keys and invented ones,
 //! values of every type (NaN, infinities, huge and negative numbers, strings, arrays, nested tables) and
 //! mangled text. Properties: parsing never panics; a well-formed TOML document that is refused names a dotted
 //! key that the document holds; a document with a syntax error is refused naming its line; every accepted

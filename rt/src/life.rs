@@ -2,12 +2,12 @@
 //! role (controller, plant) in a small shared file, locked by each RT process's main thread (the one that runs
 //! its loop) for the whole run, and waited on by the other process's death watcher ([`crate::peer`]).
 //!
-//! Why: a pidfd turns readable only once the kernel has torn the dead process's address space down, which for
-//! our mlocked RT processes takes 1.3-6 ms on this VM (docs/faults.md, "The watchdog"), more than the 2 periods issue 11
-//! allows. The kernel walks a dying thread's robust-futex list first thing in its exit (`exit_mm_release`,
-//! before the address space goes): it marks each mutex the thread held OWNER_DIED and wakes one waiter, so the
-//! watcher blocked on the mutex returns `EOWNERDEAD` about 0.1 ms after `kill -9`, however much memory the
-//! process had locked (`benches/scripts/exit_latency.py` measures both).
+//! Why: a pidfd turns readable only once the kernel has torn the dead process's address space down, which for our
+//! mlocked RT processes takes 1.3-6 ms on this VM (docs/faults.md, "The watchdog"), more than the 2 periods the safe
+//! state may take after a peer's death. The kernel walks a dying thread's robust-futex list first thing in its exit
+//! (`exit_mm_release`, before the address space goes): it marks each mutex the thread held OWNER_DIED and wakes one
+//! waiter, so the watcher blocked on the mutex returns `EOWNERDEAD` about 0.1 ms after `kill -9`, however much memory
+//! the process had locked (`benches/scripts/exit_latency.py` measures both).
 //!
 //! Written by hand over `libc`: no maintained crate offers a robust process-shared mutex in a file mapping
 //! (iceoryx2's own `bb-posix` mutex is robust but needs the same unsafe placement into shared memory). The

@@ -177,7 +177,8 @@ impl Shell {
         crate::pool::RtScope::enter()
     }
 
-    /// One `write_error` fault per failed output (the run went on without it, issue 11), each said on stderr;
+    /// One `write_error` fault per failed output (the run went on without it: an output is never
+    /// worth the run), each said on stderr;
     /// `detail` adds what the process lost with that output.
     pub fn write_error_faults(
         &self,

@@ -4,7 +4,8 @@
 //! end of the ring and the ring is empty.
 //!
 //! A failing output (a full disk) is given up, its first error kept naming it, and the ring is still drained to
-//! the end, so the RT thread never sees a full ring because of the disk (issue 11).
+//! the end, so the RT thread never sees a full ring because of the disk (a full
+//! disk costs outputs, never the run).
 
 use crate::hlog::HlogStorage;
 use crate::ring::{Producer, RingBuffer};

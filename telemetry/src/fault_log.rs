@@ -1,5 +1,6 @@
 //! A long run's fault list within bounds: the first N and the latest N events are kept, every event is
-//! counted per kind, and the number dropped in between is known (issue 11 item 3). Used by both writer
+//! counted per kind, and the number dropped in between is known (a week-long
+//! run's status file stays small). Used by both writer
 //! threads (non-RT), so it may allocate.
 
 use crate::FaultEvent;

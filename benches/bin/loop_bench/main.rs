@@ -1,5 +1,5 @@
 //! `loop-bench`: the real-time loop and IPC of the system against bare references, in ONE invocation on the
-//! same machine state (issue 3 "Benchmark", issue 6 item 3):
+//! same machine state, so that the ratios against the machine's floor compare like with like:
 //!
 //! (a) a bare absolute-timer loop with the controller's RT settings and release grid (and one with the
 //!     plant's, at the same time, as the two processes run);

@@ -3,8 +3,8 @@
 //! with its CLOCK_MONOTONIC instants, and a passive iceoryx2 subscriber on `<prefix>/command` records every
 //! command's `t_publish_ns` (the trace has model time only). Afterwards each controller deadline miss (and
 //! each plant tick without an on-time command, inferred from the commands) gets its CLOCK_MONOTONIC span,
-//! and [`correlate`] decides whether a witness also stalled within +-window of it (issue 6 item 3: "every
-//! deadline miss at a moment when the bare loop also stalled").
+//! and [`correlate`] decides whether a witness also stalled within +-window of it (the loop's target: "every
+//! deadline miss at a moment when the bare loop also stalled": a miss the machine explains is not the code's).
 //!
 //! Caveat the report repeats: a witness shares its core with the controller or the plant at a LOWER
 //! priority, so the RT process running long (not only the machine stalling) also delays it. A stall seen

@@ -910,8 +910,8 @@ mod tests {
 
     const HELD: &str = "previous command held when one is missing";
 
-    /// Issue 13, the flake seen on the VM (seq 6896473): our cycle woke late, answered the state before the
-    /// late one at once, then the driver's newest state 24 us after the driver published it; the driver read
+    /// The flake seen on the VM (seq 6896473), which this rule answers: our cycle woke late, answered the state
+    /// before the late one at once, then the driver's newest state 24 us after the driver published it; the driver read
     /// its commands after that answer, so it took the command answering its current state as the newest (not
     /// on time there), drained it and held twice. The command answering the next state was on time and it
     /// latched that one: its report two ticks on shows it. The judge had taken the double hold for the other

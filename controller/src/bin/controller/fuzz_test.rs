@@ -1,4 +1,5 @@
-//! Arbitrary bit patterns as state payloads into the controller's cycle (issue 11 item 5): every field of
+//! Arbitrary bit patterns as state payloads into the controller's cycle (bad input is a
+//! counted refusal, never a panic or a non-finite command): every field of
 //! every `StateSample` drawn from all 64 (or 32) bits, interleaved with plausible states so the law also runs.
 //! Properties: no panic; every state gets exactly one command; no published command is non-finite; every
 //! state the law did not act on is counted as rejected (rejected + law commands = states).

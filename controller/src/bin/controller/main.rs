@@ -251,7 +251,8 @@ fn run(args: Args) -> Result<u8, Fail> {
     }
 
     let written = writer.finish()?;
-    // A failed output does not end the run (issue 11): the status names it and its rows count as lost.
+    // A failed output does not end the run (a full disk must not stop the controller): the status names it
+    // and its rows count as lost.
     let mut c = cycle.counters;
     c.lost_records += written.out.unwritten;
     let mut faults = written.out.changes;

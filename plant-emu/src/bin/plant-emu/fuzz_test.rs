@@ -1,4 +1,5 @@
-//! Arbitrary bit patterns as command payloads into the plant's tick (issue 11 item 5), interleaved with
+//! Arbitrary bit patterns as command payloads into the plant's tick (bad input is a counted
+//! value, never a panic), interleaved with
 //! on-time plausible commands so the model runs. Properties: no panic; the voltages the plant applies (the
 //! `applied_u_v` of each state it publishes) are always finite; every non-finite command is counted as
 //! rejected, before the plant's start as after it.

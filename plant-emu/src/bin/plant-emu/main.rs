@@ -206,7 +206,7 @@ fn run(args: Args) -> Result<u8, Fail> {
     let c: Counters = pl.counters;
     let (steps, t_s) = (pl.plant().steps(), pl.plant().time_s());
     let mut faults = written.faults;
-    // A failed output does not end the run (issue 11): the status names it.
+    // A failed output does not end the run (a full disk must not stop the plant): the status names it.
     faults.extend(shell.write_error_faults(&written.errors, steps, str::to_string));
     let end = RunEnd { cycles: steps, t_s, process_faults_t_s: t_s, exit };
     let counters = [
