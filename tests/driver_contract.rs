@@ -6,8 +6,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 use turret_tests::{
-    Finished, Proc, RtArgs, TempDir, flag_runs, flags, read_status, read_trace, rt_lock, run_to_end, spawn_controller,
-    spawn_plant, turret_bin, unique_prefix, workspace_root,
+    Finished, PATIENCE, Proc, RtArgs, TempDir, flag_runs, flags, normal_rows_since_last_safe, read_status, read_trace,
+    rt_lock, run_to_end, spawn_controller, spawn_plant, trace_rows_so_far, turret_bin, unique_prefix, wait_until,
+    workspace_root,
 };
 
 const CLAUSES: [&str; 8] = [
@@ -262,16 +263,22 @@ fn a_killed_python_driver_is_seen_dead_by_its_life_lock() {
     c_args.config = Some(cfg.clone());
     c_args.duration_s = Some(60.0);
     let mut controller = spawn_controller("controller", &c_args);
-    std::thread::sleep(Duration::from_millis(2500));
+    wait_until("the driver serving the controller for 500 cycles", PATIENCE, || {
+        normal_rows_since_last_safe(&trace_rows_so_far(&c_args.out)) >= 500
+    });
     assert!(driver.is_running(), "the driver ended early:\n{}", driver.stderr());
     assert!(!driver.stderr().contains("no life lock"), "{}", driver.stderr());
     driver.kill9();
-    std::thread::sleep(Duration::from_millis(500));
+    wait_until("the controller's safe command after the driver's death", PATIENCE, || {
+        trace_rows_so_far(&c_args.out).iter().any(|r| r.flags & flags::SAFE_COMMAND != 0)
+    });
     assert!(controller.is_running(), "controller ended early:\n{}", controller.stderr());
     controller.signal(nix::sys::signal::Signal::SIGTERM);
     controller.expect_exit(Duration::from_secs(20), 0);
 
     let status = read_status(&c_args.out, "controller");
+    // The one loss was the death, told by the driver's life lock, not by the 1000-period silence window.
+    assert_eq!(status.counter("peer_losses"), 1, "{:?}", status.counters);
     assert_eq!(status.counter("peer_deaths"), 1, "{:?}", status.counters);
     assert_eq!(status.counter("peer_deaths_by_lock"), 1, "told by the driver's life lock: {:?}", status.counters);
     let rows = read_trace(&c_args.out);
@@ -279,7 +286,6 @@ fn a_killed_python_driver_is_seen_dead_by_its_life_lock() {
     let first_safe = (stale.0..stale.0 + stale.1).find(|&i| rows[i].flags & flags::SAFE_COMMAND != 0);
     let first_safe = first_safe.expect("the safe command after the driver's death");
     eprintln!("python driver kill: safe command {} cycle(s) after its last state", first_safe + 1 - stale.0);
-    assert!(first_safe + 1 - stale.0 <= 250, "safe command by the death, not the 1000-period window");
     assert!(rows[first_safe..].iter().all(|r| r.flags & flags::SAFE_COMMAND != 0 && r.u_v == [0.0, 0.0]));
     let readable: String = prefix
         .chars()

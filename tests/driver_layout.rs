@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 use turret_rt::life::{Holder, LifeHold, LifeSegment, Role, Wait, layout, segment_path};
-use turret_tests::{TempDir, workspace_root};
+use turret_tests::{PATIENCE, TempDir, wait_until, workspace_root};
 
 /// Compiles `src` (which may include the drivers' C headers) with the system C compiler as C `std`, warnings
 /// as errors.
@@ -238,6 +238,28 @@ fn start_c_holder(
     (child, out, pid)
 }
 
+/// A thread waiting on the plant's slot of `seg`, returned once it is blocked in that wait (so the release or
+/// death that follows is one the wait sees happen, not one it finds done; either order would pass).
+fn spawn_blocked_waiter<'scope>(
+    s: &'scope std::thread::Scope<'scope, '_>,
+    seg: &'scope LifeSegment,
+    patience: Duration,
+) -> std::thread::ScopedJoinHandle<'scope, Wait> {
+    let (tid_tx, tid_rx) = std::sync::mpsc::channel();
+    let waiter = s.spawn(move || {
+        tid_tx.send(nix::unistd::gettid()).unwrap();
+        seg.wait(Role::Plant, patience)
+    });
+    let tid = tid_rx.recv().unwrap();
+    // /proc/self/task/TID/stat: "tid (comm) S ...": the state after the command's closing parenthesis.
+    let sleeping = || {
+        let stat = std::fs::read_to_string(format!("/proc/self/task/{tid}/stat")).unwrap_or_default();
+        stat.rsplit_once(") ").is_some_and(|(_, rest)| rest.starts_with('S'))
+    };
+    wait_until("the waiter blocked on the plant's slot", PATIENCE, sleeping);
+    waiter
+}
+
 /// The protocol across languages, in one segment: the Rust side holds the controller's slot; a C plant killed
 /// with -9 is seen dead (its pid) by the Rust watcher's wait, a second C plant takes the dead one's slot over
 /// and its orderly release reads as a release, not a death, and leaves the file to the controller, whose own
@@ -258,8 +280,7 @@ fn a_killed_c_holder_is_seen_dead_and_an_orderly_one_released() {
     let (mut killed, _out, pid) = start_c_holder(&exe, &prefix, "hold");
     assert_eq!(seg.holder(Role::Plant), Holder::Held(pid));
     std::thread::scope(|s| {
-        let waiter = s.spawn(|| seg.wait(Role::Plant, patience));
-        std::thread::sleep(Duration::from_millis(50)); // let the waiter block first (either order passes)
+        let waiter = spawn_blocked_waiter(s, &seg, patience);
         killed.kill().unwrap();
         assert_eq!(waiter.join().unwrap(), Wait::Died(pid), "a killed C holder is a death");
     });
@@ -269,8 +290,7 @@ fn a_killed_c_holder_is_seen_dead_and_an_orderly_one_released() {
     let (mut orderly, mut out, pid2) = start_c_holder(&exe, &prefix, "release");
     assert_eq!(seg.holder(Role::Plant), Holder::Held(pid2));
     std::thread::scope(|s| {
-        let waiter = s.spawn(|| seg.wait(Role::Plant, patience));
-        std::thread::sleep(Duration::from_millis(50));
+        let waiter = spawn_blocked_waiter(s, &seg, patience);
         orderly.stdin.take().unwrap().write_all(b"go\n").unwrap();
         assert_eq!(waiter.join().unwrap(), Wait::Released, "an orderly C end is a release");
     });

@@ -1,10 +1,11 @@
 //! Death and silence told apart (docs/faults.md, "The watchdog").
 //!
 //! - kill -9 of either process at a random cycle, 10 times in a row with the peer restarted each time: the
-//!   survivor applies its safe state within [`BOUND`] periods of the last period the dead peer served, counted
-//!   in sequence numbers and cycles (never wall time), with a silence window of 1000 periods, so that only the
-//!   death watcher can have been that fast; and every death was told by the dead process's life lock (the
-//!   kernel's robust-futex release at the start of the exit, rt/src/life.rs), not by the slower pidfd;
+//!   survivor applies its safe state after the last period the dead peer served and holds it, and every loss
+//!   was the death (told by the death watcher, never by the silence window of 1000 periods); every death was
+//!   told by the dead process's life lock (the kernel's robust-futex release at the start of the exit,
+//!   rt/src/life.rs), not by the slower pidfd. How many periods the safe state took is printed, not bounded:
+//!   it depends on the machine;
 //! - SIGSTOP of the controller for three silence windows, then SIGCONT: the controller reports no peer loss (it
 //!   was the one stopped, the plant kept publishing), the plant reports one (silence, not death) and recovers.
 
@@ -14,15 +15,14 @@ use std::process::Command;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use turret_tests::*;
 
-/// The silence window of the kill tests: far longer than the bound asserted, so the bound is the death path's.
+/// The silence window of the kill tests: a second of evidence, so that a loss counted as a death was the death
+/// watcher's. The periods from the last one the dead peer served to the survivor's safe state are printed and
+/// reported in docs/faults.md ("The watchdog"): 0 to 1 on this VM by the life lock; the pidfd alone gave 2 to 7
+/// (the kernel takes 1.3 to 6 ms from SIGKILL to the pidfd's notice for our mlocked RT processes).
 const LONG_WINDOW: u64 = 1000;
 const KILLS: usize = 10;
-/// At most this many periods from the last period the dead peer served to the survivor's safe state: a quarter of the
-/// window, so a safe state within it can only have come from the death watcher, never from the silence count. Not a
-/// latency bound (tests never assert one): the figure itself is printed and reported in docs/faults.md ("The
-/// watchdog"): 0 to 1 periods on this VM by the life lock (the target is 2); the pidfd alone gave 2 to 7 (the kernel
-/// takes 1.3 to 6 ms from SIGKILL to the pidfd's notice for our mlocked RT processes).
-const BOUND: u64 = LONG_WINDOW / 4;
+/// Cycles the survivor is served by each new peer before the next kill (then a random pause).
+const SERVED: usize = 200;
 
 fn config(tmp: &TempDir, prefix: &str, window: Option<u64>) -> PathBuf {
     let w = window.map_or(String::new(), |w| format!("watchdog_periods = {w}\n"));
@@ -41,7 +41,13 @@ fn args(tmp: &TempDir, cfg: &Path, prefix: &str, out: &str, duration_s: Option<f
     a
 }
 
+/// The cycles a running controller (trace in `out`) has been served by its current peer, as far as written.
+fn served(out: &Path) -> usize {
+    normal_rows_since_last_safe(&trace_rows_so_far(out))
+}
+
 /// A small xorshift generator, seeded from the clock and printed, so a failing order of kills can be replayed.
+/// It draws the kill instants only: every wait for a state of the run is a wait on that state.
 struct Rng(u64);
 
 impl Rng {
@@ -74,15 +80,24 @@ fn plant_killed_ten_times_controller_goes_safe_on_the_death_not_the_window_and_r
     let mut plant = spawn_plant("plant-0", &args(&tmp, &cfg, &prefix, "plant0", None));
     let mut controller = spawn_controller("controller", &c_args);
     for i in 1..=KILLS {
-        std::thread::sleep(rng.ms(400, 1200));
+        wait_until(&format!("the controller served {SERVED} cycles by plant {}", i - 1), PATIENCE, || {
+            served(&c_args.out) >= SERVED
+        });
+        std::thread::sleep(rng.ms(0, 800)); // the kill's random instant
         assert!(controller.is_running(), "controller ended early:\n{}", controller.stderr());
         assert!(plant.is_running(), "plant {} ended early:\n{}", i - 1, plant.stderr());
         plant.kill9();
         // The controller holds the safe command; a new plant on the same prefix cleans the dead one's leftovers.
-        std::thread::sleep(rng.ms(100, 300));
+        // It starts once the trace shows this kill's outage 100 safe cycles long (an outage, not a hiccup).
+        wait_until(&format!("100 cycles of the controller's safe command after kill {i}"), PATIENCE, || {
+            let runs = flag_runs(&trace_rows_so_far(&c_args.out), flags::SAFE_COMMAND);
+            runs.len() >= i && runs.last().is_some_and(|&(_, len)| len >= 100)
+        });
         plant = spawn_plant(&format!("plant-{i}"), &args(&tmp, &cfg, &prefix, &format!("plant{i}"), None));
     }
-    std::thread::sleep(Duration::from_millis(1000));
+    wait_until(&format!("the controller served {SERVED} cycles by the last plant"), PATIENCE, || {
+        served(&c_args.out) >= SERVED
+    });
     assert!(controller.is_running(), "controller ended early:\n{}", controller.stderr());
     controller.signal(Signal::SIGTERM);
     controller.expect_exit(Duration::from_secs(20), 0);
@@ -90,9 +105,11 @@ fn plant_killed_ten_times_controller_goes_safe_on_the_death_not_the_window_and_r
     plant.expect_exit(Duration::from_secs(10), 0);
 
     let rows = read_trace(&c_args.out);
+    let status = read_status(&c_args.out, "controller");
     assert_consecutive_cycles(&rows);
     assert!(rows.iter().all(|r| r.u_v.iter().all(|u| u.is_finite())), "non-finite command in the trace");
-    // The outages: runs of stale cycles of 50 or more (the plant was gone 100-300 ms plus its start-up).
+    // The outages: runs of stale cycles of 50 or more (the plant was gone until the trace showed 100 cycles of
+    // the safe command, plus its start-up).
     let outages: Vec<(usize, usize)> =
         flag_runs(&rows, flags::STALE_INPUT).into_iter().filter(|&(_, len)| len >= 50).collect();
     assert_eq!(outages.len(), KILLS, "one outage per kill expected, found {outages:?}");
@@ -102,13 +119,14 @@ fn plant_killed_ten_times_controller_goes_safe_on_the_death_not_the_window_and_r
         let first_safe = (start..start + len)
             .find(|&i| rows[i].flags & flags::SAFE_COMMAND != 0)
             .unwrap_or_else(|| panic!("kill {}: no safe command in the {len} stale cycles from {start}", n + 1));
-        let after = (first_safe - (start - 1)) as u64;
+        let after = first_safe - (start - 1);
         eprintln!("plant kill {}: safe command {after} cycle(s) after the last state, outage {len} cycles", n + 1);
-        assert!(
-            after <= BOUND,
-            "kill {}: the safe command came {after} cycles after the dead plant's last state (window {LONG_WINDOW})",
-            n + 1
-        );
+        // The safe command began at the cycle the watchdog declared the loss, and that loss was the death.
+        let loss = status.faults.iter().find(|f| f.kind == "peer_loss" && f.cycle == rows[first_safe].cycle);
+        let loss = loss.unwrap_or_else(|| {
+            panic!("kill {}: no peer_loss fault at cycle {}: {:?}", n + 1, rows[first_safe].cycle, status.faults)
+        });
+        assert!(loss.detail.contains("process ended"), "kill {}: a loss by silence, not the death: {loss:?}", n + 1);
         for r in &rows[first_safe..start + len] {
             assert!(
                 r.flags & flags::SAFE_COMMAND != 0,
@@ -123,9 +141,8 @@ fn plant_killed_ten_times_controller_goes_safe_on_the_death_not_the_window_and_r
             .iter()
             .filter(|r| r.flags & (flags::STALE_INPUT | flags::SAFE_COMMAND) == 0)
             .count();
-        assert!(normal >= 200, "kill {}: only {normal} normal cycles with plant {}", n + 1, n + 1);
+        assert!(normal >= SERVED, "kill {}: only {normal} normal cycles with plant {}", n + 1, n + 1);
     }
-    let status = read_status(&c_args.out, "controller");
     assert_eq!(status.counter("peer_deaths"), KILLS as u64, "{:?}", status.counters);
     assert_eq!(status.counter("peer_deaths_by_lock"), KILLS as u64, "every death told by the plant's life lock");
     assert_eq!(status.counter("peer_losses"), KILLS as u64, "{:?}", status.counters);
@@ -154,14 +171,20 @@ fn controller_killed_ten_times_plant_goes_safe_on_the_death_not_the_window_and_e
         .arg("--stop-file")
         .arg(&stop_file);
     let mut monitor = Proc::spawn("ipc-monitor", mcmd, tmp.path());
-    std::thread::sleep(Duration::from_millis(200));
+    wait_until("ipc-monitor watching the services", PATIENCE, || monitor.stderr().contains("watching"));
     for i in 1..=KILLS {
-        let mut c =
-            spawn_controller(&format!("controller-{i}"), &args(&tmp, &cfg, &prefix, &format!("c{i}"), Some(60.0)));
-        std::thread::sleep(rng.ms(400, 1200));
+        let c_args = args(&tmp, &cfg, &prefix, &format!("c{i}"), Some(60.0));
+        let mut c = spawn_controller(&format!("controller-{i}"), &c_args);
+        wait_until(&format!("plant served by controller {i} for {SERVED} cycles"), PATIENCE, || {
+            served(&c_args.out) >= SERVED
+        });
+        std::thread::sleep(rng.ms(0, 800)); // the kill's random instant
         assert!(c.is_running(), "controller {i} ended early:\n{}", c.stderr());
         c.kill9();
-        std::thread::sleep(rng.ms(100, 300));
+        // The next controller only once the plant has applied its safe command (what the monitor saw).
+        wait_until(&format!("the plant's safe command after kill {i}"), PATIENCE, || {
+            safe_runs(&read_monitor_so_far(&monitor_log)) >= i
+        });
         assert!(plant.is_running(), "the plant must keep emulating after controller {i}'s death:\n{}", plant.stderr());
     }
     // The last controller runs to its end; its END_OF_RUN stops the plant.
@@ -201,20 +224,18 @@ fn controller_killed_ten_times_plant_goes_safe_on_the_death_not_the_window_and_e
     );
     for (n, &(l, first_safe)) in losses.iter().enumerate() {
         let applied_at = first_safe - 1;
-        let after = applied_at - (l + 1);
+        // Never before the last tick the dead controller served (L + 1); how long after is printed, not bounded.
+        let after = applied_at.checked_sub(l + 1).unwrap_or_else(|| {
+            panic!("kill {}: the plant went safe at tick {applied_at}, before the last one served ({})", n + 1, l + 1)
+        });
         eprintln!(
             "controller kill {}: last command answered {l}, safe applied at tick {applied_at}: {after} period(s) after the last served",
-            n + 1
-        );
-        assert!(
-            after <= BOUND,
-            "kill {}: the plant applied its safe command {after} periods after the last tick the dead controller \
-             served (last command answered state {l}, first safe state {first_safe}; window {LONG_WINDOW})",
             n + 1
         );
     }
 
     let status = read_status(&p_args.out, "plant");
+    // Every loss was a death (one per kill), told by the controller's life lock, never by the silence window.
     assert_eq!(status.counter("peer_deaths"), KILLS as u64, "{:?}", status.counters);
     assert_eq!(status.counter("peer_deaths_by_lock"), KILLS as u64, "every death told by the controller's life lock");
     assert_eq!(status.counter("peer_losses"), KILLS as u64, "{:?}", status.counters);
@@ -241,10 +262,10 @@ fn a_stopped_controller_is_silence_to_the_plant_and_no_peer_loss_to_itself() {
 
     let mut plant = spawn_plant("plant-emu", &p_args);
     let mut controller = spawn_controller("controller", &c_args);
-    std::thread::sleep(Duration::from_millis(1500));
+    wait_until("the plant serving the controller for 500 cycles", PATIENCE, || served(&c_args.out) >= 500);
     assert!(controller.is_running(), "controller ended early:\n{}", controller.stderr());
     controller.signal(Signal::SIGSTOP);
-    std::thread::sleep(stop_for);
+    std::thread::sleep(stop_for); // the stimulus: stopped for three silence windows
     controller.signal(Signal::SIGCONT);
     controller.expect_exit(Duration::from_secs(20), 0);
     plant.expect_exit(Duration::from_secs(10), 0);

@@ -339,7 +339,22 @@ pub fn run_to_end(name: &str, cmd: Command, log_dir: &Path, timeout: Duration) -
 }
 
 /// Polls `cond` every 10 ms until it holds (true) or `timeout` passes (false).
-pub fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
+pub fn wait_for(timeout: Duration, cond: impl FnMut() -> bool) -> bool {
+    wait_every(Duration::from_millis(10), timeout, cond)
+}
+
+/// How long [`wait_until`] waits by default: generous, because the VM stalls for milliseconds and builds share
+/// its two cores; a condition that holds comes long before, and only a broken run waits this long.
+pub const PATIENCE: Duration = Duration::from_secs(60);
+
+/// Waits until `cond` holds, polling every 20 ms: the condition a test needs, where a fixed sleep would only
+/// hope for it. Panics after `timeout` naming `what` was awaited, so a failure says what did not happen.
+pub fn wait_until(what: &str, timeout: Duration, cond: impl FnMut() -> bool) {
+    assert!(wait_every(Duration::from_millis(20), timeout, cond), "waited {timeout:?} in vain for {what}");
+}
+
+/// Polls `cond` every `every` until it holds (true) or `timeout` passes (false).
+fn wait_every(every: Duration, timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
     let deadline = Instant::now() + timeout;
     loop {
         if cond() {
@@ -348,8 +363,15 @@ pub fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
         if Instant::now() >= deadline {
             return false;
         }
-        std::thread::sleep(Duration::from_millis(10));
+        std::thread::sleep(every);
     }
+}
+
+/// The number of rows after the last row flagged SAFE_COMMAND (all rows when there is none) that answered a
+/// fresh state with the law's command: how long the current peer has been served.
+pub fn normal_rows_since_last_safe(rows: &[TraceRow]) -> usize {
+    let from = rows.iter().rposition(|r| r.flags & flags::SAFE_COMMAND != 0).map_or(0, |i| i + 1);
+    rows[from..].iter().filter(|r| r.flags & (flags::STALE_INPUT | flags::SAFE_COMMAND) == 0).count()
 }
 
 /// The raw text of DIR/trace.csv.
@@ -418,7 +440,29 @@ pub struct Seen {
 /// ipc-monitor's whole log (after it exited).
 pub fn read_monitor(path: &Path) -> Vec<Seen> {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    text.lines()
+    parse_monitor(path, text.lines())
+}
+
+/// What a running ipc-monitor has flushed so far (it flushes every ~0.2 s; complete lines only).
+pub fn read_monitor_so_far(path: &Path) -> Vec<Seen> {
+    let lines = complete_lines(path);
+    parse_monitor(path, lines.iter().map(String::as_str))
+}
+
+/// The number of runs of states flagged SAFE_APPLIED (the plant's safe command) in ipc-monitor's log.
+pub fn safe_runs(seen: &[Seen]) -> usize {
+    let mut prev = false;
+    let mut runs = 0;
+    for s in seen.iter().filter(|s| s.state) {
+        let safe = s.flags & ipc_types::state_flags::SAFE_APPLIED != 0;
+        runs += usize::from(safe && !prev);
+        prev = safe;
+    }
+    runs
+}
+
+fn parse_monitor<'a>(path: &Path, lines: impl Iterator<Item = &'a str>) -> Vec<Seen> {
+    lines
         .skip(1)
         .enumerate()
         .map(|(i, l)| {
