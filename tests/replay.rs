@@ -43,6 +43,34 @@ fn sim_with_a_schedule_replays_identically_and_lists_the_change() {
     assert!(report.contains("events (1)") && report.contains("cycle 4000: change schedule:"), "{report}");
 }
 
+/// arc-sat with real limits and a scheduled retarget: the generator re-plans from its desired state at the
+/// change, and the whole run (generator, projected estimates, delay predictor) replays bit for bit.
+#[test]
+fn arc_sat_with_a_retarget_replays_identically() {
+    let tmp = TempDir::new("replay-arc-sat");
+    let text =
+        format!("[controller]\nlaw = \"arc-sat\"\nsaturate = true\num_max_v = 6000.0\nuc_max_v = 4.0e5\n{SCHEDULE}");
+    let cfg = tmp.write_config("arc-sat.toml", &text);
+    let dir = tmp.join("s");
+    let done =
+        turret(&tmp, &["sim", "--duration", "5", "--config", cfg.to_str().unwrap(), "--out", dir.to_str().unwrap()]);
+    assert_eq!(done.code(), Some(0), "{}", done.stderr);
+    let done = turret(&tmp, &["replay", dir.to_str().unwrap()]);
+    assert_eq!(done.code(), Some(0), "{}\n{}", done.stdout, done.stderr);
+    assert!(done.stdout.contains("replayed 5000 cycles: identical"), "{}", done.stdout);
+    let rows = read_trace(&dir);
+    // The generated reference is in the trace: it starts where the plant is (10 rad), never jumps, and its
+    // rate changes by at most a_max T per period.
+    assert_eq!(rows[0].theta_d_rad[0], rows[0].theta_hat_rad[0]);
+    for w in rows.windows(2) {
+        let dv = (w[1].theta_d_dot_rad_s[0] - w[0].theta_d_dot_rad_s[0]).abs();
+        assert!(dv <= w[0].theta_d_ddot_rad_s2[0].abs() * 1e-3 + 1e-12, "rate jumped at cycle {}", w[1].cycle);
+    }
+    for r in &rows {
+        assert!(r.u_v[0].abs() <= 6000.0 && r.u_v[1].abs() <= 4.0e5, "cycle {}: {:?}", r.cycle, r.u_v);
+    }
+}
+
 #[test]
 fn a_flipped_bit_or_an_edited_config_is_found_and_named() {
     let tmp = TempDir::new("replay-damage");

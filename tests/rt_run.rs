@@ -148,9 +148,14 @@ fn lockstep_equals_simulator() {
     let _rt = rt_lock();
     let tmp = TempDir::new("lockstep");
     let mut traces = Vec::new();
-    for (case, law, extra) in
-        [("arc", "arc", ""), ("lqr", "lqr", ""), ("arc-truth", "arc", "[truth]\nm1_kg = 6760.0\nm2_kg = 1670.52\n")]
-    {
+    for (case, law, extra) in [
+        ("arc", "arc", ""),
+        ("lqr", "lqr", ""),
+        ("arc-truth", "arc", "[truth]\nm1_kg = 6760.0\nm2_kg = 1670.52\n"),
+        // The saturation-aware law with real limits: its generator, estimates and delay predictor are state
+        // the lock-step controller must carry exactly as the simulator's.
+        ("arc-sat", "arc-sat", "[controller]\nsaturate = true\num_max_v = 6000.0\nuc_max_v = 4.0e5\n"),
+    ] {
         let prefix = unique_prefix(&format!("lockstep-{case}"));
         let cfg_path =
             tmp.write_config(&format!("{case}.toml"), &format!("[rt]\nservice_prefix = \"{prefix}\"\n{extra}"));

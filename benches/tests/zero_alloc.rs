@@ -11,6 +11,11 @@ static ALLOC: CountingAlloc = CountingAlloc;
 fn closed_loop_allocations(law: Law) -> u64 {
     let mut config = Config::default();
     config.controller.law = law;
+    closed_loop_allocations_of(&config)
+}
+
+fn closed_loop_allocations_of(config: &Config) -> u64 {
+    let config = config.clone();
     let mut plant = turret_physics::Plant::new(&config);
     let mut ctl = turret_law::SampledController::new(&config).unwrap();
     let mut applied = [0.0; 2];
@@ -38,6 +43,23 @@ fn lqr_update_allocates_nothing() {
 #[test]
 fn paper_law_failing_allocates_nothing_either() {
     assert_eq!(closed_loop_allocations(Law::ArcPaper), 0);
+}
+
+#[test]
+fn arc_sat_update_with_generator_and_saturation_allocates_nothing() {
+    let mut config = Config::default();
+    config.controller.law = Law::ArcSat;
+    config.controller.saturate = true;
+    config.controller.um_max_v = 3000.0;
+    config.controller.uc_max_v = 3.0e5;
+    assert_eq!(closed_loop_allocations_of(&config), 0);
+}
+
+#[test]
+fn shaped_arc_update_allocates_nothing() {
+    let mut config = Config::default();
+    config.controller.reference_shaping = turret_config::ReferenceShaping::On;
+    assert_eq!(closed_loop_allocations_of(&config), 0);
 }
 
 #[test]

@@ -305,15 +305,70 @@ pub enum Law {
     ArcPaper,
     /// LQR baseline (100)-(102).
     Lqr,
+    /// Saturation-aware ARC (docs/arc-sat.md): desired compensation, projected estimates, saturated robust
+    /// feedback, adaptation blind to saturation-caused error, on a shaped reference.
+    ArcSat,
 }
 
 impl Law {
-    /// The law's name as the configuration spells it (`arc`, `arc-paper`, `lqr`).
+    /// The law's name as the configuration spells it (`arc`, `arc-paper`, `lqr`, `arc-sat`).
     pub fn as_str(self) -> &'static str {
         match self {
             Law::Arc => "arc",
             Law::ArcPaper => "arc-paper",
             Law::Lqr => "lqr",
+            Law::ArcSat => "arc-sat",
+        }
+    }
+}
+
+/// Whether the law follows the user's reference as given or as shaped by the trajectory generator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReferenceShaping {
+    /// On for `arc-sat`, off for the other laws (the paper's laws follow the reference as printed).
+    Auto,
+    /// Shaped (`arc` and `arc-sat`).
+    On,
+    /// The user's reference as given.
+    Off,
+}
+
+/// `[controller.arc_sat]`: the parameters of the saturation-aware ARC law and its trajectory generator
+/// (docs/arc-sat.md). Per-axis arrays are [turret, barrel].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ArcSatConfig {
+    /// Slope of the sliding variable s_i = e_i' + lambda_i e_i: e_i decays at this rate once s_i is held at 0, 1/s.
+    pub lambda_per_s: [f64; 2],
+    /// Base rate of the robust feedback, acceleration per unit s_i, 1/s; alpha-hat scales it by (1 + alpha-hat),
+    /// and the total never exceeds controller.lambda_cap_per_s.
+    pub k_s_per_s: [f64; 2],
+    /// The known bound of alpha-hat: the projection keeps alpha-hat in [0, alpha_max) (strictly below, and
+    /// below controller.alpha_hat_max, so the clamp there is never reached).
+    pub alpha_max: f64,
+    /// Growth rate of alpha-hat per unit |s~_i| (rad/s) of the saturation-free error, 1/rad; leakage is controller.k2.
+    pub k_alpha_per_rad: f64,
+    /// Known bound of the lumped-disturbance estimates theta-hat_i as a fraction of the acceleration each
+    /// actuator limit gives (|theta-hat_i| <= frac * limit_i * B_i,min).
+    pub theta_max_frac: [f64; 2],
+    /// Adaptation rate of theta-hat_i, (rad/s^2) per unit s~_i per second, 1/s^2.
+    pub gamma_theta_per_s2: [f64; 2],
+    /// Fraction of each actuator limit the shaped reference's nominal compensation may use (half for
+    /// acceleration, half for rate); the rest is the feedback's budget. In (0, 1).
+    pub shaping_budget_frac: f64,
+}
+
+impl Default for ArcSatConfig {
+    fn default() -> Self {
+        Self {
+            lambda_per_s: [10.0, 10.0],
+            k_s_per_s: [50.0, 50.0],
+            alpha_max: 4.0,
+            k_alpha_per_rad: 2.0,
+            theta_max_frac: [0.25, 0.25],
+            gamma_theta_per_s2: [200.0, 200.0],
+            shaping_budget_frac: 0.5,
         }
     }
 }
@@ -342,8 +397,13 @@ pub enum PeerLossPolicy {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ControllerConfig {
-    /// `controller.law`: the control law the controller runs (`arc`, `arc-paper` or `lqr`).
+    /// `controller.law`: the control law the controller runs (`arc`, `arc-paper`, `lqr` or `arc-sat`).
     pub law: Law,
+    /// `controller.reference_shaping`: follow the trajectory generator's shaped reference (`auto`: for
+    /// arc-sat only; `on`; `off`).
+    pub reference_shaping: ReferenceShaping,
+    /// `[controller.arc_sat]`: the saturation-aware law's parameters.
+    pub arc_sat: ArcSatConfig,
     /// gamma of (81).
     pub gamma: f64,
     /// k1, k2 of the adaptive law (80).
@@ -391,6 +451,8 @@ impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
             law: Law::Arc,
+            reference_shaping: ReferenceShaping::Auto,
+            arc_sat: ArcSatConfig::default(),
             gamma: 100.0,
             k1: 0.01,
             k2: 1.0,
@@ -442,6 +504,17 @@ pub struct RtConfig {
     /// Directory where iceoryx2 keeps its node and service state; empty = iceoryx2's default
     /// (/tmp/iceoryx2). A non-root deployment points this at a directory its user owns.
     pub ipc_root_dir: String,
+}
+
+impl ControllerConfig {
+    /// Whether the law follows the generator's shaped reference.
+    pub fn shapes_reference(&self) -> bool {
+        match self.reference_shaping {
+            ReferenceShaping::Auto => self.law == Law::ArcSat,
+            ReferenceShaping::On => true,
+            ReferenceShaping::Off => false,
+        }
+    }
 }
 
 impl Default for RtConfig {

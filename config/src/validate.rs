@@ -156,6 +156,59 @@ fn sensor(s: &crate::SensorConfig) -> Result<(), ConfigError> {
     non_negative("scenario.sensor.rate_noise_rad_s", s.rate_noise_rad_s)
 }
 
+/// `[controller.arc_sat]` and `controller.reference_shaping`.
+fn arc_sat(k: &crate::ControllerConfig) -> Result<(), ConfigError> {
+    let a = &k.arc_sat;
+    for i in 0..2 {
+        positive(&format!("controller.arc_sat.lambda_per_s[{i}]"), a.lambda_per_s[i])?;
+        positive(&format!("controller.arc_sat.k_s_per_s[{i}]"), a.k_s_per_s[i])?;
+        if a.k_s_per_s[i] > k.lambda_cap_per_s {
+            return Err(err(
+                &format!("controller.arc_sat.k_s_per_s[{i}]"),
+                a.k_s_per_s[i],
+                "must not exceed controller.lambda_cap_per_s (the sampled loop's rate cap)",
+            ));
+        }
+        positive(&format!("controller.arc_sat.gamma_theta_per_s2[{i}]"), a.gamma_theta_per_s2[i])?;
+        positive(&format!("controller.arc_sat.theta_max_frac[{i}]"), a.theta_max_frac[i])?;
+        if a.theta_max_frac[i] >= 1.0 {
+            return Err(err(
+                &format!("controller.arc_sat.theta_max_frac[{i}]"),
+                a.theta_max_frac[i],
+                "must be < 1 (the disturbance estimate may not claim the whole actuator)",
+            ));
+        }
+    }
+    positive("controller.arc_sat.alpha_max", a.alpha_max)?;
+    if a.alpha_max >= k.alpha_hat_max {
+        return Err(err(
+            "controller.arc_sat.alpha_max",
+            a.alpha_max,
+            "must be below controller.alpha_hat_max (the projection keeps alpha-hat inside the clamp)",
+        ));
+    }
+    if k.law == crate::Law::ArcSat && k.alpha_hat0 >= a.alpha_max {
+        return Err(err(
+            "controller.alpha_hat0",
+            k.alpha_hat0,
+            "must be below controller.arc_sat.alpha_max for arc-sat",
+        ));
+    }
+    positive("controller.arc_sat.k_alpha_per_rad", a.k_alpha_per_rad)?;
+    let f = a.shaping_budget_frac;
+    if !(f > 0.0 && f < 1.0) {
+        return Err(err("controller.arc_sat.shaping_budget_frac", f, "must be in (0, 1)"));
+    }
+    if k.reference_shaping == crate::ReferenceShaping::On && !matches!(k.law, crate::Law::Arc | crate::Law::ArcSat) {
+        return Err(err(
+            "controller.reference_shaping",
+            "\"on\"",
+            &format!("the trajectory generator feeds arc and arc-sat only, not {}", k.law.as_str()),
+        ));
+    }
+    Ok(())
+}
+
 pub(crate) fn validate(c: &Config) -> Result<(), ConfigError> {
     validate_base(c)?;
     crate::live::validate_schedule(c)
@@ -256,6 +309,7 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
     }
     positive("controller.max_abs_angle_rad", k.max_abs_angle_rad)?;
     positive("controller.max_abs_rate_rad_s", k.max_abs_rate_rad_s)?;
+    arc_sat(k)?;
 
     let r = &c.rt;
     if r.period_ns == 0 || !r.period_ns.is_multiple_of(1000) {

@@ -37,6 +37,8 @@ pub enum LawArg {
     ArcPaper,
     /// LQR baseline (100)-(102).
     Lqr,
+    /// Saturation-aware ARC on a shaped reference (docs/arc-sat.md).
+    ArcSat,
 }
 
 impl From<LawArg> for Law {
@@ -45,6 +47,7 @@ impl From<LawArg> for Law {
             LawArg::Arc => Law::Arc,
             LawArg::ArcPaper => Law::ArcPaper,
             LawArg::Lqr => Law::Lqr,
+            LawArg::ArcSat => Law::ArcSat,
         }
     }
 }

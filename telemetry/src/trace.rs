@@ -1,6 +1,8 @@
 //! `trace.csv`: one row per control cycle. The first ten columns are the contract of docs/design.md
 //! section 5 (`t,e1,e1dot,e2,e2dot,theta_hat1,theta_hat2,u_m,u_c,alpha_hat`); then the cycle index,
-//! its flags and the timing columns, empty where a source has no clock (offline sim, lock-step).
+//! its flags and the timing columns, empty where a source has no clock (offline sim, lock-step); last the
+//! reference the law tracked (theta_d, theta_d', theta_d'' per axis: the trajectory generator's output when
+//! reference shaping is on, else the configured reference), appended so the columns before keep their places.
 //!
 //! Floats are written with Rust's shortest round-trip formatting, so equal values give equal text and a
 //! lock-step trace can be compared with the simulator's byte for byte.
@@ -15,10 +17,14 @@ pub use turret_signals::flags;
 /// The header line of trace.csv: the columns of [`TraceRow`] in order (docs/design.md section 5), units in the
 /// timing columns' names.
 pub const TRACE_HEADER: &str = "t,e1,e1dot,e2,e2dot,theta_hat1,theta_hat2,u_m,u_c,alpha_hat,cycle,flags,\
-wake_latency_ns,compute_ns,response_ns,state_age_ns,round_trip_ns,plant_wake_ns";
+wake_latency_ns,compute_ns,response_ns,state_age_ns,round_trip_ns,plant_wake_ns,\
+theta_d1,theta_d1dot,theta_d1ddot,theta_d2,theta_d2dot,theta_d2ddot";
 
 /// Columns of [`TRACE_HEADER`].
-const TRACE_COLUMNS: usize = 18;
+const TRACE_COLUMNS: usize = 24;
+
+/// Columns of a trace written before the reference columns existed (still read, reference 0).
+const TRACE_COLUMNS_BEFORE_REFERENCE: usize = 18;
 
 /// One control cycle. `Copy` and pointer-free so the RT thread can hand it through a fixed ring.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -49,6 +55,12 @@ pub struct TraceRow {
     pub round_trip_ns: Option<u64>,
     /// The plant's wake-up latency of the tick that sampled the state, ns.
     pub plant_wake_ns: Option<u64>,
+    /// The reference the law tracked, theta_d of [turret, barrel], rad.
+    pub theta_d_rad: [f64; 2],
+    /// Its rate theta_d', rad/s.
+    pub theta_d_dot_rad_s: [f64; 2],
+    /// Its acceleration theta_d'', rad/s^2.
+    pub theta_d_ddot_rad_s2: [f64; 2],
 }
 
 impl TraceRow {
@@ -84,6 +96,9 @@ impl TraceRow {
                 None => w.write_all(b",")?,
             }
         }
+        for i in 0..2 {
+            write!(w, ",{},{},{}", self.theta_d_rad[i], self.theta_d_dot_rad_s[i], self.theta_d_ddot_rad_s2[i])?;
+        }
         w.write_all(b"\n")
     }
 
@@ -99,7 +114,7 @@ impl TraceRow {
             }
             n += 1;
         }
-        if n != N {
+        if n != N && n != TRACE_COLUMNS_BEFORE_REFERENCE {
             return Err(format!("expected {N} columns, found {n}"));
         }
         let name = |i: usize| TRACE_HEADER.split(',').nth(i).unwrap_or("?");
@@ -125,6 +140,9 @@ impl TraceRow {
             state_age_ns: o(15)?,
             round_trip_ns: o(16)?,
             plant_wake_ns: o(17)?,
+            theta_d_rad: if n == N { [f(18)?, f(21)?] } else { [0.0; 2] },
+            theta_d_dot_rad_s: if n == N { [f(19)?, f(22)?] } else { [0.0; 2] },
+            theta_d_ddot_rad_s2: if n == N { [f(20)?, f(23)?] } else { [0.0; 2] },
         })
     }
 }
@@ -562,7 +580,8 @@ mod writer_tests {
 /// rows of a real run average 222 bytes (3.6 M rows, 0.8 GB), simulator rows (empty timing columns) 192
 /// (`turret sim --duration 5`); the estimate rounds up by ~10 %.
 pub const fn estimated_row_bytes(timed: bool) -> u64 {
-    if timed { 245 } else { 210 }
+    // The six reference columns: ~12 bytes for a set-point (`,5,0,0`), ~120 for a generated reference.
+    if timed { 305 } else { 270 }
 }
 
 /// Follows a growing `trace.csv` (the writer thread flushes it in blocks, not lines): each [`TraceTail::poll`]
@@ -835,6 +854,9 @@ mod tests {
             state_age_ns: Some(500_100),
             round_trip_ns: None,
             plant_wake_ns: Some(18_000),
+            theta_d_rad: [9.5, -0.25],
+            theta_d_dot_rad_s: [-0.5, 1e-9],
+            theta_d_ddot_rad_s2: [-2.0, 0.0],
         };
         let mut buf = Vec::new();
         row.write_csv(&mut buf).unwrap();

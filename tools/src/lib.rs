@@ -18,6 +18,9 @@ use turret_config::Config;
 /// outcome, never an error.
 pub fn run_scenario(config: &Config) -> Metrics {
     let mut acc = MetricsAcc::new(&config.outcome);
+    if config.controller.shapes_reference() {
+        acc = acc.against_targets([config.scenario.reference1, config.scenario.reference2]);
+    }
     let mut divergence = None;
     match sampled_rows(config) {
         Ok(run) => {

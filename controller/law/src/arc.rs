@@ -4,7 +4,7 @@ use crate::model::NominalModel;
 use crate::solve::lyapunov2;
 use crate::{Command, DesignError, LawError, Measurement, References, check_measurement, flags};
 use nalgebra::Matrix2;
-use turret_config::{Config, LiveParams, live_bits};
+use turret_config::{Config, LiveParams, ReferenceSample, live_bits};
 
 /// The law's evaluation at one state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -23,6 +23,8 @@ pub struct ArcOutput {
     pub gain: [f64; 2],
     /// [`flags`] bits: GAIN_CAPPED, SATURATED.
     pub flags: u32,
+    /// The reference theta^d, theta^d', theta^d'' of both axes the errors are taken against.
+    pub reference: [ReferenceSample; 2],
 }
 
 /// ARC with V1 = x1^T P1 x1 + x2^T P2 x2, P_i from the Lyapunov equation of the configured (a_i, b_i, Q_i).
@@ -110,7 +112,13 @@ impl ArcLaw {
     /// K_i <= lambda_cap / B_i2 of the sampled realisation; without it this is the paper's (81) exactly.
     #[inline]
     pub fn eval(&self, m: &Measurement, alpha_hat: f64, capped: bool) -> ArcOutput {
-        let r = self.refs.eval(m.t_s);
+        self.eval_with(m, self.refs.eval(m.t_s), alpha_hat, capped)
+    }
+
+    /// [`eval`](Self::eval) against the reference `r` (theta^d and two derivatives per axis) instead of the
+    /// configured one: the shaped reference of the trajectory generator.
+    #[inline]
+    pub fn eval_with(&self, m: &Measurement, r: [ReferenceSample; 2], alpha_hat: f64, capped: bool) -> ArcOutput {
         let t = self.model.terms(m, &r);
         let x = t.x;
         // (98)-(99): the chosen nominal dynamics, cancelled through varpi (40), (47).
@@ -152,7 +160,7 @@ impl ArcLaw {
         // (80): leakage-type adaptive law.
         let alpha_hat_dot = 0.5 * self.k1 * pi_hat * phi_norm - self.k2 * alpha_hat;
         let theta_hat_rad = [m.theta_rad[0] + m.theta_bar_rad[0], m.theta_rad[1] + m.theta_bar_rad[1]];
-        ArcOutput { u_v, alpha_hat_dot, x, theta_hat_rad, pi_hat, gain, flags }
+        ArcOutput { u_v, alpha_hat_dot, x, theta_hat_rad, pi_hat, gain, flags, reference: r }
     }
 }
 
@@ -197,7 +205,14 @@ impl ContinuousArc {
         if !(out.u_v[0].is_finite() && out.u_v[1].is_finite() && out.alpha_hat_dot.is_finite()) {
             return Err(LawError::NonFiniteCommand);
         }
-        let cmd = Command { u_v: out.u_v, alpha_hat, x: out.x, theta_hat_rad: out.theta_hat_rad, flags: out.flags };
+        let cmd = Command {
+            u_v: out.u_v,
+            alpha_hat,
+            x: out.x,
+            theta_hat_rad: out.theta_hat_rad,
+            flags: out.flags,
+            reference: out.reference,
+        };
         Ok((cmd, out.alpha_hat_dot))
     }
 }

@@ -14,13 +14,17 @@ use std::fmt;
 use turret_config::{AlphaHatUnderSaturation, Config, Law, LiveParams, Reference, ReferenceSample, live_bits};
 
 mod arc;
+pub mod arc_sat;
 mod lqr;
 pub mod model;
+pub mod shaping;
 pub mod solve;
 
 pub use arc::{ArcLaw, ArcOutput, ContinuousArc};
+pub use arc_sat::ArcSatLaw;
 pub use lqr::Lqr;
 pub use model::{ModelTerms, NominalModel};
+pub use shaping::{AxisLimits, AxisShaper, ReferenceGenerator};
 pub use turret_signals::{Measurement, flags};
 
 /// One command and what it was computed from.
@@ -36,6 +40,9 @@ pub struct Command {
     pub theta_hat_rad: [f64; 2],
     /// [`flags`] bits: GAIN_CAPPED, SATURATED, ALPHA_CLAMPED.
     pub flags: u32,
+    /// theta^d, theta^d', theta^d'' per axis the errors were taken against (the shaped reference when the
+    /// trajectory generator is on, else the configured one).
+    pub reference: [ReferenceSample; 2],
 }
 
 /// Why a measurement produced no command. The controller's state is unchanged after any of these.
@@ -79,6 +86,9 @@ pub enum DesignError {
     },
     /// The LQR Riccati equation (101) has no stabilising solution that passes the residual check.
     Riccati,
+    /// The law has sampled-only state (arc-sat: trajectory generator, projected estimates, the delay
+    /// predictor), so it has no continuous-time form.
+    SampledOnly,
 }
 
 impl fmt::Display for DesignError {
@@ -90,6 +100,9 @@ impl fmt::Display for DesignError {
             ),
             DesignError::Lyapunov { axis } => write!(f, "Lyapunov solve for axis {axis} failed its residual check"),
             DesignError::Riccati => f.write_str("LQR Riccati equation (101) has no stabilising solution"),
+            DesignError::SampledOnly => {
+                f.write_str("arc-sat is a sampled law (generator, projections, delay predictor): run it sampled")
+            }
         }
     }
 }
@@ -140,6 +153,10 @@ pub struct SampledController {
     law: Law,
     arc: ArcLaw,
     lqr: Option<Lqr>,
+    /// The saturation-aware law, when it is the law.
+    arc_sat: Option<ArcSatLaw>,
+    /// The trajectory generator of `arc` with `controller.reference_shaping = "on"`.
+    shaper: Option<ReferenceGenerator>,
     alpha_hat: f64,
     alpha_hat_max: f64,
     /// Conditional integration of alpha-hat while clipped (beyond the paper; off by default).
@@ -155,10 +172,21 @@ impl SampledController {
         let c = &config.controller;
         let arc = ArcLaw::new(config)?;
         let lqr = if c.law == Law::Lqr { Some(Lqr::new(config)?) } else { None };
+        let arc_sat = (c.law == Law::ArcSat).then(|| ArcSatLaw::new(config));
+        let shaper = (c.law == Law::Arc && c.shapes_reference()).then(|| {
+            let costs = arc.model().motion_costs();
+            ReferenceGenerator::new(
+                [config.scenario.reference1, config.scenario.reference2],
+                costs.limits([c.um_max_v, c.uc_max_v], c.arc_sat.shaping_budget_frac),
+                config.rt.period_s(),
+            )
+        });
         Ok(SampledController {
             law: c.law,
             arc,
             lqr,
+            arc_sat,
+            shaper,
             alpha_hat: c.alpha_hat0,
             alpha_hat_max: c.alpha_hat_max,
             freeze_alpha_when_saturated: c.alpha_hat_under_saturation == AlphaHatUnderSaturation::Freeze,
@@ -201,6 +229,21 @@ impl SampledController {
         if let Some(lqr) = &mut self.lqr {
             lqr.apply(p);
         }
+        if let Some(law) = &mut self.arc_sat {
+            law.apply(p);
+        }
+        if let Some(g) = &mut self.shaper {
+            for (axis, bit) in [(0, live_bits::REFERENCE1), (1, live_bits::REFERENCE2)] {
+                if p.has(bit) {
+                    g.retarget(axis, p.references[axis]);
+                }
+            }
+        }
+    }
+
+    /// The saturation-aware law's state (arc-sat only).
+    pub fn arc_sat(&self) -> Option<&ArcSatLaw> {
+        self.arc_sat.as_ref()
     }
 
     /// The command for one measurement, and alpha-hat advanced by one period (forward Euler, docs/design.md
@@ -211,8 +254,38 @@ impl SampledController {
         if let Some(lqr) = &self.lqr {
             return lqr.eval(m);
         }
+        if let Some(law) = &mut self.arc_sat {
+            let (out, next_law) = law.step(m, self.alpha_hat);
+            let mut cmd = out.command;
+            let mut next = out.alpha_hat_next;
+            let finite = cmd.u_v.iter().chain(out.theta_hat.iter()).all(|v| v.is_finite()) && next.is_finite();
+            if !finite {
+                return Err(LawError::NonFiniteCommand);
+            }
+            // The projection keeps alpha-hat below arc_sat.alpha_max < alpha_hat_max; only a live lowering of
+            // alpha_hat_max below it could reach the clamp, and then it is flagged as for the other laws.
+            if next > self.alpha_hat_max {
+                next = self.alpha_hat_max;
+                cmd.flags |= flags::ALPHA_CLAMPED;
+            }
+            *law = next_law;
+            self.alpha_hat = next;
+            return Ok(cmd);
+        }
         let capped = self.law == Law::Arc;
-        let out = self.arc.eval(m, self.alpha_hat, capped);
+        // The generator is stepped on a copy, committed with alpha-hat: on error nothing changes.
+        let mut shaper = self.shaper;
+        let out = match &mut shaper {
+            Some(g) => {
+                let start = [
+                    (m.theta_rad[0] + m.theta_bar_rad[0], m.theta_dot_rad_s[0] + m.theta_bar_dot_rad_s[0]),
+                    (m.theta_rad[1] + m.theta_bar_rad[1], m.theta_dot_rad_s[1] + m.theta_bar_dot_rad_s[1]),
+                ];
+                let r = g.step(m.t_s, start);
+                self.arc.eval_with(m, r, self.alpha_hat, capped)
+            }
+            None => self.arc.eval(m, self.alpha_hat, capped),
+        };
         let mut alpha_hat_dot = out.alpha_hat_dot;
         if self.freeze_alpha_when_saturated && out.flags & flags::SATURATED != 0 {
             // The clipped command cannot deliver more gain, so a larger alpha-hat would only wind up.
@@ -230,9 +303,16 @@ impl SampledController {
         // The leakage law keeps alpha-hat >= 0 from alpha(0) >= 0 in continuous time; Euler may undershoot.
         next = next.max(0.0);
         debug_assert!(next.is_finite() && next >= 0.0 && next <= self.alpha_hat_max.max(0.0), "alpha-hat {next}");
-        let cmd =
-            Command { u_v: out.u_v, alpha_hat: self.alpha_hat, x: out.x, theta_hat_rad: out.theta_hat_rad, flags };
+        let cmd = Command {
+            u_v: out.u_v,
+            alpha_hat: self.alpha_hat,
+            x: out.x,
+            theta_hat_rad: out.theta_hat_rad,
+            flags,
+            reference: out.reference,
+        };
         self.alpha_hat = next;
+        self.shaper = shaper;
         Ok(cmd)
     }
 }

@@ -70,7 +70,7 @@ impl Lqr {
             return Err(LawError::NonFiniteCommand);
         }
         let theta_hat_rad = [m.theta_rad[0] + m.theta_bar_rad[0], m.theta_rad[1] + m.theta_bar_rad[1]];
-        Ok(Command { u_v, alpha_hat: 0.0, x: t.x, theta_hat_rad, flags: 0 })
+        Ok(Command { u_v, alpha_hat: 0.0, x: t.x, theta_hat_rad, flags: 0, reference: r })
     }
 }
 

@@ -177,4 +177,83 @@ impl NominalModel {
         ];
         rho.iter().map(|r| r * r).sum::<f64>().sqrt()
     }
+
+    /// What the actuators must give per unit of motion, bounded over the barrel's angle (the linkage makes
+    /// the barrel's input gain and the turret's inertia vary with it): the basis of the generator's limits.
+    /// Evaluated on a grid of theta_2 over one turn at design time, never on the RT path.
+    pub fn motion_costs(&self) -> MotionCosts {
+        const GRID: usize = 720;
+        let n2 = self.n_gear * self.n_gear;
+        let (m1, m2, r1, r2) = (self.m1_kg, self.m2_kg, self.r1_m, self.r2_m);
+        let mut b12_min = f64::INFINITY;
+        let mut b22_min = f64::INFINITY;
+        let mut g2_abs_max = 0.0f64;
+        let mut h2_abs_max = 0.0f64;
+        for j in 0..GRID {
+            let th2 = -std::f64::consts::PI + 2.0 * std::f64::consts::PI * j as f64 / GRID as f64;
+            let cos2 = th2.cos();
+            let big_m1 = 0.5 * m1 * r1 * r1 + m2 * r1 * r1 + m2 * r1 * r2 * cos2 + m2 * r2 * r2 * cos2 * cos2 / 3.0;
+            b12_min = b12_min.min(self.kt * self.n_gear / (big_m1 + n2 * self.j_bar));
+            let (sin_phi, cos_phi) = (th2 + self.a0_rad).sin_cos();
+            let l = (self.la_m * self.la_m + self.ldt_m * self.ldt_m - 2.0 * self.la_m * self.ldt_m * cos_phi).sqrt();
+            let inertia2 = m2 * r2 * r2 / 3.0 + self.s2 * sin_phi / l;
+            if inertia2 > 0.0 {
+                b22_min = b22_min.min(self.s1 / inertia2);
+            }
+            let g2 = self.s2 * self.la_m * self.ldt_m * sin_phi * sin_phi / (l * l * l) - self.s2 * cos_phi / l;
+            g2_abs_max = g2_abs_max.max(g2.abs());
+            h2_abs_max = h2_abs_max.max((self.s3 * sin_phi / l).abs());
+        }
+        MotionCosts {
+            turret_v_per_rad_s2: 1.0 / b12_min,
+            turret_v_per_rad_s: (self.ke * n2 + n2 * self.bm_bar) / (self.kt * self.n_gear),
+            barrel_v_per_rad_s2: 1.0 / b22_min,
+            barrel_v_per_rad_s: h2_abs_max * (self.ba_bar + self.bb_bar) / self.s1,
+            barrel_v_per_rad2_s2: g2_abs_max / self.s1,
+            barrel_gravity_v: 0.5 * m2 * self.g_m_s2 * r2 / self.s1,
+        }
+    }
+}
+
+/// Nominal voltages per unit of motion, worst case over the barrel's angle (see [`NominalModel::motion_costs`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionCosts {
+    /// u_m per rad/s^2 of turret acceleration: 1 / min B12.
+    pub turret_v_per_rad_s2: f64,
+    /// u_m per rad/s of turret rate: back-EMF and viscous friction, (ke N^2 + N^2 Bm) / (kt N).
+    pub turret_v_per_rad_s: f64,
+    /// u_c per rad/s^2 of barrel acceleration: 1 / min B22.
+    pub barrel_v_per_rad_s2: f64,
+    /// u_c per rad/s of barrel rate: viscous friction through the linkage, max |H2| (Ba + Bb) / s1.
+    pub barrel_v_per_rad_s: f64,
+    /// u_c per (rad/s)^2 of barrel rate: the linkage's centripetal term, max |G2| / s1.
+    pub barrel_v_per_rad2_s2: f64,
+    /// u_c that holds the barrel against gravity at worst (horizontal): m2 g R2 / (2 s1).
+    pub barrel_gravity_v: f64,
+}
+
+impl MotionCosts {
+    /// The generator's bounds for actuator limits `limit_v` = [Um, Uc] when the shaped motion may use the
+    /// fraction `frac` of what is left after holding (gravity): half for acceleration, half for rate.
+    pub fn limits(&self, limit_v: [f64; 2], frac: f64) -> [crate::shaping::AxisLimits; 2] {
+        let half1 = 0.5 * frac * limit_v[0];
+        // The barrel's budget is what is left after gravity at its worst; a limit below that cannot hold the
+        // barrel everywhere, and then the motion still gets a share of the limit (the feedback does the rest).
+        let left2 = if limit_v[1] > 2.0 * self.barrel_gravity_v {
+            limit_v[1] - self.barrel_gravity_v
+        } else {
+            0.5 * limit_v[1]
+        };
+        let half2 = 0.5 * frac * left2;
+        // Rate: friction v + centripetal v^2 <= half2.
+        let (a, b) = (self.barrel_v_per_rad2_s2, self.barrel_v_per_rad_s);
+        let v2 = if a > 0.0 { (-b + (b * b + 4.0 * a * half2).sqrt()) / (2.0 * a) } else { half2 / b.max(1e-300) };
+        [
+            crate::shaping::AxisLimits {
+                v_max_rad_s: half1 / self.turret_v_per_rad_s,
+                a_max_rad_s2: half1 / self.turret_v_per_rad_s2,
+            },
+            crate::shaping::AxisLimits { v_max_rad_s: v2, a_max_rad_s2: half2 / self.barrel_v_per_rad_s2 },
+        ]
+    }
 }

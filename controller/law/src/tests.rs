@@ -178,3 +178,102 @@ fn a_live_block_equals_a_controller_built_from_the_changed_config() {
     }
     assert_ne!(SampledController::new(&base).unwrap().update(&m0).unwrap().u_v, fresh.update(&m0).unwrap().u_v);
 }
+
+fn arc_sat_config(saturate: bool) -> Config {
+    let mut c = Config::default();
+    c.controller.law = Law::ArcSat;
+    c.controller.saturate = saturate;
+    c.controller.um_max_v = 3000.0;
+    c.controller.uc_max_v = 3.0e5;
+    c
+}
+
+/// A measurement the law cannot follow: the plant stuck far from every reference, its rates and the road
+/// swinging, so the errors and the saturation-free error stay large for as long as the test runs.
+fn hostile_measurement(c: &Config, k: u64) -> Measurement {
+    let t = k as f64 * 1e-3;
+    let mut m = initial_measurement(c);
+    m.t_s = t;
+    m.theta_rad = [-20.0 + (3.0 * t).sin(), 40.0 * (0.7 * t).cos()];
+    m.theta_dot_rad_s = [50.0 * (5.0 * t).sin(), -30.0 * (2.0 * t).cos()];
+    m.theta_bar_ddot_rad_s2 = [(9.0 * t).sin(), (4.0 * t).cos()];
+    m
+}
+
+#[test]
+fn arc_sat_estimates_stay_strictly_inside_their_bounds_when_driven_hard() {
+    for saturate in [true, false] {
+        let c = arc_sat_config(saturate);
+        let mut ctl = SampledController::new(&c).unwrap();
+        let alpha_max = c.controller.arc_sat.alpha_max;
+        let theta_max = ctl.arc_sat().unwrap().theta_max();
+        let mut peak_alpha = 0.0f64;
+        let mut peak_theta = [0.0f64; 2];
+        for k in 0..50_000 {
+            let cmd = ctl.update(&hostile_measurement(&c, k)).unwrap();
+            assert_eq!(cmd.flags & flags::ALPHA_CLAMPED, 0, "the clamp was reached at cycle {k}");
+            let a = ctl.alpha_hat();
+            assert!((0.0..alpha_max).contains(&a), "alpha-hat {a} outside [0, {alpha_max}) at {k}");
+            let th = ctl.arc_sat().unwrap().theta_hat();
+            for i in 0..2 {
+                assert!(th[i].abs() <= theta_max[i], "theta-hat {th:?} beyond {theta_max:?} at {k}");
+                peak_theta[i] = peak_theta[i].max(th[i].abs());
+            }
+            peak_alpha = peak_alpha.max(a);
+        }
+        // Driven hard means driven to the bounds: otherwise the test shows nothing about the projection.
+        assert!(peak_alpha > 0.9 * alpha_max, "alpha-hat only reached {peak_alpha}");
+        assert!(peak_theta.iter().zip(theta_max).all(|(p, m)| *p > 0.99 * m), "{peak_theta:?} of {theta_max:?}");
+    }
+}
+
+#[test]
+fn alpha_projection_never_reaches_its_bound_for_any_rate() {
+    for rate in [0.0, 1.0, 1e3, 1e12, 1e300, f64::MAX] {
+        let mut a = 0.0;
+        for _ in 0..10_000 {
+            a = arc_sat::project_alpha(a, rate, 1e-3, 4.0);
+            assert!((0.0..4.0).contains(&a), "rate {rate}: {a}");
+        }
+    }
+    assert_eq!(arc_sat::project_alpha(1.0, -1e9, 1e-3, 4.0), 0.0, "decay stops at 0");
+}
+
+#[test]
+fn arc_sat_command_never_exceeds_the_limits() {
+    let c = arc_sat_config(true);
+    let mut ctl = SampledController::new(&c).unwrap();
+    let mut saturated = 0;
+    for k in 0..20_000 {
+        let cmd = ctl.update(&hostile_measurement(&c, k)).unwrap();
+        assert!(cmd.u_v[0].abs() <= c.controller.um_max_v, "u_m {} at {k}", cmd.u_v[0]);
+        assert!(cmd.u_v[1].abs() <= c.controller.uc_max_v, "u_c {} at {k}", cmd.u_v[1]);
+        saturated += (cmd.flags & flags::SATURATED != 0) as u32;
+    }
+    assert!(saturated > 1000, "the test never made the law saturate ({saturated} cycles)");
+}
+
+#[test]
+fn arc_sat_follows_the_generated_reference_and_reports_it() {
+    let c = arc_sat_config(true);
+    let mut ctl = SampledController::new(&c).unwrap();
+    let m = initial_measurement(&c);
+    let first = ctl.update(&m).unwrap();
+    // The generator starts at the measured state: no initial error, whatever the set-point.
+    assert_eq!(first.x, [0.0; 4]);
+    assert_eq!(first.reference[0].theta_d_rad, m.theta_rad[0] + m.theta_bar_rad[0]);
+    let limits = ctl.arc_sat().unwrap().generator_limits();
+    assert!(first.reference.iter().zip(limits).all(|(r, l)| r.theta_d_ddot_rad_s2.abs() <= l.a_max_rad_s2));
+    assert!(first.reference.iter().any(|r| r.theta_d_ddot_rad_s2 != 0.0), "it must head for the target");
+}
+
+#[test]
+fn the_shaped_arc_law_takes_its_errors_against_the_generated_reference() {
+    let mut c = Config::default();
+    c.controller.reference_shaping = turret_config::ReferenceShaping::On;
+    let mut shaped = SampledController::new(&c).unwrap();
+    let mut plain = SampledController::new(&Config::default()).unwrap();
+    let m = initial_measurement(&c);
+    assert_eq!(shaped.update(&m).unwrap().x, [0.0; 4]);
+    assert_eq!(plain.update(&m).unwrap().x[0], 5.0);
+}

@@ -30,6 +30,7 @@ impl ContinuousLaw {
         Ok(match config.controller.law {
             Law::Arc | Law::ArcPaper => ContinuousLaw::Arc(Box::new(ContinuousArc::new(config)?)),
             Law::Lqr => ContinuousLaw::Lqr(Box::new(Lqr::new(config)?)),
+            Law::ArcSat => return Err(DesignError::SampledOnly),
         })
     }
 

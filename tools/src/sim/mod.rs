@@ -316,6 +316,10 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
     let mut alpha_clamps = 0u64;
     let mut events = Vec::new();
     let mut metrics = crate::sweep::metrics::MetricsAcc::new(&config.outcome);
+    // A shaped reference is judged against the user's target (without a schedule, which would move it).
+    if config.controller.shapes_reference() && config.schedule.is_empty() {
+        metrics = metrics.against_targets([config.scenario.reference1, config.scenario.reference2]);
+    }
     let mut progress = Progress::new(label, config.run.duration_s);
     let write_err = |e: std::io::Error| anyhow::Error::new(e).context(format!("cannot write {}", trace_path.display()));
     let start = Instant::now();

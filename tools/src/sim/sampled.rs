@@ -54,6 +54,9 @@ pub fn trace_row(m: &Measurement, c: &Command, cycle: u64) -> TraceRow {
         alpha_hat: c.alpha_hat,
         cycle,
         flags: c.flags,
+        theta_d_rad: [c.reference[0].theta_d_rad, c.reference[1].theta_d_rad],
+        theta_d_dot_rad_s: [c.reference[0].theta_d_dot_rad_s, c.reference[1].theta_d_dot_rad_s],
+        theta_d_ddot_rad_s2: [c.reference[0].theta_d_ddot_rad_s2, c.reference[1].theta_d_ddot_rad_s2],
         ..Default::default()
     }
 }

@@ -70,6 +70,8 @@ pub struct MetricsAcc {
     u_peak: [f64; 2],
     counts: [u64; 5],
     cycles: u64,
+    /// The user's references when the law tracked a shaped one: errors are then judged against these.
+    targets: Option<[turret_config::Reference; 2]>,
 }
 
 impl MetricsAcc {
@@ -81,11 +83,34 @@ impl MetricsAcc {
             u_peak: [0.0; 2],
             counts: [0; 5],
             cycles: 0,
+            targets: None,
         }
+    }
+
+    /// Judges the errors against the user's references `targets` instead of the reference the law tracked
+    /// (the trace's x): with reference shaping the law tracks the generator's output, and a run is only as good
+    /// as its distance from what the user asked for. Identical to [`push`](Self::push)'s errors without shaping.
+    pub fn against_targets(mut self, targets: [turret_config::Reference; 2]) -> Self {
+        self.targets = Some(targets);
+        self
     }
 
     #[inline]
     pub fn push(&mut self, row: &TraceRow) {
+        let judged;
+        let row = match &self.targets {
+            Some(targets) => {
+                let mut x = row.x;
+                for i in 0..2 {
+                    let r = targets[i].eval(row.t_s);
+                    x[2 * i] = row.theta_hat_rad[i] - r.theta_d_rad;
+                    x[2 * i + 1] = row.x[2 * i + 1] + row.theta_d_dot_rad_s[i] - r.theta_d_dot_rad_s;
+                }
+                judged = TraceRow { x, ..*row };
+                &judged
+            }
+            None => row,
+        };
         self.stats.push(row);
         self.cycles += 1;
         if row.t_s >= self.outcome.settle_s {

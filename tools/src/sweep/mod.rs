@@ -27,6 +27,8 @@ pub enum SweepLaw {
     Arc,
     /// LQR baseline.
     Lqr,
+    /// Saturation-aware ARC on a shaped reference.
+    ArcSat,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -146,6 +148,7 @@ fn load_spec(args: &Args) -> anyhow::Result<Spec> {
         c.law = match l {
             SweepLaw::Arc => Law::Arc,
             SweepLaw::Lqr => Law::Lqr,
+            SweepLaw::ArcSat => Law::ArcSat,
         };
     }
     if let Some(a) = args.alpha_hat_under_saturation {

@@ -374,6 +374,9 @@ impl Core {
                     alpha_hat: cmd.alpha_hat,
                     cycle: acc.cycle,
                     flags: cmd.flags | acc.flags,
+                    theta_d_rad: [cmd.reference[0].theta_d_rad, cmd.reference[1].theta_d_rad],
+                    theta_d_dot_rad_s: [cmd.reference[0].theta_d_dot_rad_s, cmd.reference[1].theta_d_dot_rad_s],
+                    theta_d_ddot_rad_s2: [cmd.reference[0].theta_d_ddot_rad_s2, cmd.reference[1].theta_d_ddot_rad_s2],
                     ..Default::default()
                 };
                 let out = CommandSample {
@@ -538,7 +541,7 @@ mod tests {
     }
 
     fn law_command(u_v: [f64; 2], alpha_hat: f64, flags: u32) -> Command {
-        Command { u_v, alpha_hat, x: [0.1, 0.2, 0.3, 0.4], theta_hat_rad: [0.5, 0.6], flags }
+        Command { u_v, alpha_hat, x: [0.1, 0.2, 0.3, 0.4], theta_hat_rad: [0.5, 0.6], flags, ..Default::default() }
     }
 
     fn clocked(release_ns: u64, wake_ns: u64, skipped: u64) -> Clocked {

@@ -1,0 +1,248 @@
+//! Saturation-aware ARC (`controller.law = "arc-sat"`), derived in docs/arc-sat.md: desired compensation
+//! (Yao's DCARC) on the generated reference, projected estimates, the robust feedback saturated to the budget
+//! left after compensation (Hong & Yao's saturated DCARC), and adaptation blind to the error that saturation
+//! itself causes (Karason & Annaswamy's augmented error).
+//!
+//! Per axis i (turret 1, barrel 2), with x_i'' = f_i(x) + B_i(theta_2) u_i + Delta_i:
+//! - u_a,i = -f_i(x_d) / B_i(x_d): the nominal model evaluated on the desired state of the next hold interval,
+//!   bounded a priori by the generator's limits (and cut to the actuator limit if the limit cannot hold it).
+//! - u_i = sat_U(u_a,i - theta-hat_i / B_i + u_s,i), u_s,i = -g_i s_i / B_i, s_i = e_i' + lambda_i e_i on the
+//!   state predicted one period ahead (the one-sample delay), g_i = min(k_s,i (1 + alpha-hat), lambda_cap).
+//! - theta-hat_i' = Proj(gamma_i s~_i), alpha-hat' = Proj(k_alpha sum |s~_i| - k2 alpha-hat), with
+//!   s~_i = s_i - s_Delta,i and s_Delta,i' = -g_i s_Delta,i + B_i (u_i - u_unsat,i) the part of s_i the clipping caused.
+//!
+//! Pure: its state is a few f64 (estimates, s_Delta, the last command); [`ArcSatLaw::step`] allocates nothing.
+
+use crate::model::{MotionCosts, NominalModel};
+use crate::shaping::{AxisLimits, ReferenceGenerator};
+use crate::{Command, Measurement, flags};
+use turret_config::{Config, LiveParams, ReferenceSample, live_bits};
+
+/// The law's state and parameters.
+#[derive(Debug, Clone, Copy)]
+pub struct ArcSatLaw {
+    model: NominalModel,
+    costs: MotionCosts,
+    generator: ReferenceGenerator,
+    /// The generated reference of the coming period (stepped one period ahead, for the delay).
+    next_ref: Option<[ReferenceSample; 2]>,
+    period_s: f64,
+    lambda_per_s: [f64; 2],
+    k_s_per_s: [f64; 2],
+    lambda_cap_per_s: f64,
+    alpha_max: f64,
+    k_alpha_per_rad: f64,
+    k2: f64,
+    theta_max_frac: [f64; 2],
+    gamma_theta: [f64; 2],
+    shaping_budget_frac: f64,
+    /// The actuator budget [Um, Uc] the generator's limits come from (um_max_v, uc_max_v).
+    budget_v: [f64; 2],
+    /// Some(limits) when the actuators saturate (`controller.saturate`).
+    saturation_v: Option<[f64; 2]>,
+    /// theta-hat_i: lumped disturbance estimates, rad/s^2, |theta-hat_i| <= theta_max_i.
+    theta_hat: [f64; 2],
+    /// s_Delta,i: the part of s_i caused by clipping (the augmented error), rad/s.
+    s_delta: [f64; 2],
+    /// The command the plant holds over the current period (sent last update; 0 V before the first).
+    u_prev_v: [f64; 2],
+}
+
+/// One step's result besides the command: the next alpha-hat (projected).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArcSatOutput {
+    /// The command (u, alpha-hat used, x, theta_hat, reference, flags).
+    pub command: Command,
+    /// alpha-hat for the next update, in [0, alpha_max).
+    pub alpha_hat_next: f64,
+    /// theta-hat after this update.
+    pub theta_hat: [f64; 2],
+}
+
+impl ArcSatLaw {
+    /// The law of `config` (its `[controller.arc_sat]` table, the limits and the nominal model of `[plant]`).
+    pub fn new(config: &Config) -> ArcSatLaw {
+        let c = &config.controller;
+        let a = &c.arc_sat;
+        let model = NominalModel::from_config(&config.plant);
+        let costs = model.motion_costs();
+        let budget_v = [c.um_max_v, c.uc_max_v];
+        let period_s = config.rt.period_s();
+        let limits = costs.limits(budget_v, a.shaping_budget_frac);
+        ArcSatLaw {
+            model,
+            costs,
+            generator: ReferenceGenerator::new(
+                [config.scenario.reference1, config.scenario.reference2],
+                limits,
+                period_s,
+            ),
+            next_ref: None,
+            period_s,
+            lambda_per_s: a.lambda_per_s,
+            k_s_per_s: a.k_s_per_s,
+            lambda_cap_per_s: c.lambda_cap_per_s,
+            alpha_max: a.alpha_max,
+            k_alpha_per_rad: a.k_alpha_per_rad,
+            k2: c.k2,
+            theta_max_frac: a.theta_max_frac,
+            gamma_theta: a.gamma_theta_per_s2,
+            shaping_budget_frac: a.shaping_budget_frac,
+            budget_v,
+            saturation_v: c.saturate.then_some(budget_v),
+            theta_hat: [0.0; 2],
+            s_delta: [0.0; 2],
+            u_prev_v: [0.0; 2],
+        }
+    }
+
+    /// The generator's bounds in force.
+    pub fn generator_limits(&self) -> [AxisLimits; 2] {
+        self.generator.limits()
+    }
+
+    /// The known bound of theta-hat_i, rad/s^2: the fraction theta_max_frac of what the limit gives at least.
+    pub fn theta_max(&self) -> [f64; 2] {
+        [
+            self.theta_max_frac[0] * self.budget_v[0] / self.costs.turret_v_per_rad_s2,
+            self.theta_max_frac[1] * self.budget_v[1] / self.costs.barrel_v_per_rad_s2,
+        ]
+    }
+
+    /// theta-hat now.
+    pub fn theta_hat(&self) -> [f64; 2] {
+        self.theta_hat
+    }
+
+    /// Live values: references (re-planned from the current desired state), cap, k2, limits.
+    #[inline]
+    pub(crate) fn apply(&mut self, p: &LiveParams) {
+        if p.has(live_bits::REFERENCE1) {
+            self.generator.retarget(0, p.references[0]);
+        }
+        if p.has(live_bits::REFERENCE2) {
+            self.generator.retarget(1, p.references[1]);
+        }
+        if p.has(live_bits::K2) {
+            self.k2 = p.k2;
+        }
+        if p.has(live_bits::LAMBDA_CAP) {
+            self.lambda_cap_per_s = p.lambda_cap_per_s;
+        }
+        if p.has(live_bits::SATURATION) {
+            self.budget_v = [p.um_max_v, p.uc_max_v];
+            self.saturation_v = p.saturate.then_some(self.budget_v);
+            self.generator.set_limits(self.costs.limits(self.budget_v, self.shaping_budget_frac));
+        }
+    }
+
+    /// One update at measurement `m` with alpha-hat `alpha_hat`: the command for the next hold interval and
+    /// the projected next estimates. The state is changed only through the returned values' bookkeeping
+    /// ([`commit`](Self::commit)), so a non-finite result leaves the law as it was.
+    #[inline]
+    pub fn step(&self, m: &Measurement, alpha_hat: f64) -> (ArcSatOutput, ArcSatLaw) {
+        let mut next = *self;
+        let t = self.period_s;
+        let theta_hat_rad = [m.theta_rad[0] + m.theta_bar_rad[0], m.theta_rad[1] + m.theta_bar_rad[1]];
+        let theta_hat_dot =
+            [m.theta_dot_rad_s[0] + m.theta_bar_dot_rad_s[0], m.theta_dot_rad_s[1] + m.theta_bar_dot_rad_s[1]];
+        // The generated reference now (r_k) and over the hold interval of this command (r_k+1).
+        let start = [(theta_hat_rad[0], theta_hat_dot[0]), (theta_hat_rad[1], theta_hat_dot[1])];
+        let r_now = match self.next_ref {
+            Some(r) => r,
+            None => next.generator.step(m.t_s, start),
+        };
+        let r_next = next.generator.step(m.t_s + t, start);
+        next.next_ref = Some(r_next);
+
+        // The nominal model at the measured state: errors, input gains, and the drift under the last command.
+        let now = self.model.terms(m, &r_now);
+        let b = [now.b12, now.b22];
+        let x_ddot = self.model.predict_x_ddot(&now, self.u_prev_v);
+        // Predicted base-space state at t_k+1 (the command acts from then on: the one-sample delay), with the
+        // estimated disturbance; errors against r_k+1.
+        let mut s = [0.0; 2];
+        let mut e_next = [0.0; 2];
+        for i in 0..2 {
+            // x_i'' is relative to r_k's acceleration; the base-space acceleration adds it back.
+            let acc = x_ddot[i] + r_now[i].theta_d_ddot_rad_s2 + self.theta_hat[i];
+            let th = theta_hat_rad[i] + t * theta_hat_dot[i] + 0.5 * t * t * acc;
+            let thd = theta_hat_dot[i] + t * acc;
+            e_next[i] = th - r_next[i].theta_d_rad;
+            s[i] = (thd - r_next[i].theta_d_dot_rad_s) + self.lambda_per_s[i] * e_next[i];
+        }
+
+        // Desired compensation: the nominal model on the desired state of the next interval (the measured road).
+        let mut md = *m;
+        for i in 0..2 {
+            md.theta_rad[i] = r_next[i].theta_d_rad - m.theta_bar_rad[i];
+            md.theta_dot_rad_s[i] = r_next[i].theta_d_dot_rad_s - m.theta_bar_dot_rad_s[i];
+        }
+        let des = self.model.terms(&md, &r_next);
+        let u_a = [-des.drift12 / des.b12, -des.drift22 / des.b22];
+
+        let mut flags = 0;
+        let mut u_v = [0.0; 2];
+        let mut u_unsat = [0.0; 2];
+        let mut gain = [0.0; 2];
+        for i in 0..2 {
+            gain[i] = self.k_s_per_s[i] * (1.0 + alpha_hat);
+            if gain[i] > self.lambda_cap_per_s {
+                gain[i] = self.lambda_cap_per_s;
+                flags |= flags::GAIN_CAPPED;
+            }
+            let comp = u_a[i] - self.theta_hat[i] / b[i];
+            let u_s = -gain[i] * s[i] / b[i];
+            u_unsat[i] = comp + u_s;
+            u_v[i] = match self.saturation_v {
+                Some(limit) => {
+                    let l = limit[i];
+                    // The compensation first, cut to the limit only when the limit cannot carry it; the robust
+                    // feedback then gets the budget that is left, on either side.
+                    let comp = comp.clamp(-l, l);
+                    // (The outer clamp only absorbs the rounding of comp + (l - comp).)
+                    let u = (comp + u_s.clamp(-l - comp, l - comp)).clamp(-l, l);
+                    if u != u_unsat[i] {
+                        flags |= flags::SATURATED;
+                    }
+                    u
+                }
+                None => u_unsat[i],
+            };
+        }
+
+        // Adaptation on the saturation-free error s~ = s - s_Delta (Karason & Annaswamy).
+        let mut s_tilde = [0.0; 2];
+        for i in 0..2 {
+            s_tilde[i] = s[i] - self.s_delta[i];
+            next.s_delta[i] = self.s_delta[i] + t * (-gain[i] * self.s_delta[i] + b[i] * (u_v[i] - u_unsat[i]));
+        }
+        let theta_max = self.theta_max();
+        for i in 0..2 {
+            // Discontinuous projection (Yao): the estimate stays in its known set [-theta_max, theta_max].
+            next.theta_hat[i] =
+                (self.theta_hat[i] + t * self.gamma_theta[i] * s_tilde[i]).clamp(-theta_max[i], theta_max[i]);
+        }
+        let rate = self.k_alpha_per_rad * (s_tilde[0].abs() + s_tilde[1].abs()) - self.k2 * alpha_hat;
+        let alpha_hat_next = project_alpha(alpha_hat, rate, t, self.alpha_max);
+        next.u_prev_v = u_v;
+
+        let command = Command { u_v, alpha_hat, x: now.x, theta_hat_rad, flags, reference: r_now };
+        (ArcSatOutput { command, alpha_hat_next, theta_hat: next.theta_hat }, next)
+    }
+}
+
+/// alpha-hat advanced by `rate` over `t` and projected into [0, alpha_max): growth is scaled by the room left,
+/// alpha + (alpha_max - alpha)(1 - exp(-t rate / alpha_max)), so it approaches alpha_max smoothly and never
+/// reaches it for a finite rate; decay stops at 0.
+#[inline]
+pub fn project_alpha(alpha: f64, rate: f64, t: f64, alpha_max: f64) -> f64 {
+    if rate > 0.0 {
+        let room = (alpha_max - alpha).max(0.0);
+        let grown = alpha + room * -(-t * rate / alpha_max).exp_m1();
+        // exp_m1 saturates at -1 for a huge rate: alpha_max itself; keep one ulp inside.
+        grown.min(f64::from_bits(alpha_max.to_bits() - 1))
+    } else {
+        (alpha + t * rate).max(0.0)
+    }
+}

@@ -1,0 +1,241 @@
+//! Reference shaping: a trajectory generator between the user's reference and the law, so the law is asked
+//! only for motions its actuators can deliver (docs/arc-sat.md, "The trajectory generator").
+//!
+//! Each axis is the discrete-time nonlinear tracking filter of Zanasi, Guarino Lo Bianco and Tonielli
+//! ("Nonlinear filters for the generation of smooth trajectories", Automatica 2000): a double integrator
+//! whose acceleration is chosen each sample by a closed-form sliding rule, time-optimal in discrete time
+//! under |theta_d''| <= a_max and |theta_d'| <= v_max, and tracking a moving target (r, r'). Hand-written
+//! because it is a dozen flops a sample with no state beyond (theta_d, theta_d'): nothing to allocate, so it
+//! runs on the RT thread, and a changed target is re-planned from the current desired state by construction
+//! (the filter's state is the desired state). `rsruckig` plans full jerk-limited profiles but allocates in
+//! its planner, so it could only plan off the RT thread when a target changes; the filter needs no planner.
+//!
+//! Pure and `Copy`: no allocation, no clock; its state is a function of the targets it was stepped with, so a
+//! replay that feeds the same measurements reproduces it bit for bit.
+
+use turret_config::{Reference, ReferenceSample};
+
+/// Velocity and acceleration bounds of one axis' generated reference.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisLimits {
+    /// |theta_d'| <= v_max_rad_s (rad/s, > 0).
+    pub v_max_rad_s: f64,
+    /// |theta_d''| <= a_max_rad_s2 (rad/s^2, > 0).
+    pub a_max_rad_s2: f64,
+}
+
+/// One axis of the generator: the filter's state (theta_d, theta_d') and its bounds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisShaper {
+    limits: AxisLimits,
+    period_s: f64,
+    theta_d_rad: f64,
+    theta_d_dot_rad_s: f64,
+}
+
+impl AxisShaper {
+    /// A shaper at rest at `start_rad` with the given bounds, stepped every `period_s`.
+    pub fn new(limits: AxisLimits, period_s: f64, start_rad: f64) -> AxisShaper {
+        AxisShaper { limits, period_s, theta_d_rad: start_rad, theta_d_dot_rad_s: 0.0 }
+    }
+
+    /// Restarts the filter from a desired state (angle, rate), e.g. the measured one at the first update.
+    pub fn reset(&mut self, theta_d_rad: f64, theta_d_dot_rad_s: f64) {
+        self.theta_d_rad = theta_d_rad;
+        self.theta_d_dot_rad_s = theta_d_dot_rad_s;
+    }
+
+    /// New bounds from the next step on; the state is kept (bumpless).
+    pub fn set_limits(&mut self, limits: AxisLimits) {
+        self.limits = limits;
+    }
+
+    /// The bounds in force.
+    pub fn limits(&self) -> AxisLimits {
+        self.limits
+    }
+
+    /// The desired state now: theta_d, theta_d' (theta_d'' of the last step is not kept).
+    pub fn state(&self) -> (f64, f64) {
+        (self.theta_d_rad, self.theta_d_dot_rad_s)
+    }
+
+    /// One sample: the acceleration held over [t_k, t_k+T) toward `target` (its angle and rate), and the
+    /// state advanced by it. Returns theta_d, theta_d' at t_k and that acceleration as theta_d''.
+    #[inline]
+    pub fn step(&mut self, target: &ReferenceSample) -> ReferenceSample {
+        let t = self.period_s;
+        let u_max = self.limits.a_max_rad_s2;
+        let v_max = self.limits.v_max_rad_s;
+        let tu = t * u_max;
+        let (x, xd) = (self.theta_d_rad, self.theta_d_dot_rad_s);
+        let e = x - target.theta_d_rad;
+        let ed = xd - target.theta_d_dot_rad_s;
+        // Zanasi's sliding variable in the normalised coordinates of the discrete double integrator.
+        let z = (e / t + ed / 2.0) / tu;
+        let zd = ed / tu;
+        let m = ((1.0 + (1.0 + 8.0 * z.abs()).sqrt()) / 2.0).floor();
+        let sigma = zd + z / m + (m - 1.0) / 2.0 * sign(z);
+        // No acceleration that would push |theta_d'| beyond v_max (the gate of the velocity-bounded filter).
+        let gate = if xd * sign(sigma) + v_max - tu > 0.0 { 1.0 } else { 0.0 };
+        let mut a = -u_max * sigma.clamp(-1.0, 1.0) * gate;
+        if !a.is_finite() {
+            // A non-finite target: hold the desired state rather than publish NaN downstream.
+            a = 0.0;
+        }
+        let xd1 = xd + t * a;
+        let out = ReferenceSample { theta_d_rad: x, theta_d_dot_rad_s: xd, theta_d_ddot_rad_s2: a };
+        if xd1.is_finite() {
+            self.theta_d_rad = x + 0.5 * t * (xd + xd1);
+            self.theta_d_dot_rad_s = xd1;
+        }
+        out
+    }
+}
+
+/// sign with sign(0) = 0, as the filter's formulas use it.
+#[inline]
+fn sign(v: f64) -> f64 {
+    if v > 0.0 {
+        1.0
+    } else if v < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+/// Both axes: the user's references ([`Reference`]) shaped into what the actuators can follow.
+///
+/// API for every caller (the arc-sat law, and any shell that routes live reference changes through it):
+/// [`new`](Self::new) with the bounds, [`retarget`](Self::retarget) when a reference changes (the plan starts
+/// again from the current desired state), [`step`](Self::step) once per control period returning theta_d,
+/// theta_d', theta_d'' per axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReferenceGenerator {
+    targets: [Reference; 2],
+    axes: [AxisShaper; 2],
+    started: bool,
+}
+
+impl ReferenceGenerator {
+    /// A generator for `targets` with per-axis bounds, stepped every `period_s`. It starts at the state
+    /// handed to the first [`step`](Self::step) (`start`), so the first desired state is where the plant is.
+    pub fn new(targets: [Reference; 2], limits: [AxisLimits; 2], period_s: f64) -> ReferenceGenerator {
+        ReferenceGenerator {
+            targets,
+            axes: [AxisShaper::new(limits[0], period_s, 0.0), AxisShaper::new(limits[1], period_s, 0.0)],
+            started: false,
+        }
+    }
+
+    /// A new user reference for `axis` (0 turret, 1 barrel), followed from the current desired state.
+    pub fn retarget(&mut self, axis: usize, target: Reference) {
+        self.targets[axis] = target;
+    }
+
+    /// New bounds (e.g. after an actuator limit changed); the desired state is kept.
+    pub fn set_limits(&mut self, limits: [AxisLimits; 2]) {
+        self.axes[0].set_limits(limits[0]);
+        self.axes[1].set_limits(limits[1]);
+    }
+
+    /// The bounds in force, per axis.
+    pub fn limits(&self) -> [AxisLimits; 2] {
+        [self.axes[0].limits(), self.axes[1].limits()]
+    }
+
+    /// The user references being followed.
+    pub fn targets(&self) -> [Reference; 2] {
+        self.targets
+    }
+
+    /// One period at model time `t_s`: the shaped theta_d, theta_d', theta_d'' of both axes. `start`
+    /// (angle, rate per axis) seeds the desired state on the first call only.
+    #[inline]
+    pub fn step(&mut self, t_s: f64, start: [(f64, f64); 2]) -> [ReferenceSample; 2] {
+        if !self.started {
+            self.axes[0].reset(start[0].0, start[0].1);
+            self.axes[1].reset(start[1].0, start[1].1);
+            self.started = true;
+        }
+        [self.axes[0].step(&self.targets[0].eval(t_s)), self.axes[1].step(&self.targets[1].eval(t_s))]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const T: f64 = 1e-3;
+
+    fn run(s: &mut AxisShaper, target: ReferenceSample, n: usize) -> Vec<ReferenceSample> {
+        (0..n).map(|_| s.step(&target)).collect()
+    }
+
+    #[test]
+    fn a_set_point_is_reached_within_the_bounds_and_held() {
+        let limits = AxisLimits { v_max_rad_s: 0.8, a_max_rad_s2: 2.0 };
+        let mut s = AxisShaper::new(limits, T, 10.0);
+        let target = ReferenceSample { theta_d_rad: 5.0, ..Default::default() };
+        let out = run(&mut s, target, 12_000);
+        for (k, r) in out.iter().enumerate() {
+            assert!(r.theta_d_dot_rad_s.abs() <= limits.v_max_rad_s + 1e-12, "v at {k}: {r:?}");
+            assert!(r.theta_d_ddot_rad_s2.abs() <= limits.a_max_rad_s2 + 1e-12, "a at {k}: {r:?}");
+        }
+        // Time-optimal bound for 5 rad at v 0.8, a 2: 5/0.8 + 0.8/2 = 6.65 s; a few samples of slack.
+        let near = |r: &ReferenceSample| (r.theta_d_rad - 5.0).abs() < 1e-9 && r.theta_d_dot_rad_s.abs() < 1e-9;
+        let k = out.iter().position(near).expect("never reached the target");
+        assert!((k as f64) * T < 6.65 + 0.02, "arrived at {} s", k as f64 * T);
+        assert!((k as f64) * T > 6.65 - 0.02, "faster than time-optimal: {} s", k as f64 * T);
+        // Held there: no drift and no chatter beyond rounding.
+        assert!(out[k..].iter().all(|r| near(r) && r.theta_d_ddot_rad_s2.abs() < 1e-6), "not held");
+    }
+
+    #[test]
+    fn a_retarget_starts_from_the_current_desired_state() {
+        let limits = AxisLimits { v_max_rad_s: 1.0, a_max_rad_s2: 4.0 };
+        let mut g = ReferenceGenerator::new(
+            [Reference::Constant { value_rad: 2.0 }, Reference::Constant { value_rad: 0.0 }],
+            [limits; 2],
+            T,
+        );
+        let mut last = g.step(0.0, [(0.0, 0.0); 2]);
+        for k in 1..1000 {
+            last = g.step(k as f64 * T, [(9.0, 9.0); 2]);
+        }
+        assert!(last[0].theta_d_dot_rad_s > 0.9, "{last:?}");
+        g.retarget(0, Reference::Constant { value_rad: -1.0 });
+        let next = g.step(1.0, [(9.0, 9.0); 2]);
+        // Continuous in angle and rate across the change: no jump, only the acceleration turns.
+        assert!((next[0].theta_d_rad - (last[0].theta_d_rad + T * last[0].theta_d_dot_rad_s)).abs() < 1e-2);
+        assert!((next[0].theta_d_dot_rad_s - last[0].theta_d_dot_rad_s).abs() <= 4.0 * T + 1e-12);
+        assert_eq!(next[0].theta_d_ddot_rad_s2, -4.0);
+        let mut end = next;
+        for k in 0..10_000 {
+            end = g.step(1.0 + k as f64 * T, [(9.0, 9.0); 2]);
+            assert!(end[0].theta_d_dot_rad_s.abs() <= 1.0 + 1e-12 && end[0].theta_d_ddot_rad_s2.abs() <= 4.0);
+        }
+        assert!((end[0].theta_d_rad + 1.0).abs() < 1e-9 && end[0].theta_d_dot_rad_s.abs() < 1e-9, "{end:?}");
+    }
+
+    #[test]
+    fn a_followable_sine_is_tracked_and_a_fast_one_is_bounded() {
+        let sine =
+            |amp: f64, w: f64| Reference::Sine { offset_rad: 1.0, amplitude_rad: amp, freq_rad_s: w, phase_rad: 0.0 };
+        let limits = AxisLimits { v_max_rad_s: 1.0, a_max_rad_s2: 2.0 };
+        let mut g = ReferenceGenerator::new([sine(0.5, 1.0), sine(3.0, 5.0)], [limits; 2], T);
+        let mut worst_slow = 0.0f64;
+        for k in 0..20_000 {
+            let t = k as f64 * T;
+            let r = g.step(t, [(1.0, 0.5), (1.0, 0.0)]);
+            for a in r {
+                assert!(a.theta_d_dot_rad_s.abs() <= 1.0 + 1e-9 && a.theta_d_ddot_rad_s2.abs() <= 2.0 + 1e-12);
+            }
+            if t > 5.0 {
+                worst_slow = worst_slow.max((r[0].theta_d_rad - sine(0.5, 1.0).eval(t).theta_d_rad).abs());
+            }
+        }
+        assert!(worst_slow < 1e-3, "a sine within the bounds must be tracked: {worst_slow}");
+    }
+}
