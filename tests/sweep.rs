@@ -32,11 +32,17 @@ fn same_seed_and_any_jobs_give_the_same_rows_and_shards_merge_to_the_whole() {
     let tmp = TempDir::new("sweep-determinism");
     let (a, dir_a) = sweep(&tmp, "a", &["--seed", "7", "--jobs", "1"]);
     ok(&a, "sweep --jobs 1");
-    assert!(a.stdout.contains("of 24 bounded"), "{}", a.stdout);
+    for law in ["arc", "arc-freeze", "lqr"] {
+        assert!(a.stdout.contains(&format!("sweep: {law}: ")), "{}", a.stdout);
+    }
+    assert!(a.stdout.contains("feasible scenarios bounded"), "{}", a.stdout);
     let (b, dir_b) = sweep(&tmp, "b", &["--seed", "7", "--jobs", "2"]);
     ok(&b, "sweep --jobs 2");
     let csv = read(&dir_a.join("sweep.csv"));
-    assert_eq!(csv.lines().count(), 25, "{csv}");
+    // One row per scenario and law, by id then in the campaign's law order.
+    assert_eq!(csv.lines().count(), 1 + 24 * 3, "{csv}");
+    let laws: Vec<&str> = csv.lines().skip(1).take(3).map(|l| l.split(',').nth(1).unwrap()).collect();
+    assert_eq!(laws, ["arc", "arc-freeze", "lqr"]);
     assert_eq!(csv, read(&dir_b.join("sweep.csv")), "--jobs 1 and --jobs 2 differ");
     assert_eq!(read(&dir_a.join("summary.json")), read(&dir_b.join("summary.json")));
     let (c, dir_c) = sweep(&tmp, "c", &["--seed", "7", "--jobs", "2"]);
@@ -50,7 +56,7 @@ fn same_seed_and_any_jobs_give_the_same_rows_and_shards_merge_to_the_whole() {
     for i in 0..3 {
         let (s, dir) = sweep(&tmp, &format!("shard{i}"), &["--seed", "7", "--shard", &format!("{i}/3")]);
         ok(&s, "sweep --shard");
-        assert_eq!(read(&dir.join("sweep.csv")).lines().count(), 9, "shard {i} holds 8 of 24");
+        assert_eq!(read(&dir.join("sweep.csv")).lines().count(), 1 + 8 * 3, "shard {i} holds 8 of 24, 3 laws");
         shards.push(dir);
     }
     let merged = tmp.join("merged");
@@ -83,7 +89,8 @@ fn a_worst_scenarios_config_reproduces_its_row_through_turret_sim() {
     let (s, dir) = sweep(&tmp, "campaign", &["--worst", "2"]);
     ok(&s, "sweep");
     let summary: serde_json::Value = serde_json::from_str(&read(&dir.join("summary.json"))).unwrap();
-    let worst = &summary["worst"][0];
+    assert_eq!(summary["per_law"][0]["law"].as_str(), Some("arc"));
+    let worst = &summary["per_law"][0]["worst"][0];
     let id = worst["id"].as_u64().unwrap();
     let file = dir.join(worst["config"].as_str().unwrap());
     let sim_out = tmp.join("replay");
@@ -98,8 +105,12 @@ fn a_worst_scenarios_config_reproduces_its_row_through_turret_sim() {
 
     let csv = read(&dir.join("sweep.csv"));
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-    let row: Vec<&str> =
-        csv.lines().skip(1).find(|l| l.split(',').next() == Some(&id.to_string())).unwrap().split(',').collect();
+    let row: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .find(|f| f[0] == id.to_string() && f[1] == "arc")
+        .unwrap();
     let field = |name: &str| row[header.iter().position(|h| *h == name).unwrap()];
     let mut compared = 0;
     for line in metrics.lines().map(str::trim).filter(|l| l.starts_with('"')) {
@@ -137,6 +148,12 @@ fn bad_sweep_files_are_refused_and_a_diverging_scenario_is_a_row() {
         assert!(f.stderr.contains(key), "{key} not named: {}", f.stderr);
         assert!(!tmp.join("never").join("sweep.csv").exists());
     }
+    // A law the campaign does not know is a usage error naming the key and the laws it knows.
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["sweep", "--laws", "arc,arc-paper", "--out"]).arg(tmp.join("never"));
+    let f = run_to_end("bad-law", cmd, tmp.path(), TIMEOUT);
+    assert_eq!(f.code(), Some(2), "{}", f.stderr);
+    assert!(f.stderr.contains("campaign.laws") && f.stderr.contains("arc-freeze"), "{}", f.stderr);
     // Initial angles beyond controller.max_abs_angle_rad (1000 rad) for part of the scenarios: the law
     // refuses the state at t = 0, and the scenario is a diverged row among the others.
     let path = tmp.write_config(
@@ -146,9 +163,10 @@ fn bad_sweep_files_are_refused_and_a_diverging_scenario_is_a_row() {
     let (f, dir) = sweep(&tmp, "diverging", &["--config", path.to_str().unwrap()]);
     ok(&f, "sweep with diverging scenarios");
     let summary: serde_json::Value = serde_json::from_str(&read(&dir.join("summary.json"))).unwrap();
-    let diverged = summary["diverged"].as_u64().unwrap();
+    let diverged = summary["per_law"][0]["diverged"].as_u64().unwrap();
     assert!(diverged > 0 && diverged < 24, "{summary}");
     assert_eq!(summary["scenarios"].as_u64(), Some(24));
+    assert_eq!(summary["per_law"][0]["scenarios"].as_u64(), Some(24));
     let csv = read(&dir.join("sweep.csv"));
     assert!(csv.lines().any(|l| l.contains(",diverged,") && l.contains("plant state")), "{csv}");
 }

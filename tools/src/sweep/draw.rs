@@ -2,18 +2,21 @@
 //! The draw depends on nothing else (not on --jobs, the shard or the order of work), so every scenario can
 //! be recomputed anywhere, and its configuration file reproduces it.
 
+use super::feasibility::{self, Feasibility};
 use super::spec::{Range, RefKind, Spec};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use turret_config::{Config, Reference, Sinusoid};
 
-/// A drawn scenario: its configuration and the drawn values, named as the columns of `sweep.csv`.
+/// A drawn scenario: its configuration (with the `[controller]` defaults for the law: each law of the
+/// campaign is set on a copy), the drawn values, named as the columns of `sweep.csv`, and what physics allows.
 #[derive(Debug, Clone)]
 pub struct Scenario {
     pub id: u64,
     pub config: Config,
     pub values: Vec<(String, f64)>,
     pub kinds: [RefKind; 2],
+    pub feasibility: Feasibility,
 }
 
 /// SplitMix64's finaliser: decorrelates (seed, id) pairs before they seed a generator, so scenario i of
@@ -50,10 +53,7 @@ impl Drawer {
     }
 }
 
-/// The nominal steady-state voltages the actuator limits are relative to.
-pub type SteadyStateV = [f64; 2];
-
-pub fn scenario(spec: &Spec, u_ss_v: SteadyStateV, id: u64) -> Scenario {
+pub fn scenario(spec: &Spec, id: u64) -> Scenario {
     let d = &spec.draw;
     let mut dr = Drawer {
         rng: Xoshiro256PlusPlus::seed_from_u64(mix(spec.campaign.seed ^ mix(id.wrapping_add(0x9e37_79b9_7f4a_7c15)))),
@@ -61,8 +61,6 @@ pub fn scenario(spec: &Spec, u_ss_v: SteadyStateV, id: u64) -> Scenario {
     };
     let mut c = Config::default();
     c.run.duration_s = spec.campaign.duration_s;
-    c.controller.law = spec.campaign.law;
-    c.controller.alpha_hat_under_saturation = spec.campaign.alpha_hat_under_saturation;
     c.outcome = spec.outcome.clone();
 
     // Truth: every physical parameter of [plant], in the table's (alphabetical) order.
@@ -152,13 +150,14 @@ pub fn scenario(spec: &Spec, u_ss_v: SteadyStateV, id: u64) -> Scenario {
     sn.angle_noise_rad = dr.uniform("sensor.angle_noise_rad", d.angle_noise_rad);
     sn.rate_noise_rad_s = dr.uniform("sensor.rate_noise_rad_s", d.rate_noise_rad_s);
 
-    // Actuator limits and gains.
+    // Actuator limits relative to this scenario's needs (physics only; everything they depend on is drawn).
+    let need = feasibility::needs(&c);
     let k = &mut c.controller;
     k.saturate = true;
     let um_rel = dr.log_uniform("um_limit_rel", d.um_limit_rel);
     let uc_rel = dr.log_uniform("uc_limit_rel", d.uc_limit_rel);
-    k.um_max_v = um_rel * u_ss_v[0];
-    k.uc_max_v = uc_rel * u_ss_v[1];
+    k.um_max_v = um_rel * need[0].v();
+    k.uc_max_v = uc_rel * need[1].v();
     k.lambda_cap_per_s = dr.uniform("lambda_cap_per_s", d.lambda_cap_per_s);
     k.gamma *= dr.log_uniform("gamma_scale", d.gamma_scale);
     k.k1 *= dr.log_uniform("k1_scale", d.k1_scale);
@@ -167,5 +166,8 @@ pub fn scenario(spec: &Spec, u_ss_v: SteadyStateV, id: u64) -> Scenario {
     let mut values = dr.values;
     // Derived, for the maps: the expected fraction of cycles without a fresh command at the plant.
     values.push(("timing_fault_rate".to_string(), rate));
-    Scenario { id, config: c, values, kinds }
+    values.push(("um_need_v".to_string(), need[0].v()));
+    values.push(("uc_need_v".to_string(), need[1].v()));
+    let feasibility = feasibility::judge(&c);
+    Scenario { id, config: c, values, kinds, feasibility }
 }

@@ -2,6 +2,7 @@
 //! sharded across machines if need be, and `turret sweep merge` to put shards back together.
 
 mod draw;
+pub mod feasibility;
 mod output;
 mod plots;
 mod spec;
@@ -9,7 +10,6 @@ mod spec;
 mod tests;
 
 use crate::UsageError;
-use crate::sim::sampled_rows;
 use anyhow::{Context, bail};
 use output::{CampaignFile, Row};
 use spec::Spec;
@@ -18,39 +18,29 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, mpsc};
 use std::time::Instant;
-use turret_config::{AlphaHatUnderSaturation, Config, Law};
 pub use turret_tools::metrics;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum SweepLaw {
-    /// Sampled ARC with the gain cap.
-    Arc,
-    /// LQR baseline.
-    Lqr,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum AlphaOption {
-    /// The paper's adaptive law.
-    Paper,
-    /// Conditional integration: alpha-hat does not grow while the command is clipped.
-    Freeze,
-}
 
 #[derive(Debug, clap::Args)]
 #[command(
     args_conflicts_with_subcommands = true,
     long_about = "Monte Carlo robustness campaign: COUNT scenarios drawn from SEED (truth parameters, uncertainty \
-                  and road profiles, initial angles, references, timing faults, sensor noise, actuator limits, \
-                  cap and gains, each from a range of the sweep file), one sampled closed loop each (1 kHz, \
-                  one-sample delay, no trace), in parallel over --jobs threads. A scenario's result depends \
-                  only on the campaign and its id, never on --jobs, the shard or the order.\n\n\
-                  Writes DIR/sweep.csv (one row per scenario: the drawn values, outcome and figures), \
-                  DIR/summary.json (\"N of M bounded\", quantiles, the worst, the drawn values' influence), \
-                  DIR/plots/, DIR/campaign.json and, for the worst K and every scenario not bounded, \
-                  DIR/scenarios/scenario-ID.toml, which `turret sim --config FILE --out D` reproduces \
-                  exactly (D/metrics.json). Outcomes: diverged (with time and quantity), unbounded (|e_i| > \
-                  outcome.bound_rad after outcome.settle_s), bounded.\n\n\
+                  and road profiles, initial angles, references, timing faults, sensor noise, actuator limits \
+                  relative to what the scenario needs, cap and gains, each from a range of the sweep file), \
+                  one sampled closed loop per scenario and law (1 kHz, one-sample delay, no trace; every law \
+                  of --laws on the same scenarios), in parallel over --jobs threads. A scenario's result \
+                  depends only on the campaign and its id, never on --jobs, the shard or the order.\n\n\
+                  Each scenario is also judged from physics alone (the truth plant, the references, the \
+                  disturbances and the drawn limits, never the law): feasible when an actuator of that limit \
+                  can hold each axis within outcome.bound_rad of its reference and, time-optimally, get there \
+                  by outcome.settle_s (t_min_s, a lower bound); docs/robustness.md.\n\n\
+                  Writes DIR/sweep.csv (one row per scenario and law: the drawn values, feasible, \
+                  infeasible_reason, t_min_s, the limits in V, outcome and figures), DIR/summary.json (per \
+                  law \"N of M feasible scenarios bounded\", the side-by-side table, quantiles, the worst, \
+                  the drawn values' influence), DIR/plots/ (fraction bounded over limit / need, one line per \
+                  law), DIR/campaign.json and, for each law's worst K and every feasible scenario it did not \
+                  bound, DIR/scenarios/scenario-ID-LAW.toml, which `turret sim --config FILE --out D` \
+                  reproduces exactly (D/metrics.json). Outcomes: diverged (with time and quantity), unbounded \
+                  (|e_i| > outcome.bound_rad after outcome.settle_s), bounded.\n\n\
                   Ctrl-C stops taking scenarios, keeps the finished rows and writes the summary of what ran \
                   (exit 1). Without --config the built-in campaign runs (`--print-default` shows it)."
 )]
@@ -69,12 +59,10 @@ pub struct Args {
     /// Simulated seconds per scenario (default: campaign.duration_s).
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
-    /// Control law of every scenario (default: campaign.law).
-    #[arg(long, value_enum)]
-    pub law: Option<SweepLaw>,
-    /// The adaptive law under saturation (default: campaign.alpha_hat_under_saturation).
-    #[arg(long, value_enum)]
-    pub alpha_hat_under_saturation: Option<AlphaOption>,
+    /// Laws run side by side on every scenario, comma-separated (default: campaign.laws): arc (the paper's
+    /// adaptive law), arc-freeze (alpha-hat frozen while clipped), lqr (the LQR baseline).
+    #[arg(long, value_name = "LAW,LAW", value_delimiter = ',')]
+    pub laws: Option<Vec<String>>,
     /// Unbounded above this |e_i| after --settle-s (default: outcome.bound_rad).
     #[arg(long, value_name = "RAD")]
     pub bound_rad: Option<f64>,
@@ -142,38 +130,13 @@ fn load_spec(args: &Args) -> anyhow::Result<Spec> {
     c.seed = args.seed.unwrap_or(c.seed);
     c.duration_s = args.duration.unwrap_or(c.duration_s);
     c.worst = args.worst.unwrap_or(c.worst);
-    if let Some(l) = args.law {
-        c.law = match l {
-            SweepLaw::Arc => Law::Arc,
-            SweepLaw::Lqr => Law::Lqr,
-        };
-    }
-    if let Some(a) = args.alpha_hat_under_saturation {
-        c.alpha_hat_under_saturation = match a {
-            AlphaOption::Paper => AlphaHatUnderSaturation::Paper,
-            AlphaOption::Freeze => AlphaHatUnderSaturation::Freeze,
-        };
+    if let Some(l) = &args.laws {
+        c.laws = l.iter().map(|s| s.trim().to_string()).collect();
     }
     spec.outcome.bound_rad = args.bound_rad.unwrap_or(spec.outcome.bound_rad);
     spec.outcome.settle_s = args.settle_s.unwrap_or(spec.outcome.settle_s);
     spec.validate().map_err(|e| UsageError(format!("sweep (file and command line): {e}")))?;
     Ok(spec)
-}
-
-/// Peak |u_m|, |u_c| over the second half of the nominal run (Section VI, sampled ARC, no limit).
-pub fn nominal_steady_state_v(duration_s: f64) -> anyhow::Result<[f64; 2]> {
-    let mut c = Config::default();
-    c.run.duration_s = duration_s;
-    let mut peak = [0.0f64; 2];
-    for item in sampled_rows(&c).map_err(|e| anyhow::anyhow!("nominal run: {e}"))? {
-        let row = item.map_err(|d| anyhow::anyhow!("nominal run {d}"))?;
-        if row.t_s >= 0.5 * duration_s {
-            for i in 0..2 {
-                peak[i] = peak[i].max(row.u_v[i].abs());
-            }
-        }
-    }
-    Ok(peak)
 }
 
 pub use turret_tools::run_scenario;
@@ -244,9 +207,11 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Some([i, n]) => (i..spec.campaign.count).step_by(n as usize).collect(),
         None => (0..spec.campaign.count).collect(),
     };
-    let u_ss_v = nominal_steady_state_v(spec.campaign.duration_s)?;
-    let campaign = CampaignFile { sweep: spec.to_toml_string(), u_ss_v, shard };
-    let names: Vec<String> = draw::scenario(&spec, u_ss_v, 0).values.into_iter().map(|(n, _)| n).collect();
+    let campaign = CampaignFile { sweep: spec.to_toml_string(), shard };
+    let names: Vec<String> = draw::scenario(&spec, 0).values.into_iter().map(|(n, _)| n).collect();
+    // The laws in campaign order (validated by load_spec).
+    let laws: Vec<&spec::SweepLaw> = spec.campaign.laws.iter().filter_map(|l| spec::sweep_law(l)).collect();
+    let n_laws = laws.len();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -258,19 +223,23 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let next = AtomicU64::new(0);
     let (tx, rx) = mpsc::channel::<Row>();
     let start = Instant::now();
-    let mut rows = Vec::with_capacity(ids.len());
-    let mut progress = Progress::new(ids.len() as u64);
+    // One unit of work is one scenario with one law, so the laws of a slow scenario spread over the jobs.
+    let units = ids.len() * n_laws;
+    let mut rows = Vec::with_capacity(units);
+    let mut progress = Progress::new(units as u64);
     std::thread::scope(|scope| {
-        for _ in 0..jobs.min(ids.len().max(1)) {
+        for _ in 0..jobs.min(units.max(1)) {
             let tx = tx.clone();
-            let (ids, next, stop, spec) = (&ids, &next, &stop, &spec);
+            let (ids, next, stop, spec, laws) = (&ids, &next, &stop, &spec, &laws);
             scope.spawn(move || {
                 while !stop.load(Ordering::SeqCst) {
                     let i = next.fetch_add(1, Ordering::SeqCst) as usize;
-                    let Some(&id) = ids.get(i) else { break };
-                    let s = draw::scenario(spec, u_ss_v, id);
+                    let Some(&id) = ids.get(i / n_laws) else { break };
+                    let law = laws[i % n_laws];
+                    let mut s = draw::scenario(spec, id);
+                    law.apply(&mut s.config.controller);
                     let m = run_scenario(&s.config);
-                    if tx.send(Row::new(&s, m)).is_err() {
+                    if tx.send(Row::new(&s, law.name, m)).is_err() {
                         break;
                     }
                 }
@@ -286,7 +255,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     });
     progress.finish();
     let wall_s = start.elapsed().as_secs_f64();
-    let interrupted = rows.len() < ids.len();
+    let interrupted = rows.len() < units;
     let written = output::write_all(&args.out, &spec, &campaign, &names, &mut rows, interrupted, args.no_plots)?;
     let simulated_s: f64 = rows.iter().map(|r| r.metrics.cycles as f64 * 1e-3).sum();
     let throughput = serde_json::json!({
@@ -294,21 +263,23 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         "scenario_s_per_wall_s": simulated_s / wall_s.max(1e-9),
     });
     std::fs::write(args.out.join("throughput.json"), serde_json::to_string_pretty(&throughput)? + "\n")?;
-    println!("sweep: {}", written.headline);
-    if let Some((id, file)) = written.worst.first() {
-        println!("  worst: scenario {id} ({})", args.out.join(file).display());
+    for line in &written.headline {
+        println!("sweep: {line}");
+    }
+    for (law, id, file) in &written.worst {
+        println!("  worst {law}: scenario {id} ({})", args.out.join(file).display());
     }
     println!(
-        "  {} scenarios, {simulated_s:.0} simulated s in {wall_s:.1} s wall on {jobs} jobs: {:.0} scenario-s per wall s; {}",
+        "  {} closed loops, {simulated_s:.0} simulated s in {wall_s:.1} s wall on {jobs} jobs: {:.0} scenario-s per wall s; {}",
         rows.len(),
         simulated_s / wall_s.max(1e-9),
         args.out.display()
     );
     if interrupted {
         bail!(
-            "interrupted: {} of {} scenarios ran; their rows and summary are in {}",
+            "interrupted: {} of {} closed loops ran; their rows and summary are in {}",
             rows.len(),
-            ids.len(),
+            units,
             args.out.display()
         );
     }
@@ -329,7 +300,7 @@ fn merge(args: &MergeArgs) -> anyhow::Result<()> {
             return Err(UsageError(format!("{}: not a shard (no --shard)", dir.display())).into());
         };
         if let Some(first) = &campaign
-            && (first.sweep != c.sweep || first.u_ss_v != c.u_ss_v || first.shard.map(|s| s[1]) != Some(shard[1]))
+            && (first.sweep != c.sweep || first.shard.map(|s| s[1]) != Some(shard[1]))
         {
             return Err(UsageError(format!(
                 "{}: a shard of another campaign than {}",
@@ -358,11 +329,12 @@ fn merge(args: &MergeArgs) -> anyhow::Result<()> {
     }
     campaign.shard = None;
     let spec = Spec::from_toml_str(&campaign.sweep).map_err(|e| UsageError(format!("campaign.json sweep: {e}")))?;
-    // Recomputed rather than taken from the JSON text, so the merged campaign.json is bit for bit the whole run's.
-    campaign.u_ss_v = nominal_steady_state_v(spec.campaign.duration_s)?;
-    let interrupted = rows.len() as u64 != spec.campaign.count;
+    let interrupted = rows.len() as u64 != spec.campaign.count * spec.campaign.laws.len() as u64;
     let written = output::write_all(&args.out, &spec, &campaign, &names, &mut rows, interrupted, args.no_plots)?;
-    println!("sweep merge: {} shards -> {}: {}", n, args.out.display(), written.headline);
+    println!("sweep merge: {} shards -> {}:", n, args.out.display());
+    for line in &written.headline {
+        println!("  {line}");
+    }
     Ok(())
 }
 

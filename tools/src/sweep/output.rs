@@ -3,7 +3,7 @@
 //! and plots. Everything is a function of the campaign and its rows sorted by id, so the merge of shards
 //! writes what the unsharded run writes.
 
-use super::draw::{self, Scenario, SteadyStateV};
+use super::draw::{self, Scenario};
 use super::metrics::{METRIC_COLUMNS, Metrics, Outcome};
 use super::plots::{self, Group};
 use super::spec::Spec;
@@ -18,37 +18,55 @@ use std::path::Path;
 pub struct CampaignFile {
     /// The sweep file in force (after command-line overrides), as TOML.
     pub sweep: String,
-    /// Peak |u_m|, |u_c| of the nominal run in steady state, V: the actuator limits are relative to these.
-    pub u_ss_v: SteadyStateV,
     /// `[I, N]` for `--shard I/N`, absent for a whole campaign.
     pub shard: Option<[u64; 2]>,
 }
 
-/// One scenario's row.
+/// One scenario's row for one law.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Row {
     pub id: u64,
+    /// A name of `spec::LAWS`.
+    pub law: String,
     /// Drawn values in column order (the names are the header's).
     pub values: Vec<f64>,
     pub kinds: [String; 2],
+    /// Whether any controller could meet the outcome (physics only, the same for every law).
+    pub feasible: bool,
+    /// Why not, `a+b` (empty when feasible).
+    pub infeasible_reason: String,
+    /// Lower bound on the time to be within the tolerance with the drawn limits, s.
+    pub t_min_s: f64,
+    /// The drawn limits [um_max_v, uc_max_v], V.
+    pub limits_v: [f64; 2],
     pub metrics: Metrics,
 }
 
 impl Row {
-    pub fn new(s: &Scenario, metrics: Metrics) -> Row {
+    pub fn new(s: &Scenario, law: &str, metrics: Metrics) -> Row {
+        let k = &s.config.controller;
         Row {
             id: s.id,
+            law: law.to_string(),
             values: s.values.iter().map(|(_, v)| *v).collect(),
             kinds: [s.kinds[0].as_str().to_string(), s.kinds[1].as_str().to_string()],
+            feasible: s.feasibility.feasible,
+            infeasible_reason: s.feasibility.reason_text(),
+            t_min_s: s.feasibility.t_min_s,
+            limits_v: [k.um_max_v, k.uc_max_v],
             metrics,
         }
     }
 }
 
+/// The columns between the drawn values and the metrics.
+const FEASIBILITY_COLUMNS: [&str; 7] =
+    ["reference1_kind", "reference2_kind", "feasible", "infeasible_reason", "t_min_s", "um_max_v", "uc_max_v"];
+
 pub fn header(value_names: &[String]) -> Vec<String> {
-    let mut h = vec!["id".to_string()];
+    let mut h = vec!["id".to_string(), "law".to_string()];
     h.extend(value_names.iter().cloned());
-    h.extend(["reference1_kind".to_string(), "reference2_kind".to_string()]);
+    h.extend(FEASIBILITY_COLUMNS.iter().map(|s| s.to_string()));
     h.extend(METRIC_COLUMNS.iter().map(|s| s.to_string()));
     h
 }
@@ -57,9 +75,16 @@ pub fn write_csv(path: &Path, value_names: &[String], rows: &[Row]) -> anyhow::R
     let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot create {}", path.display()))?;
     w.write_record(header(value_names))?;
     for r in rows {
-        let mut f = vec![r.id.to_string()];
+        let mut f = vec![r.id.to_string(), r.law.clone()];
         f.extend(r.values.iter().map(|v| v.to_string()));
         f.extend(r.kinds.iter().cloned());
+        f.extend([
+            r.feasible.to_string(),
+            r.infeasible_reason.clone(),
+            r.t_min_s.to_string(),
+            r.limits_v[0].to_string(),
+            r.limits_v[1].to_string(),
+        ]);
         f.extend(r.metrics.to_fields());
         w.write_record(&f)?;
     }
@@ -71,12 +96,12 @@ pub fn write_csv(path: &Path, value_names: &[String], rows: &[Row]) -> anyhow::R
 pub fn read_csv(path: &Path) -> anyhow::Result<(Vec<String>, Vec<Row>)> {
     let mut r = csv::Reader::from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
     let head: Vec<String> = r.headers()?.iter().map(str::to_string).collect();
-    let n_metrics = METRIC_COLUMNS.len();
-    if head.len() < 3 + n_metrics || head[0] != "id" {
+    let (n_metrics, n_feas) = (METRIC_COLUMNS.len(), FEASIBILITY_COLUMNS.len());
+    if head.len() < 2 + n_feas + n_metrics || head[0] != "id" || head[1] != "law" {
         bail!("{}: not a sweep.csv header", path.display());
     }
-    let n_values = head.len() - 3 - n_metrics;
-    let names = head[1..1 + n_values].to_vec();
+    let n_values = head.len() - 2 - n_feas - n_metrics;
+    let names = head[2..2 + n_values].to_vec();
     let mut rows = Vec::new();
     for (line, rec) in r.records().enumerate() {
         let rec = rec.with_context(|| format!("{}: line {}", path.display(), line + 2))?;
@@ -86,12 +111,23 @@ pub fn read_csv(path: &Path) -> anyhow::Result<(Vec<String>, Vec<Row>)> {
             return Err(bad(format!("{} fields, the header has {}", f.len(), head.len())));
         }
         let id = f[0].parse::<u64>().map_err(|_| bad(format!("column `id`: {:?}", f[0])))?;
-        let values = (0..n_values)
-            .map(|i| f[1 + i].parse::<f64>().map_err(|_| bad(format!("column `{}`: {:?}", names[i], f[1 + i]))))
-            .collect::<Result<Vec<_>, _>>()?;
-        let kinds = [f[1 + n_values].to_string(), f[2 + n_values].to_string()];
-        let metrics = Metrics::from_fields(&f[3 + n_values..]).map_err(bad)?;
-        rows.push(Row { id, values, kinds, metrics });
+        let num = |i: usize| f[i].parse::<f64>().map_err(|_| bad(format!("column `{}`: {:?}", head[i], f[i])));
+        let values = (2..2 + n_values).map(num).collect::<Result<Vec<_>, _>>()?;
+        let at = 2 + n_values;
+        let kinds = [f[at].to_string(), f[at + 1].to_string()];
+        let feasible = f[at + 2].parse::<bool>().map_err(|_| bad(format!("column `feasible`: {:?}", f[at + 2])))?;
+        let metrics = Metrics::from_fields(&f[at + n_feas..]).map_err(bad)?;
+        rows.push(Row {
+            id,
+            law: f[1].to_string(),
+            values,
+            kinds,
+            feasible,
+            infeasible_reason: f[at + 3].to_string(),
+            t_min_s: num(at + 4)?,
+            limits_v: [num(at + 5)?, num(at + 6)?],
+            metrics,
+        });
     }
     Ok((names, rows))
 }
@@ -163,19 +199,73 @@ struct Influence {
 struct Worst {
     id: u64,
     outcome: Outcome,
+    feasible: bool,
     worst_abs_e_after_settle_rad: f64,
     diverged_at_s: Option<f64>,
     diverged_quantity: Option<String>,
     config: String,
 }
 
-fn reproducer_name(id: u64) -> String {
-    format!("scenarios/scenario-{id:06}.toml")
+fn reproducer_name(id: u64, law: &str) -> String {
+    format!("scenarios/scenario-{id:06}-{law}.toml")
 }
 
 pub struct Written {
-    pub headline: String,
-    pub worst: Vec<(u64, String)>,
+    /// One line per law.
+    pub headline: Vec<String>,
+    /// The worst scenario of each law: (law, id, reproducer).
+    pub worst: Vec<(String, u64, String)>,
+}
+
+/// The side-by-side table: one line per law, over the same scenarios.
+#[derive(Debug, Serialize)]
+struct LawLine {
+    law: String,
+    feasible: usize,
+    bounded_of_feasible: usize,
+    bounded: usize,
+    unbounded: usize,
+    diverged: usize,
+    /// Scenarios whose alpha-hat reached controller.alpha_hat_max (feasible ones, then all).
+    alpha_hat_at_bound_feasible: usize,
+    alpha_hat_at_bound: usize,
+    /// Medians over the feasible scenarios that did not diverge.
+    #[serde(rename = "S_e1_p50_feasible")]
+    s_e1_p50_feasible: Option<f64>,
+    #[serde(rename = "S_e2_p50_feasible")]
+    s_e2_p50_feasible: Option<f64>,
+    /// Over the feasible bounded scenarios that settled (2 % band) with t_min_s > 0: the median of the later
+    /// axis's settling time, of t_min_s, and of their ratio.
+    settling_s_p50: Option<f64>,
+    t_min_s_p50: Option<f64>,
+    settling_over_t_min_p50: Option<f64>,
+}
+
+#[derive(Debug, Serialize)]
+struct Summary {
+    headline: Vec<String>,
+    table: Vec<LawLine>,
+    scenarios: usize,
+    feasible: usize,
+    of_campaign: u64,
+    interrupted: bool,
+    laws: Vec<String>,
+    seed: u64,
+    duration_s: f64,
+    settle_s: f64,
+    bound_rad: f64,
+    /// Infeasible scenarios by reason (a scenario may have several).
+    infeasible_reasons: BTreeMap<String, usize>,
+    per_law: Vec<serde_json::Value>,
+}
+
+fn p50(v: Vec<f64>) -> Option<f64> {
+    quantiles(v).get("p50").copied()
+}
+
+/// The position of a law in the campaign's list (rows are written by id, then in this order).
+fn law_pos(spec: &Spec, law: &str) -> usize {
+    spec.campaign.laws.iter().position(|l| l == law).unwrap_or(usize::MAX)
 }
 
 /// Writes sweep.csv, summary.json, the reproducers and (unless `no_plots`) the plots of `rows`.
@@ -188,11 +278,106 @@ pub fn write_all(
     interrupted: bool,
     no_plots: bool,
 ) -> anyhow::Result<Written> {
-    rows.sort_by_key(|r| r.id);
+    rows.sort_by_key(|r| (r.id, law_pos(spec, &r.law)));
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     std::fs::write(dir.join("campaign.json"), serde_json::to_string_pretty(campaign)? + "\n")?;
     write_csv(&dir.join("sweep.csv"), names, rows)?;
+    let scen_dir = dir.join("scenarios");
+    if scen_dir.exists() {
+        std::fs::remove_dir_all(&scen_dir).with_context(|| format!("cannot clear {}", scen_dir.display()))?;
+    }
+    std::fs::create_dir_all(&scen_dir)?;
 
+    let alpha_max = turret_config::ControllerConfig::default().alpha_hat_max;
+    let mut headline = Vec::new();
+    let mut table = Vec::new();
+    let mut per_law = Vec::new();
+    let mut worst_of = Vec::new();
+    let mut by_law: Vec<(String, Vec<Row>)> = Vec::new();
+    for law in &spec.campaign.laws {
+        let lr: Vec<Row> = rows.iter().filter(|r| &r.law == law).cloned().collect();
+        let (json, worst) = law_summary(dir, spec, names, law, &lr)?;
+        let feas: Vec<&Row> = lr.iter().filter(|r| r.feasible).collect();
+        let count = |o: Outcome| lr.iter().filter(|r| r.metrics.outcome == o).count();
+        let at_bound = |r: &Row| r.metrics.alpha_hat_peak >= alpha_max;
+        let bounded_of_feasible = feas.iter().filter(|r| r.metrics.outcome == Outcome::Bounded).count();
+        let feas_non_div = || feas.iter().filter(|r| r.metrics.outcome != Outcome::Diverged);
+        let settled: Vec<(f64, f64)> = feas
+            .iter()
+            .filter(|r| r.metrics.outcome == Outcome::Bounded && r.t_min_s > 0.0)
+            .filter_map(|r| {
+                let s = r.metrics.settling_e1_s?.max(r.metrics.settling_e2_s?);
+                Some((s, r.t_min_s))
+            })
+            .collect();
+        headline.push(format!(
+            "{law}: {bounded_of_feasible} of {} feasible scenarios bounded ({} of {} in all: {} unbounded, {} diverged)",
+            feas.len(),
+            count(Outcome::Bounded),
+            lr.len(),
+            count(Outcome::Unbounded),
+            count(Outcome::Diverged)
+        ));
+        table.push(LawLine {
+            law: law.clone(),
+            feasible: feas.len(),
+            bounded_of_feasible,
+            bounded: count(Outcome::Bounded),
+            unbounded: count(Outcome::Unbounded),
+            diverged: count(Outcome::Diverged),
+            alpha_hat_at_bound_feasible: feas.iter().filter(|r| at_bound(r)).count(),
+            alpha_hat_at_bound: lr.iter().filter(|r| at_bound(r)).count(),
+            s_e1_p50_feasible: p50(feas_non_div().map(|r| r.metrics.s_e1).collect()),
+            s_e2_p50_feasible: p50(feas_non_div().map(|r| r.metrics.s_e2).collect()),
+            settling_s_p50: p50(settled.iter().map(|p| p.0).collect()),
+            t_min_s_p50: p50(settled.iter().map(|p| p.1).collect()),
+            settling_over_t_min_p50: p50(settled.iter().map(|p| p.0 / p.1).collect()),
+        });
+        per_law.push(json);
+        if let Some(w) = worst {
+            worst_of.push((law.clone(), w.0, w.1));
+        }
+        by_law.push((law.clone(), lr));
+    }
+    // Every law sees the same scenarios: the feasibility of the first law's rows is the campaign's.
+    let first: Vec<&Row> = by_law.first().map(|(_, r)| r.iter().collect()).unwrap_or_default();
+    let mut infeasible_reasons = BTreeMap::new();
+    for r in first.iter().filter(|r| !r.feasible) {
+        for why in r.infeasible_reason.split('+') {
+            *infeasible_reasons.entry(why.to_string()).or_insert(0) += 1;
+        }
+    }
+    let summary = Summary {
+        headline: headline.clone(),
+        table,
+        scenarios: first.len(),
+        feasible: first.iter().filter(|r| r.feasible).count(),
+        of_campaign: spec.campaign.count,
+        interrupted,
+        laws: spec.campaign.laws.clone(),
+        seed: spec.campaign.seed,
+        duration_s: spec.campaign.duration_s,
+        settle_s: spec.outcome.settle_s,
+        bound_rad: spec.outcome.bound_rad,
+        infeasible_reasons,
+        per_law,
+    };
+    std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+    if !no_plots && !first.is_empty() {
+        write_plots(&dir.join("plots"), names, &by_law)?;
+    }
+    Ok(Written { headline, worst: worst_of })
+}
+
+/// One law's part of the summary (counts, quantiles, worst, influence, reproducers); writes the reproducers of
+/// its worst K and of every feasible scenario it did not bound. Returns the worst (id, reproducer).
+fn law_summary(
+    dir: &Path,
+    spec: &Spec,
+    names: &[String],
+    law: &str,
+    rows: &[Row],
+) -> anyhow::Result<(serde_json::Value, Option<(u64, String)>)> {
     let m = rows.len();
     let count = |o: Outcome| rows.iter().filter(|r| r.metrics.outcome == o).count();
     let (bounded, unbounded, diverged) = (count(Outcome::Bounded), count(Outcome::Unbounded), count(Outcome::Diverged));
@@ -202,25 +387,30 @@ pub fn write_all(
     });
     let k = spec.campaign.worst;
     let mut repro: Vec<usize> = order.iter().copied().take(k).collect();
-    repro.extend(order.iter().copied().skip(k).filter(|&i| rows[i].metrics.outcome != Outcome::Bounded));
-    let scen_dir = dir.join("scenarios");
-    if scen_dir.exists() {
-        std::fs::remove_dir_all(&scen_dir).with_context(|| format!("cannot clear {}", scen_dir.display()))?;
-    }
-    std::fs::create_dir_all(&scen_dir)?;
+    // The infeasible ones fail whatever the law: only the feasible failures are the law's to reproduce.
+    repro.extend(
+        order.iter().copied().skip(k).filter(|&i| rows[i].feasible && rows[i].metrics.outcome != Outcome::Bounded),
+    );
+    let the_law = super::spec::sweep_law(law).ok_or_else(|| anyhow::anyhow!("campaign.laws: unknown law {law}"))?;
     for &i in &repro {
-        let s = draw::scenario(spec, campaign.u_ss_v, rows[i].id);
+        let mut s = draw::scenario(spec, rows[i].id);
+        the_law.apply(&mut s.config.controller);
         let text = format!(
-            "# Scenario {id} of the turret sweep campaign with seed {seed}: outcome {o}.\n\
+            "# Scenario {id} of the turret sweep campaign with seed {seed}, law {law}: outcome {o}{f}.\n\
              # `turret sim --config THIS_FILE --out DIR` reproduces its sweep.csv row (DIR/metrics.json): the file\n\
              # carries the duration (run.duration_s), the law, the rate (rt.period_ns) and the seeds; the delay is\n\
              # turret sim's default, one sample, as in the campaign.\n{}",
             s.config.to_toml_string(),
             id = rows[i].id,
             seed = spec.campaign.seed,
-            o = rows[i].metrics.outcome.as_str()
+            o = rows[i].metrics.outcome.as_str(),
+            f = if rows[i].feasible {
+                String::from(", feasible")
+            } else {
+                format!(", infeasible ({})", rows[i].infeasible_reason)
+            },
         );
-        std::fs::write(dir.join(reproducer_name(rows[i].id)), text)?;
+        std::fs::write(dir.join(reproducer_name(rows[i].id, law)), text)?;
     }
 
     let non_div: Vec<&Row> = rows.iter().filter(|r| r.metrics.outcome != Outcome::Diverged).collect();
@@ -240,6 +430,49 @@ pub fn write_all(
         q.insert(name, quantiles(non_div.iter().map(|r| get(&r.metrics)).collect()));
     }
 
+    let influence = influence(rows, names);
+    let feasible = rows.iter().filter(|r| r.feasible).count();
+    let bounded_feasible = rows.iter().filter(|r| r.feasible && r.metrics.outcome == Outcome::Bounded).count();
+    let headline = format!(
+        "{bounded_feasible} of {feasible} feasible scenarios bounded ({bounded} of {m} bounded, {unbounded} unbounded, {diverged} diverged)"
+    );
+    let worst: Vec<Worst> = order
+        .iter()
+        .take(k)
+        .map(|&i| {
+            let r = &rows[i];
+            Worst {
+                id: r.id,
+                outcome: r.metrics.outcome,
+                feasible: r.feasible,
+                worst_abs_e_after_settle_rad: r.metrics.worst_after_settle_rad(),
+                diverged_at_s: r.metrics.diverged_at_s,
+                diverged_quantity: r.metrics.diverged_quantity.clone(),
+                config: reproducer_name(r.id, law),
+            }
+        })
+        .collect();
+    let first = worst.first().map(|w| (w.id, w.config.clone()));
+    let json = serde_json::json!({
+        "law": law,
+        "headline": headline,
+        "scenarios": m,
+        "feasible": feasible,
+        "bounded_of_feasible": bounded_feasible,
+        "bounded": bounded,
+        "unbounded": unbounded,
+        "diverged": diverged,
+        "quantiles_of_non_diverged": q,
+        "worst": worst,
+        "influence": influence,
+        "reproducers": repro.iter().map(|&i| reproducer_name(rows[i].id, law)).collect::<Vec<_>>(),
+    });
+    Ok((json, first))
+}
+
+/// Every drawn value's rank correlation with the badness and its bounded fraction by fifths.
+fn influence(rows: &[Row], names: &[String]) -> Vec<Influence> {
+    let m = rows.len();
     let score: Vec<f64> = rows.iter().map(|r| badness(&r.metrics)).collect();
     let score_rank = ranks(&score);
     let mut influence: Vec<Influence> = names
@@ -266,54 +499,18 @@ pub fn write_all(
     influence.sort_by(|a, b| {
         b.spearman_vs_ultimate_error.abs().total_cmp(&a.spearman_vs_ultimate_error.abs()).then(a.drawn.cmp(&b.drawn))
     });
-
-    let headline = format!("{bounded} of {m} bounded ({unbounded} unbounded, {diverged} diverged)");
-    let worst: Vec<Worst> = order
-        .iter()
-        .take(k)
-        .map(|&i| {
-            let r = &rows[i];
-            Worst {
-                id: r.id,
-                outcome: r.metrics.outcome,
-                worst_abs_e_after_settle_rad: r.metrics.worst_after_settle_rad(),
-                diverged_at_s: r.metrics.diverged_at_s,
-                diverged_quantity: r.metrics.diverged_quantity.clone(),
-                config: reproducer_name(r.id),
-            }
-        })
-        .collect();
-    let summary = serde_json::json!({
-        "headline": headline,
-        "scenarios": m,
-        "of_campaign": spec.campaign.count,
-        "interrupted": interrupted,
-        "bounded": bounded,
-        "unbounded": unbounded,
-        "diverged": diverged,
-        "law": spec.campaign.law.as_str(),
-        "alpha_hat_under_saturation": spec.campaign.alpha_hat_under_saturation,
-        "seed": spec.campaign.seed,
-        "duration_s": spec.campaign.duration_s,
-        "settle_s": spec.outcome.settle_s,
-        "bound_rad": spec.outcome.bound_rad,
-        "u_ss_v": campaign.u_ss_v,
-        "quantiles_of_non_diverged": q,
-        "worst": worst,
-        "influence": influence,
-        "reproducers": repro.iter().map(|&i| reproducer_name(rows[i].id)).collect::<Vec<_>>(),
-    });
-    std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
-    if !no_plots && m > 0 {
-        write_plots(&dir.join("plots"), names, rows, &influence)?;
-    }
-    Ok(Written { headline, worst: worst.iter().map(|w| (w.id, w.config.clone())).collect() })
+    influence
 }
 
-fn write_plots(dir: &Path, names: &[String], rows: &[Row], influence: &[Influence]) -> anyhow::Result<()> {
+fn write_plots(dir: &Path, names: &[String], by_law: &[(String, Vec<Row>)]) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)?;
     let col = |name: &str| names.iter().position(|n| n == name);
-    let groups = |x: usize, y: &dyn Fn(&Row) -> f64| -> Vec<Group> {
+    let (Some(xm), Some(xc)) = (col("um_limit_rel"), col("uc_limit_rel")) else {
+        bail!("sweep.csv has no um_limit_rel/uc_limit_rel columns")
+    };
+    // The binding actuator: the smaller of the two limits relative to its need (below 1: infeasible).
+    let binding = move |r: &Row| r.values[xm].min(r.values[xc]);
+    let groups = |rows: &[Row], x: &dyn Fn(&Row) -> f64, y: &dyn Fn(&Row) -> f64| -> Vec<Group> {
         [
             (Outcome::Bounded, plots::BOUNDED),
             (Outcome::Unbounded, plots::UNBOUNDED),
@@ -323,76 +520,68 @@ fn write_plots(dir: &Path, names: &[String], rows: &[Row], influence: &[Influenc
         .map(|(o, color)| Group {
             name: o.as_str().to_string(),
             color,
-            points: rows.iter().filter(|r| r.metrics.outcome == o).map(|r| (r.values[x], y(r))).collect(),
+            points: rows.iter().filter(|r| r.metrics.outcome == o).map(|r| (x(r), y(r))).collect(),
         })
         .collect()
     };
-    let non_div = |f: fn(&Metrics) -> f64| -> Vec<f64> {
-        rows.iter().filter(|r| r.metrics.outcome != Outcome::Diverged).map(|r| f(&r.metrics)).collect()
+    let lines = |x: &dyn Fn(&Row) -> f64, only_feasible: bool| -> Vec<Series> {
+        by_law
+            .iter()
+            .map(|(law, rows)| {
+                let rows: Vec<&Row> = rows.iter().filter(|r| !only_feasible || r.feasible).collect();
+                Series::new(law.clone(), bounded_by_bins(&rows, x, 12))
+            })
+            .collect()
     };
-    plots::log_histogram(
-        &dir.join("hist_S_e"),
-        "S_e = integral of |e| dt (non-diverged scenarios)",
-        "S_e, rad s",
-        &[("S_e1", non_div(|m| m.s_e1)), ("S_e2", non_div(|m| m.s_e2))],
-    )?;
-    // Diverged scenarios have no ultimate error: drawn at the top of the plot.
-    let top = rows
-        .iter()
-        .filter(|r| r.metrics.outcome != Outcome::Diverged)
-        .map(|r| r.metrics.worst_after_settle_rad())
-        .fold(1.0f64, f64::max)
-        * 3.0;
-    let ult =
-        move |r: &Row| if r.metrics.outcome == Outcome::Diverged { top } else { r.metrics.worst_after_settle_rad() };
-    if let Some(first) = influence.first()
-        && let Some(x) = col(&first.drawn)
-    {
-        plots::scatter(
-            &dir.join("scatter_most_influential"),
-            &format!("ultimate error against {} (Spearman {:.2})", first.drawn, first.spearman_vs_ultimate_error),
-            (&first.drawn, "max |e_i| after settle_s, rad (diverged at top)"),
-            (false, true),
-            &groups(x, &ult),
-        )?;
-    }
-    if let (Some(xm), Some(xc)) = (col("um_limit_rel"), col("uc_limit_rel")) {
-        let pts = groups(xm, &|r: &Row| r.values[xc]);
-        plots::scatter(
-            &dir.join("outcome_actuator_limits"),
-            "outcome over the actuator limits (relative to the nominal steady-state peak)",
-            ("u_m limit / nominal steady-state |u_m|", "u_c limit / nominal steady-state |u_c|"),
-            (true, true),
-            &pts,
-        )?;
-    }
+    let panel = crate::plot::Panel::new(
+        "fraction bounded over limit / need of the binding actuator (12 equal-count bins, same scenarios per law)",
+        "min(u_m limit / u_m need, u_c limit / u_c need); below 1 no controller can",
+        "fraction bounded",
+    )
+    .series(lines(&binding, false))
+    .log_x(true)
+    .y_range(0.0, 1.05);
+    crate::plot::panel_chart(&dir.join("bounded_vs_limit_over_need"), &panel)?;
     if let Some(x) = col("timing_fault_rate") {
-        plots::scatter(
-            &dir.join("outcome_timing_fault_rate"),
-            "ultimate error over the timing-fault rate",
-            ("expected fraction of cycles without a fresh command", "max |e_i| after settle_s, rad (diverged at top)"),
-            (false, true),
-            &groups(x, &ult),
-        )?;
+        let rate = move |r: &Row| r.values[x];
         plots::fraction_line(
             &dir.join("bounded_vs_timing_fault_rate"),
-            "fraction bounded by timing-fault rate (5 equal-count bins)",
+            "fraction of the feasible scenarios bounded by timing-fault rate (12 equal-count bins)",
             "expected fraction of cycles without a fresh command",
-            vec![Series::new("bounded", bounded_by_bins(rows, x, 5))],
+            lines(&rate, true),
+        )?;
+    }
+    for (law, rows) in by_law {
+        let non_div = |f: fn(&Metrics) -> f64| -> Vec<f64> {
+            rows.iter().filter(|r| r.metrics.outcome != Outcome::Diverged).map(|r| f(&r.metrics)).collect()
+        };
+        plots::log_histogram(
+            &dir.join(format!("hist_S_e_{law}")),
+            &format!("{law}: S_e = integral of |e| dt (non-diverged scenarios)"),
+            "S_e, rad s",
+            &[("S_e1", non_div(|m| m.s_e1)), ("S_e2", non_div(|m| m.s_e2))],
+        )?;
+        plots::scatter(
+            &dir.join(format!("outcome_limits_over_need_{law}")),
+            &format!("{law}: outcome over the actuator limits relative to the scenario's need"),
+            ("u_m limit / u_m need", "u_c limit / u_c need"),
+            (true, true),
+            &groups(rows, &|r: &Row| r.values[xm], &|r: &Row| r.values[xc]),
         )?;
     }
     Ok(())
 }
 
-/// (mean value, fraction bounded) over `bins` equal-count bins of drawn column `x`.
-pub fn bounded_by_bins(rows: &[Row], x: usize, bins: usize) -> Vec<(f64, f64)> {
+/// (mean x, fraction bounded) over `bins` equal-count bins of `x`.
+pub fn bounded_by_bins(rows: &[&Row], x: &dyn Fn(&Row) -> f64, bins: usize) -> Vec<(f64, f64)> {
     let mut idx: Vec<usize> = (0..rows.len()).collect();
-    idx.sort_by(|&a, &b| rows[a].values[x].total_cmp(&rows[b].values[x]));
+    idx.sort_by(|&a, &b| x(rows[a]).total_cmp(&x(rows[b])).then(rows[a].id.cmp(&rows[b].id)));
     let n = idx.len();
-    (0..bins.min(n))
+    let bins = bins.min(n);
+    (0..bins)
         .map(|b| {
-            let part = &idx[b * n / bins.min(n)..(b + 1) * n / bins.min(n)];
-            let mean = part.iter().map(|&i| rows[i].values[x]).sum::<f64>() / part.len() as f64;
+            let part = &idx[b * n / bins..(b + 1) * n / bins];
+            let mean = part.iter().map(|&i| x(rows[i])).sum::<f64>() / part.len() as f64;
             let ok = part.iter().filter(|&&i| rows[i].metrics.outcome == Outcome::Bounded).count();
             (mean, ok as f64 / part.len() as f64)
         })

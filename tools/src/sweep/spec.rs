@@ -2,7 +2,50 @@
 //! probabilities outside [0, 1] are refused naming the key, like every configuration of the project.
 
 use serde::{Deserialize, Serialize};
-use turret_config::{AlphaHatUnderSaturation, ConfigError, Law, OutcomeConfig};
+use turret_config::{AlphaHatUnderSaturation, ConfigError, ControllerConfig, Law, OutcomeConfig};
+
+/// A law the campaign can run: its name in `campaign.laws` and `--laws`, and what it sets in `[controller]`.
+pub struct SweepLaw {
+    pub name: &'static str,
+    pub about: &'static str,
+    pub law: Law,
+    pub alpha_hat_under_saturation: AlphaHatUnderSaturation,
+}
+
+/// Every law a campaign can run side by side; a new one is one line here.
+pub const LAWS: &[SweepLaw] = &[
+    SweepLaw {
+        name: "arc",
+        about: "sampled ARC with the gain cap, the paper's adaptive law",
+        law: Law::Arc,
+        alpha_hat_under_saturation: AlphaHatUnderSaturation::Paper,
+    },
+    SweepLaw {
+        name: "arc-freeze",
+        about: "sampled ARC, alpha-hat frozen while the command is clipped",
+        law: Law::Arc,
+        alpha_hat_under_saturation: AlphaHatUnderSaturation::Freeze,
+    },
+    SweepLaw {
+        name: "lqr",
+        about: "the LQR baseline",
+        law: Law::Lqr,
+        alpha_hat_under_saturation: AlphaHatUnderSaturation::Paper,
+    },
+];
+
+/// The law of `LAWS` named `name`.
+pub fn sweep_law(name: &str) -> Option<&'static SweepLaw> {
+    LAWS.iter().find(|l| l.name == name)
+}
+
+impl SweepLaw {
+    /// Sets the law in a scenario's controller configuration.
+    pub fn apply(&self, c: &mut ControllerConfig) {
+        c.law = self.law;
+        c.alpha_hat_under_saturation = self.alpha_hat_under_saturation;
+    }
+}
 
 /// The built-in campaign, also what `--print-default` shows.
 pub const DEFAULT_SWEEP: &str = include_str!("default_sweep.toml");
@@ -21,8 +64,8 @@ pub struct Campaign {
     pub count: u64,
     pub seed: u64,
     pub duration_s: f64,
-    pub law: Law,
-    pub alpha_hat_under_saturation: AlphaHatUnderSaturation,
+    /// Names of `LAWS`, every one run on every scenario.
+    pub laws: Vec<String>,
     pub worst: usize,
 }
 
@@ -120,8 +163,17 @@ impl Spec {
         if !(c.duration_s.is_finite() && c.duration_s > 0.0) {
             return Err(err("campaign.duration_s", c.duration_s, "must be > 0"));
         }
-        if c.law == Law::ArcPaper {
-            return Err(err("campaign.law", "\"arc-paper\"", "the sampled paper law diverges at once: use arc or lqr"));
+        let names = || LAWS.iter().map(|l| format!("{} ({})", l.name, l.about)).collect::<Vec<_>>().join(", ");
+        if c.laws.is_empty() {
+            return Err(err("campaign.laws", "[]", &format!("must name at least one of {}", names())));
+        }
+        for (i, l) in c.laws.iter().enumerate() {
+            if sweep_law(l).is_none() {
+                return Err(err("campaign.laws", format!("{l:?}"), &format!("is not a law: one of {}", names())));
+            }
+            if c.laws[..i].contains(l) {
+                return Err(err("campaign.laws", format!("{l:?}"), "is named twice"));
+            }
         }
         let o = &self.outcome;
         if !(o.settle_s.is_finite() && o.settle_s >= 0.0 && o.settle_s < c.duration_s) {
@@ -203,7 +255,10 @@ mod tests {
         assert_eq!(e.key, "draw.late_command_prob", "{e}");
         assert!(e.to_string().contains("-0.1"), "{e}");
         assert_eq!(refused("bound_rad = 0.5", "bound_rad = -1.0").key, "outcome.bound_rad");
-        assert_eq!(refused("settle_s = 5.0", "settle_s = 50.0").key, "outcome.settle_s");
+        assert_eq!(refused("settle_s = 20.0", "settle_s = 50.0").key, "outcome.settle_s");
         assert_eq!(refused("gamma_scale = [0.1, 10.0]", "gamma_scale = [0.0, 10.0]").key, "draw.gamma_scale");
+        let e = refused("laws = [", "laws = [\"arc-paper\", ");
+        assert_eq!((e.key.as_str(), e.value.as_str()), ("campaign.laws", "\"arc-paper\""), "{e}");
+        assert_eq!(refused("laws = [", "laws = [\"lqr\", ").key, "campaign.laws");
     }
 }

@@ -1,0 +1,443 @@
+//! What physics allows a scenario, whatever the law: from the truth plant (`[plant]` overlaid by `[truth]`,
+//! the equations of `turret-physics`), the references, the disturbances and the actuator limits, whether any
+//! controller could meet the outcome (|e_i| <= bound_rad from settle_s on), and a lower bound on the time to
+//! get there. Pure: no I/O, no simulation, nothing of the law under test.
+//!
+//! Per axis, two needs in volts (docs/robustness.md, "Feasibility"):
+//! - hold: what the actuator must deliver while the axis sits within the tolerance of its reference: for the
+//!   barrel, gravity 0.5 m2 g r2 |cos th2| at the most favourable angle within bound_rad + the road amplitude
+//!   of the reference (the largest such over the reference's range in the judged window); for both axes the
+//!   disturbance bound (Section VI's torques at their amplitudes) and, for a reference that moves by more
+//!   than the tolerance, the inertia (and the turret's back-EMF and friction) of the part of its motion the
+//!   tolerance does not absorb;
+//! - reach: the smallest limit with which the time-optimal (bang-bang) move of a double integrator, with the
+//!   most favourable acceleration the limit allows ((gain U + every helping torque at its peak) / the least
+//!   inertia over all angles), enters the tolerance band of the reference by settle_s, slowly enough to stay
+//!   in it. Friction and back-EMF only slow a move and are left out, so this is a true lower bound on the
+//!   time for the decoupled axis; the Coriolis and centrifugal coupling (zero at rest, quadratic in the
+//!   rates) is left out too.
+//!
+//! A scenario is feasible when both limits are at least both needs; `t_min_s` is the bound with the drawn
+//! limits (the larger of the two axes).
+
+use turret_config::{Config, Reference};
+use turret_physics::Params;
+
+/// Sampling step of the references over the judged window, s (the references are smooth and slow: a sine
+/// of at most a few rad/s moves < 1 % of its amplitude in a step).
+const REF_STEP_S: f64 = 2e-3;
+/// Angles at which the barrel's inertia is minimised (the linkage term is smooth in the angle).
+const INERTIA_GRID: usize = 7200;
+
+/// One axis's physics, reduced to what the bounds need.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Axis {
+    /// Torque per volt of the actuator, N m / V (kt N for the turret motor, s1 for the cylinder).
+    pub gain_nm_per_v: f64,
+    /// Least inertia over all angles and the inertia's uncertainty, kg m^2.
+    pub inertia_min_kg_m2: f64,
+    /// Least viscous coefficient (back-EMF and friction), N m s / rad; 0 for the barrel (left out).
+    pub damping_min_nm_s: f64,
+    /// Bound on the disturbance torques, N m.
+    pub disturbance_nm: f64,
+    /// Gravity's peak torque 0.5 m2 g r2, N m (0 for the turret).
+    pub gravity_nm: f64,
+    /// Joint angle and rate at t = 0.
+    pub th0_rad: f64,
+    pub v0_rad_s: f64,
+    /// Road amplitude of the axis, rad (base-space = joint + road).
+    pub road_rad: f64,
+}
+
+/// Why no controller can meet the outcome.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Infeasible {
+    /// The cylinder cannot hold the barrel within the tolerance of its reference against gravity and the
+    /// disturbance.
+    CylinderCannotHold,
+    /// The turret motor cannot hold the turret against the disturbance (and its reference's motion).
+    MotorCannotHold,
+    /// Even time-optimal, the turret cannot be within the tolerance by settle_s.
+    TurretCannotReach,
+    /// Even time-optimal, the barrel cannot be within the tolerance by settle_s.
+    BarrelCannotReach,
+}
+
+impl Infeasible {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Infeasible::CylinderCannotHold => "cylinder-cannot-hold",
+            Infeasible::MotorCannotHold => "motor-cannot-hold",
+            Infeasible::TurretCannotReach => "turret-cannot-reach",
+            Infeasible::BarrelCannotReach => "barrel-cannot-reach",
+        }
+    }
+}
+
+/// The needs of one axis, V.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Need {
+    pub hold_v: f64,
+    pub reach_v: f64,
+}
+
+/// The least need, V: a limit is drawn as a multiple of the need and must stay positive.
+pub const NEED_FLOOR_V: f64 = 1e-3;
+
+impl Need {
+    /// The larger of the two needs, at least [`NEED_FLOOR_V`].
+    pub fn v(&self) -> f64 {
+        self.hold_v.max(self.reach_v).max(NEED_FLOOR_V)
+    }
+}
+
+/// A scenario's verdict with its drawn limits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Feasibility {
+    pub feasible: bool,
+    /// Every reason, in the order of [`Infeasible`]'s variants (empty when feasible).
+    pub reasons: Vec<Infeasible>,
+    /// Lower bound on the time to be within the tolerance on both axes with the drawn limits, s (infinite
+    /// when an axis can never get there).
+    pub t_min_s: f64,
+    pub need_v: [f64; 2],
+}
+
+impl Feasibility {
+    /// The reasons as one field: `a+b`, empty when feasible.
+    pub fn reason_text(&self) -> String {
+        self.reasons.iter().map(|r| r.as_str()).collect::<Vec<_>>().join("+")
+    }
+}
+
+/// Minimum time for a double integrator with |acceleration| <= `a` starting at velocity `v0` (positive
+/// towards the target) to travel `d` and arrive no faster than `v_f` (so that it can stop within the band),
+/// by one acceleration and one braking arc. When even braking from the start arrives faster than `v_f`, the
+/// time of arrival itself (a weaker but still valid bound). 0 when `d <= 0`; infinite when `a <= 0` and the
+/// initial velocity does not get there.
+pub fn bang_bang_time_s(d: f64, v0: f64, a: f64, v_f: f64) -> f64 {
+    if d <= 0.0 {
+        return 0.0;
+    }
+    if !(a > 0.0) {
+        return if v0 > 0.0 { d / v0 } else { f64::INFINITY };
+    }
+    let v_end = (v0 * v0 + 2.0 * a * d).sqrt();
+    if v_end <= v_f {
+        // Accelerating all the way (through a stop first when v0 < 0).
+        return (v_end - v0) / a;
+    }
+    let v_peak = (0.5 * (2.0 * a * d + v0 * v0 + v_f * v_f)).sqrt();
+    if v_peak >= v0 {
+        return (2.0 * v_peak - v0 - v_f) / a;
+    }
+    // Too fast from the start: braking all the way still enters faster than v_f.
+    let disc = (v0 * v0 - 2.0 * a * d).max(0.0);
+    (v0 - disc.sqrt()) / a
+}
+
+/// Distance from the joint angle to the band [lo - w, hi + w], the velocity towards it, and the band's width.
+fn approach(axis: &Axis, lo: f64, hi: f64, w: f64) -> (f64, f64, f64) {
+    let (l, h) = (lo - w, hi + w);
+    if axis.th0_rad < l {
+        (l - axis.th0_rad, axis.v0_rad_s, h - l)
+    } else if axis.th0_rad > h {
+        (axis.th0_rad - h, -axis.v0_rad_s, h - l)
+    } else {
+        (0.0, 0.0, h - l)
+    }
+}
+
+/// Time-optimal lower bound on entering (and being able to stay in) the band with limit `u_max_v`.
+pub fn t_min_s(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, u_max_v: f64) -> f64 {
+    let w = bound_rad + axis.road_rad;
+    let (d, v0, width) = approach(axis, lo, hi, w);
+    if d <= 0.0 {
+        return 0.0;
+    }
+    let a = (axis.gain_nm_per_v * u_max_v.max(0.0) + axis.disturbance_nm + axis.gravity_nm) / axis.inertia_min_kg_m2;
+    bang_bang_time_s(d, v0, a, (2.0 * a * width).sqrt())
+}
+
+/// The smallest limit with which [`t_min_s`] is at most `window_s` (bisection; returns the upper end, so the
+/// need is met at the need).
+pub fn reach_need_v(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, window_s: f64) -> f64 {
+    let t = |u: f64| t_min_s(axis, lo, hi, bound_rad, u);
+    if t(0.0) <= window_s {
+        return 0.0;
+    }
+    let mut hi_v = 1.0;
+    while t(hi_v) > window_s {
+        hi_v *= 2.0;
+        if !hi_v.is_finite() || hi_v > 1e300 {
+            return f64::INFINITY;
+        }
+    }
+    let mut lo_v = 0.0;
+    for _ in 0..100 {
+        let mid = 0.5 * (lo_v + hi_v);
+        if t(mid) <= window_s {
+            hi_v = mid;
+        } else {
+            lo_v = mid;
+        }
+        if hi_v - lo_v <= 1e-12 * hi_v {
+            break;
+        }
+    }
+    hi_v
+}
+
+/// The smallest |cos| within `w` of `r` (0 when the band holds a zero of cos).
+fn min_abs_cos_within(r: f64, w: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    // Zeros of cos at pi/2 + k pi: is one within [r - w, r + w]?
+    let k = ((r - w - FRAC_PI_2) / PI).ceil();
+    if FRAC_PI_2 + k * PI <= r + w {
+        return 0.0;
+    }
+    (r - w).cos().abs().min((r + w).cos().abs())
+}
+
+/// The two axes of a configuration's truth plant.
+pub fn axes(config: &Config) -> [Axis; 2] {
+    let p = Params::from_config(&config.truth_plant());
+    let s = &config.scenario;
+    let u = &s.uncertainty;
+    let amp = |x: &turret_config::Sinusoid| if x.enabled { x.amplitude.abs() } else { 0.0 };
+    let rel_low = |x: &turret_config::Sinusoid| (1.0 - amp(x)).max(0.0);
+    let n2 = p.n_gear * p.n_gear;
+    // Turret: M1(th2) + J N^2 = k0 + k1 cos + k2 cos^2, least over cos in [-1, 1].
+    let k0 = 0.5 * p.m1_kg * p.r1_m * p.r1_m + p.m2_kg * p.r1_m * p.r1_m;
+    let k1 = p.m2_kg * p.r1_m * p.r2_m;
+    let k2 = p.m2_kg * p.r2_m * p.r2_m / 3.0;
+    let c = (-k1 / (2.0 * k2)).clamp(-1.0, 1.0);
+    let m1_min = k0 + k1 * c + k2 * c * c + p.j_kg_m2 * rel_low(&u.j_rel) * n2;
+    // Barrel: m2 r2^2 / 3 + s2 sin(phi) / L, least over phi.
+    let link_min = (0..INERTIA_GRID)
+        .map(|i| {
+            let lk = p.linkage(i as f64 * std::f64::consts::TAU / INERTIA_GRID as f64 - p.a0_rad);
+            p.s2 * lk.sin_phi / lk.l_m
+        })
+        .fold(f64::INFINITY, f64::min);
+    let i2_min = p.m2_kg * p.r2_m * p.r2_m / 3.0 + link_min;
+    let [b1, b1d, _] = s.road1.eval3(0.0);
+    let [b2, b2d, _] = s.road2.eval3(0.0);
+    [
+        Axis {
+            gain_nm_per_v: p.kt_nm_per_a * p.n_gear,
+            inertia_min_kg_m2: m1_min,
+            damping_min_nm_s: (p.ke_v_s_per_rad + p.bm_nm_s_per_rad * rel_low(&u.bm_rel)) * n2,
+            disturbance_nm: amp(&u.d1_nm) + amp(&u.dt_nm),
+            gravity_nm: 0.0,
+            th0_rad: s.theta_hat0_rad[0] - b1,
+            v0_rad_s: s.theta_hat_dot0_rad_s[0] - b1d,
+            road_rad: amp(&s.road1),
+        },
+        Axis {
+            gain_nm_per_v: p.s1,
+            inertia_min_kg_m2: i2_min,
+            damping_min_nm_s: 0.0,
+            disturbance_nm: amp(&u.d2_nm) + amp(&u.ft_nm),
+            gravity_nm: 0.5 * p.m2_kg * p.g_m_s2 * p.r2_m,
+            th0_rad: s.theta_hat0_rad[1] - b2,
+            v0_rad_s: s.theta_hat_dot0_rad_s[1] - b2d,
+            road_rad: amp(&s.road2),
+        },
+    ]
+}
+
+/// What one axis needs of its actuator to meet the outcome from `settle_s` to `duration_s`.
+pub fn axis_need(axis: &Axis, r: &Reference, settle_s: f64, duration_s: f64, bound_rad: f64) -> Need {
+    let n = (((duration_s - settle_s) / REF_STEP_S).ceil() as usize).max(1);
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut motion_nm: f64 = 0.0;
+    let mut gravity_frac: f64 = 0.0;
+    let w = bound_rad + axis.road_rad;
+    for i in 0..=n {
+        let t = (settle_s + i as f64 * REF_STEP_S).min(duration_s);
+        let s = r.eval(t);
+        lo = lo.min(s.theta_d_rad);
+        hi = hi.max(s.theta_d_rad);
+        motion_nm = motion_nm
+            .max((axis.inertia_min_kg_m2 * s.theta_d_ddot_rad_s2 + axis.damping_min_nm_s * s.theta_d_dot_rad_s).abs());
+        gravity_frac = gravity_frac.max(min_abs_cos_within(s.theta_d_rad, w));
+    }
+    // The tolerance absorbs a motion of half-range up to bound_rad; beyond it, the rest must be followed.
+    let half = 0.5 * (hi - lo);
+    let follow = if half > bound_rad { 1.0 - bound_rad / half } else { 0.0 };
+    let hold_nm = axis.gravity_nm * gravity_frac + axis.disturbance_nm + follow * motion_nm;
+    Need { hold_v: hold_nm / axis.gain_nm_per_v, reach_v: reach_need_v(axis, lo, hi, bound_rad, settle_s) }
+}
+
+/// Both axes' needs of a configuration (its limits are not looked at).
+pub fn needs(config: &Config) -> [Need; 2] {
+    let ax = axes(config);
+    let o = &config.outcome;
+    let refs = [config.scenario.reference1, config.scenario.reference2];
+    [0, 1].map(|i| axis_need(&ax[i], &refs[i], o.settle_s, config.run.duration_s, o.bound_rad))
+}
+
+/// The verdict of a configuration with its limits `controller.um_max_v`, `uc_max_v` (unlimited when
+/// `controller.saturate` is off).
+pub fn judge(config: &Config) -> Feasibility {
+    let need = needs(config);
+    let k = &config.controller;
+    let limit = if k.saturate { [k.um_max_v, k.uc_max_v] } else { [f64::INFINITY; 2] };
+    let ax = axes(config);
+    let o = &config.outcome;
+    let refs = [config.scenario.reference1, config.scenario.reference2];
+    let mut t_min: f64 = 0.0;
+    for i in 0..2 {
+        let (lo, hi) = ref_range(&refs[i], o.settle_s, config.run.duration_s);
+        t_min = t_min.max(t_min_s(&ax[i], lo, hi, o.bound_rad, limit[i]));
+    }
+    let mut reasons = Vec::new();
+    for (fails, why) in [
+        (limit[1] < need[1].hold_v, Infeasible::CylinderCannotHold),
+        (limit[0] < need[0].hold_v, Infeasible::MotorCannotHold),
+        (limit[0] < need[0].reach_v, Infeasible::TurretCannotReach),
+        (limit[1] < need[1].reach_v, Infeasible::BarrelCannotReach),
+    ] {
+        if fails {
+            reasons.push(why);
+        }
+    }
+    Feasibility { feasible: reasons.is_empty(), reasons, t_min_s: t_min, need_v: [need[0].v(), need[1].v()] }
+}
+
+/// The reference's range over the judged window.
+fn ref_range(r: &Reference, settle_s: f64, duration_s: f64) -> (f64, f64) {
+    let n = (((duration_s - settle_s) / REF_STEP_S).ceil() as usize).max(1);
+    (0..=n)
+        .map(|i| r.eval((settle_s + i as f64 * REF_STEP_S).min(duration_s)).theta_d_rad)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn inertia(m: f64) -> Axis {
+        Axis {
+            gain_nm_per_v: 1.0,
+            inertia_min_kg_m2: m,
+            damping_min_nm_s: 0.0,
+            disturbance_nm: 0.0,
+            gravity_nm: 0.0,
+            th0_rad: 0.0,
+            v0_rad_s: 0.0,
+            road_rad: 0.0,
+        }
+    }
+
+    #[test]
+    fn t_min_of_a_pure_inertia_is_the_closed_form() {
+        // Rest to the band edge d = 10 - 0.5 with a = U / M: accelerate half-way, brake half-way, 2 sqrt(d / a),
+        // unless the band (width 1 rad) lets it arrive at sqrt(2 a) or less.
+        let ax = inertia(2.0);
+        let a: f64 = 100.0 / 2.0;
+        let d: f64 = 9.5;
+        let v_f = (2.0 * a * 1.0).sqrt();
+        // Accelerate to v_p, brake to v_f: v_p^2 = a d + v_f^2 / 2, T = (2 v_p - v_f) / a.
+        let v_p = (a * d + 0.5 * v_f * v_f).sqrt();
+        let want = (2.0 * v_p - v_f) / a;
+        let got = t_min_s(&ax, 10.0, 10.0, 0.5, 100.0);
+        assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+        // With no band to stop in, the textbook rest-to-rest figure 2 sqrt(d / a).
+        assert!((bang_bang_time_s(d, 0.0, a, 0.0) - 2.0 * (d / a).sqrt()).abs() < 1e-12);
+        // Unbraked (any arrival speed): sqrt(2 d / a).
+        assert!((bang_bang_time_s(d, 0.0, a, f64::INFINITY) - (2.0 * d / a).sqrt()).abs() < 1e-12);
+        // Symmetric, and already inside the band is 0.
+        let mut back = ax;
+        back.th0_rad = 20.0;
+        assert!((t_min_s(&back, 10.0, 10.0, 0.5, 100.0) - want).abs() < 1e-12);
+        back.th0_rad = 10.3;
+        assert_eq!(t_min_s(&back, 10.0, 10.0, 0.5, 100.0), 0.0);
+        // Moving away first costs the stop: from v0 = -1 the time exceeds the one from rest.
+        let mut away = ax;
+        away.v0_rad_s = -1.0;
+        assert!(t_min_s(&away, 10.0, 10.0, 0.5, 100.0) > want);
+    }
+
+    #[test]
+    fn the_bang_bang_time_is_a_lower_bound_on_a_simulated_limited_move() {
+        // Any admissible acceleration profile (here a crude P-D law clipped at a) takes at least t_min.
+        let (a, d) = (3.0, 4.0);
+        let t_min = bang_bang_time_s(d - 0.1, 0.0, a, (2.0 * a * 0.2).sqrt());
+        let (mut x, mut v, mut t) = (0.0f64, 0.0f64, 0.0);
+        let dt = 1e-4;
+        while (x - d).abs() > 0.1 || v.abs() > 1e-3 {
+            let acc = (20.0 * (d - x) - 8.0 * v).clamp(-a, a);
+            v += acc * dt;
+            x += v * dt;
+            t += dt;
+            assert!(t < 100.0);
+        }
+        assert!(t >= t_min, "simulated {t} < bound {t_min}");
+    }
+
+    #[test]
+    fn reach_need_inverts_t_min() {
+        let ax = inertia(1000.0);
+        let u = reach_need_v(&ax, 10.0, 10.0, 0.5, 5.0);
+        assert!(t_min_s(&ax, 10.0, 10.0, 0.5, u) <= 5.0);
+        assert!(t_min_s(&ax, 10.0, 10.0, 0.5, u * 0.999) > 5.0);
+        assert_eq!(reach_need_v(&ax, 0.2, 0.2, 0.5, 5.0), 0.0);
+    }
+
+    fn section_vi(um: f64, uc: f64) -> Config {
+        let mut c = Config::default();
+        c.run.duration_s = 30.0;
+        c.outcome.settle_s = 20.0;
+        c.controller.saturate = true;
+        c.controller.um_max_v = um;
+        c.controller.uc_max_v = uc;
+        c
+    }
+
+    #[test]
+    fn a_barrel_the_cylinder_cannot_hold_is_infeasible() {
+        // Level barrel (th2 = 0, cos = 1 over the whole band 0 +- 0.6) needs > 0.8 of 0.5 m2 g r2 / s1 ~ 2.7e5 V.
+        let mut c = section_vi(1e9, 1e5);
+        c.scenario.reference2 = Reference::Constant { value_rad: 0.0 };
+        c.scenario.theta_hat0_rad[1] = 0.0;
+        let f = judge(&c);
+        assert!(!f.feasible, "{f:?}");
+        assert_eq!(f.reasons, vec![Infeasible::CylinderCannotHold]);
+        assert!(f.need_v[1] > 2.0e5 && f.need_v[1] < 2.8e5, "{f:?}");
+        // With 3e5 V it can.
+        c.controller.uc_max_v = 3e5;
+        assert!(judge(&c).feasible, "{:?}", judge(&c));
+    }
+
+    #[test]
+    fn an_unlimited_actuator_is_feasible() {
+        let mut c = section_vi(0.0, 0.0);
+        c.controller.saturate = false;
+        let f = judge(&c);
+        assert!(f.feasible, "{f:?}");
+        assert_eq!(f.t_min_s, 0.0, "unlimited acceleration gets there at once");
+        assert_eq!(f.reason_text(), "");
+    }
+
+    #[test]
+    fn a_turret_too_weak_for_the_distance_cannot_reach() {
+        // 10 rad to 5 rad on the turret with 1 V: 37 N m against ~5e4 kg m^2 takes far longer than 20 s.
+        let f = judge(&section_vi(1.0, 1e9));
+        assert!(f.reasons.contains(&Infeasible::TurretCannotReach), "{f:?}");
+        assert!(f.t_min_s > 20.0, "{f:?}");
+        // At its need it just can.
+        let need = needs(&section_vi(1.0, 1e9))[0].v();
+        let f = judge(&section_vi(need, 1e9));
+        assert!(f.feasible && f.t_min_s <= 20.0, "{f:?} at {need} V");
+    }
+
+    #[test]
+    fn min_abs_cos_within_finds_zeros_and_ends() {
+        assert_eq!(min_abs_cos_within(1.5, 0.1), 0.0);
+        assert!((min_abs_cos_within(0.0, 0.5) - 0.5f64.cos()).abs() < 1e-15);
+        assert!((min_abs_cos_within(5.0, 0.1) - 4.9f64.cos().abs()).abs() < 1e-15);
+        assert_eq!(min_abs_cos_within(-1.6, 0.1), 0.0);
+    }
+}
