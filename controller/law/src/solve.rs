@@ -56,8 +56,47 @@ pub fn lyapunov_residual<const N: usize>(
 
 /// Stabilising P of the continuous algebraic Riccati equation A^T P + P A - P S P + Q = 0 (S = B R^-1 B^T
 /// times whatever factor the caller wants), by the matrix sign function of the Hamiltonian with determinant
-/// scaling, then the stable invariant subspace read off sign(H).
+/// scaling, then the stable invariant subspace read off sign(H), refined by Newton (Kleinman) steps.
+///
+/// The problem is balanced first (a diagonal change of state x = T x~ and a scalar scaling of P, which leave
+/// the closed-loop eigenvalues unchanged): the turret-barrel's B entries are 1e-4 to 1e-6 against an A of
+/// order 1, so unbalanced the sign iteration stagnates above its tolerance and the solution's residual is
+/// dominated by rounding in the largest entries. A solution is accepted when the closed loop A - S P is
+/// Hurwitz and the balanced problem's relative residual passes [`care_accepts`].
 pub fn care4(a: &Matrix4<f64>, s: &Matrix4<f64>, q: &Matrix4<f64>) -> Option<Matrix4<f64>> {
+    let (t, c) = balance(s, q);
+    // A~ = T^-1 A T, S~ = c T^-1 S T^-1, Q~ = T Q T / c; then P = c T^-1 P~ T^-1.
+    let scale = |m: &Matrix4<f64>, f: &dyn Fn(usize, usize) -> f64| Matrix4::from_fn(|i, j| m[(i, j)] * f(i, j));
+    let at = scale(a, &|i, j| t[j] / t[i]);
+    let st = scale(s, &|i, j| c / (t[i] * t[j]));
+    let qt = scale(q, &|i, j| t[i] * t[j] / c);
+    let pt = care4_balanced(&at, &st, &qt)?;
+    let p = scale(&pt, &|i, j| c / (t[i] * t[j]));
+    let p = 0.5 * (p + p.transpose());
+    p.iter().all(|v| v.is_finite()).then_some(p)
+}
+
+/// The diagonal T and the scalar c that balance S against Q: per axis pair (position, rate) with an input on
+/// the rate, t = (S_rr / Q_rr)^(1/4) on both, so that the balanced S and Q are of one size on the rate; then c
+/// makes ||S~|| = ||Q~||. Entries without an input keep t = 1.
+fn balance(s: &Matrix4<f64>, q: &Matrix4<f64>) -> ([f64; 4], f64) {
+    let mut t = [1.0; 4];
+    for pair in [0, 2] {
+        let (sr, qr) = (s[(pair + 1, pair + 1)], q[(pair + 1, pair + 1)]);
+        if sr > 0.0 && qr > 0.0 && (sr / qr).is_finite() {
+            let v = (sr / qr).powf(0.25);
+            if v.is_finite() && v > 0.0 {
+                t = if pair == 0 { [v, v, t[2], t[3]] } else { [t[0], t[1], v, v] };
+            }
+        }
+    }
+    let sn = Matrix4::from_fn(|i, j| s[(i, j)] / (t[i] * t[j])).norm();
+    let qn = Matrix4::from_fn(|i, j| q[(i, j)] * t[i] * t[j]).norm();
+    let c = (qn / sn).sqrt();
+    (t, if c.is_finite() && c > 0.0 { c } else { 1.0 })
+}
+
+fn care4_balanced(a: &Matrix4<f64>, s: &Matrix4<f64>, q: &Matrix4<f64>) -> Option<Matrix4<f64>> {
     let mut h = Matrix8::zeros();
     h.fixed_view_mut::<4, 4>(0, 0).copy_from(a);
     h.fixed_view_mut::<4, 4>(0, 4).copy_from(&(-s));
@@ -66,6 +105,7 @@ pub fn care4(a: &Matrix4<f64>, s: &Matrix4<f64>, q: &Matrix4<f64>) -> Option<Mat
 
     let mut z = h;
     let mut converged = false;
+    let mut last_change = f64::INFINITY;
     for _ in 0..200 {
         let inv = z.try_inverse()?;
         let det = z.determinant().abs();
@@ -76,10 +116,13 @@ pub fn care4(a: &Matrix4<f64>, s: &Matrix4<f64>, q: &Matrix4<f64>) -> Option<Mat
         if !z.iter().all(|v| v.is_finite()) {
             return None;
         }
-        if change < 1e-13 {
+        // Converged, or stagnating at rounding level near convergence: the Newton steps below finish the job
+        // and the acceptance rule judges the result.
+        if change < 1e-13 || (change < 1e-8 && change >= last_change) {
             converged = true;
             break;
         }
+        last_change = change;
     }
     if !converged {
         return None;
@@ -98,11 +141,16 @@ pub fn care4(a: &Matrix4<f64>, s: &Matrix4<f64>, q: &Matrix4<f64>) -> Option<Mat
     // Least squares through the normal equations: M has full column rank when the pair is stabilisable.
     let p = (m.transpose() * m).lu().solve(&(m.transpose() * rhs))?;
     let mut p = 0.5 * (p + p.transpose());
-    // One Newton (Kleinman) refinement: the sign iteration leaves ~1e-10 relative error on badly scaled data.
-    if let Some(refined) = newton_refine(a, s, q, &p) {
-        p = refined;
+    // Newton (Kleinman) refinement while it lowers the residual: each step is a Lyapunov solve of the closed
+    // loop, quadratically convergent from a stabilising P.
+    for _ in 0..8 {
+        match newton_refine(a, s, q, &p) {
+            Some(next) if care_residual(a, s, q, &next) < care_residual(a, s, q, &p) => p = next,
+            _ => break,
+        }
     }
-    care_accepts(a, s, q, &p).then_some(p)
+    let hurwitz = (a - s * p).complex_eigenvalues().iter().all(|l| l.re < 0.0);
+    (hurwitz && care_accepts(a, s, q, &p)).then_some(p)
 }
 
 /// The Riccati solvers' acceptance rule: ||A^T P + P A - P S P + Q|| <= RESIDUAL_TOL (2 ||A^T P|| + ||P S P|| +
@@ -115,8 +163,7 @@ pub fn care_accepts(a: &Matrix4<f64>, s: &Matrix4<f64>, q: &Matrix4<f64>, p: &Ma
 
 fn newton_refine(a: &Matrix4<f64>, s: &Matrix4<f64>, q: &Matrix4<f64>, p: &Matrix4<f64>) -> Option<Matrix4<f64>> {
     let acl = a - s * p;
-    let next = lyapunov4(&acl, &(q + p * s * p))?;
-    (care_residual(a, s, q, &next) <= care_residual(a, s, q, p)).then_some(next)
+    lyapunov4(&acl, &(q + p * s * p))
 }
 
 /// ||A^T P + P A - P S P + Q||, the unscaled residual of a Riccati solution.
