@@ -32,7 +32,7 @@ fn same_seed_and_any_jobs_give_the_same_rows_and_shards_merge_to_the_whole() {
     let tmp = TempDir::new("sweep-determinism");
     let (a, dir_a) = sweep(&tmp, "a", &["--seed", "7", "--jobs", "1"]);
     ok(&a, "sweep --jobs 1");
-    for law in ["arc", "arc-freeze", "lqr"] {
+    for law in ["arc", "arc-freeze", "lqr", "arc-sat"] {
         assert!(a.stdout.contains(&format!("sweep: {law}: ")), "{}", a.stdout);
     }
     assert!(a.stdout.contains("feasible scenarios bounded"), "{}", a.stdout);
@@ -40,9 +40,9 @@ fn same_seed_and_any_jobs_give_the_same_rows_and_shards_merge_to_the_whole() {
     ok(&b, "sweep --jobs 2");
     let csv = read(&dir_a.join("sweep.csv"));
     // One row per scenario and law, by id then in the campaign's law order.
-    assert_eq!(csv.lines().count(), 1 + 24 * 3, "{csv}");
-    let laws: Vec<&str> = csv.lines().skip(1).take(3).map(|l| l.split(',').nth(1).unwrap()).collect();
-    assert_eq!(laws, ["arc", "arc-freeze", "lqr"]);
+    assert_eq!(csv.lines().count(), 1 + 24 * 4, "{csv}");
+    let laws: Vec<&str> = csv.lines().skip(1).take(4).map(|l| l.split(',').nth(1).unwrap()).collect();
+    assert_eq!(laws, ["arc", "arc-freeze", "lqr", "arc-sat"]);
     assert_eq!(csv, read(&dir_b.join("sweep.csv")), "--jobs 1 and --jobs 2 differ");
     assert_eq!(read(&dir_a.join("summary.json")), read(&dir_b.join("summary.json")));
     let (c, dir_c) = sweep(&tmp, "c", &["--seed", "7", "--jobs", "2"]);
@@ -56,7 +56,7 @@ fn same_seed_and_any_jobs_give_the_same_rows_and_shards_merge_to_the_whole() {
     for i in 0..3 {
         let (s, dir) = sweep(&tmp, &format!("shard{i}"), &["--seed", "7", "--shard", &format!("{i}/3")]);
         ok(&s, "sweep --shard");
-        assert_eq!(read(&dir.join("sweep.csv")).lines().count(), 1 + 8 * 3, "shard {i} holds 8 of 24, 3 laws");
+        assert_eq!(read(&dir.join("sweep.csv")).lines().count(), 1 + 8 * 4, "shard {i} holds 8 of 24, 4 laws");
         shards.push(dir);
     }
     let merged = tmp.join("merged");

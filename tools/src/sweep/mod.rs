@@ -60,7 +60,8 @@ pub struct Args {
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
     /// Laws run side by side on every scenario, comma-separated (default: campaign.laws): arc (the paper's
-    /// adaptive law), arc-freeze (alpha-hat frozen while clipped), lqr (the LQR baseline).
+    /// adaptive law), arc-freeze (alpha-hat frozen while clipped), lqr (the LQR baseline), arc-sat
+    /// (saturation-aware ARC on a shaped reference).
     #[arg(long, value_name = "LAW,LAW", value_delimiter = ',')]
     pub laws: Option<Vec<String>>,
     /// Unbounded above this |e_i| after --settle-s (default: outcome.bound_rad).

@@ -32,6 +32,12 @@ pub const LAWS: &[SweepLaw] = &[
         law: Law::Lqr,
         alpha_hat_under_saturation: AlphaHatUnderSaturation::Paper,
     },
+    SweepLaw {
+        name: "arc-sat",
+        about: "saturation-aware ARC on a shaped reference, docs/arc-sat.md",
+        law: Law::ArcSat,
+        alpha_hat_under_saturation: AlphaHatUnderSaturation::Paper,
+    },
 ];
 
 /// The law of `LAWS` named `name`.
