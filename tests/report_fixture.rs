@@ -130,6 +130,7 @@ pub fn trace_row(k: u64) -> TraceRow {
         state_age_ns: Some(500_000),
         round_trip_ns: Some(510_000),
         plant_wake_ns: Some(20_000),
+        ..Default::default()
     }
 }
 

@@ -200,6 +200,7 @@ mod tests {
                 state_age_ns: opt(3),
                 round_trip_ns: opt(4),
                 plant_wake_ns: opt(5),
+                ..Default::default()
             };
             let p = ProfileSample {
                 theta_d_rad: [w[10], w[11]],

@@ -870,9 +870,10 @@ mod tests {
         let e = TraceRow::parse_csv("0,1,2,3,4,5,6,7,8,x,0,0,,,,,,").unwrap_err();
         assert!(e.contains("alpha_hat"), "{e}");
         assert_eq!(TRACE_COLUMNS, TRACE_HEADER.split(',').count());
-        for bad in ["0,1,2", "0,1,2,3,4,5,6,7,8,9,0,0,,,,,,,", "0,1,2,3,4,5,6,7,8,9,0,0,,,,,,,,,,,,"] {
+        // 18 columns (a trace from before the reference columns) and 24 are read; any other count is refused.
+        for bad in ["0,1,2", "0,1,2,3,4,5,6,7,8,9,0,0,,,,,,,", "0,1,2,3,4,5,6,7,8,9,0,0,,,,,,,1,2,3,4,5,6,7"] {
             let e = TraceRow::parse_csv(bad).unwrap_err();
-            assert!(e.contains("expected 18 columns"), "{bad}: {e}");
+            assert!(e.contains("expected 24 columns"), "{bad}: {e}");
         }
         let e = TraceRow::parse_csv("0,1,2,3,4,5,6,7,8,9,0,0,,,,,,-5").unwrap_err();
         assert!(e.contains("plant_wake_ns"), "{e}");
