@@ -119,7 +119,7 @@ pub fn bang_bang_time_s(d: f64, v0: f64, a: f64, v_f: f64) -> f64 {
     if d <= 0.0 {
         return 0.0;
     }
-    if !(a > 0.0) {
+    if a.is_nan() || a <= 0.0 {
         return if v0 > 0.0 { d / v0 } else { f64::INFINITY };
     }
     let v_end = (v0 * v0 + 2.0 * a * d).sqrt();
