@@ -11,6 +11,21 @@ use std::collections::BTreeMap;
 /// The channels, by short name (MCAP topic `/<name>`, Zenoh key `turret/<prefix>/<name>`).
 pub const CHANNELS: [&str; 5] = ["loop", "timing", "plant", "events", "status"];
 
+/// The live Foxglove view's log topic: the events as `foxglove.Log` messages, so the app's *Log* panel lists
+/// faults and live changes with their level (the `/events` channel carries the same events with their fields).
+pub const LOG_TOPIC: &str = "/log";
+
+/// The grid instant k T nearest to model time `t_s`, ns: the log time of a message about that instant, in the
+/// MCAP recording and in the live Foxglove view alike (0 for a time before the run or not finite).
+pub fn grid_log_time_ns(t_s: f64, period_ns: u64) -> u64 {
+    let period_ns = period_ns.max(1);
+    if !(t_s.is_finite() && t_s > 0.0) {
+        return 0;
+    }
+    let k = (t_s * 1e9 / period_ns as f64).round();
+    (k as u64).saturating_mul(period_ns)
+}
+
 /// Per-cycle loop data: errors, measured angles, references, commands, alpha-hat, flags.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LoopMsg {
@@ -251,6 +266,101 @@ impl EventMsg {
     }
 }
 
+/// Foxglove's well-known `foxglove.Log` message in its JSON form (the app's *Log* panel reads it by schema
+/// name): an event with its time and a level.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LogMsg {
+    /// The event's model time on the run's grid.
+    pub timestamp: LogTime,
+    /// `foxglove.Log` level: 1 debug, 2 info, 3 warning, 4 error, 5 fatal.
+    pub level: u8,
+    /// `kind: detail`.
+    pub message: String,
+    /// The process the event is from (`controller`, `plant`, `bridge`).
+    pub name: String,
+    /// Unused (`foxglove.Log` names a source file); empty.
+    pub file: String,
+    /// Unused; 0.
+    pub line: u32,
+}
+
+/// A `foxglove.Time`: seconds and nanoseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LogTime {
+    /// Whole seconds.
+    pub sec: u32,
+    /// Nanoseconds within the second.
+    pub nsec: u32,
+}
+
+/// `foxglove.Log` levels.
+pub mod log_level {
+    /// Something done as asked (a live change applied, a peer back).
+    pub const INFO: u8 = 2;
+    /// A fault the run rides through (deadline miss, rejected state, safe command, clamp).
+    pub const WARNING: u8 = 3;
+    /// A fault that ends or degrades the run (peer loss, divergence, a signal, a write error).
+    pub const ERROR: u8 = 4;
+}
+
+impl LogMsg {
+    /// Event `e` as a log line at `log_ns` (its grid time). The level comes from its kind.
+    pub fn of_event(e: &EventMsg, log_ns: u64) -> Self {
+        let level = match e.kind.as_str() {
+            "change" | "live_change" | "peer_back" | "applied" => log_level::INFO,
+            "deadline_miss" | "stale_input" | "rejected_state" | "safe_command" | "alpha_clamp" | "overrun"
+            | "faults_dropped" | "refused" => log_level::WARNING,
+            _ => log_level::ERROR,
+        };
+        Self {
+            timestamp: LogTime { sec: (log_ns / 1_000_000_000) as u32, nsec: (log_ns % 1_000_000_000) as u32 },
+            level,
+            message: format!("{}: {}", e.kind, e.detail),
+            name: e.process.clone(),
+            file: String::new(),
+            line: 0,
+        }
+    }
+
+    /// `foxglove.Log`'s JSON Schema (Foxglove's published schema, reduced to what this message carries).
+    pub fn schema() -> (&'static str, String) {
+        let v = serde_json::json!({
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": "foxglove.Log",
+            "description": "A log message",
+            "type": "object",
+            "properties": {
+                "timestamp": {
+                    "type": "object",
+                    "title": "time",
+                    "properties": {
+                        "sec": {"type": "integer", "minimum": 0},
+                        "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}
+                    },
+                    "description": "Timestamp of log message"
+                },
+                "level": {
+                    "title": "foxglove.LogLevel",
+                    "description": "Log level",
+                    "oneOf": [
+                        {"title": "UNKNOWN", "const": 0},
+                        {"title": "DEBUG", "const": 1},
+                        {"title": "INFO", "const": 2},
+                        {"title": "WARNING", "const": 3},
+                        {"title": "ERROR", "const": 4},
+                        {"title": "FATAL", "const": 5}
+                    ]
+                },
+                "message": {"type": "string", "description": "Log message"},
+                "name": {"type": "string", "description": "Process or node name"},
+                "file": {"type": "string", "description": "Filename"},
+                "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"}
+            }
+        });
+        ("foxglove.Log", v.to_string())
+    }
+}
+
 /// Schema name (`turret.Loop`, ...) and JSON Schema of a channel.
 pub fn schema(channel: &str) -> Option<(&'static str, String)> {
     let num = |d: &str| serde_json::json!({"type": "number", "description": d});
@@ -424,5 +534,33 @@ mod tests {
         let text = serde_json::to_string(&LoopMsg::from_row(&row, None)).unwrap();
         assert!(text.contains("\"e2dot_rad_s\":null"), "{text}");
         assert!(text.contains("\"safe_command\":true"), "{text}");
+    }
+
+    #[test]
+    fn log_times_are_on_the_grid_and_events_become_foxglove_logs() {
+        assert_eq!(grid_log_time_ns(0.0015004, 1_000_000), 2_000_000);
+        assert_eq!(grid_log_time_ns(-1.0, 1_000_000), 0);
+        assert_eq!(grid_log_time_ns(f64::NAN, 1_000_000), 0);
+        let e = EventMsg {
+            t_s: 2.5,
+            cycle: 2500,
+            process: "controller".into(),
+            kind: "peer_loss".into(),
+            detail: "no state".into(),
+        };
+        let l = LogMsg::of_event(&e, grid_log_time_ns(e.t_s, 1_000_000));
+        assert_eq!((l.timestamp.sec, l.timestamp.nsec), (2, 500_000_000));
+        assert_eq!(l.level, log_level::ERROR);
+        assert_eq!(l.message, "peer_loss: no state");
+        let change = EventMsg { kind: "change".into(), ..e };
+        assert_eq!(LogMsg::of_event(&change, 0).level, log_level::INFO);
+        let (name, schema) = LogMsg::schema();
+        let schema: serde_json::Value = serde_json::from_str(&schema).unwrap();
+        let fields = serde_json::to_value(&l).unwrap();
+        let mut a: Vec<&String> = schema["properties"].as_object().unwrap().keys().collect();
+        let mut b: Vec<&String> = fields.as_object().unwrap().keys().collect();
+        a.sort();
+        b.sort();
+        assert_eq!((name, a), ("foxglove.Log", b));
     }
 }

@@ -213,11 +213,7 @@ impl Encoder {
 
     /// The grid instant k T nearest to model time `t_s`, ns.
     fn log_time_ns(&self, t_s: f64) -> u64 {
-        if !(t_s.is_finite() && t_s > 0.0) {
-            return 0;
-        }
-        let k = (t_s * 1e9 / self.period_ns as f64).round();
-        (k as u64).saturating_mul(self.period_ns)
+        turret_telemetry::channels::grid_log_time_ns(t_s, self.period_ns)
     }
 
     /// One cycle: a message on /loop, /timing and /plant.

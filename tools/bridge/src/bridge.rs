@@ -13,9 +13,12 @@
 //! take from the tools that use it), and every extra subscriber is one more queue the RT publisher fills each
 //! cycle. The running `turret run` names its run directory and prefix in its core reservation file.
 //!
-//! Nothing is read from the network: the bridge declares publishers only.
+//! Nothing is read from the network: the bridge declares publishers only. With `--foxglove` it serves the
+//! Foxglove WebSocket protocol instead of Zenoh (crate::foxglove_ws), with the same messages; only
+//! `--foxglove-set` lets the app send anything back, and that goes through `turret set`.
 
 use crate::UsageError;
+use crate::foxglove_ws::{self, FoxgloveOut};
 use crate::keys::{chunk_of, key, session_config};
 use anyhow::Context as _;
 use std::collections::VecDeque;
@@ -69,7 +72,22 @@ pub struct Args {
     /// Give up if no trace.csv appears in DIR within this many seconds.
     #[arg(long, value_name = "S", default_value_t = 30.0)]
     pub wait_s: f64,
+    /// Serve the Foxglove WebSocket protocol on ADDR:PORT instead of Zenoh (the Foxglove app's *Open
+    /// connection* -> *Foxglove WebSocket*, ws://ADDR:PORT). Topics /loop, /timing, /plant, /events, /status
+    /// as in `turret export --mcap`, and /log; decimated to 100 Hz unless --rate-hz says otherwise.
+    #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = foxglove_ws::DEFAULT_ADDR,
+          conflicts_with_all = ["listen", "zenoh_config", "key_prefix"])]
+    pub foxglove: Option<String>,
+    /// With --foxglove: offer the run's live keys as Foxglove parameters; a change from the app runs
+    /// `turret set` (its validation, its answer shown in the app). Off by default.
+    #[arg(long, requires = "foxglove")]
+    pub foxglove_set: bool,
 }
+
+/// Cycles per second of model time sent to the Foxglove app by default: ten samples per 10 ms keeps every
+/// feature of the closed loop (its bandwidth is a few Hz) while three per-cycle topics stay at ~300 JSON
+/// messages/s, which the app's plots follow without falling behind; every cycle is in trace.csv and the MCAP.
+pub const FOXGLOVE_DEFAULT_HZ: f64 = 100.0;
 
 pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 /// Status publications per second.
@@ -84,6 +102,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     if !(args.wait_s.is_finite() && args.wait_s >= 0.0) {
         return Err(UsageError(format!("--wait-s {}: must be a number of seconds >= 0", args.wait_s)).into());
     }
+    let foxglove_addr = args.foxglove.as_deref().map(foxglove_ws::parse_addr).transpose()?;
     let run_dir = match (&args.run, &args.prefix) {
         (Some(dir), _) => dir.clone(),
         (None, Some(p)) => find_run(Path::new(RESERVATIONS_DIR), p)?,
@@ -111,6 +130,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Config::default(),
         Err(e) => return Err(anyhow::anyhow!("cannot read {}: {e}", config_path.display())),
     };
+    if let Some(addr) = foxglove_addr {
+        return main_foxglove(&args, addr, &run_dir, &trace_path, &config);
+    }
     let run_prefix = run_prefix(&run_dir, &config)?;
     let prefix = chunk_of(args.key_prefix.as_deref().unwrap_or(&run_prefix));
 
@@ -132,13 +154,13 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             .wait()
             .map_err(|e| anyhow::anyhow!("cannot declare {}: {e}", key(&prefix, channel)))
     };
-    let pubs = Publishers {
+    let mut pubs = Out::Zenoh(Publishers {
         loop_: publisher("loop")?,
         timing: publisher("timing")?,
         plant: publisher("plant")?,
         events: publisher("events")?,
         status: publisher("status")?,
-    };
+    });
     eprintln!(
         "turret bridge: {} -> turret/{prefix}/{{loop,timing,plant,events,status}} on {}",
         run_dir.display(),
@@ -157,24 +179,25 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         rows.clear();
         tail.poll(&mut rows).with_context(|| format!("cannot read {}", trace_path.display()))?;
         for row in &rows {
-            state.publish_row(row, &pubs)?;
+            state.publish_row(row, &mut pubs)?;
         }
         let ended = ["controller", "plant"].iter().all(|p| run_dir.join(status_file_name(p)).exists());
         if last_status.elapsed().as_secs_f64() >= 1.0 / STATUS_HZ || ended {
             last_status = Instant::now();
-            pubs.put(&pubs.status, &state.status("running", Default::default()))?;
+            let s = state.status("running", Default::default());
+            pubs.put("status", s.t_s, &s)?;
         }
         if ended {
             // The status files are written after the trace is flushed: one more read gets the last rows.
             rows.clear();
             tail.poll(&mut rows)?;
             for row in &rows {
-                state.publish_row(row, &pubs)?;
+                state.publish_row(row, &mut pubs)?;
             }
             let statuses = read_statuses(&run_dir);
             for (process, s) in &statuses {
                 for f in &s.faults {
-                    pubs.put(&pubs.events, &EventMsg::from_fault(process, f))?;
+                    pubs.event(&EventMsg::from_fault(process, f))?;
                 }
             }
             let state_text = statuses.iter().map(|(p, s)| format!("{p}: {}", s.exit)).collect::<Vec<_>>().join(", ");
@@ -254,11 +277,121 @@ struct Publishers<'a> {
     status: zenoh::pubsub::Publisher<'a>,
 }
 
-impl Publishers<'_> {
-    fn put<T: serde::Serialize>(&self, p: &zenoh::pubsub::Publisher<'_>, msg: &T) -> anyhow::Result<()> {
-        let bytes = serde_json::to_vec(msg)?;
-        p.put(bytes).wait().map_err(|e| anyhow::anyhow!("publishing on {}: {e}", p.key_expr()))
+/// Where the bridge publishes: Zenoh, or the Foxglove WebSocket server.
+enum Out<'a> {
+    Zenoh(Publishers<'a>),
+    Foxglove(FoxgloveOut),
+}
+
+impl Out<'_> {
+    /// `msg` on `channel` (an entry of `turret_telemetry::channels::CHANNELS`), about model time `t_s`.
+    fn put<T: serde::Serialize>(&mut self, channel: &str, t_s: f64, msg: &T) -> anyhow::Result<()> {
+        match self {
+            Out::Zenoh(pubs) => {
+                let p = match channel {
+                    "loop" => &pubs.loop_,
+                    "timing" => &pubs.timing,
+                    "plant" => &pubs.plant,
+                    "events" => &pubs.events,
+                    _ => &pubs.status,
+                };
+                let bytes = serde_json::to_vec(msg)?;
+                p.put(bytes).wait().map_err(|e| anyhow::anyhow!("publishing on {}: {e}", p.key_expr()))
+            }
+            Out::Foxglove(f) => f.put(channel, t_s, msg),
+        }
     }
+
+    fn event(&mut self, e: &EventMsg) -> anyhow::Result<()> {
+        match self {
+            Out::Zenoh(_) => self.put("events", e.t_s, e),
+            Out::Foxglove(f) => f.event(e),
+        }
+    }
+}
+
+/// `turret bridge --foxglove ADDR:PORT`: the same reading loop as the Zenoh bridge, into a Foxglove WebSocket
+/// server.
+fn main_foxglove(
+    args: &Args,
+    addr: std::net::SocketAddr,
+    run_dir: &Path,
+    trace_path: &Path,
+    config: &Config,
+) -> anyhow::Result<()> {
+    let set_run = if args.foxglove_set {
+        // The run's effective values (its file with the defaults filled in): the parameters' starting values.
+        let table = toml::Table::try_from(config).context("the run's configuration as TOML")?;
+        Some((run_dir.to_path_buf(), table))
+    } else {
+        None
+    };
+    let fox = FoxgloveOut::start(addr, config.rt.period_ns, set_run)?;
+    let rate_hz = Some(args.rate_hz.unwrap_or(FOXGLOVE_DEFAULT_HZ));
+    eprintln!(
+        "turret bridge: {} -> Foxglove WebSocket {} (topics /loop /timing /plant /events /status /log; {} Hz{})",
+        run_dir.display(),
+        fox.addr,
+        rate_hz.unwrap_or_default(),
+        if args.foxglove_set { "; live keys as parameters, set through `turret set`" } else { "; read-only" }
+    );
+    if args.foxglove_set && !addr.ip().is_loopback() {
+        eprintln!("turret bridge: warning: --foxglove-set on {addr}: anyone who reaches it can change the run");
+    }
+    let mut tail = if args.from_start {
+        TraceTail::new(trace_path)
+    } else {
+        TraceTail::from_end(trace_path).with_context(|| format!("cannot read {}", trace_path.display()))?
+    };
+    let mut state = Live::new(config, rate_hz);
+    let mut out = Out::Foxglove(fox);
+    let mut rows = Vec::with_capacity(4096);
+    let mut last_status = Instant::now();
+    loop {
+        rows.clear();
+        tail.poll(&mut rows).with_context(|| format!("cannot read {}", trace_path.display()))?;
+        for row in &rows {
+            state.publish_row(row, &mut out)?;
+        }
+        let ended = ["controller", "plant"].iter().all(|p| run_dir.join(status_file_name(p)).exists());
+        if last_status.elapsed().as_secs_f64() >= 1.0 / STATUS_HZ || ended {
+            last_status = Instant::now();
+            let s = state.status("running", Default::default());
+            out.put("status", s.t_s, &s)?;
+        }
+        if let Out::Foxglove(f) = &mut out {
+            f.tick()?;
+        }
+        if ended {
+            rows.clear();
+            tail.poll(&mut rows)?;
+            for row in &rows {
+                state.publish_row(row, &mut out)?;
+            }
+            let statuses = read_statuses(run_dir);
+            for (process, s) in &statuses {
+                for f in &s.faults {
+                    out.event(&EventMsg::from_fault(process, f))?;
+                }
+            }
+            let state_text = statuses.iter().map(|(p, s)| format!("{p}: {}", s.exit)).collect::<Vec<_>>().join(", ");
+            let counters = statuses.iter().map(|(p, s)| (p.clone(), s.counters.clone())).collect();
+            let s = state.status(&state_text, counters);
+            out.put("status", s.t_s, &s)?;
+            if let Out::Foxglove(f) = &mut out {
+                f.tick()?;
+            }
+            eprintln!("turret bridge: run ended ({state_text}); {} cycles published", state.published);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Let the last messages leave before the server closes.
+    std::thread::sleep(Duration::from_millis(500));
+    if let Out::Foxglove(mut f) = out {
+        f.stop();
+    }
+    Ok(())
 }
 
 /// What the bridge keeps of the run: counters, the last second's wake-up latencies, flag onsets.
@@ -304,7 +437,7 @@ impl Live {
         }
     }
 
-    fn publish_row(&mut self, row: &TraceRow, pubs: &Publishers<'_>) -> anyhow::Result<()> {
+    fn publish_row(&mut self, row: &TraceRow, pubs: &mut Out<'_>) -> anyhow::Result<()> {
         self.rows += 1;
         self.misses += u64::from(row.flags & flags::DEADLINE_MISS != 0);
         self.safe += u64::from(row.flags & flags::SAFE_COMMAND != 0);
@@ -335,7 +468,7 @@ impl Live {
                     kind: kind.into(),
                     detail: detail.into(),
                 };
-                pubs.put(&pubs.events, &e)?;
+                pubs.event(&e)?;
             }
         }
         self.last = Some(*row);
@@ -347,9 +480,9 @@ impl Live {
             self.next_publish_t_s = (self.next_publish_t_s + dt).max(row.t_s + dt * 0.5);
         }
         let p = self.profiles(row.t_s);
-        pubs.put(&pubs.loop_, &LoopMsg::from_row(row, Some(p.theta_d_rad)))?;
-        pubs.put(&pubs.timing, &TimingMsg::from_row(row))?;
-        pubs.put(&pubs.plant, &PlantMsg::from_row(row, &p))?;
+        pubs.put("loop", row.t_s, &LoopMsg::from_row(row, Some(p.theta_d_rad)))?;
+        pubs.put("timing", row.t_s, &TimingMsg::from_row(row))?;
+        pubs.put("plant", row.t_s, &PlantMsg::from_row(row, &p))?;
         self.published += 1;
         Ok(())
     }

@@ -1,7 +1,8 @@
 //! `turret-bridge`: the Zenoh side of turret, in its own binary so the rest of the workspace does not link
 //! Zenoh. `turret bridge ...` and `turret watch ...` run it.
 //!
-//! - `bridge`: republishes a live run on Zenoh (read-only), from the run's growing trace.csv;
+//! - `bridge`: republishes a live run on Zenoh (read-only), from the run's growing trace.csv, or with
+//!   `--foxglove` serves it to the Foxglove app over the Foxglove WebSocket protocol;
 //! - `watch`: connects to a bridge and shows the run in the terminal (or prints its messages as JSON lines).
 //!
 //! Exit codes: 0 ok, 1 failure, 2 usage.
@@ -10,6 +11,7 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod bridge;
+mod foxglove_ws;
 mod keys;
 mod watch;
 
