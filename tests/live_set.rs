@@ -75,17 +75,22 @@ fn a_live_change_takes_effect_at_its_cycle_is_reported_and_replays_identically()
     let done = run.wait_or_kill(Duration::from_secs(60));
     assert_eq!(done.code(), Some(0), "{}", run.stderr());
 
-    // The error e1 = theta1 - theta1_ref jumps by +3 rad at exactly the first law row of cycle >= n, and
-    // nowhere else.
+    // The turret's reference theta1_d = theta_hat1 - e1 does not step at the change: from the first law row of
+    // cycle >= n it moves from 5 rad toward 2 rad no faster than envelope.reference_rate_rad_s (6 rad/s), and
+    // has reached 2 rad once the blend is over (15/8 * 3 rad / 6 rad/s = 0.94 s).
     let rows = read_trace(&dir);
     let law_rows: Vec<_> =
         rows.iter().filter(|r| r.flags & (flags::STALE_INPUT | flags::REJECTED_STATE) == 0).collect();
     let first_after = law_rows.iter().position(|r| r.cycle >= n).expect("law rows after the change");
     assert!(first_after > 0, "the change came after the first row");
-    let jump = law_rows[first_after].x[0] - law_rows[first_after - 1].x[0];
-    assert!((jump - 3.0).abs() < 0.2, "e1 jumps by {jump} at cycle {}", law_rows[first_after].cycle);
-    let before = &law_rows[..first_after];
-    assert!(before.windows(2).all(|w| (w[1].x[0] - w[0].x[0]).abs() < 1.0), "no jump before cycle {n}");
+    let theta_d = |r: &turret_telemetry::TraceRow| r.theta_hat_rad[0] - r.x[0];
+    assert!((theta_d(law_rows[first_after]) - 5.0).abs() < 1e-6, "theta1_d stepped at cycle {n}");
+    for w in law_rows.windows(2) {
+        let rate = (theta_d(w[1]) - theta_d(w[0])).abs() / ((w[1].cycle - w[0].cycle) as f64 * 1e-3);
+        assert!(rate <= 6.0 + 1e-6, "theta1_d moves at {rate} rad/s at cycle {}", w[1].cycle);
+    }
+    let last = law_rows.last().expect("rows");
+    assert!(last.cycle > n + 940 && (theta_d(last) - 2.0).abs() < 1e-9, "theta1_d = {} at the end", theta_d(last));
 
     // The status lists exactly one change, at n; the report shows it; replay reproduces every cycle.
     let status = read_status(&dir, "controller");

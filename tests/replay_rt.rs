@@ -5,9 +5,10 @@ use std::process::Command;
 use std::time::Duration;
 use turret_tests::*;
 
-/// The turret target moves 5 -> 2 rad with a smooth step at t = 0.3 s and gamma is raised.
+/// The turret target moves 5 -> 2 rad with a smooth step from t = 0.3 s (5.6 rad/s at most: inside the default
+/// envelope) and gamma is raised.
 const SCHEDULE: &str = "[[schedule]]\nat_s = 0.3\nkey = \"scenario.reference1\"\n\
-    value = { kind = \"smooth-step\", from_rad = 5.0, to_rad = 2.0, start_s = 0.3, duration_s = 0.2 }\n\
+    value = { kind = \"smooth-step\", from_rad = 5.0, to_rad = 2.0, start_s = 0.3, duration_s = 1.0 }\n\
     [[schedule]]\nat_s = 0.3\nkey = \"controller.gamma\"\nvalue = 400.0\n";
 
 fn turret(tmp: &TempDir, name: &str, args: &[&str]) -> Finished {

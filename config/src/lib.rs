@@ -11,11 +11,13 @@
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
+pub mod envelope;
 mod faults;
 pub mod live;
 mod profile;
 mod validate;
 
+pub use envelope::Envelope;
 pub use faults::{CycleFaults, SensorModel, TimingFaults};
 pub use live::{Change, LiveParams, ScheduleEntry, live_bits};
 pub use profile::{Reference, ReferenceSample, Sinusoid};
@@ -44,6 +46,8 @@ pub struct Config {
     pub schedule: Vec<ScheduleEntry>,
     /// How a run is judged (`turret sim`'s metrics.json, `turret sweep`'s outcome).
     pub outcome: OutcomeConfig,
+    /// `[envelope]`: what a live change or a `[[schedule]]` entry may ask for, fixed at start (docs/envelope.md).
+    pub envelope: Envelope,
 }
 
 /// What the plant is asked to do and what disturbs it.

@@ -72,7 +72,7 @@ pub fn change_set_line(set: &[Change]) -> String {
 }
 
 /// A value as one line of TOML.
-fn inline(v: &toml::Value) -> String {
+pub(crate) fn inline(v: &toml::Value) -> String {
     match v {
         toml::Value::Table(t) => {
             // A reference's kind first, as people write it.
@@ -103,6 +103,7 @@ fn not_live_reason(key: &str) -> String {
         "plant" => "the plant's physics belong to plant-emu (and a real plant): the controller cannot change them",
         "run" => "the run's length and output directory are fixed when it starts",
         "schedule" => "the schedule is part of the run's file; send the changes themselves",
+        "envelope" => "the operating envelope is fixed when the run starts: it bounds the live changes themselves",
         "scenario" => {
             "the initial state, uncertainty and road excitation are the emulated world, not a controller setting"
         }
@@ -220,7 +221,7 @@ pub mod live_bits {
     pub const ON_PEER_LOSS: u32 = 1 << 11;
 }
 
-fn live_bit(key: &str) -> u32 {
+pub(crate) fn live_bit(key: &str) -> u32 {
     use live_bits::*;
     match key {
         k if k == "scenario.reference1" || k.starts_with("scenario.reference1.") => REFERENCE1,
@@ -304,10 +305,13 @@ impl LiveParams {
     }
 }
 
-/// A change set checked against `current` and turned into the block the RT thread applies, with the
-/// configuration that results (the new `current`).
-pub fn prepare(current: &Config, changes: &[Change]) -> Result<(Config, LiveParams), ConfigError> {
+/// A change set checked against `current` (the configuration running now) and against the operating envelope
+/// of `start` (the one the run started with, [`crate::envelope::check`]), and turned into the block the RT
+/// thread applies, with the configuration that results (the new `current`). All or nothing: a refusal leaves
+/// `current` as it was.
+pub fn prepare(start: &Config, current: &Config, changes: &[Change]) -> Result<(Config, LiveParams), ConfigError> {
     let after = current.with_changes(changes)?;
+    crate::envelope::check(start, &after, changes)?;
     let block = LiveParams::of_changes(&after, changes);
     Ok((after, block))
 }
@@ -378,7 +382,7 @@ pub fn scheduled_blocks(config: &Config) -> Result<Vec<(u64, LiveParams)>, Confi
     let mut cur = config.clone();
     let mut out = Vec::new();
     for (cycle, set) in scheduled_change_sets(config) {
-        let (after, block) = prepare(&cur, &set)?;
+        let (after, block) = prepare(config, &cur, &set)?;
         cur = after;
         out.push((cycle, block));
     }
@@ -460,7 +464,7 @@ pub(crate) fn validate_schedule(config: &Config) -> Result<(), ConfigError> {
     }
     let mut cur = config.clone();
     for (cycle, set) in scheduled_change_sets(config) {
-        cur = cur.with_changes(&set).map_err(|e| {
+        cur = prepare(config, &cur, &set).map(|(after, _)| after).map_err(|e| {
             let i = config.schedule.iter().position(|s| s.key == e.key && s.cycle(config.rt.period_ns) == cycle);
             let at = i.map_or_else(|| "schedule".to_string(), |i| format!("schedule[{i}] ({})", e.key));
             ConfigError { key: at, value: e.value, rule: e.rule }
@@ -523,10 +527,10 @@ mod tests {
     fn a_block_as_text_is_the_same_block_anywhere() {
         let base = Config::default();
         let (after, block) =
-            prepare(&base, &[ch("scenario.reference1.value_rad=4.0"), ch("controller.uc_max_v=9")]).unwrap();
+            prepare(&base, &base, &[ch("scenario.reference1.value_rad=4.0"), ch("controller.uc_max_v=9")]).unwrap();
         let text = changes_to_text(&block.to_changes());
         assert!(text.contains("scenario.reference1 = { kind = \"constant\", value_rad = 4.0 }"), "{text}");
-        let (again_after, again) = prepare(&base, &changes_from_text(&text).unwrap()).unwrap();
+        let (again_after, again) = prepare(&base, &base, &changes_from_text(&text).unwrap()).unwrap();
         assert_eq!(again, block, "{text}");
         assert_eq!(again_after, after);
     }

@@ -288,6 +288,8 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
         return Err(err("rt.service_prefix", format!("{:?}", r.service_prefix), "must be non-empty [A-Za-z0-9-_./]"));
     }
 
+    crate::envelope::validate(&c.envelope)?;
+
     let o = &c.outcome;
     finite("outcome.settle_s", o.settle_s)?;
     if o.settle_s < 0.0 {

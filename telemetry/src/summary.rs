@@ -109,6 +109,13 @@ pub struct AlphaSummary {
     pub bound: f64,
     /// Whether it never exceeded the bound.
     pub within_bound: bool,
+    /// Cycles whose alpha-hat step was clamped at its upper bound (trace flag ALPHA_CLAMPED): an estimate
+    /// held there is not an estimate of the uncertainty any more, and the verdict says so.
+    #[serde(default)]
+    pub clamped_cycles: u64,
+    /// Model time of the first clamped cycle, s (None: never clamped).
+    #[serde(default)]
+    pub first_clamped_s: Option<f64>,
 }
 
 /// How well the run tracked its references.

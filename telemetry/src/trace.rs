@@ -723,6 +723,9 @@ pub struct TraceStats {
     alpha_min: f64,
     alpha_max: f64,
     alpha_final: f64,
+    /// Rows flagged ALPHA_CLAMPED, and the time of the first.
+    alpha_clamped: u64,
+    first_clamped_s: Option<f64>,
     e_initial: [f64; 2],
     e_final: [f64; 2],
     s_e: [f64; 2],
@@ -738,6 +741,8 @@ impl Default for TraceStats {
             alpha_min: f64::INFINITY,
             alpha_max: f64::NEG_INFINITY,
             alpha_final: f64::NAN,
+            alpha_clamped: 0,
+            first_clamped_s: None,
             e_initial: [0.0; 2],
             e_final: [f64::NAN; 2],
             s_e: [0.0; 2],
@@ -774,6 +779,10 @@ impl TraceStats {
         self.alpha_min = self.alpha_min.min(row.alpha_hat);
         self.alpha_max = self.alpha_max.max(row.alpha_hat);
         self.alpha_final = row.alpha_hat;
+        if row.flags & crate::flags::ALPHA_CLAMPED != 0 {
+            self.alpha_clamped += 1;
+            self.first_clamped_s.get_or_insert(row.t_s);
+        }
         self.e_final = e;
         self.last_t = Some(row.t_s);
         self.rows += 1;
@@ -792,6 +801,8 @@ impl TraceStats {
             final_value: self.alpha_final,
             bound,
             within_bound: self.alpha_max <= bound && self.alpha_min >= 0.0,
+            clamped_cycles: self.alpha_clamped,
+            first_clamped_s: self.first_clamped_s,
         }
     }
 

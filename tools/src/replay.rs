@@ -11,7 +11,7 @@ use crate::UsageError;
 use std::path::PathBuf;
 use turret_config::live::{Schedule, changes_from_text, prepare};
 use turret_config::{Config, LiveParams};
-use turret_law::{LawError, Measurement, SampledController};
+use turret_law::{LawError, Measurement, SampledController, ShellLive};
 use turret_rt::watchdog::Watchdog;
 use turret_telemetry::flags;
 use turret_telemetry::inputs::{CycleRecord, Inputs, InputsSpan, RunInputsError, input, read_run_inputs, verdict};
@@ -77,6 +77,8 @@ struct Replayer {
     /// The controller's own watchdog, fed the recorded inputs (the death watcher's flag, whether the
     /// controller's period was on time).
     watchdog: Watchdog,
+    /// The shell's live values (the watchdog's window, the peer-loss policy).
+    shell: ShellLive,
     last_u_v: [f64; 2],
 }
 
@@ -110,16 +112,15 @@ impl Replayer {
             schedule,
             last_seq: None,
             watchdog: Watchdog::new(config.controller.watchdog_periods),
+            shell: ShellLive::of(config),
             last_u_v: turret_law::safe_command(),
         })
     }
 
+    /// The one boundary rule, as the controller's cycle and `turret sim` apply it.
     fn apply(&mut self, block: &LiveParams) {
-        self.law.apply(block);
-        if block.has(turret_config::live_bits::WATCHDOG_PERIODS) {
-            self.config.controller.watchdog_periods = block.watchdog_periods;
-            self.watchdog.set_window(block.watchdog_periods);
-        }
+        turret_law::apply_at_boundary(&mut self.law, &mut self.shell, block);
+        self.watchdog.set_window(self.shell.watchdog_periods);
     }
 
     fn step(&mut self, r: &CycleRecord, live: Option<&LiveParams>) -> Computed {
@@ -213,7 +214,7 @@ pub fn replay(config: &Config, inputs: &Inputs) -> anyhow::Result<Result<Verdict
                     what: format!("names change {} which is not recorded", r.change_id),
                 }));
             };
-            let prepared = changes_from_text(&ch.text).and_then(|set| prepare(&rp.config, &set));
+            let prepared = changes_from_text(&ch.text).and_then(|set| prepare(config, &rp.config, &set));
             match prepared {
                 Ok((after, block)) => {
                     rp.config = after;

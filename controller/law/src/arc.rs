@@ -96,6 +96,12 @@ impl ArcLaw {
         }
     }
 
+    /// Starts the blend of a reference changed at the boundary, at the update's time `t_s`.
+    #[inline]
+    pub(crate) fn begin_retargets(&mut self, t_s: f64) {
+        self.refs.begin(t_s);
+    }
+
     /// P_1, P_2 of V1.
     pub fn lyapunov_p(&self) -> [Matrix2<f64>; 2] {
         self.p
@@ -156,13 +162,14 @@ impl ArcLaw {
     }
 }
 
+/// A changed reference is blended in from the next update on, never stepped (`retarget.rs`).
 #[inline]
 pub(crate) fn apply_references(refs: &mut References, p: &LiveParams) {
     if p.has(live_bits::REFERENCE1) {
-        refs.0[0] = p.references[0];
+        refs.retarget(0, p.references[0]);
     }
     if p.has(live_bits::REFERENCE2) {
-        refs.0[1] = p.references[1];
+        refs.retarget(1, p.references[1]);
     }
 }
 

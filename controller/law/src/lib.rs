@@ -14,11 +14,14 @@ use std::fmt;
 use turret_config::{AlphaHatUnderSaturation, Config, Law, LiveParams, Reference, ReferenceSample, live_bits};
 
 mod arc;
+pub mod boundary;
 mod lqr;
 pub mod model;
+mod retarget;
 pub mod solve;
 
 pub use arc::{ArcLaw, ArcOutput, ContinuousArc};
+pub use boundary::{ShellLive, apply_at_boundary};
 pub use lqr::Lqr;
 pub use model::{ModelTerms, NominalModel};
 pub use turret_signals::{Measurement, flags};
@@ -116,20 +119,45 @@ pub fn check_measurement(m: &Measurement, max_abs_angle_rad: f64, max_abs_rate_r
     Ok(())
 }
 
-/// The references theta^d of both axes, evaluated together.
+/// The references theta^d of both axes, evaluated together; a changed one is blended in within the envelope's
+/// rate and acceleration (`retarget.rs`).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct References(pub [Reference; 2]);
+pub struct References {
+    axes: [retarget::BlendedReference; 2],
+    /// `envelope.reference_rate_rad_s`, `envelope.reference_accel_rad_s2`: the blend's limits per axis.
+    max_rate_rad_s: [f64; 2],
+    max_accel_rad_s2: [f64; 2],
+}
 
 impl References {
-    /// `scenario.reference1`, `scenario.reference2`.
+    /// `scenario.reference1`, `scenario.reference2`, with the envelope's limits for later changes.
     pub fn from_config(config: &Config) -> References {
-        References([config.scenario.reference1, config.scenario.reference2])
+        let r = [config.scenario.reference1, config.scenario.reference2];
+        References {
+            axes: r.map(retarget::BlendedReference::new),
+            max_rate_rad_s: config.envelope.reference_rate_rad_s,
+            max_accel_rad_s2: config.envelope.reference_accel_rad_s2,
+        }
     }
 
     /// theta^d and its two derivatives of both axes at `t_s`.
     #[inline]
     pub fn eval(&self, t_s: f64) -> [ReferenceSample; 2] {
-        [self.0[0].eval(t_s), self.0[1].eval(t_s)]
+        [self.axes[0].eval(t_s), self.axes[1].eval(t_s)]
+    }
+
+    /// A new reference for `axis`, blended in from the next [`References::begin`].
+    #[inline]
+    pub(crate) fn retarget(&mut self, axis: usize, r: Reference) {
+        self.axes[axis].retarget(r);
+    }
+
+    /// Starts the blends of references changed since the last update, at the update's time `t_s`.
+    #[inline]
+    pub(crate) fn begin(&mut self, t_s: f64) {
+        for i in 0..2 {
+            self.axes[i].begin(t_s, self.max_rate_rad_s[i], self.max_accel_rad_s2[i]);
+        }
     }
 }
 
@@ -178,19 +206,26 @@ impl SampledController {
         self.alpha_hat
     }
 
+    /// The upper clamp of alpha-hat now (`controller.alpha_hat_max`, a live key).
+    pub fn alpha_hat_max(&self) -> f64 {
+        self.alpha_hat_max
+    }
+
     /// The sampling period T of the forward-Euler step, s.
     pub fn period_s(&self) -> f64 {
         self.period_s
     }
 
     /// Applies a prebuilt block of live values at a cycle boundary (plain stores: no allocation, no solve).
-    /// alpha-hat, the law's only memory, is kept, so the change is bumpless in it; a lower alpha_hat_max
-    /// takes effect at the next update's clamp.
+    /// alpha-hat, the law's only memory, is kept, so the change is bumpless in it, except that a bound
+    /// lowered below it clamps it at once: the command of this very cycle honours the new bound
+    /// (docs/envelope.md, "Lowering alpha_hat_max"). The shells call this through [`apply_at_boundary`].
     #[inline]
     pub fn apply(&mut self, p: &LiveParams) {
         self.arc.apply(p);
         if p.has(live_bits::ALPHA_HAT_MAX) {
             self.alpha_hat_max = p.alpha_hat_max;
+            self.alpha_hat = self.alpha_hat.min(self.alpha_hat_max);
         }
         if p.has(live_bits::MAX_ABS_ANGLE) {
             self.max_abs_angle_rad = p.max_abs_angle_rad;
@@ -208,7 +243,10 @@ impl SampledController {
     #[inline]
     pub fn update(&mut self, m: &Measurement) -> Result<Command, LawError> {
         check_measurement(m, self.max_abs_angle_rad, self.max_abs_rate_rad_s)?;
-        if let Some(lqr) = &self.lqr {
+        // A reference changed at the boundary starts its blend at this state's time.
+        self.arc.begin_retargets(m.t_s);
+        if let Some(lqr) = &mut self.lqr {
+            lqr.begin_retargets(m.t_s);
             return lqr.eval(m);
         }
         let capped = self.law == Law::Arc;

@@ -43,6 +43,12 @@ impl Lqr {
         crate::arc::apply_references(&mut self.refs, p);
     }
 
+    /// Starts the blend of a reference changed at the boundary, at the update's time `t_s`.
+    #[inline]
+    pub(crate) fn begin_retargets(&mut self, t_s: f64) {
+        self.refs.begin(t_s);
+    }
+
     /// A~, B~ of (100).
     pub fn linearisation(&self) -> (Matrix4<f64>, SMatrix<f64, 4, 2>) {
         (self.a, self.b)

@@ -147,20 +147,16 @@ fn linearisation_matches_the_nonlinear_model_near_zero() {
 #[test]
 fn a_live_block_equals_a_controller_built_from_the_changed_config() {
     // Applying a change set at cycle k gives the same commands as a controller designed from the changed
-    // configuration and carrying the same alpha-hat: the hand-over loses nothing and adds nothing.
+    // configuration and carrying the same alpha-hat: the hand-over loses nothing and adds nothing. (A changed
+    // reference is blended in instead of stepped, so it is left out here: retarget.rs tests the blend.)
     use turret_config::{Change, live::prepare};
     let base = Config::default();
-    let changes: Vec<Change> = [
-        "controller.gamma=300",
-        "controller.k2=2.5",
-        "scenario.reference1={ kind = \"smooth-step\", from_rad = 5.0, to_rad = 2.0, start_s = 0.0, duration_s = 1.0 }",
-        "controller.saturate=true",
-        "controller.lambda_cap_per_s=100",
-    ]
-    .iter()
-    .map(|a| Change::parse(a).unwrap())
-    .collect();
-    let (after, block) = prepare(&base, &changes).unwrap();
+    let changes: Vec<Change> =
+        ["controller.gamma=300", "controller.k2=2.5", "controller.saturate=true", "controller.lambda_cap_per_s=100"]
+            .iter()
+            .map(|a| Change::parse(a).unwrap())
+            .collect();
+    let (after, block) = prepare(&base, &base, &changes).unwrap();
     let mut live = SampledController::new(&base).unwrap();
     let m0 = Measurement { t_s: 0.0, theta_rad: [9.0, 9.5], ..Default::default() };
     live.update(&m0).unwrap();

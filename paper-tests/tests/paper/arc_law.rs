@@ -577,30 +577,24 @@ fn live(after: &Config, bits: u32) -> turret_config::LiveParams {
     p
 }
 
-/// Live gamma, k1, k2 and references: the next command is (81) + varpi and the next alpha-hat the Euler step of
-/// (80), evaluated with the new values and x measured against the new references; alpha-hat is kept.
+/// Live gamma, k1, k2: the next command is (81) + varpi and the next alpha-hat the Euler step of (80), evaluated
+/// with the new values; alpha-hat is kept. (A live reference is blended in from where the running one stands,
+/// within the envelope's rate and acceleration, rather than stepped: the law crate's retarget tests cover it.)
 #[test]
-fn live_gains_and_references_give_81_and_80_with_the_new_values() {
-    use turret_config::{Reference, live_bits as bit};
+fn live_gains_give_81_and_80_with_the_new_values() {
+    use turret_config::live_bits as bit;
     let mut c = config();
     c.controller.law = Law::ArcPaper;
     let p = Phys::of(&c.plant);
     let period = c.rt.period_s();
-    let value_rad = [0.7, -0.4];
     let mut after = c.clone();
     (after.controller.gamma, after.controller.k1, after.controller.k2) = (30.0, 0.11, 2.2);
-    after.scenario.reference1 = Reference::Constant { value_rad: value_rad[0] };
-    after.scenario.reference2 = Reference::Constant { value_rad: value_rad[1] };
     let d = paper_tests::Design { gamma: 30.0, k1: 0.11, k2: 2.2, ..design() };
     for i in instants() {
         let mut ctl = sampled(&c, 0.5);
-        ctl.apply(&live(&after, bit::GAMMA | bit::K1 | bit::K2 | bit::REFERENCE1 | bit::REFERENCE2));
-        let mut moved = i;
-        for axis in 0..2 {
-            (moved.thd[axis], moved.thd_dot[axis], moved.thd_ddot[axis]) = (value_rad[axis], 0.0, 0.0);
-        }
+        ctl.apply(&live(&after, bit::GAMMA | bit::K1 | bit::K2));
         let cmd = ctl.update(&measurement(&i)).unwrap();
-        let want = arc(&p, &d, &moved, 0.5);
+        let want = arc(&p, &d, &i, 0.5);
         for k in 0..2 {
             let expect = want.u[k] + want.varpi[k];
             close(cmd.u_v[k], expect, 1e-12, want.u[k].abs() + want.varpi[k].abs(), "u1 with the live values");
@@ -641,13 +635,15 @@ fn live_cap_saturation_and_bounds_take_effect_at_the_next_update() {
     let cmd = ctl.update(&measurement(&i)).unwrap();
     assert_eq!(cmd.u_v, [free[0].signum() * free[0].abs() / 3.0, free[1].signum() * free[1].abs() / 3.0]);
     assert_ne!(cmd.flags & flags::SATURATED, 0);
-    // A lower alpha-hat bound: the next alpha-hat is that bound, flagged.
+    // A bound lowered below alpha-hat clamps it at the boundary: this cycle's command already uses the bound.
     after.controller.alpha_hat_max = 10.0;
     let mut ctl = sampled(&c, 50.0);
     ctl.apply(&live(&after, bit::ALPHA_HAT_MAX));
+    assert_eq!(ctl.alpha_hat(), 10.0);
     let cmd = ctl.update(&measurement(&i)).unwrap();
-    assert_eq!((cmd.alpha_hat, ctl.alpha_hat()), (50.0, 10.0));
-    assert_ne!(cmd.flags & flags::ALPHA_CLAMPED, 0);
+    assert_eq!(cmd.alpha_hat, 10.0);
+    assert!(ctl.alpha_hat() <= 10.0);
+    assert_eq!(cmd.flags & flags::ALPHA_CLAMPED != 0, ctl.alpha_hat() == 10.0, "flagged when it stops at the bound");
     // Limits below this measurement's |theta| = 2.5 rad and |theta'| = 2.2 rad/s (instants()[2]).
     let m = measurement(&instants()[2]);
     assert!(sampled(&c, 1.0).update(&m).is_ok());

@@ -121,10 +121,14 @@ fn lqr_command_is_minus_k_x_applied_directly() {
 }
 
 /// A live reference change (`turret set scenario.reference1=...`) is tracked with the start-up gain (K is not
-/// re-solved live): after it the command is -K x with x measured against the new reference, axis by axis.
+/// re-solved live): once it is blended in, the command is -K x with x measured against the new reference, axis
+/// by axis.
 #[test]
 fn a_live_reference_is_tracked_with_the_start_up_gain() {
-    let c = lqr_config();
+    let mut c = lqr_config();
+    // Envelope limits so wide that the blend into the new reference lasts well under a period: the update
+    // after the one that starts it tracks the new reference itself.
+    (c.envelope.reference_rate_rad_s, c.envelope.reference_accel_rad_s2) = ([1e9; 2], [1e9; 2]);
     let k = Lqr::new(&c).unwrap().gain();
     let mut ctl = SampledController::new(&c).unwrap();
     let value_rad = [0.7, -0.4];
@@ -132,10 +136,11 @@ fn a_live_reference_is_tracked_with_the_start_up_gain() {
     after.scenario.reference1 = Reference::Constant { value_rad: value_rad[0] };
     after.scenario.reference2 = Reference::Constant { value_rad: value_rad[1] };
     let mut live = LiveParams::of_changes(&after, &[]);
-    let before = instant_at(&c, [0.3, -0.2, 1.1, 0.4], 0.8);
+    let (start, before) = (instant_at(&c, [0.3, -0.2, 1.1, 0.4], 0.8), instant_at(&c, [0.3, -0.2, 1.1, 0.4], 0.801));
     for (bit, changed_axes) in [(live_bits::REFERENCE1, 1), (live_bits::REFERENCE2, 2)] {
         live.mask = bit;
         ctl.apply(&live);
+        ctl.update(&crate::common::measurement(&start)).unwrap();
         // The same physical state, measured against the references in force now.
         let mut i = before;
         for axis in 0..changed_axes {

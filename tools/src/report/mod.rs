@@ -192,6 +192,41 @@ mod tests {
     }
 
     #[test]
+    fn a_clamped_alpha_hat_is_named_in_the_verdict() {
+        let dir = lockstep_dir("clamped");
+        // alpha-hat rises at 20/s and is held at its bound 5 from t = 0.25 s on, flagged as the law flags it.
+        let mut w = TraceWriter::new(std::fs::File::create(dir.join("trace.csv")).unwrap()).unwrap();
+        for k in 0..300u64 {
+            let t = k as f64 * 1e-3;
+            let alpha_hat = (20.0 * t).min(5.0);
+            let flags = if k >= 250 { turret_telemetry::flags::ALPHA_CLAMPED } else { 0 };
+            w.write(&TraceRow {
+                t_s: t,
+                x: [1.0 - t, 0.0, 0.5, 0.0],
+                alpha_hat,
+                cycle: k,
+                flags,
+                ..Default::default()
+            })
+            .unwrap();
+        }
+        w.flush().unwrap();
+        let out = finish_run(&dir, "lockstep", true).unwrap();
+        let s: turret_telemetry::Summary =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+        assert!(s.alpha_hat.within_bound);
+        assert_eq!((s.alpha_hat.clamped_cycles, s.alpha_hat.first_clamped_s), (50, Some(0.25)));
+        let verdict = out.text.lines().find(|l| l.starts_with("verdict:")).unwrap_or_default().to_string();
+        assert!(
+            verdict
+                .contains("alpha-hat CLAMPED at its upper bound in 50 cycles (first at t=0.250 s; start-up bound 5)"),
+            "{verdict}"
+        );
+        assert!(!verdict.contains("within"), "{verdict}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn lockstep_header_only_logs_are_expected_not_problems() {
         let dir = lockstep_dir("lockstep-hlog");
         std::fs::write(dir.join("wake_latency.hlog"), "#[StartTime: 0.000 (seconds since epoch)]\n").unwrap();

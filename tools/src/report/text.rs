@@ -50,6 +50,16 @@ pub fn verdict(s: &Summary, worst: Option<&CycleEvent>) -> String {
     let a = &s.alpha_hat;
     let alpha = if a.min.is_nan() {
         "alpha-hat: no trace".to_string()
+    } else if a.within_bound && a.clamped_cycles > 0 {
+        // Held at a bound, alpha-hat no longer estimates the uncertainty: a clamped run is not a clean one.
+        format!(
+            "alpha-hat CLAMPED at its upper bound in {} cycles (first at t={} s; start-up bound {}): range [{}, {}]",
+            a.clamped_cycles,
+            a.first_clamped_s.map_or_else(|| "?".to_string(), |t| format!("{t:.3}")),
+            fmt_g(a.bound, 4),
+            fmt_g(a.min, 4),
+            fmt_g(a.max, 4)
+        )
     } else if a.within_bound {
         format!("alpha-hat within [{}, {}]", fmt_g(a.min, 4), fmt_g(a.max, 4))
     } else {

@@ -15,7 +15,7 @@
 use super::divergence::{Divergence, check_command, law_error, plant_error};
 use turret_config::live::Schedule;
 use turret_config::{Config, ConfigError, CycleFaults, SafeCommand, SensorModel, TimingFaults};
-use turret_law::{Command, DesignError, Measurement, SampledController};
+use turret_law::{Command, DesignError, Measurement, SampledController, ShellLive};
 use turret_physics::Plant;
 use turret_rt::watchdog::Watchdog;
 use turret_telemetry::inputs::{CycleRecord, input, verdict};
@@ -79,14 +79,14 @@ pub struct SampledRun {
     plant_watchdog: Watchdog,
     plant_safe: SafeCommand,
     /// The controller's watchdog over the cycles without a state, as the RT controller's (on time, never dead);
-    /// its window follows `controller_watchdog_periods`, which a scheduled change set may change.
+    /// its window follows `shell.watchdog_periods`, which a scheduled change set may change.
     controller_watchdog: Watchdog,
-    controller_watchdog_periods: u32,
+    /// The controller shell's live values, changed at the boundary by the controller's own rule.
+    shell: ShellLive,
     /// The last row built from a state, repeated (re-flagged) on cycles without one, as the RT controller does.
     last_row: TraceRow,
     cycle: u64,
     cycles: u64,
-    alpha_hat_max: f64,
     /// A plant failure after the last good row, reported by the next call.
     pending: Option<Divergence>,
     done: bool,
@@ -114,11 +114,10 @@ pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<S
         plant_watchdog: Watchdog::new(config.plant.watchdog_periods),
         plant_safe: config.plant.safe_command,
         controller_watchdog: Watchdog::new(config.controller.watchdog_periods),
-        controller_watchdog_periods: config.controller.watchdog_periods,
+        shell: ShellLive::of(config),
         last_row: TraceRow::default(),
         cycle: 0,
         cycles: config.run.cycles(config.rt.period_ns),
-        alpha_hat_max: config.controller.alpha_hat_max,
         pending: None,
         done: false,
         schedule,
@@ -145,19 +144,16 @@ impl Iterator for SampledRun {
             return None;
         }
         let k = self.cycle;
-        // A scheduled change set takes effect at the boundary before its cycle, as in the controller.
+        let fault = self.faults.next_cycle();
+        // As the controller's cycle: its watchdog's period (with the window in force), then the scheduled
+        // change set due at the boundary before the cycle, by the one boundary rule.
+        self.controller_watchdog.period(!(fault.stall || fault.drop_state), true, false);
         let mut schedule_set = 0;
         if let Some((set, block)) = self.schedule.due(k) {
-            self.controller.apply(&block);
-            if block.has(turret_config::live_bits::WATCHDOG_PERIODS) {
-                self.controller_watchdog_periods = block.watchdog_periods;
-            }
-            if block.has(turret_config::live_bits::ALPHA_HAT_MAX) {
-                self.alpha_hat_max = block.alpha_hat_max;
-            }
+            turret_law::apply_at_boundary(&mut self.controller, &mut self.shell, &block);
+            self.controller_watchdog.set_window(self.shell.watchdog_periods);
             schedule_set = set;
         }
-        let fault = self.faults.next_cycle();
         let sample = self.plant.sample();
         // What the sensors report of it ([scenario.sensor]); the divergence report names the true values.
         let mut m = sample;
@@ -176,11 +172,10 @@ impl Iterator for SampledRun {
                 Ok(c) => c,
                 Err(e) => return fail(self, law_error(m.t_s, k, e, &sample.theta_rad, &sample.theta_dot_rad_s)),
             };
-            if let Err(d) = check_command(m.t_s, k, &command, self.alpha_hat_max) {
+            if let Err(d) = check_command(m.t_s, k, &command, self.controller.alpha_hat_max()) {
                 return fail(self, d);
             }
             let mut row = trace_row(&m, &command, k);
-            self.controller_period(true);
             self.last_row = row;
             if fault.late_command {
                 row.flags |= flags::DEADLINE_MISS;
@@ -237,16 +232,9 @@ impl SampledRun {
         self.held_v
     }
 
-    /// One period of the controller's watchdog: `fresh` when the cycle had a state.
-    fn controller_period(&mut self, fresh: bool) {
-        self.controller_watchdog.set_window(self.controller_watchdog_periods);
-        self.controller_watchdog.period(fresh, true, false);
-    }
-
     /// The row of a cycle without a state (dropped) or without a controller (stalled): the last good row,
     /// flagged, with the safe command once the controller's watchdog has fired.
     fn stale_row(&mut self, k: u64, fault: CycleFaults) -> TraceRow {
-        self.controller_period(false);
         let mut row = TraceRow { cycle: k, flags: 0, alpha_hat: self.controller.alpha_hat(), ..self.last_row };
         row.flags = if fault.stall { flags::OVERRUN_SKIPPED } else { flags::STALE_INPUT };
         if self.controller_watchdog.is_lost() {

@@ -37,9 +37,12 @@ fn controller_cycle_allocates_nothing_from_the_system_and_only_the_iceoryx2_loan
     let (mut live_tx, live_rx) = RingBuffer::<LiveBlock>::new(crate::live::LIVE_RING);
     let (ack_tx, mut ack_rx) = RingBuffer::<LiveAck>::new(crate::live::LIVE_RING);
     let link = LiveLink { blocks: live_rx, acks: ack_tx, cycle_now: Default::default() };
-    let (_, block) =
-        turret_config::live::prepare(&config, &[turret_config::Change::parse("controller.gamma=150").unwrap()])
-            .unwrap();
+    let (_, block) = turret_config::live::prepare(
+        &config,
+        &config,
+        &[turret_config::Change::parse("controller.gamma=150").unwrap()],
+    )
+    .unwrap();
     let mut cyc = Cycle::new(SampledController::new(&config).unwrap(), 5).with_live(link);
     let mut live_applied = 0u64;
     let (mut producer, mut consumer) = RingBuffer::<Record>::new(64);

@@ -13,8 +13,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::{CommandSample, Drained, StateSample, Svc};
 use turret_config::live::Schedule;
-use turret_config::{CycleFaults, LiveParams, PeerLossPolicy, live_bits};
-use turret_law::SampledController;
+use turret_config::{CycleFaults, LiveParams, PeerLossPolicy};
+use turret_law::{SampledController, ShellLive};
 use turret_rt::monotonic_now_ns;
 use turret_rt::peer::PeerFlag;
 use turret_rt::ring::Producer;
@@ -67,10 +67,10 @@ pub struct Cycle {
     core: Core,
     peer: PeerFlag,
     /// The configuration's scheduled change sets (prepared before the loop), the live channel of
-    /// `turret set`, and the peer-loss policy (a live key).
+    /// `turret set`, and the shell's live values (the watchdog's window, the peer-loss policy).
     schedule: Schedule,
     live: Option<LiveLink>,
-    on_peer_loss: PeerLossPolicy,
+    shell: ShellLive,
 }
 
 impl std::fmt::Debug for Cycle {
@@ -104,14 +104,14 @@ impl Cycle {
             peer: PeerFlag::never(),
             schedule: Schedule::default(),
             live: None,
-            on_peer_loss: PeerLossPolicy::Wait,
+            shell: ShellLive { watchdog_periods, on_peer_loss: PeerLossPolicy::Wait },
         }
     }
 
     /// The scheduled change sets, applied at the boundary before their cycle, and the peer-loss policy.
     pub fn with_schedule(mut self, schedule: Schedule, on_peer_loss: PeerLossPolicy) -> Self {
         self.schedule = schedule;
-        self.on_peer_loss = on_peer_loss;
+        self.shell.on_peer_loss = on_peer_loss;
         self
     }
 
@@ -133,19 +133,14 @@ impl Cycle {
     }
 
     pub fn on_peer_loss(&self) -> PeerLossPolicy {
-        self.on_peer_loss
+        self.shell.on_peer_loss
     }
 
-    /// Applies a prebuilt block of live values (plain stores).
+    /// Applies a prebuilt block of live values by the one boundary rule (`turret sim` and replay share it).
     #[inline]
     fn apply_block(&mut self, block: &LiveParams) {
-        self.law.apply(block);
-        if block.has(live_bits::WATCHDOG_PERIODS) {
-            self.core.set_window(block.watchdog_periods);
-        }
-        if block.has(live_bits::ON_PEER_LOSS) {
-            self.on_peer_loss = block.on_peer_loss;
-        }
+        turret_law::apply_at_boundary(&mut self.law, &mut self.shell, block);
+        self.core.set_window(self.shell.watchdog_periods);
     }
 
     pub fn last_seq(&self) -> Option<u64> {

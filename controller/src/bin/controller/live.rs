@@ -252,7 +252,8 @@ impl State {
         if changes.is_empty() {
             return Self::refuse("no change in the request (KEY=VALUE, one per line)");
         }
-        let (_, block) = match prepare(&self.view(), &changes) {
+        // Refused when outside the envelope of the configuration the run started with (`base`).
+        let (_, block) = match prepare(&self.base, &self.view(), &changes) {
             Ok(x) => x,
             Err(e) => return Self::refuse(&e.to_string()),
         };
