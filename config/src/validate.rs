@@ -162,7 +162,9 @@ fn arc_sat(k: &crate::ControllerConfig) -> Result<(), ConfigError> {
     for i in 0..2 {
         positive(&format!("controller.arc_sat.lambda_per_s[{i}]"), a.lambda_per_s[i])?;
         positive(&format!("controller.arc_sat.k_s_per_s[{i}]"), a.k_s_per_s[i])?;
-        if a.k_s_per_s[i] > k.lambda_cap_per_s {
+        // Only arc-sat runs this feedback, so only arc-sat ties it to the cap (a live cap change of another law
+        // must meet the envelope, not a rule of a law it does not run).
+        if k.law == crate::Law::ArcSat && a.k_s_per_s[i] > k.lambda_cap_per_s {
             return Err(err(
                 &format!("controller.arc_sat.k_s_per_s[{i}]"),
                 a.k_s_per_s[i],
@@ -180,7 +182,7 @@ fn arc_sat(k: &crate::ControllerConfig) -> Result<(), ConfigError> {
         }
     }
     positive("controller.arc_sat.alpha_max", a.alpha_max)?;
-    if a.alpha_max >= k.alpha_hat_max {
+    if k.law == crate::Law::ArcSat && a.alpha_max >= k.alpha_hat_max {
         return Err(err(
             "controller.arc_sat.alpha_max",
             a.alpha_max,
