@@ -152,3 +152,83 @@ fn bad_sweep_files_are_refused_and_a_diverging_scenario_is_a_row() {
     let csv = read(&dir.join("sweep.csv"));
     assert!(csv.lines().any(|l| l.contains(",diverged,") && l.contains("plant state")), "{csv}");
 }
+
+fn merge_cmd(shards: &[std::path::PathBuf], out: &Path, extra: &[&str]) -> Command {
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["sweep", "merge"]).args(shards).args(extra).arg("--out").arg(out);
+    cmd
+}
+
+/// A merge into a directory that holds a campaign is refused; --overwrite replaces what a merge writes and
+/// leaves the rest; shards run with --no-plots merge without plots unless --plots.
+#[test]
+fn merging_over_a_campaign_is_refused_and_overwrite_touches_only_what_a_merge_writes() {
+    let tmp = TempDir::new("sweep-merge-hygiene");
+    let (whole, whole_dir) = sweep(&tmp, "whole", &["--seed", "3"]);
+    ok(&whole, "sweep");
+    let mut shards = Vec::new();
+    for i in 0..2 {
+        let (s, dir) = sweep(&tmp, &format!("shard{i}"), &["--seed", "3", "--shard", &format!("{i}/2")]);
+        ok(&s, "sweep --shard");
+        shards.push(dir);
+    }
+    let out = tmp.join("merged");
+    ok(&run_to_end("merge", merge_cmd(&shards, &out, &[]), tmp.path(), TIMEOUT), "merge");
+    assert!(!out.join("plots").exists(), "shards run with --no-plots merged with plots");
+    assert_eq!(read(&out.join("sweep.csv")), read(&whole_dir.join("sweep.csv")));
+
+    // Into the same directory again, or into another campaign's: refused, nothing touched.
+    std::fs::create_dir_all(out.join("plots")).unwrap();
+    std::fs::write(out.join("plots/stale.svg"), "old").unwrap();
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    let again = run_to_end("merge-again", merge_cmd(&shards, &out, &[]), tmp.path(), TIMEOUT);
+    assert_eq!(again.code(), Some(2), "{}", again.stderr);
+    assert!(again.stderr.contains("already holds a campaign"), "{}", again.stderr);
+    assert!(out.join("plots/stale.svg").exists());
+    let into_whole = run_to_end("merge-into-whole", merge_cmd(&shards, &whole_dir, &[]), tmp.path(), TIMEOUT);
+    assert_eq!(into_whole.code(), Some(2), "{}", into_whole.stderr);
+    let into_shard =
+        run_to_end("merge-into-shard", merge_cmd(&shards, &shards[0], &["--overwrite"]), tmp.path(), TIMEOUT);
+    assert_eq!(into_shard.code(), Some(2), "{}", into_shard.stderr);
+    assert!(into_shard.stderr.contains("is one of the shards"), "{}", into_shard.stderr);
+
+    let over = run_to_end("merge-overwrite", merge_cmd(&shards, &out, &["--overwrite"]), tmp.path(), TIMEOUT);
+    ok(&over, "merge --overwrite");
+    assert!(!out.join("plots").exists(), "--overwrite left the old plots/");
+    assert_eq!(read(&out.join("notes.txt")), "mine", "--overwrite removed a file a merge does not write");
+    for f in ["sweep.csv", "summary.json", "campaign.json"] {
+        assert_eq!(read(&out.join(f)), read(&whole_dir.join(f)), "{f}");
+    }
+    let plotted = tmp.join("plotted");
+    ok(&run_to_end("merge-plots", merge_cmd(&shards, &plotted, &["--plots"]), tmp.path(), TIMEOUT), "merge --plots");
+    assert!(plotted.join("plots/hist_S_e.svg").exists(), "--plots drew nothing");
+}
+
+/// A run killed mid-campaign (here: its sweep.csv cut in the middle of a row, its summary gone) resumes when
+/// rerun: the rows it has are kept, the rest run, and the result is the uninterrupted run's. A directory
+/// holding another campaign is refused.
+#[test]
+fn a_killed_run_resumes_where_it_stopped_and_another_campaign_is_refused() {
+    let tmp = TempDir::new("sweep-resume");
+    let (whole, whole_dir) = sweep(&tmp, "whole", &["--seed", "5", "--shard", "1/2"]);
+    ok(&whole, "sweep");
+    let csv = read(&whole_dir.join("sweep.csv"));
+    let (partial, partial_dir) = sweep(&tmp, "partial", &["--seed", "5", "--shard", "1/2"]);
+    ok(&partial, "sweep");
+    // Five whole rows and part of the sixth, as a SIGKILL between two writes leaves it.
+    let cut: usize = csv.match_indices('\n').nth(5).unwrap().0 + 1 + 17;
+    std::fs::write(partial_dir.join("sweep.csv"), &csv[..cut]).unwrap();
+    std::fs::remove_file(partial_dir.join("summary.json")).unwrap();
+    let (resumed, _) = sweep(&tmp, "partial", &["--seed", "5", "--shard", "1/2"]);
+    ok(&resumed, "sweep resumed");
+    assert!(resumed.stderr.contains("resuming") && resumed.stderr.contains("5 of 12"), "{}", resumed.stderr);
+    let throughput: serde_json::Value = serde_json::from_str(&read(&partial_dir.join("throughput.json"))).unwrap();
+    assert_eq!(throughput["scenarios"].as_u64(), Some(7), "{throughput}");
+    assert_eq!(read(&partial_dir.join("sweep.csv")), csv, "the resumed sweep.csv differs");
+    assert_eq!(read(&partial_dir.join("summary.json")), read(&whole_dir.join("summary.json")));
+
+    let (other, _) = sweep(&tmp, "partial", &["--seed", "6", "--shard", "1/2"]);
+    assert_eq!(other.code(), Some(2), "{}", other.stderr);
+    assert!(other.stderr.contains("holds another campaign"), "{}", other.stderr);
+    assert_eq!(read(&partial_dir.join("sweep.csv")), csv, "a refused run touched sweep.csv");
+}

@@ -5,6 +5,7 @@ mod draw;
 mod output;
 mod plots;
 mod spec;
+mod submit;
 #[cfg(test)]
 mod tests;
 
@@ -45,18 +46,43 @@ pub enum AlphaOption {
                   cap and gains, each from a range of the sweep file), one sampled closed loop each (1 kHz, \
                   one-sample delay, no trace), in parallel over --jobs threads. A scenario's result depends \
                   only on the campaign and its id, never on --jobs, the shard or the order.\n\n\
-                  Writes DIR/sweep.csv (one row per scenario: the drawn values, outcome and figures), \
-                  DIR/summary.json (\"N of M bounded\", quantiles, the worst, the drawn values' influence), \
-                  DIR/plots/, DIR/campaign.json and, for the worst K and every scenario not bounded, \
-                  DIR/scenarios/scenario-ID.toml, which `turret sim --config FILE --out D` reproduces \
-                  exactly (D/metrics.json). Outcomes: diverged (with time and quantity), unbounded (|e_i| > \
-                  outcome.bound_rad after outcome.settle_s), bounded.\n\n\
-                  Ctrl-C stops taking scenarios, keeps the finished rows and writes the summary of what ran \
-                  (exit 1). Without --config the built-in campaign runs (`--print-default` shows it)."
+                  Writes DIR/sweep.csv (one row per scenario: the drawn values, outcome and figures, streamed \
+                  in id order as the scenarios finish), DIR/summary.json (\"N of M bounded\", quantiles, the \
+                  worst, the drawn values' influence), DIR/plots/, DIR/campaign.json, DIR/throughput.json and, \
+                  for the worst K and every scenario not bounded, DIR/scenarios/scenario-ID.toml, which `turret \
+                  sim --config FILE --out D` reproduces exactly (D/metrics.json). Outcomes: diverged (with time \
+                  and quantity), unbounded (|e_i| > outcome.bound_rad after outcome.settle_s), bounded.\n\n\
+                  Rerun into a DIR that holds the same campaign (a killed shard, an interrupted run), it resumes: \
+                  the scenarios already in sweep.csv are kept, not run again. A DIR holding another campaign is \
+                  refused. Ctrl-C stops taking scenarios, keeps the finished rows and writes the summary of what \
+                  ran (exit 1). Without --config the built-in campaign runs (`--print-default` shows it). \
+                  `turret sweep submit --slurm` runs a campaign as a Slurm array job, `merge` joins shards."
 )]
 pub struct Args {
     #[command(subcommand)]
     pub command: Option<SweepCommand>,
+    #[command(flatten)]
+    pub campaign: CampaignArgs,
+    /// Worker threads (default: all cores).
+    #[arg(long, value_name = "J")]
+    pub jobs: Option<usize>,
+    /// Run only slice I of N (scenario ids with id % N == I), for batch schedulers; `merge` joins them.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+    /// Output directory.
+    #[arg(long, value_name = "DIR", default_value = "sweep")]
+    pub out: PathBuf,
+    /// No SVG/PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Print the built-in sweep file and exit.
+    #[arg(long)]
+    pub print_default: bool,
+}
+
+/// What a campaign is: the sweep file and the command line's overrides of it.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CampaignArgs {
     /// Sweep file (the built-in one is the template: every key is required).
     #[arg(long, value_name = "SWEEP.toml")]
     pub config: Option<PathBuf>,
@@ -84,41 +110,42 @@ pub struct Args {
     /// Reproducer configs for the K worst (default: campaign.worst).
     #[arg(long, value_name = "K")]
     pub worst: Option<usize>,
-    /// Worker threads (default: all cores).
-    #[arg(long, value_name = "J")]
-    pub jobs: Option<usize>,
-    /// Run only slice I of N (scenario ids with id % N == I), for batch schedulers; `merge` joins them.
-    #[arg(long, value_name = "I/N")]
-    pub shard: Option<String>,
-    /// Output directory.
-    #[arg(long, value_name = "DIR", default_value = "sweep")]
-    pub out: PathBuf,
-    /// No SVG/PNG plots.
-    #[arg(long)]
-    pub no_plots: bool,
-    /// Print the built-in sweep file and exit.
-    #[arg(long)]
-    pub print_default: bool,
 }
 
 #[derive(Debug, clap::Subcommand)]
 pub enum SweepCommand {
     /// Join shard directories of one campaign into what the unsharded sweep writes.
     Merge(MergeArgs),
+    /// Submit a campaign to a batch scheduler: shards as an array job, then their merge.
+    Submit(Box<submit::SubmitArgs>),
+    /// How far a submitted campaign is: shards done, running, pending, failed; the merge.
+    Status(submit::StatusArgs),
 }
 
 #[derive(Debug, clap::Args)]
+#[command(long_about = "Joins the shard directories of one campaign (all N of them, each complete) into DIR: \
+                        sweep.csv, summary.json, campaign.json and scenarios/ byte for byte what the unsharded \
+                        `turret sweep` writes. Plots only if every shard has them (or --plots). A DIR that \
+                        already holds a campaign is refused; --overwrite replaces what a merge writes there \
+                        (campaign.json, sweep.csv, summary.json, scenarios/, plots/) and nothing else.")]
 pub struct MergeArgs {
     /// Shard output directories (all N shards of one campaign).
     #[arg(required = true, value_name = "DIR")]
     pub dirs: Vec<PathBuf>,
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    #[arg(long)]
+    /// No plots, even if the shards have them.
+    #[arg(long, conflicts_with = "plots")]
     pub no_plots: bool,
+    /// Plots, even if the shards were run with --no-plots.
+    #[arg(long)]
+    pub plots: bool,
+    /// Replace the campaign --out holds (only the files and directories a merge writes).
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
-fn parse_shard(s: &str) -> Result<[u64; 2], UsageError> {
+pub(crate) fn parse_shard(s: &str) -> Result<[u64; 2], UsageError> {
     let bad = || UsageError(format!("--shard {s}: must be I/N with 0 <= I < N (e.g. 0/4)"));
     let (i, n) = s.split_once('/').ok_or_else(bad)?;
     let (i, n) = (i.trim().parse::<u64>().map_err(|_| bad())?, n.trim().parse::<u64>().map_err(|_| bad())?);
@@ -128,7 +155,7 @@ fn parse_shard(s: &str) -> Result<[u64; 2], UsageError> {
     Ok([i, n])
 }
 
-fn load_spec(args: &Args) -> anyhow::Result<Spec> {
+pub(crate) fn load_spec(args: &CampaignArgs) -> anyhow::Result<Spec> {
     let mut spec = match &args.config {
         None => Spec::builtin(),
         Some(p) => {
@@ -226,28 +253,68 @@ impl Progress {
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    if let Some(SweepCommand::Merge(m)) = args.command {
-        return merge(&m);
+    match args.command {
+        Some(SweepCommand::Merge(m)) => return merge(&m),
+        Some(SweepCommand::Submit(s)) => return submit::submit(&s),
+        Some(SweepCommand::Status(s)) => return submit::status(&s),
+        None => {}
     }
     if args.print_default {
         print!("{}", spec::DEFAULT_SWEEP);
         return Ok(());
     }
-    let spec = load_spec(&args)?;
+    let spec = load_spec(&args.campaign)?;
     let shard = args.shard.as_deref().map(parse_shard).transpose()?;
     let jobs = match args.jobs {
         Some(0) => return Err(UsageError("--jobs 0: must be >= 1".into()).into()),
         Some(j) => j,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    let ids: Vec<u64> = match shard {
-        Some([i, n]) => (i..spec.campaign.count).step_by(n as usize).collect(),
-        None => (0..spec.campaign.count).collect(),
-    };
+    let ids = shard_ids(spec.campaign.count, shard);
     let u_ss_v = nominal_steady_state_v(spec.campaign.duration_s)?;
     let campaign = CampaignFile { sweep: spec.to_toml_string(), u_ss_v, shard };
     let names: Vec<String> = draw::scenario(&spec, u_ss_v, 0).values.into_iter().map(|(n, _)| n).collect();
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let out = &args.out;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+
+    // The directory is new, or holds this very campaign (then the rows it has are kept), never another one.
+    let mut briefs = Vec::with_capacity(ids.len());
+    let csv_path = out.join("sweep.csv");
+    let (resumed, append) = match output::read_campaign(out)? {
+        Some(prev) if prev != campaign => {
+            return Err(UsageError(format!(
+                "{} holds another campaign (its campaign.json differs from this one's sweep file, count, seed or \
+                 shard): choose another --out",
+                out.display()
+            ))
+            .into());
+        }
+        Some(_) if csv_path.exists() => {
+            let kept = output::CsvSource::resume(&csv_path, &names, &ids, |r| briefs.push(r.brief()))
+                .with_context(|| format!("cannot resume from {}", csv_path.display()))?;
+            (kept, true)
+        }
+        Some(_) => (0, false),
+        None => {
+            if let Some(f) = output::RUN_OUTPUTS.iter().find(|f| out.join(f).exists()) {
+                return Err(UsageError(format!(
+                    "{} holds {f} but no campaign.json: not a campaign this can resume; choose another --out",
+                    out.display()
+                ))
+                .into());
+            }
+            (0, false)
+        }
+    };
+    // What the end writes again from the whole sweep.csv: a stale copy must not pass for this run's.
+    output::remove_outputs(out, &["summary.json", "throughput.json", "plots"])?;
+    output::write_campaign(out, &campaign)?;
+    let mut sink =
+        if append { output::CsvSink::append(&csv_path)? } else { output::CsvSink::create(&csv_path, &names)? };
+    if resumed > 0 {
+        eprintln!("sweep: resuming {}: {resumed} of {} scenarios already in sweep.csv", out.display(), ids.len());
+    }
+    let todo = &ids[resumed..];
 
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -256,114 +323,218 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
     }
     let next = AtomicU64::new(0);
-    let (tx, rx) = mpsc::channel::<Row>();
+    let (tx, rx) = mpsc::channel::<(usize, Row)>();
     let start = Instant::now();
-    let mut rows = Vec::with_capacity(ids.len());
     let mut progress = Progress::new(ids.len() as u64);
+    let mut written = 0usize;
+    let mut simulated_s = 0.0;
+    let mut write_error = None;
     std::thread::scope(|scope| {
-        for _ in 0..jobs.min(ids.len().max(1)) {
+        for _ in 0..jobs.min(todo.len().max(1)) {
             let tx = tx.clone();
-            let (ids, next, stop, spec) = (&ids, &next, &stop, &spec);
+            let (next, stop, spec) = (&next, &stop, &spec);
             scope.spawn(move || {
                 while !stop.load(Ordering::SeqCst) {
                     let i = next.fetch_add(1, Ordering::SeqCst) as usize;
-                    let Some(&id) = ids.get(i) else { break };
+                    let Some(&id) = todo.get(i) else { break };
                     let s = draw::scenario(spec, u_ss_v, id);
                     let m = run_scenario(&s.config);
-                    if tx.send(Row::new(&s, m)).is_err() {
+                    if tx.send((i, Row::new(&s, m))).is_err() {
                         break;
                     }
                 }
             });
         }
         drop(tx);
-        let mut not_bounded = 0;
-        for row in rx {
-            not_bounded += u64::from(row.metrics.outcome != metrics::Outcome::Bounded);
-            rows.push(row);
-            progress.update(rows.len() as u64, not_bounded);
+        // Rows arrive as they finish; they are written in id order, so at most about `jobs` wait here.
+        let mut waiting = std::collections::BTreeMap::new();
+        let mut not_bounded = briefs.iter().filter(|b| b.outcome != metrics::Outcome::Bounded).count() as u64;
+        for (i, row) in rx {
+            waiting.insert(i, row);
+            while let Some(row) = waiting.remove(&written) {
+                if write_error.is_none()
+                    && let Err(e) = sink.write(&row)
+                {
+                    write_error = Some(e);
+                    stop.store(true, Ordering::SeqCst);
+                }
+                not_bounded += u64::from(row.metrics.outcome != metrics::Outcome::Bounded);
+                simulated_s += row.metrics.cycles as f64 * 1e-3;
+                briefs.push(row.brief());
+                written += 1;
+                progress.update((resumed + written) as u64, not_bounded);
+            }
         }
     });
     progress.finish();
+    if let Some(e) = write_error {
+        return Err(e);
+    }
+    sink.flush()?;
     let wall_s = start.elapsed().as_secs_f64();
-    let interrupted = rows.len() < ids.len();
-    let written = output::write_all(&args.out, &spec, &campaign, &names, &mut rows, interrupted, args.no_plots)?;
-    let simulated_s: f64 = rows.iter().map(|r| r.metrics.cycles as f64 * 1e-3).sum();
+    let interrupted = briefs.len() < ids.len();
+    let summary = output::write_summary(out, &spec, &campaign, &names, &briefs, interrupted, args.no_plots)?;
+    let per_wall_s = simulated_s / wall_s.max(1e-9);
     let throughput = serde_json::json!({
-        "jobs": jobs, "scenarios": rows.len(), "wall_s": wall_s, "simulated_s": simulated_s,
-        "scenario_s_per_wall_s": simulated_s / wall_s.max(1e-9),
+        "jobs": jobs, "scenarios": written, "resumed_after": resumed, "wall_s": wall_s, "simulated_s": simulated_s,
+        "scenario_s_per_wall_s": per_wall_s, "scenario_s_per_wall_s_per_job": per_wall_s / jobs as f64,
     });
-    std::fs::write(args.out.join("throughput.json"), serde_json::to_string_pretty(&throughput)? + "\n")?;
-    println!("sweep: {}", written.headline);
-    if let Some((id, file)) = written.worst.first() {
-        println!("  worst: scenario {id} ({})", args.out.join(file).display());
+    std::fs::write(out.join("throughput.json"), serde_json::to_string_pretty(&throughput)? + "\n")?;
+    println!("sweep: {}", summary.headline);
+    if let Some((id, file)) = summary.worst.first() {
+        println!("  worst: scenario {id} ({})", out.join(file).display());
     }
     println!(
-        "  {} scenarios, {simulated_s:.0} simulated s in {wall_s:.1} s wall on {jobs} jobs: {:.0} scenario-s per wall s; {}",
-        rows.len(),
-        simulated_s / wall_s.max(1e-9),
-        args.out.display()
+        "  {written} scenarios, {simulated_s:.0} simulated s in {wall_s:.1} s wall on {jobs} jobs: {per_wall_s:.0} \
+         scenario-s per wall s ({:.0} per job); {}",
+        per_wall_s / jobs as f64,
+        out.display()
     );
     if interrupted {
         bail!(
-            "interrupted: {} of {} scenarios ran; their rows and summary are in {}",
-            rows.len(),
+            "interrupted: {} of {} scenarios ran; their rows and summary are in {} (the same command resumes)",
+            briefs.len(),
             ids.len(),
-            args.out.display()
+            out.display()
         );
     }
     Ok(())
 }
 
+/// The scenario ids of a campaign of `count`, or of one shard of it, in order.
+pub(crate) fn shard_ids(count: u64, shard: Option<[u64; 2]>) -> Vec<u64> {
+    match shard {
+        Some([i, n]) => (i..count).step_by(n as usize).collect(),
+        None => (0..count).collect(),
+    }
+}
+
 fn merge(args: &MergeArgs) -> anyhow::Result<()> {
-    let mut campaign: Option<CampaignFile> = None;
-    let mut names: Option<Vec<String>> = None;
-    let mut rows = Vec::new();
-    let mut seen = Vec::new();
+    let usage = |m: String| -> anyhow::Error { UsageError(m).into() };
     for dir in &args.dirs {
-        let path = dir.join("campaign.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| UsageError(format!("{}: {e}", path.display())))?;
-        let c: CampaignFile =
-            serde_json::from_str(&text).map_err(|e| UsageError(format!("{}: {e}", path.display())))?;
-        let Some(shard) = c.shard else {
-            return Err(UsageError(format!("{}: not a shard (no --shard)", dir.display())).into());
+        if same_dir(dir, &args.out) {
+            return Err(usage(format!("--out {}: is one of the shards", args.out.display())));
+        }
+    }
+    // Checked before any shard is read, so a refused merge leaves everything as it was.
+    if !args.overwrite
+        && let Some(f) = output::MERGE_OUTPUTS.iter().find(|f| args.out.join(f).exists())
+    {
+        return Err(usage(format!(
+            "--out {} already holds a campaign ({f}): merge into a new directory, or --overwrite to replace what a \
+             merge writes there (campaign.json, sweep.csv, summary.json, scenarios/, plots/)",
+            args.out.display()
+        )));
+    }
+    let mut campaign: Option<CampaignFile> = None;
+    let mut by_index: Vec<Option<&PathBuf>> = Vec::new();
+    for dir in &args.dirs {
+        let c = output::read_campaign(dir)?
+            .ok_or_else(|| usage(format!("{}: no campaign.json (not a shard directory)", dir.display())))?;
+        let Some(shard) = c.shard.filter(|s| s[0] < s[1]) else {
+            return Err(usage(format!("{}: not a shard (no --shard I/N in its campaign.json)", dir.display())));
         };
         if let Some(first) = &campaign
             && (first.sweep != c.sweep || first.u_ss_v != c.u_ss_v || first.shard.map(|s| s[1]) != Some(shard[1]))
         {
-            return Err(UsageError(format!(
+            return Err(usage(format!(
                 "{}: a shard of another campaign than {}",
                 dir.display(),
                 args.dirs[0].display()
-            ))
-            .into());
+            )));
         }
-        if seen.contains(&shard[0]) {
-            return Err(UsageError(format!("{}: shard {}/{} given twice", dir.display(), shard[0], shard[1])).into());
+        by_index.resize(shard[1] as usize, None);
+        if by_index[shard[0] as usize].is_some() {
+            return Err(usage(format!("{}: shard {}/{} given twice", dir.display(), shard[0], shard[1])));
         }
-        seen.push(shard[0]);
-        let (n, mut r) = output::read_csv(&dir.join("sweep.csv"))?;
-        if names.as_ref().is_some_and(|m| *m != n) {
-            return Err(UsageError(format!("{}: sweep.csv columns differ", dir.display())).into());
-        }
-        names = Some(n);
-        rows.append(&mut r);
+        by_index[shard[0] as usize] = Some(dir);
         campaign = Some(c);
     }
-    let (Some(mut campaign), Some(names)) = (campaign, names) else { bail!("no shard given") };
-    let n = campaign.shard.map_or(1, |s| s[1]);
-    if seen.len() as u64 != n {
-        let missing: Vec<u64> = (0..n).filter(|i| !seen.contains(i)).collect();
-        return Err(UsageError(format!("shards {missing:?} of {n} are missing")).into());
+    let Some(mut campaign) = campaign else { bail!("no shard given") };
+    let n = by_index.len() as u64;
+    let missing: Vec<usize> = (0..by_index.len()).filter(|&i| by_index[i].is_none()).collect();
+    if !missing.is_empty() {
+        return Err(usage(format!("shards {missing:?} of {n} are missing")));
     }
+    let dirs: Vec<&PathBuf> = by_index.into_iter().flatten().collect();
     campaign.shard = None;
-    let spec = Spec::from_toml_str(&campaign.sweep).map_err(|e| UsageError(format!("campaign.json sweep: {e}")))?;
+    let spec = Spec::from_toml_str(&campaign.sweep).map_err(|e| usage(format!("campaign.json sweep: {e}")))?;
     // Recomputed rather than taken from the JSON text, so the merged campaign.json is bit for bit the whole run's.
     campaign.u_ss_v = nominal_steady_state_v(spec.campaign.duration_s)?;
-    let interrupted = rows.len() as u64 != spec.campaign.count;
-    let written = output::write_all(&args.out, &spec, &campaign, &names, &mut rows, interrupted, args.no_plots)?;
+    raise_open_file_limit(dirs.len() as u64 + 64);
+    let mut sources = Vec::with_capacity(dirs.len());
+    for dir in &dirs {
+        let src = output::CsvSource::open(&dir.join("sweep.csv"))?;
+        if sources.first().is_some_and(|f: &output::CsvSource| f.names != src.names) {
+            return Err(usage(format!("{}: sweep.csv columns differ from {}'s", dir.display(), dirs[0].display())));
+        }
+        sources.push(src);
+    }
+    let names = sources[0].names.clone();
+    let plots = args.plots || (!args.no_plots && dirs.iter().all(|d| d.join("plots").is_dir()));
+
+    if args.overwrite {
+        output::remove_outputs(&args.out, output::MERGE_OUTPUTS)?;
+    }
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let joined = (|| -> anyhow::Result<Vec<output::Brief>> {
+        output::write_campaign(&args.out, &campaign)?;
+        let mut sink = output::CsvSink::create(&args.out.join("sweep.csv"), &names)?;
+        let mut briefs = Vec::with_capacity(spec.campaign.count as usize);
+        // Shard i holds ids i, i + n, ... in order: reading them round-robin gives the whole campaign in order.
+        for id in 0..spec.campaign.count {
+            let i = (id % n) as usize;
+            let row = sources[i].next_row()?.ok_or_else(|| {
+                let expected = shard_ids(spec.campaign.count, Some([i as u64, n])).len();
+                usage(format!(
+                    "{}: incomplete, its sweep.csv ends after {} of {expected} scenarios (rerun the shard: it \
+                     resumes)",
+                    dirs[i].display(),
+                    id / n
+                ))
+            })?;
+            if row.id != id {
+                bail!("{}: sweep.csv holds scenario {} where {id} belongs", dirs[i].display(), row.id);
+            }
+            sink.write(&row)?;
+            briefs.push(row.brief());
+        }
+        for (src, dir) in sources.iter_mut().zip(&dirs) {
+            if let Some(row) = src.next_row()? {
+                bail!("{}: sweep.csv holds scenario {} beyond the campaign", dir.display(), row.id);
+            }
+        }
+        sink.flush()?;
+        Ok(briefs)
+    })();
+    let briefs = match joined {
+        Ok(b) => b,
+        Err(e) => {
+            // No half-merged directory that could pass for a campaign.
+            let _ = output::remove_outputs(&args.out, &["campaign.json", "sweep.csv"]);
+            return Err(e);
+        }
+    };
+    let written = output::write_summary(&args.out, &spec, &campaign, &names, &briefs, false, !plots)?;
     println!("sweep merge: {} shards -> {}: {}", n, args.out.display(), written.headline);
     Ok(())
+}
+
+fn same_dir(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => a == b,
+    }
+}
+
+/// A merge of many shards reads all their files at once: up to the hard limit of open files.
+fn raise_open_file_limit(want: u64) {
+    use nix::sys::resource::{Resource, getrlimit, setrlimit};
+    if let Ok((soft, hard)) = getrlimit(Resource::RLIMIT_NOFILE)
+        && soft < want
+    {
+        let _ = setrlimit(Resource::RLIMIT_NOFILE, want.min(hard), hard);
+    }
 }
 
 /// For `turret sim`: the path of the metrics file of a run directory.
