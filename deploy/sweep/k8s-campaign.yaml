@@ -16,11 +16,11 @@ data:
     law = "arc"
     alpha_hat_under_saturation = "paper"
     worst = 10
-    
+
     [outcome]
     settle_s = 5.0
     bound_rad = 0.5
-    
+
     [draw]
     truth_rel_spread = 0.3
     uncertainty_amplitude_scale = [0.0, 10.0]
