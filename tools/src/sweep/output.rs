@@ -1,5 +1,5 @@
-//! What a campaign writes: `campaign.json` (its identity), `sweep.csv` (one row per scenario, numbers in
-//! round-trip precision), `summary.json` (counts, quantiles, worst, influence), reproducer configurations
+//! What a campaign writes: `campaign.json` (its identity), `sweep.csv` (one row per scenario and law, in
+//! (id, law) order, streamed as the units finish, numbers in round-trip precision), `summary.json` (counts, quantiles, worst, influence), reproducer configurations
 //! and plots. Everything is a function of the campaign and its rows sorted by id, so the merge of shards
 //! writes what the unsharded run writes.
 
@@ -11,7 +11,8 @@ use crate::plot::Series;
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 /// The identity of a campaign (or of one shard of it).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -20,6 +21,45 @@ pub struct CampaignFile {
     pub sweep: String,
     /// `[I, N]` for `--shard I/N`, absent for a whole campaign.
     pub shard: Option<[u64; 2]>,
+}
+
+/// What `turret sweep` writes into its directory.
+pub const RUN_OUTPUTS: &[&str] =
+    &["campaign.json", "sweep.csv", "summary.json", "throughput.json", "scenarios", "plots"];
+/// What `turret sweep merge` writes (and `--overwrite` replaces).
+pub const MERGE_OUTPUTS: &[&str] = &["campaign.json", "sweep.csv", "summary.json", "scenarios", "plots"];
+
+/// The campaign.json of `dir`, `None` if it has none; an unreadable one is an error naming the file.
+pub fn read_campaign(dir: &Path) -> anyhow::Result<Option<CampaignFile>> {
+    let path = dir.join("campaign.json");
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(crate::UsageError(format!("{}: {e}", path.display())).into()),
+    };
+    let c = serde_json::from_str(&text).map_err(|e| crate::UsageError(format!("{}: {e}", path.display())))?;
+    Ok(Some(c))
+}
+
+pub fn write_campaign(dir: &Path, campaign: &CampaignFile) -> anyhow::Result<()> {
+    let path = dir.join("campaign.json");
+    std::fs::write(&path, serde_json::to_string_pretty(campaign)? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Removes those of `names` (files or directories) that `dir` holds, and nothing else.
+pub fn remove_outputs(dir: &Path, names: &[&str]) -> anyhow::Result<()> {
+    for name in names {
+        let p = dir.join(name);
+        let r = if p.is_dir() { std::fs::remove_dir_all(&p) } else { std::fs::remove_file(&p) };
+        match r {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(e).with_context(|| format!("cannot remove {}", p.display()));
+            }
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 /// One scenario's row for one law.
@@ -57,6 +97,57 @@ impl Row {
             metrics,
         }
     }
+
+    /// The row's `sweep.csv` fields, in [`header`] order.
+    pub fn record(&self) -> Vec<String> {
+        let mut f = vec![self.id.to_string(), self.law.clone()];
+        f.extend(self.values.iter().map(|v| v.to_string()));
+        f.extend(self.kinds.iter().cloned());
+        f.extend([
+            self.feasible.to_string(),
+            self.infeasible_reason.clone(),
+            self.t_min_s.to_string(),
+            self.limits_v[0].to_string(),
+            self.limits_v[1].to_string(),
+        ]);
+        f.extend(self.metrics.to_fields());
+        f
+    }
+
+    /// Reads the fields written by [`record`](Self::record) under a header whose drawn columns are `names`;
+    /// the error names the column.
+    pub fn from_record(names: &[String], f: &[&str]) -> Result<Row, String> {
+        let n_values = names.len();
+        let n_fields = 2 + n_values + FEASIBILITY_COLUMNS.len() + METRIC_COLUMNS.len();
+        if f.len() != n_fields {
+            return Err(format!("{} fields, the header has {n_fields}", f.len()));
+        }
+        let id = f[0].parse::<u64>().map_err(|_| format!("column `id`: {:?}", f[0]))?;
+        let col = |i: usize| -> String {
+            if (2..2 + n_values).contains(&i) {
+                names[i - 2].clone()
+            } else {
+                FEASIBILITY_COLUMNS.get(i - 2 - n_values).map_or_else(String::new, |s| s.to_string())
+            }
+        };
+        let num = |i: usize| f[i].parse::<f64>().map_err(|_| format!("column `{}`: {:?}", col(i), f[i]));
+        let values = (2..2 + n_values).map(num).collect::<Result<Vec<_>, _>>()?;
+        let at = 2 + n_values;
+        let kinds = [f[at].to_string(), f[at + 1].to_string()];
+        let feasible = f[at + 2].parse::<bool>().map_err(|_| format!("column `feasible`: {:?}", f[at + 2]))?;
+        let metrics = Metrics::from_fields(&f[at + FEASIBILITY_COLUMNS.len()..])?;
+        Ok(Row {
+            id,
+            law: f[1].to_string(),
+            values,
+            kinds,
+            feasible,
+            infeasible_reason: f[at + 3].to_string(),
+            t_min_s: num(at + 4)?,
+            limits_v: [num(at + 5)?, num(at + 6)?],
+            metrics,
+        })
+    }
 }
 
 /// The columns between the drawn values and the metrics.
@@ -71,65 +162,129 @@ pub fn header(value_names: &[String]) -> Vec<String> {
     h
 }
 
-pub fn write_csv(path: &Path, value_names: &[String], rows: &[Row]) -> anyhow::Result<()> {
-    let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot create {}", path.display()))?;
-    w.write_record(header(value_names))?;
-    for r in rows {
-        let mut f = vec![r.id.to_string(), r.law.clone()];
-        f.extend(r.values.iter().map(|v| v.to_string()));
-        f.extend(r.kinds.iter().cloned());
-        f.extend([
-            r.feasible.to_string(),
-            r.infeasible_reason.clone(),
-            r.t_min_s.to_string(),
-            r.limits_v[0].to_string(),
-            r.limits_v[1].to_string(),
-        ]);
-        f.extend(r.metrics.to_fields());
-        w.write_record(&f)?;
+/// The drawn-value names of a `sweep.csv` header (the columns between `law` and the reference kinds).
+fn names_of_header(head: &[String]) -> Option<Vec<String>> {
+    let tail = FEASIBILITY_COLUMNS.len() + METRIC_COLUMNS.len();
+    if head.len() < 2 + tail || head[0] != "id" || head[1] != "law" {
+        return None;
     }
-    w.flush().with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    let names = head[2..head.len() - tail].to_vec();
+    (header(&names) == head).then_some(names)
 }
 
-/// Reads a `sweep.csv`; the error names the file, the line and the column.
-pub fn read_csv(path: &Path) -> anyhow::Result<(Vec<String>, Vec<Row>)> {
-    let mut r = csv::Reader::from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let head: Vec<String> = r.headers()?.iter().map(str::to_string).collect();
-    let (n_metrics, n_feas) = (METRIC_COLUMNS.len(), FEASIBILITY_COLUMNS.len());
-    if head.len() < 2 + n_feas + n_metrics || head[0] != "id" || head[1] != "law" {
-        bail!("{}: not a sweep.csv header", path.display());
+/// `sweep.csv` written row by row as the units (a scenario with a law) finish, in (id, law) order, flushed now and then, so a killed
+/// run leaves every row it wrote but the last, and a rerun resumes after them.
+pub struct CsvSink {
+    w: csv::Writer<std::fs::File>,
+    path: PathBuf,
+    last_flush: Instant,
+}
+
+impl CsvSink {
+    /// A new file with its header.
+    pub fn create(path: &Path, value_names: &[String]) -> anyhow::Result<CsvSink> {
+        let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let mut sink =
+            CsvSink { w: csv::Writer::from_writer(file), path: path.to_path_buf(), last_flush: Instant::now() };
+        sink.w.write_record(header(value_names)).with_context(|| format!("cannot write {}", path.display()))?;
+        Ok(sink)
     }
-    let n_values = head.len() - 2 - n_feas - n_metrics;
-    let names = head[2..2 + n_values].to_vec();
-    let mut rows = Vec::new();
-    for (line, rec) in r.records().enumerate() {
-        let rec = rec.with_context(|| format!("{}: line {}", path.display(), line + 2))?;
-        let bad = |what: String| anyhow::anyhow!("{}: line {}: {what}", path.display(), line + 2);
-        let f: Vec<&str> = rec.iter().collect();
-        if f.len() != head.len() {
-            return Err(bad(format!("{} fields, the header has {}", f.len(), head.len())));
+
+    /// Appends to a file that [`CsvSource::resume`] has cut after its last whole row.
+    pub fn append(path: &Path) -> anyhow::Result<CsvSink> {
+        let file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(path)
+            .with_context(|| format!("cannot append to {}", path.display()))?;
+        Ok(CsvSink { w: csv::Writer::from_writer(file), path: path.to_path_buf(), last_flush: Instant::now() })
+    }
+
+    pub fn write(&mut self, row: &Row) -> anyhow::Result<()> {
+        self.w.write_record(row.record()).with_context(|| format!("cannot write {}", self.path.display()))?;
+        if self.last_flush.elapsed().as_secs_f64() >= 1.0 {
+            self.flush()?;
         }
-        let id = f[0].parse::<u64>().map_err(|_| bad(format!("column `id`: {:?}", f[0])))?;
-        let num = |i: usize| f[i].parse::<f64>().map_err(|_| bad(format!("column `{}`: {:?}", head[i], f[i])));
-        let values = (2..2 + n_values).map(num).collect::<Result<Vec<_>, _>>()?;
-        let at = 2 + n_values;
-        let kinds = [f[at].to_string(), f[at + 1].to_string()];
-        let feasible = f[at + 2].parse::<bool>().map_err(|_| bad(format!("column `feasible`: {:?}", f[at + 2])))?;
-        let metrics = Metrics::from_fields(&f[at + n_feas..]).map_err(bad)?;
-        rows.push(Row {
-            id,
-            law: f[1].to_string(),
-            values,
-            kinds,
-            feasible,
-            infeasible_reason: f[at + 3].to_string(),
-            t_min_s: num(at + 4)?,
-            limits_v: [num(at + 5)?, num(at + 6)?],
-            metrics,
-        });
+        Ok(())
     }
-    Ok((names, rows))
+
+    pub fn flush(&mut self) -> anyhow::Result<()> {
+        self.last_flush = Instant::now();
+        self.w.flush().with_context(|| format!("cannot write {}", self.path.display()))
+    }
+}
+
+/// A `sweep.csv` read row by row; errors name the file, the line and the column.
+pub struct CsvSource {
+    r: csv::Reader<std::fs::File>,
+    path: PathBuf,
+    pub names: Vec<String>,
+    record: csv::StringRecord,
+    line: u64,
+}
+
+impl CsvSource {
+    pub fn open(path: &Path) -> anyhow::Result<CsvSource> {
+        let file = std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let mut r = csv::ReaderBuilder::new().flexible(true).from_reader(file);
+        let head: Vec<String> = r.headers()?.iter().map(str::to_string).collect();
+        let names = names_of_header(&head).with_context(|| format!("{}: not a sweep.csv header", path.display()))?;
+        Ok(CsvSource { r, path: path.to_path_buf(), names, record: csv::StringRecord::new(), line: 1 })
+    }
+
+    /// The next row, `None` at the end.
+    pub fn next_row(&mut self) -> anyhow::Result<Option<Row>> {
+        self.line += 1;
+        let bad = |line: u64, what: String| anyhow::anyhow!("{}: line {line}: {what}", self.path.display());
+        if !self.r.read_record(&mut self.record).map_err(|e| bad(self.line, e.to_string()))? {
+            return Ok(None);
+        }
+        let f: Vec<&str> = self.record.iter().collect();
+        Row::from_record(&self.names, &f).map(Some).map_err(|e| bad(self.line, e))
+    }
+
+    /// The whole rows of a killed run's `sweep.csv` whose (id, law) are `units` in order, each given to
+    /// `keep`; the file is cut after the last of them (a torn last line goes). Returns how many were kept, or an
+    /// error if the file holds other columns than `names`.
+    pub fn resume(
+        path: &Path,
+        names: &[String],
+        units: &[(u64, &str)],
+        mut keep: impl FnMut(Row),
+    ) -> anyhow::Result<usize> {
+        let mut src = CsvSource::open(path)?;
+        if src.names != names {
+            bail!("{}: columns differ from this campaign's", path.display());
+        }
+        let len = std::fs::metadata(path)?.len();
+        let mut end = src.r.position().byte();
+        let mut kept = 0;
+        while kept < units.len() {
+            let Ok(Some(row)) = src.next_row() else { break };
+            // A whole record ends with its newline; a torn last one may parse but has none.
+            let next = src.r.position().byte();
+            if (row.id, row.law.as_str()) != units[kept] || (next >= len && !ends_with_newline(path, next)?) {
+                break;
+            }
+            end = next;
+            kept += 1;
+            keep(row);
+        }
+        let file = std::fs::OpenOptions::new().write(true).open(path)?;
+        file.set_len(end).with_context(|| format!("cannot cut {}", path.display()))?;
+        Ok(kept)
+    }
+}
+
+fn ends_with_newline(path: &Path, end: u64) -> anyhow::Result<bool> {
+    use std::io::{Read, Seek, SeekFrom};
+    if end == 0 {
+        return Ok(false);
+    }
+    let mut f = std::fs::File::open(path)?;
+    f.seek(SeekFrom::Start(end - 1))?;
+    let mut b = [0u8; 1];
+    f.read_exact(&mut b)?;
+    Ok(b[0] == b'\n')
 }
 
 /// Nearest-rank quantiles of the finite values.
@@ -268,20 +423,19 @@ fn law_pos(spec: &Spec, law: &str) -> usize {
     spec.campaign.laws.iter().position(|l| l == law).unwrap_or(usize::MAX)
 }
 
-/// Writes sweep.csv, summary.json, the reproducers and (unless `no_plots`) the plots of `rows`.
-pub fn write_all(
+/// Writes summary.json, the reproducers and (unless `no_plots`) the plots of a campaign whose rows are
+/// `rows` in (id, law) order, as `sweep.csv` holds them. A function of the campaign and its rows only, so the
+/// merge of shards writes what the unsharded run writes.
+pub fn write_summary(
     dir: &Path,
     spec: &Spec,
-    campaign: &CampaignFile,
     names: &[String],
-    rows: &mut [Row],
+    rows: &[Row],
     interrupted: bool,
     no_plots: bool,
 ) -> anyhow::Result<Written> {
-    rows.sort_by_key(|r| (r.id, law_pos(spec, &r.law)));
+    debug_assert!(rows.windows(2).all(|w| (w[0].id, law_pos(spec, &w[0].law)) < (w[1].id, law_pos(spec, &w[1].law))));
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    std::fs::write(dir.join("campaign.json"), serde_json::to_string_pretty(campaign)? + "\n")?;
-    write_csv(&dir.join("sweep.csv"), names, rows)?;
     let scen_dir = dir.join("scenarios");
     if scen_dir.exists() {
         std::fs::remove_dir_all(&scen_dir).with_context(|| format!("cannot clear {}", scen_dir.display()))?;
