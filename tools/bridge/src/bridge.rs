@@ -154,13 +154,13 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             .wait()
             .map_err(|e| anyhow::anyhow!("cannot declare {}: {e}", key(&prefix, channel)))
     };
-    let mut pubs = Out::Zenoh(Publishers {
+    let mut pubs = Out::Zenoh(Box::new(Publishers {
         loop_: publisher("loop")?,
         timing: publisher("timing")?,
         plant: publisher("plant")?,
         events: publisher("events")?,
         status: publisher("status")?,
-    });
+    }));
     eprintln!(
         "turret bridge: {} -> turret/{prefix}/{{loop,timing,plant,events,status}} on {}",
         run_dir.display(),
@@ -279,7 +279,8 @@ struct Publishers<'a> {
 
 /// Where the bridge publishes: Zenoh, or the Foxglove WebSocket server.
 enum Out<'a> {
-    Zenoh(Publishers<'a>),
+    // Boxed: five Zenoh publishers are ~560 bytes against the Foxglove server's handle; one Out lives per bridge.
+    Zenoh(Box<Publishers<'a>>),
     Foxglove(FoxgloveOut),
 }
 
@@ -327,12 +328,13 @@ fn main_foxglove(
         None
     };
     let fox = FoxgloveOut::start(addr, config.rt.period_ns, set_run)?;
-    let rate_hz = Some(args.rate_hz.unwrap_or(FOXGLOVE_DEFAULT_HZ));
+    let hz = args.rate_hz.unwrap_or(FOXGLOVE_DEFAULT_HZ);
+    let rate_hz = Some(hz);
     eprintln!(
         "turret bridge: {} -> Foxglove WebSocket {} (topics /loop /timing /plant /events /status /log; {} Hz{})",
         run_dir.display(),
         fox.addr,
-        rate_hz.unwrap_or_default(),
+        hz,
         if args.foxglove_set { "; live keys as parameters, set through `turret set`" } else { "; read-only" }
     );
     if args.foxglove_set && !addr.ip().is_loopback() {
