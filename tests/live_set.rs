@@ -86,7 +86,8 @@ fn a_live_change_takes_effect_at_its_cycle_is_reported_and_replays_identically()
     let theta_d = |r: &turret_telemetry::TraceRow| r.theta_hat_rad[0] - r.x[0];
     assert!((theta_d(law_rows[first_after]) - 5.0).abs() < 1e-6, "theta1_d stepped at cycle {n}");
     for w in law_rows.windows(2) {
-        let rate = (theta_d(w[1]) - theta_d(w[0])).abs() / ((w[1].cycle - w[0].cycle) as f64 * 1e-3);
+        // Over the states' model times: a late cycle answers a newer state than the cycle count says.
+        let rate = (theta_d(w[1]) - theta_d(w[0])).abs() / (w[1].t_s - w[0].t_s);
         assert!(rate <= 6.0 + 1e-6, "theta1_d moves at {rate} rad/s at cycle {}", w[1].cycle);
     }
     let last = law_rows.last().expect("rows");
