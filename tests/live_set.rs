@@ -23,28 +23,6 @@ fn start_run(tmp: &TempDir, case: &str, extra: &[&str]) -> (Proc, std::path::Pat
     (Proc::spawn(&format!("turret-run-{case}"), cmd, tmp.path()), dir)
 }
 
-/// `turret set --run DIR ARGS...`, retried while the run's live service is not up yet.
-fn set_when_up(tmp: &TempDir, dir: &std::path::Path, args: &[&str]) -> Finished {
-    let mut all = vec!["set", "--run", dir.to_str().unwrap()];
-    all.extend(args);
-    let mut last = None;
-    let up = wait_for(Duration::from_secs(30), || {
-        let f = turret(tmp, "turret-set", &all);
-        let not_up = f.code() == Some(2) && f.stderr.contains("no such run");
-        last = Some(f);
-        !not_up
-    });
-    let f = last.expect("tried at least once");
-    assert!(up, "the run's live service never came up: {}", f.stderr);
-    f
-}
-
-/// "applied at cycle N (t = ...)" -> N.
-fn applied_cycle(stdout: &str) -> u64 {
-    let rest = stdout.split("applied at cycle ").nth(1).unwrap_or_else(|| panic!("no cycle in: {stdout}"));
-    rest.split_whitespace().next().and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("bad cycle in: {stdout}"))
-}
-
 #[test]
 fn a_live_change_takes_effect_at_its_cycle_is_reported_and_replays_identically() {
     let _rt = rt_lock();

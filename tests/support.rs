@@ -404,6 +404,31 @@ pub fn trace_rows_so_far(dir: &Path) -> Vec<TraceRow> {
     complete_lines(&dir.join("trace.csv")).iter().skip(1).filter_map(|l| TraceRow::parse_csv(l).ok()).collect()
 }
 
+/// `turret set --run DIR ARGS...`, retried while the run's live service is not up yet ("no such run": a run
+/// still starting); the first answer of a live controller is returned.
+pub fn set_when_up(tmp: &TempDir, dir: &Path, args: &[&str]) -> Finished {
+    let mut all = vec!["set", "--run", dir.to_str().expect("a UTF-8 run directory")];
+    all.extend(args);
+    let mut last = None;
+    let up = wait_for(Duration::from_secs(30), || {
+        let mut cmd = Command::new(turret_bin());
+        cmd.args(&all);
+        let f = run_to_end("turret-set", cmd, tmp.path(), Duration::from_secs(120));
+        let not_up = f.code() == Some(2) && f.stderr.contains("no such run");
+        last = Some(f);
+        !not_up
+    });
+    let f = last.expect("tried at least once");
+    assert!(up, "the run's live service never came up: {}", f.stderr);
+    f
+}
+
+/// `turret set`'s answer "applied at cycle N (t = ...)" -> N.
+pub fn applied_cycle(stdout: &str) -> u64 {
+    let rest = stdout.split("applied at cycle ").nth(1).unwrap_or_else(|| panic!("no cycle in: {stdout}"));
+    rest.split_whitespace().next().and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("bad cycle in: {stdout}"))
+}
+
 /// Waits until a running controller's trace holds at least `rows` rows: proof that the loop runs, where a fixed
 /// sleep would only hope so. Panics naming the process if it does not come within `timeout`.
 pub fn wait_for_trace_rows(p: &mut Proc, dir: &Path, rows: usize, timeout: Duration) {
