@@ -154,10 +154,8 @@ fn max_array_size() -> Option<u64> {
     })
 }
 
-pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
-    if args.k8s {
-        return k8s(args);
-    }
+/// The campaign of `args` and its shard count, checked alike for Slurm and Kubernetes before anything is written.
+fn campaign_and_shards(args: &SubmitArgs) -> anyhow::Result<(super::spec::Spec, u64, u64)> {
     let spec = load_spec(&args.campaign)?;
     let count = spec.campaign.count;
     let n = args.shards;
@@ -167,6 +165,14 @@ pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
     if n > count {
         return Err(usage(format!("--shards {n}: more shards than the campaign's {count} scenarios (some empty)")));
     }
+    Ok((spec, count, n))
+}
+
+pub fn submit(args: &SubmitArgs) -> anyhow::Result<()> {
+    if args.k8s {
+        return k8s(args);
+    }
+    let (spec, count, n) = campaign_and_shards(args)?;
     let cwd = std::env::current_dir().context("no current directory")?;
     let dir = cwd.join(&args.out);
     let dir_text = dir.to_str().ok_or_else(|| usage(format!("--out {}: not UTF-8", dir.display())))?.to_string();
@@ -314,15 +320,7 @@ fn flow(items: &[String]) -> String {
 /// `submit --k8s`: the manifests of an Indexed Job (pod I runs shard I into the shared claim, the campaign
 /// file from a ConfigMap) and of the merge Job, written into DIR/k8s after the same checks as for Slurm.
 fn k8s(args: &SubmitArgs) -> anyhow::Result<()> {
-    let spec = load_spec(&args.campaign)?;
-    let count = spec.campaign.count;
-    let n = args.shards;
-    if n == 0 {
-        return Err(usage("--shards 0: must be >= 1".into()));
-    }
-    if n > count {
-        return Err(usage(format!("--shards {n}: more shards than the campaign's {count} scenarios (some empty)")));
-    }
+    let (spec, count, n) = campaign_and_shards(args)?;
     let image = args.image.as_deref().unwrap_or_default();
     let last = image.rsplit('/').next().unwrap_or(image);
     if !image.contains('@') && (!last.contains(':') || last.ends_with(":latest")) {
