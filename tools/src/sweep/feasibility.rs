@@ -4,18 +4,19 @@
 //! get there. Pure: no I/O, no simulation, nothing of the law under test.
 //!
 //! Per axis, two needs in volts (docs/robustness.md, "Feasibility"):
-//! - hold: what the actuator must deliver while the axis sits within the tolerance of its reference: for the
-//!   barrel, gravity 0.5 m2 g r2 |cos th2| at the most favourable angle within bound_rad + the road amplitude
-//!   of the reference (the largest such over the reference's range in the judged window); for both axes the
-//!   disturbance bound (Section VI's torques at their amplitudes) and, for a reference that moves by more
-//!   than the tolerance, the inertia (and the turret's back-EMF and friction) of the part of its motion the
-//!   tolerance does not absorb;
-//! - reach: the smallest limit with which the time-optimal (bang-bang) move of a double integrator, with the
-//!   most favourable acceleration the limit allows ((gain U + every helping torque at its peak) / the least
-//!   inertia over all angles), enters the tolerance band of the reference by settle_s, slowly enough to stay
-//!   in it. Friction and back-EMF only slow a move and are left out, so this is a true lower bound on the
-//!   time for the decoupled axis; the Coriolis and centrifugal coupling (zero at rest, quadratic in the
-//!   rates) is left out too.
+//! - hold: what the actuator must deliver to keep the axis on its reference: for the barrel, gravity
+//!   0.5 m2 g r2 |cos th2| at the joint angle the reference asks (theta_d - road, the largest over the judged
+//!   window); for both axes the disturbance bound (Section VI's torques at their amplitudes) and, for a
+//!   reference that moves by more than the tolerance, the inertia (and the turret's back-EMF and friction) of
+//!   the part of its motion the tolerance does not absorb. The tolerance is the outcome's allowance for
+//!   error, not a place to park: a barrel whose band happens to hold the vertical is still held at its target;
+//! - reach: the smallest limit with which the axis, with the most favourable force the limit allows (gain U
+//!   plus every helping torque at its peak) on the least inertia over all angles, can enter the tolerance band
+//!   of the reference by settle_s: the larger of two lower bounds, the time-optimal (bang-bang) move of a
+//!   double integrator that arrives slowly enough to stay in the band, and, for the turret, the distance its
+//!   back-EMF and friction let it cover at all (first-order speed limit, accelerating all the way). Both are
+//!   true lower bounds for the decoupled axis; the Coriolis and centrifugal coupling (zero at rest, quadratic
+//!   in the rates) is left out.
 //!
 //! A scenario is feasible when both limits are at least both needs; `t_min_s` is the bound with the drawn
 //! limits (the larger of the two axes).
@@ -148,15 +149,51 @@ fn approach(axis: &Axis, lo: f64, hi: f64, w: f64) -> (f64, f64, f64) {
     }
 }
 
-/// Time-optimal lower bound on entering (and being able to stay in) the band with limit `u_max_v`.
+/// Lower bound on the time a damped inertia (force `f_nm`, inertia `j`, damping `c`, from velocity `v0`
+/// towards the target) needs to cover `d`, accelerating all the way: x(t) = v_inf t + (v0 - v_inf) tau
+/// (1 - exp(-t / tau)), tau = j / c, v_inf = f / c, is the farthest any admissible force gets in t. 0 when
+/// `c <= 0` (no damping: no bound beyond the double integrator's).
+pub fn damped_reach_time_s(d: f64, v0: f64, f_nm: f64, j: f64, c: f64) -> f64 {
+    if d <= 0.0 || c.is_nan() || c <= 0.0 || f_nm == f64::INFINITY {
+        return 0.0;
+    }
+    let (tau, v_inf) = (j / c, f_nm / c);
+    let x = |t: f64| v_inf * t + (v0 - v_inf) * tau * (1.0 - (-t / tau).exp());
+    // x falls while v < 0, then rises to v_inf: one crossing of d, found by bisection.
+    let mut hi = tau.max(1e-3);
+    while x(hi) < d {
+        hi *= 2.0;
+        if !hi.is_finite() || hi > 1e12 {
+            return f64::INFINITY;
+        }
+    }
+    let mut lo = 0.0;
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if x(mid) >= d {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+        if hi - lo <= 1e-12 * hi {
+            break;
+        }
+    }
+    hi
+}
+
+/// Lower bound on entering (and being able to stay in) the band with limit `u_max_v`: the larger of the
+/// undamped time-optimal move and the damped speed limit.
 pub fn t_min_s(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, u_max_v: f64) -> f64 {
     let w = bound_rad + axis.road_rad;
     let (d, v0, width) = approach(axis, lo, hi, w);
     if d <= 0.0 {
         return 0.0;
     }
-    let a = (axis.gain_nm_per_v * u_max_v.max(0.0) + axis.disturbance_nm + axis.gravity_nm) / axis.inertia_min_kg_m2;
-    bang_bang_time_s(d, v0, a, (2.0 * a * width).sqrt())
+    let f_nm = axis.gain_nm_per_v * u_max_v.max(0.0) + axis.disturbance_nm + axis.gravity_nm;
+    let a = f_nm / axis.inertia_min_kg_m2;
+    let undamped = bang_bang_time_s(d, v0, a, (2.0 * a * width).sqrt());
+    undamped.max(damped_reach_time_s(d, v0, f_nm, axis.inertia_min_kg_m2, axis.damping_min_nm_s))
 }
 
 /// The smallest limit with which [`t_min_s`] is at most `window_s` (bisection; returns the upper end, so the
@@ -186,17 +223,6 @@ pub fn reach_need_v(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, window_s: f64
         }
     }
     hi_v
-}
-
-/// The smallest |cos| within `w` of `r` (0 when the band holds a zero of cos).
-fn min_abs_cos_within(r: f64, w: f64) -> f64 {
-    use std::f64::consts::{FRAC_PI_2, PI};
-    // Zeros of cos at pi/2 + k pi: is one within [r - w, r + w]?
-    let k = ((r - w - FRAC_PI_2) / PI).ceil();
-    if FRAC_PI_2 + k * PI <= r + w {
-        return 0.0;
-    }
-    (r - w).cos().abs().min((r + w).cos().abs())
 }
 
 /// The two axes of a configuration's truth plant.
@@ -248,20 +274,28 @@ pub fn axes(config: &Config) -> [Axis; 2] {
 }
 
 /// What one axis needs of its actuator to meet the outcome from `settle_s` to `duration_s`.
-pub fn axis_need(axis: &Axis, r: &Reference, settle_s: f64, duration_s: f64, bound_rad: f64) -> Need {
+pub fn axis_need(
+    axis: &Axis,
+    r: &Reference,
+    road: &turret_config::Sinusoid,
+    settle_s: f64,
+    duration_s: f64,
+    bound_rad: f64,
+) -> Need {
     let n = (((duration_s - settle_s) / REF_STEP_S).ceil() as usize).max(1);
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     let mut motion_nm: f64 = 0.0;
     let mut gravity_frac: f64 = 0.0;
-    let w = bound_rad + axis.road_rad;
     for i in 0..=n {
         let t = (settle_s + i as f64 * REF_STEP_S).min(duration_s);
         let s = r.eval(t);
+        // Base-space reference = joint + road: gravity acts on the joint angle the reference asks.
+        let joint_rad = s.theta_d_rad - road.eval3(t)[0];
         lo = lo.min(s.theta_d_rad);
         hi = hi.max(s.theta_d_rad);
         motion_nm = motion_nm
             .max((axis.inertia_min_kg_m2 * s.theta_d_ddot_rad_s2 + axis.damping_min_nm_s * s.theta_d_dot_rad_s).abs());
-        gravity_frac = gravity_frac.max(min_abs_cos_within(s.theta_d_rad, w));
+        gravity_frac = gravity_frac.max(joint_rad.cos().abs());
     }
     // The tolerance absorbs a motion of half-range up to bound_rad; beyond it, the rest must be followed.
     let half = 0.5 * (hi - lo);
@@ -274,8 +308,10 @@ pub fn axis_need(axis: &Axis, r: &Reference, settle_s: f64, duration_s: f64, bou
 pub fn needs(config: &Config) -> [Need; 2] {
     let ax = axes(config);
     let o = &config.outcome;
-    let refs = [config.scenario.reference1, config.scenario.reference2];
-    [0, 1].map(|i| axis_need(&ax[i], &refs[i], o.settle_s, config.run.duration_s, o.bound_rad))
+    let s = &config.scenario;
+    let refs = [s.reference1, s.reference2];
+    let roads = [s.road1, s.road2];
+    [0, 1].map(|i| axis_need(&ax[i], &refs[i], &roads[i], o.settle_s, config.run.duration_s, o.bound_rad))
 }
 
 /// The verdict of a configuration with its limits `controller.um_max_v`, `uc_max_v` (unlimited when
@@ -434,10 +470,51 @@ mod tests {
     }
 
     #[test]
-    fn min_abs_cos_within_finds_zeros_and_ends() {
-        assert_eq!(min_abs_cos_within(1.5, 0.1), 0.0);
-        assert!((min_abs_cos_within(0.0, 0.5) - 0.5f64.cos()).abs() < 1e-15);
-        assert!((min_abs_cos_within(5.0, 0.1) - 4.9f64.cos().abs()).abs() < 1e-15);
-        assert_eq!(min_abs_cos_within(-1.6, 0.1), 0.0);
+    fn a_tolerance_band_that_holds_the_vertical_does_not_excuse_holding_the_target() {
+        // Target 5.24 rad (cos = 0.5) with the vertical 3 pi / 2 = 4.71 rad within bound + road: the barrel must
+        // still be held at the target, half of gravity's peak (~1.35e5 V), not parked at the vertical (~0 V).
+        let mut c = section_vi(1e9, 1e9);
+        c.scenario.reference2 = Reference::Constant { value_rad: 5.24 };
+        c.scenario.theta_hat0_rad[1] = 5.24;
+        c.outcome.bound_rad = 0.5;
+        c.scenario.road2.enabled = false;
+        let need = needs(&c)[1].hold_v;
+        let level = {
+            let mut l = c.clone();
+            l.scenario.reference2 = Reference::Constant { value_rad: 0.0 };
+            needs(&l)[1].hold_v
+        };
+        assert!((need / level - 5.24f64.cos()).abs() < 0.01, "{need} V vs level {level} V");
+    }
+
+    #[test]
+    fn back_emf_bounds_the_turret_s_reach() {
+        // A damped inertia can never outrun f / c: covering d takes longer than d / v_inf, and the bound
+        // tends to it for a long move; without damping it is no bound at all.
+        let (f, j, c) = (100.0, 10.0, 50.0);
+        let v_inf = f / c;
+        let t = damped_reach_time_s(100.0, 0.0, f, j, c);
+        assert!(t > 100.0 / v_inf && t < 100.0 / v_inf + j / c + 1e-9, "{t}");
+        assert_eq!(damped_reach_time_s(100.0, 0.0, f, j, 0.0), 0.0);
+        // A simulated move under that force (accelerating all the way) covers d no sooner.
+        let (mut x, mut v, mut s) = (0.0f64, 0.0f64, 0.0f64);
+        let dt = 1e-5;
+        while x < 100.0 {
+            v += (f - c * v) / j * dt;
+            x += v * dt;
+            s += dt;
+        }
+        assert!(s >= t - 1e-3, "simulated {s} < bound {t}");
+        // Moving away first costs time.
+        assert!(damped_reach_time_s(100.0, -1.0, f, j, c) > t);
+        // On the Section VI turret the back-EMF, not the inertia, binds a long move: 15 rad at 300 V.
+        let c = section_vi(300.0, 1e9);
+        let ax = axes(&c)[0];
+        let undamped = {
+            let mut a = ax;
+            a.damping_min_nm_s = 0.0;
+            t_min_s(&a, 15.0, 15.0, 0.5, 300.0)
+        };
+        assert!(t_min_s(&ax, 15.0, 15.0, 0.5, 300.0) > undamped);
     }
 }
