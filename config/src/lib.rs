@@ -361,6 +361,13 @@ pub struct ArcSatConfig {
     /// Fraction of each actuator limit the shaped reference's nominal compensation may use (half for
     /// acceleration, half for rate); the rest is the feedback's budget. In (0, 1).
     pub shaping_budget_frac: f64,
+    /// Fraction of each actuator limit the compensation may never take: when the desired motion (a road the
+    /// turret cannot counter, a reference beyond the limit) asks more, the compensation is cut to
+    /// (1 - frac) x limit, so the feedback always keeps this much to hold the error. In (0, 1).
+    pub feedback_reserve_frac: f64,
+    /// Fraction of the feedback's acceleration (its budget times the input gain) the sliding surface's braking
+    /// curve asks for beyond its linear zone (the proximate time-optimal surface; docs/arc-sat.md). In (0, 1].
+    pub surface_accel_frac: f64,
 }
 
 impl Default for ArcSatConfig {
@@ -372,7 +379,9 @@ impl Default for ArcSatConfig {
             k_alpha_per_rad: 2.0,
             theta_max_frac: [0.25, 0.25],
             gamma_theta_per_s2: [200.0, 200.0],
-            shaping_budget_frac: 0.5,
+            shaping_budget_frac: 0.75,
+            feedback_reserve_frac: 0.25,
+            surface_accel_frac: 0.5,
         }
     }
 }

@@ -201,6 +201,14 @@ fn arc_sat(k: &crate::ControllerConfig) -> Result<(), ConfigError> {
     if !(f > 0.0 && f < 1.0) {
         return Err(err("controller.arc_sat.shaping_budget_frac", f, "must be in (0, 1)"));
     }
+    let r = a.feedback_reserve_frac;
+    if !(r > 0.0 && r < 1.0) {
+        return Err(err("controller.arc_sat.feedback_reserve_frac", r, "must be in (0, 1)"));
+    }
+    let q = a.surface_accel_frac;
+    if !(q > 0.0 && q <= 1.0) {
+        return Err(err("controller.arc_sat.surface_accel_frac", q, "must be in (0, 1]"));
+    }
     if k.reference_shaping == crate::ReferenceShaping::On && !matches!(k.law, crate::Law::Arc | crate::Law::ArcSat) {
         return Err(err(
             "controller.reference_shaping",

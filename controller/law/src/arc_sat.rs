@@ -6,8 +6,11 @@
 //! Per axis i (turret 1, barrel 2), with x_i'' = f_i(x) + B_i(theta_2) u_i + Delta_i:
 //! - u_a,i = -f_i(x_d) / B_i(x_d): the nominal model evaluated on the desired state of the next hold interval,
 //!   bounded a priori by the generator's limits (and cut to the actuator limit if the limit cannot hold it).
-//! - u_i = sat_U(u_a,i - theta-hat_i / B_i + u_s,i), u_s,i = -g_i s_i / B_i, s_i = e_i' + lambda_i e_i on the
-//!   state predicted one period ahead (the one-sample delay), g_i = min(k_s,i (1 + alpha-hat), lambda_cap).
+//! - u_i = sat_U(c_i + u_s,i), c_i = u_a,i - theta-hat_i / B_i cut to (1 - reserve) U (the feedback always
+//!   keeps `feedback_reserve_frac` of the limit), u_s,i = -g_i s_i / B_i saturated to what c_i leaves,
+//!   g_i = min(k_s,i (1 + alpha-hat), lambda_cap), on the state predicted one period ahead (the one-sample
+//!   delay); s_i = e_i' + phi_i(e_i) with phi_i = lambda_i e_i near 0 and, beyond, the braking curve
+//!   sqrt(2 a_i |e_i|) of the acceleration a_i the feedback's budget can give (proximate time-optimal servo).
 //! - theta-hat_i' = Proj(gamma_i s~_i), alpha-hat' = Proj(k_alpha sum |s~_i| - k2 alpha-hat), with
 //!   s~_i = s_i - s_Delta,i and s_Delta,i' = -g_i s_Delta,i + B_i (u_i - u_unsat,i) the part of s_i the clipping caused.
 //!
@@ -36,6 +39,8 @@ pub struct ArcSatLaw {
     theta_max_frac: [f64; 2],
     gamma_theta: [f64; 2],
     shaping_budget_frac: f64,
+    feedback_reserve_frac: f64,
+    surface_accel_frac: f64,
     /// The actuator budget [Um, Uc] the generator's limits come from (um_max_v, uc_max_v).
     budget_v: [f64; 2],
     /// Some(limits) when the actuators saturate (`controller.saturate`).
@@ -88,6 +93,8 @@ impl ArcSatLaw {
             theta_max_frac: a.theta_max_frac,
             gamma_theta: a.gamma_theta_per_s2,
             shaping_budget_frac: a.shaping_budget_frac,
+            feedback_reserve_frac: a.feedback_reserve_frac,
+            surface_accel_frac: a.surface_accel_frac,
             budget_v,
             saturation_v: c.saturate.then_some(budget_v),
             theta_hat: [0.0; 2],
@@ -159,18 +166,6 @@ impl ArcSatLaw {
         let now = self.model.terms(m, &r_now);
         let b = [now.b12, now.b22];
         let x_ddot = self.model.predict_x_ddot(&now, self.u_prev_v);
-        // Predicted base-space state at t_k+1 (the command acts from then on: the one-sample delay), with the
-        // estimated disturbance; errors against r_k+1.
-        let mut s = [0.0; 2];
-        let mut e_next = [0.0; 2];
-        for i in 0..2 {
-            // x_i'' is relative to r_k's acceleration; the base-space acceleration adds it back.
-            let acc = x_ddot[i] + r_now[i].theta_d_ddot_rad_s2 + self.theta_hat[i];
-            let th = theta_hat_rad[i] + t * theta_hat_dot[i] + 0.5 * t * t * acc;
-            let thd = theta_hat_dot[i] + t * acc;
-            e_next[i] = th - r_next[i].theta_d_rad;
-            s[i] = (thd - r_next[i].theta_d_dot_rad_s) + self.lambda_per_s[i] * e_next[i];
-        }
 
         // Desired compensation: the nominal model on the desired state of the next interval (the measured road).
         let mut md = *m;
@@ -180,6 +175,33 @@ impl ArcSatLaw {
         }
         let des = self.model.terms(&md, &r_next);
         let u_a = [-des.drift12 / des.b12, -des.drift22 / des.b22];
+        // With limits, the compensation never takes the feedback's reserve: a desired motion the actuator
+        // cannot carry (the road's acceleration on the turret, say) is followed as far as it can be, and the
+        // feedback keeps the budget to hold the error (without it, the feedback would be left nothing and the
+        // loop would run open).
+        let mut comp = [0.0; 2];
+        let mut accel_fb = [f64::INFINITY; 2];
+        for i in 0..2 {
+            comp[i] = u_a[i] - self.theta_hat[i] / b[i];
+            if let Some(limit) = self.saturation_v {
+                let cap = (1.0 - self.feedback_reserve_frac) * limit[i];
+                comp[i] = comp[i].clamp(-cap, cap);
+                accel_fb[i] = self.surface_accel_frac * b[i].abs() * (limit[i] - comp[i].abs());
+            }
+        }
+
+        // Predicted base-space state at t_k+1 (the command acts from then on: the one-sample delay), with the
+        // estimated disturbance; errors against r_k+1, and the sliding variable on them.
+        let mut s = [0.0; 2];
+        let mut e_next = [0.0; 2];
+        for i in 0..2 {
+            // x_i'' is relative to r_k's acceleration; the base-space acceleration adds it back.
+            let acc = x_ddot[i] + r_now[i].theta_d_ddot_rad_s2 + self.theta_hat[i];
+            let th = theta_hat_rad[i] + t * theta_hat_dot[i] + 0.5 * t * t * acc;
+            let thd = theta_hat_dot[i] + t * acc;
+            e_next[i] = th - r_next[i].theta_d_rad;
+            s[i] = (thd - r_next[i].theta_d_dot_rad_s) + surface(e_next[i], self.lambda_per_s[i], accel_fb[i]);
+        }
 
         let mut flags = 0;
         let mut u_v = [0.0; 2];
@@ -191,17 +213,14 @@ impl ArcSatLaw {
                 gain[i] = self.lambda_cap_per_s;
                 flags |= flags::GAIN_CAPPED;
             }
-            let comp = u_a[i] - self.theta_hat[i] / b[i];
             let u_s = -gain[i] * s[i] / b[i];
-            u_unsat[i] = comp + u_s;
+            u_unsat[i] = u_a[i] - self.theta_hat[i] / b[i] + u_s;
             u_v[i] = match self.saturation_v {
                 Some(limit) => {
                     let l = limit[i];
-                    // The compensation first, cut to the limit only when the limit cannot carry it; the robust
-                    // feedback then gets the budget that is left, on either side.
-                    let comp = comp.clamp(-l, l);
-                    // (The outer clamp only absorbs the rounding of comp + (l - comp).)
-                    let u = (comp + u_s.clamp(-l - comp, l - comp)).clamp(-l, l);
+                    // The robust feedback gets the budget the compensation left, on either side. (The outer
+                    // clamp only absorbs the rounding of comp + (l - comp).)
+                    let u = (comp[i] + u_s.clamp(-l - comp[i], l - comp[i])).clamp(-l, l);
                     if u != u_unsat[i] {
                         flags |= flags::SATURATED;
                     }
@@ -230,6 +249,18 @@ impl ArcSatLaw {
         let command = Command { u_v, alpha_hat, x: now.x, theta_hat_rad, flags, reference: r_now };
         (ArcSatOutput { command, alpha_hat_next, theta_hat: next.theta_hat }, next)
     }
+}
+
+/// The sliding surface's position term phi(e): lambda e in the linear zone |e| <= e_l = a / (2 lambda^2),
+/// and beyond it sign(e) (sqrt(2 a |e|) - a / (2 lambda)), the braking curve of acceleration `a`, joined with
+/// value and slope continuous (Workman's proximate time-optimal servo). Held at s = 0 the error then decays
+/// along a curve the feedback's acceleration can follow, instead of the line e' = -lambda e that a saturated
+/// actuator cannot follow from a large error (which turns the loop into a limit cycle). `a` infinite (no
+/// limits) is the line everywhere.
+#[inline]
+pub fn surface(e: f64, lambda: f64, a: f64) -> f64 {
+    let e_l = a / (2.0 * lambda * lambda);
+    if e.abs() <= e_l { lambda * e } else { e.signum() * ((2.0 * a * e.abs()).sqrt() - a / (2.0 * lambda)) }
 }
 
 /// alpha-hat advanced by `rate` over `t` and projected into [0, alpha_max): growth is scaled by the room left,

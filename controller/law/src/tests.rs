@@ -191,7 +191,7 @@ fn hostile_measurement(c: &Config, k: u64) -> Measurement {
     let mut m = initial_measurement(c);
     m.t_s = t;
     m.theta_rad = [-20.0 + (3.0 * t).sin(), 40.0 * (0.7 * t).cos()];
-    m.theta_dot_rad_s = [50.0 * (5.0 * t).sin(), -30.0 * (2.0 * t).cos()];
+    m.theta_dot_rad_s = [200.0 * (5.0 * t).sin(), -150.0 * (2.0 * t).cos()];
     m.theta_bar_ddot_rad_s2 = [(9.0 * t).sin(), (4.0 * t).cos()];
     m
 }
@@ -272,4 +272,47 @@ fn the_shaped_arc_law_takes_its_errors_against_the_generated_reference() {
     let m = initial_measurement(&c);
     assert_eq!(shaped.update(&m).unwrap().x, [0.0; 4]);
     assert_eq!(plain.update(&m).unwrap().x[0], 5.0);
+}
+
+#[test]
+fn the_sliding_surface_is_the_line_near_zero_and_the_braking_curve_beyond() {
+    let (lambda, a) = (10.0, 2.0);
+    let e_l = a / (2.0 * lambda * lambda);
+    // Linear zone, and the line everywhere without a limit.
+    assert_eq!(arc_sat::surface(0.5 * e_l, lambda, a), lambda * 0.5 * e_l);
+    assert_eq!(arc_sat::surface(-7.0, lambda, f64::INFINITY), -70.0);
+    // Value and slope continuous at the joint.
+    let h = 1e-9;
+    let (below, above) = (arc_sat::surface(e_l - h, lambda, a), arc_sat::surface(e_l + h, lambda, a));
+    assert!((above - below).abs() < 1e-7, "{below} {above}");
+    let slope = (arc_sat::surface(e_l + 2.0 * h, lambda, a) - above) / h;
+    assert!((slope - lambda).abs() < 1e-3 * lambda, "slope {slope}");
+    // Beyond, held at s = 0 the rate is the braking curve's: e' = -sqrt(2 a e) + a / (2 lambda), odd in e.
+    let e = 3.0;
+    assert!((arc_sat::surface(e, lambda, a) - ((2.0 * a * e).sqrt() - a / (2.0 * lambda))).abs() < 1e-12);
+    assert_eq!(arc_sat::surface(-e, lambda, a), -arc_sat::surface(e, lambda, a));
+    // No budget left: no position term, the feedback only damps.
+    assert_eq!(arc_sat::surface(3.0, lambda, 0.0), 0.0);
+}
+
+#[test]
+fn arc_sat_compensation_never_takes_the_feedback_reserve() {
+    // A road the turret cannot counter asks a compensation far beyond the limit; the feedback must still
+    // have its reserve on both sides: the command follows the error, not the road alone.
+    let c = arc_sat_config(true);
+    let reserve = c.controller.arc_sat.feedback_reserve_frac * c.controller.um_max_v;
+    let mut commands = Vec::new();
+    for offset_rad in [-0.1, 0.1] {
+        let mut ctl = SampledController::new(&c).unwrap();
+        let mut m = initial_measurement(&c);
+        // Seed the generator at the measured state, then offset the turret by a small error.
+        ctl.update(&m).unwrap();
+        m.t_s = 1e-3;
+        // ~2e4 V of road compensation (the turret's ~1.5e5 kg m^2 behind 37 N m/V), 7x the limit.
+        m.theta_bar_ddot_rad_s2 = [5.0, 0.0];
+        m.theta_rad[0] += offset_rad;
+        commands.push(ctl.update(&m).unwrap().u_v[0]);
+    }
+    assert!(commands.iter().all(|u| u.abs() <= c.controller.um_max_v), "{commands:?}");
+    assert!(commands[0] - commands[1] >= 1.9 * reserve, "feedback swing {commands:?} below 2 x {reserve}");
 }
