@@ -40,6 +40,9 @@ enum Notice {
 
 /// The server and its channels.
 pub struct FoxgloveOut {
+    /// Owned here for the server's life: the server and the channels hold only weak references to their
+    /// context, and a client whose context has gone is never added as a sink, so it is advertised nothing.
+    _ctx: Arc<Context>,
     server: Option<WebSocketServerHandle>,
     /// One per entry of `CHANNELS`.
     channels: Vec<Arc<RawChannel>>,
@@ -90,7 +93,7 @@ impl FoxgloveOut {
             .start_blocking()
             .map_err(|e| anyhow::anyhow!("cannot start the Foxglove WebSocket server on {addr}: {e}"))?;
         let addr = format!("ws://{}:{}", addr.ip(), handle.port());
-        Ok(Self { server: Some(handle), channels, log, period_ns, notices, newest_ns: 0, addr })
+        Ok(Self { _ctx: ctx, server: Some(handle), channels, log, period_ns, notices, newest_ns: 0, addr })
     }
 
     /// Message `msg` (JSON) on channel `channel` (an entry of `CHANNELS`) about model time `t_s`.
@@ -221,7 +224,8 @@ fn turret_set(run_dir: &Path, args: &[String]) -> (bool, String) {
     match std::process::Command::new(turret_exe()).arg("set").arg("--run").arg(run_dir).args(args).output() {
         Ok(out) => {
             let said = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-            let said = said.trim().replace("turret set: error: ", "");
+            // `turret` prefixes its errors with "turret: error: "; the status names the command already.
+            let said = said.trim().replace("turret: error: ", "");
             (out.status.success(), said)
         }
         Err(e) => (false, format!("cannot run {}: {e}", turret_exe().display())),
