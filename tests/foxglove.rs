@@ -118,7 +118,7 @@ fn foxglove_clients_see_the_trace_and_cost_the_run_nothing_and_live_changes_go_t
     );
     let dir = tmp.join("run");
     let mut run_cmd = Command::new(turret_bin());
-    run_cmd.args(["run", "--no-plots", "--duration", "8", "--config"]).arg(&cfg).arg("--out").arg(&dir);
+    run_cmd.args(["run", "--no-plots", "--duration", "10", "--config"]).arg(&cfg).arg("--out").arg(&dir);
     let mut run = Proc::spawn("turret-run", run_cmd, tmp.path());
     wait_for_trace_rows(&mut run, &dir, 1, PATIENCE);
 
