@@ -173,6 +173,9 @@ fn foxglove_clients_see_the_trace_and_cost_the_run_nothing_and_live_changes_go_t
     }
     let stall_out = lines(&stall.stdout());
     assert!(!events(&stall_out, "stalled").is_empty(), "the stalling client never stalled:\n{}", stall.stdout());
+    // Its messages waited for it meanwhile (in the kernel's buffers and the server's queue): the stall was real.
+    let resumed = events(&stall_out, "resumed");
+    assert!(resumed.first().is_some_and(|r| r["received"].as_u64() > Some(0)), "{}", stall.stdout());
     let drop_out = lines(&drop.stdout());
     assert!(!events(&drop_out, "dropped").is_empty(), "the client never dropped:\n{}", drop.stdout());
 

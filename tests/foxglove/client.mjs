@@ -2,7 +2,8 @@
 // (npm @foxglove/ws-protocol, FoxgloveClient) over npm ws, under Node. Prints one JSON line per event.
 //
 //   node client.mjs subscribe URL SECONDS     every channel; ends at the final /status (state not "running")
-//   node client.mjs stall URL SECONDS         subscribes to every channel, then stops reading its socket
+//   node client.mjs stall URL SECONDS         subscribes to every channel, then stops reading its socket; after
+//                                             SECONDS reads again for 1 s and says how many messages came
 //   node client.mjs drop URL SECONDS          subscribes; after 100 messages drops the TCP connection, no close
 //   node client.mjs set URL SECONDS JSON      getParameters, then setParameters(JSON: [{name, value}, ...]);
 //                                             ends once the answer's status and values are both in (the
@@ -41,7 +42,17 @@ const finish = (code) => {
   // process.exit once stdout (a file) has taken everything written.
   process.stdout.write("", () => process.exit(code));
 };
+let received = 0;
 setTimeout(() => {
+  if (mode === "stall" && !done) {
+    // The stall was real only if data was waiting: read what the kernel and the server kept for us.
+    ws._socket.resume();
+    setTimeout(() => {
+      out({ event: "resumed", received });
+      finish(0);
+    }, 1000);
+    return;
+  }
   out({ event: "timeout" });
   // The subscriber and a set have an end of their own to reach (the run's final status; the answer).
   finish(mode === "subscribe" || mode === "set" ? 1 : 0);
@@ -124,7 +135,6 @@ function run() {
       out({ event: "stalled" });
     }
   });
-  let received = 0;
   client.on("message", (m) => {
     received += 1;
     if (mode === "drop" && received === 100) {
