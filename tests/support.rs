@@ -26,8 +26,16 @@ pub fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ has a parent").to_path_buf()
 }
 
-/// Where the release binaries are: `$CARGO_TARGET_DIR/release` or `<root>/target/release`.
+/// Where the release binaries are: beside the running test binary, else `$CARGO_TARGET_DIR/release` or
+/// `<root>/target/release`.
 pub fn release_dir() -> PathBuf {
+    // The test binary itself sits in <target>/release/deps/: its grandparent is the release directory whatever
+    // set the target directory (CARGO_TARGET_DIR, `build.target-dir` in a cargo config, --target-dir).
+    if let Some(dir) = std::env::current_exe().ok().and_then(|exe| Some(exe.parent()?.parent()?.to_path_buf())) {
+        if dir.file_name().is_some_and(|n| n == "release") {
+            return dir;
+        }
+    }
     let target =
         std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| workspace_root().join("target"));
     let target = if target.is_absolute() { target } else { workspace_root().join(target) };
