@@ -238,14 +238,15 @@ fn a_refused_step_changes_nothing() {
         }
         last = exploding.state();
     }
-    assert_eq!(outcome, Err(PlantError::NonFiniteState));
+    assert!(matches!(outcome, Err(PlantError::NonFiniteState(_))), "{outcome:?}");
     assert_eq!(exploding.state(), last);
 }
 
 #[test]
 fn plant_errors_say_what_was_refused_and_the_period_is_the_configured_one() {
     assert!(PlantError::NonFiniteInput.to_string().contains("non-finite input"));
-    assert!(PlantError::NonFiniteState.to_string().contains("non-finite state"));
+    let barrel = PlantError::NonFiniteState(turret_physics::Quantity::Th2Dot).to_string();
+    assert!(barrel.contains("non-finite state") && barrel.contains("th2_dot"), "{barrel}");
     let mut c = Config::default();
     c.rt.period_ns = 250_000;
     let plant = Plant::new(&c);

@@ -27,16 +27,56 @@ pub use physics::{Linkage, Params};
 pub enum PlantError {
     /// The commanded voltage was NaN or infinite; the step was not taken.
     NonFiniteInput,
-    /// The integration produced a non-finite state; the step was not taken.
-    NonFiniteState,
+    /// The integration produced a non-finite state (the first such component of z); the step was not taken.
+    NonFiniteState(Quantity),
+}
+
+/// A component of the joint state z = [th1, th1', th2, th2'], to name what diverged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Quantity {
+    /// th1, the turret angle.
+    Th1,
+    /// th1', the turret rate.
+    Th1Dot,
+    /// th2, the barrel angle.
+    Th2,
+    /// th2', the barrel rate.
+    Th2Dot,
+}
+
+impl Quantity {
+    /// z's components in their order.
+    pub const ALL: [Quantity; 4] = [Quantity::Th1, Quantity::Th1Dot, Quantity::Th2, Quantity::Th2Dot];
+
+    /// The short name used in faults and summaries (`th1`, `th1_dot`, `th2`, `th2_dot`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Quantity::Th1 => "th1",
+            Quantity::Th1Dot => "th1_dot",
+            Quantity::Th2 => "th2",
+            Quantity::Th2Dot => "th2_dot",
+        }
+    }
+
+    /// What it is, in words.
+    pub fn meaning(self) -> &'static str {
+        match self {
+            Quantity::Th1 => "turret angle",
+            Quantity::Th1Dot => "turret rate",
+            Quantity::Th2 => "barrel angle",
+            Quantity::Th2Dot => "barrel rate",
+        }
+    }
 }
 
 impl fmt::Display for PlantError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            PlantError::NonFiniteInput => "non-finite input voltage refused",
-            PlantError::NonFiniteState => "integration produced a non-finite state",
-        })
+        match self {
+            PlantError::NonFiniteInput => f.write_str("non-finite input voltage refused"),
+            PlantError::NonFiniteState(q) => {
+                write!(f, "integration produced a non-finite state ({}, the {})", q.name(), q.meaning())
+            }
+        }
     }
 }
 
@@ -144,8 +184,8 @@ impl Plant {
         for i in 0..4 {
             next[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
-        if !next.iter().all(|v| v.is_finite()) {
-            return Err(PlantError::NonFiniteState);
+        if let Some(i) = next.iter().position(|v| !v.is_finite()) {
+            return Err(PlantError::NonFiniteState(Quantity::ALL[i]));
         }
         self.z = next;
         self.steps += 1;

@@ -45,7 +45,7 @@ fn huge_input_gives_an_error_not_a_nan_state() {
             break;
         }
     }
-    assert_eq!(outcome, Err(PlantError::NonFiniteState));
+    assert!(matches!(outcome, Err(PlantError::NonFiniteState(_))), "{outcome:?}");
     assert!(p.state().iter().all(|v| v.is_finite()));
 }
 

@@ -76,5 +76,10 @@ pub fn law_error(t_s: f64, cycle: u64, e: LawError, theta_rad: &[f64; 2], theta_
 }
 
 pub fn plant_error(t_s: f64, cycle: u64, e: PlantError, u_v: [f64; 2]) -> Divergence {
-    div(t_s, cycle, "plant state", format!("the plant integration failed ({e}) under u = {u_v:?} V"))
+    // The component of the plant's state that overflowed, as plant-emu names it.
+    let quantity = match e {
+        PlantError::NonFiniteState(q) => q.name(),
+        PlantError::NonFiniteInput => "plant input",
+    };
+    div(t_s, cycle, quantity, format!("the plant integration failed ({e}) under u = {u_v:?} V"))
 }
