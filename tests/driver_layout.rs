@@ -47,7 +47,7 @@ fn rust_layout() -> Vec<(String, String, usize, usize)> {
 
 fn parse(text: &str) -> Vec<(String, String, usize, usize)> {
     text.lines()
-        .filter(|l| !l.starts_with('#'))
+        .filter(|l| !l.starts_with('#') && !l.starts_with("flag "))
         .map(|l| {
             let p: Vec<&str> = l.split_whitespace().collect();
             assert_eq!(p.len(), 4, "bad line {l:?}");
@@ -58,6 +58,34 @@ fn parse(text: &str) -> Vec<(String, String, usize, usize)> {
 
 fn meta(text: &str) -> Vec<String> {
     text.lines().filter(|l| l.starts_with('#')).map(str::to_string).collect()
+}
+
+/// The `flag NAME VALUE` lines: the flag bits as the foreign side defines them.
+fn flag_lines(text: &str) -> Vec<(String, u32)> {
+    text.lines()
+        .filter_map(|l| l.strip_prefix("flag "))
+        .map(|l| {
+            let (name, v) = l.split_once(' ').unwrap_or_else(|| panic!("bad flag line {l:?}"));
+            (name.to_string(), v.parse().unwrap_or_else(|e| panic!("bad flag value in {l:?}: {e}")))
+        })
+        .collect()
+}
+
+/// Every state and command flag bit of the wire, by the names the C header and the Python kit give them.
+fn expected_flags() -> Vec<(String, u32)> {
+    use ipc_types::{command_flags as c, state_flags as s};
+    [
+        ("STATE_FROZEN", s::FROZEN),
+        ("STATE_ROUND_TRIP_VALID", s::ROUND_TRIP_VALID),
+        ("STATE_SAFE_APPLIED", s::SAFE_APPLIED),
+        ("STATE_LOCKSTEP", s::LOCKSTEP),
+        ("STATE_DIVERGED", s::DIVERGED),
+        ("COMMAND_END_OF_RUN", c::END_OF_RUN),
+        ("COMMAND_SAFE_COMMAND", c::SAFE_COMMAND),
+    ]
+    .into_iter()
+    .map(|(n, v)| (n.to_string(), v))
+    .collect()
 }
 
 fn expected_meta() -> Vec<String> {
@@ -91,6 +119,9 @@ fn c_header_offsets_and_sizes_equal_the_rust_layout() {
     for (tag, c_struct) in [("state", "TurretStateSample"), ("command", "TurretCommandSample")] {
         src.push_str(&format!("printf(\"{tag} <sizeof> 0 %zu\\n\", sizeof({c_struct}));\n"));
     }
+    for (name, _) in expected_flags() {
+        src.push_str(&format!("printf(\"flag {name} %u\\n\", (unsigned)TURRET_{name});\n"));
+    }
     src.push_str("return 0;\n}\n");
     let exe = compile_c(&tmp, "layout", "c11", &src);
     let run = Command::new(&exe).output().unwrap();
@@ -98,6 +129,7 @@ fn c_header_offsets_and_sizes_equal_the_rust_layout() {
     let text = String::from_utf8(run.stdout).unwrap();
     assert_eq!(meta(&text), expected_meta(), "versions or type names of the C header differ");
     assert_eq!(parse(&text), rust_layout(), "the C header's layout differs from ipc-types'");
+    assert_eq!(flag_lines(&text), expected_flags(), "the C header's flag bits differ from ipc-types'");
 }
 
 #[test]
@@ -116,10 +148,13 @@ for tag, cls in (("state", t.StateSample), ("command", t.CommandSample)):
         print(tag, name, f.offset, f.size)
 for tag, cls in (("state", t.StateSample), ("command", t.CommandSample)):
     print(tag, "<sizeof>", 0, ctypes.sizeof(cls))
+for name in sys.argv[1:]:
+    print("flag", name, getattr(t, name))
 "##;
     let out = Command::new("python3")
         .arg("-c")
         .arg(script)
+        .args(expected_flags().into_iter().map(|(n, _)| n))
         .env("PYTHONPATH", &kit)
         .output()
         .unwrap_or_else(|e| panic!("cannot run python3: {e}"));
@@ -127,6 +162,7 @@ for tag, cls in (("state", t.StateSample), ("command", t.CommandSample)):
     let text = String::from_utf8(out.stdout).unwrap();
     assert_eq!(meta(&text), expected_meta(), "versions or type names of the Python kit differ");
     assert_eq!(parse(&text), rust_layout(), "the Python kit's ctypes layout differs from ipc-types'");
+    assert_eq!(flag_lines(&text), expected_flags(), "the Python kit's flag bits differ from ipc-types'");
 }
 
 /// The C life lock's layout and segment path are the Rust ones, for prefixes with every kind of character.

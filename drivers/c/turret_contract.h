@@ -25,6 +25,7 @@
 #define TURRET_STATE_ROUND_TRIP_VALID (1u << 1)  /* round_trip_ns holds the previous command's round trip */
 #define TURRET_STATE_SAFE_APPLIED (1u << 2)      /* the driver's watchdog fired: it applies its safe command */
 #define TURRET_STATE_LOCKSTEP (1u << 3)          /* lock-step: no clocks, stamps are model time */
+#define TURRET_STATE_DIVERGED (1u << 4)          /* the last finite state of a diverged plant: it stops */
 
 /* TurretCommandSample.flags */
 #define TURRET_COMMAND_END_OF_RUN (1u << 0)   /* the run is over: apply the safe state and stop */

@@ -31,6 +31,7 @@ STATE_FROZEN = 1 << 0
 STATE_ROUND_TRIP_VALID = 1 << 1
 STATE_SAFE_APPLIED = 1 << 2
 STATE_LOCKSTEP = 1 << 3
+STATE_DIVERGED = 1 << 4  # the last finite state of a diverged plant: it stops (docs/driver-contract.md)
 # CommandSample.flags
 COMMAND_END_OF_RUN = 1 << 0
 COMMAND_SAFE_COMMAND = 1 << 1

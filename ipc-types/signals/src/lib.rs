@@ -100,6 +100,10 @@ pub mod state_flags {
     pub const SAFE_APPLIED: u32 = 1 << 2;
     /// Lock-step mode: no clocks, timestamps are model time.
     pub const LOCKSTEP: u32 = 1 << 3;
+    /// The plant's integration diverged: this is its last finite state (step and model time frozen there),
+    /// the plant applies its safe command and stops once the controller answers END_OF_RUN (or after its
+    /// watchdog window). Never set on a state with a non-finite field.
+    pub const DIVERGED: u32 = 1 << 4;
 }
 
 /// Command flag bits (`CommandSample::flags` on the wire).
