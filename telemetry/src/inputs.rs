@@ -46,6 +46,9 @@ pub mod input {
     /// A new state stamped after the instant the controller polled: refused on a clock the replay does not
     /// have, so the verdict is recorded as an input.
     pub const FUTURE_STATE: u8 = 2;
+    /// A new state the plant flagged DIVERGED (its last finite state): answered with the safe command, the law
+    /// not run, and the run ends.
+    pub const DIVERGED_STATE: u8 = 3;
     /// The low bits hold the kind above; the high bits are the watchdog's other two inputs (version 2).
     pub const KIND_MASK: u8 = 0x0f;
     /// The controller's own period was late or skipped, so it is no evidence of the plant's silence.
@@ -72,6 +75,8 @@ pub mod verdict {
     pub const FUTURE_STAMP: u8 = 6;
     /// No new state (a stale cycle).
     pub const NO_STATE: u8 = 7;
+    /// The plant diverged (a state flagged DIVERGED): the safe command published, the law not run.
+    pub const PLANT_DIVERGED: u8 = 8;
 
     /// The verdict in words, for replay's reports.
     pub fn name(v: u8) -> &'static str {
@@ -84,6 +89,7 @@ pub mod verdict {
             OLD_SEQ => "rejected: old sequence number",
             FUTURE_STAMP => "rejected: future stamp",
             NO_STATE => "no state",
+            PLANT_DIVERGED => "plant diverged: safe command",
             _ => "unknown verdict",
         }
     }

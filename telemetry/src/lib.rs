@@ -22,8 +22,10 @@ pub mod summary;
 pub mod trace;
 
 pub use fault_log::FaultLog;
-pub use status::{ExitReason, ProcessStatus, SERVICE_PREFIX_FILE, run_service_prefix, status_file_name};
-pub use summary::{AlphaSummary, FaultEvent, MetricSummary, RtSettings, Summary, TrackingSummary};
+pub use status::{
+    DIVERGED_EXIT_CODE, ExitReason, ProcessStatus, SERVICE_PREFIX_FILE, run_service_prefix, status_file_name,
+};
+pub use summary::{AlphaSummary, EndCause, FaultEvent, MetricSummary, RtSettings, Summary, TrackingSummary};
 pub use trace::{
     Decimation, TRACE_HEADER, TraceOptions, TraceRow, TraceStats, TraceTail, TraceWriter, estimated_row_bytes, flags,
 };

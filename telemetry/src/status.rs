@@ -44,7 +44,7 @@ pub struct ProcessStatus {
     /// Its faults and events, in order (the first and latest of each end when there were many).
     pub faults: Vec<FaultEvent>,
     /// Why the process stopped: an [`ExitReason`] in its text form (`completed`, `signal SIGTERM`, `peer lost`,
-    /// `max duration`, `error: ...`); [`ProcessStatus::exit_reason`] reads it back.
+    /// `max duration`, `plant diverged`, `error: ...`); [`ProcessStatus::exit_reason`] reads it back.
     pub exit: String,
 }
 
@@ -72,22 +72,26 @@ pub enum ExitReason {
     PeerLost,
     /// The plant reached its wall-time limit (--max-duration-s).
     MaxDuration,
-    /// A failure, in words (e.g. `divergence`, or why writing the outputs failed).
+    /// The plant's integration diverged and the run ended in the safe state (exit code 4 of both processes):
+    /// the plant published its last finite state flagged DIVERGED, the controller answered with its safe
+    /// command and END_OF_RUN (docs/faults.md).
+    PlantDiverged,
+    /// A failure, in words (e.g. why writing the outputs failed).
     Error(String),
 }
 
-impl ExitReason {
-    /// The integration produced a non-finite state (the plant's error exit).
-    pub fn divergence() -> ExitReason {
-        ExitReason::Error("divergence".into())
-    }
+/// The exit code of a controller or plant-emu whose run ended on the plant's divergence
+/// ([`ExitReason::PlantDiverged`]): distinct from 0 (completed), 1 (failure), 2 (refusal), 3 (peer loss).
+pub const DIVERGED_EXIT_CODE: u8 = 4;
 
+impl ExitReason {
     /// The reason written as `text`; None for a text no process writes.
     pub fn parse(text: &str) -> Option<ExitReason> {
         Some(match text {
             "completed" => ExitReason::Completed,
             "peer lost" => ExitReason::PeerLost,
             "max duration" => ExitReason::MaxDuration,
+            "plant diverged" => ExitReason::PlantDiverged,
             _ => {
                 if let Some(sig) = text.strip_prefix("signal ") {
                     ExitReason::Signal(sig.to_string())
@@ -106,6 +110,7 @@ impl std::fmt::Display for ExitReason {
             ExitReason::Signal(name) => write!(f, "signal {name}"),
             ExitReason::PeerLost => f.write_str("peer lost"),
             ExitReason::MaxDuration => f.write_str("max duration"),
+            ExitReason::PlantDiverged => f.write_str("plant diverged"),
             ExitReason::Error(e) => write!(f, "error: {e}"),
         }
     }
@@ -122,11 +127,12 @@ mod tests {
             ExitReason::Signal("SIGTERM".into()),
             ExitReason::PeerLost,
             ExitReason::MaxDuration,
-            ExitReason::divergence(),
+            ExitReason::PlantDiverged,
+            ExitReason::Error("cannot write trace.csv".into()),
         ] {
             assert_eq!(ExitReason::parse(&r.to_string()), Some(r));
         }
-        assert_eq!(ExitReason::divergence().to_string(), "error: divergence");
+        assert_eq!(ExitReason::PlantDiverged.to_string(), "plant diverged");
         assert_eq!(ExitReason::parse("exploded"), None);
     }
 }

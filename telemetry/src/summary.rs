@@ -59,6 +59,10 @@ pub struct Summary {
     /// Events, not faults: a clean run with changes still reports no faults.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub events: Vec<FaultEvent>,
+    /// What ended the run before its end, if anything did: today a divergence (the plant's, in `turret run`; any,
+    /// in `turret sim`), with its time, cycle and the quantity that diverged. None for a run that ran to its end.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ended_by: Option<EndCause>,
     /// Offline simulator speed, simulated seconds per wall second.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sim_speed: Option<f64>,
@@ -178,6 +182,58 @@ pub struct FaultEvent {
     pub detail: String,
 }
 
+/// What ended a run early (`summary.json`'s `ended_by`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EndCause {
+    /// The fault kind that ended it: `divergence`.
+    pub kind: String,
+    /// Model time, s: of the last finite state for a plant's divergence.
+    pub t_s: f64,
+    /// The cycle (the plant's step of its last finite state, for its divergence; the row, in `turret sim`).
+    pub cycle: u64,
+    /// What diverged, e.g. `th2_dot` (the plant's state component) or `u_m` (in `turret sim`), when known.
+    pub quantity: Option<String>,
+    /// The fault's words.
+    pub detail: String,
+}
+
+/// The start of the detail of plant-emu's `divergence` fault: `<quantity> (<meaning>) not finite`, so that the
+/// quantity is read back ([`EndCause::of_divergence`]) from the one place that writes it.
+pub fn plant_divergence_detail(quantity: &str, meaning: &str, rest: &str) -> String {
+    format!("{quantity} ({meaning}) not finite {rest}")
+}
+
+impl EndCause {
+    /// The divergence among a process's faults: the plant's `divergence` (naming the quantity), else the
+    /// controller's `plant_diverged`.
+    pub fn of_divergence(faults: &[FaultEvent]) -> Option<EndCause> {
+        if let Some(f) = faults.iter().find(|f| f.kind == "divergence") {
+            let quantity = f.detail.split_once(" (").map(|(q, _)| q.to_string()).filter(|q| !q.contains(' '));
+            return Some(EndCause {
+                kind: f.kind.clone(),
+                t_s: f.t_s,
+                cycle: f.cycle,
+                quantity,
+                detail: f.detail.clone(),
+            });
+        }
+        let f = faults.iter().find(|f| f.kind == "plant_diverged")?;
+        Some(EndCause {
+            kind: "divergence".into(),
+            t_s: f.t_s,
+            cycle: f.cycle,
+            quantity: None,
+            detail: f.detail.clone(),
+        })
+    }
+}
+
+impl std::fmt::Display for EndCause {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} at t = {} s (cycle {}): {}", self.kind, self.t_s, self.cycle, self.detail)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -194,5 +250,23 @@ mod tests {
         let back: Summary = serde_json::from_str(&json).unwrap();
         assert!(back.alpha_hat.max.is_nan() && back.tracking.e1_final.is_nan());
         assert_eq!(back.tracking.s_e1, 0.0);
+        assert!(!json.contains("ended_by"), "a run that ran to its end has no ended_by: {json}");
+    }
+
+    #[test]
+    fn the_divergence_that_ended_a_run_names_its_quantity_from_the_plant_s_fault() {
+        let fault = |kind: &str, cycle: u64, detail: String| FaultEvent { t_s: 0.25, cycle, kind: kind.into(), detail };
+        let plant = fault("divergence", 250, plant_divergence_detail("th2_dot", "barrel rate", "after this step"));
+        let controller = fault("plant_diverged", 251, "the plant diverged after step 250".into());
+        let e = EndCause::of_divergence(&[controller.clone(), plant]).unwrap();
+        assert_eq!(
+            (e.kind.as_str(), e.t_s, e.cycle, e.quantity.as_deref()),
+            ("divergence", 0.25, 250, Some("th2_dot"))
+        );
+        assert_eq!(e.detail, "th2_dot (barrel rate) not finite after this step");
+        // The controller's alone: no quantity (the wire does not carry it).
+        let e = EndCause::of_divergence(&[controller]).unwrap();
+        assert_eq!((e.cycle, e.quantity), (251, None));
+        assert_eq!(EndCause::of_divergence(&[fault("peer_loss", 3, "gone".into())]), None);
     }
 }

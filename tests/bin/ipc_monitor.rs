@@ -4,7 +4,8 @@
 //! the last command arrived.
 //!
 //! Output (`--out FILE`): `kind,seq,flags,u_m,u_c` with kind `state` (seq = state seq, flags = state flags,
-//! u = applied voltages) or `command` (seq = answers_seq, flags = command flags, u = commanded voltages).
+//! u = applied voltages) or `command` (seq = answers_seq, flags = command flags, u = commanded voltages); a
+//! state line goes on with `step,t_s,th1,th2,th1_dot,th2_dot` (what the plant published of its state).
 
 use clap::Parser;
 use ipc_types::{
@@ -54,7 +55,7 @@ fn run(args: Args) -> Result<(), String> {
     let command_sub = create_subscriber(&commands, &command_name).map_err(|e| e.to_string())?;
     let file = std::fs::File::create(&args.out).map_err(|e| format!("cannot create {}: {e}", args.out.display()))?;
     let mut out = std::io::BufWriter::new(file);
-    let _ = writeln!(out, "kind,seq,flags,u_m,u_c");
+    let _ = writeln!(out, "kind,seq,flags,u_m,u_c,step,t_s,th1,th2,th1_dot,th2_dot");
     eprintln!("ipc-monitor: watching `{state_name}` and `{command_name}`");
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -63,7 +64,20 @@ fn run(args: Args) -> Result<(), String> {
     let mut polls = 0u64;
     while !stop.load(Ordering::Relaxed) && started.elapsed() < limit {
         while let Ok(Some(s)) = state_sub.receive() {
-            let _ = writeln!(out, "state,{},{},{},{}", s.seq, s.flags, s.applied_u_v[0], s.applied_u_v[1]);
+            let _ = writeln!(
+                out,
+                "state,{},{},{},{},{},{},{},{},{},{}",
+                s.seq,
+                s.flags,
+                s.applied_u_v[0],
+                s.applied_u_v[1],
+                s.step,
+                s.t_s,
+                s.theta_rad[0],
+                s.theta_rad[1],
+                s.theta_dot_rad_s[0],
+                s.theta_dot_rad_s[1]
+            );
         }
         while let Ok(Some(c)) = command_sub.receive() {
             let _ = writeln!(out, "command,{},{},{},{}", c.answers_seq, c.flags, c.u_v[0], c.u_v[1]);

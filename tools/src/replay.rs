@@ -137,7 +137,13 @@ impl Replayer {
         }
         let alpha_hat_start = self.law.alpha_hat();
         let safe = turret_law::safe_command();
-        let (verdict, flags, u_v) = if kind == input::NONE {
+        let diverged = kind == input::DIVERGED_STATE && self.last_seq.is_none_or(|l| r.seq > l);
+        let (verdict, flags, u_v) = if diverged {
+            // The plant's last finite state flagged DIVERGED: the safe command, the law not run (the cycle's rule).
+            self.last_seq = Some(r.seq);
+            self.last_u_v = safe;
+            (verdict::PLANT_DIVERGED, flags::SAFE_COMMAND, safe)
+        } else if kind == input::NONE {
             let mut f = flags::STALE_INPUT;
             if self.watchdog.is_lost() {
                 f |= flags::SAFE_COMMAND;

@@ -290,6 +290,16 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
         faults.extend(p.faults.iter().cloned());
         events.extend(p.events.iter().cloned());
     }
+    // A run the plant's divergence ended (either status says so): the plant's fault names what diverged.
+    let diverged = run.status.values().any(|s| s.exit_reason() == Some(turret_telemetry::ExitReason::PlantDiverged));
+    let ended_by = if diverged {
+        ["plant", "controller"]
+            .iter()
+            .filter_map(|p| run.status.get(*p))
+            .find_map(|s| turret_telemetry::EndCause::of_divergence(&s.faults))
+    } else {
+        prev.and_then(|p| p.ended_by.clone())
+    };
     events.sort_by_key(|e| e.cycle);
     faults.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
 
@@ -321,6 +331,7 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
         rt,
         faults,
         events,
+        ended_by,
         sim_speed: prev.and_then(|p| p.sim_speed),
     };
 

@@ -65,9 +65,20 @@ pub fn verdict(s: &Summary, worst: Option<&CycleEvent>) -> String {
     } else {
         format!("alpha-hat LEFT its bound [0, {}]: range [{}, {}]", fmt_g(a.bound, 4), fmt_g(a.min, 4), fmt_g(a.max, 4))
     };
+    // A run ended early says so first: its figures cover only the part before the end.
+    let ended = match &s.ended_by {
+        Some(e) => format!(
+            "ENDED EARLY by {} at t={} s (cycle {}{}); ",
+            e.kind,
+            fmt_g(e.t_s, 6),
+            e.cycle,
+            e.quantity.as_ref().map_or_else(String::new, |q| format!(", {q}"))
+        ),
+        None => String::new(),
+    };
     if s.source != "run" {
         let what = if s.source == "sim" { "simulated" } else { "lock-step" };
-        return format!("{what}: {} cycles of {}, no clock and no deadline; {alpha}", s.cycles, s.law);
+        return format!("{ended}{what}: {} cycles of {}, no clock and no deadline; {alpha}", s.cycles, s.law);
     }
     let met = s.cycles.saturating_sub(s.deadline_misses);
     let worst = match (worst, s.metrics.get("response_time")) {
@@ -77,7 +88,7 @@ pub fn verdict(s: &Summary, worst: Option<&CycleEvent>) -> String {
         (_, Some(m)) if m.count > 0 => format!("worst response {} (histogram max)", fmt_ns(m.max)),
         _ => "no response times recorded".to_string(),
     };
-    format!("deadline met in {met}/{} cycles ({}); {worst}; {alpha}", s.cycles, pct(met, s.cycles))
+    format!("{ended}deadline met in {met}/{} cycles ({}); {worst}; {alpha}", s.cycles, pct(met, s.cycles))
 }
 
 /// Per metric: significant digits, bucket width at p99 and at max, origin of the figures.
@@ -275,6 +286,9 @@ pub fn render_report(r: &Report) -> String {
     );
     for (p, e) in &r.process_exit {
         let _ = writeln!(out, "  {p} exit: {e}");
+    }
+    if let Some(e) = &s.ended_by {
+        let _ = writeln!(out, "  ended by: {e}");
     }
     let _ = writeln!(out);
     let res = |name: &str| {

@@ -25,6 +25,9 @@ const CONNECT_TIMEOUT_S: f64 = 5.0;
 const STOP_GRACE: Duration = Duration::from_secs(5);
 /// After the controller ended, how long the plant gets to see END_OF_RUN and stop by itself.
 const PLANT_END_GRACE: Duration = Duration::from_secs(2);
+/// After the plant ended on its divergence (exit 4), how long the controller gets to take the DIVERGED state
+/// and end by itself (it does within a period or two; a controller that does not is stopped).
+const CONTROLLER_DIVERGED_GRACE: Duration = Duration::from_secs(3);
 
 use turret_rt::cli::LawArg;
 
@@ -35,8 +38,9 @@ use turret_rt::cli::LawArg;
     then summary.json, report.txt and plots.\n\n\
     The two binaries are looked up next to this executable (build them with \
     `cargo build --release --workspace --bins`). SIGINT/SIGTERM are forwarded to both; they stop cleanly and \
-    the report is still written, naming the fault. Exit 0 only if both processes completed the run, \
-    1 otherwise, 2 for a refused configuration.\n\n\
+    the report is still written, naming the fault. A plant that diverges ends the run in the safe state \
+    (both processes exit 4, summary.json's ended_by names the divergence). Exit 0 only if both processes \
+    completed the run, 1 otherwise, 2 for a refused configuration.\n\n\
     Before anything is written: a --out DIR that already holds a run is refused unless --overwrite; the \
     output is estimated and refused when it does not fit the free space (--no-trace and --decimate N \
     write less); the two cores are reserved (/tmp/turret-cores/cpu<N>.lock), and a run whose cores \
@@ -530,6 +534,8 @@ fn supervise(
     let mut forwarded = false;
     let mut last_status = Instant::now();
     let mut controller_ended_at: Option<Instant> = None;
+    let mut plant_diverged_at: Option<Instant> = None;
+    let diverged = |st: &ExitStatus| st.code() == Some(i32::from(turret_telemetry::DIVERGED_EXIT_CODE));
 
     loop {
         if out.controller.is_none() {
@@ -541,6 +547,11 @@ fn supervise(
         if out.plant.is_none() {
             out.plant = plant.try_wait().ok().flatten();
             if let Some(st) = out.plant
+                && diverged(&st)
+            {
+                // The plant's safe stop: the controller has been told (DIVERGED) and ends by itself.
+                plant_diverged_at = Some(Instant::now());
+            } else if let Some(st) = out.plant
                 && !st.success()
                 && out.controller.is_none()
             {
@@ -567,6 +578,14 @@ fn supervise(
         }
         if forwarded && started.elapsed() > limit + STOP_GRACE {
             break;
+        }
+        if let Some(t) = plant_diverged_at
+            && out.controller.is_none()
+            && t.elapsed() > CONTROLLER_DIVERGED_GRACE
+        {
+            errln!("turret: {plant_name} diverged and stopped, but the controller did not end; stopping it");
+            out.interventions.push(format!("the controller had to be stopped after {plant_name} diverged"));
+            out.controller = stop(controller, "controller");
         }
         if let Some(t) = controller_ended_at
             && out.plant.is_none()
@@ -648,32 +667,55 @@ struct Verdict {
 fn judge(dir: &Path, out: &Outcome, stopped_by: Option<Signal>, plant_name: &str) -> Verdict {
     let mut problems = out.interventions.clone();
     let mut refused = None;
+    // The divergence, named once from the first status that records it (the plant's names what diverged).
+    let mut divergence = None;
     if let Some(s) = stopped_by {
         problems.push(format!("stopped by {s}"));
     }
     for (name, process, st) in [(plant_name, "plant", out.plant), ("controller", "controller", out.controller)] {
+        let path = dir.join(status_file_name(process));
+        let status = std::fs::read_to_string(&path)
+            .map_err(|e| e.to_string())
+            .and_then(|s| serde_json::from_str::<ProcessStatus>(&s).map_err(|e| format!("unreadable: {e}")));
+        // Exit 4 with the status saying so is the divergence's safe stop, named once below, not a failure.
+        let diverged = status.as_ref().is_ok_and(|s| s.exit_reason() == Some(ExitReason::PlantDiverged));
         match st {
             Some(st) if st.code() == Some(2) => {
                 refused.get_or_insert(format!("{name} refused to start (exit 2): see its message above"));
             }
+            Some(st) if diverged && st.code() == Some(i32::from(turret_telemetry::DIVERGED_EXIT_CODE)) => {}
             Some(st) if !st.success() => problems.push(format!("{name} {}", describe(st))),
             Some(_) => {}
             None => problems.push(format!("{name}: exit status unknown")),
         }
-        let path = dir.join(status_file_name(process));
-        match std::fs::read_to_string(&path)
-            .map_err(|e| e.to_string())
-            .and_then(|s| serde_json::from_str::<ProcessStatus>(&s).map_err(|e| format!("unreadable: {e}")))
-        {
+        match status {
             Ok(status) if status.exit_reason() == Some(ExitReason::Completed) => {}
+            Ok(status) if diverged => {
+                divergence.get_or_insert_with(|| divergence_problem(&status));
+            }
             Ok(status) => problems.push(format!("{name} stopped: {}", status.exit)),
             // A driver in plant-emu's place need not write a status file (docs/driver-contract.md).
             Err(_) if process == "plant" && plant_name != "plant-emu" && !path.exists() => {}
             Err(e) => problems.push(format!("{}: {e}", path.display())),
         }
     }
+    problems.extend(divergence);
     problems.dedup();
     Verdict { refused, problems }
+}
+
+/// The divergence as the verdict names it, from the fault the process recorded (the plant's names what
+/// diverged).
+fn divergence_problem(status: &ProcessStatus) -> String {
+    match turret_telemetry::EndCause::of_divergence(&status.faults) {
+        Some(e) => format!(
+            "the plant diverged at t = {} s (step {}){}, the run ended in the safe state",
+            e.t_s,
+            e.cycle,
+            e.quantity.map_or_else(String::new, |q| format!(": {q} not finite"))
+        ),
+        None => "the plant diverged, the run ended in the safe state".to_string(),
+    }
 }
 
 /// The report step (summary.json, report.txt, plots): the text to print, and whether every input was sound.

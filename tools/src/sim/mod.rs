@@ -428,6 +428,13 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
             .iter()
             .map(|d| FaultEvent { t_s: d.t_s, cycle: d.cycle, kind: "divergence".to_string(), detail: d.to_string() })
             .collect(),
+        ended_by: divergence.as_ref().map(|d| turret_telemetry::EndCause {
+            kind: "divergence".into(),
+            t_s: d.t_s,
+            cycle: d.cycle,
+            quantity: Some(d.quantity.clone()),
+            detail: d.to_string(),
+        }),
         sim_speed: Some(simulated_s / wall_s.max(1e-9)),
         events,
         ..Default::default()

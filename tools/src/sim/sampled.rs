@@ -92,6 +92,9 @@ pub struct SampledRun {
     cycles: u64,
     /// A plant failure after the last good row, reported by the next call.
     pending: Option<Divergence>,
+    /// Before it, the row of the cycle that answers the plant's DIVERGED state (its last finite state) with the
+    /// safe command, as the real-time controller's last cycle does, and its input record.
+    diverged_row: Option<(TraceRow, CycleRecord)>,
     done: bool,
     /// The configuration's scheduled change sets (the controller's and replay's `Schedule`).
     schedule: Schedule,
@@ -122,6 +125,7 @@ pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<S
         cycle: 0,
         cycles: config.run.cycles(config.rt.period_ns),
         pending: None,
+        diverged_row: None,
         done: false,
         schedule,
         last_input: CycleRecord::default(),
@@ -139,6 +143,10 @@ impl Iterator for SampledRun {
     type Item = Result<TraceRow, Divergence>;
 
     fn next(&mut self) -> Option<Self::Item> {
+        if let Some((row, record)) = self.diverged_row.take() {
+            self.last_input = record;
+            return Some(Ok(row));
+        }
         if let Some(d) = self.pending.take() {
             self.done = true;
             return Some(Err(d));
@@ -212,8 +220,11 @@ impl Iterator for SampledRun {
                 }
             };
             if let Err(e) = self.plant.step(applied) {
-                // Row k is sound; the failure belongs to the interval after it and ends the run next call.
+                // Row k is sound; the failure belongs to the interval after it and ends the run: next call the
+                // cycle that answers the plant's DIVERGED state (its last finite state, the measurement of row
+                // k) with the safe command, then the divergence.
                 self.pending = Some(plant_error(m.t_s + self.plant.period_s(), k + 1, e, applied));
+                self.diverged_row = Some(self.diverged_row(&m, &row, k + 1));
             }
         }
         Some(Ok(row))
@@ -233,6 +244,36 @@ impl SampledRun {
             None => {}
         }
         self.held_v
+    }
+
+    /// Cycle `k` answering the plant's DIVERGED state, its last finite state `m` (that of row k - 1,
+    /// `previous`): the real-time controller's rule, the safe command on the previous row's model data at the
+    /// state's time, the law not run. Its input record as the controller writes it (seq k:
+    /// lock-step's DIVERGED state follows state k - 1).
+    fn diverged_row(&self, m: &Measurement, previous: &TraceRow, k: u64) -> (TraceRow, CycleRecord) {
+        let alpha_hat = self.controller.alpha_hat();
+        let row = TraceRow {
+            t_s: m.t_s,
+            u_v: turret_law::safe_command(),
+            alpha_hat,
+            cycle: k,
+            flags: flags::SAFE_COMMAND,
+            ..*previous
+        };
+        let record = CycleRecord {
+            cycle: k,
+            input: input::DIVERGED_STATE,
+            verdict: verdict::PLANT_DIVERGED,
+            flags: row.flags,
+            seq: k + 1,
+            change_id: 0,
+            schedule_set: 0,
+            measurement: m.to_fields(),
+            alpha_hat_start: alpha_hat,
+            u_v: row.u_v,
+            alpha_hat_end: alpha_hat,
+        };
+        (row, record)
     }
 
     /// The row of a cycle without a state (dropped) or without a controller (stalled): the last good row,
@@ -350,5 +391,28 @@ mod tests {
         let d = last.as_ref().unwrap_err();
         assert!(d.t_s > 0.0 && d.t_s < 0.01, "{d}");
         assert!(d.quantity == "u_m" || d.quantity == "u_c", "{d}");
+    }
+
+    /// A plant that diverges in its first period (1e300 N m on the barrel): row 0, then the real-time
+    /// controller's answer to the DIVERGED state (the safe command on row 0's model data and time, its input
+    /// record), then the divergence naming the state's component, then the end.
+    #[test]
+    fn a_plant_divergence_ends_with_the_answer_to_the_diverged_state_then_the_error() {
+        let mut config = Config::default();
+        config.scenario.uncertainty.d2_nm = turret_config::Sinusoid {
+            phase_rad: std::f64::consts::FRAC_PI_2,
+            ..turret_config::Sinusoid::new(1e300, 1.0)
+        };
+        let mut run = sampled_rows(&config).unwrap();
+        let row0 = run.next().unwrap().unwrap();
+        let row1 = run.next().unwrap().unwrap();
+        let rec = *run.last_input();
+        assert_eq!((row1.cycle, row1.t_s, row1.u_v, row1.flags), (1, row0.t_s, [0.0; 2], flags::SAFE_COMMAND));
+        assert_eq!((row1.x, row1.theta_hat_rad, row1.theta_d_rad), (row0.x, row0.theta_hat_rad, row0.theta_d_rad));
+        assert_eq!((rec.input, rec.verdict, rec.u_v), (input::DIVERGED_STATE, verdict::PLANT_DIVERGED, [0.0; 2]));
+        let d = run.next().unwrap().unwrap_err();
+        assert!(["th1", "th1_dot", "th2", "th2_dot"].contains(&d.quantity.as_str()), "{d}");
+        assert_eq!(d.cycle, 1, "{d}");
+        assert!(run.next().is_none());
     }
 }

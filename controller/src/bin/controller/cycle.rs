@@ -190,6 +190,10 @@ impl Cycle {
         self.core.receive_fault(input.error, &mut self.counters, &mut acc);
 
         let (mut row, to_publish, outcome) = match watch.newest {
+            Some(s) if decide::is_divergence(self.core.last_seq(), &s) => {
+                let (row, cmd) = self.core.diverged(&s, self.law.alpha_hat(), &mut self.counters, &mut acc);
+                (row, Some(cmd), Outcome::PlantDiverged)
+            }
             Some(s) => {
                 let (row, cmd) = self.answer(&s, watch.transition, &mut timing, &mut acc);
                 (row, Some(cmd), Outcome::Answered)

@@ -2,7 +2,8 @@
 //! counted refusal, never a panic or a non-finite command): every field of
 //! every `StateSample` drawn from all 64 (or 32) bits, interleaved with plausible states so the law also runs.
 //! Properties: no panic; every state gets exactly one command; no published command is non-finite; every
-//! state the law did not act on is counted as rejected (rejected + law commands = states).
+//! state the law did not act on is counted as rejected or, flagged DIVERGED, as the plant's divergence
+//! (rejected + divergences + law commands = states).
 
 use crate::cycle::{Clocked, Cycle, Record};
 use ipc_types::{CommandSample, Drained, StateSample, command_flags};
@@ -107,8 +108,9 @@ proptest! {
         let c = cyc.counters;
         prop_assert_eq!(c.cycles, n);
         prop_assert_eq!(commands + c.publish_failures, n, "every state gets one command");
-        prop_assert_eq!(c.rejected_states + law_commands + c.publish_failures, n, "{:?}", c);
-        prop_assert_eq!(c.safe_commands, c.rejected_states);
+        // A new state flagged DIVERGED (random flags set it) is answered safe without the law, not rejected.
+        prop_assert_eq!(c.rejected_states + c.plant_divergences + law_commands + c.publish_failures, n, "{:?}", c);
+        prop_assert_eq!(c.safe_commands, c.rejected_states + c.plant_divergences);
     }
 }
 

@@ -33,7 +33,8 @@ const ID: Identity = Identity { name: NAME, process: "controller", node: "contro
 /// The real-time controller: polls the newest plant state at t_k + phase, runs the sampled ARC (or LQR),
 /// publishes the command over iceoryx2 and times every cycle into HdrHistograms. Start plant-emu first.
 /// Exit codes: 0 ok, 1 failure, 2 usage or refused configuration, 3 stopped by peer loss
-/// (controller.on_peer_loss = "exit").
+/// (controller.on_peer_loss = "exit"), 4 ended on the plant's divergence (a state flagged DIVERGED: the safe
+/// command published, END_OF_RUN sent).
 #[derive(Debug, Parser)]
 #[command(name = "controller", version)]
 struct Args {
@@ -160,6 +161,9 @@ fn run(args: Args) -> Result<u8, Fail> {
     let mut exit = "completed".to_string();
     let mut code = 0u8;
     let mut completed = false;
+    // The plant flagged its state DIVERGED: a clean end in the safe state, END_OF_RUN told to the plant.
+    let mut diverged = false;
+    let diverged_exit = turret_telemetry::ExitReason::PlantDiverged.to_string();
     let producer = &mut writer.producer;
 
     // The loop allocates from the locked TLSF pool (iceoryx2's per-loan Rc), nothing else.
@@ -185,9 +189,10 @@ fn run(args: Args) -> Result<u8, Fail> {
                     if signal::stop_requested() {
                         break 'run;
                     }
+                    // A diverged plant's last state is taken whatever its seq (it may follow drawn drops).
                     if let Some(s) = pending.take().or_else(|| cycle::poll_newest(subscriber).newest)
                         && cycle.last_seq().is_none_or(|l| s.seq > l)
-                        && s.seq >= k
+                        && (s.seq >= k || s.flags & ipc_types::state_flags::DIVERGED != 0)
                     {
                         break s;
                     }
@@ -205,9 +210,13 @@ fn run(args: Args) -> Result<u8, Fail> {
                         waited = Instant::now();
                     }
                 };
-                cycle.run_with_faults(publisher, producer, None, fault, ipc_types::Drained::of(Some(s)));
+                let outcome = cycle.run_with_faults(publisher, producer, None, fault, ipc_types::Drained::of(Some(s)));
+                if outcome == Outcome::PlantDiverged {
+                    (diverged, exit, code) = (true, diverged_exit.clone(), turret_telemetry::DIVERGED_EXIT_CODE);
+                    break 'run;
+                }
             }
-            completed = cycle.counters.cycles >= cycles;
+            completed = !diverged && cycle.counters.cycles >= cycles;
         } else {
             let period = config.rt.period_ns;
             let phase = config.rt.phase_ns;
@@ -232,20 +241,27 @@ fn run(args: Args) -> Result<u8, Fail> {
                     code = 3;
                     break;
                 }
+                if outcome == Outcome::PlantDiverged {
+                    (diverged, exit, code) = (true, diverged_exit.clone(), turret_telemetry::DIVERGED_EXIT_CODE);
+                    break;
+                }
             }
-            completed = cycle.counters.cycles >= cycles;
+            completed = !diverged && cycle.counters.cycles >= cycles;
         }
     }
     drop(rt_alloc);
     // A change set still waiting is answered as not applied.
     let live_counters = live_server.stop();
-    if let Some(sig_exit) = turret_rt::process::signal_exit() {
+    if let Some(sig_exit) = turret_rt::process::signal_exit()
+        && !diverged
+    {
         exit = sig_exit;
         code = 0;
         completed = false;
     }
-    // Tell the plant the run is over (END_OF_RUN) or, on any other stop, leave it the safe command.
-    let final_cmd = cycle.final_command(completed);
+    // Tell the plant the run is over (END_OF_RUN: all cycles run, or its divergence answered) or, on any other
+    // stop, leave it the safe command.
+    let final_cmd = cycle.final_command(completed || diverged);
     if cycle::publish(publisher, final_cmd).is_none() {
         eprintln!("{NAME}: could not publish the final command on `{}`", ports.pub_name);
     }
@@ -290,6 +306,7 @@ fn run(args: Args) -> Result<u8, Fail> {
         ("publish_failures", c.publish_failures),
         ("receive_errors", c.receive_errors),
         ("clock_faults", c.clock_faults),
+        ("plant_divergences", c.plant_divergences),
         ("live_changes_applied", live_counters.applied),
         ("live_changes_refused", live_counters.refused),
         ("live_receive_errors", live_counters.receive_errors),
@@ -303,6 +320,14 @@ fn run(args: Args) -> Result<u8, Fail> {
     }
     if code == 3 {
         eprintln!("{NAME}: plant lost (no fresh state for {} periods); exiting", config.controller.watchdog_periods);
+    }
+    if diverged {
+        eprintln!(
+            "{NAME}: the plant diverged (its last finite state flagged DIVERGED at cycle {}); safe command published, \
+             END_OF_RUN sent; exiting with code {}",
+            c.cycles.saturating_sub(1),
+            turret_telemetry::DIVERGED_EXIT_CODE
+        );
     }
     drop(peer_watch);
     drop(ports);

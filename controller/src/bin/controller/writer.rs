@@ -50,6 +50,13 @@ pub fn fault_of(event: Event, t_s: f64, cycle: u64) -> Option<FaultEvent> {
             ("receive_error", format!("receiving states failed ({e:?}); counted in receive_errors while it lasts"))
         }
         Event::SleepFailed(e) => ("clock_fault", turret_rt::ticker::sleep_error_message(e)),
+        Event::PlantDiverged { step } => (
+            "plant_diverged",
+            format!(
+                "the plant diverged after step {step} (this, its last finite state, flagged DIVERGED): safe \
+                 command published, END_OF_RUN sent, run ended"
+            ),
+        ),
     };
     Some(FaultEvent { t_s, cycle, kind: kind.to_string(), detail })
 }

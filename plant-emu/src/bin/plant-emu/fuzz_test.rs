@@ -91,13 +91,15 @@ proptest! {
             let step = pl.tick(&state_pub, &cmd_sub, &mut producer, rel);
             while let Ok(Some(s)) = state_sub.receive() {
                 prop_assert!(s.applied_u_v.iter().all(|v| v.is_finite()), "applied {:?}", s.applied_u_v);
+                // Never a non-finite state on the wire, a diverged integration included.
+                prop_assert!(s.measurement().is_finite(), "published {:?}", s.measurement());
             }
             while consumer.pop().is_ok() {}
-            // A tick whose integration diverged stops before it looks at the commands.
-            if nonfinite && step != Step::Diverged {
+            // A tick whose integration diverged enters the safe stop before it looks at the commands.
+            if nonfinite && !matches!(step, Step::Diverging | Step::Diverged) {
                 nonfinite_sent += 1;
             }
-            if matches!(step, Step::Diverged | Step::EndOfRun) {
+            if matches!(step, Step::Diverging | Step::Diverged | Step::EndOfRun) {
                 break;
             }
         }

@@ -34,6 +34,8 @@ const METRICS: [&str; 2] = turret_telemetry::metrics::PLANT;
 /// The real-time plant emulator: integrates the truth physics one period per tick on the shared 1 kHz grid,
 /// publishes the state over iceoryx2 and latches the controller's command at the next tick. Start it before
 /// the controller. Stops on the controller's END_OF_RUN, on SIGINT/SIGTERM, or after --max-duration-s.
+/// Exit codes: 0 ok, 1 failure, 2 refusal, 4 ended on its divergence (the last finite state published
+/// flagged DIVERGED, the safe command held until the controller's END_OF_RUN or plant.watchdog_periods).
 #[derive(Debug, Parser)]
 #[command(name = "plant-emu", version)]
 struct Args {
@@ -72,7 +74,21 @@ fn fault_of(rec: &PlantRecord) -> Option<FaultEvent> {
         PlantEvent::PeerBack => ("peer_back", "fresh commands again; applying them".into()),
         PlantEvent::NonFiniteCommand => ("nonfinite_command", "command with NaN/Inf voltage refused".into()),
         PlantEvent::Overrun => ("overrun", "ticks skipped after an overrun".into()),
-        PlantEvent::Divergence => ("divergence", "integration produced a non-finite state; plant stopped".into()),
+        PlantEvent::Divergence(q) => (
+            "divergence",
+            turret_telemetry::summary::plant_divergence_detail(
+                q.name(),
+                q.meaning(),
+                "in the integration after this step (the last finite state); it was published again flagged \
+                 DIVERGED with the safe command applied (plant.safe_command), and the plant stopped",
+            ),
+        ),
+        PlantEvent::DivergenceUnanswered => (
+            "divergence_unanswered",
+            "no END_OF_RUN from the controller for the DIVERGED state within plant.watchdog_periods (or the \
+             controller ended); plant stopped anyway"
+                .into(),
+        ),
         PlantEvent::ReceiveFailed(e) => {
             ("receive_error", format!("receiving commands failed ({e:?}); counted in receive_errors while it lasts"))
         }
@@ -154,19 +170,20 @@ fn run(args: Args) -> Result<u8, Fail> {
                 break;
             }
             match pl.lockstep_poll(subscriber, producer) {
-                plant_loop::Step::EndOfRun => break,
-                plant_loop::Step::Diverged => {
-                    exit = "error: divergence".into();
-                    code = 1;
-                    break;
-                }
-                plant_loop::Step::Advanced => {
+                plant_loop::Step::EndOfRun | plant_loop::Step::Diverged => break,
+                plant_loop::Step::Advanced | plant_loop::Step::Diverging => {
                     pl.publish_lockstep(publisher);
                     last_publish = Instant::now();
                 }
                 plant_loop::Step::Waiting => {
-                    // Republish now and then so a controller that joined late gets the current state.
+                    // Republish now and then so a controller that joined late gets the current state; in the
+                    // safe stop each republish without an answer counts against its wait.
                     if last_publish.elapsed() > Duration::from_millis(10) {
+                        if pl.divergence().is_some()
+                            && pl.lockstep_diverged_republished(producer) == plant_loop::Step::Diverged
+                        {
+                            break;
+                        }
                         pl.publish_lockstep(publisher);
                         last_publish = Instant::now();
                     }
@@ -182,14 +199,11 @@ fn run(args: Args) -> Result<u8, Fail> {
                 break;
             }
             let Some(rel) = ticker.wait(signal::stop_requested) else { break };
-            match pl.tick(publisher, subscriber, producer, rel) {
-                plant_loop::Step::EndOfRun => break,
-                plant_loop::Step::Diverged => {
-                    exit = "error: divergence".into();
-                    code = 1;
-                    break;
-                }
-                _ => {}
+            if matches!(
+                pl.tick(publisher, subscriber, producer, rel),
+                plant_loop::Step::EndOfRun | plant_loop::Step::Diverged
+            ) {
+                break;
             }
         }
     }
@@ -198,8 +212,19 @@ fn run(args: Args) -> Result<u8, Fail> {
         exit = sig_exit;
         code = 0;
     }
-    if code == 1 {
-        eprintln!("{NAME}: the integration produced a non-finite state at t = {} s; stopped", pl.plant().time_s());
+    // A divergence is the run's end whatever ended its wait (the answer, the window, a signal, the limit).
+    if let Some(d) = pl.divergence() {
+        exit = turret_telemetry::ExitReason::PlantDiverged.to_string();
+        code = turret_telemetry::DIVERGED_EXIT_CODE;
+        eprintln!(
+            "{NAME}: the integration diverged after step {} (t = {} s): {} ({}) not finite; the last finite state \
+             was published flagged DIVERGED with the safe command applied, {}; exiting with code {code}",
+            d.step,
+            pl.plant().time_s(),
+            d.quantity.name(),
+            d.quantity.meaning(),
+            if d.answered { "the controller answered END_OF_RUN" } else { "the controller did not answer" }
+        );
     }
 
     let written = writer.finish()?;
@@ -224,6 +249,7 @@ fn run(args: Args) -> Result<u8, Fail> {
         ("publish_failures", c.publish_failures),
         ("receive_errors", c.receive_errors),
         ("clock_faults", c.clock_faults),
+        ("divergences", u64::from(pl.divergence().is_some())),
     ];
     shell.write_status(end, faults, counters, written.fault_counters, peer_watch.as_mut())?;
     drop(peer_watch);

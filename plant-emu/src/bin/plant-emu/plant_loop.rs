@@ -6,7 +6,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::{CommandSample, StateSample, Svc, command_flags, state_flags};
 use nix::errno::Errno;
 use turret_config::{Config, CycleFaults, SafeCommand, SensorModel, TimingFaults};
-use turret_physics::Plant;
+use turret_physics::{Plant, PlantError, Quantity};
 use turret_rt::monotonic_now_ns;
 use turret_rt::peer::PeerFlag;
 use turret_rt::ring::Producer;
@@ -23,7 +23,12 @@ pub enum PlantEvent {
     PeerBack,
     NonFiniteCommand,
     Overrun,
-    Divergence,
+    /// The integration produced a non-finite value of this quantity: the last finite state is republished
+    /// flagged DIVERGED, the safe command held.
+    Divergence(Quantity),
+    /// The controller did not answer the DIVERGED state with END_OF_RUN within the wait (or its process
+    /// ended): the plant stops anyway.
+    DivergenceUnanswered,
     /// The command subscriber's receive failed (first tick of a run of failures).
     ReceiveFailed(ReceiveError),
     /// clock_nanosleep failed waiting for this tick.
@@ -61,7 +66,22 @@ pub enum Step {
     Advanced,
     Waiting,
     EndOfRun,
+    /// The integration diverged, or did before: the plant republishes its last finite state flagged DIVERGED
+    /// and waits for the controller's END_OF_RUN.
+    Diverging,
+    /// The divergence's safe stop is over (answered by END_OF_RUN, or the wait ran out): stop now.
     Diverged,
+}
+
+/// The safe stop after a divergence: what diverged, how long the plant has waited for the controller's
+/// END_OF_RUN (periods; lock-step: republishes), and whether it came.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Divergence {
+    pub quantity: Quantity,
+    /// Step and model time of the last finite state.
+    pub step: u64,
+    pub waited: u64,
+    pub answered: bool,
 }
 
 #[derive(Debug)]
@@ -92,6 +112,11 @@ pub struct PlantLoop {
     /// (angles, rates), republished unchanged.
     sensor: SensorModel,
     measured: ([f64; 2], [f64; 2]),
+    /// Set once the integration diverged: the plant is in its safe stop.
+    divergence: Option<Divergence>,
+    /// How long the safe stop waits for END_OF_RUN: `plant.watchdog_periods` periods (lock-step: that many
+    /// republishes, ~10 ms apart).
+    divergence_wait: u64,
 }
 
 /// Skipped periods integrated after a stall, at most (each RK4 step costs ~0.8 us).
@@ -117,6 +142,8 @@ impl PlantLoop {
             fault: CycleFaults::default(),
             sensor: SensorModel::new(&config.scenario.sensor),
             measured: ([0.0; 2], [0.0; 2]),
+            divergence: None,
+            divergence_wait: u64::from(config.plant.watchdog_periods),
         };
         pl.draw_lockstep();
         pl
@@ -163,6 +190,11 @@ impl PlantLoop {
         &self.plant
     }
 
+    /// The divergence, once the integration diverged.
+    pub fn divergence(&self) -> Option<Divergence> {
+        self.divergence
+    }
+
     fn state(&self, seq: u64, t_sample_ns: u64, applied_u_v: [f64; 2], flags: u32) -> StateSample {
         let mut flags = flags;
         if !self.started {
@@ -203,19 +235,77 @@ impl PlantLoop {
         }
     }
 
-    /// Records the divergence (a non-finite state out of the integration) at release `t_ns` (0 in lock-step)
-    /// and ends the run.
+    /// The integration failed with `e` at release `t_ns` (0 in lock-step): the plant kept its last finite
+    /// state (a failed step changes nothing). Records the divergence, applies the safe command
+    /// (`plant.safe_command`) and enters the safe stop; the caller publishes the DIVERGED state.
     #[cold]
-    fn diverged(&mut self, ring: &mut Producer<PlantRecord>, t_ns: u64) -> Step {
+    fn diverge(&mut self, ring: &mut Producer<PlantRecord>, t_ns: u64, e: PlantError) -> Step {
+        // The held command is always finite (a non-finite one is refused), so the state is what failed.
+        let quantity = match e {
+            PlantError::NonFiniteState(q) => q,
+            PlantError::NonFiniteInput => Quantity::Th1,
+        };
+        let step = self.plant.steps();
         let rec = PlantRecord {
             t_ns,
-            step: self.plant.steps(),
+            step,
             t_s: self.plant.time_s(),
-            event: PlantEvent::Divergence,
+            event: PlantEvent::Divergence(quantity),
             ..Default::default()
         };
         self.push(ring, rec);
-        Step::Diverged
+        self.divergence = Some(Divergence { quantity, step, waited: 0, answered: false });
+        self.counters.safe_commands += 1;
+        if self.safe_command == SafeCommand::Zero {
+            self.u_hold = [0.0; 2];
+        }
+        self.round_trip_ns = None;
+        Step::Diverging
+    }
+
+    /// The last finite state again, seq `seq`, flagged DIVERGED and SAFE_APPLIED, applying the safe command.
+    fn diverged_state(&self, seq: u64, t_sample_ns: u64, flags: u32) -> StateSample {
+        self.state(seq, t_sample_ns, self.u_hold, flags | state_flags::DIVERGED | state_flags::SAFE_APPLIED)
+    }
+
+    /// One period of the safe stop, after the state went out: the controller's END_OF_RUN ends it (answered),
+    /// and so do its death or the end of the wait (unanswered, an event of its own).
+    fn wait_for_answer(&mut self, end_of_run: bool, peer_dead: bool, ring: &mut Producer<PlantRecord>) -> Step {
+        let Some(d) = self.divergence.as_mut() else { return Step::Advanced };
+        if end_of_run {
+            d.answered = true;
+            return Step::Diverged;
+        }
+        d.waited += 1;
+        if peer_dead || d.waited >= self.divergence_wait {
+            let rec = PlantRecord {
+                step: self.plant.steps(),
+                t_s: self.plant.time_s(),
+                event: PlantEvent::DivergenceUnanswered,
+                ..Default::default()
+            };
+            self.push(ring, rec);
+            return Step::Diverged;
+        }
+        Step::Diverging
+    }
+
+    /// A clocked tick of the safe stop: republish the last finite state flagged DIVERGED (a new seq, so the
+    /// controller takes it), then look for the controller's END_OF_RUN.
+    #[cold]
+    fn diverged_tick(
+        &mut self,
+        publisher: &Publisher<Svc, StateSample, ()>,
+        sub: &Subscriber<Svc, CommandSample, ()>,
+        ring: &mut Producer<PlantRecord>,
+        k: u64,
+    ) -> Step {
+        let state = self.diverged_state(k, 0, 0);
+        self.send(publisher, state, true);
+        let mut event = PlantEvent::None;
+        let end_of_run = self.newest(sub, &mut event).is_some_and(|c| c.flags & command_flags::END_OF_RUN != 0);
+        let dead = self.peer.is_dead();
+        self.wait_for_answer(end_of_run, dead, ring)
     }
 
     /// One clocked tick (run mode).
@@ -230,6 +320,9 @@ impl PlantLoop {
         let k = rel.k;
         let t_k = rel.release_ns;
         self.last_wake_ns = rel.wake_latency_ns();
+        if self.divergence.is_some() {
+            return self.diverged_tick(publisher, sub, ring, k);
+        }
         let mut event = PlantEvent::None;
         if rel.skipped > 0 {
             self.counters.overrun_skips += rel.skipped;
@@ -248,8 +341,9 @@ impl PlantLoop {
             // skipped, under the command held then, so model time stays on the grid. Bounded, so that a long
             // stall costs at most ~1 ms of RK4 here (then model time lags, which the overrun fault records).
             for _ in 0..rel.skipped.min(MAX_CATCH_UP_PERIODS) {
-                if self.plant.step(self.u_hold).is_err() {
-                    return self.diverged(ring, t_k);
+                if let Err(e) = self.plant.step(self.u_hold) {
+                    self.diverge(ring, t_k, e);
+                    return self.diverged_tick(publisher, sub, ring, k);
                 }
             }
         }
@@ -272,8 +366,12 @@ impl PlantLoop {
                 }
             }
         }
-        if self.started && self.plant.step(self.u_hold).is_err() {
-            return self.diverged(ring, t_k);
+        if self.started
+            && let Err(e) = self.plant.step(self.u_hold)
+        {
+            // Never a non-finite state on the wire: the last finite one, flagged, this very tick.
+            self.diverge(ring, t_k, e);
+            return self.diverged_tick(publisher, sub, ring, k);
         }
         let state = self.state(k, 0, applied, 0);
         self.send(publisher, state, true);
@@ -347,9 +445,14 @@ impl PlantLoop {
     }
 
     /// Lock-step: (re)publishes the current state as its sensors report it; seq = step, stamps are model time.
+    /// In the safe stop, the last finite state flagged DIVERGED (seq one past it), each republish counted
+    /// against the wait.
     pub fn publish_lockstep(&mut self, publisher: &Publisher<Svc, StateSample, ()>) {
         let t_ns = (self.plant.time_s() * 1e9).round() as u64;
-        let mut state = self.state(self.seq, t_ns, self.u_hold, state_flags::LOCKSTEP);
+        let mut state = match self.divergence {
+            Some(_) => self.diverged_state(self.seq, t_ns, state_flags::LOCKSTEP),
+            None => self.state(self.seq, t_ns, self.u_hold, state_flags::LOCKSTEP),
+        };
         (state.theta_rad, state.theta_dot_rad_s) = self.measured;
         self.send(publisher, state, false);
     }
@@ -364,6 +467,9 @@ impl PlantLoop {
         sub: &Subscriber<Svc, CommandSample, ()>,
         ring: &mut Producer<PlantRecord>,
     ) -> Step {
+        if self.divergence.is_some() {
+            return self.lockstep_diverged_poll(sub, ring);
+        }
         let mut answer = None;
         loop {
             match sub.receive() {
@@ -401,9 +507,11 @@ impl PlantLoop {
             _ => None,
         };
         self.started = true;
-        if self.plant.step(self.u_hold).is_err() {
-            // No clock in lock-step: t_ns = 0 keeps the record out of the interval logs.
-            return self.diverged(ring, 0);
+        if let Err(e) = self.plant.step(self.u_hold) {
+            // No clock in lock-step: t_ns = 0 keeps the record out of the interval logs. The DIVERGED state
+            // gets the next seq (the controller takes only newer ones), the caller publishes it.
+            self.seq += 1;
+            return self.diverge(ring, 0, e);
         }
         if let Some(u) = latched {
             self.u_hold = u;
@@ -419,5 +527,35 @@ impl PlantLoop {
             );
         }
         Step::Advanced
+    }
+
+    /// Lock-step safe stop: END_OF_RUN ends it; each wait without it is one republish (the caller's, ~10 ms
+    /// apart) counted against `plant.watchdog_periods`.
+    #[cold]
+    fn lockstep_diverged_poll(
+        &mut self,
+        sub: &Subscriber<Svc, CommandSample, ()>,
+        ring: &mut Producer<PlantRecord>,
+    ) -> Step {
+        let mut end_of_run = false;
+        loop {
+            match sub.receive() {
+                Ok(Some(c)) => end_of_run |= c.flags & command_flags::END_OF_RUN != 0,
+                Ok(None) => break,
+                Err(_) => {
+                    self.counters.receive_errors += 1;
+                    break;
+                }
+            }
+        }
+        if end_of_run {
+            return self.wait_for_answer(true, false, ring);
+        }
+        Step::Waiting
+    }
+
+    /// Lock-step: one republish of the DIVERGED state without an answer.
+    pub fn lockstep_diverged_republished(&mut self, ring: &mut Producer<PlantRecord>) -> Step {
+        self.wait_for_answer(false, false, ring)
     }
 }

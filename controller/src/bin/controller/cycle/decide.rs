@@ -51,6 +51,11 @@ pub enum Event {
     ReceiveFailed(ReceiveError),
     /// clock_nanosleep failed waiting for this cycle's release.
     SleepFailed(Errno),
+    /// The plant diverged: a state flagged DIVERGED, its last finite one after `step` periods, answered with
+    /// the safe command; the run ends.
+    PlantDiverged {
+        step: u64,
+    },
 }
 
 /// What goes through the ring: one trace row and at most one event.
@@ -80,6 +85,8 @@ pub struct Counters {
     pub publish_failures: u64,
     pub receive_errors: u64,
     pub clock_faults: u64,
+    /// States flagged DIVERGED answered (the first ends the run, so 0 or 1).
+    pub plant_divergences: u64,
 }
 
 /// Timing of one clocked cycle (None in lock-step).
@@ -104,6 +111,8 @@ pub enum Outcome {
     Stale,
     /// The watchdog fired this cycle or is still active.
     PeerLost,
+    /// The plant flagged its state DIVERGED: the safe command went out, the run ends (END_OF_RUN).
+    PlantDiverged,
 }
 
 /// What the watchdog step decided: the state to use (None when none came or the plant is dead) and the
@@ -177,6 +186,13 @@ pub fn reaches_plant(fault: &CycleFaults) -> bool {
 #[inline]
 pub fn stamped_after_poll(t_poll_ns: Option<u64>, t_sample_ns: u64) -> bool {
     t_poll_ns.is_some_and(|t| t_sample_ns > t)
+}
+
+/// A state the plant flagged DIVERGED (its last finite state), with a new sequence number: the cycle answers it
+/// with the safe command and ends the run. A repeated one is just an old sequence number.
+#[inline]
+pub fn is_divergence(last_seq: Option<u64>, s: &StateSample) -> bool {
+    s.flags & state_flags::DIVERGED != 0 && last_seq.is_none_or(|l| s.seq > l)
 }
 
 /// The cycle's own checks of a state before the law's: a new sequence number, not stamped after the poll.
@@ -414,6 +430,37 @@ impl Core {
             row.flags |= flags::DEADLINE_MISS;
         }
         (row, cmd)
+    }
+
+    /// The plant's last finite state flagged DIVERGED: the law is not run on it, the safe command answers it,
+    /// counted (plant_divergences, safe_commands) and reported once; the row keeps the last row's model data at
+    /// the state's model time. The replay record names the state (kind DIVERGED_STATE) and the verdict.
+    #[inline]
+    pub fn diverged(
+        &mut self,
+        s: &StateSample,
+        alpha_hat: f64,
+        counters: &mut Counters,
+        acc: &mut Step,
+    ) -> (TraceRow, CommandSample) {
+        acc.input |= input::DIVERGED_STATE;
+        acc.seq = s.seq;
+        acc.measurement = s.measurement().to_fields();
+        acc.verdict = verdict::PLANT_DIVERGED;
+        acc.event = Event::PlantDiverged { step: s.step };
+        self.last_seq = Some(s.seq);
+        counters.plant_divergences += 1;
+        counters.safe_commands += 1;
+        let row = TraceRow {
+            // A plant that breaks the contract (a DIVERGED state with NaN) still ends the run, with a finite row.
+            t_s: if s.t_s.is_finite() { s.t_s } else { self.last_row.t_s },
+            u_v: turret_law::safe_command(),
+            alpha_hat,
+            cycle: acc.cycle,
+            flags: flags::SAFE_COMMAND | acc.flags,
+            ..self.last_row
+        };
+        (row, safe_command(s.seq, s.t_sample_ns, acc.cycle, alpha_hat))
     }
 
     /// No fresh state: the plant holds the last command, or after the watchdog's window the safe command.
@@ -892,6 +939,49 @@ mod tests {
         }
         let want = Counters { rejected_states: 4, safe_commands: 4, ..counted };
         assert_eq!(counters, want);
+    }
+
+    #[test]
+    fn only_a_new_state_flagged_diverged_is_the_plant_s_divergence() {
+        let diverged = |seq: u64| StateSample { flags: state_flags::DIVERGED, ..state(seq, 0, 0.0) };
+        // (last seq, state) -> a divergence: a new seq with the flag; a repeated one is just an old seq.
+        assert!(is_divergence(None, &diverged(0)));
+        assert!(is_divergence(Some(4), &diverged(5)));
+        assert!(!is_divergence(Some(5), &diverged(5)));
+        assert!(!is_divergence(Some(4), &state(5, 0, 0.0)));
+        let safe_applied = StateSample { flags: state_flags::SAFE_APPLIED, ..state(5, 0, 0.0) };
+        assert!(!is_divergence(Some(4), &safe_applied), "the plant's watchdog is not a divergence");
+    }
+
+    #[test]
+    fn the_diverged_state_gets_the_safe_command_a_typed_event_and_the_last_row_s_model_data() {
+        let (mut core, mut counters) = (Core::new(5), Counters::default());
+        cycle(&mut core, &mut counters, Some(state(1, 0, 0.001)), true, Ok(law_command([1.5, -2.5], 0.5, 0)));
+        let counted = counters;
+        let s = StateSample { flags: state_flags::DIVERGED | state_flags::SAFE_APPLIED, ..state(2, 7_000, 0.001) };
+        let mut acc = step(1);
+        acc.flags = f::OVERRUN_SKIPPED;
+        let (row, out) = core.diverged(&s, 0.75, &mut counters, &mut acc);
+        // The last finite state's model time, the previous row's model data, the safe command, not the law.
+        assert_eq!((row.t_s, row.x, row.theta_hat_rad), (0.001, [0.1, 0.2, 0.3, 0.4], [0.5, 0.6]));
+        assert_eq!((row.u_v, row.alpha_hat, row.cycle), ([0.0; 2], 0.75, 1));
+        assert_eq!(row.flags, f::SAFE_COMMAND | f::OVERRUN_SKIPPED);
+        let want = CommandSample {
+            answers_seq: 2,
+            t_state_ns: 7_000,
+            t_publish_ns: 0,
+            cycle: 1,
+            u_v: [0.0; 2],
+            alpha_hat: 0.75,
+            flags: command_flags::SAFE_COMMAND,
+            law_flags: 0,
+        };
+        assert_eq!(out, want);
+        assert_eq!(acc.event, Event::PlantDiverged { step: 2 });
+        assert_eq!((acc.input, acc.verdict, acc.seq), (input::DIVERGED_STATE, verdict::PLANT_DIVERGED, 2));
+        assert_eq!(acc.measurement, s.measurement().to_fields(), "replay's record names the state");
+        assert_eq!(core.last_seq(), Some(2));
+        assert_eq!(counters, Counters { plant_divergences: 1, safe_commands: 1, ..counted });
     }
 
     #[test]

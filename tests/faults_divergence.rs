@@ -1,0 +1,243 @@
+//! A plant that diverges ends the run in the safe state (docs/faults.md "A plant that diverges"): plant-emu
+//! publishes its last finite state flagged DIVERGED with its safe command applied, the controller answers with
+//! its safe command and END_OF_RUN and ends by itself, both exit 4, and summary.json and `turret report` name
+//! the divergence as the cause; `turret replay` reproduces the run, lock-step still equals `turret sim`.
+//!
+//! The divergence is provoked by the configuration alone: a torque disturbance on the barrel
+//! (`scenario.uncertainty.d2_nm`) that the validation allows (it is finite) but that grows past what any
+//! command holds (1e12 N m sin(0.1 t)); once the barrel spins, th1'' and th2'' grow with the rates squared and
+//! the integration overflows within some 0.2 s.
+
+use ipc_types::state_flags;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+use turret_telemetry::inputs::{input, read_run_inputs, verdict};
+use turret_tests::*;
+
+/// The exit code of both processes after the divergence's safe stop (turret_telemetry::DIVERGED_EXIT_CODE).
+const DIVERGED: i32 = 4;
+
+/// The ramped barrel disturbance that diverges the plant (see the module's comment); 5 s is never reached.
+fn diverging_config(tmp: &TempDir, name: &str, prefix: &str) -> PathBuf {
+    tmp.write_config(
+        name,
+        &format!(
+            "[rt]\nservice_prefix = \"{prefix}\"\n[run]\nduration_s = 5.0\n[plant]\nsafe_command = \"zero\"\n\
+             [scenario.uncertainty.d2_nm]\nenabled = true\namplitude = 1e12\nfreq_rad_s = 0.1\nphase_rad = 0.0\n"
+        ),
+    )
+}
+
+/// One state line of ipc-monitor's log: seq, flags, applied voltages, step, t_s, th1, th2, th1', th2'.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct StateSeen {
+    seq: u64,
+    flags: u32,
+    u: [f64; 2],
+    step: u64,
+    values: [f64; 5],
+}
+
+fn states_seen(log: &Path) -> Vec<StateSeen> {
+    let text = std::fs::read_to_string(log).unwrap_or_else(|e| panic!("{}: {e}", log.display()));
+    text.lines()
+        .filter(|l| l.starts_with("state,"))
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            assert_eq!(c.len(), 11, "not a state line of ipc-monitor: {l}");
+            let f = |i: usize| -> f64 { c[i].parse().unwrap_or_else(|e| panic!("{l}: field {i}: {e}")) };
+            StateSeen {
+                seq: c[1].parse().unwrap(),
+                flags: c[2].parse().unwrap(),
+                u: [f(3), f(4)],
+                step: c[5].parse().unwrap(),
+                values: [f(6), f(7), f(8), f(9), f(10)],
+            }
+        })
+        .collect()
+}
+
+fn fault<'a>(s: &'a turret_telemetry::ProcessStatus, kind: &str) -> Option<&'a turret_telemetry::FaultEvent> {
+    s.faults.iter().find(|f| f.kind == kind)
+}
+
+#[test]
+fn a_diverging_plant_ends_both_processes_in_the_safe_state_and_the_report_names_it() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("divergence");
+    let prefix = unique_prefix("divergence");
+    let cfg = diverging_config(&tmp, "cfg.toml", &prefix);
+    let dir = tmp.subdir("run");
+    // As turret run leaves it, so that `turret report` reads the run's configuration.
+    std::fs::copy(&cfg, dir.join("config.toml")).unwrap();
+    let mut args = RtArgs::new(&dir, &prefix);
+    args.config = Some(cfg.clone());
+
+    let monitor_log = tmp.join("monitor.csv");
+    let stop_file = tmp.join("monitor.stop");
+    let mut mcmd = Command::new(bin("ipc-monitor"));
+    mcmd.args(["--service-prefix", &prefix, "--duration-s", "60", "--out"])
+        .arg(&monitor_log)
+        .arg("--stop-file")
+        .arg(&stop_file);
+    let mut plant = spawn_plant("plant-emu", &args);
+    let mut monitor = Proc::spawn("ipc-monitor", mcmd, tmp.path());
+    wait_until("ipc-monitor watching the services", PATIENCE, || monitor.stderr().contains("watching"));
+    let mut controller = spawn_controller("controller", &args);
+
+    // Both end by themselves with the divergence's code: nobody is killed.
+    controller.expect_exit(PATIENCE, DIVERGED);
+    plant.expect_exit(PATIENCE, DIVERGED);
+    std::fs::write(&stop_file, "").unwrap();
+    monitor.expect_exit(PATIENCE, 0);
+
+    // The plant: the divergence at its last finite step, named, answered (no unanswered fault).
+    let ps = read_status(&dir, "plant");
+    assert_eq!(ps.exit, "plant diverged", "{ps:?}");
+    assert_eq!(ps.counter("divergences"), 1, "{ps:?}");
+    let d = fault(&ps, "divergence").unwrap_or_else(|| panic!("no divergence fault: {:?}", ps.faults)).clone();
+    let quantity = d.detail.split(' ').next().unwrap().to_string();
+    assert!(["th1", "th1_dot", "th2", "th2_dot"].contains(&quantity.as_str()), "{}", d.detail);
+    assert!(fault(&ps, "divergence_unanswered").is_none(), "the controller did not answer: {:?}", ps.faults);
+    let step = d.cycle;
+    assert!(step > 50, "diverged at step {step}: the disturbance ramps for some 0.1 s first");
+
+    // The controller: told, counted, the fault typed, ended by itself.
+    let cs = read_status(&dir, "controller");
+    assert_eq!(cs.exit, "plant diverged", "{cs:?}");
+    assert_eq!(cs.counter("plant_divergences"), 1, "{cs:?}");
+    let told = fault(&cs, "plant_diverged").unwrap_or_else(|| panic!("no plant_diverged fault: {:?}", cs.faults));
+    assert!(told.detail.contains(&format!("after step {step}")), "{}", told.detail);
+    assert!(controller.stderr().contains("the plant diverged"), "{}", controller.stderr());
+
+    // What crossed the wire: never a non-finite state; the DIVERGED state is the last finite one again (the
+    // plant's step frozen there, the same values), with the safe command applied; the controller's answer
+    // and END_OF_RUN.
+    let states = states_seen(&monitor_log);
+    for s in &states {
+        assert!(s.values.iter().chain(&s.u).all(|v| v.is_finite()), "a non-finite state was published: {s:?}");
+    }
+    let flagged: Vec<&StateSeen> = states.iter().filter(|s| s.flags & state_flags::DIVERGED != 0).collect();
+    assert!(!flagged.is_empty(), "the monitor saw no DIVERGED state among {} states", states.len());
+    for s in &flagged {
+        assert_eq!(s.step, step, "a DIVERGED state not at the last finite step: {s:?}");
+        assert_eq!(s.u, [0.0; 2], "the DIVERGED state does not apply the safe command (zero): {s:?}");
+        assert!(s.flags & state_flags::SAFE_APPLIED != 0, "{s:?}");
+        assert_eq!(s.values, flagged[0].values, "the DIVERGED states differ");
+    }
+    let first = flagged[0];
+    assert!(!states.iter().any(|s| s.seq > first.seq && s.flags & state_flags::DIVERGED == 0), "a state after it");
+    if let Some(before) = states.iter().rev().find(|s| s.seq < first.seq && s.step == step) {
+        assert_eq!(before.values, first.values, "the DIVERGED state is not the last finite one: {before:?}");
+    }
+    let seen = read_monitor(&monitor_log);
+    assert!(
+        seen.iter().any(|c| !c.state && c.flags & ipc_types::command_flags::END_OF_RUN != 0 && c.u == [0.0; 2]),
+        "no END_OF_RUN with the safe command on the wire"
+    );
+
+    // The trace ends with the cycle that answered the DIVERGED state: the safe command at its model time.
+    let rows = read_trace(&dir);
+    assert_consecutive_cycles(&rows);
+    assert_eq!(rows.len() as u64, cs.cycles);
+    let last = rows.last().unwrap();
+    assert_eq!((last.u_v, last.flags & flags::SAFE_COMMAND), ([0.0; 2], flags::SAFE_COMMAND), "{last:?}");
+    assert_eq!(last.t_s, d.t_s, "the answered state's model time is the plant's last finite one");
+    assert!(rows.iter().all(|r| r.u_v.iter().chain(&r.x).all(|v| v.is_finite())), "non-finite trace values");
+
+    // inputs.bin: that cycle took the DIVERGED state (the same measurement as the last finite state the
+    // controller saw), with its verdict.
+    let (inputs, _) = read_run_inputs(&dir.join("inputs.bin")).unwrap_or_else(|e| panic!("inputs.bin: {e}"));
+    let records = &inputs.cycles;
+    let last_record = records.last().unwrap();
+    assert_eq!(last_record.input & input::KIND_MASK, input::DIVERGED_STATE, "{last_record:?}");
+    assert_eq!(last_record.verdict, verdict::PLANT_DIVERGED, "{last_record:?}");
+    // The last state the controller admitted before it, if it was the one at the same model time.
+    if let Some(prev) = records.iter().rev().skip(1).find(|r| r.input & input::KIND_MASK == input::STATE)
+        && prev.measurement[0] == last_record.measurement[0]
+    {
+        assert_eq!(prev.measurement, last_record.measurement, "the DIVERGED state is not the last finite one");
+    }
+    assert_replays_identically(&dir, cs.cycles);
+
+    // summary.json and the report name the divergence as the cause.
+    let mut rcmd = Command::new(turret_bin());
+    rcmd.args(["report", "--no-plots"]).arg(&dir);
+    let report = run_to_end("turret-report", rcmd, tmp.path(), Duration::from_secs(60));
+    assert_eq!(report.code(), Some(0), "{}\n{}", report.stdout, report.stderr);
+    let summary = read_summary(&dir);
+    let ended = summary.ended_by.clone().unwrap_or_else(|| panic!("no ended_by in summary.json: {summary:?}"));
+    assert_eq!((ended.kind.as_str(), ended.cycle, ended.t_s), ("divergence", step, d.t_s), "{ended:?}");
+    assert_eq!(ended.quantity.as_deref(), Some(quantity.as_str()), "{ended:?}");
+    assert!(report.stdout.contains("ended by: divergence at t = "), "{}", report.stdout);
+    assert!(report.stdout.contains("verdict: ENDED EARLY by divergence at t="), "{}", report.stdout);
+    eprintln!("diverged after step {step} ({quantity}); {} cycles; {} DIVERGED states seen", cs.cycles, flagged.len());
+}
+
+/// `turret run` lets the controller end by itself after plant-emu's exit 4 (no intervention), and says why
+/// the run did not complete.
+#[test]
+fn turret_run_lets_the_controller_end_by_itself_and_names_the_divergence() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("divergence-run");
+    let prefix = unique_prefix("divergence-run");
+    let cfg = diverging_config(&tmp, "cfg.toml", &prefix);
+    let dir = tmp.join("run");
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["run", "--no-plots", "--config"]).arg(&cfg).arg("--out").arg(&dir);
+    let run = run_to_end("turret-run", cmd, tmp.path(), Duration::from_secs(120));
+    assert_eq!(run.code(), Some(1), "{}\n{}", run.stdout, run.stderr);
+    assert!(run.stderr.contains("did not complete: the plant diverged at t = "), "{}", run.stderr);
+    for intervention in ["stopping the controller", "had to be stopped", "killing"] {
+        assert!(!run.stderr.contains(intervention), "turret run intervened ({intervention}):\n{}", run.stderr);
+    }
+    assert!(!run.stderr.contains("exit 4"), "exit 4 reported as a failure:\n{}", run.stderr);
+    for p in ["controller", "plant"] {
+        assert_eq!(read_status(&dir, p).exit, "plant diverged", "{p}");
+    }
+    let summary = read_summary(&dir);
+    let ended = summary.ended_by.unwrap_or_else(|| panic!("no ended_by: {}", run.stdout));
+    assert_eq!(ended.kind, "divergence");
+    assert!(summary.faults.iter().any(|f| f.kind == "divergence"), "{:?}", summary.faults);
+    assert!(run.stdout.contains("ended by: divergence"), "{}", run.stdout);
+}
+
+/// A plant that diverges in its very first period (a disturbance of 1e300 N m): lock-step's trace equals the
+/// simulator's byte for byte, the answer to the DIVERGED state included, and both summaries end by it.
+#[test]
+fn lockstep_equals_the_simulator_through_a_plant_divergence() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("divergence-lockstep");
+    let prefix = unique_prefix("divergence-lockstep");
+    let cfg = tmp.write_config(
+        "cfg.toml",
+        &format!(
+            "[rt]\nservice_prefix = \"{prefix}\"\n[run]\nduration_s = 0.5\n[scenario.uncertainty.d2_nm]\n\
+             enabled = true\namplitude = 1e300\nfreq_rad_s = 1.0\nphase_rad = 1.5707963267948966\n"
+        ),
+    );
+    let dir = tmp.join("lockstep");
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["run", "--lockstep", "--no-plots", "--config"]).arg(&cfg).arg("--out").arg(&dir);
+    let run = run_to_end("turret-lockstep", cmd, tmp.path(), Duration::from_secs(60));
+    assert_eq!(run.code(), Some(1), "{}\n{}", run.stdout, run.stderr);
+    assert!(run.stderr.contains("the plant diverged"), "{}", run.stderr);
+
+    let sim_dir = tmp.join("sim");
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["sim", "--delay-samples", "1", "--no-plots", "--config"]).arg(&cfg).arg("--out").arg(&sim_dir);
+    let sim = run_to_end("turret-sim", cmd, tmp.path(), Duration::from_secs(60));
+    assert_eq!(sim.code(), Some(1), "{}\n{}", sim.stdout, sim.stderr);
+
+    let (a, b) = (read_trace_text(&dir), read_trace_text(&sim_dir));
+    assert_eq!(a, b, "lock-step and sim traces differ through the divergence");
+    let rows = read_trace(&dir);
+    assert_eq!(rows.len(), 2, "row 0, then the answer to the DIVERGED state");
+    assert_eq!((rows[1].u_v, rows[1].flags), ([0.0; 2], flags::SAFE_COMMAND));
+    for d in [&dir, &sim_dir] {
+        let ended = read_summary(d).ended_by.unwrap_or_else(|| panic!("{}: no ended_by", d.display()));
+        assert_eq!(ended.kind, "divergence", "{}", d.display());
+    }
+    assert_replays_identically(&dir, 2);
+}
