@@ -133,7 +133,11 @@ fn units_carry_what_the_real_time_pair_needs_and_match_the_example_config() {
         assert_eq!(value(text, "AmbientCapabilities"), "CAP_SYS_NICE CAP_IPC_LOCK", "{name}");
         assert_eq!(value(text, "CapabilityBoundingSet"), "CAP_SYS_NICE CAP_IPC_LOCK", "{name}");
         assert_eq!(value(text, "Restart"), "on-failure", "{name}");
-        assert_eq!(value(text, "RestartPreventExitStatus"), "2", "{name}: a refusal is not retried");
+        assert_eq!(
+            value(text, "RestartPreventExitStatus"),
+            "2 4",
+            "{name}: a refusal, and the safe stop after a divergence, are not retried"
+        );
         assert!(!values(text, "StartLimitBurst").is_empty(), "{name}: restart rate limit");
         let exec = value(text, "ExecStart");
         assert!(exec.contains("--config ${TURRET_CONFIG}") && exec.contains("--out ${TURRET_RUN_DIR}"), "{exec}");
