@@ -72,6 +72,9 @@ fn realtime_run_via_turret_run() {
     assert_eq!(summary.lost_records, 0, "no trace record may be lost");
     assert_eq!(status.exit, "completed");
     assert_eq!(read_status(&dir, "plant").exit, "completed");
+    // Nothing ended it early: no end cause, no divergence counted on either side.
+    assert_eq!(summary.ended_by, None, "a run that ran to its end names no end cause");
+    assert_eq!((status.counter("plant_divergences"), read_status(&dir, "plant").counter("divergences")), (0, 0));
     for metric in ["wake_latency", "compute_time", "response_time", "state_age", "round_trip", "plant_wake_latency"] {
         let m = summary.metrics.get(metric).unwrap_or_else(|| panic!("summary.metrics has no `{metric}`"));
         assert!(m.count > 0, "metric {metric} recorded nothing");

@@ -8,6 +8,8 @@
 #[cfg(test)]
 mod fuzz_test;
 mod plant_loop;
+#[cfg(test)]
+mod safe_stop_test;
 
 use anyhow::Context;
 use clap::Parser;
