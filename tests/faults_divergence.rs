@@ -241,3 +241,30 @@ fn lockstep_equals_the_simulator_through_a_plant_divergence() {
     }
     assert_replays_identically(&dir, 2);
 }
+
+/// The example Python driver (drivers/python/truth_plant.py) in plant-emu's place follows the same rule of
+/// the contract: clocked, its divergence ends both sides in the safe state, named in summary.json.
+#[test]
+fn the_python_driver_s_divergence_ends_the_run_the_same_way() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("divergence-python");
+    let prefix = unique_prefix("divergence-python");
+    let cfg = diverging_config(&tmp, "cfg.toml", &prefix);
+    let dir = tmp.join("run");
+    let plant = format!("python3 {}", workspace_root().join("drivers/python/truth_plant.py").display());
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["run", "--no-plots", "--plant", &plant, "--config"]).arg(&cfg).arg("--out").arg(&dir);
+    cmd.env("TURRET_BIN", turret_bin());
+    let run = run_to_end("turret-run-python", cmd, tmp.path(), Duration::from_secs(120));
+    assert_eq!(run.code(), Some(1), "{}\n{}", run.stdout, run.stderr);
+    assert!(run.stderr.contains("did not complete: the plant diverged at t = "), "{}", run.stderr);
+    assert!(!run.stderr.contains("had to be stopped"), "{}", run.stderr);
+    for p in ["controller", "plant"] {
+        assert_eq!(read_status(&dir, p).exit, "plant diverged", "{p}");
+    }
+    assert_eq!(read_status(&dir, "controller").counter("plant_divergences"), 1);
+    let ended = read_summary(&dir).ended_by.unwrap_or_else(|| panic!("no ended_by: {}", run.stdout));
+    assert!(ended.quantity.is_some_and(|q| q.starts_with("th")), "the Python driver names the quantity too");
+    let last = read_trace(&dir).pop().unwrap();
+    assert_eq!((last.u_v, last.flags & flags::SAFE_COMMAND), ([0.0; 2], flags::SAFE_COMMAND));
+}

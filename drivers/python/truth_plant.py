@@ -11,7 +11,8 @@ plant-emu's place. Two modes:
                      plant.watchdog_periods ticks without one, the safe command (plant.safe_command) is applied.
   --lockstep         no clocks: the plant advances one period per command answering its current state.
 Stops on END_OF_RUN, SIGINT/SIGTERM or --max-duration-s. Exit 0 ok, 1 failure, 2 refusal (a foreign service,
-a bad argument). Writes <out>/plant-status.json like plant-emu and, clocked, its measured wake-up latency to
+a bad argument), 4 after the safe stop of a divergence (its last finite state republished flagged DIVERGED
+with the safe command until END_OF_RUN or plant.watchdog_periods, as plant-emu does). Writes <out>/plant-status.json like plant-emu and, clocked, its measured wake-up latency to
 <out>/python-driver-wake.json.
 """
 
@@ -26,6 +27,9 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import turret_driver as td  # noqa: E402
+
+# The components of z = [th1, th1', th2, th2'] as plant-emu names them in its divergence fault.
+QUANTITIES = (("th1", "turret angle"), ("th1_dot", "turret rate"), ("th2", "barrel angle"), ("th2_dot", "barrel rate"))
 
 try:
     import tomllib
@@ -156,14 +160,17 @@ class TruthPlant:
         return [z[1], th1dd, z[3], rhs / inertia]
 
     def step(self, u):
-        """One RK4 step over a period with u held; False (nothing changed) on a non-finite result."""
+        """One RK4 step over a period with u held; False (nothing changed) on a non-finite result, whose first
+        non-finite component of z is then `nonfinite`."""
         h, t, z = self.period_s, self.time_s(), self.z
         k1 = self.derivative(t, z, u)
         k2 = self.derivative(t + 0.5 * h, [z[i] + 0.5 * h * k1[i] for i in range(4)], u)
         k3 = self.derivative(t + 0.5 * h, [z[i] + 0.5 * h * k2[i] for i in range(4)], u)
         k4 = self.derivative(t + h, [z[i] + h * k3[i] for i in range(4)], u)
         nxt = [z[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(4)]
-        if not all(math.isfinite(v) for v in nxt):
+        bad = [i for i, v in enumerate(nxt) if not math.isfinite(v)]
+        if bad:
+            self.nonfinite = bad[0]
             return False
         self.z = nxt
         self.steps += 1
@@ -208,6 +215,8 @@ class Driver:
         )
         self.events = []
         self.wakes = []
+        # Set once the integration diverged: the safe stop (waited periods, whether END_OF_RUN came).
+        self.divergence = None
 
     def state(self, seq, applied, flags):
         s = self.plant.sample(td.StateSample())
@@ -224,13 +233,60 @@ class Driver:
         if len(self.events) < 1000:
             self.events.append({"t_s": self.plant.time_s(), "cycle": self.plant.steps, "kind": kind, "detail": detail})
 
+    # The safe stop after a divergence (docs/driver-contract.md "Divergence"): the last finite state is kept,
+    # the safe command applied, the state republished flagged DIVERGED until END_OF_RUN or the window.
+    def diverge(self):
+        q, meaning = QUANTITIES[self.plant.nonfinite]
+        self.event(
+            "divergence",
+            "%s (%s) not finite in the integration after this step (the last finite state); it was published again "
+            "flagged DIVERGED with the safe command applied (plant.safe_command), and the plant stopped" % (q, meaning),
+        )
+        self.divergence = {"quantity": q, "waited": 0, "answered": False}
+        self.counters["safe_commands"] += 1
+        if self.safe_zero:
+            self.u_hold = [0.0, 0.0]
+        self.round_trip = None
+
+    def diverged_state(self, seq, flags):
+        return self.state(seq, self.u_hold, flags | td.STATE_DIVERGED | td.STATE_SAFE_APPLIED)
+
+    def wait_for_answer(self, end_of_run):
+        d = self.divergence
+        if end_of_run:
+            d["answered"] = True
+            return "diverged"
+        d["waited"] += 1
+        if d["waited"] >= self.watchdog:
+            self.event("divergence_unanswered", "no END_OF_RUN for the DIVERGED state within plant.watchdog_periods")
+            return "diverged"
+        return "diverging"
+
+    def diverged_tick(self, k):
+        s = self.diverged_state(k, 0)
+        s.t_sample_ns = td.monotonic_ns()
+        self.ports.publish_state(s)
+        c = self.ports.newest_command()
+        return self.wait_for_answer(c is not None and c.flags & td.COMMAND_END_OF_RUN != 0)
+
     # Lock-step: seq = step, stamps are model time; advance when the command answering seq is there.
     def publish_lockstep(self):
-        s = self.state(self.seq, self.u_hold, td.STATE_LOCKSTEP)
+        if self.divergence is not None:
+            s = self.diverged_state(self.seq, td.STATE_LOCKSTEP)
+        else:
+            s = self.state(self.seq, self.u_hold, td.STATE_LOCKSTEP)
         s.t_sample_ns = round(self.plant.time_s() * 1e9)
         self.ports.publish_state(s)
 
     def lockstep_poll(self):
+        if self.divergence is not None:
+            end = False
+            while True:
+                c = self.ports.receive_command()
+                if c is None:
+                    break
+                end = end or c.flags & td.COMMAND_END_OF_RUN != 0
+            return self.wait_for_answer(True) if end else "waiting"
         answer = None
         while True:
             c = self.ports.receive_command()
@@ -251,7 +307,10 @@ class Driver:
         self.started = True
         # c_k answers state k: applied on [t_k+1, t_k+2); [t_k, t_k+1] runs on c_k-1 (the one-sample delay).
         if not self.plant.step(self.u_hold):
-            return "diverged"
+            # The DIVERGED state gets the next seq (the controller takes only newer ones).
+            self.seq += 1
+            self.diverge()
+            return "diverging"
         self.u_hold = nxt
         self.seq += 1
         return "advanced"
@@ -260,6 +319,8 @@ class Driver:
     def tick(self, k, t_k, wake, skipped):
         self.wake_ns = wake - t_k
         self.wakes.append(self.wake_ns)
+        if self.divergence is not None:
+            return self.diverged_tick(k)
         if skipped:
             self.counters["overrun_skips"] += skipped
             self.event("overrun", "ticks skipped after an overrun")
@@ -269,7 +330,8 @@ class Driver:
             # The emulated plant keeps running through our stall: integrate the skipped periods (bounded).
             for _ in range(min(skipped, 1000)):
                 if not self.plant.step(self.u_hold):
-                    return "diverged"
+                    self.diverge()
+                    return self.diverged_tick(k)
         first = None
         if not self.started:
             c = self.ports.newest_command()
@@ -280,7 +342,8 @@ class Driver:
                     self.started = True
                     first = c
         if self.started and not self.plant.step(self.u_hold):
-            return "diverged"
+            self.diverge()
+            return self.diverged_tick(k)
         seq = k - 1 if "skip-seq" in self.faults and k % 50 == 49 else k
         s = self.state(seq, applied, 0)
         s.t_sample_ns = td.monotonic_ns()
@@ -397,17 +460,17 @@ def main(argv=None, faults=None):
                 exit_reason = "max duration"
                 break
             r = drv.lockstep_poll()
-            if r == "end":
+            if r in ("end", "diverged"):
                 break
-            if r == "diverged":
-                exit_reason, code = "error: divergence", 1
-                break
-            if r == "advanced":
+            if r in ("advanced", "diverging"):
                 drv.publish_lockstep()
                 last_publish = time.monotonic()
             else:
-                # Republish now and then so a controller that joined late gets the current state.
+                # Republish now and then so a controller that joined late gets the current state; in the safe
+                # stop each republish without an answer counts against its wait.
                 if time.monotonic() - last_publish > 0.01:
+                    if drv.divergence is not None and drv.wait_for_answer(False) == "diverged":
+                        break
                     drv.publish_lockstep()
                     last_publish = time.monotonic()
                 time.sleep(20e-6)
@@ -418,15 +481,19 @@ def main(argv=None, faults=None):
                 exit_reason = "max duration"
                 break
             r = drv.tick(*ticker.wait())
-            if r == "end":
-                break
-            if r == "diverged":
-                exit_reason, code = "error: divergence", 1
+            if r in ("end", "diverged"):
                 break
     if stop["sig"] is not None:
         exit_reason, code = "signal %s" % signal.Signals(stop["sig"]).name, 0
-    if code == 1:
-        eprint("the integration produced a non-finite state at t = %s s; stopped" % drv.plant.time_s())
+    if drv.divergence is not None:
+        # The run's end whatever ended the wait, as plant-emu's.
+        exit_reason, code = "plant diverged", 4
+        eprint(
+            "the integration diverged after step %d (t = %s s): %s not finite; the last finite state was published "
+            "flagged DIVERGED with the safe command applied, %s; exiting with code 4"
+            % (drv.plant.steps, drv.plant.time_s(), drv.divergence["quantity"],
+               "the controller answered END_OF_RUN" if drv.divergence["answered"] else "the controller did not answer")
+        )
     ports.close()
     if life is not None:
         life.release()
@@ -451,7 +518,7 @@ def main(argv=None, faults=None):
             "failures": rt_failed,
         },
         "cycles": drv.plant.steps,
-        "counters": dict(drv.counters, lost_records=0),
+        "counters": dict(drv.counters, lost_records=0, divergences=int(drv.divergence is not None)),
         "faults": drv.events + [{"t_s": 0.0, "cycle": 0, "kind": "rt_setting", "detail": f} for f in rt_failed],
         "exit": exit_reason,
     }
