@@ -78,7 +78,7 @@ pub enum Step {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Divergence {
     pub quantity: Quantity,
-    /// Step and model time of the last finite state.
+    /// The step of the last finite state (its model time is the plant's, frozen there).
     pub step: u64,
     pub waited: u64,
     pub answered: bool,
@@ -445,8 +445,8 @@ impl PlantLoop {
     }
 
     /// Lock-step: (re)publishes the current state as its sensors report it; seq = step, stamps are model time.
-    /// In the safe stop, the last finite state flagged DIVERGED (seq one past it), each republish counted
-    /// against the wait.
+    /// In the safe stop, the last finite state flagged DIVERGED (seq one past it); the caller counts each
+    /// republish without an answer against the wait ([`PlantLoop::lockstep_diverged_republished`]).
     pub fn publish_lockstep(&mut self, publisher: &Publisher<Svc, StateSample, ()>) {
         let t_ns = (self.plant.time_s() * 1e9).round() as u64;
         let mut state = match self.divergence {
