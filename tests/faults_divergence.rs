@@ -204,42 +204,51 @@ fn turret_run_lets_the_controller_end_by_itself_and_names_the_divergence() {
 }
 
 /// A plant that diverges in its very first period (a disturbance of 1e300 N m): lock-step's trace equals the
-/// simulator's byte for byte, the answer to the DIVERGED state included, and both summaries end by it.
+/// simulator's byte for byte, the answer to the DIVERGED state included, also when cycles drawn as dropped
+/// (`[scenario.timing]`, seed 3: cycles 1 to 3) come between the divergence and that answer; both summaries end
+/// by it, and the run replays.
 #[test]
 fn lockstep_equals_the_simulator_through_a_plant_divergence() {
     let _rt = rt_lock();
     let tmp = TempDir::new("divergence-lockstep");
-    let prefix = unique_prefix("divergence-lockstep");
-    let cfg = tmp.write_config(
-        "cfg.toml",
-        &format!(
-            "[rt]\nservice_prefix = \"{prefix}\"\n[run]\nduration_s = 0.5\n[scenario.uncertainty.d2_nm]\n\
-             enabled = true\namplitude = 1e300\nfreq_rad_s = 1.0\nphase_rad = 1.5707963267948966\n"
-        ),
-    );
-    let dir = tmp.join("lockstep");
-    let mut cmd = Command::new(turret_bin());
-    cmd.args(["run", "--lockstep", "--no-plots", "--config"]).arg(&cfg).arg("--out").arg(&dir);
-    let run = run_to_end("turret-lockstep", cmd, tmp.path(), Duration::from_secs(60));
-    assert_eq!(run.code(), Some(1), "{}\n{}", run.stdout, run.stderr);
-    assert!(run.stderr.contains("the plant diverged"), "{}", run.stderr);
+    for (case, timing, rows) in
+        [("plain", "", 2), ("dropped", "[scenario.timing]\nseed = 3\ndrop_state_prob = 0.5\n", 5)]
+    {
+        let prefix = unique_prefix(&format!("divergence-lockstep-{case}"));
+        let cfg = tmp.write_config(
+            &format!("{case}.toml"),
+            &format!(
+                "[rt]\nservice_prefix = \"{prefix}\"\n[run]\nduration_s = 0.5\n{timing}\
+                 [scenario.uncertainty.d2_nm]\nenabled = true\namplitude = 1e300\nfreq_rad_s = 1.0\n\
+                 phase_rad = 1.5707963267948966\n"
+            ),
+        );
+        let dir = tmp.join(format!("lockstep-{case}"));
+        let mut cmd = Command::new(turret_bin());
+        cmd.args(["run", "--lockstep", "--no-plots", "--config"]).arg(&cfg).arg("--out").arg(&dir);
+        let run = run_to_end("turret-lockstep", cmd, tmp.path(), Duration::from_secs(60));
+        assert_eq!(run.code(), Some(1), "{case}: {}\n{}", run.stdout, run.stderr);
+        assert!(run.stderr.contains("the plant diverged"), "{case}: {}", run.stderr);
 
-    let sim_dir = tmp.join("sim");
-    let mut cmd = Command::new(turret_bin());
-    cmd.args(["sim", "--delay-samples", "1", "--no-plots", "--config"]).arg(&cfg).arg("--out").arg(&sim_dir);
-    let sim = run_to_end("turret-sim", cmd, tmp.path(), Duration::from_secs(60));
-    assert_eq!(sim.code(), Some(1), "{}\n{}", sim.stdout, sim.stderr);
+        let sim_dir = tmp.join(format!("sim-{case}"));
+        let mut cmd = Command::new(turret_bin());
+        cmd.args(["sim", "--delay-samples", "1", "--no-plots", "--config"]).arg(&cfg).arg("--out").arg(&sim_dir);
+        let sim = run_to_end("turret-sim", cmd, tmp.path(), Duration::from_secs(60));
+        assert_eq!(sim.code(), Some(1), "{case}: {}\n{}", sim.stdout, sim.stderr);
 
-    let (a, b) = (read_trace_text(&dir), read_trace_text(&sim_dir));
-    assert_eq!(a, b, "lock-step and sim traces differ through the divergence");
-    let rows = read_trace(&dir);
-    assert_eq!(rows.len(), 2, "row 0, then the answer to the DIVERGED state");
-    assert_eq!((rows[1].u_v, rows[1].flags), ([0.0; 2], flags::SAFE_COMMAND));
-    for d in [&dir, &sim_dir] {
-        let ended = read_summary(d).ended_by.unwrap_or_else(|| panic!("{}: no ended_by", d.display()));
-        assert_eq!(ended.kind, "divergence", "{}", d.display());
+        let (a, b) = (read_trace_text(&dir), read_trace_text(&sim_dir));
+        assert_eq!(a, b, "{case}: lock-step and sim traces differ through the divergence");
+        let trace = read_trace(&dir);
+        assert_eq!(trace.len(), rows, "{case}: row 0, the dropped cycles, then the answer to the DIVERGED state");
+        let last = trace.last().unwrap();
+        assert_eq!((last.u_v, last.flags), ([0.0; 2], flags::SAFE_COMMAND), "{case}");
+        assert!(trace[1..rows - 1].iter().all(|r| r.flags == flags::STALE_INPUT), "{case}: {trace:?}");
+        for d in [&dir, &sim_dir] {
+            let ended = read_summary(d).ended_by.unwrap_or_else(|| panic!("{}: no ended_by", d.display()));
+            assert_eq!(ended.kind, "divergence", "{}", d.display());
+        }
+        assert_replays_identically(&dir, rows as u64);
     }
-    assert_replays_identically(&dir, 2);
 }
 
 /// The example Python driver (drivers/python/truth_plant.py) in plant-emu's place follows the same rule of

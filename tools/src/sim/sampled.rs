@@ -11,6 +11,10 @@
 //!
 //! This is the one deterministic path the lock-step real-time mode is compared against: the row of cycle k
 //! is built from exactly command k and the state k it answers.
+//!
+//! A plant whose integration diverges stops as plant-emu does (docs/faults.md): the next cycle that takes a
+//! state answers its last finite state, flagged DIVERGED on the wire, with the safe command, and the
+//! divergence ends the run after that row.
 
 use super::divergence::{Divergence, check_command, law_error, plant_error};
 use turret_config::live::Schedule;
@@ -92,9 +96,10 @@ pub struct SampledRun {
     cycles: u64,
     /// A plant failure after the last good row, reported by the next call.
     pending: Option<Divergence>,
-    /// Before it, the row of the cycle that answers the plant's DIVERGED state (its last finite state) with the
-    /// safe command, as the real-time controller's last cycle does, and its input record.
-    diverged_row: Option<(TraceRow, CycleRecord)>,
+    /// Set when the plant diverged: its last finite state (as measured) and that state's cycle. The next cycle
+    /// that takes a state answers it with the safe command, as the real-time controller's last cycle does;
+    /// cycles drawn as dropped or stalled before it are stale as ever. The divergence comes after that row.
+    diverged: Option<(Measurement, u64)>,
     done: bool,
     /// The configuration's scheduled change sets (the controller's and replay's `Schedule`).
     schedule: Schedule,
@@ -125,7 +130,7 @@ pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<S
         cycle: 0,
         cycles: config.run.cycles(config.rt.period_ns),
         pending: None,
-        diverged_row: None,
+        diverged: None,
         done: false,
         schedule,
         last_input: CycleRecord::default(),
@@ -143,16 +148,19 @@ impl Iterator for SampledRun {
     type Item = Result<TraceRow, Divergence>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if let Some((row, record)) = self.diverged_row.take() {
-            self.last_input = record;
-            return Some(Ok(row));
-        }
-        if let Some(d) = self.pending.take() {
+        if self.diverged.is_none()
+            && let Some(d) = self.pending.take()
+        {
             self.done = true;
             return Some(Err(d));
         }
         if self.done || self.cycle >= self.cycles {
-            return None;
+            // A DIVERGED state no cycle was left to take: the divergence still ends the run.
+            self.diverged = None;
+            return self.pending.take().map(|d| {
+                self.done = true;
+                Err(d)
+            });
         }
         let k = self.cycle;
         let fault = self.faults.next_cycle();
@@ -174,6 +182,9 @@ impl Iterator for SampledRun {
             this.done = true;
             Some(Err(d))
         };
+        if let Some((last, last_cycle)) = self.diverged {
+            return Some(Ok(self.after_divergence(k, fault, schedule_set, &last, last_cycle)));
+        }
         // The command that reaches the plant's latch for the next interval, if any.
         let mut latched = None;
         let row = if fault.stall || fault.drop_state {
@@ -220,11 +231,11 @@ impl Iterator for SampledRun {
                 }
             };
             if let Err(e) = self.plant.step(applied) {
-                // Row k is sound; the failure belongs to the interval after it and ends the run: next call the
-                // cycle that answers the plant's DIVERGED state (its last finite state, the measurement of row
-                // k) with the safe command, then the divergence.
+                // Row k is sound; the failure belongs to the interval after it and ends the run: the next cycle
+                // that takes a state answers the plant's DIVERGED state (its last finite state, the
+                // measurement of row k) with the safe command, then the divergence.
                 self.pending = Some(plant_error(m.t_s + self.plant.period_s(), k + 1, e, applied));
-                self.diverged_row = Some(self.diverged_row(&m, &row, k + 1));
+                self.diverged = Some((m, k));
             }
         }
         Some(Ok(row))
@@ -246,34 +257,49 @@ impl SampledRun {
         self.held_v
     }
 
-    /// Cycle `k` answering the plant's DIVERGED state, its last finite state `m` (that of row k - 1,
-    /// `previous`): the real-time controller's rule, the safe command on the previous row's model data at the
-    /// state's time, the law not run. Its input record as the controller writes it (seq k:
-    /// lock-step's DIVERGED state follows state k - 1).
-    fn diverged_row(&self, m: &Measurement, previous: &TraceRow, k: u64) -> (TraceRow, CycleRecord) {
+    /// Cycle `k` after the plant diverged (its last finite state `last`, of cycle `last_cycle`): drawn dropped
+    /// or stalled, a stale cycle as ever (no plant step: the plant has stopped); otherwise the real-time
+    /// controller's answer to the DIVERGED state, the safe command on the last row's model data at the state's
+    /// time, the law not run, and the divergence follows. Its input record as the controller writes it (seq
+    /// one past the last state's: lock-step's DIVERGED state follows it).
+    fn after_divergence(
+        &mut self,
+        k: u64,
+        fault: CycleFaults,
+        schedule_set: u32,
+        last: &Measurement,
+        last_cycle: u64,
+    ) -> TraceRow {
         let alpha_hat = self.controller.alpha_hat();
-        let row = TraceRow {
-            t_s: m.t_s,
-            u_v: turret_law::safe_command(),
-            alpha_hat,
-            cycle: k,
-            flags: flags::SAFE_COMMAND,
-            ..*previous
+        let stale = fault.stall || fault.drop_state;
+        let row = if stale {
+            self.stale_row(k, fault)
+        } else {
+            self.diverged = None;
+            TraceRow {
+                t_s: last.t_s,
+                u_v: turret_law::safe_command(),
+                alpha_hat,
+                cycle: k,
+                flags: flags::SAFE_COMMAND,
+                ..self.last_row
+            }
         };
-        let record = CycleRecord {
+        self.last_input = CycleRecord {
             cycle: k,
-            input: input::DIVERGED_STATE,
-            verdict: verdict::PLANT_DIVERGED,
+            input: if stale { input::NONE } else { input::DIVERGED_STATE },
+            verdict: if stale { verdict::NO_STATE } else { verdict::PLANT_DIVERGED },
             flags: row.flags,
-            seq: k + 1,
+            seq: if stale { 0 } else { last_cycle + 2 },
             change_id: 0,
-            schedule_set: 0,
-            measurement: m.to_fields(),
+            schedule_set,
+            measurement: if stale { [0.0; 11] } else { last.to_fields() },
             alpha_hat_start: alpha_hat,
             u_v: row.u_v,
             alpha_hat_end: alpha_hat,
         };
-        (row, record)
+        self.cycle += 1;
+        row
     }
 
     /// The row of a cycle without a state (dropped) or without a controller (stalled): the last good row,
