@@ -11,6 +11,10 @@
 //!
 //! This is the one deterministic path the lock-step real-time mode is compared against: the row of cycle k
 //! is built from exactly command k and the state k it answers.
+//!
+//! A plant whose integration diverges stops as plant-emu does (docs/faults.md): the next cycle that takes a
+//! state answers its last finite state, flagged DIVERGED on the wire, with the safe command, and the
+//! divergence ends the run after that row.
 
 use super::divergence::{Divergence, check_command, law_error, plant_error};
 use turret_config::live::Schedule;
@@ -92,6 +96,10 @@ pub struct SampledRun {
     cycles: u64,
     /// A plant failure after the last good row, reported by the next call.
     pending: Option<Divergence>,
+    /// Set when the plant diverged: its last finite state (as measured) and that state's cycle. The next cycle
+    /// that takes a state answers it with the safe command, as the real-time controller's last cycle does;
+    /// cycles drawn as dropped or stalled before it are stale as ever. The divergence comes after that row.
+    diverged: Option<(Measurement, u64)>,
     done: bool,
     /// The configuration's scheduled change sets (the controller's and replay's `Schedule`).
     schedule: Schedule,
@@ -122,6 +130,7 @@ pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<S
         cycle: 0,
         cycles: config.run.cycles(config.rt.period_ns),
         pending: None,
+        diverged: None,
         done: false,
         schedule,
         last_input: CycleRecord::default(),
@@ -139,12 +148,19 @@ impl Iterator for SampledRun {
     type Item = Result<TraceRow, Divergence>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if let Some(d) = self.pending.take() {
+        if self.diverged.is_none()
+            && let Some(d) = self.pending.take()
+        {
             self.done = true;
             return Some(Err(d));
         }
         if self.done || self.cycle >= self.cycles {
-            return None;
+            // A DIVERGED state no cycle was left to take: the divergence still ends the run.
+            self.diverged = None;
+            return self.pending.take().map(|d| {
+                self.done = true;
+                Err(d)
+            });
         }
         let k = self.cycle;
         let fault = self.faults.next_cycle();
@@ -166,6 +182,9 @@ impl Iterator for SampledRun {
             this.done = true;
             Some(Err(d))
         };
+        if let Some((last, last_cycle)) = self.diverged {
+            return Some(Ok(self.after_divergence(k, fault, schedule_set, &last, last_cycle)));
+        }
         // The command that reaches the plant's latch for the next interval, if any.
         let mut latched = None;
         let row = if fault.stall || fault.drop_state {
@@ -212,8 +231,11 @@ impl Iterator for SampledRun {
                 }
             };
             if let Err(e) = self.plant.step(applied) {
-                // Row k is sound; the failure belongs to the interval after it and ends the run next call.
+                // Row k is sound; the failure belongs to the interval after it and ends the run: the next cycle
+                // that takes a state answers the plant's DIVERGED state (its last finite state, the
+                // measurement of row k) with the safe command, then the divergence.
                 self.pending = Some(plant_error(m.t_s + self.plant.period_s(), k + 1, e, applied));
+                self.diverged = Some((m, k));
             }
         }
         Some(Ok(row))
@@ -233,6 +255,51 @@ impl SampledRun {
             None => {}
         }
         self.held_v
+    }
+
+    /// Cycle `k` after the plant diverged (its last finite state `last`, of cycle `last_cycle`): drawn dropped
+    /// or stalled, a stale cycle as ever (no plant step: the plant has stopped); otherwise the real-time
+    /// controller's answer to the DIVERGED state, the safe command on the last row's model data at the state's
+    /// time, the law not run, and the divergence follows. Its input record as the controller writes it (seq
+    /// one past the last state's: lock-step's DIVERGED state follows it).
+    fn after_divergence(
+        &mut self,
+        k: u64,
+        fault: CycleFaults,
+        schedule_set: u32,
+        last: &Measurement,
+        last_cycle: u64,
+    ) -> TraceRow {
+        let alpha_hat = self.controller.alpha_hat();
+        let stale = fault.stall || fault.drop_state;
+        let row = if stale {
+            self.stale_row(k, fault)
+        } else {
+            self.diverged = None;
+            TraceRow {
+                t_s: last.t_s,
+                u_v: turret_law::safe_command(),
+                alpha_hat,
+                cycle: k,
+                flags: flags::SAFE_COMMAND,
+                ..self.last_row
+            }
+        };
+        self.last_input = CycleRecord {
+            cycle: k,
+            input: if stale { input::NONE } else { input::DIVERGED_STATE },
+            verdict: if stale { verdict::NO_STATE } else { verdict::PLANT_DIVERGED },
+            flags: row.flags,
+            seq: if stale { 0 } else { last_cycle + 2 },
+            change_id: 0,
+            schedule_set,
+            measurement: if stale { [0.0; 11] } else { last.to_fields() },
+            alpha_hat_start: alpha_hat,
+            u_v: row.u_v,
+            alpha_hat_end: alpha_hat,
+        };
+        self.cycle += 1;
+        row
     }
 
     /// The row of a cycle without a state (dropped) or without a controller (stalled): the last good row,
@@ -350,5 +417,28 @@ mod tests {
         let d = last.as_ref().unwrap_err();
         assert!(d.t_s > 0.0 && d.t_s < 0.01, "{d}");
         assert!(d.quantity == "u_m" || d.quantity == "u_c", "{d}");
+    }
+
+    /// A plant that diverges in its first period (1e300 N m on the barrel): row 0, then the real-time
+    /// controller's answer to the DIVERGED state (the safe command on row 0's model data and time, its input
+    /// record), then the divergence naming the state's component, then the end.
+    #[test]
+    fn a_plant_divergence_ends_with_the_answer_to_the_diverged_state_then_the_error() {
+        let mut config = Config::default();
+        config.scenario.uncertainty.d2_nm = turret_config::Sinusoid {
+            phase_rad: std::f64::consts::FRAC_PI_2,
+            ..turret_config::Sinusoid::new(1e300, 1.0)
+        };
+        let mut run = sampled_rows(&config).unwrap();
+        let row0 = run.next().unwrap().unwrap();
+        let row1 = run.next().unwrap().unwrap();
+        let rec = *run.last_input();
+        assert_eq!((row1.cycle, row1.t_s, row1.u_v, row1.flags), (1, row0.t_s, [0.0; 2], flags::SAFE_COMMAND));
+        assert_eq!((row1.x, row1.theta_hat_rad, row1.theta_d_rad), (row0.x, row0.theta_hat_rad, row0.theta_d_rad));
+        assert_eq!((rec.input, rec.verdict, rec.u_v), (input::DIVERGED_STATE, verdict::PLANT_DIVERGED, [0.0; 2]));
+        let d = run.next().unwrap().unwrap_err();
+        assert!(["th1", "th1_dot", "th2", "th2_dot"].contains(&d.quantity.as_str()), "{d}");
+        assert_eq!(d.cycle, 1, "{d}");
+        assert!(run.next().is_none());
     }
 }
