@@ -159,7 +159,38 @@ impl ReferenceGenerator {
             self.axes[1].reset(start[1].0, start[1].1);
             self.started = true;
         }
-        [self.axes[0].step(&self.targets[0].eval(t_s)), self.axes[1].step(&self.targets[1].eval(t_s))]
+        let l = [self.axes[0].limits(), self.axes[1].limits()];
+        [
+            self.axes[0].step(&followable(&self.targets[0], l[0]).eval(t_s)),
+            self.axes[1].step(&followable(&self.targets[1], l[1]).eval(t_s)),
+        ]
+    }
+}
+
+/// Of the bounds' rate and acceleration, the share a moving target may use: the filter tracks a target
+/// within its bounds exactly once it has caught up, and needs the rest to catch up and correct its phase.
+pub const FOLLOW_FRAC: f64 = 0.8;
+
+/// The part of `target` the filter can follow under `limits`: a sine whose peak rate A w or acceleration
+/// A w^2 is beyond FOLLOW_FRAC of the bounds is followed at the largest amplitude within them (same offset,
+/// frequency and phase: of the sines of that frequency, the one closest to the target in the worst case).
+/// A target whose acceleration the filter cannot match makes it chase in a growing orbit (measured: a
+/// 0.51 rad sine at 1.4 rad/s against a 0.3 rad/s^2 bound drove the plan 3.3 rad past the sine's peak), so
+/// the plan follows a smaller motion it can hold. Set-points and smooth steps end at rest and are left as
+/// given: the filter reaches them time-optimally whatever their transition asks.
+#[inline]
+pub fn followable(target: &Reference, limits: AxisLimits) -> Reference {
+    match *target {
+        Reference::Sine { offset_rad, amplitude_rad, freq_rad_s, phase_rad } => {
+            let w = freq_rad_s.abs();
+            let a = amplitude_rad
+                .abs()
+                .min(FOLLOW_FRAC * limits.v_max_rad_s / w)
+                .min(FOLLOW_FRAC * limits.a_max_rad_s2 / (w * w));
+            // w = 0 gives infinite bounds above (a constant): the amplitude as given.
+            Reference::Sine { offset_rad, amplitude_rad: a.copysign(amplitude_rad), freq_rad_s, phase_rad }
+        }
+        other => other,
     }
 }
 
@@ -237,5 +268,32 @@ mod tests {
             }
         }
         assert!(worst_slow < 1e-3, "a sine within the bounds must be tracked: {worst_slow}");
+    }
+
+    #[test]
+    fn a_sine_beyond_the_bounds_is_followed_at_the_amplitude_the_bounds_allow() {
+        let limits = AxisLimits { v_max_rad_s: 10.0, a_max_rad_s2: 0.3 };
+        let sine = Reference::Sine { offset_rad: 4.0, amplitude_rad: 0.5, freq_rad_s: 1.4, phase_rad: 0.0 };
+        let Reference::Sine { amplitude_rad, offset_rad, .. } = followable(&sine, limits) else { panic!() };
+        assert_eq!(offset_rad, 4.0);
+        assert!((amplitude_rad - FOLLOW_FRAC * 0.3 / (1.4 * 1.4)).abs() < 1e-15, "{amplitude_rad}");
+        // Within the bounds it is left alone; so are the other kinds.
+        let slow = Reference::Sine { offset_rad: 0.0, amplitude_rad: 0.1, freq_rad_s: 1.0, phase_rad: 0.0 };
+        assert_eq!(followable(&slow, limits), slow);
+        let c = Reference::Constant { value_rad: 3.0 };
+        assert_eq!(followable(&c, limits), c);
+        // Followed from the sine's start, the plan stays near the reduced sine (no growing orbit) and within the bounds.
+        let mut g = ReferenceGenerator::new([sine, c], [limits, limits], T);
+        let mut worst: f64 = 0.0;
+        for k in 0..30_000 {
+            let t = k as f64 * T;
+            let r = g.step(t, [(4.0, 0.0), (3.0, 0.0)]);
+            assert!(r[0].theta_d_ddot_rad_s2.abs() <= limits.a_max_rad_s2 + 1e-12);
+            if t > 10.0 {
+                worst = worst.max((r[0].theta_d_rad - sine.eval(t).theta_d_rad).abs());
+            }
+        }
+        // The reduced amplitude 0.12 rad leaves at most 0.5 - 0.12 plus the filter's small lag.
+        assert!(worst < 0.45, "plan {worst} rad from the sine");
     }
 }
