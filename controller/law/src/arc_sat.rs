@@ -51,6 +51,27 @@ pub struct ArcSatLaw {
     s_delta: [f64; 2],
     /// The command the plant holds over the current period (sent last update; 0 V before the first).
     u_prev_v: [f64; 2],
+    /// The barrel's joint angle now and where its reference goes (rad), known from the first update on: the
+    /// turret's acceleration bound is planned with its inertia over that range, not over every angle.
+    barrel_path_rad: Option<(f64, f64)>,
+    /// The barrel axis's road angle at the last update, rad (a retarget plans the path from it).
+    road2_rad: f64,
+}
+
+/// Widening of the barrel's planned range for the road and the tracking error, rad: the turret's inertia is
+/// taken at its largest over this much beyond the barrel's path.
+pub const BARREL_PATH_MARGIN_RAD: f64 = 0.5;
+
+/// The angles a reference visits.
+fn reference_range(r: &turret_config::Reference) -> (f64, f64) {
+    use turret_config::Reference;
+    match *r {
+        Reference::Constant { value_rad } => (value_rad, value_rad),
+        Reference::SmoothStep { from_rad, to_rad, .. } => (from_rad.min(to_rad), from_rad.max(to_rad)),
+        Reference::Sine { offset_rad, amplitude_rad, .. } => {
+            (offset_rad - amplitude_rad.abs(), offset_rad + amplitude_rad.abs())
+        }
+    }
 }
 
 /// One step's result besides the command: the next alpha-hat (projected).
@@ -100,7 +121,29 @@ impl ArcSatLaw {
             theta_hat: [0.0; 2],
             s_delta: [0.0; 2],
             u_prev_v: [0.0; 2],
+            barrel_path_rad: None,
+            road2_rad: 0.0,
         }
+    }
+
+    /// The generator's bounds for the budget in force: the turret's acceleration with its inertia over the
+    /// barrel's path once that is known (the worst case over every angle before).
+    fn plan_limits(&self) -> [AxisLimits; 2] {
+        let mut l = self.costs.limits(self.budget_v, self.shaping_budget_frac);
+        if let Some((lo, hi)) = self.barrel_path_rad {
+            let m = BARREL_PATH_MARGIN_RAD;
+            let v_per_a = self.model.turret_v_per_rad_s2_over(lo - m, hi + m).min(self.costs.turret_v_per_rad_s2);
+            l[0].a_max_rad_s2 *= self.costs.turret_v_per_rad_s2 / v_per_a;
+        }
+        l
+    }
+
+    /// The barrel's path from its desired angle `from_rad` (base space) to its reference, in joint angles
+    /// (the measured road `road_rad` taken off), and the bounds planned with it.
+    fn replan_path(&mut self, from_rad: f64, road_rad: f64) {
+        let (lo, hi) = reference_range(&self.generator.targets()[1]);
+        self.barrel_path_rad = Some((lo.min(from_rad) - road_rad, hi.max(from_rad) - road_rad));
+        self.generator.set_limits(self.plan_limits());
     }
 
     /// The generator's bounds in force.
@@ -129,6 +172,10 @@ impl ArcSatLaw {
         }
         if p.has(live_bits::REFERENCE2) {
             self.generator.retarget(1, p.references[1]);
+            // The barrel's new path changes the turret's inertia along it: planned from where the plan is now.
+            if let Some(r) = self.next_ref {
+                self.replan_path(r[1].theta_d_rad, self.road2_rad);
+            }
         }
         if p.has(live_bits::K2) {
             self.k2 = p.k2;
@@ -139,7 +186,7 @@ impl ArcSatLaw {
         if p.has(live_bits::SATURATION) {
             self.budget_v = [p.um_max_v, p.uc_max_v];
             self.saturation_v = p.saturate.then_some(self.budget_v);
-            self.generator.set_limits(self.costs.limits(self.budget_v, self.shaping_budget_frac));
+            self.generator.set_limits(self.plan_limits());
         }
     }
 
@@ -157,8 +204,14 @@ impl ArcSatLaw {
         let start = [(theta_hat_rad[0], theta_hat_dot[0]), (theta_hat_rad[1], theta_hat_dot[1])];
         let r_now = match self.next_ref {
             Some(r) => r,
-            None => next.generator.step(m.t_s, start),
+            None => {
+                let r = next.generator.step(m.t_s, start);
+                // The barrel's path is known from here: the turret's bound from its inertia along it.
+                next.replan_path(theta_hat_rad[1], m.theta_bar_rad[1]);
+                r
+            }
         };
+        next.road2_rad = m.theta_bar_rad[1];
         let r_next = next.generator.step(m.t_s + t, start);
         next.next_ref = Some(r_next);
 

@@ -215,6 +215,39 @@ impl NominalModel {
     }
 }
 
+impl NominalModel {
+    /// u_m per rad/s^2 of turret acceleration with the barrel anywhere in [lo, hi] (joint angles, rad): the
+    /// largest (M1(theta_2) + N^2 J) / (kt N) there. M1 is convex in cos(theta_2), so its largest value over the
+    /// interval is at an end of the interval's range of cos; an interval of a turn or more is the worst case.
+    pub fn turret_v_per_rad_s2_over(&self, lo: f64, hi: f64) -> f64 {
+        use std::f64::consts::PI;
+        let (m1, m2, r1, r2) = (self.m1_kg, self.m2_kg, self.r1_m, self.r2_m);
+        let inertia = |c: f64| {
+            0.5 * m1 * r1 * r1
+                + m2 * r1 * r1
+                + m2 * r1 * r2 * c
+                + m2 * r2 * r2 * c * c / 3.0
+                + self.n_gear * self.n_gear * self.j_bar
+        };
+        let (lo, hi) = if lo <= hi { (lo, hi) } else { (hi, lo) };
+        // cos over [lo, hi]: its ends, and +-1 where a multiple of pi lies inside.
+        let (mut c_lo, mut c_hi) = (lo.cos().min(hi.cos()), lo.cos().max(hi.cos()));
+        if !(hi - lo).is_finite() || hi - lo >= 2.0 * PI {
+            (c_lo, c_hi) = (-1.0, 1.0);
+        } else {
+            let k = (lo / PI).ceil();
+            let mut x = k * PI;
+            while x <= hi {
+                let c = x.cos();
+                c_lo = c_lo.min(c);
+                c_hi = c_hi.max(c);
+                x += PI;
+            }
+        }
+        inertia(c_lo).max(inertia(c_hi)) / (self.kt * self.n_gear)
+    }
+}
+
 /// Nominal voltages per unit of motion, worst case over the barrel's angle (see [`NominalModel::motion_costs`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MotionCosts {
