@@ -368,6 +368,10 @@ pub struct ArcSatConfig {
     /// Fraction of the feedback's acceleration (its budget times the input gain) the sliding surface's braking
     /// curve asks for beyond its linear zone (the proximate time-optimal surface; docs/arc-sat.md). In (0, 1].
     pub surface_accel_frac: f64,
+    /// Fraction of each actuator limit that countering the road may use: a road that asks more is countered
+    /// in proportion (the axis rides with the vehicle for the rest, its base-space error bounded by that part
+    /// of the road). In (0, 1].
+    pub road_share_frac: f64,
 }
 
 impl Default for ArcSatConfig {
@@ -382,6 +386,7 @@ impl Default for ArcSatConfig {
             shaping_budget_frac: 0.75,
             feedback_reserve_frac: 0.25,
             surface_accel_frac: 0.5,
+            road_share_frac: 0.25,
         }
     }
 }

@@ -209,6 +209,10 @@ fn arc_sat(k: &crate::ControllerConfig) -> Result<(), ConfigError> {
     if !(q > 0.0 && q <= 1.0) {
         return Err(err("controller.arc_sat.surface_accel_frac", q, "must be in (0, 1]"));
     }
+    let g = a.road_share_frac;
+    if !(g > 0.0 && g <= 1.0) {
+        return Err(err("controller.arc_sat.road_share_frac", g, "must be in (0, 1]"));
+    }
     if k.reference_shaping == crate::ReferenceShaping::On && !matches!(k.law, crate::Law::Arc | crate::Law::ArcSat) {
         return Err(err(
             "controller.reference_shaping",

@@ -56,7 +56,20 @@ pub struct ArcSatLaw {
     barrel_path_rad: Option<(f64, f64)>,
     /// The barrel axis's road angle at the last update, rad (a retarget plans the path from it).
     road2_rad: f64,
+    road_share_frac: f64,
+    /// Per axis, the volts following the road asks: a peak-hold of its acceleration and rate costs, decaying
+    /// over ROAD_MEMORY_S.
+    road_need_v: [f64; 2],
+    /// Per axis, the share of the road the axis counters (1: stabilised in base space, the paper's aim; 0: it
+    /// holds its joint and rides with the vehicle), low-passed over ROAD_KAPPA_S.
+    kappa: [f64; 2],
 }
+
+/// How long a road's peak demand is remembered, s (several periods of the slowest road, 0.2 rad/s).
+pub const ROAD_MEMORY_S: f64 = 30.0;
+/// Time constant of the road share kappa, s: a change of kappa moves the followed reference by (dkappa) x
+/// road, so it must be slow against the loop.
+pub const ROAD_KAPPA_S: f64 = 1.0;
 
 /// Widening of the barrel's planned range for the road and the tracking error, rad: the turret's inertia is
 /// taken at its largest over this much beyond the barrel's path.
@@ -123,6 +136,9 @@ impl ArcSatLaw {
             u_prev_v: [0.0; 2],
             barrel_path_rad: None,
             road2_rad: 0.0,
+            road_share_frac: a.road_share_frac,
+            road_need_v: [0.0; 2],
+            kappa: [1.0; 2],
         }
     }
 
@@ -212,8 +228,33 @@ impl ArcSatLaw {
             }
         };
         next.road2_rad = m.theta_bar_rad[1];
-        let r_next = next.generator.step(m.t_s + t, start);
+        let mut r_next = next.generator.step(m.t_s + t, start);
         next.next_ref = Some(r_next);
+        // The road each axis can afford to counter: what following the road costs (its acceleration and rate
+        // through the nominal model's worst case), against road_share_frac of the limit. The part it cannot
+        // afford the axis rides with the vehicle: it follows theta_d + (1 - kappa) road, so the base-space
+        // error is at most that part of the road, instead of a saturated fight that opens the loop.
+        let mut r_now = r_now;
+        if let Some(limit) = self.saturation_v {
+            let cost = [
+                (self.costs.turret_v_per_rad_s2, self.costs.turret_v_per_rad_s),
+                (self.costs.barrel_v_per_rad_s2, self.costs.barrel_v_per_rad_s),
+            ];
+            let decay = (-t / ROAD_MEMORY_S).exp();
+            for i in 0..2 {
+                let need = m.theta_bar_ddot_rad_s2[i].abs() * cost[i].0 + m.theta_bar_dot_rad_s[i].abs() * cost[i].1;
+                next.road_need_v[i] = need.max(self.road_need_v[i] * decay);
+                let afford = self.road_share_frac * limit[i];
+                let target = if next.road_need_v[i] > afford { afford / next.road_need_v[i] } else { 1.0 };
+                next.kappa[i] = self.kappa[i] + (t / ROAD_KAPPA_S) * (target - self.kappa[i]);
+                let ride = 1.0 - next.kappa[i];
+                for r in [&mut r_now, &mut r_next] {
+                    r[i].theta_d_rad += ride * m.theta_bar_rad[i];
+                    r[i].theta_d_dot_rad_s += ride * m.theta_bar_dot_rad_s[i];
+                    r[i].theta_d_ddot_rad_s2 += ride * m.theta_bar_ddot_rad_s2[i];
+                }
+            }
+        }
 
         // The nominal model at the measured state: errors, input gains, and the drift under the last command.
         let now = self.model.terms(m, &r_now);
