@@ -12,7 +12,7 @@ mod tests;
 
 use crate::UsageError;
 use anyhow::{Context, bail};
-use output::{CampaignFile, Row};
+use output::{CampaignFile, Row, Summarised};
 use spec::Spec;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -235,18 +235,16 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Some(j) => j,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    let ids = shard_ids(spec.campaign.count, shard);
     let campaign = CampaignFile { sweep: spec.to_toml_string(), shard };
     let names: Vec<String> = draw::scenario(&spec, 0).values.into_iter().map(|(n, _)| n).collect();
     // The laws in campaign order (validated by load_spec).
     let laws: Vec<&spec::SweepLaw> = spec.campaign.laws.iter().filter_map(|l| spec::sweep_law(l)).collect();
-    // One unit of work is one scenario with one law, in (id, law) order: the order of sweep.csv.
-    let units: Vec<(u64, &str)> = ids.iter().flat_map(|&id| laws.iter().map(move |l| (id, l.name))).collect();
+    let units = Units::new(spec.campaign.count, shard, laws.iter().map(|l| l.name).collect());
     let out = &args.out;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
 
     // The directory is new, or holds this very campaign (then the rows it has are kept), never another one.
-    let mut rows = Vec::with_capacity(units.len());
+    let mut rows = Summarised::new(&spec.campaign.laws, names.len(), units.scenarios);
     let csv_path = out.join("sweep.csv");
     let (resumed, append) = match output::read_campaign(out)? {
         Some(prev) if prev != campaign => {
@@ -258,7 +256,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             .into());
         }
         Some(_) if csv_path.exists() => {
-            let kept = output::CsvSource::resume(&csv_path, &names, &units, |r| rows.push(r))
+            let kept = output::CsvSource::resume(&csv_path, &names, units.len(), |i| units.get(i), |r| rows.push(&r))
                 .with_context(|| format!("cannot resume from {}", csv_path.display()))?;
             (kept, true)
         }
@@ -282,7 +280,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     if resumed > 0 {
         eprintln!("sweep: resuming {}: {resumed} of {} closed loops already in sweep.csv", out.display(), units.len());
     }
-    let todo = &units[resumed..];
+    let todo = resumed..units.len();
 
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -300,11 +298,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     std::thread::scope(|scope| {
         for _ in 0..jobs.min(todo.len().max(1)) {
             let tx = tx.clone();
-            let (next, stop, spec, laws) = (&next, &stop, &spec, &laws);
+            let (next, stop, spec, laws, units, todo) = (&next, &stop, &spec, &laws, &units, &todo);
             scope.spawn(move || {
                 while !stop.load(Ordering::SeqCst) {
                     let i = next.fetch_add(1, Ordering::SeqCst) as usize;
-                    let Some(&(id, name)) = todo.get(i) else { break };
+                    if todo.start + i >= todo.end {
+                        break;
+                    }
+                    let (id, name) = units.get(todo.start + i);
                     let Some(law) = laws.iter().find(|l| l.name == name) else { break };
                     let mut s = draw::scenario(spec, id);
                     law.apply(&mut s.config.controller);
@@ -318,21 +319,18 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         drop(tx);
         // Rows arrive as they finish; they are written in unit (id, law) order, so at most about `jobs` wait here.
         let mut waiting = std::collections::BTreeMap::new();
-        let mut not_bounded = rows.iter().filter(|r| r.metrics.outcome != metrics::Outcome::Bounded).count() as u64;
         for (i, row) in rx {
             waiting.insert(i, row);
             while let Some(row) = waiting.remove(&written) {
                 if write_error.is_none()
-                    && let Err(e) = sink.write(&row)
+                    && let Err(e) = sink.write(&row).and_then(|()| rows.push(&row))
                 {
                     write_error = Some(e);
                     stop.store(true, Ordering::SeqCst);
                 }
-                not_bounded += u64::from(row.metrics.outcome != metrics::Outcome::Bounded);
                 simulated_s += row.metrics.cycles as f64 * 1e-3;
-                rows.push(row);
                 written += 1;
-                progress.update((resumed + written) as u64, not_bounded);
+                progress.update((resumed + written) as u64, rows.not_bounded());
             }
         }
     });
@@ -343,7 +341,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     sink.flush()?;
     let wall_s = start.elapsed().as_secs_f64();
     let interrupted = rows.len() < units.len();
-    let summary = output::write_summary(out, &spec, &names, &rows, interrupted, args.no_plots)?;
+    let summary = output::write_summary(out, &spec, &names, &rows, interrupted, args.no_plots, jobs)?;
     let per_wall_s = simulated_s / wall_s.max(1e-9);
     let throughput = serde_json::json!({
         "jobs": jobs, "scenarios": written, "resumed_after": resumed, "wall_s": wall_s, "simulated_s": simulated_s,
@@ -371,6 +369,33 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The units of work of a campaign or shard, one scenario with one law each, in (id, law) order (the order of
+/// sweep.csv): computed from their index, not listed, so a large campaign costs no memory here.
+struct Units<'a> {
+    first: u64,
+    step: u64,
+    scenarios: usize,
+    laws: Vec<&'a str>,
+}
+
+impl<'a> Units<'a> {
+    fn new(count: u64, shard: Option<[u64; 2]>, laws: Vec<&'a str>) -> Units<'a> {
+        let [first, step] = shard.unwrap_or([0, 1]);
+        let scenarios = count.saturating_sub(first).div_ceil(step) as usize;
+        Units { first, step, scenarios, laws }
+    }
+
+    fn len(&self) -> usize {
+        self.scenarios * self.laws.len()
+    }
+
+    /// The (id, law) of unit `i < len()`.
+    fn get(&self, i: usize) -> (u64, &'a str) {
+        let l = self.laws.len();
+        (self.first + (i / l) as u64 * self.step, self.laws[i % l])
+    }
 }
 
 /// The scenario ids of a campaign of `count`, or of one shard of it, in order.
@@ -448,10 +473,10 @@ fn merge(args: &MergeArgs) -> anyhow::Result<()> {
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let laws = &spec.campaign.laws;
-    let joined = (|| -> anyhow::Result<Vec<Row>> {
+    let joined = (|| -> anyhow::Result<Summarised> {
         output::write_campaign(&args.out, &campaign)?;
         let mut sink = output::CsvSink::create(&args.out.join("sweep.csv"), &names)?;
-        let mut rows = Vec::with_capacity(spec.campaign.count as usize * laws.len());
+        let mut rows = Summarised::new(laws, names.len(), spec.campaign.count as usize);
         // Shard i holds ids i, i + n, ... in order, each with its laws in campaign order: reading them
         // round-robin, one id's rows at a time, gives the whole campaign in order.
         for id in 0..spec.campaign.count {
@@ -475,7 +500,7 @@ fn merge(args: &MergeArgs) -> anyhow::Result<()> {
                     );
                 }
                 sink.write(&row)?;
-                rows.push(row);
+                rows.push(&row)?;
             }
         }
         for (src, dir) in sources.iter_mut().zip(&dirs) {
@@ -494,7 +519,8 @@ fn merge(args: &MergeArgs) -> anyhow::Result<()> {
             return Err(e);
         }
     };
-    let written = output::write_summary(&args.out, &spec, &names, &rows, false, !plots)?;
+    let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let written = output::write_summary(&args.out, &spec, &names, &rows, false, !plots, jobs)?;
     println!("sweep merge: {} shards -> {}:", n, args.out.display());
     for line in &written.headline {
         println!("  {line}");
@@ -516,6 +542,17 @@ fn raise_open_file_limit(want: u64) {
         && soft < want
     {
         let _ = setrlimit(Resource::RLIMIT_NOFILE, want.min(hard), hard);
+    }
+}
+
+#[cfg(test)]
+#[test]
+fn units_are_the_shards_ids_with_each_law_in_order() {
+    for (count, shard) in [(10, None), (10, Some([0, 3])), (10, Some([2, 3])), (2, Some([3, 4])), (0, None)] {
+        let u = Units::new(count, shard, vec!["a", "b"]);
+        let listed: Vec<(u64, &str)> =
+            shard_ids(count, shard).into_iter().flat_map(|id| [(id, "a"), (id, "b")]).collect();
+        assert_eq!((0..u.len()).map(|i| u.get(i)).collect::<Vec<_>>(), listed, "{count} {shard:?}");
     }
 }
 

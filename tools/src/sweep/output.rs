@@ -242,14 +242,15 @@ impl CsvSource {
         Row::from_record(&self.names, &f).map(Some).map_err(|e| bad(self.line, e))
     }
 
-    /// The whole rows of a killed run's `sweep.csv` whose (id, law) are `units` in order, each given to
+    /// The whole rows of a killed run's `sweep.csv` whose (id, law) are `unit(0)`, `unit(1)`, ... (of `units`) in order, each given to
     /// `keep`; the file is cut after the last of them (a torn last line goes). Returns how many were kept, or an
     /// error if the file holds other columns than `names`.
-    pub fn resume(
+    pub fn resume<'u>(
         path: &Path,
         names: &[String],
-        units: &[(u64, &str)],
-        mut keep: impl FnMut(Row),
+        units: usize,
+        unit: impl Fn(usize) -> (u64, &'u str),
+        mut keep: impl FnMut(Row) -> anyhow::Result<()>,
     ) -> anyhow::Result<usize> {
         let mut src = CsvSource::open(path)?;
         if src.names != names {
@@ -258,16 +259,16 @@ impl CsvSource {
         let len = std::fs::metadata(path)?.len();
         let mut end = src.r.position().byte();
         let mut kept = 0;
-        while kept < units.len() {
+        while kept < units {
             let Ok(Some(row)) = src.next_row() else { break };
             // A whole record ends with its newline; a torn last one may parse but has none.
             let next = src.r.position().byte();
-            if (row.id, row.law.as_str()) != units[kept] || (next >= len && !ends_with_newline(path, next)?) {
+            if (row.id, row.law.as_str()) != unit(kept) || (next >= len && !ends_with_newline(path, next)?) {
                 break;
             }
             end = next;
             kept += 1;
-            keep(row);
+            keep(row)?;
         }
         let file = std::fs::OpenOptions::new().write(true).open(path)?;
         file.set_len(end).with_context(|| format!("cannot cut {}", path.display()))?;
@@ -418,23 +419,170 @@ fn p50(v: Vec<f64>) -> Option<f64> {
     quantiles(v).get("p50").copied()
 }
 
-/// The position of a law in the campaign's list (rows are written by id, then in this order).
-fn law_pos(spec: &Spec, law: &str) -> usize {
-    spec.campaign.laws.iter().position(|l| l == law).unwrap_or(usize::MAX)
+/// The figures whose quantiles the summary gives, in its order.
+type Get = fn(&Metrics) -> f64;
+const FIGURES: [(&str, Get); 8] = [
+    ("S_e1", |m| m.s_e1),
+    ("S_e2", |m| m.s_e2),
+    ("max_abs_e1_after_settle_rad", |m| m.max_abs_e1_after_settle_rad),
+    ("max_abs_e2_after_settle_rad", |m| m.max_abs_e2_after_settle_rad),
+    ("worst_abs_e_after_settle_rad", |m| m.worst_after_settle_rad()),
+    ("alpha_hat_peak", |m| m.alpha_hat_peak),
+    ("u_m_peak_v", |m| m.u_m_peak_v),
+    ("u_c_peak_v", |m| m.u_c_peak_v),
+];
+const S_E1: usize = 0;
+const S_E2: usize = 1;
+const WORST_E: usize = 4;
+const ALPHA_PEAK: usize = 5;
+
+/// What the summary needs of one row (a scenario with a law), and nothing more: 128 bytes. The quantiles and
+/// rank correlations are exact, so these are kept for every row; the text fields are interned.
+#[derive(Debug, Clone)]
+struct Kept {
+    badness: f64,
+    figures: [f64; 8],
+    /// The later axis's settling time, when both settled.
+    settling_s: Option<f64>,
+    t_min_s: f64,
+    diverged_at_s: Option<f64>,
+    outcome: Outcome,
+    feasible: bool,
+    /// Index into [`Summarised::reasons`].
+    reason: u16,
+    /// Index into [`Summarised::quantities`], `u16::MAX` for none.
+    quantity: u16,
 }
 
-/// Writes summary.json, the reproducers and (unless `no_plots`) the plots of a campaign whose rows are
-/// `rows` in (id, law) order, as `sweep.csv` holds them. A function of the campaign and its rows only, so the
-/// merge of shards writes what the unsharded run writes.
+/// The rows of a campaign as the summary needs them, pushed in (id, law) order as `sweep.csv` holds them:
+/// per scenario its id and drawn values (8 bytes each, shared by its laws), per row a [`Kept`]. The rows
+/// themselves go to `sweep.csv` and are dropped; the vectors are sized once from the campaign, so nothing
+/// grows by doubling.
+pub struct Summarised {
+    laws: Vec<String>,
+    n_values: usize,
+    ids: Vec<u64>,
+    values: Vec<f64>,
+    /// Per law, one per scenario of `ids` (the last scenario of an interrupted run may lack its last laws).
+    rows: Vec<Vec<Kept>>,
+    reasons: Vec<String>,
+    quantities: Vec<String>,
+    not_bounded: u64,
+}
+
+/// One row seen through [`Summarised`].
+#[derive(Clone, Copy)]
+struct View<'a> {
+    id: u64,
+    values: &'a [f64],
+    k: &'a Kept,
+}
+
+fn intern(list: &mut Vec<String>, s: &str) -> anyhow::Result<u16> {
+    if let Some(i) = list.iter().position(|x| x == s) {
+        return Ok(i as u16);
+    }
+    if list.len() >= u16::MAX as usize {
+        bail!("more than {} distinct texts in one column", u16::MAX);
+    }
+    list.push(s.to_string());
+    Ok((list.len() - 1) as u16)
+}
+
+impl Summarised {
+    /// For a campaign of `laws` with `n_values` drawn values, room for `scenarios`.
+    pub fn new(laws: &[String], n_values: usize, scenarios: usize) -> Summarised {
+        Summarised {
+            laws: laws.to_vec(),
+            n_values,
+            ids: Vec::with_capacity(scenarios),
+            values: Vec::with_capacity(scenarios * n_values),
+            rows: laws.iter().map(|_| Vec::with_capacity(scenarios)).collect(),
+            reasons: Vec::new(),
+            quantities: Vec::new(),
+            not_bounded: 0,
+        }
+    }
+
+    /// Takes the next row; an error if it is out of (id, law) order.
+    pub fn push(&mut self, row: &Row) -> anyhow::Result<()> {
+        let Some(j) = self.laws.iter().position(|l| *l == row.law) else {
+            bail!("scenario {}: law {} is not one of the campaign's", row.id, row.law)
+        };
+        if j == 0 {
+            if self.ids.last().is_some_and(|&last| last >= row.id) || self.rows.iter().any(|r| r.len() < self.ids.len())
+            {
+                bail!("scenario {} law {}: out of (id, law) order", row.id, row.law);
+            }
+            if row.values.len() != self.n_values {
+                bail!("scenario {}: {} drawn values, the header has {}", row.id, row.values.len(), self.n_values);
+            }
+            self.ids.push(row.id);
+            self.values.extend_from_slice(&row.values);
+        } else if self.ids.last() != Some(&row.id) || self.rows[j].len() + 1 != self.ids.len() {
+            bail!("scenario {} law {}: out of (id, law) order", row.id, row.law);
+        }
+        let m = &row.metrics;
+        let kept = Kept {
+            badness: badness(m),
+            figures: FIGURES.map(|(_, get)| get(m)),
+            settling_s: m.settling_e1_s.zip(m.settling_e2_s).map(|(a, b)| a.max(b)),
+            t_min_s: row.t_min_s,
+            diverged_at_s: m.diverged_at_s,
+            outcome: m.outcome,
+            feasible: row.feasible,
+            reason: intern(&mut self.reasons, &row.infeasible_reason)?,
+            quantity: match &m.diverged_quantity {
+                Some(q) => intern(&mut self.quantities, q)?,
+                None => u16::MAX,
+            },
+        };
+        self.not_bounded += u64::from(m.outcome != Outcome::Bounded);
+        self.rows[j].push(kept);
+        Ok(())
+    }
+
+    /// Rows taken (scenarios times laws, less the missing tail of an interrupted run).
+    pub fn len(&self) -> usize {
+        self.rows.iter().map(Vec::len).sum()
+    }
+
+    /// Rows taken whose outcome is not bounded.
+    pub fn not_bounded(&self) -> u64 {
+        self.not_bounded
+    }
+
+    /// The rows of the law at `j` in id order.
+    fn law(&self, j: usize) -> Vec<View<'_>> {
+        let v = self.n_values;
+        self.rows[j]
+            .iter()
+            .enumerate()
+            .map(|(i, k)| View { id: self.ids[i], values: &self.values[i * v..(i + 1) * v], k })
+            .collect()
+    }
+
+    fn reason(&self, k: &Kept) -> &str {
+        &self.reasons[k.reason as usize]
+    }
+
+    fn quantity(&self, k: &Kept) -> Option<String> {
+        self.quantities.get(k.quantity as usize).cloned()
+    }
+}
+
+/// Writes summary.json, the reproducers and (unless `no_plots`) the plots of a campaign from its rows as
+/// `sweep.csv` holds them. A function of the campaign and its rows only, so the merge of shards writes what
+/// the unsharded run writes. The reproducers are written on `jobs` threads.
 pub fn write_summary(
     dir: &Path,
     spec: &Spec,
     names: &[String],
-    rows: &[Row],
+    rows: &Summarised,
     interrupted: bool,
     no_plots: bool,
+    jobs: usize,
 ) -> anyhow::Result<Written> {
-    debug_assert!(rows.windows(2).all(|w| (w[0].id, law_pos(spec, &w[0].law)) < (w[1].id, law_pos(spec, &w[1].law))));
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let scen_dir = dir.join("scenarios");
     if scen_dir.exists() {
@@ -447,22 +595,19 @@ pub fn write_summary(
     let mut table = Vec::new();
     let mut per_law = Vec::new();
     let mut worst_of = Vec::new();
-    let mut by_law: Vec<(String, Vec<Row>)> = Vec::new();
-    for law in &spec.campaign.laws {
-        let lr: Vec<Row> = rows.iter().filter(|r| &r.law == law).cloned().collect();
-        let (json, worst) = law_summary(dir, spec, names, law, &lr)?;
-        let feas: Vec<&Row> = lr.iter().filter(|r| r.feasible).collect();
-        let count = |o: Outcome| lr.iter().filter(|r| r.metrics.outcome == o).count();
-        let at_bound = |r: &Row| r.metrics.alpha_hat_peak >= alpha_max;
-        let bounded_of_feasible = feas.iter().filter(|r| r.metrics.outcome == Outcome::Bounded).count();
-        let feas_non_div = || feas.iter().filter(|r| r.metrics.outcome != Outcome::Diverged);
+    let mut by_law: Vec<(String, Vec<View>)> = Vec::new();
+    for (j, law) in spec.campaign.laws.iter().enumerate() {
+        let lr = rows.law(j);
+        let (json, worst) = law_summary(dir, spec, names, law, rows, &lr, jobs)?;
+        let feas: Vec<&View> = lr.iter().filter(|r| r.k.feasible).collect();
+        let count = |o: Outcome| lr.iter().filter(|r| r.k.outcome == o).count();
+        let at_bound = |r: &View| r.k.figures[ALPHA_PEAK] >= alpha_max;
+        let bounded_of_feasible = feas.iter().filter(|r| r.k.outcome == Outcome::Bounded).count();
+        let feas_non_div = || feas.iter().filter(|r| r.k.outcome != Outcome::Diverged);
         let settled: Vec<(f64, f64)> = feas
             .iter()
-            .filter(|r| r.metrics.outcome == Outcome::Bounded && r.t_min_s > 0.0)
-            .filter_map(|r| {
-                let s = r.metrics.settling_e1_s?.max(r.metrics.settling_e2_s?);
-                Some((s, r.t_min_s))
-            })
+            .filter(|r| r.k.outcome == Outcome::Bounded && r.k.t_min_s > 0.0)
+            .filter_map(|r| Some((r.k.settling_s?, r.k.t_min_s)))
             .collect();
         headline.push(format!(
             "{law}: {bounded_of_feasible} of {} feasible scenarios bounded ({} of {} in all: {} unbounded, {} diverged)",
@@ -481,8 +626,8 @@ pub fn write_summary(
             diverged: count(Outcome::Diverged),
             alpha_hat_at_bound_feasible: feas.iter().filter(|r| at_bound(r)).count(),
             alpha_hat_at_bound: lr.iter().filter(|r| at_bound(r)).count(),
-            s_e1_p50_feasible: p50(feas_non_div().map(|r| r.metrics.s_e1).collect()),
-            s_e2_p50_feasible: p50(feas_non_div().map(|r| r.metrics.s_e2).collect()),
+            s_e1_p50_feasible: p50(feas_non_div().map(|r| r.k.figures[S_E1]).collect()),
+            s_e2_p50_feasible: p50(feas_non_div().map(|r| r.k.figures[S_E2]).collect()),
             settling_s_p50: p50(settled.iter().map(|p| p.0).collect()),
             t_min_s_p50: p50(settled.iter().map(|p| p.1).collect()),
             settling_over_t_min_p50: p50(settled.iter().map(|p| p.0 / p.1).collect()),
@@ -494,10 +639,10 @@ pub fn write_summary(
         by_law.push((law.clone(), lr));
     }
     // Every law sees the same scenarios: the feasibility of the first law's rows is the campaign's.
-    let first: Vec<&Row> = by_law.first().map(|(_, r)| r.iter().collect()).unwrap_or_default();
+    let first: &[View] = by_law.first().map(|(_, r)| r.as_slice()).unwrap_or_default();
     let mut infeasible_reasons = BTreeMap::new();
-    for r in first.iter().filter(|r| !r.feasible) {
-        for why in r.infeasible_reason.split('+') {
+    for r in first.iter().filter(|r| !r.k.feasible) {
+        for why in rows.reason(r.k).split('+') {
             *infeasible_reasons.entry(why.to_string()).or_insert(0) += 1;
         }
     }
@@ -505,7 +650,7 @@ pub fn write_summary(
         headline: headline.clone(),
         table,
         scenarios: first.len(),
-        feasible: first.iter().filter(|r| r.feasible).count(),
+        feasible: first.iter().filter(|r| r.k.feasible).count(),
         of_campaign: spec.campaign.count,
         interrupted,
         laws: spec.campaign.laws.clone(),
@@ -523,31 +668,20 @@ pub fn write_summary(
     Ok(Written { headline, worst: worst_of })
 }
 
-/// One law's part of the summary (counts, quantiles, worst, influence, reproducers); writes the reproducers of
-/// its worst K and of every feasible scenario it did not bound. Returns the worst (id, reproducer).
-fn law_summary(
+/// Writes the reproducers of `repro` (indices into `rows`) on `jobs` threads; the first error wins.
+fn write_reproducers(
     dir: &Path,
     spec: &Spec,
-    names: &[String],
     law: &str,
-    rows: &[Row],
-) -> anyhow::Result<(serde_json::Value, Option<(u64, String)>)> {
-    let m = rows.len();
-    let count = |o: Outcome| rows.iter().filter(|r| r.metrics.outcome == o).count();
-    let (bounded, unbounded, diverged) = (count(Outcome::Bounded), count(Outcome::Unbounded), count(Outcome::Diverged));
-    let mut order: Vec<usize> = (0..m).collect();
-    order.sort_by(|&a, &b| {
-        badness(&rows[b].metrics).total_cmp(&badness(&rows[a].metrics)).then(rows[a].id.cmp(&rows[b].id))
-    });
-    let k = spec.campaign.worst;
-    let mut repro: Vec<usize> = order.iter().copied().take(k).collect();
-    // The infeasible ones fail whatever the law: only the feasible failures are the law's to reproduce.
-    repro.extend(
-        order.iter().copied().skip(k).filter(|&i| rows[i].feasible && rows[i].metrics.outcome != Outcome::Bounded),
-    );
+    all: &Summarised,
+    rows: &[View],
+    repro: &[usize],
+    jobs: usize,
+) -> anyhow::Result<()> {
     let the_law = super::spec::sweep_law(law).ok_or_else(|| anyhow::anyhow!("campaign.laws: unknown law {law}"))?;
-    for &i in &repro {
-        let mut s = draw::scenario(spec, rows[i].id);
+    let one = |i: usize| -> anyhow::Result<()> {
+        let r = &rows[i];
+        let mut s = draw::scenario(spec, r.id);
         the_law.apply(&mut s.config.controller);
         let text = format!(
             "# Scenario {id} of the turret sweep campaign with seed {seed}, law {law}: outcome {o}{f}.\n\
@@ -555,38 +689,55 @@ fn law_summary(
              # carries the duration (run.duration_s), the law, the rate (rt.period_ns) and the seeds; the delay is\n\
              # turret sim's default, one sample, as in the campaign.\n{}",
             s.config.to_toml_string(),
-            id = rows[i].id,
+            id = r.id,
             seed = spec.campaign.seed,
-            o = rows[i].metrics.outcome.as_str(),
-            f = if rows[i].feasible {
-                String::from(", feasible")
-            } else {
-                format!(", infeasible ({})", rows[i].infeasible_reason)
-            },
+            o = r.k.outcome.as_str(),
+            f = if r.k.feasible { String::from(", feasible") } else { format!(", infeasible ({})", all.reason(r.k)) },
         );
-        std::fs::write(dir.join(reproducer_name(rows[i].id, law)), text)?;
-    }
+        let path = dir.join(reproducer_name(r.id, law));
+        std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
+    };
+    let jobs = jobs.clamp(1, repro.len().max(1));
+    let chunk = repro.len().div_ceil(jobs).max(1);
+    std::thread::scope(|scope| {
+        let handles: Vec<_> =
+            repro.chunks(chunk).map(|part| scope.spawn(move || part.iter().try_for_each(|&i| one(i)))).collect();
+        handles.into_iter().try_for_each(|h| h.join().unwrap_or_else(|_| bail!("a reproducer writer panicked")))
+    })
+}
 
-    let non_div: Vec<&Row> = rows.iter().filter(|r| r.metrics.outcome != Outcome::Diverged).collect();
+/// One law's part of the summary (counts, quantiles, worst, influence, reproducers); writes the reproducers of
+/// its worst K and of every feasible scenario it did not bound. Returns the worst (id, reproducer).
+fn law_summary(
+    dir: &Path,
+    spec: &Spec,
+    names: &[String],
+    law: &str,
+    all: &Summarised,
+    rows: &[View],
+    jobs: usize,
+) -> anyhow::Result<(serde_json::Value, Option<(u64, String)>)> {
+    let m = rows.len();
+    let count = |o: Outcome| rows.iter().filter(|r| r.k.outcome == o).count();
+    let (bounded, unbounded, diverged) = (count(Outcome::Bounded), count(Outcome::Unbounded), count(Outcome::Diverged));
+    let mut order: Vec<usize> = (0..m).collect();
+    order.sort_by(|&a, &b| rows[b].k.badness.total_cmp(&rows[a].k.badness).then(rows[a].id.cmp(&rows[b].id)));
+    let k = spec.campaign.worst;
+    let mut repro: Vec<usize> = order.iter().copied().take(k).collect();
+    // The infeasible ones fail whatever the law: only the feasible failures are the law's to reproduce.
+    repro
+        .extend(order.iter().copied().skip(k).filter(|&i| rows[i].k.feasible && rows[i].k.outcome != Outcome::Bounded));
+    write_reproducers(dir, spec, law, all, rows, &repro, jobs)?;
+
+    let non_div: Vec<&View> = rows.iter().filter(|r| r.k.outcome != Outcome::Diverged).collect();
     let mut q = BTreeMap::new();
-    type Get = fn(&Metrics) -> f64;
-    let metrics: [(&str, Get); 8] = [
-        ("S_e1", |m| m.s_e1),
-        ("S_e2", |m| m.s_e2),
-        ("max_abs_e1_after_settle_rad", |m| m.max_abs_e1_after_settle_rad),
-        ("max_abs_e2_after_settle_rad", |m| m.max_abs_e2_after_settle_rad),
-        ("worst_abs_e_after_settle_rad", |m| m.worst_after_settle_rad()),
-        ("alpha_hat_peak", |m| m.alpha_hat_peak),
-        ("u_m_peak_v", |m| m.u_m_peak_v),
-        ("u_c_peak_v", |m| m.u_c_peak_v),
-    ];
-    for (name, get) in metrics {
-        q.insert(name, quantiles(non_div.iter().map(|r| get(&r.metrics)).collect()));
+    for (f, (name, _)) in FIGURES.iter().enumerate() {
+        q.insert(*name, quantiles(non_div.iter().map(|r| r.k.figures[f]).collect()));
     }
 
     let influence = influence(rows, names);
-    let feasible = rows.iter().filter(|r| r.feasible).count();
-    let bounded_feasible = rows.iter().filter(|r| r.feasible && r.metrics.outcome == Outcome::Bounded).count();
+    let feasible = rows.iter().filter(|r| r.k.feasible).count();
+    let bounded_feasible = rows.iter().filter(|r| r.k.feasible && r.k.outcome == Outcome::Bounded).count();
     let headline = format!(
         "{bounded_feasible} of {feasible} feasible scenarios bounded ({bounded} of {m} bounded, {unbounded} unbounded, {diverged} diverged)"
     );
@@ -597,11 +748,11 @@ fn law_summary(
             let r = &rows[i];
             Worst {
                 id: r.id,
-                outcome: r.metrics.outcome,
-                feasible: r.feasible,
-                worst_abs_e_after_settle_rad: r.metrics.worst_after_settle_rad(),
-                diverged_at_s: r.metrics.diverged_at_s,
-                diverged_quantity: r.metrics.diverged_quantity.clone(),
+                outcome: r.k.outcome,
+                feasible: r.k.feasible,
+                worst_abs_e_after_settle_rad: r.k.figures[WORST_E],
+                diverged_at_s: r.k.diverged_at_s,
+                diverged_quantity: all.quantity(r.k),
                 config: reproducer_name(r.id, law),
             }
         })
@@ -625,10 +776,11 @@ fn law_summary(
 }
 
 /// Every drawn value's rank correlation with the badness and its bounded fraction by fifths.
-fn influence(rows: &[Row], names: &[String]) -> Vec<Influence> {
+fn influence(rows: &[View], names: &[String]) -> Vec<Influence> {
     let m = rows.len();
-    let score: Vec<f64> = rows.iter().map(|r| badness(&r.metrics)).collect();
+    let score: Vec<f64> = rows.iter().map(|r| r.k.badness).collect();
     let score_rank = ranks(&score);
+    drop(score);
     let mut influence: Vec<Influence> = names
         .iter()
         .enumerate()
@@ -643,7 +795,7 @@ fn influence(rows: &[Row], names: &[String]) -> Vec<Influence> {
                     let part = &idx[b * m / bins..(b + 1) * m / bins];
                     let first = part.first()?;
                     let last = part.last()?;
-                    let ok = part.iter().filter(|&&i| rows[i].metrics.outcome == Outcome::Bounded).count();
+                    let ok = part.iter().filter(|&&i| rows[i].k.outcome == Outcome::Bounded).count();
                     Some([v[*first], v[*last], ok as f64 / part.len() as f64])
                 })
                 .collect();
@@ -656,15 +808,15 @@ fn influence(rows: &[Row], names: &[String]) -> Vec<Influence> {
     influence
 }
 
-fn write_plots(dir: &Path, names: &[String], by_law: &[(String, Vec<Row>)]) -> anyhow::Result<()> {
+fn write_plots(dir: &Path, names: &[String], by_law: &[(String, Vec<View>)]) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)?;
     let col = |name: &str| names.iter().position(|n| n == name);
     let (Some(xm), Some(xc)) = (col("um_limit_rel"), col("uc_limit_rel")) else {
         bail!("sweep.csv has no um_limit_rel/uc_limit_rel columns")
     };
     // The binding actuator: the smaller of the two limits relative to its need (below 1: infeasible).
-    let binding = move |r: &Row| r.values[xm].min(r.values[xc]);
-    let groups = |rows: &[Row], x: &dyn Fn(&Row) -> f64, y: &dyn Fn(&Row) -> f64| -> Vec<Group> {
+    let binding = move |r: &View| r.values[xm].min(r.values[xc]);
+    let groups = |rows: &[View], x: &dyn Fn(&View) -> f64, y: &dyn Fn(&View) -> f64| -> Vec<Group> {
         [
             (Outcome::Bounded, plots::BOUNDED),
             (Outcome::Unbounded, plots::UNBOUNDED),
@@ -674,15 +826,15 @@ fn write_plots(dir: &Path, names: &[String], by_law: &[(String, Vec<Row>)]) -> a
         .map(|(o, color)| Group {
             name: o.as_str().to_string(),
             color,
-            points: rows.iter().filter(|r| r.metrics.outcome == o).map(|r| (x(r), y(r))).collect(),
+            points: rows.iter().filter(|r| r.k.outcome == o).map(|r| (x(r), y(r))).collect(),
         })
         .collect()
     };
-    let lines = |x: &dyn Fn(&Row) -> f64, only_feasible: bool| -> Vec<Series> {
+    let lines = |x: &dyn Fn(&View) -> f64, only_feasible: bool| -> Vec<Series> {
         by_law
             .iter()
             .map(|(law, rows)| {
-                let rows: Vec<&Row> = rows.iter().filter(|r| !only_feasible || r.feasible).collect();
+                let rows: Vec<&View> = rows.iter().filter(|r| !only_feasible || r.k.feasible).collect();
                 Series::new(law.clone(), bounded_by_bins(&rows, x, 12))
             })
             .collect()
@@ -697,7 +849,7 @@ fn write_plots(dir: &Path, names: &[String], by_law: &[(String, Vec<Row>)]) -> a
     .y_range(0.0, 1.05);
     crate::plot::panel_chart(&dir.join("bounded_vs_limit_over_need"), &panel)?;
     if let Some(x) = col("timing_fault_rate") {
-        let rate = move |r: &Row| r.values[x];
+        let rate = move |r: &View| r.values[x];
         plots::fraction_line(
             &dir.join("bounded_vs_timing_fault_rate"),
             "fraction of the feasible scenarios bounded by timing-fault rate (12 equal-count bins)",
@@ -706,28 +858,28 @@ fn write_plots(dir: &Path, names: &[String], by_law: &[(String, Vec<Row>)]) -> a
         )?;
     }
     for (law, rows) in by_law {
-        let non_div = |f: fn(&Metrics) -> f64| -> Vec<f64> {
-            rows.iter().filter(|r| r.metrics.outcome != Outcome::Diverged).map(|r| f(&r.metrics)).collect()
+        let non_div = |f: usize| -> Vec<f64> {
+            rows.iter().filter(|r| r.k.outcome != Outcome::Diverged).map(|r| r.k.figures[f]).collect()
         };
         plots::log_histogram(
             &dir.join(format!("hist_S_e_{law}")),
             &format!("{law}: S_e = integral of |e| dt (non-diverged scenarios)"),
             "S_e, rad s",
-            &[("S_e1", non_div(|m| m.s_e1)), ("S_e2", non_div(|m| m.s_e2))],
+            &[("S_e1", non_div(S_E1)), ("S_e2", non_div(S_E2))],
         )?;
         plots::scatter(
             &dir.join(format!("outcome_limits_over_need_{law}")),
             &format!("{law}: outcome over the actuator limits relative to the scenario's need"),
             ("u_m limit / u_m need", "u_c limit / u_c need"),
             (true, true),
-            &groups(rows, &|r: &Row| r.values[xm], &|r: &Row| r.values[xc]),
+            &groups(rows, &|r: &View| r.values[xm], &|r: &View| r.values[xc]),
         )?;
     }
     Ok(())
 }
 
 /// (mean x, fraction bounded) over `bins` equal-count bins of `x`.
-pub fn bounded_by_bins(rows: &[&Row], x: &dyn Fn(&Row) -> f64, bins: usize) -> Vec<(f64, f64)> {
+fn bounded_by_bins(rows: &[&View], x: &dyn Fn(&View) -> f64, bins: usize) -> Vec<(f64, f64)> {
     let mut idx: Vec<usize> = (0..rows.len()).collect();
     idx.sort_by(|&a, &b| x(rows[a]).total_cmp(&x(rows[b])).then(rows[a].id.cmp(&rows[b].id)));
     let n = idx.len();
@@ -736,8 +888,41 @@ pub fn bounded_by_bins(rows: &[&Row], x: &dyn Fn(&Row) -> f64, bins: usize) -> V
         .map(|b| {
             let part = &idx[b * n / bins..(b + 1) * n / bins];
             let mean = part.iter().map(|&i| x(rows[i])).sum::<f64>() / part.len() as f64;
-            let ok = part.iter().filter(|&&i| rows[i].metrics.outcome == Outcome::Bounded).count();
+            let ok = part.iter().filter(|&&i| rows[i].k.outcome == Outcome::Bounded).count();
             (mean, ok as f64 / part.len() as f64)
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(id: u64, law: &str) -> Row {
+        let mut s = draw::scenario(&Spec::builtin(), id);
+        s.config.run.duration_s = 0.01;
+        Row::new(&s, law, turret_tools::run_scenario(&s.config))
+    }
+
+    #[test]
+    fn what_the_summary_keeps_of_a_row_stays_small() {
+        // The per-row part of a campaign's memory (docs/campaigns.md quotes it).
+        assert!(std::mem::size_of::<Kept>() <= 120, "{} bytes", std::mem::size_of::<Kept>());
+    }
+
+    #[test]
+    fn rows_out_of_id_and_law_order_are_refused() {
+        let laws = vec!["arc-sat".to_string(), "lqr".to_string()];
+        let n = row(0, "arc-sat").values.len();
+        let mut s = Summarised::new(&laws, n, 3);
+        s.push(&row(0, "arc-sat")).unwrap();
+        assert!(s.push(&row(1, "arc-sat")).is_err(), "scenario 0 lacks its lqr row");
+        s.push(&row(0, "lqr")).unwrap();
+        assert!(s.push(&row(0, "lqr")).is_err(), "a row twice");
+        assert!(s.push(&row(2, "lqr")).is_err(), "lqr before arc-sat");
+        assert!(s.push(&row(1, "arc")).is_err(), "not a law of the campaign");
+        s.push(&row(2, "arc-sat")).unwrap();
+        assert_eq!(s.len(), 3);
+        assert_eq!(s.law(0).iter().map(|v| v.id).collect::<Vec<_>>(), [0, 2]);
+    }
 }
