@@ -256,8 +256,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             .into());
         }
         Some(_) if csv_path.exists() => {
-            let kept = output::CsvSource::resume(&csv_path, &names, units.len(), |i| units.get(i), |r| rows.push(&r))
-                .with_context(|| format!("cannot resume from {}", csv_path.display()))?;
+            let kept =
+                output::CsvSource::resume(&csv_path, &names, units.len(), |i| units.get(i), |r| rows.push(&r, false))
+                    .with_context(|| format!("cannot resume from {}", csv_path.display()))?;
             (kept, true)
         }
         Some(_) => (0, false),
@@ -272,8 +273,11 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             (0, false)
         }
     };
-    // What the end writes again from the whole sweep.csv: a stale copy must not pass for this run's.
-    output::remove_outputs(out, &["summary.json", "throughput.json", "plots"])?;
+    // What the end writes again from the whole sweep.csv: a stale copy must not pass for this run's. The
+    // reproducers of the rows kept are written again at the end (a killed run may have torn one).
+    output::remove_outputs(out, &["summary.json", "throughput.json", "plots", "scenarios"])?;
+    std::fs::create_dir_all(out.join("scenarios"))
+        .with_context(|| format!("cannot create {}/scenarios", out.display()))?;
     output::write_campaign(out, &campaign)?;
     let mut sink =
         if append { output::CsvSink::append(&csv_path)? } else { output::CsvSink::create(&csv_path, &names)? };
@@ -289,7 +293,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
     }
     let next = AtomicU64::new(0);
-    let (tx, rx) = mpsc::channel::<(usize, Row)>();
+    let (tx, rx) = mpsc::channel::<(usize, Row, anyhow::Result<bool>)>();
     let start = Instant::now();
     let mut progress = Progress::new(units.len() as u64);
     let mut written = 0usize;
@@ -299,6 +303,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         for _ in 0..jobs.min(todo.len().max(1)) {
             let tx = tx.clone();
             let (next, stop, spec, laws, units, todo) = (&next, &stop, &spec, &laws, &units, &todo);
+            let out = out.as_path();
             scope.spawn(move || {
                 while !stop.load(Ordering::SeqCst) {
                     let i = next.fetch_add(1, Ordering::SeqCst) as usize;
@@ -309,8 +314,15 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                     let Some(law) = laws.iter().find(|l| l.name == name) else { break };
                     let mut s = draw::scenario(spec, id);
                     law.apply(&mut s.config.controller);
-                    let m = run_scenario(&s.config);
-                    if tx.send((i, Row::new(&s, law.name, m))).is_err() {
+                    let row = Row::new(&s, law.name, run_scenario(&s.config));
+                    // Written here, in parallel and without drawing the scenario again, rather than at the end.
+                    let reproduced = if output::always_reproduced(&row) {
+                        let (o, f, why) = (row.metrics.outcome, row.feasible, &row.infeasible_reason);
+                        output::write_reproducer(out, spec, law.name, &s, o, f, why).map(|()| true)
+                    } else {
+                        Ok(false)
+                    };
+                    if tx.send((i, row, reproduced)).is_err() {
                         break;
                     }
                 }
@@ -319,11 +331,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         drop(tx);
         // Rows arrive as they finish; they are written in unit (id, law) order, so at most about `jobs` wait here.
         let mut waiting = std::collections::BTreeMap::new();
-        for (i, row) in rx {
-            waiting.insert(i, row);
-            while let Some(row) = waiting.remove(&written) {
+        for (i, row, reproduced) in rx {
+            waiting.insert(i, (row, reproduced));
+            while let Some((row, reproduced)) = waiting.remove(&written) {
                 if write_error.is_none()
-                    && let Err(e) = sink.write(&row).and_then(|()| rows.push(&row))
+                    && let Err(e) = reproduced.and_then(|r| {
+                        sink.write(&row)?;
+                        rows.push(&row, r)
+                    })
                 {
                     write_error = Some(e);
                     stop.store(true, Ordering::SeqCst);
@@ -500,7 +515,7 @@ fn merge(args: &MergeArgs) -> anyhow::Result<()> {
                     );
                 }
                 sink.write(&row)?;
-                rows.push(&row)?;
+                rows.push(&row, false)?;
             }
         }
         for (src, dir) in sources.iter_mut().zip(&dirs) {

@@ -452,6 +452,8 @@ struct Kept {
     reason: u16,
     /// Index into [`Summarised::quantities`], `u16::MAX` for none.
     quantity: u16,
+    /// Its reproducer was written as the row was made (see [`always_reproduced`]).
+    reproduced: bool,
 }
 
 /// The rows of a campaign as the summary needs them, pushed in (id, law) order as `sweep.csv` holds them:
@@ -504,8 +506,8 @@ impl Summarised {
         }
     }
 
-    /// Takes the next row; an error if it is out of (id, law) order.
-    pub fn push(&mut self, row: &Row) -> anyhow::Result<()> {
+    /// Takes the next row; an error if it is out of (id, law) order. `reproduced`: its reproducer is written.
+    pub fn push(&mut self, row: &Row, reproduced: bool) -> anyhow::Result<()> {
         let Some(j) = self.laws.iter().position(|l| *l == row.law) else {
             bail!("scenario {}: law {} is not one of the campaign's", row.id, row.law)
         };
@@ -536,6 +538,7 @@ impl Summarised {
                 Some(q) => intern(&mut self.quantities, q)?,
                 None => u16::MAX,
             },
+            reproduced,
         };
         self.not_bounded += u64::from(m.outcome != Outcome::Bounded);
         self.rows[j].push(kept);
@@ -573,7 +576,8 @@ impl Summarised {
 
 /// Writes summary.json, the reproducers and (unless `no_plots`) the plots of a campaign from its rows as
 /// `sweep.csv` holds them. A function of the campaign and its rows only, so the merge of shards writes what
-/// the unsharded run writes. The reproducers are written on `jobs` threads.
+/// the unsharded run writes. The reproducers not yet written (see [`Summarised::push`]) are written on `jobs`
+/// threads into `scenarios/`, which holds no other file: the caller cleared it.
 pub fn write_summary(
     dir: &Path,
     spec: &Spec,
@@ -583,12 +587,8 @@ pub fn write_summary(
     no_plots: bool,
     jobs: usize,
 ) -> anyhow::Result<Written> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let scen_dir = dir.join("scenarios");
-    if scen_dir.exists() {
-        std::fs::remove_dir_all(&scen_dir).with_context(|| format!("cannot clear {}", scen_dir.display()))?;
-    }
-    std::fs::create_dir_all(&scen_dir)?;
+    std::fs::create_dir_all(&scen_dir).with_context(|| format!("cannot create {}", scen_dir.display()))?;
 
     let alpha_max = turret_config::ControllerConfig::default().alpha_hat_max;
     let mut headline = Vec::new();
@@ -668,7 +668,39 @@ pub fn write_summary(
     Ok(Written { headline, worst: worst_of })
 }
 
-/// Writes the reproducers of `repro` (indices into `rows`) on `jobs` threads; the first error wins.
+/// Whether a row's reproducer is written whatever the rest of the campaign: a feasible scenario its law did not
+/// bound (the worst K are known only at the end).
+pub fn always_reproduced(row: &Row) -> bool {
+    row.feasible && row.metrics.outcome != Outcome::Bounded
+}
+
+/// Writes the reproducer of scenario `s` (its law applied) of the campaign `spec` into `dir/scenarios/`.
+pub fn write_reproducer(
+    dir: &Path,
+    spec: &Spec,
+    law: &str,
+    s: &Scenario,
+    outcome: Outcome,
+    feasible: bool,
+    reason: &str,
+) -> anyhow::Result<()> {
+    let text = format!(
+        "# Scenario {id} of the turret sweep campaign with seed {seed}, law {law}: outcome {o}{f}.\n\
+         # `turret sim --config THIS_FILE --out DIR` reproduces its sweep.csv row (DIR/metrics.json): the file\n\
+         # carries the duration (run.duration_s), the law, the rate (rt.period_ns) and the seeds; the delay is\n\
+         # turret sim's default, one sample, as in the campaign.\n{}",
+        s.config.to_toml_string(),
+        id = s.id,
+        seed = spec.campaign.seed,
+        o = outcome.as_str(),
+        f = if feasible { String::from(", feasible") } else { format!(", infeasible ({reason})") },
+    );
+    let path = dir.join(reproducer_name(s.id, law));
+    std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Writes the reproducers of `repro` (indices into `rows`) not yet written, on `jobs` threads; the first error
+/// wins.
 fn write_reproducers(
     dir: &Path,
     spec: &Spec,
@@ -679,23 +711,12 @@ fn write_reproducers(
     jobs: usize,
 ) -> anyhow::Result<()> {
     let the_law = super::spec::sweep_law(law).ok_or_else(|| anyhow::anyhow!("campaign.laws: unknown law {law}"))?;
+    let repro: Vec<usize> = repro.iter().copied().filter(|&i| !rows[i].k.reproduced).collect();
     let one = |i: usize| -> anyhow::Result<()> {
         let r = &rows[i];
         let mut s = draw::scenario(spec, r.id);
         the_law.apply(&mut s.config.controller);
-        let text = format!(
-            "# Scenario {id} of the turret sweep campaign with seed {seed}, law {law}: outcome {o}{f}.\n\
-             # `turret sim --config THIS_FILE --out DIR` reproduces its sweep.csv row (DIR/metrics.json): the file\n\
-             # carries the duration (run.duration_s), the law, the rate (rt.period_ns) and the seeds; the delay is\n\
-             # turret sim's default, one sample, as in the campaign.\n{}",
-            s.config.to_toml_string(),
-            id = r.id,
-            seed = spec.campaign.seed,
-            o = r.k.outcome.as_str(),
-            f = if r.k.feasible { String::from(", feasible") } else { format!(", infeasible ({})", all.reason(r.k)) },
-        );
-        let path = dir.join(reproducer_name(r.id, law));
-        std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
+        write_reproducer(dir, spec, law, &s, r.k.outcome, r.k.feasible, all.reason(r.k))
     };
     let jobs = jobs.clamp(1, repro.len().max(1));
     let chunk = repro.len().div_ceil(jobs).max(1);
@@ -915,13 +936,13 @@ mod tests {
         let laws = vec!["arc-sat".to_string(), "lqr".to_string()];
         let n = row(0, "arc-sat").values.len();
         let mut s = Summarised::new(&laws, n, 3);
-        s.push(&row(0, "arc-sat")).unwrap();
-        assert!(s.push(&row(1, "arc-sat")).is_err(), "scenario 0 lacks its lqr row");
-        s.push(&row(0, "lqr")).unwrap();
-        assert!(s.push(&row(0, "lqr")).is_err(), "a row twice");
-        assert!(s.push(&row(2, "lqr")).is_err(), "lqr before arc-sat");
-        assert!(s.push(&row(1, "arc")).is_err(), "not a law of the campaign");
-        s.push(&row(2, "arc-sat")).unwrap();
+        s.push(&row(0, "arc-sat"), false).unwrap();
+        assert!(s.push(&row(1, "arc-sat"), false).is_err(), "scenario 0 lacks its lqr row");
+        s.push(&row(0, "lqr"), false).unwrap();
+        assert!(s.push(&row(0, "lqr"), false).is_err(), "a row twice");
+        assert!(s.push(&row(2, "lqr"), false).is_err(), "lqr before arc-sat");
+        assert!(s.push(&row(1, "arc"), false).is_err(), "not a law of the campaign");
+        s.push(&row(2, "arc-sat"), false).unwrap();
         assert_eq!(s.len(), 3);
         assert_eq!(s.law(0).iter().map(|v| v.id).collect::<Vec<_>>(), [0, 2]);
     }
