@@ -316,3 +316,38 @@ fn arc_sat_compensation_never_takes_the_feedback_reserve() {
     assert!(commands.iter().all(|u| u.abs() <= c.controller.um_max_v), "{commands:?}");
     assert!(commands[0] - commands[1] >= 1.9 * reserve, "feedback swing {commands:?} below 2 x {reserve}");
 }
+
+#[test]
+fn arc_sat_rides_a_road_its_limit_cannot_counter_and_counters_one_it_can() {
+    // The turret's road 0.3 sin(3 t): 2.7 rad/s^2 at its peak, ~1.8e4 V of the nominal worst case.
+    let road = |t: f64| [0.3 * (3.0 * t).sin(), 0.9 * (3.0 * t).cos(), -2.7 * (3.0 * t).sin()];
+    let mut ridden = Vec::new();
+    for um_max_v in [2000.0, 1e9] {
+        let mut c = arc_sat_config(true);
+        c.controller.um_max_v = um_max_v;
+        let m0 = initial_measurement(&c);
+        let start = m0.theta_rad[0] + m0.theta_bar_rad[0];
+        c.scenario.reference1 = turret_config::Reference::Constant { value_rad: start };
+        let mut ctl = SampledController::new(&c).unwrap();
+        let mut last = 0.0;
+        for k in 0..6000 {
+            let t = k as f64 * 1e-3;
+            let mut m = m0;
+            m.t_s = t;
+            let [b, bd, bdd] = road(t);
+            // The joint held where it started: the base-space angle moves with the road.
+            m.theta_bar_rad[0] = b;
+            m.theta_bar_dot_rad_s[0] = bd;
+            m.theta_bar_ddot_rad_s2[0] = bdd;
+            m.theta_rad[0] = m0.theta_rad[0];
+            let cmd = ctl.update(&m).unwrap();
+            // At the road's peak (3 t = pi/2 + 2 pi n), how far the followed reference moved with it.
+            if k > 3000 && ((3.0 * t) % std::f64::consts::TAU - std::f64::consts::FRAC_PI_2).abs() < 1.5e-3 {
+                last = (cmd.reference[0].theta_d_rad - start) / b;
+            }
+        }
+        ridden.push(last);
+    }
+    assert!(ridden[0] > 0.8, "2 kV cannot counter ~1.8e4 V of road: it should ride most of it ({ridden:?})");
+    assert!(ridden[1].abs() < 1e-9, "an unlimited turret counters the road in full ({ridden:?})");
+}
