@@ -31,10 +31,10 @@ pub fn workspace_root() -> PathBuf {
 pub fn release_dir() -> PathBuf {
     // The test binary itself sits in <target>/release/deps/: its grandparent is the release directory whatever
     // set the target directory (CARGO_TARGET_DIR, `build.target-dir` in a cargo config, --target-dir).
-    if let Some(dir) = std::env::current_exe().ok().and_then(|exe| Some(exe.parent()?.parent()?.to_path_buf())) {
-        if dir.file_name().is_some_and(|n| n == "release") {
-            return dir;
-        }
+    if let Some(dir) = std::env::current_exe().ok().and_then(|exe| Some(exe.parent()?.parent()?.to_path_buf()))
+        && dir.file_name().is_some_and(|n| n == "release")
+    {
+        return dir;
     }
     let target =
         std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| workspace_root().join("target"));

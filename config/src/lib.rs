@@ -517,6 +517,10 @@ pub struct RtConfig {
     /// Directory where iceoryx2 keeps its node and service state; empty = iceoryx2's default
     /// (/tmp/iceoryx2). A non-root deployment points this at a directory its user owns.
     pub ipc_root_dir: String,
+    /// `rt.operator_group`: a group (a name in /etc/group, or a numeric gid) whose members may change the
+    /// running controller (`turret set`) besides its own user and root; empty = nobody else
+    /// (docs/authorization.md).
+    pub operator_group: String,
 }
 
 impl ControllerConfig {
@@ -544,6 +548,7 @@ impl Default for RtConfig {
             require_rt: false,
             service_prefix: "turret".to_string(),
             ipc_root_dir: String::new(),
+            operator_group: String::new(),
         }
     }
 }

@@ -346,6 +346,17 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
             "must be an absolute path (or empty for iceoryx2's default)",
         ));
     }
+    // The group itself is looked up where the controller runs (it starts only if it exists there).
+    let g = &r.operator_group;
+    let named_well =
+        g.len() <= 32 && g.chars().all(|ch| ch.is_ascii_alphanumeric() || "-_.".contains(ch)) && !g.starts_with('-');
+    if !named_well {
+        return Err(err(
+            "rt.operator_group",
+            format!("{g:?}"),
+            "must be empty, a group name ([A-Za-z0-9-_.], at most 32, not starting with -) or a numeric gid",
+        ));
+    }
     if r.service_prefix.is_empty()
         || !r.service_prefix.chars().all(|ch| ch.is_ascii_alphanumeric() || "-_./".contains(ch))
     {
@@ -412,6 +423,17 @@ mod tests {
     #[test]
     fn empty_file_is_the_defaults() {
         assert_eq!(Config::from_toml_str("").unwrap(), Config::default());
+    }
+
+    #[test]
+    fn operator_group_is_a_name_or_a_gid() {
+        for ok in ["", "turret-ops", "4300", "ops_1.x"] {
+            Config::from_toml_str(&format!("[rt]\noperator_group = \"{ok}\"\n")).unwrap();
+        }
+        for bad in ["-ops", "a b", "ops:x", &"g".repeat(33)] {
+            let e = refused(&format!("[rt]\noperator_group = \"{bad}\"\n"));
+            assert_eq!(e.key, "rt.operator_group", "{e}");
+        }
     }
 
     #[test]

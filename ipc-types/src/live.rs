@@ -28,13 +28,21 @@ pub fn live_service_name(prefix: &str) -> String {
     format!("{prefix}/live")
 }
 
-/// A change set: `len` bytes of UTF-8 text in `text`, one `key=value` per line.
+/// A change set: `len` bytes of UTF-8 text in `text`, one `key=value` per line, and who sends it.
+///
+/// iceoryx2 does not authenticate a client, so `pid` and `uid` are the sender's own claim (`turret set`
+/// fills them from its process); the controller checks them against /proc before it acts on them
+/// (docs/authorization.md).
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("turret::LiveRequest.v1")]
+#[type_name("turret::LiveRequest.v2")]
 #[repr(C)]
 pub struct LiveRequest {
     /// Bytes of `text` in use.
     pub len: u32,
+    /// The sender's process id, as it claims.
+    pub pid: u32,
+    /// The sender's effective uid, as it claims.
+    pub uid: u32,
     /// Zero.
     pub reserved: u32,
     /// The change set, UTF-8.
@@ -94,13 +102,13 @@ fn unpack(len: u32, text: &[u8; LIVE_TEXT_BYTES]) -> Result<&str, String> {
 }
 
 impl LiveRequest {
-    /// The request carrying `text`; None when it does not fit.
-    pub fn new(text: &str) -> Option<LiveRequest> {
+    /// The request carrying `text`, sent by process `pid` of effective uid `uid`; None when it does not fit.
+    pub fn new(text: &str, pid: u32, uid: u32) -> Option<LiveRequest> {
         if text.len() > LIVE_TEXT_BYTES {
             return None;
         }
         let (len, text) = pack(text);
-        Some(LiveRequest { len, reserved: 0, text })
+        Some(LiveRequest { len, pid, uid, reserved: 0, text })
     }
 
     /// The change set's text, or why it is not readable.
@@ -132,13 +140,89 @@ impl LiveAnswer {
     }
 }
 
+/// Who a process is, as the kernel says in /proc/PID/status: what a request's self-reported pid and uid are
+/// checked against.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ProcIdentity {
+    /// The process.
+    pub pid: u32,
+    /// Parent process id (`PPid:`).
+    pub ppid: u32,
+    /// Real uid (`Uid:` field 1).
+    pub uid_real: u32,
+    /// Effective uid (`Uid:` field 2): what file permissions and the controller's check go by.
+    pub uid_effective: u32,
+    /// Effective gid (`Gid:` field 2).
+    pub gid_effective: u32,
+    /// The supplementary groups (`Groups:`).
+    pub groups: Vec<u32>,
+    /// The process's name (`Name:`, the kernel's 15-byte comm).
+    pub name: String,
+}
+
+impl ProcIdentity {
+    /// Parses the text of /proc/PID/status.
+    pub fn parse(pid: u32, status: &str) -> Result<ProcIdentity, String> {
+        let field = |key: &str| {
+            status
+                .lines()
+                .find_map(|l| l.strip_prefix(key).and_then(|r| r.strip_prefix(':')))
+                .map(str::trim)
+                .ok_or_else(|| format!("/proc/{pid}/status has no `{key}:` line"))
+        };
+        let ids = |key: &str| -> Result<Vec<u32>, String> {
+            field(key)?
+                .split_whitespace()
+                .map(|w| w.parse::<u32>().map_err(|e| format!("/proc/{pid}/status `{key}:` {w:?}: {e}")))
+                .collect()
+        };
+        let second = |key: &str| -> Result<(u32, u32), String> {
+            match ids(key)?[..] {
+                [real, effective, ..] => Ok((real, effective)),
+                _ => Err(format!("/proc/{pid}/status `{key}:` has fewer than two ids")),
+            }
+        };
+        let (uid_real, uid_effective) = second("Uid")?;
+        let (_, gid_effective) = second("Gid")?;
+        let ppid = field("PPid")?.parse::<u32>().map_err(|e| format!("/proc/{pid}/status `PPid:`: {e}"))?;
+        Ok(ProcIdentity {
+            pid,
+            ppid,
+            uid_real,
+            uid_effective,
+            gid_effective,
+            groups: ids("Groups")?,
+            name: field("Name")?.to_string(),
+        })
+    }
+
+    /// Reads /proc/PID/status: an error when there is no such process (or it cannot be read).
+    pub fn of(pid: u32) -> Result<ProcIdentity, String> {
+        if pid == 0 {
+            return Err("pid 0 is no process".into());
+        }
+        let path = format!("/proc/{pid}/status");
+        let text = std::fs::read_to_string(&path).map_err(|e| match e.kind() {
+            std::io::ErrorKind::NotFound => format!("no process {pid} exists"),
+            _ => format!("cannot read {path}: {e}"),
+        })?;
+        Self::parse(pid, &text)
+    }
+
+    /// This process.
+    pub fn current() -> Result<ProcIdentity, String> {
+        let text = std::fs::read_to_string("/proc/self/status").map_err(|e| format!("/proc/self/status: {e}"))?;
+        Self::parse(std::process::id(), &text)
+    }
+}
+
 /// The live service's factory.
 pub type LiveService = ReqResFactory<Svc, LiveRequest, (), LiveAnswer, ()>;
 
 fn live_attributes() -> [(&'static str, String); 3] {
     [
         ("turret.contract_version", crate::CONTRACT_VERSION.to_string()),
-        ("turret.request", "turret::LiveRequest.v1".to_string()),
+        ("turret.request", "turret::LiveRequest.v2".to_string()),
         ("turret.response", "turret::LiveAnswer.v1".to_string()),
     ]
 }
@@ -157,7 +241,7 @@ pub fn verify_live(service: &str, found: &ReqResConfig) -> Result<(), IpcError> 
         }
     }
     for (what, details, want) in [
-        ("request", found.request_message_type_details(), ("turret::LiveRequest.v1", size_of::<LiveRequest>())),
+        ("request", found.request_message_type_details(), ("turret::LiveRequest.v2", size_of::<LiveRequest>())),
         ("response", found.response_message_type_details(), ("turret::LiveAnswer.v1", size_of::<LiveAnswer>())),
     ] {
         let p = &details.payload;
@@ -203,15 +287,30 @@ mod tests {
 
     #[test]
     fn texts_round_trip_and_too_long_is_refused() {
-        let r = LiveRequest::new("controller.gamma=50\nscenario.reference1.value_rad=2.0").unwrap();
+        let r = LiveRequest::new("controller.gamma=50\nscenario.reference1.value_rad=2.0", 7, 8).unwrap();
         assert_eq!(r.text().unwrap(), "controller.gamma=50\nscenario.reference1.value_rad=2.0");
-        assert!(LiveRequest::new(&"x".repeat(LIVE_TEXT_BYTES + 1)).is_none());
+        assert_eq!((r.pid, r.uid), (7, 8));
+        assert!(LiveRequest::new(&"x".repeat(LIVE_TEXT_BYTES + 1), 7, 8).is_none());
         let a = LiveAnswer::new(LiveStatus::Refused, 0, 0, 0.0, &"é".repeat(LIVE_TEXT_BYTES));
         assert!(a.text().unwrap().len() <= LIVE_TEXT_BYTES, "cut at a character boundary");
         assert_eq!(a.status(), Some(LiveStatus::Refused));
         let mut bad = a;
         bad.len = LIVE_TEXT_BYTES as u32 + 1;
         assert!(bad.text().is_err());
+    }
+
+    #[test]
+    fn proc_status_is_parsed_and_this_process_is_found() {
+        let text = "Name:\tturret\nUmask:\t0022\nState:\tS\nPPid:\t41\nUid:\t1000\t1001\t1000\t1000\n\
+                    Gid:\t100\t101\t100\t100\nGroups:\t27 100 \n";
+        let id = ProcIdentity::parse(42, text).unwrap();
+        assert_eq!((id.pid, id.ppid, id.uid_real, id.uid_effective, id.gid_effective), (42, 41, 1000, 1001, 101));
+        assert_eq!((id.groups, id.name.as_str()), (vec![27, 100], "turret"));
+        assert!(ProcIdentity::parse(42, "Name:\tx\nPPid:\t1\n").unwrap_err().contains("Uid"));
+        let me = ProcIdentity::of(std::process::id()).unwrap();
+        assert_eq!(me, ProcIdentity::current().unwrap());
+        assert!(ProcIdentity::of(0).is_err());
+        assert!(ProcIdentity::of(u32::MAX).unwrap_err().contains("no process"));
     }
 
     #[test]

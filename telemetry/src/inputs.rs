@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 pub const MAGIC: [u8; 8] = *b"TURRETIN";
 /// The record layout version written (3: the header holds the file's first cycle, so a segment of a rotated
 /// record starts past 0).
-pub const VERSION: u32 = 3;
+pub const VERSION: u32 = 4;
 /// Version 1 lacks the watchdog bits of [`input`]; its runs counted every stale period, which is what a
 /// version-2 record with those bits clear means, so it is read as well.
 pub const OLDEST_READABLE: u32 = 1;
@@ -36,6 +36,10 @@ pub const KIND_CHANGE: u8 = 2;
 /// The effective configuration of the run (`Config::to_toml_string`), written once after the header, so
 /// replay can name the keys in which a run directory's config.toml differs from what was run.
 pub const KIND_CONFIG: u8 = 3;
+/// Record kind 4 (version 4): who asked for a live change and what became of it, applied or refused.
+pub const KIND_REQUEST: u8 = 4;
+/// Bytes of a request record's text (a refusal's reason, cut at a character boundary).
+pub const REQUEST_TEXT: usize = 116;
 
 /// What arrived for a cycle.
 pub mod input {
@@ -133,6 +137,84 @@ pub struct ChangeText {
     pub cycle: u64,
     /// One `key = value` per line.
     pub text: String,
+}
+
+/// What became of a live change request (kind-4 record, byte 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RequestOutcome {
+    /// Applied at `cycle` as change set `change_id` (its text is the kind-2 records of that id).
+    Applied = 1,
+    /// Refused: nothing changed; `reason` says why (not authorized, not a live key, ...).
+    Refused = 2,
+}
+
+/// A live change request's requester and outcome: the process that sent it as it claimed (pid, uid) and
+/// what /proc said of that process when the controller checked (docs/authorization.md).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RequestRecord {
+    /// Applied or refused.
+    pub outcome: RequestOutcome,
+    /// Applied: the cycle it took effect at; refused: the cycle the controller had reached.
+    pub cycle: u64,
+    /// The change set's id when applied, 0 when refused.
+    pub change_id: u32,
+    /// The pid the request claimed.
+    pub pid: u32,
+    /// The effective uid the request claimed.
+    pub uid: u32,
+    /// The effective uid /proc/PID gave, None when it could not be read (no such process, hidden).
+    pub os_uid: Option<u32>,
+    /// The process's parent as /proc gave it, None when not read.
+    pub os_ppid: Option<u32>,
+    /// The refusal's reason, at most [`REQUEST_TEXT`] bytes (the status's event has it whole).
+    pub reason: String,
+}
+
+impl RequestRecord {
+    fn encode(&self) -> [u8; RECORD_SIZE] {
+        let mut b = [0u8; RECORD_SIZE];
+        b[0] = KIND_REQUEST;
+        b[1] = self.outcome as u8;
+        let mut n = self.reason.len().min(REQUEST_TEXT);
+        while !self.reason.is_char_boundary(n) {
+            n -= 1;
+        }
+        put_u32(&mut b, 4, n as u32);
+        put_u64(&mut b, 8, self.cycle);
+        put_u32(&mut b, 16, self.change_id);
+        put_u32(&mut b, 20, self.pid);
+        put_u32(&mut b, 24, self.uid);
+        put_u32(&mut b, 28, self.os_uid.unwrap_or(u32::MAX));
+        put_u32(&mut b, 32, self.os_ppid.unwrap_or(0));
+        b[40..40 + n].copy_from_slice(&self.reason.as_bytes()[..n]);
+        seal(&mut b);
+        b
+    }
+
+    fn decode(b: &[u8]) -> Result<RequestRecord, String> {
+        let outcome = match b[1] {
+            1 => RequestOutcome::Applied,
+            2 => RequestOutcome::Refused,
+            o => return Err(format!("request record outcome {o} (1 applied, 2 refused)")),
+        };
+        let n = get_u32(b, 4) as usize;
+        if n > REQUEST_TEXT {
+            return Err(format!("request record text length {n} > {REQUEST_TEXT}"));
+        }
+        let reason = std::str::from_utf8(&b[40..40 + n]).map_err(|_| "request record text is not UTF-8")?;
+        let os_uid = get_u32(b, 28);
+        let os_ppid = get_u32(b, 32);
+        Ok(RequestRecord {
+            outcome,
+            cycle: get_u64(b, 8),
+            change_id: get_u32(b, 16),
+            pid: get_u32(b, 20),
+            uid: get_u32(b, 24),
+            os_uid: (os_uid != u32::MAX).then_some(os_uid),
+            os_ppid: (os_ppid != 0).then_some(os_ppid),
+            reason: reason.to_string(),
+        })
+    }
 }
 
 /// The header of an input record file.
@@ -284,6 +366,12 @@ impl<W: Write> InputsWriter<W> {
         self.text(KIND_CHANGE, c)
     }
 
+    /// A live change request's requester and outcome (after the applied set's kind-2 records).
+    pub fn request(&mut self, r: &RequestRecord) -> io::Result<()> {
+        self.records += 1;
+        self.out.write_all(&r.encode())
+    }
+
     /// The run's effective configuration (once, before the first cycle).
     pub fn config(&mut self, toml: &str) -> io::Result<()> {
         self.text(KIND_CONFIG, &ChangeText { change_id: 0, cycle: 0, text: toml.to_string() })
@@ -329,6 +417,8 @@ pub struct Inputs {
     pub cycles: Vec<CycleRecord>,
     /// Its change sets' texts, reassembled.
     pub changes: Vec<ChangeText>,
+    /// Its live change requests, applied and refused, in the order written (version 4).
+    pub requests: Vec<RequestRecord>,
     /// The configuration the run was started with, as recorded.
     pub config: Option<String>,
     /// Record index of each cycle record (for naming it).
@@ -368,8 +458,14 @@ pub fn read_inputs(bytes: &[u8]) -> Result<Inputs, InputsError> {
             what: format!("truncated: {} trailing bytes of a {RECORD_SIZE}-byte record", body.len() % RECORD_SIZE),
         });
     }
-    let mut out =
-        Inputs { header, cycles: Vec::new(), changes: Vec::new(), config: None, cycle_record_index: Vec::new() };
+    let mut out = Inputs {
+        header,
+        cycles: Vec::new(),
+        changes: Vec::new(),
+        requests: Vec::new(),
+        config: None,
+        cycle_record_index: Vec::new(),
+    };
     let mut partial: Option<(u8, ChangeText, u16, u16, Vec<u8>)> = None;
     for (i, b) in body.chunks(RECORD_SIZE).enumerate() {
         let bad = |what: String| InputsError { record: Some(i as u64), what };
@@ -421,6 +517,12 @@ pub fn read_inputs(bytes: &[u8]) -> Result<Inputs, InputsError> {
                 } else {
                     partial = Some((k, c, next + 1, total, text));
                 }
+            }
+            KIND_REQUEST if out.header.version >= 4 => {
+                if partial.is_some() {
+                    return Err(bad("a change record set is incomplete before this request record".into()));
+                }
+                out.requests.push(RequestRecord::decode(b).map_err(bad)?);
             }
             k => return Err(bad(format!("unknown record kind {k}"))),
         }
@@ -568,6 +670,12 @@ impl InputsFile {
         self.w.change(c)
     }
 
+    /// A live change request's requester and outcome (not repeated in later segments: it is a past event,
+    /// not a setting in force).
+    pub fn request(&mut self, r: &RequestRecord) -> io::Result<()> {
+        self.w.request(r)
+    }
+
     /// One cycle's record; `t_s` is its model time (the trace row's), for `rotate_s`.
     pub fn cycle(&mut self, r: &CycleRecord, t_s: f64) -> io::Result<()> {
         self.cycles_in_segment += 1;
@@ -694,6 +802,7 @@ pub fn read_run_inputs(path: &Path) -> Result<(Inputs, Vec<InputsSpan>), RunInpu
             Some(a) => {
                 a.cycles.extend(one.cycles);
                 a.cycle_record_index.extend(one.cycle_record_index);
+                a.requests.extend(one.requests);
                 for c in one.changes {
                     if !a.changes.iter().any(|x| x.change_id == c.change_id && x.cycle == c.cycle) {
                         a.changes.push(c);
@@ -747,6 +856,45 @@ mod tests {
         assert_eq!(inputs.changes[0].text, "controller.gamma = 50.0\n".repeat(10));
         assert_eq!(inputs.cycle_record_index, vec![1, 4]);
         assert_eq!(inputs.config.as_deref(), Some("[controller]\ngamma = 100.0\n"));
+    }
+
+    #[test]
+    fn request_records_round_trip_and_a_long_reason_is_cut_whole() {
+        let mut w = InputsWriter::new(Vec::new(), 1_000_000, "run").unwrap();
+        let applied = RequestRecord {
+            outcome: RequestOutcome::Applied,
+            cycle: 7,
+            change_id: 1,
+            pid: 4242,
+            uid: 1000,
+            os_uid: Some(1000),
+            os_ppid: Some(4200),
+            reason: String::new(),
+        };
+        let refused = RequestRecord {
+            outcome: RequestOutcome::Refused,
+            change_id: 0,
+            os_uid: None,
+            os_ppid: None,
+            reason: "é".repeat(REQUEST_TEXT),
+            ..applied.clone()
+        };
+        w.cycle(&sample(0)).unwrap();
+        w.request(&applied).unwrap();
+        w.request(&refused).unwrap();
+        w.cycle(&sample(1)).unwrap();
+        let inputs = read_inputs(&w.out).unwrap();
+        assert_eq!(inputs.cycles.len(), 2);
+        assert_eq!(inputs.requests[0], applied);
+        let got = &inputs.requests[1];
+        assert_eq!((got.outcome, got.os_uid, got.os_ppid), (RequestOutcome::Refused, None, None));
+        assert!(got.reason.len() <= REQUEST_TEXT && got.reason.chars().all(|c| c == 'é'), "{}", got.reason);
+        // A version-3 reader's file has no kind 4: one in a version-3 file is damage, named.
+        let mut old = w.out.clone();
+        put_u32(&mut old, 8, 3);
+        seal(&mut old[..HEADER_SIZE]);
+        let e = read_inputs(&old).unwrap_err();
+        assert!(e.record == Some(1) && e.what.contains("unknown record kind 4"), "{e}");
     }
 
     #[test]

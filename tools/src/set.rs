@@ -4,7 +4,8 @@
 
 use crate::UsageError;
 use crate::run::ipc_dir;
-use ipc_types::live::{LiveRequest, LiveStatus, live_service_name, open_live_service};
+use ipc_types::live::{LiveRequest, LiveStatus, ProcIdentity, live_service_name, open_live_service};
+use std::os::unix::fs::MetadataExt as _;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use turret_config::{Change, Config};
@@ -19,10 +20,13 @@ use turret_config::{Change, Config};
                   are refused with the reason (rt.*, plant.*, controller.law, a, b, q* need a restart).\n\n\
                   The change is recorded in the run (inputs.bin, the status's events, the report) and \
                   `turret replay` reproduces it.\n\n\
+                  Who may: the user that runs the controller, root, and the members of rt.operator_group if the \
+                  run names one. The request carries this process's pid and uid; the controller checks them in \
+                  /proc and records them with the change or the refusal (docs/authorization.md).\n\n\
                   Example: turret set --run runs/r1 \\\n  'scenario.reference1={ kind = \"smooth-step\", from_rad = 5.0, \
                   to_rad = 2.0, start_s = 4.0, duration_s = 1.0 }' controller.gamma=400\n\n\
                   Exit 0 applied, 1 no answer or not applied (the run ended first), 2 refused or bad arguments \
-                  (a key or value, no such run).")]
+                  (a key or value, no such run, not authorized).")]
 pub struct Args {
     /// Changes, KEY=VALUE each: a dotted key as `turret config` prints it, VALUE a TOML value
     /// (`4.0`, `true`, `exit`, `{ kind = "constant", value_rad = 2.0 }`).
@@ -85,6 +89,25 @@ fn run_address(dir: &Path) -> anyhow::Result<(String, String)> {
     Ok((prefix, default_root(&config.rt.ipc_root_dir)?))
 }
 
+/// Why the OS keeps user `uid` from the run's live service, or None when it does not: the run (its
+/// directory's `service-prefix`, written by the user that runs it) or its iceoryx2 directory belongs to
+/// another user, and iceoryx2 keeps its files owner-only, so only that user or root reach them
+/// (docs/authorization.md).
+fn foreign_run(run: Option<&Path>, root: &str, uid: u32) -> Option<String> {
+    if uid == 0 {
+        return None;
+    }
+    let root = if root.is_empty() { ipc_dir::ICEORYX2_ROOT } else { root };
+    let owned = |p: &Path| std::fs::metadata(p).ok().map(|m| m.uid()).filter(|&o| o != uid);
+    let (what, owner) = run
+        .and_then(|d| owned(&d.join("service-prefix")).map(|o| (format!("the run {}", d.display()), o)))
+        .or_else(|| owned(Path::new(root)).map(|o| (format!("iceoryx2's directory {root}"), o)))?;
+    Some(format!(
+        "not authorized: {what} belongs to uid {owner} and this is uid {uid}; iceoryx2 keeps a run's files \
+         owner-only, so only uid {owner} or root can change it (docs/authorization.md); nothing was changed"
+    ))
+}
+
 pub fn main(args: Args) -> anyhow::Result<()> {
     if !(args.timeout_s.is_finite() && args.timeout_s > 0.0) {
         return Err(UsageError(format!("--timeout-s {}: must be a positive number of seconds", args.timeout_s)).into());
@@ -94,7 +117,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Change::parse(c).map_err(|e| UsageError(e.to_string()))?;
     }
     let text = args.changes.join("\n");
-    let request = LiveRequest::new(&text).ok_or_else(|| {
+    // Who asks, as this process claims it; the controller checks the claim against /proc.
+    let me = ProcIdentity::current().map_err(|e| anyhow::anyhow!("cannot tell who this process is: {e}"))?;
+    let request = LiveRequest::new(&text, me.pid, me.uid_effective).ok_or_else(|| {
         UsageError(format!(
             "the change set is {} bytes; at most {} fit one request",
             text.len(),
@@ -103,13 +128,21 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     })?;
     let (prefix, root) = address(&args)?;
     let name = live_service_name(&prefix);
-    let node = ipc_types::create_node_in("turret-set", &root).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let service = open_live_service(&node, &name, false).map_err(|e| match e {
-        ipc_types::IpcError::Foreign { .. } => UsageError(e.to_string()),
-        _ => UsageError(format!(
-            "no such run: no controller serves `{name}` (iceoryx2 directory {}): is the run still running? ({e})",
-            if root.is_empty() { ipc_dir::ICEORYX2_ROOT } else { &root }
-        )),
+    let refused_by_os = |e: &dyn std::fmt::Display| {
+        foreign_run(args.run.as_deref(), &root, me.uid_effective).map(|why| UsageError(format!("{why} ({e})")))
+    };
+    let node = ipc_types::create_node_in("turret-set", &root)
+        .map_err(|e| refused_by_os(&e).map_or_else(|| anyhow::anyhow!("{e}"), anyhow::Error::from))?;
+    let service = open_live_service(&node, &name, false).map_err(|e| {
+        if let ipc_types::IpcError::Foreign { .. } = e {
+            return UsageError(e.to_string());
+        }
+        refused_by_os(&e).unwrap_or_else(|| {
+            UsageError(format!(
+                "no such run: no controller serves `{name}` (iceoryx2 directory {}): is the run still running? ({e})",
+                if root.is_empty() { ipc_dir::ICEORYX2_ROOT } else { &root }
+            ))
+        })
     })?;
     let client =
         service.client_builder().create().map_err(|e| anyhow::anyhow!("cannot create a client on `{name}`: {e:?}"))?;

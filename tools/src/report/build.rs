@@ -279,9 +279,14 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
             fault_counts.insert(p.clone(), counts);
         }
         rt.insert(p.clone(), s.rt.clone());
-        // A process lists its parameter changes with its faults (kind `change`); they are events.
+        // A process lists its parameter changes and refused live changes with its faults (kinds `change`,
+        // `change_refused`); they are events.
         for f in &s.faults {
-            if f.kind == "change" { events.push(f.clone()) } else { faults.push(f.clone()) }
+            if f.kind == "change" || f.kind == "change_refused" {
+                events.push(f.clone())
+            } else {
+                faults.push(f.clone())
+            }
         }
         process_exit.insert(p.clone(), s.exit.clone());
     }

@@ -101,7 +101,8 @@ fn changes_figure(
     report: &Report,
     rows: &[turret_telemetry::TraceRow],
 ) -> anyhow::Result<Option<Vec<PathBuf>>> {
-    let events = &report.summary.events;
+    // Only what changed the run: a refused live change changed nothing.
+    let events: Vec<_> = report.summary.events.iter().filter(|e| e.kind == "change").collect();
     let (Some(first), Some(last)) = (events.first(), events.last()) else { return Ok(None) };
     let (lo, hi) = (first.t_s - 1.0, last.t_s + 4.0);
     let window: Vec<_> = rows.iter().filter(|r| r.t_s >= lo && r.t_s <= hi).collect();

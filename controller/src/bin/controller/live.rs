@@ -6,6 +6,7 @@
 //! block (all keys of one `turret set` are one block, so they take effect in the same cycle), applies it by
 //! plain stores and pushes the acknowledgement. Nothing on the RT thread allocates, locks or blocks for it.
 
+use crate::authz::{Policy, Requester, authorize};
 use ipc_types::live::{LiveAnswer, LiveRequest, LiveStatus, live_service_name, open_live_service};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
@@ -14,6 +15,7 @@ use std::time::Duration;
 use turret_config::live::{Change, change_set_line, changes_to_text, prepare, scheduled_change_sets};
 use turret_config::{Config, LiveParams};
 use turret_rt::ring::{Consumer, Producer, RingBuffer};
+use turret_telemetry::inputs::{RequestOutcome, RequestRecord};
 
 /// Change sets waiting for the RT thread at most (each `turret set` waits for its answer, so a few).
 pub const LIVE_RING: usize = 8;
@@ -64,17 +66,34 @@ impl LiveLink {
 }
 
 /// A live change set's record: its id, its text with every value resolved (what inputs.bin keeps, so replay
-/// applies the same block whatever it is applied to), and its one-line form for the event list.
+/// applies the same block whatever it is applied to), its one-line form for the event list, and who asked
+/// for it (the writer fills in the cycle of its inputs.bin request record).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LiveText {
     pub change_id: u32,
     pub text: String,
     pub line: String,
+    pub requester: String,
+    pub request: RequestRecord,
 }
 
-/// The texts by id, shared with the writer thread. The live thread adds a set before handing its block
-/// over, so the writer always finds the text of an id that a cycle record names.
-pub type LiveTexts = Arc<Mutex<Vec<LiveText>>>;
+/// A refused request: its inputs.bin record (the cycle the controller had reached) and its event's detail.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Refusal {
+    pub request: RequestRecord,
+    pub detail: String,
+}
+
+/// What the live thread hands the writer thread: the sets by id (added before the block is handed over, so
+/// the writer always finds the text of an id that a cycle record names) and the refusals not yet written.
+#[derive(Debug, Default)]
+pub struct LiveLog {
+    pub sets: Vec<LiveText>,
+    pub refusals: Vec<Refusal>,
+}
+
+/// The live log, shared with the writer thread (which the RT thread never waits on).
+pub type LiveTexts = Arc<Mutex<LiveLog>>;
 
 /// The server thread; [`LiveServer::stop`] ends it (after the RT loop, so a pending set is answered as not
 /// applied).
@@ -126,7 +145,7 @@ impl Pending {
 
 /// Spawns the live thread. Spawn it before the RT set-up, so it keeps SCHED_OTHER and every CPU; it
 /// touches shared memory only once [`Pending::start`] is called (after `--require-rt` had its say).
-pub fn spawn(config: &Config, texts: LiveTexts) -> Result<Pending, String> {
+pub fn spawn(config: &Config, texts: LiveTexts, policy: Policy) -> Result<Pending, String> {
     let (block_tx, block_rx) = RingBuffer::<LiveBlock>::new(LIVE_RING);
     let (ack_tx, ack_rx) = RingBuffer::<LiveAck>::new(LIVE_RING);
     let cycle_now = Arc::new(AtomicU64::new(0));
@@ -142,6 +161,7 @@ pub fn spawn(config: &Config, texts: LiveTexts) -> Result<Pending, String> {
         acks: ack_rx,
         cycle_now: cycle_now.clone(),
         texts,
+        policy,
     };
     let name = live_service_name(&config.rt.service_prefix);
     let root = config.rt.ipc_root_dir.clone();
@@ -206,6 +226,7 @@ struct State {
     acks: Consumer<LiveAck>,
     cycle_now: Arc<AtomicU64>,
     texts: LiveTexts,
+    policy: Policy,
 }
 
 impl State {
@@ -233,44 +254,64 @@ impl State {
         c
     }
 
-    fn refuse(text: &str) -> LiveAnswer {
-        LiveAnswer::new(LiveStatus::Refused, 0, 0, 0.0, text)
+    /// Refuses `who`'s request for `why`, recording it for the writer (inputs.bin and the run's events).
+    fn refuse(&self, who: &Requester, why: &str) -> LiveAnswer {
+        let cycle = self.cycle_now.load(Ordering::Relaxed);
+        let refusal = Refusal {
+            request: who.record(RequestOutcome::Refused, cycle, 0, why),
+            detail: format!("live (turret set) refused, requested by {}: {why}", who.describe()),
+        };
+        if let Ok(mut log) = self.texts.lock() {
+            log.refusals.push(refusal);
+        }
+        LiveAnswer::new(LiveStatus::Refused, 0, 0, 0.0, why)
     }
 
     fn handle(&mut self, request: &impl std::ops::Deref<Target = LiveRequest>, stop: &AtomicBool) -> LiveAnswer {
+        // Who asks, checked against /proc before anything else of the request is looked at.
+        let who = Requester::check(request.pid, request.uid);
+        if let Err(why) = authorize(&self.policy, &who) {
+            return self.refuse(&who, &why);
+        }
         let text = match request.text() {
             Ok(t) => t,
-            Err(e) => return Self::refuse(&format!("unreadable request: {e}")),
+            Err(e) => return self.refuse(&who, &format!("unreadable request: {e}")),
         };
         let mut changes = Vec::new();
         for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
             match Change::parse(line) {
                 Ok(c) => changes.push(c),
-                Err(e) => return Self::refuse(&e.to_string()),
+                Err(e) => return self.refuse(&who, &e.to_string()),
             }
         }
         if changes.is_empty() {
-            return Self::refuse("no change in the request (KEY=VALUE, one per line)");
+            return self.refuse(&who, "no change in the request (KEY=VALUE, one per line)");
         }
         // Refused when outside the envelope of the configuration the run started with (`base`).
         let (_, block) = match prepare(&self.base, &self.view(), &changes) {
             Ok(x) => x,
-            Err(e) => return Self::refuse(&e.to_string()),
+            Err(e) => return self.refuse(&who, &e.to_string()),
         };
         let resolved = block.to_changes();
         let change_id = self.next_id;
-        let record = LiveText { change_id, text: changes_to_text(&resolved), line: change_set_line(&resolved) };
+        let record = LiveText {
+            change_id,
+            text: changes_to_text(&resolved),
+            line: change_set_line(&resolved),
+            requester: who.describe(),
+            request: who.record(RequestOutcome::Applied, 0, change_id, ""),
+        };
         let shown = record.text.clone();
         // Only this thread pushes, so a ring with room now still has it below.
         if self.blocks.is_full() {
-            return Self::refuse(&format!("busy: {LIVE_RING} change sets are waiting for the control loop"));
+            return self.refuse(&who, &format!("busy: {LIVE_RING} change sets are waiting for the control loop"));
         }
         if let Ok(mut t) = self.texts.lock() {
-            t.push(record);
+            t.sets.push(record);
         }
         self.next_id += 1;
         if self.blocks.push(LiveBlock { change_id, block }).is_err() {
-            return Self::refuse("the control loop's change ring is full");
+            return self.refuse(&who, "the control loop's change ring is full");
         }
         // The RT thread takes it at its next boundary (a period); it is answered when it did.
         loop {

@@ -4,6 +4,7 @@
 
 #[cfg(test)]
 mod alloc_test;
+mod authz;
 mod cycle;
 #[cfg(test)]
 mod fuzz_test;
@@ -100,13 +101,16 @@ fn run(args: Args) -> Result<u8, Fail> {
     let schedule = Schedule::of(&config).map_err(refused)?;
     let schedule_text: Vec<String> =
         scheduled_change_sets(&config).iter().map(|(_, set)| change_set_line(set)).collect();
+    // Who may change the run (`turret set`): resolved before anything runs, so a missing group is refused.
+    let policy = authz::Policy::of_this_process(&config.rt.operator_group).map_err(refused)?;
     let live_texts = live::LiveTexts::default();
-    let changes = writer::ChangeTexts { schedule: schedule_text, live: live_texts.clone() };
+    let changes =
+        writer::ChangeTexts { schedule: schedule_text, live: live_texts.clone(), period_s: config.rt.period_s() };
     let sink = writer::ControllerSink::new(trace, inputs, changes);
     let mut writer = turret_rt::writer::spawn::<Record, _>("controller-writer", sink, hlogs)
         .context("cannot start the writer thread")?;
     // `turret set`'s server, SCHED_OTHER like the writer; it opens its service after the RT set-up.
-    let live_pending = live::spawn(&config, live_texts).map_err(|e| fail(1, e))?;
+    let live_pending = live::spawn(&config, live_texts, policy).map_err(|e| fail(1, e))?;
 
     if let Err(refusal) = shell.enter_rt(config.rt.controller_cpu, config.rt.controller_priority, &config.rt) {
         drop(live_pending);

@@ -2,11 +2,11 @@
 //! schedule's change events, the four controller histograms and the fault records of its events.
 
 use crate::cycle::{Event, Record, Reject};
-use crate::live::LiveTexts;
+use crate::live::{LiveTexts, Refusal};
 use std::fs::File;
 use turret_law::LawError;
 use turret_rt::writer::{Errors, Sink};
-use turret_telemetry::inputs::{ChangeText, InputsFile};
+use turret_telemetry::inputs::{ChangeText, InputsFile, RequestRecord};
 use turret_telemetry::{Decimation, FaultEvent, TraceWriter};
 
 /// The controller's histograms, in the order its sink hands their values over.
@@ -29,7 +29,13 @@ pub struct WriterOutput {
 pub struct ChangeTexts {
     pub schedule: Vec<String>,
     pub live: LiveTexts,
+    /// The control period, s (a refusal's event time is its cycle's).
+    pub period_s: f64,
 }
+
+/// Refusals listed as events in the status at most; all are in inputs.bin and counted in
+/// `live_changes_refused` (a process flooding the service must not grow the status without bound).
+pub const MAX_REFUSAL_EVENTS: usize = 1000;
 
 pub fn fault_of(event: Event, t_s: f64, cycle: u64) -> Option<FaultEvent> {
     let (kind, detail) = match event {
@@ -72,13 +78,48 @@ pub struct ControllerSink {
     inputs_failed: bool,
     /// The texts of the schedule's and the live change sets.
     changes: ChangeTexts,
+    /// Refusal events listed so far.
+    refusal_events: usize,
     out: WriterOutput,
 }
 
 impl ControllerSink {
     pub fn new(trace: Option<TraceWriter<File>>, inputs: InputsFile, changes: ChangeTexts) -> Self {
         let lost_decimation = trace.as_ref().map(TraceWriter::decimation);
-        Self { trace, lost_decimation, inputs, inputs_failed: false, changes, out: WriterOutput::default() }
+        Self {
+            trace,
+            lost_decimation,
+            inputs,
+            inputs_failed: false,
+            changes,
+            refusal_events: 0,
+            out: WriterOutput::default(),
+        }
+    }
+
+    /// Takes the refusals the live thread made up to cycle `upto` (all with None).
+    fn take_refusals(&self, upto: Option<u64>) -> Vec<Refusal> {
+        let Ok(mut log) = self.changes.live.lock() else { return Vec::new() };
+        if log.refusals.is_empty() {
+            return Vec::new();
+        }
+        let (due, later) =
+            std::mem::take(&mut log.refusals).into_iter().partition(|r| upto.is_none_or(|c| r.request.cycle <= c));
+        log.refusals = later;
+        due
+    }
+
+    /// The refusals' events (up to [`MAX_REFUSAL_EVENTS`]).
+    fn list_refusals(&mut self, refusals: Vec<Refusal>) {
+        for r in refusals {
+            if self.refusal_events == MAX_REFUSAL_EVENTS {
+                return;
+            }
+            self.refusal_events += 1;
+            let cycle = r.request.cycle;
+            let t_s = cycle as f64 * self.changes.period_s;
+            self.out.changes.push(FaultEvent { t_s, cycle, kind: "change_refused".into(), detail: r.detail });
+        }
     }
 }
 
@@ -90,11 +131,16 @@ impl Sink<Record> for ControllerSink {
         // A live change's text goes before the first cycle record naming it (inputs.bin's layout).
         let live_id = rec.input.change_id;
         let live = (live_id != 0).then(|| {
-            let found = self.changes.live.lock().ok().and_then(|t| t.iter().find(|x| x.change_id == live_id).cloned());
-            found.map_or_else(|| (String::new(), "?".to_string()), |x| (x.text, x.line))
+            let found =
+                self.changes.live.lock().ok().and_then(|t| t.sets.iter().find(|x| x.change_id == live_id).cloned());
+            found.map_or_else(
+                || (String::new(), "?".to_string(), "?".to_string(), None),
+                |x| (x.text, x.line, x.requester, Some(RequestRecord { cycle: rec.row.cycle, ..x.request })),
+            )
         });
         let change =
-            live.as_ref().map(|(text, _)| ChangeText { change_id: live_id, cycle: rec.row.cycle, text: text.clone() });
+            live.as_ref().map(|(text, ..)| ChangeText { change_id: live_id, cycle: rec.row.cycle, text: text.clone() });
+        let refusals = self.take_refusals(Some(rec.row.cycle));
         // With rotation the trace and the input record are cut at the same cycles: where the trace's bound is
         // due, or where the record's own is (then the trace is cut too).
         let own_cut = !self.inputs_failed && self.inputs.due(rec.row.t_s, change.as_ref());
@@ -122,8 +168,14 @@ impl Sink<Record> for ControllerSink {
                 if let Some(i) = self.inputs.cut_to(own_cut, trace_index) {
                     self.inputs.start_segment(i, rec.row.cycle)?;
                 }
+                for r in &refusals {
+                    self.inputs.request(&r.request)?;
+                }
                 if let Some(c) = &change {
                     self.inputs.change(c)?;
+                }
+                if let Some((.., Some(request))) = &live {
+                    self.inputs.request(request)?;
                 }
                 self.inputs.cycle(&rec.input, rec.row.t_s)
             };
@@ -139,12 +191,13 @@ impl Sink<Record> for ControllerSink {
             let detail = format!("schedule: {text}");
             self.out.changes.push(FaultEvent { t_s: rec.row.t_s, cycle: rec.row.cycle, kind: "change".into(), detail });
         }
-        if let Some((_, line)) = live {
+        self.list_refusals(refusals);
+        if let Some((_, line, requester, _)) = live {
             self.out.changes.push(FaultEvent {
                 t_s: rec.row.t_s,
                 cycle: rec.row.cycle,
                 kind: "change".into(),
-                detail: format!("live (turret set, change {live_id}): {line}"),
+                detail: format!("live (turret set, change {live_id}, requested by {requester}): {line}"),
             });
         }
     }
@@ -164,6 +217,18 @@ impl Sink<Record> for ControllerSink {
     }
 
     fn finish(mut self, errors: &mut Errors) -> WriterOutput {
+        // Refusals after the last cycle record (the live thread ends after the loop, so none comes later).
+        let refusals = self.take_refusals(None);
+        if !self.inputs_failed {
+            for r in &refusals {
+                if let Err(e) = self.inputs.request(&r.request) {
+                    errors.note("inputs.bin", e);
+                    self.inputs_failed = true;
+                    break;
+                }
+            }
+        }
+        self.list_refusals(refusals);
         if let Some(t) = self.trace.as_mut()
             && let Err(e) = t.flush()
         {
