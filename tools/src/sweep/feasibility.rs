@@ -159,18 +159,24 @@ pub fn damped_reach_time_s(d: f64, v0: f64, f_nm: f64, j: f64, c: f64) -> f64 {
     }
     let (tau, v_inf) = (j / c, f_nm / c);
     let x = |t: f64| v_inf * t + (v0 - v_inf) * tau * (1.0 - (-t / tau).exp());
-    // x falls while v < 0, then rises to v_inf: one crossing of d, found by bisection.
-    let mut hi = tau.max(1e-3);
-    while x(hi) < d {
+    // x falls while v < 0, then rises to v_inf: one crossing of d.
+    least_meeting(tau.max(1e-3), 1e12, |t| x(t) >= d)
+}
+
+/// The least x >= 0 with `meets(x)`, for a `meets` false below some x* and true above it: doubling from `hi`
+/// until it holds (infinite beyond `cap`), then bisection to a relative 1e-12. Returns the upper end, so
+/// `meets` holds at the result.
+fn least_meeting(mut hi: f64, cap: f64, meets: impl Fn(f64) -> bool) -> f64 {
+    while !meets(hi) {
         hi *= 2.0;
-        if !hi.is_finite() || hi > 1e12 {
+        if !hi.is_finite() || hi > cap {
             return f64::INFINITY;
         }
     }
     let mut lo = 0.0;
     for _ in 0..200 {
         let mid = 0.5 * (lo + hi);
-        if x(mid) >= d {
+        if meets(mid) {
             hi = mid;
         } else {
             lo = mid;
@@ -203,26 +209,7 @@ pub fn reach_need_v(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, window_s: f64
     if t(0.0) <= window_s {
         return 0.0;
     }
-    let mut hi_v = 1.0;
-    while t(hi_v) > window_s {
-        hi_v *= 2.0;
-        if !hi_v.is_finite() || hi_v > 1e300 {
-            return f64::INFINITY;
-        }
-    }
-    let mut lo_v = 0.0;
-    for _ in 0..100 {
-        let mid = 0.5 * (lo_v + hi_v);
-        if t(mid) <= window_s {
-            hi_v = mid;
-        } else {
-            lo_v = mid;
-        }
-        if hi_v - lo_v <= 1e-12 * hi_v {
-            break;
-        }
-    }
-    hi_v
+    least_meeting(1.0, 1e300, |u| t(u) <= window_s)
 }
 
 /// The two axes of a configuration's truth plant.
