@@ -273,10 +273,10 @@ impl ArcSatLaw {
         // cannot carry (the road's acceleration on the turret, say) is followed as far as it can be, and the
         // feedback keeps the budget to hold the error (without it, the feedback would be left nothing and the
         // loop would run open).
-        let mut comp = [0.0; 2];
+        let comp_unsat = [u_a[0] - self.theta_hat[0] / b[0], u_a[1] - self.theta_hat[1] / b[1]];
+        let mut comp = comp_unsat;
         let mut accel_fb = [f64::INFINITY; 2];
         for i in 0..2 {
-            comp[i] = u_a[i] - self.theta_hat[i] / b[i];
             if let Some(limit) = self.saturation_v {
                 let cap = (1.0 - self.feedback_reserve_frac) * limit[i];
                 comp[i] = comp[i].clamp(-cap, cap);
@@ -308,7 +308,7 @@ impl ArcSatLaw {
                 flags |= flags::GAIN_CAPPED;
             }
             let u_s = -gain[i] * s[i] / b[i];
-            u_unsat[i] = u_a[i] - self.theta_hat[i] / b[i] + u_s;
+            u_unsat[i] = comp_unsat[i] + u_s;
             u_v[i] = match self.saturation_v {
                 Some(limit) => {
                     let l = limit[i];
