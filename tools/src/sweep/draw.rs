@@ -151,7 +151,8 @@ pub fn scenario(spec: &Spec, id: u64) -> Scenario {
     sn.rate_noise_rad_s = dr.uniform("sensor.rate_noise_rad_s", d.rate_noise_rad_s);
 
     // Actuator limits relative to this scenario's needs (physics only; everything they depend on is drawn).
-    let need = feasibility::needs(&c);
+    let axes = feasibility::axes(&c);
+    let need = feasibility::needs_on(&c, &axes);
     let k = &mut c.controller;
     k.saturate = true;
     let um_rel = dr.log_uniform("um_limit_rel", d.um_limit_rel);
@@ -168,6 +169,6 @@ pub fn scenario(spec: &Spec, id: u64) -> Scenario {
     values.push(("timing_fault_rate".to_string(), rate));
     values.push(("um_need_v".to_string(), need[0].v()));
     values.push(("uc_need_v".to_string(), need[1].v()));
-    let feasibility = feasibility::judge(&c);
+    let feasibility = feasibility::judge_on(&c, &axes, &need);
     Scenario { id, config: c, values, kinds, feasibility }
 }

@@ -80,6 +80,10 @@ impl Infeasible {
 pub struct Need {
     pub hold_v: f64,
     pub reach_v: f64,
+    /// The reference's range over the judged window, rad (what the axis must reach; [`judge_on`] bounds
+    /// the time to it).
+    pub ref_lo_rad: f64,
+    pub ref_hi_rad: f64,
 }
 
 /// The least need, V: a limit is drawn as a multiple of the need and must stay positive.
@@ -288,12 +292,22 @@ pub fn axis_need(
     let half = 0.5 * (hi - lo);
     let follow = if half > bound_rad { 1.0 - bound_rad / half } else { 0.0 };
     let hold_nm = axis.gravity_nm * gravity_frac + axis.disturbance_nm + follow * motion_nm;
-    Need { hold_v: hold_nm / axis.gain_nm_per_v, reach_v: reach_need_v(axis, lo, hi, bound_rad, settle_s) }
+    Need {
+        hold_v: hold_nm / axis.gain_nm_per_v,
+        reach_v: reach_need_v(axis, lo, hi, bound_rad, settle_s),
+        ref_lo_rad: lo,
+        ref_hi_rad: hi,
+    }
 }
 
-/// Both axes' needs of a configuration (its limits are not looked at).
+/// Both axes' needs of a configuration (its limits are not looked at); the tests' shorthand.
+#[cfg(test)]
 pub fn needs(config: &Config) -> [Need; 2] {
-    let ax = axes(config);
+    needs_on(config, &axes(config))
+}
+
+/// Both axes' needs of a configuration (its limits are not looked at), on its axes ([`axes`]).
+pub fn needs_on(config: &Config, ax: &[Axis; 2]) -> [Need; 2] {
     let o = &config.outcome;
     let s = &config.scenario;
     let refs = [s.reference1, s.reference2];
@@ -302,18 +316,22 @@ pub fn needs(config: &Config) -> [Need; 2] {
 }
 
 /// The verdict of a configuration with its limits `controller.um_max_v`, `uc_max_v` (unlimited when
-/// `controller.saturate` is off).
+/// `controller.saturate` is off); the tests' shorthand for [`judge_on`].
+#[cfg(test)]
 pub fn judge(config: &Config) -> Feasibility {
-    let need = needs(config);
+    let ax = axes(config);
+    judge_on(config, &ax, &needs_on(config, &ax))
+}
+
+/// The verdict of a configuration with its limits, on the axes and needs already computed (they do not
+/// depend on the limits: the sweep draws the limits from the needs, then judges).
+pub fn judge_on(config: &Config, ax: &[Axis; 2], need: &[Need; 2]) -> Feasibility {
     let k = &config.controller;
     let limit = if k.saturate { [k.um_max_v, k.uc_max_v] } else { [f64::INFINITY; 2] };
-    let ax = axes(config);
-    let o = &config.outcome;
-    let refs = [config.scenario.reference1, config.scenario.reference2];
+    let bound_rad = config.outcome.bound_rad;
     let mut t_min: f64 = 0.0;
     for i in 0..2 {
-        let (lo, hi) = ref_range(&refs[i], o.settle_s, config.run.duration_s);
-        t_min = t_min.max(t_min_s(&ax[i], lo, hi, o.bound_rad, limit[i]));
+        t_min = t_min.max(t_min_s(&ax[i], need[i].ref_lo_rad, need[i].ref_hi_rad, bound_rad, limit[i]));
     }
     let mut reasons = Vec::new();
     for (fails, why) in [
@@ -327,14 +345,6 @@ pub fn judge(config: &Config) -> Feasibility {
         }
     }
     Feasibility { feasible: reasons.is_empty(), reasons, t_min_s: t_min, need_v: [need[0].v(), need[1].v()] }
-}
-
-/// The reference's range over the judged window.
-fn ref_range(r: &Reference, settle_s: f64, duration_s: f64) -> (f64, f64) {
-    let n = (((duration_s - settle_s) / REF_STEP_S).ceil() as usize).max(1);
-    (0..=n)
-        .map(|i| r.eval((settle_s + i as f64 * REF_STEP_S).min(duration_s)).theta_d_rad)
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
 }
 
 #[cfg(test)]
