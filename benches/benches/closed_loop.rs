@@ -2,15 +2,15 @@
 //! thousand 10 s scenarios takes seconds: at least 1000 simulated
 //! seconds per wall second per core, i.e. one simulated second in at most 1 ms). Each iteration is one
 //! closed-loop second of the sampled ARC law on the RK4 truth plant with the one-sample delay, through the code
-//! `turret sweep` runs, not a copy: `turret_tools::run_scenario` (the loop and the run's figures, what a sweep
-//! scenario costs) and `turret_tools::sampled::sampled_rows` (the loop alone, rows dropped). Criterion's
+//! `turret sweep` runs, not a copy: `turret_sim::run_scenario` (the loop and the run's figures, what a sweep
+//! scenario costs) and `turret_sim::sampled::sampled_rows` (the loop alone, rows dropped). Criterion's
 //! elements/s are closed-loop cycles per second: divide by 1000 for simulated s per wall s.
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use std::hint::black_box;
 use turret_config::Config;
-use turret_tools::run_scenario;
-use turret_tools::sampled::sampled_rows;
+use turret_sim::run_scenario;
+use turret_sim::sampled::sampled_rows;
 
 fn closed_loop(c: &mut Criterion) {
     let mut one_s = Config::default();

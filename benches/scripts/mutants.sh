@@ -5,15 +5,15 @@
 # formulas evaluated again, closed forms, RK4's known solution). A mutant those tests do not notice is a
 # "missed" one; equivalent mutants are excluded in .cargo/mutants.toml, each with its reason.
 # The peer watchdog (rt/src/watchdog.rs) is its own group, run against its unit tests, and so is the controller
-# cycle's pure core (controller/src/bin/controller/cycle/decide.rs: admission of a state, the watchdog's inputs,
-# the command, flags, counters, event and replay record), against its unit tests in the controller binary.
+# cycle core (controller/cycle/src/decide.rs: admission of a state, the watchdog's inputs, the command, flags,
+# counters, event and replay record; latch.rs: the plant's latch), against turret-cycle's unit tests.
 # Not part of .ci/run: 82 min for the first five groups on the shared 2-core VM at load 3-10 (docs/testing.md,
 # "Mutation testing").
 #
 # usage: benches/scripts/mutants.sh [--group NAME]... [--jobs N] [--out DIR] [--iterate] [-- more cargo-mutants options]
 #   --group NAME one file group (repeatable; default all): law, model, physics, lqr-solve (against paper-tests),
 #                watchdog (rt/src/watchdog.rs against turret-rt's unit tests of the watchdog), cycle (the
-#                controller cycle's decide.rs against its unit tests, `--bin controller cycle::decide::`)
+#                cycle core's decide.rs and the plant latch against turret-cycle's unit tests, `--lib`)
 #   --jobs N     parallel build directories (default 2; each is a copy of the tree with its own target/)
 #   --out DIR    where each group's mutants.out/ goes, as DIR/NAME/mutants.out (default target/mutants-run)
 #   --iterate    only the mutants not caught by the previous run in DIR/NAME (after adding tests)
@@ -59,7 +59,7 @@ files_of() {
     physics) echo plant-emu/physics/src/lib.rs plant-emu/physics/src/physics.rs ;;
     lqr-solve) echo controller/law/src/lqr.rs controller/law/src/solve.rs ;;
     watchdog) echo rt/src/watchdog.rs ;;
-    cycle) echo controller/src/bin/controller/cycle/decide.rs ;;
+    cycle) echo controller/cycle/src/decide.rs controller/cycle/src/latch.rs ;;
     *) return 1 ;;
     esac
 }
@@ -90,10 +90,10 @@ for g in "${groups[@]}"; do
         selection=(--test-package turret-rt)
         test_args=(--lib watchdog::)
     elif [ "$g" = cycle ]; then
-        # The cycle's pure core, in the controller binary: its unit tests (no port, clock or RT lock; the
-        # binary's allocation and fuzz tests open iceoryx2 services and are left out).
-        selection=(--test-package controller)
-        test_args=(--bin controller cycle::decide::)
+        # The one cycle core (turret-cycle, shared by the controller, replay and `turret sim`) and the plant's
+        # latch: the crate's unit tests (no port, clock or RT lock).
+        selection=(--test-package turret-cycle)
+        test_args=(--lib)
     else
         # The paper's formulas evaluated independently, closed forms, RK4's known solution.
         selection=(--test-package paper-tests)

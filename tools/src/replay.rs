@@ -1,20 +1,23 @@
 //! `turret replay RUN`: rebuilds the law from `RUN/config.toml` and the recorded changes, feeds it every
 //! recorded cycle in order and compares each command and alpha-hat with the recorded ones, bit for bit.
 //!
-//! The cycle's own rules are replayed too, not taken from the record: a state whose sequence number is not
-//! above the last one is rejected, the law's checks reject NaN/Inf and out-of-range states, the watchdog
-//! publishes the safe command after `controller.watchdog_periods` cycles without a state, a stale cycle
-//! leaves the plant the last command. Only what depends on a clock the replay does not have (a state stamped
-//! after the controller's poll) is an input.
+//! The cycle's own rules are replayed too, not taken from the record: the record drives the controller's own
+//! cycle core (`turret_cycle::CycleCore`), so a state whose sequence number is not above the last one is
+//! rejected, the law's checks reject NaN/Inf and out-of-range states, the watchdog publishes the safe command
+//! after `controller.watchdog_periods` cycles without a state, a stale cycle leaves the plant the last
+//! command, and the boundary applies the schedule and the recorded changes, all by the same code. Only what
+//! depends on a clock or a process the replay does not have (a state stamped after the controller's poll, a
+//! late period, the plant's death) is an input, read from the record.
 
 use crate::UsageError;
+use ipc_types::{StateSample, state_flags};
 use std::path::PathBuf;
 use turret_config::live::{Schedule, changes_from_text, prepare};
 use turret_config::{Config, LiveParams};
-use turret_law::{LawError, Measurement, SampledController, ShellLive};
-use turret_rt::watchdog::Watchdog;
+use turret_cycle::{CycleCore, Inputs, LiveChange};
+use turret_law::{Measurement, SampledController, ShellLive};
 use turret_telemetry::flags;
-use turret_telemetry::inputs::{CycleRecord, Inputs, InputsSpan, RunInputsError, input, read_run_inputs, verdict};
+use turret_telemetry::inputs::{self, CycleRecord, InputsSpan, RunInputsError, input, read_run_inputs, verdict};
 
 #[derive(Debug, clap::Args)]
 #[command(long_about = "Replays a run's input record (RUN/inputs.bin, or a rotated run's segments \
@@ -67,108 +70,44 @@ pub struct Damaged {
     pub what: String,
 }
 
-/// The controller's cycle rules over a sampled law, driven by recorded inputs.
+/// The controller's cycle core, driven by recorded inputs.
 #[derive(Debug)]
 struct Replayer {
-    law: SampledController,
+    core: CycleCore,
+    /// The configuration as the recorded changes left it (each change is prepared against it).
     config: Config,
-    schedule: Schedule,
-    last_seq: Option<u64>,
-    /// The controller's own watchdog, fed the recorded inputs (the death watcher's flag, whether the
-    /// controller's period was on time).
-    watchdog: Watchdog,
-    /// The shell's live values (the watchdog's window, the peer-loss policy).
-    shell: ShellLive,
-    last_u_v: [f64; 2],
 }
 
-/// What the replay computes for one cycle.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Computed {
-    verdict: u8,
-    flags: u32,
-    u_v: [f64; 2],
-    alpha_hat_start: f64,
-    alpha_hat_end: f64,
-    schedule_set: u32,
-}
-
-fn law_verdict(e: LawError) -> u8 {
-    match e {
-        LawError::NonFiniteMeasurement => verdict::NON_FINITE_MEASUREMENT,
-        LawError::AngleOutOfRange => verdict::ANGLE_OUT_OF_RANGE,
-        LawError::RateOutOfRange => verdict::RATE_OUT_OF_RANGE,
-        LawError::NonFiniteCommand => verdict::NON_FINITE_COMMAND,
-    }
-}
+/// What the replay computes for one cycle: the core's record of it.
+type Computed = CycleRecord;
 
 impl Replayer {
     fn new(config: &Config) -> anyhow::Result<Self> {
         let law = SampledController::new(config).map_err(|e| UsageError(format!("control design: {e}")))?;
         let schedule = Schedule::of(config).map_err(|e| UsageError(format!("schedule: {e}")))?;
-        Ok(Replayer {
-            law,
-            config: config.clone(),
-            schedule,
-            last_seq: None,
-            watchdog: Watchdog::new(config.controller.watchdog_periods),
-            shell: ShellLive::of(config),
-            last_u_v: turret_law::safe_command(),
-        })
+        Ok(Replayer { core: CycleCore::new(law, ShellLive::of(config), schedule), config: config.clone() })
     }
 
-    /// The one boundary rule, as the controller's cycle and `turret sim` apply it.
-    fn apply(&mut self, block: &LiveParams) {
-        turret_law::apply_at_boundary(&mut self.law, &mut self.shell, block);
-        self.watchdog.set_window(self.shell.watchdog_periods);
-    }
-
+    /// The recorded cycle `r` through the core, with the inputs the record holds: the state (its kind says
+    /// whether it was stamped after the poll or flagged DIVERGED), and the watchdog's two other inputs. A
+    /// command the controller published is taken as sent (a failed publish is not in the record).
     fn step(&mut self, r: &CycleRecord, live: Option<&LiveParams>) -> Computed {
-        // As the controller's cycle: the watchdog's period first, then the changes of the cycle's boundary.
         let kind = r.input & input::KIND_MASK;
-        self.watchdog.period(kind != input::NONE, r.input & input::OWNER_LATE == 0, r.input & input::PEER_DEAD != 0);
-        let mut schedule_set = 0;
-        if let Some((set, block)) = self.schedule.due(r.cycle) {
-            self.apply(&block);
-            schedule_set = set;
-        }
-        if let Some(block) = live {
-            self.apply(block);
-        }
-        let alpha_hat_start = self.law.alpha_hat();
-        let safe = turret_law::safe_command();
-        let diverged = kind == input::DIVERGED_STATE && self.last_seq.is_none_or(|l| r.seq > l);
-        let (verdict, flags, u_v) = if diverged {
-            // The plant's last finite state flagged DIVERGED: the safe command, the law not run (the cycle's rule).
-            self.last_seq = Some(r.seq);
-            self.last_u_v = safe;
-            (verdict::PLANT_DIVERGED, flags::SAFE_COMMAND, safe)
-        } else if kind == input::NONE {
-            let mut f = flags::STALE_INPUT;
-            if self.watchdog.is_lost() {
-                f |= flags::SAFE_COMMAND;
-                self.last_u_v = safe;
-            }
-            (verdict::NO_STATE, f, if self.watchdog.is_lost() { safe } else { self.last_u_v })
-        } else {
-            let verdict = if self.last_seq.is_some_and(|l| r.seq <= l) {
-                Err(verdict::OLD_SEQ)
-            } else if kind == input::FUTURE_STATE {
-                Err(verdict::FUTURE_STAMP)
-            } else {
-                self.law.update(&Measurement::from_fields(&r.measurement)).map_err(law_verdict)
-            };
-            if !matches!(verdict, Err(verdict::OLD_SEQ)) {
-                self.last_seq = Some(r.seq);
-            }
-            let (v, f, u) = match verdict {
-                Ok(cmd) => (verdict::LAW_OK, cmd.flags, cmd.u_v),
-                Err(v) => (v, flags::REJECTED_STATE | flags::SAFE_COMMAND, safe),
-            };
-            self.last_u_v = u;
-            (v, f, u)
+        let newest = (kind != input::NONE).then(|| {
+            let flags = if kind == input::DIVERGED_STATE { state_flags::DIVERGED } else { 0 };
+            StateSample { flags, ..StateSample::new(r.seq, r.seq, &Measurement::from_fields(&r.measurement)) }
+        });
+        let inputs = Inputs {
+            newest,
+            on_time: r.input & input::OWNER_LATE == 0,
+            peer_dead: r.input & input::PEER_DEAD != 0,
+            stamped_after_poll: kind == input::FUTURE_STATE,
+            ..Inputs::default()
         };
-        Computed { verdict, flags, u_v, alpha_hat_start, alpha_hat_end: self.law.alpha_hat(), schedule_set }
+        let change = live.map(|block| LiveChange { change_id: r.change_id, block });
+        let decided = self.core.decide(inputs, change, &mut || None);
+        let sent = decided.to_send().map(|_| Some(0));
+        self.core.finish(decided, sent, None, |_, _, _| {}).input
     }
 }
 
@@ -206,7 +145,7 @@ fn compare(r: &CycleRecord, c: &Computed) -> Vec<FieldDiff> {
 }
 
 /// Replays `inputs` through the law of `config` (pure: no files).
-pub fn replay(config: &Config, inputs: &Inputs) -> anyhow::Result<Result<Verdict, Damaged>> {
+pub fn replay(config: &Config, inputs: &inputs::Inputs) -> anyhow::Result<Result<Verdict, Damaged>> {
     let mut rp = Replayer::new(config)?;
     for (i, r) in inputs.cycles.iter().enumerate() {
         let record = inputs.cycle_record_index[i];
@@ -289,7 +228,7 @@ fn config_differences(recorded: &str, config: &Config) -> Vec<String> {
 /// The run's input record, `inputs.bin` or its segments as one. Replay recomputes every cycle from cycle 0 (the
 /// law's state is not checkpointed), so a record whose oldest segments were deleted is refused, naming the
 /// cycles missing.
-fn read_record(dir: &std::path::Path) -> anyhow::Result<(Inputs, Vec<InputsSpan>)> {
+fn read_record(dir: &std::path::Path) -> anyhow::Result<(inputs::Inputs, Vec<InputsSpan>)> {
     let inputs_path = dir.join("inputs.bin");
     match read_run_inputs(&inputs_path) {
         Ok(found) => Ok(found),

@@ -7,7 +7,7 @@ mod figures;
 mod realism_tests;
 mod rosenbrock;
 
-pub use turret_tools::{divergence, sampled};
+pub use turret_sim::{divergence, sampled};
 
 pub use divergence::Divergence;
 #[allow(unused_imports)] // for the lock-step comparison of `turret run`

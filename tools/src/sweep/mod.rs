@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, mpsc};
 use std::time::Instant;
-pub use turret_tools::metrics;
+pub use turret_sim::metrics;
 
 #[derive(Debug, clap::Args)]
 #[command(
@@ -168,7 +168,7 @@ pub(crate) fn load_spec(args: &CampaignArgs) -> anyhow::Result<Spec> {
     Ok(spec)
 }
 
-pub use turret_tools::run_scenario;
+pub use turret_sim::run_scenario;
 
 /// Shows progress: a bar on a terminal, a line per 10 % otherwise.
 struct Progress {

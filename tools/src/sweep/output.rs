@@ -922,7 +922,7 @@ mod tests {
     fn row(id: u64, law: &str) -> Row {
         let mut s = draw::scenario(&Spec::builtin(), id);
         s.config.run.duration_s = 0.01;
-        Row::new(&s, law, turret_tools::run_scenario(&s.config))
+        Row::new(&s, law, turret_sim::run_scenario(&s.config))
     }
 
     #[test]

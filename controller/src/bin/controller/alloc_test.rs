@@ -117,7 +117,7 @@ fn controller_cycle_allocates_nothing_from_the_system_and_only_the_iceoryx2_loan
         }
     }
     assert_eq!(live_applied, total / 100, "every handed-over change set applied");
-    let c = cyc.counters;
+    let c = cyc.core.counters;
     assert!(c.rejected_states > 0 && c.stale_inputs > 0 && c.peer_losses > 0, "{c:?}");
     assert!(answered > total / 2, "{answered}");
     assert!(silent_cycles > 0, "some measured cycles must publish nothing (stale before the watchdog)");

@@ -105,7 +105,7 @@ proptest! {
             while consumer.pop().is_ok() {}
         }
         let n = inputs.len() as u64;
-        let c = cyc.counters;
+        let c = cyc.core.counters;
         prop_assert_eq!(c.cycles, n);
         prop_assert_eq!(commands + c.publish_failures, n, "every state gets one command");
         // A new state flagged DIVERGED (random flags set it) is answered safe without the law, not rejected.
@@ -128,5 +128,5 @@ fn the_plausible_states_do_reach_the_law() {
     for seq in 1..=20 {
         cyc.run(&publisher, &mut producer, None, Drained::of(Some(plausible(seq, seq))));
     }
-    assert_eq!(cyc.counters.rejected_states, 0, "{:?}", cyc.counters);
+    assert_eq!(cyc.core.counters.rejected_states, 0, "{:?}", cyc.core.counters);
 }

@@ -178,7 +178,7 @@ fn run(args: Args) -> Result<u8, Fail> {
             let wait_limit = timeout;
             // [scenario.timing]: the same seeded draws as plant-emu's and `turret sim`'s, one per cycle.
             let mut faults = turret_config::TimingFaults::new(&config.scenario.timing);
-            'run: while cycle.counters.cycles < cycles {
+            'run: while cycle.core.counters.cycles < cycles {
                 let fault = faults.next_cycle();
                 if fault.drop_state || fault.stall {
                     // The plant does not wait for this cycle's command, and the cycle uses no state.
@@ -187,7 +187,7 @@ fn run(args: Args) -> Result<u8, Fail> {
                 }
                 // The next state is the one of this cycle (seq = cycle in lock-step): after the last answered
                 // (a republished state is not new) and not one a dropped cycle left behind.
-                let k = cycle.counters.cycles;
+                let k = cycle.core.counters.cycles;
                 let mut waited = Instant::now();
                 let s = loop {
                     if signal::stop_requested() {
@@ -220,13 +220,13 @@ fn run(args: Args) -> Result<u8, Fail> {
                     break 'run;
                 }
             }
-            completed = !diverged && cycle.counters.cycles >= cycles;
+            completed = !diverged && cycle.core.counters.cycles >= cycles;
         } else {
             let period = config.rt.period_ns;
             let phase = config.rt.phase_ns;
             let mut ticker = Ticker::starting_after(monotonic_now_ns(), period, phase);
             let mut pending = first;
-            while cycle.counters.cycles < cycles {
+            while cycle.core.counters.cycles < cycles {
                 let Some(rel) = ticker.wait(signal::stop_requested) else { break };
                 let clock = Clocked {
                     t_k_ns: rel.release_ns - phase,
@@ -250,7 +250,7 @@ fn run(args: Args) -> Result<u8, Fail> {
                     break;
                 }
             }
-            completed = !diverged && cycle.counters.cycles >= cycles;
+            completed = !diverged && cycle.core.counters.cycles >= cycles;
         }
     }
     drop(rt_alloc);
@@ -273,7 +273,7 @@ fn run(args: Args) -> Result<u8, Fail> {
     let written = writer.finish()?;
     // A failed output does not end the run (a full disk must not stop the controller): the status names it
     // and its rows count as lost.
-    let mut c = cycle.counters;
+    let mut c = cycle.core.counters;
     c.lost_records += written.out.unwritten;
     let mut faults = written.out.changes;
     faults.extend(written.faults);
@@ -298,7 +298,7 @@ fn run(args: Args) -> Result<u8, Fail> {
         ("deadline_misses", c.deadline_misses),
         ("stale_inputs", c.stale_inputs),
         ("lost_records", c.lost_records),
-        ("lost_ring_full", cycle.counters.lost_records),
+        ("lost_ring_full", cycle.core.counters.lost_records),
         ("lost_write_failed", written.out.unwritten),
         ("rejected_states", c.rejected_states),
         ("safe_commands", c.safe_commands),
@@ -316,7 +316,7 @@ fn run(args: Args) -> Result<u8, Fail> {
         ("live_receive_errors", live_counters.receive_errors),
     ];
     shell.write_status(end, faults, counters, written.fault_counters, peer_watch.as_mut())?;
-    if written.out.rows != c.cycles.saturating_sub(cycle.counters.lost_records) {
+    if written.out.rows != c.cycles.saturating_sub(cycle.core.counters.lost_records) {
         eprintln!(
             "{NAME}: trace has {} rows for {} cycles ({} lost records)",
             written.out.rows, c.cycles, c.lost_records

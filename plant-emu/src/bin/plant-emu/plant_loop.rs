@@ -5,13 +5,14 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::{CommandSample, StateSample, Svc, command_flags, state_flags};
 use nix::errno::Errno;
-use turret_config::{Config, CycleFaults, SafeCommand, SensorModel, TimingFaults};
+use turret_config::{Config, CycleFaults, SensorModel, TimingFaults};
+use turret_cycle::latch::Latch;
 use turret_physics::{Plant, PlantError, Quantity};
 use turret_rt::monotonic_now_ns;
 use turret_rt::peer::PeerFlag;
 use turret_rt::ring::Producer;
 use turret_rt::ticker::Release;
-use turret_rt::watchdog::{self, Cause, Transition, Watchdog};
+use turret_rt::watchdog::{self, Cause, Transition};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum PlantEvent {
@@ -88,16 +89,14 @@ pub struct Divergence {
 pub struct PlantLoop {
     plant: Plant,
     pub counters: Counters,
-    safe_command: SafeCommand,
     period_ns: u64,
-    /// Voltages applied over the current period.
-    u_hold: [f64; 2],
+    /// The voltages applied over the current period and the watchdog over the controller's commands (silence
+    /// counted over on-time ticks only: our own stalls do not count against the peer; death at once): the one
+    /// latch `turret sim` uses too.
+    latch: Latch,
     /// The model clock runs once the first command arrived.
     started: bool,
-    /// Silence counted over on-time ticks only (our own stalls do not count against the peer), death at once.
-    watchdog: Watchdog,
     peer: PeerFlag,
-    peer_lost: bool,
     /// Round trip of the last command taken, reported in the next state.
     round_trip_ns: Option<u64>,
     /// Lock-step: seq of the state last published (= step).
@@ -127,13 +126,10 @@ impl PlantLoop {
         let mut pl = Self {
             plant,
             counters: Counters::default(),
-            safe_command: config.plant.safe_command,
             period_ns: config.rt.period_ns,
-            u_hold: [0.0; 2],
+            latch: Latch::new(config.plant.watchdog_periods, config.plant.safe_command),
             started: false,
-            watchdog: Watchdog::new(config.plant.watchdog_periods),
             peer: PeerFlag::never(),
-            peer_lost: false,
             round_trip_ns: None,
             seq: 0,
             last_wake_ns: 0,
@@ -183,7 +179,7 @@ impl PlantLoop {
 
     /// The longest silence of the controller seen while it was not lost, ticks.
     pub fn longest_silence(&self) -> u32 {
-        self.watchdog.longest_silence()
+        self.latch.longest_silence()
     }
 
     pub fn plant(&self) -> &Plant {
@@ -200,7 +196,7 @@ impl PlantLoop {
         if !self.started {
             flags |= state_flags::FROZEN;
         }
-        if self.peer_lost {
+        if self.latch.is_lost() {
             flags |= state_flags::SAFE_APPLIED;
         }
         if self.round_trip_ns.is_some() {
@@ -256,16 +252,14 @@ impl PlantLoop {
         self.push(ring, rec);
         self.divergence = Some(Divergence { quantity, step, waited: 0, answered: false });
         self.counters.safe_commands += 1;
-        if self.safe_command == SafeCommand::Zero {
-            self.u_hold = [0.0; 2];
-        }
+        self.latch.apply_safe();
         self.round_trip_ns = None;
         Step::Diverging
     }
 
     /// The last finite state again, seq `seq`, flagged DIVERGED and SAFE_APPLIED, applying the safe command.
     fn diverged_state(&self, seq: u64, t_sample_ns: u64, flags: u32) -> StateSample {
-        self.state(seq, t_sample_ns, self.u_hold, flags | state_flags::DIVERGED | state_flags::SAFE_APPLIED)
+        self.state(seq, t_sample_ns, self.latch.held_v(), flags | state_flags::DIVERGED | state_flags::SAFE_APPLIED)
     }
 
     /// One period of the safe stop, after the state went out: the controller's END_OF_RUN ends it (answered),
@@ -335,13 +329,13 @@ impl PlantLoop {
         let on_time = |c: &CommandSample| c.answers_seq.wrapping_add(1) == k && c.t_publish_ns < t_k;
         let finite = |c: &CommandSample| c.u_v.iter().all(|v| v.is_finite());
 
-        let applied = self.u_hold;
+        let applied = self.latch.held_v();
         if self.started && rel.skipped > 0 {
             // The emulated plant does not stop while this process stalls: integrate the periods whose ticks were
             // skipped, under the command held then, so model time stays on the grid. Bounded, so that a long
             // stall costs at most ~1 ms of RK4 here (then model time lags, which the overrun fault records).
             for _ in 0..rel.skipped.min(MAX_CATCH_UP_PERIODS) {
-                if let Err(e) = self.plant.step(self.u_hold) {
+                if let Err(e) = self.plant.step(self.latch.held_v()) {
                     self.diverge(ring, t_k, e);
                     return self.diverged_tick(publisher, sub, ring, k);
                 }
@@ -367,7 +361,7 @@ impl PlantLoop {
             }
         }
         if self.started
-            && let Err(e) = self.plant.step(self.u_hold)
+            && let Err(e) = self.plant.step(self.latch.held_v())
         {
             // Never a non-finite state on the wire: the last finite one, flagged, this very tick.
             self.diverge(ring, t_k, e);
@@ -384,7 +378,7 @@ impl PlantLoop {
             None => None,
         };
         if self.started {
-            let mut fresh = false;
+            let mut fresh = None;
             if let Some(c) = taken {
                 if c.flags & command_flags::END_OF_RUN != 0 {
                     result = Step::EndOfRun;
@@ -393,11 +387,10 @@ impl PlantLoop {
                     self.counters.rejected_commands += 1;
                     event = PlantEvent::NonFiniteCommand;
                 } else if on_time(&c) {
-                    fresh = true;
+                    fresh = Some(c.u_v);
                     if c.t_state_ns != 0 {
                         round_trip = Some(c.t_publish_ns.saturating_sub(c.t_state_ns));
                     }
-                    self.u_hold = c.u_v;
                 }
             }
             // The controller's death at once (not when it just said END_OF_RUN); its silence over on-time ticks.
@@ -418,11 +411,11 @@ impl PlantLoop {
         result
     }
 
-    /// One period of the controller's watchdog (`fresh`: a command was latched) and what follows from it, in
-    /// both modes: the loss and return events and counters, a missed latch, and the safe command applied
+    /// One period of the latch (`fresh`: the command latched, if one was) and what follows from it, in both
+    /// modes: the loss and return events and counters, a missed latch, and the safe command applied
     /// (`plant.safe_command`) while the controller is lost.
-    fn watch_controller(&mut self, fresh: bool, on_time: bool, dead: bool, event: &mut PlantEvent) {
-        match self.watchdog.period(fresh, on_time, dead) {
+    fn watch_controller(&mut self, fresh: Option<[f64; 2]>, on_time: bool, dead: bool, event: &mut PlantEvent) {
+        match self.latch.period(fresh, on_time, dead) {
             Transition::Back => *event = PlantEvent::PeerBack,
             Transition::Lost(cause) => {
                 self.counters.peer_losses += 1;
@@ -432,15 +425,11 @@ impl PlantLoop {
                     *event = PlantEvent::PeerDeath;
                 }
             }
-            Transition::None if !fresh && !self.watchdog.is_lost() => self.counters.deadline_misses += 1,
+            Transition::None if fresh.is_none() && !self.latch.is_lost() => self.counters.deadline_misses += 1,
             Transition::None => {}
         }
-        self.peer_lost = self.watchdog.is_lost();
-        if self.peer_lost {
+        if self.latch.is_lost() {
             self.counters.safe_commands += 1;
-            if self.safe_command == SafeCommand::Zero {
-                self.u_hold = [0.0; 2];
-            }
         }
     }
 
@@ -451,7 +440,7 @@ impl PlantLoop {
         let t_ns = (self.plant.time_s() * 1e9).round() as u64;
         let mut state = match self.divergence {
             Some(_) => self.diverged_state(self.seq, t_ns, state_flags::LOCKSTEP),
-            None => self.state(self.seq, t_ns, self.u_hold, state_flags::LOCKSTEP),
+            None => self.state(self.seq, t_ns, self.latch.held_v(), state_flags::LOCKSTEP),
         };
         (state.theta_rad, state.theta_dot_rad_s) = self.measured;
         self.send(publisher, state, false);
@@ -507,17 +496,14 @@ impl PlantLoop {
             _ => None,
         };
         self.started = true;
-        if let Err(e) = self.plant.step(self.u_hold) {
+        if let Err(e) = self.plant.step(self.latch.held_v()) {
             // No clock in lock-step: t_ns = 0 keeps the record out of the interval logs. The DIVERGED state
             // gets the next seq (the controller takes only newer ones), the caller publishes it.
             self.seq += 1;
             return self.diverge(ring, 0, e);
         }
-        if let Some(u) = latched {
-            self.u_hold = u;
-        }
         // Every lock-step period is on time; the controller's death is its END_OF_RUN or the wait limit.
-        self.watch_controller(latched.is_some(), true, false, &mut event);
+        self.watch_controller(latched, true, false, &mut event);
         self.seq += 1;
         self.draw_lockstep();
         if event != PlantEvent::None {

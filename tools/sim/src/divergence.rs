@@ -4,6 +4,7 @@
 use std::fmt;
 use turret_law::{Command, LawError};
 use turret_physics::PlantError;
+use turret_telemetry::TraceRow;
 
 /// Beyond these a simulation is not tracking, it is blowing up (the paper's continuous law needs ~1e10 V
 /// for a few microseconds; nothing physical needs 1e12 V or an error of 1e6 rad).
@@ -37,27 +38,44 @@ fn div(t_s: f64, cycle: u64, quantity: &str, detail: String) -> Divergence {
 
 /// The first non-finite or absurd value of a command, if any.
 pub fn check_command(t_s: f64, cycle: u64, c: &Command, alpha_hat_max: f64) -> Result<(), Divergence> {
-    for (name, v) in [("u_m", c.u_v[0]), ("u_c", c.u_v[1])] {
+    check_values(t_s, cycle, c.u_v, c.x, c.theta_hat_rad, c.alpha_hat, alpha_hat_max)
+}
+
+/// [`check_command`] of the command a trace row carries (the law's, answering the row's state).
+pub fn check_row(row: &TraceRow, alpha_hat_max: f64) -> Result<(), Divergence> {
+    check_values(row.t_s, row.cycle, row.u_v, row.x, row.theta_hat_rad, row.alpha_hat, alpha_hat_max)
+}
+
+fn check_values(
+    t_s: f64,
+    cycle: u64,
+    u_v: [f64; 2],
+    x: [f64; 4],
+    theta_hat_rad: [f64; 2],
+    alpha_hat: f64,
+    alpha_hat_max: f64,
+) -> Result<(), Divergence> {
+    for (name, v) in [("u_m", u_v[0]), ("u_c", u_v[1])] {
         if !v.is_finite() || v.abs() > MAX_ABS_U_V {
             return Err(div(t_s, cycle, name, format!("{name} = {v:e} V, beyond |u| <= {MAX_ABS_U_V:e} V")));
         }
     }
-    for (name, v) in ["e1", "e1dot", "e2", "e2dot"].into_iter().zip(c.x) {
+    for (name, v) in ["e1", "e1dot", "e2", "e2dot"].into_iter().zip(x) {
         if !v.is_finite() || v.abs() > MAX_ABS_X {
             return Err(div(t_s, cycle, name, format!("{name} = {v:e}, beyond |x| <= {MAX_ABS_X:e}")));
         }
     }
-    for (name, v) in [("theta_hat1", c.theta_hat_rad[0]), ("theta_hat2", c.theta_hat_rad[1])] {
+    for (name, v) in [("theta_hat1", theta_hat_rad[0]), ("theta_hat2", theta_hat_rad[1])] {
         if !v.is_finite() {
             return Err(div(t_s, cycle, name, format!("{name} = {v}")));
         }
     }
-    if !c.alpha_hat.is_finite() || c.alpha_hat > alpha_hat_max {
+    if !alpha_hat.is_finite() || alpha_hat > alpha_hat_max {
         return Err(div(
             t_s,
             cycle,
             "alpha_hat",
-            format!("alpha_hat = {:e}, beyond controller.alpha_hat_max = {alpha_hat_max:e}", c.alpha_hat),
+            format!("alpha_hat = {alpha_hat:e}, beyond controller.alpha_hat_max = {alpha_hat_max:e}"),
         ));
     }
     Ok(())

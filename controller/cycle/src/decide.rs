@@ -2,9 +2,9 @@
 //! (sequence number, stamp), what the watchdog's period records, the law's or the safe command and the trace row
 //! that goes with it, the counters, the one event of the cycle and the replay record.
 //!
-//! No port, clock, ring or file here: the shell ([`super`]) polls, reads the clock, runs the law, publishes and
-//! pushes the record, and hands this core the values. That keeps the decisions under fast unit tests and
-//! mutation testing (benches/scripts/mutants.sh, group `cycle`).
+//! No port, clock, ring or file here: [`crate::CycleCore`] runs these steps in their order and the shells (the
+//! controller's, replay's, `turret sim`'s) poll, read the clock, publish and push the record. That keeps the
+//! decisions under fast unit tests and mutation testing (benches/scripts/mutants.sh, group `cycle`).
 
 use iceoryx2::port::ReceiveError;
 use ipc_types::{CommandSample, StateSample, command_flags, state_flags};
@@ -258,7 +258,7 @@ pub fn safe_command(answers_seq: u64, t_state_ns: u64, cycle: u64, alpha_hat: f6
 /// The cycle's memory between cycles: the last sequence number admitted or refused on its content, the watchdog,
 /// which reported conditions are still on (reported once per run of cycles), the last row's model data and the
 /// command the plant holds.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct Core {
     last_seq: Option<u64>,
     watchdog: Watchdog,

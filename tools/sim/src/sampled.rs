@@ -16,14 +16,16 @@
 //! state answers its last finite state, flagged DIVERGED on the wire, with the safe command, and the
 //! divergence ends the run after that row.
 
-use super::divergence::{Divergence, check_command, law_error, plant_error};
+use crate::divergence::{Divergence, check_row, law_error, plant_error};
+use ipc_types::{StateSample, state_flags};
 use turret_config::live::Schedule;
-use turret_config::{Config, ConfigError, CycleFaults, SafeCommand, SensorModel, TimingFaults};
+use turret_config::{Config, ConfigError, SensorModel, TimingFaults};
+use turret_cycle::latch::Latch;
+use turret_cycle::{CycleCore, Inputs, Outcome, Reject};
 use turret_law::{Command, DesignError, Measurement, SampledController, ShellLive};
 use turret_physics::Plant;
-use turret_rt::watchdog::Watchdog;
-use turret_telemetry::inputs::{CycleRecord, input, verdict};
-use turret_telemetry::{TraceRow, flags};
+use turret_telemetry::TraceRow;
+use turret_telemetry::inputs::CycleRecord;
 
 /// Why a sampled run could not be set up.
 #[derive(Debug, Clone, PartialEq)]
@@ -75,23 +77,16 @@ pub fn trace_decimation(period_ns: u64) -> u64 {
 #[derive(Debug, Clone)]
 pub struct SampledRun {
     plant: Plant,
-    controller: SampledController,
+    /// The controller's cycle: the one core the real-time controller and replay drive (watchdog, schedule,
+    /// admission, law or safe command, the record), fed every period on time with the peer alive.
+    core: CycleCore,
     delay: DelaySamples,
-    /// The command the plant holds over the next period (0 V before the first one).
-    held_v: [f64; 2],
+    /// The plant's latch: what it holds over the next period (0 V before the first command), its watchdog over
+    /// the cycles without a command at its latch and its safe command: plant-emu's own (every period on time,
+    /// the peer never dead: there is no clock and no process here).
+    latch: Latch,
     faults: TimingFaults,
     sensor: SensorModel,
-    /// The plant's watchdog over the cycles without a command at its latch (the RT plant's, with every period
-    /// on time and the peer never dead: there is no clock and no process here).
-    plant_watchdog: Watchdog,
-    plant_safe: SafeCommand,
-    /// The controller's watchdog over the cycles without a state, as the RT controller's (on time, never dead);
-    /// its window follows `shell.watchdog_periods`, which a scheduled change set may change.
-    controller_watchdog: Watchdog,
-    /// The controller shell's live values, changed at the boundary by the controller's own rule.
-    shell: ShellLive,
-    /// The last row built from a state, repeated (re-flagged) on cycles without one, as the RT controller does.
-    last_row: TraceRow,
     cycle: u64,
     cycles: u64,
     /// A plant failure after the last good row, reported by the next call.
@@ -101,8 +96,6 @@ pub struct SampledRun {
     /// cycles drawn as dropped or stalled before it are stale as ever. The divergence comes after that row.
     diverged: Option<(Measurement, u64)>,
     done: bool,
-    /// The configuration's scheduled change sets (the controller's and replay's `Schedule`).
-    schedule: Schedule,
     /// The input record of the last cycle returned.
     last_input: CycleRecord,
 }
@@ -117,22 +110,16 @@ pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<S
     let schedule = Schedule::of(config).map_err(SetupError::Schedule)?;
     Ok(SampledRun {
         plant: Plant::new(config),
-        controller,
+        core: CycleCore::new(controller, ShellLive::of(config), schedule),
         delay,
-        held_v: turret_law::safe_command(),
+        latch: Latch::new(config.plant.watchdog_periods, config.plant.safe_command),
         faults: TimingFaults::new(&config.scenario.timing),
         sensor: SensorModel::new(&config.scenario.sensor),
-        plant_watchdog: Watchdog::new(config.plant.watchdog_periods),
-        plant_safe: config.plant.safe_command,
-        controller_watchdog: Watchdog::new(config.controller.watchdog_periods),
-        shell: ShellLive::of(config),
-        last_row: TraceRow::default(),
         cycle: 0,
         cycles: config.run.cycles(config.rt.period_ns),
         pending: None,
         diverged: None,
         done: false,
-        schedule,
         last_input: CycleRecord::default(),
     })
 }
@@ -164,69 +151,56 @@ impl Iterator for SampledRun {
         }
         let k = self.cycle;
         let fault = self.faults.next_cycle();
-        // As the controller's cycle: its watchdog's period (with the window in force), then the scheduled
-        // change set due at the boundary before the cycle, by the one boundary rule.
-        self.controller_watchdog.period(!(fault.stall || fault.drop_state), true, false);
-        let mut schedule_set = 0;
-        if let Some((set, block)) = self.schedule.due(k) {
-            turret_law::apply_at_boundary(&mut self.controller, &mut self.shell, &block);
-            self.controller_watchdog.set_window(self.shell.watchdog_periods);
-            schedule_set = set;
-        }
-        let sample = self.plant.sample();
-        // What the sensors report of it ([scenario.sensor]); the divergence report names the true values.
-        let mut m = sample;
-        (m.theta_rad, m.theta_dot_rad_s) = self.sensor.measure(m.theta_rad, m.theta_dot_rad_s);
-        let alpha_hat_start = self.controller.alpha_hat();
         let fail = |this: &mut Self, d: Divergence| {
             this.done = true;
             Some(Err(d))
         };
-        if let Some((last, last_cycle)) = self.diverged {
-            return Some(Ok(self.after_divergence(k, fault, schedule_set, &last, last_cycle)));
+        let after_divergence = self.diverged.is_some();
+        let sample = self.plant.sample();
+        // What the sensors report of it ([scenario.sensor]); the divergence report names the true values.
+        let mut m = sample;
+        (m.theta_rad, m.theta_dot_rad_s) = self.sensor.measure(m.theta_rad, m.theta_dot_rad_s);
+        // The state on the wire: state k numbered k + 1 (lock-step's plant publishes its initial state first);
+        // after a divergence the plant's last finite state, flagged DIVERGED, one past the last one's number.
+        let state = match self.diverged {
+            Some((last, last_cycle)) => {
+                StateSample { flags: state_flags::DIVERGED, ..StateSample::new(last_cycle + 2, last_cycle + 1, &last) }
+            }
+            None => StateSample::new(k + 1, k, &m),
+        };
+        let decided = self.core.decide(Inputs::offline(Some(state), fault), None, &mut || None);
+        match (decided.outcome, decided.rejected) {
+            // The simulator ends where the controller would refuse its state: the plant had already blown up.
+            (_, Some(Reject::Law(e))) => {
+                return fail(self, law_error(m.t_s, k, e, &sample.theta_rad, &sample.theta_dot_rad_s));
+            }
+            (Outcome::Answered, _) => {
+                if let Err(d) = check_row(&decided.row, self.core.law.alpha_hat_max()) {
+                    return fail(self, d);
+                }
+            }
+            (Outcome::PlantDiverged, _) => self.diverged = None,
+            _ => {}
         }
-        // The command that reaches the plant's latch for the next interval, if any.
-        let mut latched = None;
-        let row = if fault.stall || fault.drop_state {
-            self.stale_row(k, fault)
-        } else {
-            let command = match self.controller.update(&m) {
-                Ok(c) => c,
-                Err(e) => return fail(self, law_error(m.t_s, k, e, &sample.theta_rad, &sample.theta_dot_rad_s)),
-            };
-            if let Err(d) = check_command(m.t_s, k, &command, self.controller.alpha_hat_max()) {
-                return fail(self, d);
-            }
-            let mut row = trace_row(&m, &command, k);
-            self.last_row = row;
-            if fault.late_command {
-                row.flags |= flags::DEADLINE_MISS;
-            } else {
-                latched = Some(command.u_v);
-            }
-            row
-        };
-        let stale = fault.stall || fault.drop_state;
-        self.last_input = CycleRecord {
-            cycle: k,
-            input: if stale { input::NONE } else { input::STATE },
-            verdict: if stale { verdict::NO_STATE } else { verdict::LAW_OK },
-            flags: row.flags,
-            seq: if stale { 0 } else { k + 1 },
-            change_id: 0,
-            schedule_set,
-            measurement: if stale { [0.0; 11] } else { m.to_fields() },
-            alpha_hat_start,
-            u_v: row.u_v,
-            alpha_hat_end: self.controller.alpha_hat(),
-        };
+        // The command that reaches the plant's latch for the next interval, if any: not a late one (the plant
+        // misses it), not one after the divergence (the plant has stopped).
+        let sent = decided.to_send();
+        let latched = sent.filter(|_| !fault.late_command && decided.outcome == Outcome::Answered).map(|c| c.u_v);
+        let record = self.core.finish(decided, sent.map(|_| Some(0)), None, |_, _, _| {});
+        self.last_input = record.input;
+        let row = record.row;
+        if after_divergence {
+            // The plant has stopped: no step, whether this cycle answered its DIVERGED state or was stale.
+            self.cycle += 1;
+            return Some(Ok(row));
+        }
         self.cycle += 1;
         if self.cycle < self.cycles {
             let applied = match self.delay {
-                DelaySamples::Zero => self.latch(latched),
+                DelaySamples::Zero => self.latch_period(latched),
                 DelaySamples::One => {
-                    let applied = self.held_v;
-                    self.latch(latched);
+                    let applied = self.latch.held_v();
+                    self.latch_period(latched);
                     applied
                 }
             };
@@ -245,79 +219,17 @@ impl Iterator for SampledRun {
 impl SampledRun {
     /// The plant's latch: a command that arrived is held from now on; without one the plant holds what it
     /// applied, and after its watchdog applies its safe command. Returns what is held.
-    fn latch(&mut self, command: Option<[f64; 2]>) -> [f64; 2] {
-        self.plant_watchdog.period(command.is_some(), true, false);
-        match command {
-            Some(u) => self.held_v = u,
-            None if self.plant_watchdog.is_lost() && self.plant_safe == SafeCommand::Zero => {
-                self.held_v = turret_law::safe_command();
-            }
-            None => {}
-        }
-        self.held_v
-    }
-
-    /// Cycle `k` after the plant diverged (its last finite state `last`, of cycle `last_cycle`): drawn dropped
-    /// or stalled, a stale cycle as ever (no plant step: the plant has stopped); otherwise the real-time
-    /// controller's answer to the DIVERGED state, the safe command on the last row's model data at the state's
-    /// time, the law not run, and the divergence follows. Its input record as the controller writes it (seq
-    /// one past the last state's: lock-step's DIVERGED state follows it).
-    fn after_divergence(
-        &mut self,
-        k: u64,
-        fault: CycleFaults,
-        schedule_set: u32,
-        last: &Measurement,
-        last_cycle: u64,
-    ) -> TraceRow {
-        let alpha_hat = self.controller.alpha_hat();
-        let stale = fault.stall || fault.drop_state;
-        let row = if stale {
-            self.stale_row(k, fault)
-        } else {
-            self.diverged = None;
-            TraceRow {
-                t_s: last.t_s,
-                u_v: turret_law::safe_command(),
-                alpha_hat,
-                cycle: k,
-                flags: flags::SAFE_COMMAND,
-                ..self.last_row
-            }
-        };
-        self.last_input = CycleRecord {
-            cycle: k,
-            input: if stale { input::NONE } else { input::DIVERGED_STATE },
-            verdict: if stale { verdict::NO_STATE } else { verdict::PLANT_DIVERGED },
-            flags: row.flags,
-            seq: if stale { 0 } else { last_cycle + 2 },
-            change_id: 0,
-            schedule_set,
-            measurement: if stale { [0.0; 11] } else { last.to_fields() },
-            alpha_hat_start: alpha_hat,
-            u_v: row.u_v,
-            alpha_hat_end: alpha_hat,
-        };
-        self.cycle += 1;
-        row
-    }
-
-    /// The row of a cycle without a state (dropped) or without a controller (stalled): the last good row,
-    /// flagged, with the safe command once the controller's watchdog has fired.
-    fn stale_row(&mut self, k: u64, fault: CycleFaults) -> TraceRow {
-        let mut row = TraceRow { cycle: k, flags: 0, alpha_hat: self.controller.alpha_hat(), ..self.last_row };
-        row.flags = if fault.stall { flags::OVERRUN_SKIPPED } else { flags::STALE_INPUT };
-        if self.controller_watchdog.is_lost() {
-            row.flags |= flags::SAFE_COMMAND;
-            row.u_v = turret_law::safe_command();
-        }
-        row
+    fn latch_period(&mut self, command: Option<[f64; 2]>) -> [f64; 2] {
+        self.latch.period(command, true, false);
+        self.latch.held_v()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use turret_telemetry::flags;
+    use turret_telemetry::inputs::{input, verdict};
 
     fn rows(config: &Config, delay: DelaySamples, n: usize) -> Vec<TraceRow> {
         sampled_rows_with_delay(config, delay).unwrap().take(n).map(|r| r.unwrap()).collect()
@@ -379,21 +291,6 @@ mod tests {
             }
         }
         assert!(safe_rows > 0, "no stale run reached the window: the test proves nothing");
-    }
-
-    #[test]
-    fn the_plant_latch_holds_then_applies_its_safe_command_after_its_window() {
-        let mut config = Config::default();
-        config.plant.watchdog_periods = 3;
-        config.plant.safe_command = SafeCommand::Zero;
-        let mut run = sampled_rows(&config).unwrap();
-        assert_eq!(run.latch(Some([1.0, 2.0])), [1.0, 2.0]);
-        assert_eq!(run.latch(None), [1.0, 2.0]);
-        assert_eq!(run.latch(None), [1.0, 2.0]);
-        assert_eq!(run.latch(None), turret_law::safe_command(), "the third miss in a row trips the window");
-        assert_eq!(run.latch(None), turret_law::safe_command());
-        assert_eq!(run.latch(Some([3.0, 4.0])), [3.0, 4.0]);
-        assert_eq!(run.latch(None), [3.0, 4.0], "a command restarts the count");
     }
 
     #[test]

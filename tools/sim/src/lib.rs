@@ -1,12 +1,9 @@
-//! The closed-loop core that `turret sim` and `turret sweep` run (the sampled loop with its one-sample delay,
-//! divergence as a value, the figures of a run), as a library so that the benches measure this very code, not a
-//! copy of it. The files stay next to the commands they belong to; the `turret` binary re-exports them.
+//! The closed loop that `turret sim` and `turret sweep` run (the sampled loop with its one-sample delay, driven
+//! by the one cycle core; divergence as a value; the outcome metrics of a run), as a library so that the benches
+//! measure this very code, not a copy of it.
 
-#[path = "sim/divergence.rs"]
 pub mod divergence;
-#[path = "sweep/metrics.rs"]
 pub mod metrics;
-#[path = "sim/sampled.rs"]
 pub mod sampled;
 
 pub use divergence::Divergence;
