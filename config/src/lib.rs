@@ -11,6 +11,7 @@
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
+pub mod delay;
 pub mod envelope;
 mod faults;
 pub mod live;

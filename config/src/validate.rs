@@ -300,13 +300,15 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
     spd("controller.q2", &k.q2)?;
     positive("controller.lambda_cap_per_s", k.lambda_cap_per_s)?;
     let lambda_t = k.lambda_cap_per_s * c.rt.period_s();
-    if lambda_t >= 1.0 {
+    // The real-time loop applies command k one period after its state (next-period timing): delay fraction 1.
+    let max_lambda_t = crate::delay::max_stable_cap_product(1.0).unwrap_or(1.0);
+    if lambda_t >= max_lambda_t {
         return Err(err(
             "controller.lambda_cap_per_s",
             k.lambda_cap_per_s,
             &format!(
-                "lambda_cap * T = {lambda_t} must be < 1: with the one-sample delay of the real-time loop the \
-                 sampled boundary layer is unstable beyond that (docs/design.md section 3)"
+                "lambda_cap * T = {lambda_t} must be < {max_lambda_t}: with the one-sample delay of the real-time \
+                 loop the sampled boundary layer is unstable beyond that (docs/design.md section 3)"
             ),
         ));
     }
