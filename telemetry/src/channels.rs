@@ -45,9 +45,11 @@ pub struct LoopMsg {
     pub theta_hat1_rad: f64,
     /// The barrel's (theta_hat1_rad above: the turret's), rad.
     pub theta_hat2_rad: f64,
-    /// References theta^d_i(t) (from the run's configuration; null without one).
+    /// References theta^d_i(t) (from the run's configuration; absent without one).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub theta_d1_rad: Option<f64>,
     /// The barrel's reference, rad.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub theta_d2_rad: Option<f64>,
     /// Turret motor voltage u_m, V.
     pub u_m_v: f64,
@@ -75,7 +77,7 @@ pub struct LoopMsg {
     pub overrun_skipped: bool,
 }
 
-/// Per-cycle timing, ns (null where the source has no clock or the cycle had no such value).
+/// Per-cycle timing, ns (absent where the source has no clock or the cycle had no such value).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TimingMsg {
     /// Model time of the state the cycle answers, s.
@@ -83,16 +85,22 @@ pub struct TimingMsg {
     /// Controller cycle index.
     pub cycle: u64,
     /// The controller's wake-up latency.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub wake_latency_ns: Option<u64>,
     /// One law update.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub compute_ns: Option<u64>,
     /// Command publish - t_k.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub response_ns: Option<u64>,
     /// Age of the state at use.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub state_age_ns: Option<u64>,
     /// State sampled -> its command at the plant.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub round_trip_ns: Option<u64>,
     /// The plant's wake-up latency.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub plant_wake_ns: Option<u64>,
 }
 
@@ -122,8 +130,10 @@ pub struct PlantMsg {
     /// Measured base-space barrel angle, rad.
     pub theta_hat2_rad: f64,
     /// The plant's wake-up latency of that tick, ns.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub plant_wake_ns: Option<u64>,
     /// Round trip of the previous command, ns.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub round_trip_ns: Option<u64>,
 }
 
@@ -157,13 +167,17 @@ pub struct StatusMsg {
     pub safe_commands: u64,
     /// States rejected (NaN/Inf, range, stamp).
     pub rejected_states: u64,
-    /// The latest alpha-hat (dimensionless).
-    pub alpha_hat: f64,
-    /// Wake-up latency over the last second, ns (null before any clocked cycle).
+    /// The latest alpha-hat (dimensionless; absent before the first cycle).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub alpha_hat: Option<f64>,
+    /// Wake-up latency over the last second, ns (absent before any clocked cycle).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub wake_p50_ns: Option<u64>,
     /// Its 99th percentile, ns.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub wake_p99_ns: Option<u64>,
     /// Its maximum, ns.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub wake_max_ns: Option<u64>,
     /// The processes' own counters when their status files exist (end of run), by process.
     pub counters: BTreeMap<String, BTreeMap<String, u64>>,
@@ -364,15 +378,26 @@ impl LogMsg {
 /// Schema name (`turret.Loop`, ...) and JSON Schema of a channel.
 pub fn schema(channel: &str) -> Option<(&'static str, String)> {
     let num = |d: &str| serde_json::json!({"type": "number", "description": d});
-    let num_or_null = |d: &str| serde_json::json!({"type": ["number", "null"], "description": d});
+    // A value a message may lack is declared with its one type and left out of `required`; the message omits
+    // it. Not `"type": ["number", "null"]`: the Foxglove app's (and Lichtblick's) schema reader takes one type
+    // per field and drops the whole channel otherwise (seen in a live session, docs/telemetry-foxglove.md).
+    let num_or_absent = |d: &str| serde_json::json!({"type": "number", "description": d, "x-optional": true});
     let int = |d: &str| serde_json::json!({"type": "integer", "description": d});
-    let int_or_null = |d: &str| serde_json::json!({"type": ["integer", "null"], "description": d});
+    let int_or_absent = |d: &str| serde_json::json!({"type": "integer", "description": d, "x-optional": true});
     let boolean = |d: &str| serde_json::json!({"type": "boolean", "description": d});
     let string = |d: &str| serde_json::json!({"type": "string", "description": d});
     let object = |title: &str, desc: &str, props: Vec<(&str, serde_json::Value)>| {
-        let required: Vec<&str> = props.iter().map(|(k, _)| *k).collect();
-        let properties: serde_json::Map<String, serde_json::Value> =
-            props.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+        let required: Vec<&str> =
+            props.iter().filter(|(_, v)| v.get("x-optional").is_none()).map(|(k, _)| *k).collect();
+        let properties: serde_json::Map<String, serde_json::Value> = props
+            .into_iter()
+            .map(|(k, mut v)| {
+                if let Some(o) = v.as_object_mut() {
+                    o.remove("x-optional");
+                }
+                (k.to_string(), v)
+            })
+            .collect();
         serde_json::json!({
             "$schema": "https://json-schema.org/draft/2020-12/schema",
             "title": title,
@@ -399,8 +424,8 @@ pub fn schema(channel: &str) -> Option<(&'static str, String)> {
                     ("e2dot_rad_s", num("its rate, rad/s")),
                     ("theta_hat1_rad", num("measured base-space turret angle, rad")),
                     ("theta_hat2_rad", num("measured base-space barrel angle, rad")),
-                    ("theta_d1_rad", num_or_null("turret reference theta_d1(t), rad")),
-                    ("theta_d2_rad", num_or_null("barrel reference theta_d2(t), rad")),
+                    ("theta_d1_rad", num_or_absent("turret reference theta_d1(t), rad")),
+                    ("theta_d2_rad", num_or_absent("barrel reference theta_d2(t), rad")),
                     ("u_m_v", num("turret motor voltage, V")),
                     ("u_c_v", num("barrel actuator voltage, V")),
                     ("alpha_hat", num("adaptive gain estimate alpha-hat")),
@@ -420,16 +445,16 @@ pub fn schema(channel: &str) -> Option<(&'static str, String)> {
             "turret.Timing",
             object(
                 "turret.Timing",
-                "one control cycle's timing, ns; null without a clock",
+                "one control cycle's timing, ns; a value is absent without a clock",
                 vec![
                     ("t_s", t()),
                     ("cycle", cycle()),
-                    ("wake_latency_ns", int_or_null("controller wake-up latency")),
-                    ("compute_ns", int_or_null("one law update")),
-                    ("response_ns", int_or_null("command publish - t_k")),
-                    ("state_age_ns", int_or_null("age of the state at use")),
-                    ("round_trip_ns", int_or_null("state sampled -> its command at the plant")),
-                    ("plant_wake_ns", int_or_null("plant wake-up latency")),
+                    ("wake_latency_ns", int_or_absent("controller wake-up latency")),
+                    ("compute_ns", int_or_absent("one law update")),
+                    ("response_ns", int_or_absent("command publish - t_k")),
+                    ("state_age_ns", int_or_absent("age of the state at use")),
+                    ("round_trip_ns", int_or_absent("state sampled -> its command at the plant")),
+                    ("plant_wake_ns", int_or_absent("plant wake-up latency")),
                 ],
             ),
         ),
@@ -450,8 +475,8 @@ pub fn schema(channel: &str) -> Option<(&'static str, String)> {
                     ("theta_bar2_rad", num("road excitation of the barrel, rad")),
                     ("theta_hat1_rad", num("measured base-space turret angle, rad")),
                     ("theta_hat2_rad", num("measured base-space barrel angle, rad")),
-                    ("plant_wake_ns", int_or_null("the plant's wake-up latency of that tick")),
-                    ("round_trip_ns", int_or_null("round trip of the previous command")),
+                    ("plant_wake_ns", int_or_absent("the plant's wake-up latency of that tick")),
+                    ("round_trip_ns", int_or_absent("round trip of the previous command")),
                 ],
             ),
         ),
@@ -470,7 +495,7 @@ pub fn schema(channel: &str) -> Option<(&'static str, String)> {
             ),
         ),
         "status" => {
-            let mut v = object(
+            let v = object(
                 "turret.Status",
                 "the run's status line: counters so far and the last second's wake-up latency",
                 vec![
@@ -480,15 +505,14 @@ pub fn schema(channel: &str) -> Option<(&'static str, String)> {
                     ("deadline_misses", int("cycles so far with a deadline miss")),
                     ("safe_commands", int("cycles so far with the safe command")),
                     ("rejected_states", int("cycles so far with a rejected state")),
-                    ("alpha_hat", num("newest alpha-hat")),
-                    ("wake_p50_ns", int_or_null("wake-up latency p50 over the last second")),
-                    ("wake_p99_ns", int_or_null("wake-up latency p99 over the last second")),
-                    ("wake_max_ns", int_or_null("wake-up latency max over the last second")),
+                    ("alpha_hat", num_or_absent("newest alpha-hat (absent before the first cycle)")),
+                    ("wake_p50_ns", int_or_absent("wake-up latency p50 over the last second")),
+                    ("wake_p99_ns", int_or_absent("wake-up latency p99 over the last second")),
+                    ("wake_max_ns", int_or_absent("wake-up latency max over the last second")),
                     ("counters", serde_json::json!({"type": "object", "description": "per process: its counters"})),
                     ("state", string("running, or how each process ended")),
                 ],
             );
-            v["properties"]["alpha_hat"]["type"] = serde_json::json!(["number", "null"]);
             ("turret.Status", v)
         }
         _ => return None,
@@ -518,17 +542,62 @@ mod tests {
             ),
             ("status", serde_json::to_value(StatusMsg::default()).unwrap()),
         ];
-        for (channel, value) in samples {
+        let full_timing = TraceRow {
+            wake_latency_ns: Some(1),
+            compute_ns: Some(2),
+            response_ns: Some(3),
+            state_age_ns: Some(4),
+            round_trip_ns: Some(5),
+            plant_wake_ns: Some(6),
+            ..row
+        };
+        let full = [
+            ("timing", serde_json::to_value(TimingMsg::from_row(&full_timing)).unwrap()),
+            ("plant", serde_json::to_value(PlantMsg::from_row(&full_timing, &ProfileSample::default())).unwrap()),
+            (
+                "status",
+                serde_json::to_value(StatusMsg {
+                    alpha_hat: Some(1.0),
+                    wake_p50_ns: Some(1),
+                    wake_p99_ns: Some(2),
+                    wake_max_ns: Some(3),
+                    ..StatusMsg::default()
+                })
+                .unwrap(),
+            ),
+        ];
+        for (channel, value) in samples.iter().chain(&full) {
             let (_, schema) = schema(channel).unwrap();
             let schema: serde_json::Value = serde_json::from_str(&schema).unwrap();
             let props = schema["properties"].as_object().unwrap();
+            let required: Vec<&str> =
+                schema["required"].as_array().unwrap().iter().map(|r| r.as_str().unwrap()).collect();
             let fields = value.as_object().unwrap();
-            let mut a: Vec<&String> = props.keys().collect();
-            let mut b: Vec<&String> = fields.keys().collect();
+            // Every field sent is declared, every required one is sent.
+            for k in fields.keys() {
+                assert!(props.contains_key(k), "channel {channel}: field {k} not in the schema");
+            }
+            for k in &required {
+                assert!(fields.contains_key(*k), "channel {channel}: required {k} not sent in {value}");
+            }
+            // One type per field: the Foxglove app's schema reader drops a channel with a type array.
+            for (k, p) in props {
+                assert!(p["type"].is_string(), "channel {channel}: field {k} has type {}", p["type"]);
+            }
+        }
+        // With every value there, a message carries every field of its schema.
+        for (channel, value) in &full {
+            let (_, schema) = schema(channel).unwrap();
+            let schema: serde_json::Value = serde_json::from_str(&schema).unwrap();
+            let mut a: Vec<&String> = schema["properties"].as_object().unwrap().keys().collect();
+            let mut b: Vec<&String> = value.as_object().unwrap().keys().collect();
             a.sort();
             b.sort();
             assert_eq!(a, b, "channel {channel}");
         }
+        // An absent value is an absent key, not null.
+        let text = serde_json::to_string(&TimingMsg::from_row(&row)).unwrap();
+        assert!(!text.contains("wake_latency_ns"), "{text}");
         assert!(schema("nope").is_none());
         // A non-finite value is null in JSON, never an invalid document.
         let text = serde_json::to_string(&LoopMsg::from_row(&row, None)).unwrap();

@@ -40,13 +40,11 @@ impl<'a> Obj<'a> {
         }
     }
 
+    /// An absent value is an absent key (not `null`): the Foxglove app's schema reader takes one type per
+    /// field, so a nullable field is declared `number`, left out of `required`, and omitted when absent.
     fn opt_f64(&mut self, name: &str, v: Option<f64>) {
-        match v {
-            Some(v) => self.f64(name, v),
-            None => {
-                self.key(name);
-                self.out.extend_from_slice(b"null");
-            }
+        if let Some(v) = v {
+            self.f64(name, v);
         }
     }
 
@@ -56,13 +54,10 @@ impl<'a> Obj<'a> {
         self.out.extend_from_slice(b.format(v).as_bytes());
     }
 
+    /// As [`Self::opt_f64`]: an absent value is an absent key.
     fn opt_u64(&mut self, name: &str, v: Option<u64>) {
-        match v {
-            Some(v) => self.u64(name, v),
-            None => {
-                self.key(name);
-                self.out.extend_from_slice(b"null");
-            }
+        if let Some(v) = v {
+            self.u64(name, v);
         }
     }
 

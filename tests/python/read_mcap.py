@@ -54,8 +54,9 @@ with open(mcap_path, "rb") as f:
                 mismatches.append(f"/loop cycle {msg['cycle']} flags")
         elif topic == "/timing":
             for field in TIMING:
+                # An absent value is an absent key (the channel's schema has one type per field).
                 want = int(row[field]) if row[field] != "" else None
-                if msg[field] != want:
+                if msg.get(field) != want:
                     mismatches.append(f"/timing cycle {msg['cycle']} {field}: {msg[field]!r} != {want!r}")
         elif topic == "/events":
             events.append(msg["kind"])

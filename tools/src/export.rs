@@ -254,7 +254,7 @@ pub fn final_status(status: &BTreeMap<String, ProcessStatus>, last: Option<&Trac
         deadline_misses: counter("deadline_misses"),
         safe_commands: counter("safe_commands"),
         rejected_states: counter("rejected_states"),
-        alpha_hat: last.map_or(f64::NAN, |r| r.alpha_hat),
+        alpha_hat: last.map(|r| r.alpha_hat),
         wake_p50_ns: None,
         wake_p99_ns: None,
         wake_max_ns: None,

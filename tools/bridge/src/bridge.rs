@@ -504,7 +504,7 @@ impl Live {
             deadline_misses: self.misses,
             safe_commands: self.safe,
             rejected_states: self.rejected,
-            alpha_hat: self.last.map_or(f64::NAN, |r| r.alpha_hat),
+            alpha_hat: self.last.map(|r| r.alpha_hat),
             wake_p50_ns: q(0.5),
             wake_p99_ns: q(0.99),
             wake_max_ns: w.last().copied(),

@@ -172,13 +172,13 @@ impl View {
         match &self.status {
             Some(s) => {
                 text.push_str(&format!(
-                    "turret: t {:.1} s  cycles {}/{}  misses {}  wake p99 {}  alpha-hat {:.4}  [{}]\n",
+                    "turret: t {:.1} s  cycles {}/{}  misses {}  wake p99 {}  alpha-hat {}  [{}]\n",
                     s.t_s,
                     s.cycles,
                     s.total_cycles,
                     s.deadline_misses,
                     us(s.wake_p99_ns),
-                    s.alpha_hat,
+                    s.alpha_hat.map_or("-".to_string(), |a| format!("{a:.4}")),
                     s.state
                 ));
                 text.push_str(&format!(
