@@ -527,6 +527,25 @@ pub struct RtConfig {
     /// running controller (`turret set`) besides its own user and root; empty = nobody else
     /// (docs/authorization.md).
     pub operator_group: String,
+    /// `rt.timing`: when a command meets the plant. `next-period` (the real-time processes): command k,
+    /// answering state k, is applied on [t_(k+1), t_(k+2)). `same-period`: it is applied from
+    /// t_k + `rt.same_period_delay_frac` T on, within the period of its state; modelled by `turret sim` only
+    /// so far (the real-time processes refuse it).
+    pub timing: CommandTiming,
+    /// `rt.same_period_delay_frac`: under `rt.timing = "same-period"`, the fraction of a period between a
+    /// state and its command at the plant, in (0, 1).
+    pub same_period_delay_frac: f64,
+}
+
+/// When a command meets the plant (`rt.timing`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CommandTiming {
+    /// Command k applied one period after its state: on [t_(k+1), t_(k+2)).
+    #[default]
+    NextPeriod,
+    /// Command k applied `rt.same_period_delay_frac` of a period after its state.
+    SamePeriod,
 }
 
 impl ControllerConfig {
@@ -555,11 +574,37 @@ impl Default for RtConfig {
             service_prefix: "turret".to_string(),
             ipc_root_dir: String::new(),
             operator_group: String::new(),
+            timing: CommandTiming::NextPeriod,
+            same_period_delay_frac: 0.01,
         }
     }
 }
 
 impl RtConfig {
+    /// The real-time processes (controller, plant-emu, `turret run`, `turret driver-check`) run next-period
+    /// timing only: same-period timing is refused, naming the key, until they implement it.
+    pub fn check_realtime_timing(&self) -> Result<(), ConfigError> {
+        match self.timing {
+            CommandTiming::NextPeriod => Ok(()),
+            CommandTiming::SamePeriod => Err(ConfigError {
+                key: "rt.timing".to_string(),
+                value: "same-period".to_string(),
+                rule: "the real-time processes run \"next-period\" timing only so far; \"same-period\" is modelled \
+                       by `turret sim` (docs/design.md section 3)"
+                    .to_string(),
+            }),
+        }
+    }
+
+    /// The delay from a state to its command at the plant, in periods: 1 under next-period timing, else
+    /// `same_period_delay_frac`.
+    pub fn command_delay_frac(&self) -> f64 {
+        match self.timing {
+            CommandTiming::NextPeriod => 1.0,
+            CommandTiming::SamePeriod => self.same_period_delay_frac,
+        }
+    }
+
     /// The control period T, s.
     pub fn period_s(&self) -> f64 {
         self.period_ns as f64 * 1e-9

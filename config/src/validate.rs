@@ -300,15 +300,20 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
     spd("controller.q2", &k.q2)?;
     positive("controller.lambda_cap_per_s", k.lambda_cap_per_s)?;
     let lambda_t = k.lambda_cap_per_s * c.rt.period_s();
-    // The real-time loop applies command k one period after its state (next-period timing): delay fraction 1.
-    let max_lambda_t = crate::delay::max_stable_cap_product(1.0).unwrap_or(1.0);
+    // The bound follows the delay from a state to its command (rt.timing): 1 period under next-period timing.
+    let delay = c.rt.command_delay_frac();
+    let max_lambda_t = crate::delay::max_stable_cap_product(delay).unwrap_or(1.0);
     if lambda_t >= max_lambda_t {
+        let why = match c.rt.timing {
+            crate::CommandTiming::NextPeriod => "with the one-sample delay of the real-time loop".to_string(),
+            crate::CommandTiming::SamePeriod => format!("with the command {delay} of a period after its state"),
+        };
         return Err(err(
             "controller.lambda_cap_per_s",
             k.lambda_cap_per_s,
             &format!(
-                "lambda_cap * T = {lambda_t} must be < {max_lambda_t}: with the one-sample delay of the real-time \
-                 loop the sampled boundary layer is unstable beyond that (docs/design.md section 3)"
+                "lambda_cap * T = {lambda_t} must be < {max_lambda_t}: {why} the sampled boundary layer is \
+                 unstable beyond that (docs/design.md section 3)"
             ),
         ));
     }
@@ -333,6 +338,9 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
     }
     if r.period_ns < 100_000 {
         return Err(err("rt.period_ns", r.period_ns, "must be >= 100000 (100 us): this VM cannot hold a faster loop"));
+    }
+    if !(r.same_period_delay_frac > 0.0 && r.same_period_delay_frac < 1.0) {
+        return Err(err("rt.same_period_delay_frac", r.same_period_delay_frac, "must be in (0, 1)"));
     }
     if r.phase_ns == 0 || r.phase_ns >= r.period_ns {
         return Err(err("rt.phase_ns", r.phase_ns, "must be in (0, rt.period_ns)"));
@@ -464,6 +472,27 @@ mod tests {
         // The same cap is fine at a faster rate.
         Config::from_toml_str("[controller]\nlambda_cap_per_s = 1000.0\n[rt]\nperiod_ns = 500000\nphase_ns = 250000\n")
             .unwrap();
+    }
+
+    #[test]
+    fn the_cap_rule_follows_the_command_delay_and_the_rt_processes_refuse_same_period() {
+        // lambda_cap T = 1.5: unstable one period late, stable 1 % of a period late (bound 2.04).
+        let e = refused("[controller]\nlambda_cap_per_s = 1500.0\n");
+        assert!(e.rule.contains("< 1:"), "{e}");
+        let c =
+            Config::from_toml_str("[controller]\nlambda_cap_per_s = 1500.0\n[rt]\ntiming = \"same-period\"\n").unwrap();
+        assert_eq!(c.rt.command_delay_frac(), 0.01);
+        let e = c.rt.check_realtime_timing().unwrap_err();
+        assert_eq!((e.key.as_str(), e.value.as_str()), ("rt.timing", "same-period"), "{e}");
+        assert!(Config::default().rt.check_realtime_timing().is_ok());
+        let e = refused("[controller]\nlambda_cap_per_s = 2100.0\n[rt]\ntiming = \"same-period\"\n");
+        assert!(e.rule.contains("< 2.04") && e.rule.contains("0.01 of a period"), "{e}");
+        for bad in ["0.0", "1.0", "-0.5", "nan"] {
+            let e = refused(&format!("[rt]\nsame_period_delay_frac = {bad}\n"));
+            assert_eq!(e.key, "rt.same_period_delay_frac", "{bad}: {e}");
+        }
+        let e = refused("[rt]\ntiming = \"this-period\"\n");
+        assert!(e.to_string().contains("timing"), "{e}");
     }
 
     #[test]

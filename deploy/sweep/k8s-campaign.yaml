@@ -15,6 +15,7 @@ data:
     duration_s = 30.0
     laws = ["arc", "arc-freeze", "lqr", "arc-sat"]
     worst = 10
+    timing = "next-period"
 
     [outcome]
     settle_s = 20.0

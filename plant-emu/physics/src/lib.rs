@@ -174,16 +174,49 @@ impl Plant {
         }
         let h = self.period_s;
         debug_assert!(h > 0.0 && h.is_finite(), "the period is validated positive: {h}");
+        let next = self.rk4(self.time_s(), &self.z, h, u_v);
+        self.commit(next)
+    }
+
+    /// Integrates one period in two pieces: `before_v` held for `switch_frac` of it, then `after_v` for the rest
+    /// (a command that arrives within the period it acts in). One RK4 step per piece; a piece of zero length
+    /// is skipped, so `switch_frac` 1 is [`Plant::step`] under `before_v` and 0 under `after_v`, bit for bit.
+    /// On error nothing changes.
+    #[inline]
+    pub fn step_switched(&mut self, before_v: [f64; 2], after_v: [f64; 2], switch_frac: f64) -> Result<(), PlantError> {
+        if !(before_v.iter().chain(&after_v).all(|v| v.is_finite()) && (0.0..=1.0).contains(&switch_frac)) {
+            return Err(PlantError::NonFiniteInput);
+        }
+        if switch_frac == 0.0 {
+            return self.step(after_v);
+        }
+        if switch_frac == 1.0 {
+            return self.step(before_v);
+        }
         let t = self.time_s();
-        let z = self.z;
-        let k1 = self.derivative(t, &z, u_v);
-        let k2 = self.derivative(t + 0.5 * h, &axpy(&z, 0.5 * h, &k1), u_v);
-        let k3 = self.derivative(t + 0.5 * h, &axpy(&z, 0.5 * h, &k2), u_v);
-        let k4 = self.derivative(t + h, &axpy(&z, h, &k3), u_v);
-        let mut next = z;
+        let h1 = switch_frac * self.period_s;
+        let mid = self.rk4(t, &self.z, h1, before_v);
+        let next = self.rk4(t + h1, &mid, self.period_s - h1, after_v);
+        self.commit(next)
+    }
+
+    /// One classical RK4 step of length `h` from `(t, z)` under `u_v` held.
+    #[inline]
+    fn rk4(&self, t: f64, z: &[f64; 4], h: f64, u_v: [f64; 2]) -> [f64; 4] {
+        let k1 = self.derivative(t, z, u_v);
+        let k2 = self.derivative(t + 0.5 * h, &axpy(z, 0.5 * h, &k1), u_v);
+        let k3 = self.derivative(t + 0.5 * h, &axpy(z, 0.5 * h, &k2), u_v);
+        let k4 = self.derivative(t + h, &axpy(z, h, &k3), u_v);
+        let mut next = *z;
         for i in 0..4 {
             next[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
+        next
+    }
+
+    /// The state after a period, if finite (else nothing changes).
+    #[inline]
+    fn commit(&mut self, next: [f64; 4]) -> Result<(), PlantError> {
         if let Some(i) = next.iter().position(|v| !v.is_finite()) {
             return Err(PlantError::NonFiniteState(Quantity::ALL[i]));
         }

@@ -92,3 +92,35 @@ fn barrel_falls_under_gravity_while_the_idle_turret_stays_still() {
     assert_eq!(p.state()[1], 0.0);
     assert_eq!(p.state()[0], 0.0);
 }
+
+#[test]
+fn a_switched_period_is_the_plain_step_at_its_ends_and_two_rk4_pieces_between() {
+    let config = Config::default();
+    let (a, b) = ([1.0e3, 2.0e4], [-3.0e3, 5.0e4]);
+    let after = |f: &dyn Fn(&mut Plant)| {
+        let mut p = plant(&config);
+        p.step([10.0, 20.0]).unwrap();
+        f(&mut p);
+        (p.z, p.steps())
+    };
+    assert_eq!(after(&|p| p.step_switched(a, b, 1.0).unwrap()), after(&|p| p.step(a).unwrap()));
+    assert_eq!(after(&|p| p.step_switched(a, b, 0.0).unwrap()), after(&|p| p.step(b).unwrap()));
+    // The same input on both pieces: two RK4 steps of the period agree with one to far below the model's error.
+    let (two, n) = after(&|p| p.step_switched(a, a, 0.3).unwrap());
+    let (one, _) = after(&|p| p.step(a).unwrap());
+    assert_eq!(n, 2, "a switched period is one period");
+    for i in 0..4 {
+        assert!((two[i] - one[i]).abs() <= 1e-9 * (1.0 + one[i].abs()), "z[{i}]: {} vs {}", two[i], one[i]);
+    }
+    // Between the ends the input switches: the result lies between the two plain steps, axis by axis.
+    let (mid, _) = after(&|p| p.step_switched(a, b, 0.5).unwrap());
+    let (za, _) = after(&|p| p.step(a).unwrap());
+    let (zb, _) = after(&|p| p.step(b).unwrap());
+    for i in [1, 3] {
+        assert!(mid[i] > za[i].min(zb[i]) && mid[i] < za[i].max(zb[i]), "rate {i}: {} not between", mid[i]);
+    }
+    let mut p = plant(&config);
+    assert_eq!(p.step_switched(a, [f64::NAN, 0.0], 0.5), Err(PlantError::NonFiniteInput));
+    assert_eq!(p.step_switched(a, b, 1.5), Err(PlantError::NonFiniteInput));
+    assert_eq!(p.steps(), 0, "a refused period changes nothing");
+}

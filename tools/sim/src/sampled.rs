@@ -19,7 +19,7 @@
 use crate::divergence::{Divergence, check_row, law_error, plant_error};
 use ipc_types::{StateSample, state_flags};
 use turret_config::live::Schedule;
-use turret_config::{Config, ConfigError, SensorModel, TimingFaults};
+use turret_config::{CommandTiming, Config, ConfigError, SensorModel, TimingFaults};
 use turret_cycle::latch::Latch;
 use turret_cycle::{CycleCore, Inputs, Outcome, Reject};
 use turret_law::{Command, DesignError, Measurement, SampledController, ShellLive};
@@ -43,11 +43,16 @@ impl std::fmt::Display for SetupError {
     }
 }
 
-/// How many periods pass between a state and the start of the hold interval of its command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// How long after its state a command reaches the plant.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum DelaySamples {
+    /// At once: command k held on [t_k, t_(k+1)).
     Zero,
+    /// One period (the real-time loop's next-period timing): command k held on [t_(k+1), t_(k+2)).
     One,
+    /// This fraction of a period (`rt.timing = "same-period"`): command k from t_k + f T on, the previous one
+    /// before it; the plant integrates the period in the two pieces.
+    Fraction(f64),
 }
 
 /// The trace row of one cycle: command k and the measurement k it answers; no timing columns offline.
@@ -100,9 +105,14 @@ pub struct SampledRun {
     last_input: CycleRecord,
 }
 
-/// The sampled closed loop of `config` (law, period, duration) with the real-time loop's one-sample delay.
+/// The sampled closed loop of `config` (law, period, duration) with the delay its `rt.timing` gives: the
+/// real-time loop's one-sample delay, or the same-period fraction.
 pub fn sampled_rows(config: &Config) -> Result<SampledRun, SetupError> {
-    sampled_rows_with_delay(config, DelaySamples::One)
+    let delay = match config.rt.timing {
+        CommandTiming::NextPeriod => DelaySamples::One,
+        CommandTiming::SamePeriod => DelaySamples::Fraction(config.rt.same_period_delay_frac),
+    };
+    sampled_rows_with_delay(config, delay)
 }
 
 pub fn sampled_rows_with_delay(config: &Config, delay: DelaySamples) -> Result<SampledRun, SetupError> {
@@ -196,15 +206,14 @@ impl Iterator for SampledRun {
         }
         self.cycle += 1;
         if self.cycle < self.cycles {
-            let applied = match self.delay {
-                DelaySamples::Zero => self.latch_period(latched),
-                DelaySamples::One => {
-                    let applied = self.latch.held_v();
-                    self.latch_period(latched);
-                    applied
-                }
+            let before = self.latch.held_v();
+            let after = self.latch_period(latched);
+            let (stepped, applied) = match self.delay {
+                DelaySamples::Zero => (self.plant.step(after), after),
+                DelaySamples::One => (self.plant.step(before), before),
+                DelaySamples::Fraction(f) => (self.plant.step_switched(before, after, f), after),
             };
-            if let Err(e) = self.plant.step(applied) {
+            if let Err(e) = stepped {
                 // Row k is sound; the failure belongs to the interval after it and ends the run: the next cycle
                 // that takes a state answers the plant's DIVERGED state (its last finite state, the
                 // measurement of row k) with the safe command, then the divergence.
@@ -266,6 +275,43 @@ mod tests {
             plant.step(c.u_v).unwrap();
         }
         assert_ne!(got[1], rows(&config, DelaySamples::One, 2)[1], "the delay made no difference");
+    }
+
+    #[test]
+    fn a_command_one_whole_period_late_is_the_next_period_timing_and_same_period_sits_between() {
+        let config = Config::default();
+        let one = rows(&config, DelaySamples::One, 300);
+        assert_eq!(rows(&config, DelaySamples::Fraction(1.0), 300), one, "delay fraction 1 is one period");
+        assert_eq!(rows(&config, DelaySamples::Fraction(0.0), 300), rows(&config, DelaySamples::Zero, 300));
+        let mut same = config.clone();
+        same.rt.timing = CommandTiming::SamePeriod;
+        let frac = rows(&same, DelaySamples::Fraction(0.01), 300);
+        assert_eq!(sampled_rows(&same).unwrap().take(300).map(|r| r.unwrap()).collect::<Vec<_>>(), frac);
+        assert_ne!(frac, one, "the delay made no difference");
+        // Row 0 answers state 0 whatever the delay; from row 2 on the plant has run under the switched input.
+        assert_eq!(frac[0], one[0]);
+        assert_ne!(frac[2].x, one[2].x);
+    }
+
+    #[test]
+    fn the_cap_that_diverges_one_period_late_holds_ten_microseconds_late() {
+        // lambda_cap T = 1.5: beyond the next-period bound (1), within the same-period one (2.04 at 1 %).
+        let mut config = Config::default();
+        config.run.duration_s = 3.0;
+        config.controller.lambda_cap_per_s = 1500.0;
+        config.rt.timing = CommandTiming::SamePeriod;
+        let rows: Vec<_> = sampled_rows(&config).unwrap().collect();
+        assert_eq!(rows.len(), 3000, "the run ended early: {:?}", rows.last());
+        let late = sampled_rows_with_delay(&config, DelaySamples::One).unwrap();
+        let peak = |rows: &[TraceRow]| rows.iter().map(|r| r.x[2].abs()).fold(0.0, f64::max);
+        let same: Vec<TraceRow> = rows.into_iter().map(|r| r.unwrap()).collect();
+        let next: Vec<TraceRow> = late.take_while(|r| r.is_ok()).map(|r| r.unwrap()).collect();
+        assert!(
+            next.len() < 3000 || peak(&next[1000..]) > 10.0 * peak(&same[1000..]),
+            "one period late the same cap should blow up: |e2| peak {} vs {}",
+            peak(&next[next.len().min(1000)..]),
+            peak(&same[1000..])
+        );
     }
 
     #[test]

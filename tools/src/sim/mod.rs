@@ -346,8 +346,9 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
         (law.name(), 0, div, st)
     } else {
         let run = match case.delay {
-            DelaySamples::One => sampled_rows(config),
             DelaySamples::Zero => sampled_rows_with_delay(config, DelaySamples::Zero),
+            // The config's rt.timing: one period, or the same-period fraction.
+            _ => sampled_rows(config),
         }
         .map_err(|e| UsageError(e.to_string()))?;
         let every = trace_decimation(config.rt.period_ns);
@@ -552,7 +553,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let label = if case.continuous {
         format!("{} continuous", case.config.controller.law.as_str())
     } else {
-        format!("{} at {} Hz, delay {}", case.config.controller.law.as_str(), rate, args.delay_samples)
+        let delay = match (args.delay_samples, case.config.rt.timing) {
+            (0, _) => "0".to_string(),
+            (_, turret_config::CommandTiming::SamePeriod) => {
+                format!("{} (same-period)", case.config.rt.same_period_delay_frac)
+            }
+            _ => "1".to_string(),
+        };
+        format!("{} at {} Hz, delay {delay}", case.config.controller.law.as_str(), rate)
     };
     let outcome = run_case(&case, &out, &label)?;
     print_outcome(&label, &outcome);

@@ -61,6 +61,7 @@ pub fn scenario(spec: &Spec, id: u64) -> Scenario {
     };
     let mut c = Config::default();
     c.run.duration_s = spec.campaign.duration_s;
+    c.rt.timing = spec.campaign.timing;
     c.outcome = spec.outcome.clone();
 
     // Truth: every physical parameter of [plant], in the table's (alphabetical) order.

@@ -2,7 +2,7 @@
 //! probabilities outside [0, 1] are refused naming the key, like every configuration of the project.
 
 use serde::{Deserialize, Serialize};
-use turret_config::{AlphaHatUnderSaturation, ConfigError, ControllerConfig, Law, OutcomeConfig};
+use turret_config::{AlphaHatUnderSaturation, CommandTiming, ConfigError, ControllerConfig, Law, OutcomeConfig};
 
 /// A law the campaign can run: its name in `campaign.laws` and `--laws`, and what it sets in `[controller]`.
 pub struct SweepLaw {
@@ -73,6 +73,10 @@ pub struct Campaign {
     /// Names of `LAWS`, every one run on every scenario.
     pub laws: Vec<String>,
     pub worst: usize,
+    /// When a command meets the plant in every scenario (`rt.timing`; a file without the key runs the
+    /// real-time loop's next-period timing).
+    #[serde(default)]
+    pub timing: CommandTiming,
 }
 
 pub type Range = [f64; 2];
