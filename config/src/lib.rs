@@ -316,6 +316,24 @@ pub enum Law {
 }
 
 impl Law {
+    /// Every law, in the order `--help` lists them.
+    pub const ALL: [Law; 4] = [Law::Arc, Law::ArcPaper, Law::Lqr, Law::ArcSat];
+
+    /// The law named `name` as the configuration spells it.
+    pub fn from_name(name: &str) -> Option<Law> {
+        Law::ALL.into_iter().find(|l| l.as_str() == name)
+    }
+
+    /// One line on the law, for `--help`.
+    pub fn help(self) -> &'static str {
+        match self {
+            Law::Arc => "Sampled ARC with the per-axis gain cap (docs/design.md section 3)",
+            Law::ArcPaper => "The paper's law (69)-(81) as printed: diverges when sampled",
+            Law::Lqr => "LQR baseline (100)-(102)",
+            Law::ArcSat => "Saturation-aware ARC on a shaped reference (docs/arc-sat.md)",
+        }
+    }
+
     /// The law's name as the configuration spells it (`arc`, `arc-paper`, `lqr`, `arc-sat`).
     pub fn as_str(self) -> &'static str {
         match self {

@@ -28,27 +28,29 @@ pub struct CommonArgs {
     pub require_rt: bool,
 }
 
-/// `--law`: the control law on every command line that takes one (`controller`, `turret run`, `turret sim`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum LawArg {
-    /// Sampled ARC with the per-axis gain cap (docs/design.md section 3).
-    Arc,
-    /// The paper's law (69)-(81) as printed: diverges when sampled.
-    ArcPaper,
-    /// LQR baseline (100)-(102).
-    Lqr,
-    /// Saturation-aware ARC on a shaped reference (docs/arc-sat.md).
-    ArcSat,
-}
+/// `--law`: the control law on every command line that takes one (`controller`, `turret run`, `turret sim`),
+/// parsed straight into the configuration's own [`Law`] (one law-kind enum; turret-config, a pure core, has no
+/// clap). `#[arg(long, value_parser = LawParser)] law: Option<Law>`.
+#[derive(Debug, Clone, Copy)]
+pub struct LawParser;
 
-impl From<LawArg> for Law {
-    fn from(l: LawArg) -> Law {
-        match l {
-            LawArg::Arc => Law::Arc,
-            LawArg::ArcPaper => Law::ArcPaper,
-            LawArg::Lqr => Law::Lqr,
-            LawArg::ArcSat => Law::ArcSat,
-        }
+impl clap::builder::TypedValueParser for LawParser {
+    type Value = Law;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<Law, clap::Error> {
+        let names = clap::builder::PossibleValuesParser::new(self.possible_values().into_iter().flatten());
+        let name = names.parse_ref(cmd, arg, value)?;
+        // The possible values are Law::ALL's names, so the lookup cannot miss; if it did, clap's own error.
+        Law::from_name(&name).ok_or_else(|| clap::Error::new(clap::error::ErrorKind::InvalidValue).with_cmd(cmd))
+    }
+
+    fn possible_values(&self) -> Option<Box<dyn Iterator<Item = clap::builder::PossibleValue> + '_>> {
+        Some(Box::new(Law::ALL.into_iter().map(|l| clap::builder::PossibleValue::new(l.as_str()).help(l.help()))))
     }
 }
 

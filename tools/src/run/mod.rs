@@ -29,7 +29,7 @@ const PLANT_END_GRACE: Duration = Duration::from_secs(2);
 /// and end by itself (it does within a period or two; a controller that does not is stopped).
 const CONTROLLER_DIVERGED_GRACE: Duration = Duration::from_secs(3);
 
-use turret_rt::cli::LawArg;
+use turret_rt::cli::LawParser;
 
 #[derive(Debug, clap::Args)]
 #[command(long_about = "Launch plant-emu (first) and controller (second) as separate real-time processes, \
@@ -52,8 +52,8 @@ pub struct Args {
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Control law (default: controller.law of the configuration, arc).
-    #[arg(long, value_enum)]
-    pub law: Option<LawArg>,
+    #[arg(long, value_parser = LawParser)]
+    pub law: Option<turret_config::Law>,
     /// TOML file overlaid on the embedded defaults.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -247,7 +247,7 @@ fn effective_config(args: &Args) -> anyhow::Result<Config> {
         config.run.duration_s = d;
     }
     if let Some(l) = args.law {
-        config.controller.law = l.into();
+        config.controller.law = l;
     }
     if args.require_rt {
         config.rt.require_rt = true;

@@ -22,7 +22,7 @@ use turret_config::{Config, Law};
 use turret_telemetry::inputs::InputsFile;
 use turret_telemetry::{Decimation, FaultEvent, Summary, TraceOptions, TraceRow, TraceStats, TraceWriter, flags};
 
-use turret_rt::cli::LawArg;
+use turret_rt::cli::LawParser;
 
 #[derive(Debug, clap::Args)]
 #[command(long_about = "Offline closed loop of the truth plant and a control law.\n\n\
@@ -46,8 +46,8 @@ pub struct Args {
     pub config: Option<PathBuf>,
     /// Control law (default: controller.law of the configuration, `arc` by default). With --continuous,
     /// `arc` and `arc-paper` both run the paper's continuous law.
-    #[arg(long, value_enum)]
-    pub law: Option<LawArg>,
+    #[arg(long, value_parser = LawParser)]
+    pub law: Option<Law>,
     /// Sampling rate, Hz; the period 1/RATE must be a whole number of microseconds. Default: 1e9 /
     /// rt.period_ns when the --config file sets it, else 1000.
     #[arg(long, value_name = "HZ", conflicts_with = "continuous")]
@@ -525,7 +525,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let (file_rate, file_duration) = file_rate_and_duration(args.config.as_deref());
     let rate = args.rate.or(file_rate).unwrap_or(DEFAULT_RATE_HZ);
     let duration = args.duration.or(file_duration).unwrap_or(DEFAULT_DURATION_S);
-    let mut config = build_config(&base, args.law.map(Law::from), rate, args.continuous, duration)?;
+    let mut config = build_config(&base, args.law, rate, args.continuous, duration)?;
     let trace = TraceOut::from_args(args.output.no_trace, args.output.decimate);
     trace.record_in(&mut config);
     let delay = if args.delay_samples == 0 { DelaySamples::Zero } else { DelaySamples::One };

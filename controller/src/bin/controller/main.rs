@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 use turret_config::live::{Schedule, change_set_line, scheduled_change_sets};
 use turret_config::{Config, PeerLossPolicy};
 use turret_law::SampledController;
-use turret_rt::cli::{CommonArgs, Fail, LawArg, check_cpu, effective_config, fail, refused, run_main};
+use turret_rt::cli::{CommonArgs, Fail, LawParser, check_cpu, effective_config, fail, refused, run_main};
 use turret_rt::process::{Identity, Ports, RunEnd, Shell};
 use turret_rt::signal;
 use turret_rt::ticker::Ticker;
@@ -42,8 +42,8 @@ struct Args {
     #[command(flatten)]
     common: CommonArgs,
     /// Control law (overrides controller.law).
-    #[arg(long, value_enum)]
-    law: Option<LawArg>,
+    #[arg(long, value_parser = LawParser)]
+    law: Option<turret_config::Law>,
     /// How long to wait for the first state before giving up, s.
     #[arg(long, value_name = "S", default_value_t = 5.0)]
     connect_timeout_s: f64,
@@ -60,7 +60,7 @@ fn main() -> ExitCode {
 fn config_of(args: &Args) -> Result<Config, Fail> {
     let mut config = effective_config(&args.common).map_err(refused)?;
     if let Some(law) = args.law {
-        config.controller.law = law.into();
+        config.controller.law = law;
     }
     config.validate().map_err(refused)?;
     check_cpu("rt.controller_cpu", config.rt.controller_cpu).map_err(refused)?;
