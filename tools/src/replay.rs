@@ -107,7 +107,7 @@ impl Replayer {
         let change = live.map(|block| LiveChange { change_id: r.change_id, block });
         let decided = self.core.decide(inputs, change, &mut || None);
         let sent = decided.to_send().map(|_| Some(0));
-        self.core.finish(decided, sent, None, |_, _, _| {}).input
+        self.core.finish(decided, sent, |_, _, _| {}).input
     }
 }
 

@@ -83,6 +83,8 @@ pub struct Decided {
     pub compute_ns: Option<u64>,
     /// False for a drawn drop or stall: the cycle's command reaches no plant.
     pub reaches_plant: bool,
+    /// The cycle's timing, as [`Inputs::clock`] gave it (for the deadline and the record).
+    clock: Option<Clocked>,
     step: Step,
 }
 
@@ -190,7 +192,17 @@ impl CycleCore {
             }
             None => self.core.stale(watch.transition, self.law.alpha_hat(), &mut self.counters, &mut acc),
         };
-        Decided { row, publish, outcome, state: watch.newest, rejected, compute_ns, reaches_plant, step: acc }
+        Decided {
+            row,
+            publish,
+            outcome,
+            state: watch.newest,
+            rejected,
+            compute_ns,
+            reaches_plant,
+            clock: input.clock,
+            step: acc,
+        }
     }
 
     /// Ends cycle `d`: `sent` is the publish's outcome (None: nothing was published; Some(None): the publish
@@ -203,17 +215,16 @@ impl CycleCore {
         &mut self,
         mut d: Decided,
         sent: Option<Option<u64>>,
-        clock: Option<Clocked>,
         timing_columns: impl FnOnce(&mut TraceRow, Option<u64>, Option<&StateSample>),
     ) -> Record {
         let response_ns = match (sent, d.publish) {
             (Some(t_publish_ns), Some(cmd)) => {
-                self.core.published(&cmd, t_publish_ns, clock, &mut self.counters, &mut d.row)
+                self.core.published(&cmd, t_publish_ns, d.clock, &mut self.counters, &mut d.row)
             }
             _ => None,
         };
         timing_columns(&mut d.row, response_ns, d.state.as_ref());
-        self.core.record(d.row, &d.step, self.law.alpha_hat(), clock)
+        self.core.record(d.row, &d.step, self.law.alpha_hat(), d.clock)
     }
 
     /// The last command of a run: safe, flagged END_OF_RUN (the plant stops on it) or not (signal stop).

@@ -196,18 +196,17 @@ impl Iterator for SampledRun {
         // misses it), not one after the divergence (the plant has stopped).
         let sent = decided.to_send();
         let latched = sent.filter(|_| !fault.late_command && decided.outcome == Outcome::Answered).map(|c| c.u_v);
-        let record = self.core.finish(decided, sent.map(|_| Some(0)), None, |_, _, _| {});
+        let record = self.core.finish(decided, sent.map(|_| Some(0)), |_, _, _| {});
         self.last_input = record.input;
         let row = record.row;
-        if after_divergence {
-            // The plant has stopped: no step, whether this cycle answered its DIVERGED state or was stale.
-            self.cycle += 1;
-            return Some(Ok(row));
-        }
         self.cycle += 1;
-        if self.cycle < self.cycles {
+        // After a divergence the plant has stopped: no step, whether this cycle answered its DIVERGED state or
+        // was stale.
+        if !after_divergence && self.cycle < self.cycles {
+            // The plant's latch (every period on time, the peer never dead): what it held, and what it holds now.
             let before = self.latch.held_v();
-            let after = self.latch_period(latched);
+            self.latch.period(latched, true, false);
+            let after = self.latch.held_v();
             let (stepped, applied) = match self.delay {
                 DelaySamples::Zero => (self.plant.step(after), after),
                 DelaySamples::One => (self.plant.step(before), before),
@@ -222,15 +221,6 @@ impl Iterator for SampledRun {
             }
         }
         Some(Ok(row))
-    }
-}
-
-impl SampledRun {
-    /// The plant's latch: a command that arrived is held from now on; without one the plant holds what it
-    /// applied, and after its watchdog applies its safe command. Returns what is held.
-    fn latch_period(&mut self, command: Option<[f64; 2]>) -> [f64; 2] {
-        self.latch.period(command, true, false);
-        self.latch.held_v()
     }
 }
 

@@ -171,9 +171,9 @@ impl Cycle {
         let sent = decided.to_send().map(|cmd| publish(publisher, cmd));
         let outcome = decided.outcome;
         let compute_ns = decided.compute_ns;
-        let record = self.core.finish(decided, sent, clock, |row, response_ns, state| {
-            timing.columns(row, compute_ns, response_ns, state)
-        });
+        let record = self
+            .core
+            .finish(decided, sent, |row, response_ns, state| timing.columns(row, compute_ns, response_ns, state));
         if let Some(l) = self.live.as_mut() {
             l.end_cycle(record.input.cycle, record.input.change_id, record.row.t_s);
         }
