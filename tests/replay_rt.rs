@@ -1,5 +1,6 @@
-//! `turret run` then `turret replay`: a real-time run (clocked and lock-step, ARC and LQR) recomputed bit for
-//! bit from its config.toml and inputs.bin; a lock-step run with a `[[schedule]]` equals `turret sim` with it.
+//! `turret run` then `turret replay`: a real-time run (clocked and lock-step, ARC and LQR, next-period and
+//! same-period timing) recomputed bit for bit from its config.toml and inputs.bin; a lock-step run with a
+//! `[[schedule]]` equals `turret sim` with it.
 
 use std::process::Command;
 use std::time::Duration;
@@ -18,14 +19,23 @@ fn turret(tmp: &TempDir, name: &str, args: &[&str]) -> Finished {
 }
 
 #[test]
-fn clocked_and_lockstep_runs_replay_identically_for_arc_and_lqr() {
+fn clocked_and_lockstep_runs_replay_identically_for_arc_and_lqr_in_both_timings() {
     let _rt = rt_lock();
     let tmp = TempDir::new("replay-rt");
-    for (law, lockstep) in [("arc", false), ("lqr", false), ("arc", true), ("lqr", true)] {
-        let case = format!("{law}-{}", if lockstep { "lockstep" } else { "clocked" });
+    for (law, lockstep, timing) in [
+        ("arc", false, "next-period"),
+        ("lqr", false, "next-period"),
+        ("arc", true, "next-period"),
+        ("lqr", true, "next-period"),
+        ("arc", false, "same-period"),
+        ("arc", true, "same-period"),
+    ] {
+        let case = format!("{law}-{}-{timing}", if lockstep { "lockstep" } else { "clocked" });
         let prefix = unique_prefix(&format!("replay-{case}"));
-        let cfg =
-            tmp.write_config(&format!("{case}.toml"), &format!("[rt]\nservice_prefix = \"{prefix}\"\n{SCHEDULE}"));
+        let cfg = tmp.write_config(
+            &format!("{case}.toml"),
+            &format!("[rt]\nservice_prefix = \"{prefix}\"\ntiming = \"{timing}\"\n{SCHEDULE}"),
+        );
         let dir = tmp.join(&case);
         let mut args = vec!["run", "--duration", "0.6", "--no-plots", "--law", law, "--config", cfg.to_str().unwrap()];
         if lockstep {

@@ -143,9 +143,71 @@ fn realtime_run_via_turret_run() {
     }
 }
 
+/// A clocked run under same-period timing: the controller answers state k on arrival and the plant applies the
+/// command within the period of its state. The run completes without faults, says its timing and deadline in
+/// the summary, flags exactly the commands published at or after the deadline, measures the round trip at the
+/// plant (state sampled -> command received), and tracks as the simulator with the same-period delay does.
+#[test]
+fn same_period_realtime_run() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("rt-same-period");
+    let prefix = unique_prefix("rt-same-period");
+    let cfg = tmp.write_config("cfg.toml", &format!("[rt]\nservice_prefix = \"{prefix}\"\ntiming = \"same-period\"\n"));
+    let dir = tmp.join("run");
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["run", "--duration", "2", "--no-plots", "--config"]).arg(&cfg).arg("--out").arg(&dir);
+    let run = run_to_end("turret-run-same-period", cmd, tmp.path(), Duration::from_secs(60));
+    assert_eq!(run.code(), Some(0), "turret run (same-period) failed:\n{}\n{}", run.stderr, run.stdout);
+
+    let summary = read_summary(&dir);
+    assert_eq!((summary.timing.as_str(), summary.deadline_after_ns), ("same-period", 500_000));
+    assert_eq!(summary.ended_by, None);
+    assert!(summary.faults.is_empty(), "a clean same-period run reports no faults: {:?}", summary.faults);
+    let rows = read_trace(&dir);
+    assert_eq!(rows.len(), 2000);
+    assert_consecutive_cycles(&rows);
+    for (i, r) in rows.iter().enumerate() {
+        let late = r.response_ns.is_some_and(|ns| ns >= 500_000);
+        assert_eq!(late, r.flags & flags::DEADLINE_MISS != 0, "row {i}: deadline flag vs response: {r:?}");
+    }
+    let report = std::fs::read_to_string(dir.join("report.txt")).unwrap_or_default();
+    assert!(report.contains("same-period timing: command published before t_k + 500"), "{report}");
+    // The plant measured its round trips (every on-time command's), and handed them to the controller's trace.
+    assert!(
+        summary.metrics.get("round_trip").is_some_and(|m| m.count > 1000),
+        "{:?}",
+        summary.metrics.get("round_trip")
+    );
+    assert!(dir.join("round_trip.hlog").is_file(), "the plant writes round_trip.hlog");
+
+    // Tracking as the simulator's same-period model (the clocked delay is the real one, not 1 % of T: a few
+    // microseconds to a few hundred after a VM stall), compared at the last row's model time.
+    let t_last = rows[rows.len() - 1].t_s;
+    let sim_dir = tmp.join("sim");
+    let sim = run_sim(&tmp, &dir.join("config.toml"), t_last + 0.01, "arc", &sim_dir);
+    assert_eq!(sim.code(), Some(0), "turret sim failed:\n{}", sim.stderr);
+    let sim_rows = read_trace(&sim_dir);
+    let sim_row = sim_rows
+        .iter()
+        .min_by(|a, b| (a.t_s - t_last).abs().total_cmp(&(b.t_s - t_last).abs()))
+        .expect("the simulator wrote rows");
+    let e = |r: &turret_telemetry::TraceRow| [r.x[0].abs(), r.x[2].abs()];
+    let (last, sim_last) = (e(&rows[rows.len() - 1]), e(sim_row));
+    for axis in 0..2 {
+        let tol = 0.02 + 0.05 * sim_last[axis];
+        assert!(
+            (last[axis] - sim_last[axis]).abs() <= tol,
+            "axis {axis}: same-period |e| = {} vs simulator {} at t = {t_last} s",
+            last[axis],
+            sim_last[axis]
+        );
+    }
+}
+
 /// Lock-step (`turret run --lockstep`) and the simulator with the one-sample delay give the same trace.csv,
-/// byte for byte, for the sampled ARC and the LQR baseline, and for ARC on a truth plant heavier in the turret
-/// and lighter in the barrel than the controller's nominal model (`[truth]`).
+/// byte for byte, for the sampled ARC and the LQR baseline, for ARC on a truth plant heavier in the turret
+/// and lighter in the barrel than the controller's nominal model (`[truth]`), for the saturation-aware law, and
+/// under same-period timing.
 #[test]
 fn lockstep_equals_simulator() {
     let _rt = rt_lock();
@@ -158,6 +220,9 @@ fn lockstep_equals_simulator() {
         // The saturation-aware law with real limits: its generator, estimates and delay predictor are state
         // the lock-step controller must carry exactly as the simulator's.
         ("arc-sat", "arc-sat", "[controller]\nsaturate = true\num_max_v = 6000.0\nuc_max_v = 4.0e5\n"),
+        // Same-period timing (lines of the [rt] table): both integrate each period in two pieces around the
+        // modelled switch, and the cap the shorter delay makes stable (lambda_cap T = 1.5).
+        ("arc-same-period", "arc", "timing = \"same-period\"\n[controller]\nlambda_cap_per_s = 1500.0\n"),
     ] {
         let prefix = unique_prefix(&format!("lockstep-{case}"));
         let cfg_path =

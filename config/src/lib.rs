@@ -547,12 +547,19 @@ pub struct RtConfig {
     pub operator_group: String,
     /// `rt.timing`: when a command meets the plant. `next-period` (the real-time processes): command k,
     /// answering state k, is applied on [t_(k+1), t_(k+2)). `same-period`: it is applied from
-    /// t_k + `rt.same_period_delay_frac` T on, within the period of its state; modelled by `turret sim` only
-    /// so far (the real-time processes refuse it).
+    /// t_k + `rt.same_period_delay_frac` T on (the deterministic twins), or from its arrival at the plant (a
+    /// clocked run), within the period of its state (docs/design.md section 4).
     pub timing: CommandTiming,
     /// `rt.same_period_delay_frac`: under `rt.timing = "same-period"`, the fraction of a period between a
-    /// state and its command at the plant, in (0, 1).
+    /// state and its command at the plant as `turret sim`, `turret sweep` and lock-step model it, in (0, 1).
     pub same_period_delay_frac: f64,
+    /// `rt.same_period_deadline_frac`: under same-period timing, command k must reach the plant before
+    /// t_k + this fraction of a period, else it is late (the plant keeps the previous command); the controller
+    /// waits for state k up to the same instant. In (`same_period_delay_frac`, 1).
+    pub same_period_deadline_frac: f64,
+    /// `rt.same_period_lead_ns`: under same-period timing, how long before t_k the controller wakes to poll for
+    /// state k (it answers on arrival). Covers the VM's usual wake-up latency; what it costs is CPU (the poll).
+    pub same_period_lead_ns: u64,
 }
 
 /// When a command meets the plant (`rt.timing`).
@@ -594,32 +601,36 @@ impl Default for RtConfig {
             operator_group: String::new(),
             timing: CommandTiming::NextPeriod,
             same_period_delay_frac: 0.01,
+            same_period_deadline_frac: 0.5,
+            same_period_lead_ns: 100_000,
         }
     }
 }
 
 impl RtConfig {
-    /// The real-time processes (controller, plant-emu, `turret run`, `turret driver-check`) run next-period
-    /// timing only: same-period timing is refused, naming the key, until they implement it.
-    pub fn check_realtime_timing(&self) -> Result<(), ConfigError> {
-        match self.timing {
-            CommandTiming::NextPeriod => Ok(()),
-            CommandTiming::SamePeriod => Err(ConfigError {
-                key: "rt.timing".to_string(),
-                value: "same-period".to_string(),
-                rule: "the real-time processes run \"next-period\" timing only so far; \"same-period\" is modelled \
-                       by `turret sim` (docs/design.md section 3)"
-                    .to_string(),
-            }),
-        }
-    }
-
     /// The delay from a state to its command at the plant, in periods: 1 under next-period timing, else
     /// `same_period_delay_frac`.
     pub fn command_delay_frac(&self) -> f64 {
         match self.timing {
             CommandTiming::NextPeriod => 1.0,
             CommandTiming::SamePeriod => self.same_period_delay_frac,
+        }
+    }
+
+    /// The command's deadline after its state's tick t_k, ns: T under next-period timing (the plant latches at
+    /// t_(k+1)), `same_period_deadline_frac` T under same-period timing.
+    pub fn command_deadline_after_ns(&self) -> u64 {
+        match self.timing {
+            CommandTiming::NextPeriod => self.period_ns,
+            CommandTiming::SamePeriod => (self.same_period_deadline_frac * self.period_ns as f64) as u64,
+        }
+    }
+
+    /// The timing's name in the configuration (`next-period`, `same-period`).
+    pub fn timing_name(&self) -> &'static str {
+        match self.timing {
+            CommandTiming::NextPeriod => "next-period",
+            CommandTiming::SamePeriod => "same-period",
         }
     }
 

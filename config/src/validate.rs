@@ -342,6 +342,26 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
     if !(r.same_period_delay_frac > 0.0 && r.same_period_delay_frac < 1.0) {
         return Err(err("rt.same_period_delay_frac", r.same_period_delay_frac, "must be in (0, 1)"));
     }
+    if !(r.same_period_deadline_frac > r.same_period_delay_frac && r.same_period_deadline_frac < 1.0) {
+        return Err(err(
+            "rt.same_period_deadline_frac",
+            r.same_period_deadline_frac,
+            "must be in (rt.same_period_delay_frac, 1): the modelled delay falls before the deadline",
+        ));
+    }
+    // The controller polls from t_k - lead to at most the deadline; the next wake-up must come after that.
+    let deadline_ns = (r.same_period_deadline_frac * r.period_ns as f64) as u64;
+    if r.same_period_lead_ns == 0 || r.same_period_lead_ns.saturating_add(deadline_ns) >= r.period_ns {
+        return Err(err(
+            "rt.same_period_lead_ns",
+            r.same_period_lead_ns,
+            &format!(
+                "must be in (0, rt.period_ns - rt.same_period_deadline_frac T) = (0, {}): the controller's poll \
+                 for state k ends by the deadline, before its wake-up for state k + 1",
+                r.period_ns.saturating_sub(deadline_ns)
+            ),
+        ));
+    }
     if r.phase_ns == 0 || r.phase_ns >= r.period_ns {
         return Err(err("rt.phase_ns", r.phase_ns, "must be in (0, rt.period_ns)"));
     }
@@ -475,22 +495,29 @@ mod tests {
     }
 
     #[test]
-    fn the_cap_rule_follows_the_command_delay_and_the_rt_processes_refuse_same_period() {
+    fn the_cap_rule_follows_the_command_delay() {
         // lambda_cap T = 1.5: unstable one period late, stable 1 % of a period late (bound 2.04).
         let e = refused("[controller]\nlambda_cap_per_s = 1500.0\n");
         assert!(e.rule.contains("< 1:"), "{e}");
         let c =
             Config::from_toml_str("[controller]\nlambda_cap_per_s = 1500.0\n[rt]\ntiming = \"same-period\"\n").unwrap();
         assert_eq!(c.rt.command_delay_frac(), 0.01);
-        let e = c.rt.check_realtime_timing().unwrap_err();
-        assert_eq!((e.key.as_str(), e.value.as_str()), ("rt.timing", "same-period"), "{e}");
-        assert!(Config::default().rt.check_realtime_timing().is_ok());
         let e = refused("[controller]\nlambda_cap_per_s = 2100.0\n[rt]\ntiming = \"same-period\"\n");
         assert!(e.rule.contains("< 2.04") && e.rule.contains("0.01 of a period"), "{e}");
         for bad in ["0.0", "1.0", "-0.5", "nan"] {
             let e = refused(&format!("[rt]\nsame_period_delay_frac = {bad}\n"));
             assert_eq!(e.key, "rt.same_period_delay_frac", "{bad}: {e}");
         }
+        for (bad, key) in [
+            ("same_period_deadline_frac = 0.005", "rt.same_period_deadline_frac"),
+            ("same_period_deadline_frac = 1.0", "rt.same_period_deadline_frac"),
+            ("same_period_lead_ns = 0", "rt.same_period_lead_ns"),
+            ("same_period_lead_ns = 500000", "rt.same_period_lead_ns"),
+        ] {
+            let e = refused(&format!("[rt]\n{bad}\n"));
+            assert_eq!(e.key, key, "{bad}: {e}");
+        }
+        Config::from_toml_str("[rt]\nsame_period_deadline_frac = 0.8\nsame_period_lead_ns = 199000\n").unwrap();
         let e = refused("[rt]\ntiming = \"this-period\"\n");
         assert!(e.to_string().contains("timing"), "{e}");
     }

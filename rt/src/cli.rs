@@ -67,7 +67,6 @@ pub fn effective_config(args: &CommonArgs) -> Result<Config, ConfigError> {
         config.rt.require_rt = true;
     }
     config.validate()?;
-    config.rt.check_realtime_timing()?;
     Ok(config)
 }
 

@@ -16,7 +16,14 @@ pub struct Summary {
     pub duration_s: f64,
     /// Control cycles run.
     pub cycles: u64,
-    /// Commands not published before t_(k+1).
+    /// `rt.timing` of a real-time run (`next-period`, `same-period`); empty in older summaries (next-period).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub timing: String,
+    /// The command's deadline after t_k, ns: T under next-period timing, `rt.same_period_deadline_frac` T
+    /// under same-period timing (0 in older summaries: T).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub deadline_after_ns: u64,
+    /// Commands not published before their deadline.
     pub deadline_misses: u64,
     /// Cycles without a new state.
     pub stale_inputs: u64,
@@ -232,6 +239,10 @@ impl std::fmt::Display for EndCause {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{} at t = {} s (cycle {}): {}", self.kind, self.t_s, self.cycle, self.detail)
     }
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 #[cfg(test)]

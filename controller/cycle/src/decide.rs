@@ -92,9 +92,12 @@ pub struct Counters {
 /// Timing of one clocked cycle (None in lock-step).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Clocked {
-    /// Grid tick t_k of the release, ns.
+    /// Grid tick t_k of the state this cycle answers, ns.
     pub t_k_ns: u64,
     pub period_ns: u64,
+    /// The command is late from this instant on (the plant no longer latches it for its period): t_(k+1)
+    /// under next-period timing, t_k + `rt.same_period_deadline_frac` T under same-period timing.
+    pub deadline_ns: u64,
     pub release_ns: u64,
     pub wake_ns: u64,
     pub skipped: u64,
@@ -504,7 +507,7 @@ impl Core {
     }
 
     /// The publish of `cmd` ended at `t_publish_ns` (None: it failed). A sent command is the one the plant
-    /// holds; when clocked it is late from t_k + period on. Returns the response time (publish - t_k) when
+    /// holds; when clocked it is late from the cycle's deadline on. Returns the response time (publish - t_k) when
     /// clocked.
     #[inline]
     pub fn published(
@@ -521,7 +524,7 @@ impl Core {
         };
         self.last_u_v = cmd.u_v;
         let c = clock?;
-        if t_pub >= c.t_k_ns + c.period_ns {
+        if t_pub >= c.deadline_ns {
             counters.deadline_misses += 1;
             row.flags |= flags::DEADLINE_MISS;
         }
@@ -592,7 +595,15 @@ mod tests {
     }
 
     fn clocked(release_ns: u64, wake_ns: u64, skipped: u64) -> Clocked {
-        Clocked { t_k_ns: release_ns, period_ns: PERIOD_NS, release_ns, wake_ns, skipped, sleep_error: None }
+        Clocked {
+            t_k_ns: release_ns,
+            period_ns: PERIOD_NS,
+            deadline_ns: release_ns + PERIOD_NS,
+            release_ns,
+            wake_ns,
+            skipped,
+            sleep_error: None,
+        }
     }
 
     fn step(cycle: u64) -> Step {
@@ -1069,11 +1080,12 @@ mod tests {
     }
 
     #[test]
-    fn a_command_is_late_from_one_period_after_its_grid_tick() {
+    fn a_command_is_late_from_its_deadline_on() {
         let t_k = 5_000_000;
         let c = Clocked {
             t_k_ns: t_k,
             period_ns: PERIOD_NS,
+            deadline_ns: t_k + PERIOD_NS,
             release_ns: t_k + 100,
             wake_ns: t_k + 200,
             skipped: 0,
@@ -1096,6 +1108,15 @@ mod tests {
                 (missed, u64::from(missed)),
                 "{t_pub}"
             );
+        }
+        // Same-period timing: late from t_k + the deadline fraction on, the response still counted from t_k.
+        let same = Clocked { deadline_ns: t_k + PERIOD_NS / 2, ..c };
+        for (t_pub, missed) in [(t_k + 12_000, false), (t_k + PERIOD_NS / 2 - 1, false), (t_k + PERIOD_NS / 2, true)] {
+            let (mut core, mut counters) = (Core::new(5), Counters::default());
+            let mut row = TraceRow::default();
+            let cmd = CommandSample { u_v: [2.0, 3.0], ..Default::default() };
+            assert_eq!(core.published(&cmd, Some(t_pub), Some(same), &mut counters, &mut row), Some(t_pub - t_k));
+            assert_eq!(counters.deadline_misses, u64::from(missed), "same-period {t_pub}");
         }
         // Lock-step: no deadline, no response time.
         let (mut core, mut counters) = (Core::new(5), Counters::default());

@@ -68,7 +68,8 @@ impl Measurement {
 
 /// Per-cycle flag bits: the `flags` column of trace.csv, the law's command flags, the wire's `law_flags`.
 pub mod flags {
-    /// The command for this cycle was not published before t_{k+1}.
+    /// The command for this cycle was not published before its deadline: t_{k+1}, or under same-period timing
+    /// t_k + `rt.same_period_deadline_frac` T.
     pub const DEADLINE_MISS: u32 = 1 << 0;
     /// No new state arrived for this cycle; the previous one was reused.
     pub const STALE_INPUT: u32 = 1 << 1;

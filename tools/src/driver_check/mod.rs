@@ -54,7 +54,15 @@ fn test_voltage(cycle: u64) -> [f64; 2] {
 pub fn main(args: Args) -> anyhow::Result<()> {
     let config = crate::config_cmd::load(args.config.as_deref())?;
     config.validate().map_err(|e| UsageError(e.to_string()))?;
-    config.rt.check_realtime_timing().map_err(|e| UsageError(e.to_string()))?;
+    if config.rt.timing != turret_config::CommandTiming::NextPeriod {
+        // The check plays the controller of the next-period contract: a same-period driver's deadline and
+        // latch are not judged yet (docs/driver-contract.md).
+        return Err(UsageError(
+            "rt.timing = \"same-period\": turret driver-check judges a driver under \"next-period\" timing only so far"
+                .to_string(),
+        )
+        .into());
+    }
     if !(args.connect_timeout_s.is_finite() && args.connect_timeout_s > 0.0) {
         return Err(UsageError(format!(
             "--connect-timeout-s {}: must be a positive number of seconds",

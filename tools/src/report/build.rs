@@ -174,12 +174,15 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
         }
     }
 
-    // The deadline is t_k + T and response_ns is measured from t_k: the flag and the column must agree.
-    let over_t = rows.iter().filter(|r| r.response_ns.is_some_and(|ns| ns > period_ns)).count() as u64;
+    // The deadline is t_k + T (same-period: + its fraction of T) and response_ns is measured from t_k: the flag
+    // and the column must agree.
+    let deadline_ns = config.rt.command_deadline_after_ns();
+    let over_t = rows.iter().filter(|r| r.response_ns.is_some_and(|ns| ns >= deadline_ns)).count() as u64;
     let flagged = flag_count(flags::DEADLINE_MISS);
     if source == "run" && have_trace && over_t != flagged {
         notes.push(format!(
-            "trace.csv: {over_t} cycles have response_ns > T = {period_ns} ns, {flagged} carry the deadline-miss flag"
+            "trace.csv: {over_t} cycles have response_ns >= the deadline {deadline_ns} ns after t_k, {flagged} carry \
+             the deadline-miss flag"
         ));
     }
 
@@ -321,6 +324,8 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
         period_ns,
         duration_s: cycles as f64 * period_ns as f64 * 1e-9,
         cycles,
+        timing: if source == "run" { config.rt.timing_name().to_string() } else { String::new() },
+        deadline_after_ns: if source == "run" { deadline_ns } else { 0 },
         deadline_misses: counter("deadline_misses"),
         stale_inputs: counter("stale_inputs"),
         lost_records: counter("lost_records"),

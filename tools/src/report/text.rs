@@ -300,7 +300,14 @@ pub fn render_report(r: &Report) -> String {
     metric_table(&mut out, s, Some(&res));
 
     if s.source == "run" {
-        let _ = writeln!(out, "deadline (command published before t_k+1 = t_k + {})", fmt_ns(s.period_ns));
+        let line = match (s.timing.as_str(), s.deadline_after_ns) {
+            ("same-period", d) => format!(
+                "deadline (same-period timing: command published before t_k + {}; the plant applies it on arrival)",
+                fmt_ns(d)
+            ),
+            _ => format!("deadline (command published before t_k+1 = t_k + {})", fmt_ns(s.period_ns)),
+        };
+        let _ = writeln!(out, "{line}");
         let _ = writeln!(
             out,
             "  misses {} of {} cycles ({})",

@@ -262,7 +262,6 @@ fn effective_config(args: &Args) -> anyhow::Result<Config> {
         config.run.plant_command = p.clone();
     }
     config.validate().map_err(|e| UsageError(e.to_string()))?;
-    config.rt.check_realtime_timing().map_err(|e| UsageError(e.to_string()))?;
     for (key, cpu) in [("rt.controller_cpu", config.rt.controller_cpu), ("rt.plant_cpu", config.rt.plant_cpu)] {
         turret_rt::cli::check_cpu(key, cpu).map_err(|e| UsageError(e.to_string()))?;
     }

@@ -85,8 +85,15 @@ fn controller_cycle_allocates_nothing_from_the_system_and_only_the_iceoryx2_loan
         }
         let now = monotonic_now_ns();
         let t_k = now - now % period;
-        let clock =
-            Clocked { t_k_ns: t_k, period_ns: period, release_ns: t_k, wake_ns: now, skipped: 0, sleep_error: None };
+        let clock = Clocked {
+            t_k_ns: t_k,
+            period_ns: period,
+            deadline_ns: t_k + period,
+            release_ns: t_k,
+            wake_ns: now,
+            skipped: 0,
+            sleep_error: None,
+        };
         let before = pool::stats();
         {
             let _rt = RtScope::enter();

@@ -93,7 +93,7 @@ proptest! {
                 }
             };
             let t_k = now - now % period;
-            let clock = Clocked { t_k_ns: t_k, period_ns: period, release_ns: t_k, wake_ns: now, skipped: 0, sleep_error: None };
+            let clock = Clocked { t_k_ns: t_k, period_ns: period, deadline_ns: t_k + period, release_ns: t_k, wake_ns: now, skipped: 0, sleep_error: None };
             cyc.run(&publisher, &mut producer, Some(clock), Drained::of(Some(s)));
             while let Ok(Some(c)) = plant_sub.receive() {
                 prop_assert!(c.u_v.iter().all(|v| v.is_finite()), "non-finite command published: {:?} for {s:?}", c.u_v);

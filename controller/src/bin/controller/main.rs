@@ -13,7 +13,7 @@ mod writer;
 
 use anyhow::Context;
 use clap::Parser;
-use cycle::{Clocked, Cycle, Outcome, Record};
+use cycle::{Cycle, CycleTiming, Outcome, Record};
 use ipc_types::{CommandSample, StateSample};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -223,21 +223,19 @@ fn run(args: Args) -> Result<u8, Fail> {
             completed = !diverged && cycle.core.counters.cycles >= cycles;
         } else {
             let period = config.rt.period_ns;
-            let phase = config.rt.phase_ns;
-            let mut ticker = Ticker::starting_after(monotonic_now_ns(), period, phase);
-            let mut pending = first;
+            let timing = CycleTiming::of(&config.rt);
+            let mut ticker = Ticker::starting_after(monotonic_now_ns(), period, timing.phase_ns);
+            // Next-period: the state seen while connecting counts for the first cycle if nothing newer came.
+            // Same-period: it is older than the first cycle's state, which the cycle waits for.
+            let mut pending = first.filter(|_| !timing.same_period);
             while cycle.core.counters.cycles < cycles {
                 let Some(rel) = ticker.wait(signal::stop_requested) else { break };
-                let clock = Clocked {
-                    t_k_ns: rel.release_ns - phase,
-                    period_ns: period,
-                    release_ns: rel.release_ns,
-                    wake_ns: rel.wake_ns,
-                    skipped: rel.skipped,
-                    sleep_error: rel.sleep_error,
+                let clock = timing.clock(&rel);
+                let mut input = if timing.same_period {
+                    cycle::poll_until_new(subscriber, clock.t_k_ns / period, clock.deadline_ns)
+                } else {
+                    cycle::poll_newest(subscriber)
                 };
-                // The state seen while connecting counts for the first cycle if nothing newer came.
-                let mut input = cycle::poll_newest(subscriber);
                 input.newest = input.newest.or(pending.take());
                 let outcome = cycle.run(publisher, producer, Some(clock), input);
                 if outcome == Outcome::PeerLost && cycle.on_peer_loss() == PeerLossPolicy::Exit {

@@ -5,7 +5,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::{CommandSample, StateSample, Svc, command_flags, state_flags};
 use nix::errno::Errno;
-use turret_config::{Config, CycleFaults, SensorModel, TimingFaults};
+use turret_config::{CommandTiming, Config, CycleFaults, SensorModel, TimingFaults};
 use turret_cycle::latch::Latch;
 use turret_physics::{Plant, PlantError, Quantity};
 use turret_rt::monotonic_now_ns;
@@ -116,6 +116,29 @@ pub struct PlantLoop {
     /// How long the safe stop waits for END_OF_RUN: `plant.watchdog_periods` periods (lock-step: that many
     /// republishes, ~10 ms apart).
     divergence_wait: u64,
+    /// `rt.timing = "same-period"`: command k is taken within the period of state k.
+    same_period: Option<SamePeriod>,
+    /// Same-period, clocked: the command held before the switch in the period under way and the fraction of
+    /// the period at which the new one arrived (None: no switch, the held command throughout).
+    switch: Option<([f64; 2], f64)>,
+}
+
+/// Same-period timing (docs/design.md section 4): the command answering state k is awaited right after state k
+/// goes out, until t_k + `deadline_after_ns`, and applied from its arrival on (clocked) or from
+/// `delay_frac` T on (lock-step, as `turret sim` models it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SamePeriod {
+    pub deadline_after_ns: u64,
+    pub delay_frac: f64,
+}
+
+impl SamePeriod {
+    pub fn of(rt: &turret_config::RtConfig) -> Option<Self> {
+        (rt.timing == CommandTiming::SamePeriod).then(|| SamePeriod {
+            deadline_after_ns: rt.command_deadline_after_ns(),
+            delay_frac: rt.same_period_delay_frac,
+        })
+    }
 }
 
 /// Skipped periods integrated after a stall, at most (each RK4 step costs ~0.8 us).
@@ -140,6 +163,8 @@ impl PlantLoop {
             measured: ([0.0; 2], [0.0; 2]),
             divergence: None,
             divergence_wait: u64::from(config.plant.watchdog_periods),
+            same_period: SamePeriod::of(&config.rt),
+            switch: None,
         };
         pl.draw_lockstep();
         pl
@@ -212,17 +237,21 @@ impl PlantLoop {
         }
     }
 
-    fn send(&mut self, publisher: &Publisher<Svc, StateSample, ()>, mut s: StateSample, stamp: bool) {
+    /// Publishes `s` (stamped now when `stamp`); returns its sample stamp, None when the publish failed.
+    fn send(&mut self, publisher: &Publisher<Svc, StateSample, ()>, mut s: StateSample, stamp: bool) -> Option<u64> {
         let Ok(sample) = publisher.loan_uninit() else {
             self.counters.publish_failures += 1;
-            return;
+            return None;
         };
         if stamp {
             s.t_sample_ns = monotonic_now_ns();
         }
+        let t = s.t_sample_ns;
         if sample.write_payload(s).send().is_err() {
             self.counters.publish_failures += 1;
+            return None;
         }
+        Some(t)
     }
 
     fn push(&mut self, ring: &mut Producer<PlantRecord>, rec: PlantRecord) {
@@ -302,7 +331,7 @@ impl PlantLoop {
         self.wait_for_answer(end_of_run, dead, ring)
     }
 
-    /// One clocked tick (run mode).
+    /// One clocked tick (run mode), under the configured `rt.timing`.
     #[inline]
     pub fn tick(
         &mut self,
@@ -311,12 +340,19 @@ impl PlantLoop {
         ring: &mut Producer<PlantRecord>,
         rel: Release,
     ) -> Step {
-        let k = rel.k;
-        let t_k = rel.release_ns;
         self.last_wake_ns = rel.wake_latency_ns();
         if self.divergence.is_some() {
-            return self.diverged_tick(publisher, sub, ring, k);
+            return self.diverged_tick(publisher, sub, ring, rel.k);
         }
+        match self.same_period {
+            Some(sp) => self.tick_same_period(publisher, sub, ring, rel, sp),
+            None => self.tick_next_period(publisher, sub, ring, rel),
+        }
+    }
+
+    /// The tick's own faults: skipped releases and a failed sleep, counted; the event to report.
+    #[inline]
+    fn release_event(&mut self, rel: &Release) -> PlantEvent {
         let mut event = PlantEvent::None;
         if rel.skipped > 0 {
             self.counters.overrun_skips += rel.skipped;
@@ -326,6 +362,21 @@ impl PlantLoop {
             self.counters.clock_faults += 1;
             event = PlantEvent::SleepFailed(e);
         }
+        event
+    }
+
+    /// Next-period timing: state k goes out at t_k, the command answering it is latched at t_(k+1).
+    #[inline]
+    fn tick_next_period(
+        &mut self,
+        publisher: &Publisher<Svc, StateSample, ()>,
+        sub: &Subscriber<Svc, CommandSample, ()>,
+        ring: &mut Producer<PlantRecord>,
+        rel: Release,
+    ) -> Step {
+        let k = rel.k;
+        let t_k = rel.release_ns;
+        let mut event = self.release_event(&rel);
         let on_time = |c: &CommandSample| c.answers_seq.wrapping_add(1) == k && c.t_publish_ns < t_k;
         let finite = |c: &CommandSample| c.u_v.iter().all(|v| v.is_finite());
 
@@ -411,6 +462,115 @@ impl PlantLoop {
         result
     }
 
+    /// Same-period timing: integrate the period just ended (in two pieces around the switch of its command),
+    /// publish state k at t_k, then poll for the command answering it until t_k + the deadline and apply it from
+    /// its arrival on. A command that misses the deadline is late: the previous one is kept (a deadline miss).
+    /// The poll is bounded by the deadline, so a SCHED_FIFO thread never spins for good; it polls whether or not
+    /// the controller is lost, so that its return is seen within the period.
+    #[inline]
+    fn tick_same_period(
+        &mut self,
+        publisher: &Publisher<Svc, StateSample, ()>,
+        sub: &Subscriber<Svc, CommandSample, ()>,
+        ring: &mut Producer<PlantRecord>,
+        rel: Release,
+        sp: SamePeriod,
+    ) -> Step {
+        let (k, t_k) = (rel.k, rel.release_ns);
+        let mut event = self.release_event(&rel);
+        if self.started {
+            // The period just ended (switched if a command arrived in it), then the skipped ones (bounded, as in
+            // next-period timing) under the command held.
+            let held = self.latch.held_v();
+            let mut stepped = match self.switch.take() {
+                Some((before, frac)) => self.plant.step_switched(before, held, frac),
+                None => self.plant.step(held),
+            };
+            for _ in 0..rel.skipped.min(MAX_CATCH_UP_PERIODS) {
+                stepped = stepped.and_then(|()| self.plant.step(held));
+            }
+            if let Err(e) = stepped {
+                self.diverge(ring, t_k, e);
+                return self.diverged_tick(publisher, sub, ring, k);
+            }
+        }
+        let t_sample = self.send(publisher, self.state(k, 0, self.latch.held_v(), 0), true);
+        let deadline = t_k + sp.deadline_after_ns;
+        let (taken, t_recv) = self.await_answer(sub, k, deadline, &mut event);
+
+        let mut result = Step::Advanced;
+        let mut fresh = None;
+        let mut round_trip = None;
+        if let Some(c) = taken {
+            if c.flags & command_flags::END_OF_RUN != 0 {
+                result = Step::EndOfRun;
+            }
+            let finite = c.u_v.iter().all(|v| v.is_finite());
+            if !finite {
+                self.counters.rejected_commands += 1;
+                event = PlantEvent::NonFiniteCommand;
+            } else if c.answers_seq == k && t_recv < deadline {
+                // Before the start only a law command starts the model clock (as in next-period timing).
+                if self.started || c.flags & command_flags::SAFE_COMMAND == 0 {
+                    self.started = true;
+                    fresh = Some(c.u_v);
+                    round_trip = t_sample.map(|t| t_recv.saturating_sub(t));
+                }
+            }
+        }
+        if result == Step::EndOfRun && !self.started {
+            return result;
+        }
+        if self.started {
+            let before = self.latch.held_v();
+            let dead = self.peer.is_dead() && result != Step::EndOfRun;
+            let on_time = watchdog::on_time(rel.skipped, rel.wake_latency_ns(), self.period_ns);
+            self.watch_controller(fresh, on_time, dead, &mut event);
+            if fresh.is_some() {
+                let frac = (t_recv.saturating_sub(t_k) as f64 / self.period_ns as f64).clamp(0.0, 1.0);
+                self.switch = Some((before, frac));
+            }
+        }
+        self.round_trip_ns = round_trip;
+        let rec = PlantRecord {
+            t_ns: t_k,
+            step: self.plant.steps(),
+            t_s: self.plant.time_s(),
+            wake_latency_ns: self.last_wake_ns,
+            round_trip_ns: round_trip,
+            event,
+        };
+        self.push(ring, rec);
+        result
+    }
+
+    /// Same-period: polls for the command answering state `k` (or END_OF_RUN) until `deadline_ns`; returns the
+    /// last command received (None: none at all) and when it was received.
+    #[inline]
+    fn await_answer(
+        &mut self,
+        sub: &Subscriber<Svc, CommandSample, ()>,
+        k: u64,
+        deadline_ns: u64,
+        event: &mut PlantEvent,
+    ) -> (Option<CommandSample>, u64) {
+        let mut last = None;
+        loop {
+            let got = self.newest(sub, event);
+            let now = monotonic_now_ns();
+            if got.is_some() {
+                last = got;
+            }
+            let answered = last.is_some_and(|c: CommandSample| {
+                c.answers_seq >= k || c.flags & command_flags::END_OF_RUN != 0 || !c.u_v.iter().all(|v| v.is_finite())
+            });
+            if answered || now >= deadline_ns || self.in_receive_error {
+                return (last, now);
+            }
+            std::hint::spin_loop();
+        }
+    }
+
     /// One period of the latch (`fresh`: the command latched, if one was) and what follows from it, in both
     /// modes: the loss and return events and counters, a missed latch, and the safe command applied
     /// (`plant.safe_command`) while the controller is lost.
@@ -484,7 +644,8 @@ impl PlantLoop {
             return Step::Waiting;
         }
         let mut event = PlantEvent::None;
-        // c_k answers state k: it is applied on [t_{k+1}, t_{k+2}); [t_k, t_{k+1}] runs on c_{k-1}.
+        // Next-period: c_k answers state k, applied on [t_{k+1}, t_{k+2}); [t_k, t_{k+1}] runs on c_{k-1}.
+        // Same-period: c_k from t_k + delay_frac T on, c_{k-1} before.
         let latched = match answer {
             Some(c) if !no_command && !self.fault.late_command => Some(if c.u_v.iter().all(|v| v.is_finite()) {
                 c.u_v
@@ -496,14 +657,25 @@ impl PlantLoop {
             _ => None,
         };
         self.started = true;
-        if let Err(e) = self.plant.step(self.latch.held_v()) {
+        // Every lock-step period is on time; the controller's death is its END_OF_RUN or the wait limit.
+        let stepped = match self.same_period {
+            // Same-period: the latch first, then the period in two pieces around the modelled switch (as
+            // `turret sim` integrates it, so lock-step equals it).
+            Some(sp) => {
+                let before = self.latch.held_v();
+                self.watch_controller(latched, true, false, &mut event);
+                self.plant.step_switched(before, self.latch.held_v(), sp.delay_frac)
+            }
+            None => self.plant.step(self.latch.held_v()).inspect(|()| {
+                self.watch_controller(latched, true, false, &mut event);
+            }),
+        };
+        if let Err(e) = stepped {
             // No clock in lock-step: t_ns = 0 keeps the record out of the interval logs. The DIVERGED state
             // gets the next seq (the controller takes only newer ones), the caller publishes it.
             self.seq += 1;
             return self.diverge(ring, 0, e);
         }
-        // Every lock-step period is on time; the controller's death is its END_OF_RUN or the wait limit.
-        self.watch_controller(latched, true, false, &mut event);
         self.seq += 1;
         self.draw_lockstep();
         if event != PlantEvent::None {
