@@ -3,7 +3,8 @@
 //!
 //! (a) a bare absolute-timer loop with the controller's RT settings and release grid (and one with the
 //!     plant's, at the same time, as the two processes run);
-//! (b) a real run of plant-emu + controller, read back from its interval logs and status files;
+//! (b) a real run of plant-emu + controller, read back from its interval logs and status files, under
+//!     next-period timing and (b') again under same-period timing;
 //! (c) a bare iceoryx2 ping-pong with the system's payloads and QoS, at once and at the controller's phase;
 //! (d) with --cyclictest, Debian's cyclictest with the controller's settings, the kernel's own floor;
 //! (e) with --parts ...,witness, another real run with bare witness loops in this process (SCHED_FIFO below
@@ -27,7 +28,7 @@ use stats::{Row, Stat, table};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{SystemTime, UNIX_EPOCH};
-use turret_config::Config;
+use turret_config::{CommandTiming, Config};
 use turret_rt::monotonic_now_ns;
 
 /// The RT settings and release phase of one side (the controller's or the plant's).
@@ -45,8 +46,10 @@ pub struct Side {
 enum Part {
     /// (a) bare absolute-timer loops.
     Bare,
-    /// (b) plant-emu + controller.
+    /// (b) plant-emu + controller, next-period timing (the command answering state k applied at t_(k+1)).
     System,
+    /// (b') plant-emu + controller, same-period timing (answered on arrival, applied within the period).
+    SystemSamePeriod,
     /// (c) bare iceoryx2 ping-pong (both schedules).
     Ipc,
     /// (e) plant-emu + controller again, with witness loops and a command subscriber in this process.
@@ -75,7 +78,7 @@ struct Args {
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Parts to run (comma-separated).
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "bare,system,ipc")]
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "bare,system,system-same-period,ipc")]
     parts: Vec<Part>,
     /// Also run cyclictest (Debian rt-tests) with the controller's core, priority and period.
     #[arg(long)]
@@ -225,6 +228,7 @@ fn run(args: Args) -> anyhow::Result<bool> {
     let mut sys_wake_p999 = None;
     let mut sys_plant_wake_p999 = None;
     let mut sys_rt_p99 = None;
+    let mut sys_same_rt_p99 = None;
     let mut ipc_phase_p99 = None;
     let mut ipc_now_p99 = None;
     let mut ct_p999 = None;
@@ -253,87 +257,26 @@ fn run(args: Args) -> anyhow::Result<bool> {
         }
     }
 
-    if args.parts.contains(&Part::System) && !turret_rt::signal::stop_requested() {
-        eprintln!("loop-bench: (b) plant-emu + controller for {d} s");
-        let dir = out.join("system");
-        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        let config_path = dir.join("config.toml");
-        std::fs::write(&config_path, config.to_toml_string())
-            .with_context(|| format!("cannot write {}", config_path.display()))?;
-        let prefix = format!("{}-loop-bench-{}", rt.service_prefix, nonce());
-        match system::run(&config_path, &dir, &prefix, d) {
-            Ok(sys) => {
-                let labels = [
-                    ("wake_latency", "controller wake_latency"),
-                    ("plant_wake_latency", "plant_wake_latency"),
-                    ("round_trip", "round_trip (state sampled -> command published)"),
-                    ("compute_time", "compute_time"),
-                    ("response_time", "response_time (command published - t_k)"),
-                    ("state_age", "state_age (at the controller's poll)"),
-                ];
-                for (key, label) in labels {
-                    let row = match &sys.metrics[key] {
-                        Ok(h) => Row::new("(b) system", label, h),
-                        Err(e) => {
-                            all_ok = false;
-                            Row::missing("(b) system", label, e.clone())
-                        }
-                    };
-                    match key {
-                        "wake_latency" => {
-                            sys_wake_p999 = p999(&row.stat);
-                            sys_wake_p99 = p99(&row.stat);
-                        }
-                        "plant_wake_latency" => sys_plant_wake_p999 = p999(&row.stat),
-                        "round_trip" => sys_rt_p99 = p99(&row.stat),
-                        _ => {}
-                    }
-                    json.insert(format!("system_{key}"), stat_json(&row.stat));
-                    rows.push(row);
-                }
-                let mut counters = serde_json::Map::new();
-                for (name, st, exit) in
-                    [("controller", &sys.controller, sys.controller_exit), ("plant", &sys.plant, sys.plant_exit)]
-                {
-                    if !exit.is_some_and(|e| e.success()) {
-                        all_ok = false;
-                        notes.push(format!("(b) {name} did not exit 0 ({exit:?})"));
-                    }
-                    match st {
-                        Ok(s) => {
-                            let c = |k: &str| s.counters.get(k).copied().unwrap_or(0);
-                            notes.push(format!(
-                                "(b) {name}: {} cycles, exit `{}`, deadline_misses {}, overrun_skips {}, \
-                                 stale_inputs {}, lost_records {}",
-                                s.cycles,
-                                s.exit,
-                                c("deadline_misses"),
-                                c("overrun_skips"),
-                                c("stale_inputs"),
-                                c("lost_records")
-                            ));
-                            rt_failures.extend(s.rt.failures.iter().map(|f| format!("(b) {name}: {f}")));
-                            let mut m = serde_json::Map::new();
-                            m.insert("cycles".into(), s.cycles.into());
-                            m.insert("exit".into(), s.exit.clone().into());
-                            for (k, v) in &s.counters {
-                                m.insert(k.clone(), (*v).into());
-                            }
-                            counters.insert(name.into(), m.into());
-                        }
-                        Err(e) => {
-                            all_ok = false;
-                            notes.push(format!("(b) {name}: no status ({e})"));
-                        }
-                    }
-                }
-                notes.push(format!("(b) run files in {}", sys.dir.display()));
-                json.insert("system_status".into(), counters.into());
+    for (part, timing) in
+        [(Part::System, CommandTiming::NextPeriod), (Part::SystemSamePeriod, CommandTiming::SamePeriod)]
+    {
+        if !args.parts.contains(&part) || turret_rt::signal::stop_requested() {
+            continue;
+        }
+        let mut cfg = config.clone();
+        cfg.rt.timing = timing;
+        let sys = system_part(&cfg, &out, d)?;
+        rows.extend(sys.rows);
+        notes.extend(sys.notes);
+        json.extend(sys.json);
+        rt_failures.extend(sys.rt_failures);
+        all_ok &= sys.ok;
+        match timing {
+            CommandTiming::NextPeriod => {
+                (sys_wake_p99, sys_wake_p999, sys_plant_wake_p999, sys_rt_p99) =
+                    (sys.wake_p99, sys.wake_p999, sys.plant_wake_p999, sys.round_trip_p99);
             }
-            Err(e) => {
-                all_ok = false;
-                rows.push(Row::missing("(b) system", "all", format!("{e:#}")));
-            }
+            CommandTiming::SamePeriod => sys_same_rt_p99 = sys.round_trip_p99,
         }
     }
 
@@ -540,6 +483,12 @@ fn run(args: Args) -> anyhow::Result<bool> {
         None,
     );
     add_ratio(
+        "same-period round_trip p99 / iceoryx2 answer-at-once p99",
+        "same_period_round_trip_p99_vs_ipc_now",
+        ratio(sys_same_rt_p99, ipc_now_p99),
+        Some(2.0),
+    );
+    add_ratio(
         "plant wake p99.9 / bare loop (core of the plant) p99.9",
         "plant_wake_p999",
         ratio(sys_plant_wake_p999, bare_plant_p999),
@@ -604,6 +553,121 @@ fn run(args: Args) -> anyhow::Result<bool> {
         return Ok(false);
     }
     Ok(all_ok)
+}
+
+/// What one system part (b) hands to the table, the notes and loop-bench.json, and the figures of the ratios.
+#[derive(Debug, Default)]
+struct SystemPart {
+    rows: Vec<Row>,
+    notes: Vec<String>,
+    json: serde_json::Map<String, serde_json::Value>,
+    rt_failures: Vec<String>,
+    ok: bool,
+    wake_p99: Option<u64>,
+    wake_p999: Option<u64>,
+    plant_wake_p999: Option<u64>,
+    round_trip_p99: Option<u64>,
+}
+
+/// (b) plant-emu + controller for `d` s under `config` (its `rt.timing` names the part), in `out/system` or
+/// `out/system-same-period`.
+fn system_part(config: &Config, out: &std::path::Path, d: u64) -> anyhow::Result<SystemPart> {
+    let same = config.rt.timing == CommandTiming::SamePeriod;
+    let (part, sub, json_prefix) = if same {
+        ("(b') same-period", "system-same-period", "system_same_period")
+    } else {
+        ("(b) system", "system", "system")
+    };
+    eprintln!("loop-bench: {part}: plant-emu + controller ({} timing) for {d} s", config.rt.timing_name());
+    let mut r = SystemPart { ok: true, ..Default::default() };
+    let dir = out.join(sub);
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let config_path = dir.join("config.toml");
+    std::fs::write(&config_path, config.to_toml_string())
+        .with_context(|| format!("cannot write {}", config_path.display()))?;
+    let prefix = format!("{}-loop-bench-{}", config.rt.service_prefix, nonce());
+    let sys = match system::run(&config_path, &dir, &prefix, d) {
+        Ok(sys) => sys,
+        Err(e) => {
+            r.ok = false;
+            r.rows.push(Row::missing(part, "all", format!("{e:#}")));
+            return Ok(r);
+        }
+    };
+    let round_trip = if same {
+        "round_trip (state sampled -> command received at the plant)"
+    } else {
+        "round_trip (state sampled -> command published)"
+    };
+    let labels = [
+        ("wake_latency", "controller wake_latency"),
+        ("plant_wake_latency", "plant_wake_latency"),
+        ("round_trip", round_trip),
+        ("compute_time", "compute_time"),
+        ("response_time", "response_time (command published - t_k)"),
+        (
+            "state_age",
+            if same { "state_age (at the controller's take)" } else { "state_age (at the controller's poll)" },
+        ),
+    ];
+    for (key, label) in labels {
+        let row = match &sys.metrics[key] {
+            Ok(h) => Row::new(part, label, h),
+            Err(e) => {
+                r.ok = false;
+                Row::missing(part, label, e.clone())
+            }
+        };
+        let stat = row.stat.as_ref().ok();
+        match key {
+            "wake_latency" => (r.wake_p999, r.wake_p99) = (stat.map(|s| s.p999_ns), stat.map(|s| s.p99_ns)),
+            "plant_wake_latency" => r.plant_wake_p999 = stat.map(|s| s.p999_ns),
+            "round_trip" => r.round_trip_p99 = stat.map(|s| s.p99_ns),
+            _ => {}
+        }
+        r.json.insert(format!("{json_prefix}_{key}"), stat_json(&row.stat));
+        r.rows.push(row);
+    }
+    let mut counters = serde_json::Map::new();
+    for (name, st, exit) in
+        [("controller", &sys.controller, sys.controller_exit), ("plant", &sys.plant, sys.plant_exit)]
+    {
+        if !exit.is_some_and(|e| e.success()) {
+            r.ok = false;
+            r.notes.push(format!("{part} {name} did not exit 0 ({exit:?})"));
+        }
+        match st {
+            Ok(s) => {
+                let c = |k: &str| s.counters.get(k).copied().unwrap_or(0);
+                r.notes.push(format!(
+                    "{part} {name}: {} cycles, exit `{}`, deadline_misses {}, overrun_skips {}, stale_inputs {}, \
+                     lost_records {}, peer_losses {}",
+                    s.cycles,
+                    s.exit,
+                    c("deadline_misses"),
+                    c("overrun_skips"),
+                    c("stale_inputs"),
+                    c("lost_records"),
+                    c("peer_losses")
+                ));
+                r.rt_failures.extend(s.rt.failures.iter().map(|f| format!("{part} {name}: {f}")));
+                let mut m = serde_json::Map::new();
+                m.insert("cycles".into(), s.cycles.into());
+                m.insert("exit".into(), s.exit.clone().into());
+                for (k, v) in &s.counters {
+                    m.insert(k.clone(), (*v).into());
+                }
+                counters.insert(name.into(), m.into());
+            }
+            Err(e) => {
+                r.ok = false;
+                r.notes.push(format!("{part} {name}: no status ({e})"));
+            }
+        }
+    }
+    r.notes.push(format!("{part} run files in {}", sys.dir.display()));
+    r.json.insert(format!("{json_prefix}_status"), counters.into());
+    Ok(r)
 }
 
 fn stat_json(s: &Result<Stat, String>) -> serde_json::Value {
