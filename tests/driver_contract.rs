@@ -299,3 +299,37 @@ fn a_killed_python_driver_is_seen_dead_by_its_life_lock() {
         .collect();
     assert!(left.is_empty(), "the controller, last out, removes the life segment: {left:?}");
 }
+
+/// Contract version 2: the timing is a service attribute, so a pair cannot run two timings. plant-emu
+/// (next-period) opens the services first; a controller configured for same-period timing is then refused
+/// before its first cycle, exit 2, naming `turret.timing` and both values. (Should the controller win the race
+/// and create the services, the plant is the one refused, with the same message.)
+#[test]
+fn a_controller_of_the_other_timing_is_refused_naming_the_attribute() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("dc-timing");
+    let prefix = unique_prefix("dc-timing");
+    let mut plant_args = RtArgs::new(&tmp.subdir("plant"), &prefix);
+    plant_args.duration_s = Some(20.0);
+    let mut plant = spawn_plant("plant-emu", &plant_args);
+    let cfg = tmp.write_config("same.toml", "[rt]\ntiming = \"same-period\"\n");
+    let mut ctrl_args = RtArgs::new(&tmp.subdir("controller"), &prefix);
+    ctrl_args.config = Some(cfg);
+    ctrl_args.extra = vec!["--connect-timeout-s".into(), "3".into()];
+    std::thread::sleep(Duration::from_millis(500));
+    let mut ctrl = spawn_controller("controller", &ctrl_args);
+    let refused = |msg: &str| {
+        msg.contains("attribute `turret.timing`") && msg.contains("same-period") && msg.contains("next-period")
+    };
+    let code = ctrl.wait_or_kill(Duration::from_secs(15)).code();
+    let (who, msg) = if code == Some(2) {
+        ("controller", ctrl.stderr())
+    } else {
+        plant.expect_exit(Duration::from_secs(10), 2);
+        ("plant-emu", plant.stderr())
+    };
+    assert!(refused(&msg), "{who}: {msg}");
+    assert!(msg.contains(&prefix), "{who} names the service: {msg}");
+    plant.signal(nix::sys::signal::Signal::SIGTERM);
+    plant.wait_or_kill(Duration::from_secs(10));
+}

@@ -94,6 +94,7 @@ fn expected_meta() -> Vec<String> {
         format!("# layout {}", ipc_types::LAYOUT_VERSION),
         format!("# state {}", StateSample::TYPE_NAME),
         format!("# command {}", CommandSample::TYPE_NAME),
+        format!("# timing {}", ipc_types::TIMING_NEXT_PERIOD),
     ]
 }
 
@@ -103,8 +104,9 @@ fn c_header_offsets_and_sizes_equal_the_rust_layout() {
     let mut src =
         String::from("#include <stdio.h>\n#include <stddef.h>\n#include \"turret_contract.h\"\nint main(void) {\n");
     src.push_str(
-        "printf(\"# contract %d\\n# layout %d\\n# state %s\\n# command %s\\n\", TURRET_CONTRACT_VERSION, \
-         TURRET_LAYOUT_VERSION, TURRET_STATE_TYPE_NAME, TURRET_COMMAND_TYPE_NAME);\n",
+        "printf(\"# contract %d\\n# layout %d\\n# state %s\\n# command %s\\n# timing %s\\n\", \
+         TURRET_CONTRACT_VERSION, TURRET_LAYOUT_VERSION, TURRET_STATE_TYPE_NAME, TURRET_COMMAND_TYPE_NAME, \
+         TURRET_TIMING_NEXT_PERIOD);\n",
     );
     for (tag, c_struct, fields) in
         [("state", "TurretStateSample", StateSample::FIELDS), ("command", "TurretCommandSample", CommandSample::FIELDS)]
@@ -142,6 +144,7 @@ print("# contract %d" % t.CONTRACT_VERSION)
 print("# layout %d" % t.LAYOUT_VERSION)
 print("# state %s" % t.StateSample.type_name())
 print("# command %s" % t.CommandSample.type_name())
+print("# timing %s" % t.TIMING)
 for tag, cls in (("state", t.StateSample), ("command", t.CommandSample)):
     for name, _ in cls._fields_:
         f = getattr(cls, name)

@@ -15,7 +15,10 @@
 
 #include <stdint.h>
 
-#define TURRET_CONTRACT_VERSION 1
+#define TURRET_CONTRACT_VERSION 2
+/* Service attribute turret.timing (contract version 2): the timing the driver implements. */
+#define TURRET_TIMING_NEXT_PERIOD "next-period"
+#define TURRET_TIMING_SAME_PERIOD "same-period"
 #define TURRET_LAYOUT_VERSION 1
 #define TURRET_STATE_TYPE_NAME "turret::StateSample.v1"
 #define TURRET_COMMAND_TYPE_NAME "turret::CommandSample.v1"

@@ -22,7 +22,9 @@ import time
 
 import iceoryx2 as iox2
 
-CONTRACT_VERSION = 1
+CONTRACT_VERSION = 2
+# The timing this kit implements (docs/driver-contract.md): the command answering state k latched at t_(k+1).
+TIMING = "next-period"
 LAYOUT_VERSION = 1
 UNITS = "angles rad, rates rad/s, accelerations rad/s^2, voltages V, t_s s, *_ns ns CLOCK_MONOTONIC"
 
@@ -97,12 +99,13 @@ QOS = {
 SUBSCRIBER_BUFFER = 2
 
 
-def attributes(type_name, period_ns):
+def attributes(type_name, period_ns, timing=TIMING):
     """The service attributes of the contract (ipc_types::attributes)."""
     return [
         ("turret.contract_version", str(CONTRACT_VERSION)),
         ("turret.payload", type_name),
         ("turret.period_ns", str(int(period_ns))),
+        ("turret.timing", timing),
         ("turret.units", UNITS),
     ]
 

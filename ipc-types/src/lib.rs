@@ -33,7 +33,12 @@ mod receive;
 pub use receive::{Drained, drain_newest};
 /// Version of the driver contract (docs/driver-contract.md): the meaning of fields, flags and timing. A driver
 /// written against another contract version is refused at open (service attribute `turret.contract_version`).
-pub const CONTRACT_VERSION: u32 = 1;
+pub const CONTRACT_VERSION: u32 = 2;
+/// The timing a service runs (service attribute `turret.timing`, contract version 2): the command answering
+/// state k is latched at t_(k+1).
+pub const TIMING_NEXT_PERIOD: &str = "next-period";
+/// `turret.timing` of a same-period run: the command answering state k is awaited and applied within period k.
+pub const TIMING_SAME_PERIOD: &str = "same-period";
 /// Version of the payload layout (field order, types, offsets). It is part of both payload type names, so
 /// iceoryx2 itself refuses a peer built with another layout; `layout::tests` pins every offset to it.
 pub const LAYOUT_VERSION: u32 = 1;
@@ -204,12 +209,14 @@ pub const QOS: Qos = Qos {
 };
 
 /// The service attributes every turret service carries (`iox2 service details <name>` shows them):
-/// contract version, payload layout, period and units. A service lacking one, or with another value, is refused.
-pub fn attributes(type_name: &str, period_ns: u64) -> [(&'static str, String); 4] {
+/// contract version, payload layout, period, timing and units. A service lacking one, or with another value, is
+/// refused: a version-1 driver (no `turret.timing`, version `1`) is refused naming `turret.contract_version`.
+pub fn attributes(type_name: &str, period_ns: u64, timing: &str) -> [(&'static str, String); 5] {
     [
         ("turret.contract_version", CONTRACT_VERSION.to_string()),
         ("turret.payload", type_name.to_string()),
         ("turret.period_ns", period_ns.to_string()),
+        ("turret.timing", timing.to_string()),
         ("turret.units", UNITS.to_string()),
     ]
 }
@@ -400,6 +407,7 @@ fn verify_static<T: Payload>(
     service: &str,
     found: &iceoryx2::service::static_config::StaticConfig,
     period_ns: u64,
+    timing: &str,
 ) -> Result<(), IpcError> {
     let MessagingPattern::PublishSubscribe(ps) = found.messaging_pattern() else {
         return Err(foreign(
@@ -430,11 +438,17 @@ fn verify_static<T: Payload>(
         ));
     }
     verify_qos(service, ps)?;
-    verify_attributes(service, found.attributes(), T::TYPE_NAME, period_ns)
+    verify_attributes(service, found.attributes(), T::TYPE_NAME, period_ns, timing)
 }
 
-fn verify_attributes(service: &str, found: &AttributeSet, type_name: &str, period_ns: u64) -> Result<(), IpcError> {
-    for (key, want) in attributes(type_name, period_ns) {
+fn verify_attributes(
+    service: &str,
+    found: &AttributeSet,
+    type_name: &str,
+    period_ns: u64,
+    timing: &str,
+) -> Result<(), IpcError> {
+    for (key, want) in attributes(type_name, period_ns, timing) {
         let values: Vec<String> =
             found.iter().filter(|a| a.key().as_bytes() == key.as_bytes()).map(|a| a.value().to_string()).collect();
         if values != [want.clone()] {
@@ -452,6 +466,7 @@ fn explain_refusal<T: Payload>(
     service_name: &ServiceName,
     name: &str,
     period_ns: u64,
+    timing: &str,
 ) -> Option<IpcError> {
     let details = <Svc as iceoryx2::service::Service>::details(
         service_name,
@@ -459,7 +474,7 @@ fn explain_refusal<T: Payload>(
         iceoryx2::service::messaging_pattern::MessagingPattern::PublishSubscribe,
     )
     .ok()??;
-    verify_static::<T>(name, &details.static_details, period_ns).err()
+    verify_static::<T>(name, &details.static_details, period_ns, timing).err()
 }
 
 /// The service name and the verifier requiring each of `attributes` (key, value), for opening a turret
@@ -489,7 +504,18 @@ pub fn open_service<T: Payload>(
     name: &str,
     period_ns: u64,
 ) -> Result<PubSubFactory<Svc, T, ()>, IpcError> {
-    let (service_name, verifier) = name_and_verifier(name, &attributes(T::TYPE_NAME, period_ns))?;
+    open_service_timed(node, name, period_ns, TIMING_NEXT_PERIOD)
+}
+
+/// [`open_service`] for a run of `timing` ([`TIMING_NEXT_PERIOD`] or [`TIMING_SAME_PERIOD`]): a service of the
+/// other timing is refused naming `turret.timing`, so the two sides of a pair never run different timings.
+pub fn open_service_timed<T: Payload>(
+    node: &Node<Svc>,
+    name: &str,
+    period_ns: u64,
+    timing: &str,
+) -> Result<PubSubFactory<Svc, T, ()>, IpcError> {
+    let (service_name, verifier) = name_and_verifier(name, &attributes(T::TYPE_NAME, period_ns, timing))?;
     let opened = node
         .service_builder(&service_name)
         .publish_subscribe::<T>()
@@ -504,14 +530,14 @@ pub fn open_service<T: Payload>(
     let service = match opened {
         Ok(s) => s,
         Err(e) => {
-            return Err(explain_refusal::<T>(node, &service_name, name, period_ns)
+            return Err(explain_refusal::<T>(node, &service_name, name, period_ns, timing)
                 .unwrap_or_else(|| IpcError::Service { service: name.to_string(), reason: format!("{e:?}") }));
         }
     };
     // iceoryx2 opens a service whose limits are at least those requested: 2 publishers satisfy a request for
     // 1. The contract needs them equal.
     verify_qos(name, service.static_config())?;
-    verify_attributes(name, service.attributes(), T::TYPE_NAME, period_ns)?;
+    verify_attributes(name, service.attributes(), T::TYPE_NAME, period_ns, timing)?;
     Ok(service)
 }
 
@@ -610,6 +636,51 @@ mod tests {
         let msg = err.to_string();
         assert!(matches!(err, IpcError::Foreign { .. }), "{err:?}");
         assert!(msg.contains(&name) && msg.contains("attribute `turret.contract_version`"), "{msg}");
+    }
+
+    #[test]
+    fn another_timing_is_refused_naming_the_attribute() {
+        let name = state_service_name(&foreign_prefix("timing"));
+        let node = create_node("ipc_types_timing").unwrap();
+        let _ours = open_service_timed::<StateSample>(&node, &name, PERIOD, TIMING_NEXT_PERIOD).unwrap();
+        let err = open_service_timed::<StateSample>(&node, &name, PERIOD, TIMING_SAME_PERIOD).unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("attribute `turret.timing`") && msg.contains("same-period"), "{msg}");
+        assert_eq!(err.exit_code(), 2);
+    }
+
+    #[test]
+    fn a_version_1_driver_is_refused_naming_the_contract_version() {
+        // A version-1 driver's attributes: its version and no `turret.timing`.
+        let name = state_service_name(&foreign_prefix("v1"));
+        let node = create_node("ipc_types_v1").unwrap();
+        let v1: Vec<(&'static str, String)> = attributes(StateSample::TYPE_NAME, PERIOD, TIMING_NEXT_PERIOD)
+            .into_iter()
+            .filter(|(k, _)| *k != "turret.timing")
+            .map(|(k, v)| if k == "turret.contract_version" { (k, "1".to_string()) } else { (k, v) })
+            .collect();
+        let (sn, _) = name_and_verifier(&name, &v1).unwrap();
+        let mut spec = iceoryx2::service::attribute::AttributeSpecifier::new();
+        for (k, v) in &v1 {
+            spec = spec
+                .define(&AttributeKey::try_from(*k).unwrap(), &AttributeValue::try_from(v.as_str()).unwrap())
+                .unwrap();
+        }
+        let _driver = node
+            .service_builder(&sn)
+            .publish_subscribe::<StateSample>()
+            .max_publishers(1)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .subscriber_max_borrowed_samples(SUBSCRIBER_BUFFER)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create_with_attributes(&spec)
+            .unwrap();
+        let err = open_service::<StateSample>(&node, &name, PERIOD).unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("attribute `turret.contract_version`") && msg.contains("`2`"), "{msg}");
     }
 
     #[test]

@@ -293,10 +293,10 @@ impl<P: Payload, S: Payload> Ports<P, S> {
         if failed > 0 {
             eprintln!("{}: could not clean the resources of {failed} dead iceoryx2 node(s)", id.name);
         }
-        let pub_service = ipc_types::open_service::<P>(&node, &pub_name, rt.period_ns)
+        let pub_service = ipc_types::open_service_timed::<P>(&node, &pub_name, rt.period_ns, rt.timing_name())
             .map_err(|e| fail(e.exit_code(), e.to_string()))?;
         let publisher = ipc_types::create_publisher(&pub_service, &pub_name).map_err(|e| fail(1, e.to_string()))?;
-        let sub_service = ipc_types::open_service::<S>(&node, &sub_name, rt.period_ns)
+        let sub_service = ipc_types::open_service_timed::<S>(&node, &sub_name, rt.period_ns, rt.timing_name())
             .map(Arc::new)
             .map_err(|e| fail(e.exit_code(), e.to_string()))?;
         let subscriber = ipc_types::create_subscriber(&sub_service, &sub_name).map_err(|e| fail(1, e.to_string()))?;
