@@ -1,5 +1,5 @@
-//! Drivers in place of plant-emu (docs/driver-contract.md): `turret driver-check` passes plant-emu and the
-//! Python example driver, fails a deliberately broken driver on exactly the clause it breaks, and a service
+//! Drivers in place of plant-emu (docs/driver-contract.md): `turret driver-check` passes plant-emu (in both
+//! timings) and the Python example driver, fails a deliberately broken driver on exactly the clause it breaks, and a service
 //! pre-created by a foreign process with other QoS is refused by plant-emu and by the Python kit.
 
 use std::path::{Path, PathBuf};
@@ -79,6 +79,30 @@ fn driver_check_passes_plant_emu() {
     assert_all_pass("plant-emu", &r);
     assert_life_lock_held(&r, "plant-emu");
     // END_OF_RUN: plant-emu stops by itself.
+    plant.expect_exit(Duration::from_secs(5), 0);
+}
+
+/// The same under same-period timing (`rt.timing = "same-period"` for both): driver-check answers each state
+/// on arrival and judges the command applied within the period of its state, the safe state one tick earlier.
+#[test]
+fn driver_check_passes_plant_emu_in_same_period_timing() {
+    let _rt = rt_lock();
+    let tmp = TempDir::new("dc-plant-emu-same");
+    let prefix = unique_prefix("dc-plant-emu-same");
+    let cfg = tmp.write_config("same.toml", "[rt]\ntiming = \"same-period\"\n");
+    let mut args = RtArgs::new(&tmp.subdir("plant"), &prefix);
+    args.config = Some(cfg.clone());
+    args.extra = vec!["--max-duration-s".into(), "30".into()];
+    let mut plant = spawn_plant("plant-emu", &args);
+    let mut cmd = Command::new(turret_bin());
+    cmd.args(["driver-check", "--prefix", &prefix, "--connect-timeout-s", "20", "--config"]).arg(&cfg);
+    let r = run_to_end("check-same", cmd, tmp.path(), Duration::from_secs(60));
+    assert_eq!(r.code(), Some(0), "{}\n{}", r.stdout, r.stderr);
+    assert!(r.stdout.lines().any(|l| l.starts_with("PASS command applied within its period: ")), "{}", r.stdout);
+    let clause_lines: Vec<&str> =
+        r.stdout.lines().filter(|l| l.starts_with("PASS ") || l.starts_with("FAIL ")).collect();
+    assert_eq!(clause_lines.len(), CLAUSES.len(), "{}", r.stdout);
+    assert!(clause_lines.iter().all(|l| l.starts_with("PASS ")), "{}", r.stdout);
     plant.expect_exit(Duration::from_secs(5), 0);
 }
 

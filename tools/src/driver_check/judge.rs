@@ -99,6 +99,8 @@ pub struct Recorded {
     pub commands: Vec<SentCommand>,
     pub period_ns: u64,
     pub end_sent_ns: Option<u64>,
+    /// Same-period timing: the command's deadline after t_k, ns (None: next-period timing).
+    pub same_period_deadline_ns: Option<u64>,
 }
 
 #[derive(Debug, Clone)]
@@ -148,126 +150,12 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
         rec.states.iter().filter(|x| x.s.t_sample_ns <= end_ns.saturating_add(2 * t)).collect();
     let mut out = Vec::new();
 
-    // 1. Frozen until the first command.
-    {
-        let before: Vec<&&SeenState> =
-            session.iter().filter(|x| first_cmd.is_none_or(|c| x.t_recv_ns < c.c.t_publish_ns)).collect();
-        let bad: Vec<String> = before
-            .iter()
-            .filter(|x| x.s.flags & state_flags::FROZEN == 0 || x.s.step != 0 || x.s.t_s != 0.0)
-            .take(SHOW)
-            .map(|x| format!("seq {} flags {:#x} step {} t_s {}", x.s.seq, x.s.flags, x.s.step, x.s.t_s))
-            .collect();
-        let running = session.iter().find(|x| x.s.flags & state_flags::FROZEN == 0);
-        let pass = bad.is_empty() && running.is_some();
-        let ev = if !bad.is_empty() {
-            format!("states before the first command not frozen at step 0: {}", bad.join("; "))
-        } else if let Some(r) = running {
-            format!(
-                "{} states before the first command, all FROZEN at step 0; running from seq {} (step {})",
-                before.len(),
-                r.s.seq,
-                r.s.step
-            )
-        } else {
-            "the driver never left FROZEN after the first command".to_string()
-        };
-        out.push(clause("frozen until the first command", pass, ev));
-    }
+    out.push(frozen_clause(&session, first_cmd));
 
-    // 2. One state per tick with seq + 1 (a jump is a driver stall only if its stamps moved as far).
-    let mut dup_or_bad: BTreeSet<u64> = BTreeSet::new();
-    {
-        let mut bad = Vec::new();
-        let mut excused = 0;
-        for w in session.windows(2) {
-            let (a, b) = (&w[0].s, &w[1].s);
-            if b.seq == a.seq + 1 {
-                continue;
-            }
-            if b.seq > a.seq + 1 {
-                // A stalled driver skips the ticks it missed (count-and-skip) and publishes the current one: the
-                // jump is legitimate when its tick has begun by the time it was sampled. Our own stall can also
-                // overflow the 2-sample buffer.
-                let on_grid = b.t_sample_ns >= b.seq.saturating_mul(t);
-                let lost_by_us = w[1].our_late_ns > t;
-                if on_grid || lost_by_us {
-                    excused += 1;
-                    continue;
-                }
-            }
-            dup_or_bad.insert(a.seq);
-            dup_or_bad.insert(b.seq);
-            if bad.len() < SHOW {
-                bad.push(format!(
-                    "our cycle {}: seq {} -> {} with stamps {} ns apart",
-                    w[1].cycle,
-                    a.seq,
-                    b.seq,
-                    b.t_sample_ns as i128 - a.t_sample_ns as i128
-                ));
-            }
-        }
-        let (lo, hi) = (session.first().map_or(0, |x| x.s.seq), session.last().map_or(0, |x| x.s.seq));
-        let ev = if bad.is_empty() {
-            format!(
-                "{} states, seq {lo}..{hi}, each the previous + 1 ({excused} jumps across a stall, to a tick already begun)",
-                session.len()
-            )
-        } else {
-            format!("{} bad steps, e.g. {}", dup_or_bad.len() / 2, bad.join("; "))
-        };
-        out.push(clause("one state per tick, seq + 1", bad.is_empty(), ev));
-    }
+    let (seq, dup_or_bad) = seq_clause(&session, t);
+    out.push(seq);
 
-    // 3. Stamps monotonic and on the grid: sampled at or after t_seq, and (median) within its period.
-    {
-        let mut bad = Vec::new();
-        let mut lags: Vec<u64> = Vec::new();
-        for w in session.windows(2) {
-            if w[1].s.t_sample_ns <= w[0].s.t_sample_ns && bad.len() < SHOW {
-                bad.push(format!(
-                    "seq {} stamped {} ns, not after seq {} ({} ns)",
-                    w[1].s.seq, w[1].s.t_sample_ns, w[0].s.seq, w[0].s.t_sample_ns
-                ));
-            }
-        }
-        for x in &session {
-            let tick = x.s.seq.saturating_mul(t);
-            if x.s.flags & state_flags::LOCKSTEP != 0 && bad.len() < SHOW {
-                bad.push(format!("seq {} flagged LOCKSTEP in a clocked check", x.s.seq));
-            }
-            if x.s.t_sample_ns < tick {
-                if bad.len() < SHOW {
-                    bad.push(format!(
-                        "seq {} stamped {} ns, before its tick t_seq = {} ns",
-                        x.s.seq, x.s.t_sample_ns, tick
-                    ));
-                }
-            } else {
-                lags.push(x.s.t_sample_ns - tick);
-            }
-        }
-        lags.sort_unstable();
-        let pct = |q: f64| {
-            lags.get(((lags.len() as f64 * q) as usize).min(lags.len().saturating_sub(1))).copied().unwrap_or(0)
-        };
-        let median = pct(0.5);
-        if !lags.is_empty() && median >= t {
-            bad.push(format!("median t_sample - t_seq = {median} ns >= one period: seq is not the grid index"));
-        }
-        let ev = if bad.is_empty() {
-            format!(
-                "strictly increasing; t_sample - t_seq: p50 {:.1} us, p99 {:.1} us, max {:.1} us",
-                median as f64 / 1e3,
-                pct(0.99) as f64 / 1e3,
-                lags.last().copied().unwrap_or(0) as f64 / 1e3
-            )
-        } else {
-            bad.join("; ")
-        };
-        out.push(clause("stamps monotonic, on the grid", bad.is_empty(), ev));
-    }
+    out.push(stamps_clause(&session, t));
 
     // The latch model.
     let by_answer: BTreeMap<u64, &SentCommand> = rec.commands.iter().map(|c| (c.c.answers_seq, c)).collect();
@@ -276,15 +164,16 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
         *count.entry(x.s.seq).or_default() += 1;
     }
     let state_of: BTreeMap<u64, &SeenState> = session.iter().map(|x| (x.s.seq, *x)).collect();
-    let on_time = |c: &SentCommand| c.c.t_publish_ns < (c.c.answers_seq + 1).saturating_mul(t);
+    // Next-period: the command answering j is latched at tick j + 1, reported applied in state j + 2.
+    // Same-period: applied within period j (from its arrival, before t_j + the deadline), reported in state j + 1.
+    let report_lag: u64 = if rec.same_period_deadline_ns.is_some() { 1 } else { 2 };
+    let due_at = |j: u64| match rec.same_period_deadline_ns {
+        Some(d) => j.saturating_mul(t).saturating_add(d),
+        None => (j + 1).saturating_mul(t),
+    };
+    let on_time = |c: &SentCommand| c.c.t_publish_ns < due_at(c.c.answers_seq);
     let finite = |c: &SentCommand| c.c.u_v.iter().all(|v| v.is_finite());
 
-    #[derive(Default)]
-    struct Tally {
-        evaluated: usize,
-        bad: Vec<String>,
-        failures: usize,
-    }
     let (mut latched, mut held, mut hostile) = (Tally::default(), Tally::default(), Tally::default());
     let mut skipped = 0usize;
     // A driver reads its commands after it published its state, so a read can come after a command it was not
@@ -307,12 +196,13 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
     let mut hold_known = true;
     let first_running = session.iter().find(|x| x.s.flags & state_flags::FROZEN == 0).map(|x| x.s.seq);
     let last = state_of.keys().next_back().copied().unwrap_or(0);
-    for m in first_running.map_or(1, |f| f.max(2))..=last {
+    for m in first_running.map_or(1, |f| f.max(report_lag))..=last {
         if first_running.is_none() {
             break;
         }
-        // The command answering m - 2 is what the driver latches at tick m - 1 and reports applied in state m.
-        let j = m - 2;
+        // The command answering m - 2 is what the driver latches at tick m - 1 and reports applied in state m
+        // (same-period: the one answering m - 1, applied within period m - 1).
+        let j = m - report_lag;
         let cmd = by_answer
             .get(&j)
             .copied()
@@ -359,7 +249,10 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
             skipped += 1;
             continue;
         }
-        if category == 'l'
+        // Overtaking needs a read after the next command was out: next-period only (a same-period driver waits
+        // for its own state's answer).
+        if report_lag == 2
+            && category == 'l'
             && got != hold_u
             && (got == hold_before || !known_before)
             && got.iter().all(|v| v.is_finite())
@@ -398,6 +291,32 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
             }
         }
     }
+    out.extend(latch_verdicts(plan, report_lag, &latched, &held, &hostile, skipped, overtaken));
+    out.push(safe_clause(plan, rec, &session, t, report_lag, &count, &state_of, &dup_or_bad, &on_time, &finite));
+
+    out.push(end_clause(plan, rec, t));
+    out
+}
+
+/// How many states of one kind the latch model judged, and the wrong ones.
+#[derive(Default)]
+struct Tally {
+    evaluated: usize,
+    bad: Vec<String>,
+    failures: usize,
+}
+
+/// The latch model's three clauses from its tallies: the command latched (same-period: applied within its
+/// period), the previous command held, NaN/Inf rejected.
+fn latch_verdicts(
+    plan: &Plan,
+    report_lag: u64,
+    latched: &Tally,
+    held: &Tally,
+    hostile: &Tally,
+    skipped: usize,
+    overtaken: usize,
+) -> Vec<Clause> {
     let verdict = |name: &'static str, t: &Tally, min: usize, what: &str| -> Clause {
         if t.failures > 0 {
             clause(name, false, format!("{} of {} states wrong, e.g. {}", t.failures, t.evaluated, t.bad.join("; ")))
@@ -411,8 +330,15 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
             clause(name, true, format!("{} states {what} ({skipped} ambiguous ones left out)", t.evaluated))
         }
     };
-    let mut latch_clause =
-        verdict("command latched at the next tick", &latched, 100, "applied exactly the command answering seq - 2");
+    let mut latch_clause = match report_lag {
+        1 => verdict(
+            "command applied within its period",
+            latched,
+            100,
+            "applied exactly the command answering seq - 1, sent before its deadline",
+        ),
+        _ => verdict("command latched at the next tick", latched, 100, "applied exactly the command answering seq - 2"),
+    };
     if latch_clause.pass && overtaken > 0 {
         if overtaken * 10 > latched.evaluated {
             latch_clause = clause(
@@ -420,7 +346,7 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
                 false,
                 format!(
                     "{overtaken} commands not latched because the driver read them only after the next one was out, \
-                     against {} latched: it reads its commands too late",
+                 against {} latched: it reads its commands too late",
                     latched.evaluated
                 ),
             );
@@ -430,146 +356,280 @@ pub fn judge(plan: &Plan, rec: &Recorded) -> Vec<Clause> {
             ));
         }
     }
-    out.push(latch_clause);
+    let mut out = vec![latch_clause];
     let need_held = if plan.watchdog > 1 { 1 } else { 0 };
     out.push(verdict(
         "previous command held when one is missing",
-        &held,
+        held,
         need_held,
         "without a command held the previous one",
     ));
     out.push(verdict(
         "NaN/Inf commands rejected",
-        &hostile,
+        hostile,
         2,
         "after a NaN or Inf command applied finite, held voltages",
     ));
+    out
+}
 
-    // 7. Safe state after the watchdog window. The driver counts its ticks without an on-time command from the
-    // last command it latched, which need not be the last one we sent before the silence: a command published
-    // after its latch tick (a late cycle of ours, or a state the driver published so late that we answered it a
-    // period late) is, by the contract, a missing command to the driver and starts the count earlier. So the
-    // window starts at the newest on-time, finite command before the silence that the driver latched, as its
-    // state two ticks on reports (applied_u_v; where that state is unseen, the command is taken as latched).
-    // The first SAFE_APPLIED state is then due at seq q + 2 + W, q the seq it answered: the driver latches at
-    // q + 1 and its W-th tick without a command is q + 1 + W. A driver that counts only the ticks it ran (not
-    // the ones it skipped in a stall, as plant-emu) flags it that many seqs later, never earlier.
-    {
-        let latched_before = rec
-            .commands
-            .iter()
-            .rev()
-            .filter(|c| c.c.cycle < plan.silence_start && c.action == Action::Normal && on_time(c) && finite(c))
-            .take(plan.watchdog.max(1) as usize)
-            .find(|c| {
-                let shown = c.c.answers_seq + 2;
-                let clean = count.get(&shown) == Some(&1) && !dup_or_bad.contains(&shown);
-                state_of.get(&shown).filter(|_| clean).is_none_or(|x| x.s.applied_u_v == c.c.u_v)
-            });
-        let last_sent = rec.commands.iter().rfind(|c| c.c.cycle < plan.silence_start && c.action == Action::Normal);
-        let ev_pass = match latched_before {
-            None => (false, "no command reached the driver on time before the silence".to_string()),
-            Some(lb) => {
-                let q = lb.c.answers_seq;
-                let due = q + 2 + plan.watchdog;
-                let last_p = last_sent.map_or(q, |c| c.c.answers_seq);
-                let safe_u = if plan.safe_zero { [0.0; 2] } else { lb.c.u_v };
-                let first_safe =
-                    session.iter().position(|x| x.s.seq > q + 1 && x.s.flags & state_flags::SAFE_APPLIED != 0);
-                // The safe episode of the silence: from its first SAFE_APPLIED state to the first one without.
-                let episode: Vec<&SeenState> = first_safe.map_or(Vec::new(), |i| {
-                    session[i..].iter().take_while(|x| x.s.flags & state_flags::SAFE_APPLIED != 0).copied().collect()
-                });
-                // Ticks the driver may leave out of its count between its last latch and the safe state.
-                let skipped_ticks: u64 = first_safe.map_or(0, |i| excused_ticks(&session, q, session[i].s.seq, t));
-                let window = if skipped_ticks > 0 {
-                    format!(
-                        "seq {due}..={} ({skipped_ticks} ticks the driver skipped or woke late for)",
-                        due + skipped_ticks
-                    )
-                } else {
-                    format!("seq {due}")
-                };
-                let basis = format!(
-                    "the last command latched before the silence answered seq {q} (our cycle {}){}, \
-                     plant.watchdog_periods = {}",
-                    lb.c.cycle,
-                    if last_p != q {
-                        format!(
-                            "; the later ones, up to the one answering seq {last_p}, were not latched (published after their latch tick, or read by the driver after the next one)"
-                        )
-                    } else {
-                        String::new()
-                    },
-                    plan.watchdog
-                );
-                let wrong = episode.iter().find(|x| x.s.applied_u_v != safe_u);
-                match episode.first() {
-                    None => (
-                        false,
-                        format!("no state flagged SAFE_APPLIED after the silence; expected from {window}: {basis}"),
-                    ),
-                    Some(f) if f.s.seq < due || f.s.seq > due + skipped_ticks => {
-                        (false, format!("first SAFE_APPLIED state is seq {}, expected {window}: {basis}", f.s.seq))
-                    }
-                    Some(_) if wrong.is_some() => {
-                        let w = wrong.unwrap();
-                        (
-                            false,
-                            format!(
-                                "seq {} is flagged SAFE_APPLIED but applied {} (plant.safe_command wants {})",
-                                w.s.seq,
-                                v2(w.s.applied_u_v),
-                                v2(safe_u)
-                            ),
-                        )
-                    }
-                    Some(f) => (
-                        true,
-                        format!(
-                            "seq {} onwards SAFE_APPLIED with {} applied ({} states), as due: {basis}",
-                            f.s.seq,
-                            v2(safe_u),
-                            episode.len()
-                        ),
-                    ),
-                }
-            }
-        };
-        out.push(clause("safe state after the watchdog window", ev_pass.0, ev_pass.1));
-    }
+/// Frozen until the first command (clause 1).
+fn frozen_clause(session: &[&SeenState], first_cmd: Option<&SentCommand>) -> Clause {
+    let before: Vec<&&SeenState> =
+        session.iter().filter(|x| first_cmd.is_none_or(|c| x.t_recv_ns < c.c.t_publish_ns)).collect();
+    let bad: Vec<String> = before
+        .iter()
+        .filter(|x| x.s.flags & state_flags::FROZEN == 0 || x.s.step != 0 || x.s.t_s != 0.0)
+        .take(SHOW)
+        .map(|x| format!("seq {} flags {:#x} step {} t_s {}", x.s.seq, x.s.flags, x.s.step, x.s.t_s))
+        .collect();
+    let running = session.iter().find(|x| x.s.flags & state_flags::FROZEN == 0);
+    let pass = bad.is_empty() && running.is_some();
+    let ev = if !bad.is_empty() {
+        format!("states before the first command not frozen at step 0: {}", bad.join("; "))
+    } else if let Some(r) = running {
+        format!(
+            "{} states before the first command, all FROZEN at step 0; running from seq {} (step {})",
+            before.len(),
+            r.s.seq,
+            r.s.step
+        )
+    } else {
+        "the driver never left FROZEN after the first command".to_string()
+    };
+    clause("frozen until the first command", pass, ev)
+}
 
-    // 8. END_OF_RUN ends it.
-    {
-        let pass;
-        let ev;
-        match rec.end_sent_ns {
-            None => {
-                pass = false;
-                ev = "END_OF_RUN could not be sent".to_string();
-            }
-            Some(e) => {
-                let late: Vec<&SeenState> = rec.states.iter().filter(|x| x.s.t_sample_ns > e + 10 * t).collect();
-                pass = late.is_empty();
-                ev = if pass {
-                    let last = rec.states.iter().map(|x| x.s.t_sample_ns).max().unwrap_or(0);
-                    format!(
-                        "no state sampled later than {:.1} ms after END_OF_RUN (listened {} ms)",
-                        last.saturating_sub(e) as f64 / 1e6,
-                        plan.listen_after_end_ms()
-                    )
-                } else {
-                    format!(
-                        "{} states published more than 10 periods after END_OF_RUN, the last seq {}",
-                        late.len(),
-                        late.last().map_or(0, |x| x.s.seq)
-                    )
-                };
+/// One state per tick with seq + 1 (clause 2; a jump is a driver stall only if its stamps moved as far), and
+/// the seqs around a bad step, which the latch model leaves out.
+fn seq_clause(session: &[&SeenState], t: u64) -> (Clause, BTreeSet<u64>) {
+    let mut dup_or_bad: BTreeSet<u64> = BTreeSet::new();
+    let mut bad = Vec::new();
+    let mut excused = 0;
+    for w in session.windows(2) {
+        let (a, b) = (&w[0].s, &w[1].s);
+        if b.seq == a.seq + 1 {
+            continue;
+        }
+        if b.seq > a.seq + 1 {
+            // A stalled driver skips the ticks it missed (count-and-skip) and publishes the current one: the
+            // jump is legitimate when its tick has begun by the time it was sampled. Our own stall can also
+            // overflow the 2-sample buffer.
+            let on_grid = b.t_sample_ns >= b.seq.saturating_mul(t);
+            let lost_by_us = w[1].our_late_ns > t;
+            if on_grid || lost_by_us {
+                excused += 1;
+                continue;
             }
         }
-        out.push(clause("END_OF_RUN ends it", pass, ev));
+        dup_or_bad.insert(a.seq);
+        dup_or_bad.insert(b.seq);
+        if bad.len() < SHOW {
+            bad.push(format!(
+                "our cycle {}: seq {} -> {} with stamps {} ns apart",
+                w[1].cycle,
+                a.seq,
+                b.seq,
+                b.t_sample_ns as i128 - a.t_sample_ns as i128
+            ));
+        }
     }
-    out
+    let (lo, hi) = (session.first().map_or(0, |x| x.s.seq), session.last().map_or(0, |x| x.s.seq));
+    let ev = if bad.is_empty() {
+        format!(
+            "{} states, seq {lo}..{hi}, each the previous + 1 ({excused} jumps across a stall, to a tick already begun)",
+            session.len()
+        )
+    } else {
+        format!("{} bad steps, e.g. {}", dup_or_bad.len() / 2, bad.join("; "))
+    };
+    (clause("one state per tick, seq + 1", bad.is_empty(), ev), dup_or_bad)
+}
+
+/// Stamps monotonic and on the grid (clause 3): sampled at or after t_seq, and (median) within its period.
+fn stamps_clause(session: &[&SeenState], t: u64) -> Clause {
+    let mut bad = Vec::new();
+    let mut lags: Vec<u64> = Vec::new();
+    for w in session.windows(2) {
+        if w[1].s.t_sample_ns <= w[0].s.t_sample_ns && bad.len() < SHOW {
+            bad.push(format!(
+                "seq {} stamped {} ns, not after seq {} ({} ns)",
+                w[1].s.seq, w[1].s.t_sample_ns, w[0].s.seq, w[0].s.t_sample_ns
+            ));
+        }
+    }
+    for x in session {
+        let tick = x.s.seq.saturating_mul(t);
+        if x.s.flags & state_flags::LOCKSTEP != 0 && bad.len() < SHOW {
+            bad.push(format!("seq {} flagged LOCKSTEP in a clocked check", x.s.seq));
+        }
+        if x.s.t_sample_ns < tick {
+            if bad.len() < SHOW {
+                bad.push(format!(
+                    "seq {} stamped {} ns, before its tick t_seq = {} ns",
+                    x.s.seq, x.s.t_sample_ns, tick
+                ));
+            }
+        } else {
+            lags.push(x.s.t_sample_ns - tick);
+        }
+    }
+    lags.sort_unstable();
+    let pct =
+        |q: f64| lags.get(((lags.len() as f64 * q) as usize).min(lags.len().saturating_sub(1))).copied().unwrap_or(0);
+    let median = pct(0.5);
+    if !lags.is_empty() && median >= t {
+        bad.push(format!("median t_sample - t_seq = {median} ns >= one period: seq is not the grid index"));
+    }
+    let ev = if bad.is_empty() {
+        format!(
+            "strictly increasing; t_sample - t_seq: p50 {:.1} us, p99 {:.1} us, max {:.1} us",
+            median as f64 / 1e3,
+            pct(0.99) as f64 / 1e3,
+            lags.last().copied().unwrap_or(0) as f64 / 1e3
+        )
+    } else {
+        bad.join("; ")
+    };
+    clause("stamps monotonic, on the grid", bad.is_empty(), ev)
+}
+
+/// Safe state after the watchdog window (clause 7). The driver counts its ticks without an on-time command from the
+/// last command it latched, which need not be the last one we sent before the silence: a command published
+/// after its latch tick (a late cycle of ours, or a state the driver published so late that we answered it a
+/// period late) is, by the contract, a missing command to the driver and starts the count earlier. So the
+/// window starts at the newest on-time, finite command before the silence that the driver latched, as its
+/// state two ticks on reports (applied_u_v; where that state is unseen, the command is taken as latched).
+/// The first SAFE_APPLIED state is then due at seq q + 2 + W, q the seq it answered: the driver latches at
+/// q + 1 and its W-th tick without a command is q + 1 + W. A driver that counts only the ticks it ran (not
+/// the ones it skipped in a stall, as plant-emu) flags it that many seqs later, never earlier.
+#[allow(clippy::too_many_arguments)]
+fn safe_clause(
+    plan: &Plan,
+    rec: &Recorded,
+    session: &[&SeenState],
+    t: u64,
+    report_lag: u64,
+    count: &BTreeMap<u64, usize>,
+    state_of: &BTreeMap<u64, &SeenState>,
+    dup_or_bad: &BTreeSet<u64>,
+    on_time: &dyn Fn(&SentCommand) -> bool,
+    finite: &dyn Fn(&SentCommand) -> bool,
+) -> Clause {
+    let latched_before = rec
+        .commands
+        .iter()
+        .rev()
+        .filter(|c| c.c.cycle < plan.silence_start && c.action == Action::Normal && on_time(c) && finite(c))
+        .take(plan.watchdog.max(1) as usize)
+        .find(|c| {
+            let shown = c.c.answers_seq + report_lag;
+            let clean = count.get(&shown) == Some(&1) && !dup_or_bad.contains(&shown);
+            state_of.get(&shown).filter(|_| clean).is_none_or(|x| x.s.applied_u_v == c.c.u_v)
+        });
+    let last_sent = rec.commands.iter().rfind(|c| c.c.cycle < plan.silence_start && c.action == Action::Normal);
+    let ev_pass = match latched_before {
+        None => (false, "no command reached the driver on time before the silence".to_string()),
+        Some(lb) => {
+            let q = lb.c.answers_seq;
+            // Next-period: latched at q + 1, the W-th tick without a command q + 1 + W, flagged in the state
+            // after it; same-period: applied in period q, so one tick earlier.
+            let due = q + report_lag + plan.watchdog;
+            let last_p = last_sent.map_or(q, |c| c.c.answers_seq);
+            let safe_u = if plan.safe_zero { [0.0; 2] } else { lb.c.u_v };
+            let first_safe =
+                session.iter().position(|x| x.s.seq > q + report_lag - 1 && x.s.flags & state_flags::SAFE_APPLIED != 0);
+            // The safe episode of the silence: from its first SAFE_APPLIED state to the first one without.
+            let episode: Vec<&SeenState> = first_safe.map_or(Vec::new(), |i| {
+                session[i..].iter().take_while(|x| x.s.flags & state_flags::SAFE_APPLIED != 0).copied().collect()
+            });
+            // Ticks the driver may leave out of its count between its last latch and the safe state.
+            let skipped_ticks: u64 = first_safe.map_or(0, |i| excused_ticks(session, q, session[i].s.seq, t));
+            let window = if skipped_ticks > 0 {
+                format!(
+                    "seq {due}..={} ({skipped_ticks} ticks the driver skipped or woke late for)",
+                    due + skipped_ticks
+                )
+            } else {
+                format!("seq {due}")
+            };
+            let basis = format!(
+                "the last command latched before the silence answered seq {q} (our cycle {}){}, \
+             plant.watchdog_periods = {}",
+                lb.c.cycle,
+                if last_p != q {
+                    format!(
+                        "; the later ones, up to the one answering seq {last_p}, were not latched (published after their latch tick, or read by the driver after the next one)"
+                    )
+                } else {
+                    String::new()
+                },
+                plan.watchdog
+            );
+            let wrong = episode.iter().find(|x| x.s.applied_u_v != safe_u);
+            match episode.first() {
+                None => {
+                    (false, format!("no state flagged SAFE_APPLIED after the silence; expected from {window}: {basis}"))
+                }
+                Some(f) if f.s.seq < due || f.s.seq > due + skipped_ticks => {
+                    (false, format!("first SAFE_APPLIED state is seq {}, expected {window}: {basis}", f.s.seq))
+                }
+                Some(_) if wrong.is_some() => {
+                    let w = wrong.unwrap();
+                    (
+                        false,
+                        format!(
+                            "seq {} is flagged SAFE_APPLIED but applied {} (plant.safe_command wants {})",
+                            w.s.seq,
+                            v2(w.s.applied_u_v),
+                            v2(safe_u)
+                        ),
+                    )
+                }
+                Some(f) => (
+                    true,
+                    format!(
+                        "seq {} onwards SAFE_APPLIED with {} applied ({} states), as due: {basis}",
+                        f.s.seq,
+                        v2(safe_u),
+                        episode.len()
+                    ),
+                ),
+            }
+        }
+    };
+    clause("safe state after the watchdog window", ev_pass.0, ev_pass.1)
+}
+
+/// END_OF_RUN ends it (clause 8): no state sampled later than 10 periods after it.
+fn end_clause(plan: &Plan, rec: &Recorded, t: u64) -> Clause {
+    let pass;
+    let ev;
+    match rec.end_sent_ns {
+        None => {
+            pass = false;
+            ev = "END_OF_RUN could not be sent".to_string();
+        }
+        Some(e) => {
+            let late: Vec<&SeenState> = rec.states.iter().filter(|x| x.s.t_sample_ns > e + 10 * t).collect();
+            pass = late.is_empty();
+            ev = if pass {
+                let last = rec.states.iter().map(|x| x.s.t_sample_ns).max().unwrap_or(0);
+                format!(
+                    "no state sampled later than {:.1} ms after END_OF_RUN (listened {} ms)",
+                    last.saturating_sub(e) as f64 / 1e6,
+                    plan.listen_after_end_ms()
+                )
+            } else {
+                format!(
+                    "{} states published more than 10 periods after END_OF_RUN, the last seq {}",
+                    late.len(),
+                    late.last().map_or(0, |x| x.s.seq)
+                )
+            };
+        }
+    }
+    clause("END_OF_RUN ends it", pass, ev)
 }
 
 /// The records as two CSV files, for a look at what the judgement saw.

@@ -1,7 +1,8 @@
 //! `turret driver-check`: plays the controller's side of the wire contract (docs/driver-contract.md) against
 //! a driver already running on a service prefix, then judges what it recorded clause by clause.
 //!
-//! The session is a fixed script on the controller's grid (t_k + phase): commands with distinct test
+//! The session is a fixed script on the controller's grid (t_k + phase; same-period timing: answered on
+//! arrival): commands with distinct test
 //! voltages, a two-command gap (the driver must hold), two NaN and two Inf commands (rejected, held), a silence
 //! longer than the driver's watchdog (safe state), commands again, then END_OF_RUN (the driver stops). The
 //! loop only records; [`judge`] reads the records afterwards, so the clauses are pure functions of them.
@@ -10,7 +11,9 @@ mod judge;
 
 use crate::UsageError;
 use anyhow::Context as _;
-use ipc_types::{CommandSample, StateSample, command_flags};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use ipc_types::{CommandSample, StateSample, Svc, command_flags};
 use judge::{Plan, Recorded, SeenState, SentCommand};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -21,7 +24,8 @@ use turret_rt::ticker::Ticker;
 #[command(long_about = "Play the controller's side of the driver contract (docs/driver-contract.md) against a \
     driver already running on service prefix P (e.g. `plant-emu --out /tmp/d --service-prefix P`, or your own), \
     and check it clause by clause: frozen until the first command, one state per tick with seq + 1, stamps \
-    monotonic and on the grid, the command latched at the next tick, the previous command held when one is \
+    monotonic and on the grid, the command latched at the next tick (under rt.timing = \"same-period\": applied \
+    within the period of its state, before its deadline), the previous command held when one is \
     missing, NaN/Inf commands rejected, the safe state after the watchdog window, END_OF_RUN ends it. Prints \
     PASS/FAIL per clause with the evidence (cycle, values), and whether the driver holds its life lock (optional: \
     a driver that holds it is seen dead at the start of its exit, one that does not by its pidfd, milliseconds \
@@ -33,8 +37,8 @@ pub struct Args {
     /// Service prefix the driver runs on.
     #[arg(long, value_name = "P")]
     pub prefix: String,
-    /// TOML configuration the driver runs with (rt.period_ns, rt.phase_ns, plant.watchdog_periods,
-    /// plant.safe_command); default: the embedded defaults.
+    /// TOML configuration the driver runs with (rt.period_ns, rt.phase_ns, rt.timing and its same-period keys,
+    /// plant.watchdog_periods, plant.safe_command); default: the embedded defaults.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// How long to wait for the driver's first state, s.
@@ -54,15 +58,6 @@ fn test_voltage(cycle: u64) -> [f64; 2] {
 pub fn main(args: Args) -> anyhow::Result<()> {
     let config = crate::config_cmd::load(args.config.as_deref())?;
     config.validate().map_err(|e| UsageError(e.to_string()))?;
-    if config.rt.timing != turret_config::CommandTiming::NextPeriod {
-        // The check plays the controller of the next-period contract: a same-period driver's deadline and
-        // latch are not judged yet (docs/driver-contract.md).
-        return Err(UsageError(
-            "rt.timing = \"same-period\": turret driver-check judges a driver under \"next-period\" timing only so far"
-                .to_string(),
-        )
-        .into());
-    }
     if !(args.connect_timeout_s.is_finite() && args.connect_timeout_s > 0.0) {
         return Err(UsageError(format!(
             "--connect-timeout-s {}: must be a positive number of seconds",
@@ -71,7 +66,13 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         .into());
     }
     let period = config.rt.period_ns;
-    let phase = config.rt.phase_ns;
+    // Same-period timing: wake `rt.same_period_lead_ns` before t_k, poll for state k, answer it at once
+    // (docs/driver-contract.md); next-period: wake at t_k + `rt.phase_ns`, take the newest state.
+    let same_period = config.rt.timing == turret_config::CommandTiming::SamePeriod;
+    let deadline_after_ns = config.rt.command_deadline_after_ns();
+    let lead = config.rt.same_period_lead_ns;
+    let phase = if same_period { period - lead } else { config.rt.phase_ns };
+    let timing = config.rt.timing_name();
     let watchdog = u64::from(config.plant.watchdog_periods.max(1));
     let plan = Plan::new(watchdog, matches!(config.plant.safe_command, turret_config::SafeCommand::Zero));
 
@@ -94,18 +95,16 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let refuse = |e: ipc_types::IpcError| -> anyhow::Error {
         if e.exit_code() == 2 { UsageError(e.to_string()).into() } else { anyhow::anyhow!(e) }
     };
-    let cmd_service = ipc_types::open_service::<CommandSample>(&node, &cmd_name, period).map_err(refuse)?;
+    let cmd_service =
+        ipc_types::open_service_timed::<CommandSample>(&node, &cmd_name, period, timing).map_err(refuse)?;
     let publisher = ipc_types::create_publisher(&cmd_service, &cmd_name).map_err(refuse)?;
-    let state_service =
-        std::sync::Arc::new(ipc_types::open_service::<StateSample>(&node, &state_name, period).map_err(refuse)?);
+    let state_service = std::sync::Arc::new(
+        ipc_types::open_service_timed::<StateSample>(&node, &state_name, period, timing).map_err(refuse)?,
+    );
     let subscriber = ipc_types::create_subscriber(&state_service, &state_name).map_err(refuse)?;
 
     let mut rec = Recorded::default();
-    let drain = |rec: &mut Recorded, cycle: u64, late_ns: u64| {
-        while let Ok(Some(s)) = subscriber.receive() {
-            rec.states.push(SeenState { s: *s, cycle, t_recv_ns: monotonic_now_ns(), our_late_ns: late_ns });
-        }
-    };
+    let drain = |rec: &mut Recorded, cycle: u64, late_ns: u64| drain(&subscriber, rec, cycle, late_ns);
 
     eprintln!("turret driver-check: waiting for a state on `{state_name}` ...");
     let t0 = Instant::now();
@@ -130,50 +129,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         &turret_rt::life::segment_path(&config.rt.ipc_root_dir, &args.prefix),
     );
 
-    let mut ticker = Ticker::starting_after(monotonic_now_ns(), period, phase);
-    let mut last_seen_seq: Option<u64> = None;
-    for cycle in 0..plan.total_cycles() {
-        if turret_rt::signal::stop_requested() {
-            anyhow::bail!("stopped by a signal");
-        }
-        let Some(rel) = ticker.wait(turret_rt::signal::stop_requested) else { break };
-        let before = rec.states.len();
-        drain(&mut rec, cycle, rel.wake_latency_ns());
-        let newest = rec.states[before..].iter().map(|x| x.s).max_by_key(|s| s.seq);
-        let Some(action) = plan.action(cycle) else { continue };
-        let (answers, t_state) = match newest {
-            Some(s) if last_seen_seq.is_none_or(|l| s.seq > l) => {
-                last_seen_seq = Some(s.seq);
-                (s.seq, s.t_sample_ns)
-            }
-            // END_OF_RUN goes out regardless, answering the last state seen (as the controller's final command).
-            _ if action == judge::Action::EndOfRun => (last_seen_seq.unwrap_or(0), 0),
-            // Nothing new this cycle: the controller would count a stale input and send nothing.
-            _ => continue,
-        };
-        let mut cmd = CommandSample {
-            answers_seq: answers,
-            t_state_ns: t_state,
-            cycle,
-            u_v: test_voltage(cycle),
-            ..Default::default()
-        };
-        match action {
-            judge::Action::Normal => {}
-            judge::Action::Silent => continue,
-            judge::Action::NaN => cmd.u_v = [f64::NAN, 0.25],
-            judge::Action::Inf => cmd.u_v = [0.25, f64::INFINITY],
-            judge::Action::EndOfRun => {
-                cmd.u_v = [0.0; 2];
-                cmd.flags = command_flags::END_OF_RUN | command_flags::SAFE_COMMAND;
-            }
-        }
-        let Ok(sample) = publisher.loan_uninit() else { continue };
-        cmd.t_publish_ns = monotonic_now_ns();
-        if sample.write_payload(cmd).send().is_ok() {
-            rec.commands.push(SentCommand { c: cmd, action });
-        }
-    }
+    let grid = Grid { period, phase, same_period, lead, deadline_after_ns };
+    play_script(&plan, &grid, &subscriber, &publisher, &mut rec)?;
     // After END_OF_RUN: listen for a while; a driver that ignores it keeps publishing.
     let listen_until = Instant::now() + Duration::from_millis(plan.listen_after_end_ms());
     while Instant::now() < listen_until {
@@ -181,6 +138,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         std::thread::sleep(Duration::from_micros(200));
     }
     rec.period_ns = period;
+    rec.same_period_deadline_ns = same_period.then_some(deadline_after_ns);
     rec.end_sent_ns = rec.commands.iter().find(|c| c.action == judge::Action::EndOfRun).map(|c| c.c.t_publish_ns);
 
     if let Some(dir) = &args.record {
@@ -229,4 +187,86 @@ fn life_lock_note(publisher: &mut ipc_types::peer::ServicePublisher<StateSample>
             format!("not held (the plant slot of {} is free): {not_held}", path.display())
         }
     }
+}
+/// Where the script's cycles sit on the driver's grid (next-period: t_k + phase; same-period: woken `lead`
+/// before t_k, each state answered on arrival until t_k + `deadline_after_ns`).
+struct Grid {
+    period: u64,
+    phase: u64,
+    same_period: bool,
+    lead: u64,
+    deadline_after_ns: u64,
+}
+
+/// Drains the state subscriber into `rec`, each state stamped with its arrival and our cycle.
+fn drain(subscriber: &Subscriber<Svc, StateSample, ()>, rec: &mut Recorded, cycle: u64, late_ns: u64) {
+    while let Ok(Some(s)) = subscriber.receive() {
+        rec.states.push(SeenState { s: *s, cycle, t_recv_ns: monotonic_now_ns(), our_late_ns: late_ns });
+    }
+}
+
+/// Plays the controller's script on the grid: a command per cycle as `plan` says, answering the newest state.
+fn play_script(
+    plan: &Plan,
+    grid: &Grid,
+    subscriber: &Subscriber<Svc, StateSample, ()>,
+    publisher: &Publisher<Svc, CommandSample, ()>,
+    rec: &mut Recorded,
+) -> anyhow::Result<()> {
+    let Grid { period, phase, same_period, lead, deadline_after_ns } = *grid;
+    let drain = |rec: &mut Recorded, cycle: u64, late_ns: u64| drain(subscriber, rec, cycle, late_ns);
+    let mut ticker = Ticker::starting_after(monotonic_now_ns(), period, phase);
+    let mut last_seen_seq: Option<u64> = None;
+    for cycle in 0..plan.total_cycles() {
+        if turret_rt::signal::stop_requested() {
+            anyhow::bail!("stopped by a signal");
+        }
+        let Some(rel) = ticker.wait(turret_rt::signal::stop_requested) else { break };
+        let before = rec.states.len();
+        drain(rec, cycle, rel.wake_latency_ns());
+        if same_period {
+            // Poll until state k is there or its deadline passed (bounded: never a spin for good).
+            let t_k = rel.release_ns + lead;
+            let k = t_k / period;
+            while !rec.states[before..].iter().any(|x| x.s.seq >= k) && monotonic_now_ns() < t_k + deadline_after_ns {
+                std::hint::spin_loop();
+                drain(rec, cycle, rel.wake_latency_ns());
+            }
+        }
+        let newest = rec.states[before..].iter().map(|x| x.s).max_by_key(|s| s.seq);
+        let Some(action) = plan.action(cycle) else { continue };
+        let (answers, t_state) = match newest {
+            Some(s) if last_seen_seq.is_none_or(|l| s.seq > l) => {
+                last_seen_seq = Some(s.seq);
+                (s.seq, s.t_sample_ns)
+            }
+            // END_OF_RUN goes out regardless, answering the last state seen (as the controller's final command).
+            _ if action == judge::Action::EndOfRun => (last_seen_seq.unwrap_or(0), 0),
+            // Nothing new this cycle: the controller would count a stale input and send nothing.
+            _ => continue,
+        };
+        let mut cmd = CommandSample {
+            answers_seq: answers,
+            t_state_ns: t_state,
+            cycle,
+            u_v: test_voltage(cycle),
+            ..Default::default()
+        };
+        match action {
+            judge::Action::Normal => {}
+            judge::Action::Silent => continue,
+            judge::Action::NaN => cmd.u_v = [f64::NAN, 0.25],
+            judge::Action::Inf => cmd.u_v = [0.25, f64::INFINITY],
+            judge::Action::EndOfRun => {
+                cmd.u_v = [0.0; 2];
+                cmd.flags = command_flags::END_OF_RUN | command_flags::SAFE_COMMAND;
+            }
+        }
+        let Ok(sample) = publisher.loan_uninit() else { continue };
+        cmd.t_publish_ns = monotonic_now_ns();
+        if sample.write_payload(cmd).send().is_ok() {
+            rec.commands.push(SentCommand { c: cmd, action });
+        }
+    }
+    Ok(())
 }
