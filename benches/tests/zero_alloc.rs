@@ -69,3 +69,21 @@ fn the_counter_counts() {
     std::hint::black_box(&v);
     assert!(allocations_on_this_thread() > before, "a test that cannot fail proves nothing");
 }
+
+#[test]
+fn same_period_plant_step_in_two_pieces_allocates_nothing() {
+    let config = Config::default();
+    let mut plant = turret_physics::Plant::new(&config);
+    let mut ctl = turret_law::SampledController::new(&config).unwrap();
+    let mut held = [0.0; 2];
+    let before = allocations_on_this_thread();
+    for _ in 0..5000 {
+        let Ok(cmd) = ctl.update(&measurement_of(&plant)) else { break };
+        if plant.step_switched(held, cmd.u_v, 0.01).is_err() {
+            break;
+        }
+        held = cmd.u_v;
+    }
+    assert_eq!(allocations_on_this_thread() - before, 0);
+    assert!(plant.steps() > 4000, "the closed loop ran: {} steps", plant.steps());
+}

@@ -1,7 +1,7 @@
 //! The controller's cycle body allocates nothing of its own and nothing from the system: the binary's global
 //! allocator (turret_rt::pool, TLSF over a locked pool on RT threads) counts per thread kind, and this test
-//! runs poll / validate / update / publish / ring push in an RT scope, after warm-up, over normal, stale,
-//! rejected and peer-lost cycles.
+//! runs poll (next-period's drain and same-period's poll until the state of the tick) / validate / update /
+//! publish / ring push in an RT scope, after warm-up, over normal, stale, rejected and peer-lost cycles.
 //!
 //! One allocation is not ours: iceoryx2 0.10's `Publisher::loan_uninit` puts the loan's shared state in an
 //! `Rc` (ChunkMutSharedState via the SingleThreaded ArcSyncPolicy), one 48-byte allocation freed at `send`.
@@ -97,7 +97,12 @@ fn controller_cycle_allocates_nothing_from_the_system_and_only_the_iceoryx2_loan
         let before = pool::stats();
         {
             let _rt = RtScope::enter();
-            let input = cycle::poll_newest(&subscriber);
+            // Both timings' polls: next-period's one drain, same-period's poll until state `seq` (at most 20 us).
+            let input = if i % 2 == 0 {
+                cycle::poll_newest(&subscriber)
+            } else {
+                cycle::poll_until_new(&subscriber, seq, now + 20_000)
+            };
             cyc.run(&publisher, &mut producer, Some(clock), input);
         }
         let after = pool::stats();

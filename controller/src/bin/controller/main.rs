@@ -139,14 +139,10 @@ fn run(args: Args) -> Result<u8, Fail> {
     }
 
     // Wait for the first state (before the run's first cycle), off the hot path.
-    let t_connect = Instant::now();
     let timeout = Duration::from_secs_f64(args.connect_timeout_s);
-    let mut first: Option<StateSample> = None;
-    while first.is_none() {
-        if signal::stop_requested() {
-            break;
-        }
-        if t_connect.elapsed() > timeout {
+    let first = match wait_for_first_state(subscriber, timeout) {
+        Ok(first) => first,
+        Err(()) => {
             return Err(writer.stop_with(fail(
                 1,
                 format!(
@@ -155,102 +151,20 @@ fn run(args: Args) -> Result<u8, Fail> {
                 ),
             )));
         }
-        first = cycle::poll_newest(subscriber).newest;
-        if first.is_none() {
-            std::thread::sleep(Duration::from_millis(1));
-        }
-    }
+    };
 
-    let cycles = config.run.cycles(config.rt.period_ns);
-    let mut exit = "completed".to_string();
-    let mut code = 0u8;
-    let mut completed = false;
-    // The plant flagged its state DIVERGED: a clean end in the safe state, END_OF_RUN told to the plant.
-    let mut diverged = false;
-    let diverged_exit = turret_telemetry::ExitReason::PlantDiverged.to_string();
     let producer = &mut writer.producer;
-
     // The loop allocates from the locked TLSF pool (iceoryx2's per-loan Rc), nothing else.
     let rt_alloc = shell.enter_pool();
-    if !signal::stop_requested() {
-        if lockstep {
-            let mut pending = first;
-            let wait_limit = timeout;
-            // [scenario.timing]: the same seeded draws as plant-emu's and `turret sim`'s, one per cycle.
-            let mut faults = turret_config::TimingFaults::new(&config.scenario.timing);
-            'run: while cycle.core.counters.cycles < cycles {
-                let fault = faults.next_cycle();
-                if fault.drop_state || fault.stall {
-                    // The plant does not wait for this cycle's command, and the cycle uses no state.
-                    cycle.run_with_faults(publisher, producer, None, fault, ipc_types::Drained::of(None));
-                    continue;
-                }
-                // The next state is the one of this cycle (seq = cycle in lock-step): after the last answered
-                // (a republished state is not new) and not one a dropped cycle left behind.
-                let k = cycle.core.counters.cycles;
-                let mut waited = Instant::now();
-                let s = loop {
-                    if signal::stop_requested() {
-                        break 'run;
-                    }
-                    // A diverged plant's last state is taken whatever its seq (it may follow drawn drops).
-                    if let Some(s) = pending.take().or_else(|| cycle::poll_newest(subscriber).newest)
-                        && cycle.last_seq().is_none_or(|l| s.seq > l)
-                        && (s.seq >= k || s.flags & ipc_types::state_flags::DIVERGED != 0)
-                    {
-                        break s;
-                    }
-                    if waited.elapsed() > wait_limit {
-                        exit = "peer lost".to_string();
-                        code = 1;
-                        eprintln!(
-                            "{NAME}: lock-step: no new state on `{state_name}` for {} s; plant-emu stopped answering",
-                            wait_limit.as_secs_f64()
-                        );
-                        break 'run;
-                    }
-                    std::thread::sleep(Duration::from_micros(20));
-                    if waited.elapsed() > Duration::from_secs(3600) {
-                        waited = Instant::now();
-                    }
-                };
-                let outcome = cycle.run_with_faults(publisher, producer, None, fault, ipc_types::Drained::of(Some(s)));
-                if outcome == Outcome::PlantDiverged {
-                    (diverged, exit, code) = (true, diverged_exit.clone(), turret_telemetry::DIVERGED_EXIT_CODE);
-                    break 'run;
-                }
-            }
-            completed = !diverged && cycle.core.counters.cycles >= cycles;
-        } else {
-            let period = config.rt.period_ns;
-            let timing = CycleTiming::of(&config.rt);
-            let mut ticker = Ticker::starting_after(monotonic_now_ns(), period, timing.phase_ns);
-            // Next-period: the state seen while connecting counts for the first cycle if nothing newer came.
-            // Same-period: it is older than the first cycle's state, which the cycle waits for.
-            let mut pending = first.filter(|_| !timing.same_period);
-            while cycle.core.counters.cycles < cycles {
-                let Some(rel) = ticker.wait(signal::stop_requested) else { break };
-                let clock = timing.clock(&rel);
-                let mut input = if timing.same_period {
-                    cycle::poll_until_new(subscriber, clock.t_k_ns / period, clock.deadline_ns)
-                } else {
-                    cycle::poll_newest(subscriber)
-                };
-                input.newest = input.newest.or(pending.take());
-                let outcome = cycle.run(publisher, producer, Some(clock), input);
-                if outcome == Outcome::PeerLost && cycle.on_peer_loss() == PeerLossPolicy::Exit {
-                    exit = "peer lost".to_string();
-                    code = 3;
-                    break;
-                }
-                if outcome == Outcome::PlantDiverged {
-                    (diverged, exit, code) = (true, diverged_exit.clone(), turret_telemetry::DIVERGED_EXIT_CODE);
-                    break;
-                }
-            }
-            completed = !diverged && cycle.core.counters.cycles >= cycles;
-        }
-    }
+    let ports_in = PortsIn { publisher, subscriber, state_name };
+    let end = if signal::stop_requested() {
+        LoopEnd::stopped()
+    } else if lockstep {
+        run_lockstep(&mut cycle, &ports_in, producer, &config, first, timeout)
+    } else {
+        run_clocked(&mut cycle, &ports_in, producer, &config, first)
+    };
+    let LoopEnd { mut exit, mut code, mut completed, diverged } = end;
     drop(rt_alloc);
     // A change set still waiting is answered as not applied.
     let live_counters = live_server.stop();
@@ -292,27 +206,7 @@ fn run(args: Args) -> Result<u8, Fail> {
         process_faults_t_s: 0.0,
         exit: exit.clone(),
     };
-    let counters = [
-        ("deadline_misses", c.deadline_misses),
-        ("stale_inputs", c.stale_inputs),
-        ("lost_records", c.lost_records),
-        ("lost_ring_full", cycle.core.counters.lost_records),
-        ("lost_write_failed", written.out.unwritten),
-        ("rejected_states", c.rejected_states),
-        ("safe_commands", c.safe_commands),
-        ("alpha_clamps", c.alpha_clamps),
-        ("overrun_skips", c.overrun_skips),
-        ("peer_losses", c.peer_losses),
-        ("peer_deaths", c.peer_deaths),
-        ("longest_silence_periods", u64::from(cycle.longest_silence())),
-        ("publish_failures", c.publish_failures),
-        ("receive_errors", c.receive_errors),
-        ("clock_faults", c.clock_faults),
-        ("plant_divergences", c.plant_divergences),
-        ("live_changes_applied", live_counters.applied),
-        ("live_changes_refused", live_counters.refused),
-        ("live_receive_errors", live_counters.receive_errors),
-    ];
+    let counters = status_counters(&cycle, &c, written.out.unwritten, &live_counters);
     shell.write_status(end, faults, counters, written.fault_counters, peer_watch.as_mut())?;
     if written.out.rows != c.cycles.saturating_sub(cycle.core.counters.lost_records) {
         eprintln!(
@@ -335,4 +229,180 @@ fn run(args: Args) -> Result<u8, Fail> {
     drop(ports);
     shell.release_life();
     Ok(code)
+}
+
+/// The ports the loop uses, and the state service's name for its messages.
+struct PortsIn<'a> {
+    publisher: &'a iceoryx2::port::publisher::Publisher<ipc_types::Svc, CommandSample, ()>,
+    subscriber: &'a iceoryx2::port::subscriber::Subscriber<ipc_types::Svc, StateSample, ()>,
+    state_name: &'a str,
+}
+
+/// How the loop ended: the exit reason and code, whether every cycle ran, and whether it ended on the plant's
+/// divergence (a clean end in the safe state, END_OF_RUN told to the plant).
+struct LoopEnd {
+    exit: String,
+    code: u8,
+    completed: bool,
+    diverged: bool,
+}
+
+impl LoopEnd {
+    fn stopped() -> LoopEnd {
+        LoopEnd { exit: "completed".to_string(), code: 0, completed: false, diverged: false }
+    }
+
+    fn of(cycle: &Cycle, cycles: u64, exit: String, code: u8, diverged: bool) -> LoopEnd {
+        let completed = !diverged && cycle.core.counters.cycles >= cycles;
+        LoopEnd { exit, code, completed, diverged }
+    }
+
+    fn diverged(cycle: &Cycle, cycles: u64) -> LoopEnd {
+        let exit = turret_telemetry::ExitReason::PlantDiverged.to_string();
+        LoopEnd::of(cycle, cycles, exit, turret_telemetry::DIVERGED_EXIT_CODE, true)
+    }
+}
+
+/// Lock-step: one cycle per new state, no clock; `[scenario.timing]` drawn as plant-emu and `turret sim` draw it.
+fn run_lockstep(
+    cycle: &mut Cycle,
+    ports: &PortsIn<'_>,
+    producer: &mut turret_rt::ring::Producer<Record>,
+    config: &Config,
+    first: Option<StateSample>,
+    wait_limit: Duration,
+) -> LoopEnd {
+    let (publisher, subscriber) = (ports.publisher, ports.subscriber);
+    let cycles = config.run.cycles(config.rt.period_ns);
+    let mut pending = first;
+    // [scenario.timing]: the same seeded draws as plant-emu's and `turret sim`'s, one per cycle.
+    let mut faults = turret_config::TimingFaults::new(&config.scenario.timing);
+    while cycle.core.counters.cycles < cycles {
+        let fault = faults.next_cycle();
+        if fault.drop_state || fault.stall {
+            // The plant does not wait for this cycle's command, and the cycle uses no state.
+            cycle.run_with_faults(publisher, producer, None, fault, ipc_types::Drained::of(None));
+            continue;
+        }
+        // The next state is the one of this cycle (seq = cycle in lock-step): after the last answered (a
+        // republished state is not new) and not one a dropped cycle left behind.
+        let k = cycle.core.counters.cycles;
+        let mut waited = Instant::now();
+        let s = loop {
+            if signal::stop_requested() {
+                return LoopEnd::of(cycle, cycles, "completed".to_string(), 0, false);
+            }
+            // A diverged plant's last state is taken whatever its seq (it may follow drawn drops).
+            if let Some(s) = pending.take().or_else(|| cycle::poll_newest(subscriber).newest)
+                && cycle.last_seq().is_none_or(|l| s.seq > l)
+                && (s.seq >= k || s.flags & ipc_types::state_flags::DIVERGED != 0)
+            {
+                break s;
+            }
+            if waited.elapsed() > wait_limit {
+                eprintln!(
+                    "{NAME}: lock-step: no new state on `{}` for {} s; plant-emu stopped answering",
+                    ports.state_name,
+                    wait_limit.as_secs_f64()
+                );
+                return LoopEnd::of(cycle, cycles, "peer lost".to_string(), 1, false);
+            }
+            std::thread::sleep(Duration::from_micros(20));
+            if waited.elapsed() > Duration::from_secs(3600) {
+                waited = Instant::now();
+            }
+        };
+        let outcome = cycle.run_with_faults(publisher, producer, None, fault, ipc_types::Drained::of(Some(s)));
+        if outcome == Outcome::PlantDiverged {
+            return LoopEnd::diverged(cycle, cycles);
+        }
+    }
+    LoopEnd::of(cycle, cycles, "completed".to_string(), 0, false)
+}
+
+/// The clocked loop on the grid, in the configured `rt.timing` (docs/design.md section 4).
+fn run_clocked(
+    cycle: &mut Cycle,
+    ports: &PortsIn<'_>,
+    producer: &mut turret_rt::ring::Producer<Record>,
+    config: &Config,
+    first: Option<StateSample>,
+) -> LoopEnd {
+    let (publisher, subscriber) = (ports.publisher, ports.subscriber);
+    let cycles = config.run.cycles(config.rt.period_ns);
+    let period = config.rt.period_ns;
+    let timing = CycleTiming::of(&config.rt);
+    let mut ticker = Ticker::starting_after(monotonic_now_ns(), period, timing.phase_ns);
+    // Next-period: the state seen while connecting counts for the first cycle if nothing newer came.
+    // Same-period: it is older than the first cycle's state, which the cycle waits for.
+    let mut pending = first.filter(|_| !timing.same_period);
+    while cycle.core.counters.cycles < cycles {
+        let Some(rel) = ticker.wait(signal::stop_requested) else { break };
+        let clock = timing.clock(&rel);
+        let mut input = if timing.same_period {
+            cycle::poll_until_new(subscriber, clock.t_k_ns / period, clock.deadline_ns)
+        } else {
+            cycle::poll_newest(subscriber)
+        };
+        input.newest = input.newest.or(pending.take());
+        let outcome = cycle.run(publisher, producer, Some(clock), input);
+        if outcome == Outcome::PeerLost && cycle.on_peer_loss() == PeerLossPolicy::Exit {
+            return LoopEnd::of(cycle, cycles, "peer lost".to_string(), 3, false);
+        }
+        if outcome == Outcome::PlantDiverged {
+            return LoopEnd::diverged(cycle, cycles);
+        }
+    }
+    LoopEnd::of(cycle, cycles, "completed".to_string(), 0, false)
+}
+
+/// The first state, polled every millisecond until it comes (Ok(None) on a stop request), Err(()) after
+/// `timeout`.
+fn wait_for_first_state(
+    subscriber: &iceoryx2::port::subscriber::Subscriber<ipc_types::Svc, StateSample, ()>,
+    timeout: Duration,
+) -> Result<Option<StateSample>, ()> {
+    let t_connect = Instant::now();
+    loop {
+        if signal::stop_requested() {
+            return Ok(None);
+        }
+        if t_connect.elapsed() > timeout {
+            return Err(());
+        }
+        if let Some(s) = cycle::poll_newest(subscriber).newest {
+            return Ok(Some(s));
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+/// The controller's status counters, in the order controller-status.json lists them.
+fn status_counters(
+    cycle: &Cycle,
+    c: &turret_cycle::Counters,
+    unwritten: u64,
+    live: &live::LiveCounters,
+) -> [(&'static str, u64); 19] {
+    [
+        ("deadline_misses", c.deadline_misses),
+        ("stale_inputs", c.stale_inputs),
+        ("lost_records", c.lost_records),
+        ("lost_ring_full", cycle.core.counters.lost_records),
+        ("lost_write_failed", unwritten),
+        ("rejected_states", c.rejected_states),
+        ("safe_commands", c.safe_commands),
+        ("alpha_clamps", c.alpha_clamps),
+        ("overrun_skips", c.overrun_skips),
+        ("peer_losses", c.peer_losses),
+        ("peer_deaths", c.peer_deaths),
+        ("longest_silence_periods", u64::from(cycle.longest_silence())),
+        ("publish_failures", c.publish_failures),
+        ("receive_errors", c.receive_errors),
+        ("clock_faults", c.clock_faults),
+        ("plant_divergences", c.plant_divergences),
+        ("live_changes_applied", live.applied),
+        ("live_changes_refused", live.refused),
+        ("live_receive_errors", live.receive_errors),
+    ]
 }
