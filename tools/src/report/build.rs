@@ -114,65 +114,11 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
     // Counters: the controller's own count, cross-checked against the per-cycle flags.
     let flag_count = |bit: u32| rows.iter().filter(|r| r.flags & bit != 0).count() as u64;
     let have_trace = run.trace.is_some();
-    let mut counters = Vec::new();
-    for (name, bit, strict) in [
-        ("deadline_misses", Some(flags::DEADLINE_MISS), true),
-        ("stale_inputs", Some(flags::STALE_INPUT), true),
-        ("rejected_states", Some(flags::REJECTED_STATE), false),
-        ("safe_commands", Some(flags::SAFE_COMMAND), false),
-        ("alpha_clamps", Some(flags::ALPHA_CLAMPED), false),
-        ("overrun_skips", Some(flags::OVERRUN_SKIPPED), false),
-        ("lost_records", None, true),
-        ("peer_losses", None, false),
-    ] {
-        let status = ctrl.map(|s| s.counter(name));
-        let trace_flags = match bit {
-            Some(b) if have_trace => Some(flag_count(b)),
-            None if have_trace && name == "lost_records" => Some(missing),
-            _ => None,
-        };
-        let value = status.unwrap_or(0).max(trace_flags.unwrap_or(0));
-        if let (Some(s), Some(t)) = (status, trace_flags) {
-            // Rows lost from the trace may carry flags the trace cannot show.
-            let consistent = if name == "lost_records" { t <= s } else { t <= s && s <= t + missing + before };
-            if !consistent {
-                let msg = format!(
-                    "controller-status.json counts {name} = {s}, trace.csv {} {t}{}",
-                    if name == "lost_records" { "misses cycles:" } else { "flags" },
-                    if name == "lost_records" { " (missing cycles not counted as lost records)" } else { "" }
-                );
-                if strict {
-                    problems.push(Problem { file: "controller-status.json".into(), line: None, message: msg });
-                } else {
-                    notes.push(msg);
-                }
-            }
-        }
-        counters.push(CounterCheck { name: name.into(), status, trace_flags, value });
-    }
+    let counters = check_counters(rows, ctrl, have_trace, missing, before, &mut problems, &mut notes);
     let counter = |name: &str| counters.iter().find(|c| c.name == name).map_or(0, |c| c.value);
 
     // Trace gaps: explained only by counted lost records.
-    if let Some(t) = run.trace.as_ref() {
-        let lost = ctrl.map_or(0, |s| s.counter("lost_records"));
-        if missing > lost {
-            for g in t.gaps.iter().take(10) {
-                problems.push(Problem {
-                    file: t.file_name(g.file).into(),
-                    line: Some(g.line),
-                    message: format!(
-                        "cycle jumps from {} to {} ({} cycles missing)",
-                        g.after_cycle,
-                        g.next_cycle,
-                        g.missing()
-                    ),
-                });
-            }
-            if t.gaps.len() > 10 {
-                notes.push(format!("{} cycle gaps in trace.csv in all (first 10 named)", t.gaps.len()));
-            }
-        }
-    }
+    gap_problems(run, missing, &mut problems, &mut notes);
 
     // The deadline is t_k + T (same-period: + its fraction of T) and response_ns is measured from t_k: the flag
     // and the column must agree.
@@ -224,75 +170,12 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
     }
 
     // Latency metrics.
-    let mut metrics = BTreeMap::new();
-    let mut metric_details = BTreeMap::new();
-    for (name, column) in METRICS {
-        let Some(m) = run.metrics.get(name) else { continue };
-        let s = metric_summary(&m.hist);
-        let worst_row = rows.iter().filter_map(|r| trace_column(r, column).map(|v| (v, r))).max_by_key(|(v, _)| *v);
-        metric_details.insert(
-            name.to_string(),
-            MetricDetail {
-                origin: m.origin.into(),
-                sigfig: m.hist.sigfig(),
-                intervals: m.intervals.len(),
-                resolution_at_p99_ns: m.hist.equivalent_range(s.p99),
-                resolution_at_max_ns: m.hist.equivalent_range(s.max),
-                worst_in_trace: worst_row.map(|(_, r)| event(r)),
-                worst_in_trace_ns: worst_row.map(|(v, _)| v),
-            },
-        );
-        metrics.insert(name.to_string(), s);
-    }
+    let (metrics, metric_details) = latency_metrics(run, rows);
 
     // alpha-hat and tracking from the trace.
-    let mut stats = TraceStats::default();
-    for r in rows {
-        stats.push(r);
-    }
-    let bound = config.controller.alpha_hat_max;
-    let (alpha_hat, tracking) = if stats.rows() > 0 {
-        (stats.alpha(bound), stats.tracking())
-    } else {
-        let mut a = turret_telemetry::AlphaSummary { bound, ..Default::default() };
-        a.min = f64::NAN;
-        a.max = f64::NAN;
-        a.final_value = f64::NAN;
-        (a, Default::default())
-    };
+    let (alpha_hat, tracking) = trace_alpha_tracking(rows, config.controller.alpha_hat_max);
 
-    let mut rt = BTreeMap::new();
-    let mut faults = Vec::new();
-    let mut events = Vec::new();
-    let mut process_exit = BTreeMap::new();
-    let mut fault_counts = BTreeMap::new();
-    for (p, s) in &run.status {
-        let counts: BTreeMap<String, u64> = s
-            .counters
-            .iter()
-            .filter_map(|(k, v)| {
-                if k == "faults_dropped" {
-                    Some((k.clone(), *v))
-                } else {
-                    k.strip_prefix("faults.").map(|k| (k.to_string(), *v))
-                }
-            })
-            .collect();
-        if !counts.is_empty() {
-            fault_counts.insert(p.clone(), counts);
-        }
-        rt.insert(p.clone(), s.rt.clone());
-        // A process lists its parameter changes and refused live changes with its faults (kinds `change`,
-        // `change_refused`); they are events.
-        for f in &s.faults {
-            if f.kind == "change" || f.kind == "change_refused" {
-                events.push(f.clone())
-            } else {
-                faults.push(f.clone())
-            }
-        }
-        process_exit.insert(p.clone(), s.exit.clone());
-    }
+    let FromStatus { rt, mut faults, mut events, process_exit, fault_counts } = from_status(run);
     let prev = run.previous_summary.as_ref().filter(|s| s.source == "sim" && source == "sim");
     if let Some(p) = prev {
         faults.extend(p.faults.iter().cloned());
@@ -369,4 +252,176 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
     };
     report.verdict = super::text::verdict(&report.summary, report.worst_responses.first());
     report
+}
+
+/// What the processes' status files say beyond their counters: RT settings, faults and events (parameter
+/// changes and refused live changes are events), exit reasons, fault counts.
+#[derive(Default)]
+struct FromStatus {
+    rt: BTreeMap<String, turret_telemetry::RtSettings>,
+    faults: Vec<turret_telemetry::FaultEvent>,
+    events: Vec<turret_telemetry::FaultEvent>,
+    process_exit: BTreeMap<String, String>,
+    fault_counts: BTreeMap<String, BTreeMap<String, u64>>,
+}
+
+fn from_status(run: &RunData) -> FromStatus {
+    let mut rt = BTreeMap::new();
+    let mut faults = Vec::new();
+    let mut events = Vec::new();
+    let mut process_exit = BTreeMap::new();
+    let mut fault_counts = BTreeMap::new();
+    for (p, s) in &run.status {
+        let counts: BTreeMap<String, u64> = s
+            .counters
+            .iter()
+            .filter_map(|(k, v)| {
+                if k == "faults_dropped" {
+                    Some((k.clone(), *v))
+                } else {
+                    k.strip_prefix("faults.").map(|k| (k.to_string(), *v))
+                }
+            })
+            .collect();
+        if !counts.is_empty() {
+            fault_counts.insert(p.clone(), counts);
+        }
+        rt.insert(p.clone(), s.rt.clone());
+        // A process lists its parameter changes and refused live changes with its faults (kinds `change`,
+        // `change_refused`); they are events.
+        for f in &s.faults {
+            if f.kind == "change" || f.kind == "change_refused" {
+                events.push(f.clone())
+            } else {
+                faults.push(f.clone())
+            }
+        }
+        process_exit.insert(p.clone(), s.exit.clone());
+    }
+    FromStatus { rt, faults, events, process_exit, fault_counts }
+}
+
+/// Trace gaps are explained only by counted lost records: the first 10 unexplained ones are problems.
+fn gap_problems(run: &RunData, missing: u64, problems: &mut Vec<Problem>, notes: &mut Vec<String>) {
+    let ctrl = run.status.get("controller");
+    if let Some(t) = run.trace.as_ref() {
+        let lost = ctrl.map_or(0, |s| s.counter("lost_records"));
+        if missing > lost {
+            for g in t.gaps.iter().take(10) {
+                problems.push(Problem {
+                    file: t.file_name(g.file).into(),
+                    line: Some(g.line),
+                    message: format!(
+                        "cycle jumps from {} to {} ({} cycles missing)",
+                        g.after_cycle,
+                        g.next_cycle,
+                        g.missing()
+                    ),
+                });
+            }
+            if t.gaps.len() > 10 {
+                notes.push(format!("{} cycle gaps in trace.csv in all (first 10 named)", t.gaps.len()));
+            }
+        }
+    }
+}
+
+/// The controller's own counts, cross-checked against the per-cycle flags of the trace (and the lost records
+/// against its missing cycles): an inconsistency of a strict counter is a problem, of another a note.
+#[allow(clippy::too_many_arguments)]
+fn check_counters(
+    rows: &[TraceRow],
+    ctrl: Option<&turret_telemetry::ProcessStatus>,
+    have_trace: bool,
+    missing: u64,
+    before: u64,
+    problems: &mut Vec<Problem>,
+    notes: &mut Vec<String>,
+) -> Vec<CounterCheck> {
+    let flag_count = |bit: u32| rows.iter().filter(|r| r.flags & bit != 0).count() as u64;
+    let mut counters = Vec::new();
+    for (name, bit, strict) in [
+        ("deadline_misses", Some(flags::DEADLINE_MISS), true),
+        ("stale_inputs", Some(flags::STALE_INPUT), true),
+        ("rejected_states", Some(flags::REJECTED_STATE), false),
+        ("safe_commands", Some(flags::SAFE_COMMAND), false),
+        ("alpha_clamps", Some(flags::ALPHA_CLAMPED), false),
+        ("overrun_skips", Some(flags::OVERRUN_SKIPPED), false),
+        ("lost_records", None, true),
+        ("peer_losses", None, false),
+    ] {
+        let status = ctrl.map(|s| s.counter(name));
+        let trace_flags = match bit {
+            Some(b) if have_trace => Some(flag_count(b)),
+            None if have_trace && name == "lost_records" => Some(missing),
+            _ => None,
+        };
+        let value = status.unwrap_or(0).max(trace_flags.unwrap_or(0));
+        if let (Some(s), Some(t)) = (status, trace_flags) {
+            // Rows lost from the trace may carry flags the trace cannot show.
+            let consistent = if name == "lost_records" { t <= s } else { t <= s && s <= t + missing + before };
+            if !consistent {
+                let msg = format!(
+                    "controller-status.json counts {name} = {s}, trace.csv {} {t}{}",
+                    if name == "lost_records" { "misses cycles:" } else { "flags" },
+                    if name == "lost_records" { " (missing cycles not counted as lost records)" } else { "" }
+                );
+                if strict {
+                    problems.push(Problem { file: "controller-status.json".into(), line: None, message: msg });
+                } else {
+                    notes.push(msg);
+                }
+            }
+        }
+        counters.push(CounterCheck { name: name.into(), status, trace_flags, value });
+    }
+    counters
+}
+
+/// The latency metrics of the interval logs, each with its resolution and the worst cycle of the trace.
+fn latency_metrics(
+    run: &RunData,
+    rows: &[TraceRow],
+) -> (BTreeMap<String, MetricSummary>, BTreeMap<String, MetricDetail>) {
+    let mut metrics = BTreeMap::new();
+    let mut metric_details = BTreeMap::new();
+    for (name, column) in METRICS {
+        let Some(m) = run.metrics.get(name) else { continue };
+        let s = metric_summary(&m.hist);
+        let worst_row = rows.iter().filter_map(|r| trace_column(r, column).map(|v| (v, r))).max_by_key(|(v, _)| *v);
+        metric_details.insert(
+            name.to_string(),
+            MetricDetail {
+                origin: m.origin.into(),
+                sigfig: m.hist.sigfig(),
+                intervals: m.intervals.len(),
+                resolution_at_p99_ns: m.hist.equivalent_range(s.p99),
+                resolution_at_max_ns: m.hist.equivalent_range(s.max),
+                worst_in_trace: worst_row.map(|(_, r)| event(r)),
+                worst_in_trace_ns: worst_row.map(|(v, _)| v),
+            },
+        );
+        metrics.insert(name.to_string(), s);
+    }
+    (metrics, metric_details)
+}
+
+/// alpha-hat's range against `bound` and the tracking figures, from the trace (NaN when it has no row).
+fn trace_alpha_tracking(
+    rows: &[TraceRow],
+    bound: f64,
+) -> (turret_telemetry::AlphaSummary, turret_telemetry::TrackingSummary) {
+    let mut stats = TraceStats::default();
+    for r in rows {
+        stats.push(r);
+    }
+    if stats.rows() > 0 {
+        (stats.alpha(bound), stats.tracking())
+    } else {
+        let mut a = turret_telemetry::AlphaSummary { bound, ..Default::default() };
+        a.min = f64::NAN;
+        a.max = f64::NAN;
+        a.final_value = f64::NAN;
+        (a, Default::default())
+    }
 }

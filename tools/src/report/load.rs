@@ -169,126 +169,11 @@ pub fn load_run_with(dir: &Path, expect: Option<&str>, read_trace_csv: bool) -> 
     }
     let mut run = RunData { dir: dir.to_path_buf(), ..Default::default() };
 
-    let config_path = dir.join("config.toml");
-    match std::fs::read_to_string(&config_path) {
-        Ok(text) => match Config::from_toml_str(&text) {
-            Ok(c) => run.config = Some(c),
-            Err(e) => run.problems.push(Problem::new("config.toml", None, e.to_string())),
-        },
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            run.notes.push("no config.toml: the embedded defaults are assumed (period, alpha-hat bound)".into())
-        }
-        Err(e) => run.problems.push(Problem::new("config.toml", None, format!("cannot read: {e}"))),
-    }
+    read_config_summary_status(&mut run, dir);
 
-    let summary_path = dir.join("summary.json");
-    if let Ok(text) = std::fs::read_to_string(&summary_path) {
-        match serde_json::from_str::<Summary>(&text) {
-            Ok(s) => run.previous_summary = Some(s),
-            Err(e) => run.notes.push(format!("summary.json is unreadable ({e}); it is rebuilt from the other files")),
-        }
-    }
+    read_trace_into(&mut run, dir, expect, read_trace_csv);
 
-    for process in PROCESSES {
-        let name = status_file_name(process);
-        match std::fs::read_to_string(dir.join(&name)) {
-            Ok(text) => match serde_json::from_str::<ProcessStatus>(&text) {
-                Ok(s) => {
-                    run.status.insert(process.to_string(), s);
-                }
-                Err(e) => run.problems.push(Problem::new(&name, Some(e.line()), format!("not a process status: {e}"))),
-            },
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(e) => run.problems.push(Problem::new(&name, None, format!("cannot read: {e}"))),
-        }
-    }
-
-    let (traced, decimate) = trace_choice(run.config.as_ref(), expect, &run.status, run.previous_summary.as_ref());
-    let trace_files = if read_trace_csv { trace_files_of(dir) } else { Ok(TraceFiles::default()) };
-    match trace_files {
-        Ok(_) if !read_trace_csv => {}
-        Ok(files) => {
-            let mut rows = Vec::new();
-            let t = match stream_trace_files(&files, decimate, &mut run.problems, |r| rows.push(r)) {
-                Ok(t) => TraceData { rows, ..t },
-                Err(e) => {
-                    run.problems.push(Problem::new("trace.csv", None, format!("cannot read: {e}")));
-                    TraceData { rows, decimate: decimate.max(1), ..Default::default() }
-                }
-            };
-            run.notes.extend(segment_notes(&files, &t, run.config.as_ref()));
-            if decimate > 1 {
-                run.notes.push(format!(
-                    "trace.csv keeps one cycle in {decimate} and every flagged one: tracking and alpha-hat are \
-                     figures of the kept rows"
-                ));
-            }
-            run.trace = Some(t);
-        }
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound && !traced => run.notes.push(
-            "no trace.csv: the run was made with --no-trace (run.trace = false); tracking and alpha-hat are not \
-             recorded"
-                .into(),
-        ),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            run.problems.push(Problem::new("trace.csv", None, "missing: no per-cycle trace in this directory"))
-        }
-        Err(e) => run.problems.push(Problem::new("trace.csv", None, format!("cannot read: {e}"))),
-    }
-
-    let mut hlogs_dropped = 0;
-    // The metrics whose log (or a segment of it) is there, listed once for the checks below.
-    let mut hlogs_found: Vec<&str> = Vec::new();
-    for (metric, _) in METRICS {
-        let name = format!("{metric}.hlog");
-        // `<metric>.hlog`, or a rotated log's segments (`<metric>-000003.hlog`, ...) read as one log.
-        let files = match turret_telemetry::segments::trace_files(&dir.join(&name)) {
-            Ok(Some(f)) => {
-                hlogs_found.push(metric);
-                f
-            }
-            Ok(None) => continue,
-            Err(e) => {
-                run.problems.push(Problem::new(&name, None, format!("cannot read: {e}")));
-                continue;
-            }
-        };
-        hlogs_dropped = hlogs_dropped.max(files.dropped_before());
-        let mut merged: Option<MetricData> = None;
-        for (i, path) in files.files.iter().enumerate() {
-            let file = files.name(i);
-            match std::fs::read(path) {
-                Ok(bytes) => {
-                    if let Some(m) = read_hlog(&file, metric, &bytes, &mut run.problems) {
-                        match merged.as_mut() {
-                            None => merged = Some(m),
-                            Some(all) => {
-                                if let Err(e) = all.hist.add(&m.hist) {
-                                    run.problems.push(Problem::new(&file, None, format!("cannot be merged: {e:?}")));
-                                }
-                                all.intervals.extend(m.intervals);
-                            }
-                        }
-                    }
-                }
-                Err(e) => run.problems.push(Problem::new(&file, None, format!("cannot read: {e}"))),
-            }
-        }
-        if let Some(m) = merged {
-            run.metrics.insert(metric.to_string(), m);
-        }
-    }
-    if hlogs_dropped > 0 {
-        let keep = run
-            .config
-            .as_ref()
-            .map_or(String::new(), |c| format!(" (run.trace_keep_segments = {})", c.run.trace_keep_segments));
-        let from = run.metrics.values().filter_map(|m| m.intervals.first().map(|i| i.t_s)).fold(f64::NAN, f64::min);
-        run.notes.push(format!(
-            "interval logs rotated: their first {hlogs_dropped} segment(s) were deleted{keep}, so the latency \
-             distributions cover the run from t = {from:.0} s on (the status files still count every cycle)"
-        ));
-    }
+    let hlogs_found = read_hlogs(&mut run, dir);
 
     // Which files this kind of directory must have.
     let hlog_exists = |m: &str| hlogs_found.contains(&m);
@@ -370,6 +255,139 @@ pub fn load_run_with(dir: &Path, expect: Option<&str>, read_trace_csv: bool) -> 
         );
     }
     Ok(run)
+}
+
+/// config.toml, summary.json and the status files, each read into `run` (or a problem or note saying why not).
+fn read_config_summary_status(run: &mut RunData, dir: &Path) {
+    let config_path = dir.join("config.toml");
+    match std::fs::read_to_string(&config_path) {
+        Ok(text) => match Config::from_toml_str(&text) {
+            Ok(c) => run.config = Some(c),
+            Err(e) => run.problems.push(Problem::new("config.toml", None, e.to_string())),
+        },
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            run.notes.push("no config.toml: the embedded defaults are assumed (period, alpha-hat bound)".into())
+        }
+        Err(e) => run.problems.push(Problem::new("config.toml", None, format!("cannot read: {e}"))),
+    }
+
+    let summary_path = dir.join("summary.json");
+    if let Ok(text) = std::fs::read_to_string(&summary_path) {
+        match serde_json::from_str::<Summary>(&text) {
+            Ok(s) => run.previous_summary = Some(s),
+            Err(e) => run.notes.push(format!("summary.json is unreadable ({e}); it is rebuilt from the other files")),
+        }
+    }
+
+    for process in PROCESSES {
+        let name = status_file_name(process);
+        match std::fs::read_to_string(dir.join(&name)) {
+            Ok(text) => match serde_json::from_str::<ProcessStatus>(&text) {
+                Ok(s) => {
+                    run.status.insert(process.to_string(), s);
+                }
+                Err(e) => run.problems.push(Problem::new(&name, Some(e.line()), format!("not a process status: {e}"))),
+            },
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => run.problems.push(Problem::new(&name, None, format!("cannot read: {e}"))),
+        }
+    }
+}
+
+/// trace.csv (or its segments) into `run` when `read_trace_csv`; a missing one is a note when the run chose
+/// to write none (--no-trace), else a problem.
+fn read_trace_into(run: &mut RunData, dir: &Path, expect: Option<&str>, read_trace_csv: bool) {
+    let (traced, decimate) = trace_choice(run.config.as_ref(), expect, &run.status, run.previous_summary.as_ref());
+    let trace_files = if read_trace_csv { trace_files_of(dir) } else { Ok(TraceFiles::default()) };
+    match trace_files {
+        Ok(_) if !read_trace_csv => {}
+        Ok(files) => {
+            let mut rows = Vec::new();
+            let t = match stream_trace_files(&files, decimate, &mut run.problems, |r| rows.push(r)) {
+                Ok(t) => TraceData { rows, ..t },
+                Err(e) => {
+                    run.problems.push(Problem::new("trace.csv", None, format!("cannot read: {e}")));
+                    TraceData { rows, decimate: decimate.max(1), ..Default::default() }
+                }
+            };
+            run.notes.extend(segment_notes(&files, &t, run.config.as_ref()));
+            if decimate > 1 {
+                run.notes.push(format!(
+                    "trace.csv keeps one cycle in {decimate} and every flagged one: tracking and alpha-hat are \
+                 figures of the kept rows"
+                ));
+            }
+            run.trace = Some(t);
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && !traced => run.notes.push(
+            "no trace.csv: the run was made with --no-trace (run.trace = false); tracking and alpha-hat are not \
+         recorded"
+                .into(),
+        ),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            run.problems.push(Problem::new("trace.csv", None, "missing: no per-cycle trace in this directory"))
+        }
+        Err(e) => run.problems.push(Problem::new("trace.csv", None, format!("cannot read: {e}"))),
+    }
+}
+
+/// The interval logs (a rotated one's segments merged) into `run.metrics`; returns the metrics whose log (or a
+/// segment of it) is there.
+fn read_hlogs(run: &mut RunData, dir: &Path) -> Vec<&'static str> {
+    let mut hlogs_dropped = 0;
+    // The metrics whose log (or a segment of it) is there, listed once for the checks below.
+    let mut hlogs_found: Vec<&str> = Vec::new();
+    for (metric, _) in METRICS {
+        let name = format!("{metric}.hlog");
+        // `<metric>.hlog`, or a rotated log's segments (`<metric>-000003.hlog`, ...) read as one log.
+        let files = match turret_telemetry::segments::trace_files(&dir.join(&name)) {
+            Ok(Some(f)) => {
+                hlogs_found.push(metric);
+                f
+            }
+            Ok(None) => continue,
+            Err(e) => {
+                run.problems.push(Problem::new(&name, None, format!("cannot read: {e}")));
+                continue;
+            }
+        };
+        hlogs_dropped = hlogs_dropped.max(files.dropped_before());
+        let mut merged: Option<MetricData> = None;
+        for (i, path) in files.files.iter().enumerate() {
+            let file = files.name(i);
+            match std::fs::read(path) {
+                Ok(bytes) => {
+                    if let Some(m) = read_hlog(&file, metric, &bytes, &mut run.problems) {
+                        match merged.as_mut() {
+                            None => merged = Some(m),
+                            Some(all) => {
+                                if let Err(e) = all.hist.add(&m.hist) {
+                                    run.problems.push(Problem::new(&file, None, format!("cannot be merged: {e:?}")));
+                                }
+                                all.intervals.extend(m.intervals);
+                            }
+                        }
+                    }
+                }
+                Err(e) => run.problems.push(Problem::new(&file, None, format!("cannot read: {e}"))),
+            }
+        }
+        if let Some(m) = merged {
+            run.metrics.insert(metric.to_string(), m);
+        }
+    }
+    if hlogs_dropped > 0 {
+        let keep = run
+            .config
+            .as_ref()
+            .map_or(String::new(), |c| format!(" (run.trace_keep_segments = {})", c.run.trace_keep_segments));
+        let from = run.metrics.values().filter_map(|m| m.intervals.first().map(|i| i.t_s)).fold(f64::NAN, f64::min);
+        run.notes.push(format!(
+            "interval logs rotated: their first {hlogs_dropped} segment(s) were deleted{keep}, so the latency \
+         distributions cover the run from t = {from:.0} s on (the status files still count every cycle)"
+        ));
+    }
+    hlogs_found
 }
 
 /// Whether the directory's run wrote a trace, and every how many cycles (from its config.toml): a real run's
