@@ -145,6 +145,41 @@ fn ratio(num: Option<u64>, den: Option<u64>) -> Option<f64> {
     }
 }
 
+/// The figures the ratios are made of, as the parts measure them.
+#[derive(Debug, Default)]
+struct Figures {
+    bare_ctrl_p999: Option<u64>,
+    bare_ctrl_p99: Option<u64>,
+    bare_plant_p999: Option<u64>,
+    sys_wake_p99: Option<u64>,
+    sys_wake_p999: Option<u64>,
+    sys_plant_wake_p999: Option<u64>,
+    sys_rt_p99: Option<u64>,
+    sys_same_rt_p99: Option<u64>,
+    ipc_phase_p99: Option<u64>,
+    ipc_now_p99: Option<u64>,
+    ct_p999: Option<u64>,
+}
+
+/// What the parts hand to the table, the notes and loop-bench.json, and whether every part ran.
+#[derive(Debug, Default)]
+struct Collected {
+    rows: Vec<Row>,
+    notes: Vec<String>,
+    json: serde_json::Map<String, serde_json::Value>,
+    rt_failures: Vec<String>,
+    all_ok: bool,
+    f: Figures,
+}
+
+fn p999(s: &Result<Stat, String>) -> Option<u64> {
+    s.as_ref().ok().map(|s| s.p999_ns)
+}
+
+fn p99(s: &Result<Stat, String>) -> Option<u64> {
+    s.as_ref().ok().map(|s| s.p99_ns)
+}
+
 fn run(args: Args) -> anyhow::Result<bool> {
     let mut config = load_config(args.config.as_deref())?;
     config.run.duration_s = args.duration as f64;
@@ -215,47 +250,11 @@ fn run(args: Args) -> anyhow::Result<bool> {
         plant.priority,
         out.display()
     );
-    let mut rows: Vec<Row> = Vec::new();
-    let mut notes: Vec<String> = Vec::new();
-    let mut all_ok = true;
-    let mut json = serde_json::Map::new();
-    let mut rt_failures: Vec<String> = Vec::new();
+    let mut c = Collected { all_ok: true, ..Default::default() };
+    let ctx =
+        Ctx { args: &args, config: &config, ctrl, plant, period_ns, cycles, d, out: &out, witness_cpus: &witness_cpus };
 
-    let mut bare_ctrl_p999 = None;
-    let mut bare_ctrl_p99 = None;
-    let mut sys_wake_p99 = None;
-    let mut bare_plant_p999 = None;
-    let mut sys_wake_p999 = None;
-    let mut sys_plant_wake_p999 = None;
-    let mut sys_rt_p99 = None;
-    let mut sys_same_rt_p99 = None;
-    let mut ipc_phase_p99 = None;
-    let mut ipc_now_p99 = None;
-    let mut ct_p999 = None;
-
-    let p999 = |s: &Result<Stat, String>| s.as_ref().ok().map(|s| s.p999_ns);
-    let p99 = |s: &Result<Stat, String>| s.as_ref().ok().map(|s| s.p99_ns);
-
-    if args.parts.contains(&Part::Bare) && !turret_rt::signal::stop_requested() {
-        eprintln!("loop-bench: (a) bare timer loops on cores {} and {} for {d} s", ctrl.cpu, plant.cpu);
-        let results = bare::run(&[ctrl, plant], period_ns, start_tick(period_ns), cycles)?;
-        for r in results {
-            let metric = format!("wake latency, core {} FIFO {} ({} grid)", r.side.cpu, r.side.priority, r.side.name);
-            let row = Row::new("(a) bare timer loop", &metric, &r.wake_latency);
-            if r.side.name == "controller" {
-                bare_ctrl_p999 = p999(&row.stat);
-                bare_ctrl_p99 = p99(&row.stat);
-            } else {
-                bare_plant_p999 = p999(&row.stat);
-            }
-            if r.overrun_skips > 0 {
-                notes.push(format!("(a) {} loop skipped {} releases (overruns)", r.side.name, r.overrun_skips));
-            }
-            rt_failures.extend(r.settings.failures.iter().map(|f| format!("(a) {}: {f}", r.side.name)));
-            json.insert(format!("bare_{}_wake_latency", r.side.name), stat_json(&row.stat));
-            rows.push(row);
-        }
-    }
+    bare_part(&mut c, &ctx)?;
 
     for (part, timing) in
         [(Part::System, CommandTiming::NextPeriod), (Part::SystemSamePeriod, CommandTiming::SamePeriod)]
@@ -266,20 +265,72 @@ fn run(args: Args) -> anyhow::Result<bool> {
         let mut cfg = config.clone();
         cfg.rt.timing = timing;
         let sys = system_part(&cfg, &out, d)?;
-        rows.extend(sys.rows);
-        notes.extend(sys.notes);
-        json.extend(sys.json);
-        rt_failures.extend(sys.rt_failures);
-        all_ok &= sys.ok;
+        c.rows.extend(sys.rows);
+        c.notes.extend(sys.notes);
+        c.json.extend(sys.json);
+        c.rt_failures.extend(sys.rt_failures);
+        c.all_ok &= sys.ok;
         match timing {
             CommandTiming::NextPeriod => {
-                (sys_wake_p99, sys_wake_p999, sys_plant_wake_p999, sys_rt_p99) =
+                (c.f.sys_wake_p99, c.f.sys_wake_p999, c.f.sys_plant_wake_p999, c.f.sys_rt_p99) =
                     (sys.wake_p99, sys.wake_p999, sys.plant_wake_p999, sys.round_trip_p99);
             }
-            CommandTiming::SamePeriod => sys_same_rt_p99 = sys.round_trip_p99,
+            CommandTiming::SamePeriod => c.f.sys_same_rt_p99 = sys.round_trip_p99,
         }
     }
 
+    ipc_part(&mut c, &ctx);
+
+    let witness_lines = witness_part(&mut c, &ctx)?;
+    cyclictest_part(&mut c, &ctx);
+    drop(lock);
+
+    report(c, &ctx, &witness_lines)
+}
+
+/// What every part needs: the arguments, the configuration, both sides' RT settings, the grid, the output.
+#[derive(Clone, Copy)]
+struct Ctx<'a> {
+    args: &'a Args,
+    config: &'a Config,
+    ctrl: Side,
+    plant: Side,
+    period_ns: u64,
+    cycles: u64,
+    d: u64,
+    out: &'a std::path::Path,
+    witness_cpus: &'a [usize],
+}
+
+/// (a) bare absolute-timer loops on both cores.
+fn bare_part(c: &mut Collected, ctx: &Ctx<'_>) -> anyhow::Result<()> {
+    let Ctx { args, ctrl, plant, period_ns, cycles, d, .. } = *ctx;
+    if args.parts.contains(&Part::Bare) && !turret_rt::signal::stop_requested() {
+        eprintln!("loop-bench: (a) bare timer loops on cores {} and {} for {d} s", ctrl.cpu, plant.cpu);
+        let results = bare::run(&[ctrl, plant], period_ns, start_tick(period_ns), cycles)?;
+        for r in results {
+            let metric = format!("wake latency, core {} FIFO {} ({} grid)", r.side.cpu, r.side.priority, r.side.name);
+            let row = Row::new("(a) bare timer loop", &metric, &r.wake_latency);
+            if r.side.name == "controller" {
+                c.f.bare_ctrl_p999 = p999(&row.stat);
+                c.f.bare_ctrl_p99 = p99(&row.stat);
+            } else {
+                c.f.bare_plant_p999 = p999(&row.stat);
+            }
+            if r.overrun_skips > 0 {
+                c.notes.push(format!("(a) {} loop skipped {} releases (overruns)", r.side.name, r.overrun_skips));
+            }
+            c.rt_failures.extend(r.settings.failures.iter().map(|f| format!("(a) {}: {f}", r.side.name)));
+            c.json.insert(format!("bare_{}_wake_latency", r.side.name), stat_json(&row.stat));
+            c.rows.push(row);
+        }
+    }
+    Ok(())
+}
+
+/// (c) the bare iceoryx2 ping-pong, answering at once and at the controller's phase.
+fn ipc_part(c: &mut Collected, ctx: &Ctx<'_>) {
+    let Ctx { args, config, ctrl, plant, period_ns, cycles, d, .. } = *ctx;
     if args.parts.contains(&Part::Ipc) && !turret_rt::signal::stop_requested() {
         for schedule in [pingpong::Schedule::Immediate, pingpong::Schedule::Phase] {
             if turret_rt::signal::stop_requested() {
@@ -299,45 +350,49 @@ fn run(args: Args) -> anyhow::Result<bool> {
                 start_tick(period_ns),
                 cycles,
                 &prefix,
-                &rt.ipc_root_dir,
+                &config.rt.ipc_root_dir,
             ) {
                 Ok(r) => {
-                    rt_failures.extend(r.rt_failures.iter().map(|f| format!("(c) {f}")));
-                    notes.push(format!("{what}: {} of {} periods without an on-time answer", r.missed, r.exchanges));
+                    c.rt_failures.extend(r.rt_failures.iter().map(|f| format!("(c) {f}")));
+                    c.notes.push(format!("{what}: {} of {} periods without an on-time answer", r.missed, r.exchanges));
                     match schedule {
                         pingpong::Schedule::Immediate => {
                             let a = Row::new(what, "state publish -> command received", &r.publish_to_received);
                             let b = Row::new(what, "state sampled -> command published", &r.publish_to_publish);
-                            ipc_now_p99 = p99(&a.stat);
-                            json.insert("ipc_now_publish_to_received".into(), stat_json(&a.stat));
-                            json.insert("ipc_now_publish_to_publish".into(), stat_json(&b.stat));
-                            rows.push(a);
-                            rows.push(b);
+                            c.f.ipc_now_p99 = p99(&a.stat);
+                            c.json.insert("ipc_now_publish_to_received".into(), stat_json(&a.stat));
+                            c.json.insert("ipc_now_publish_to_publish".into(), stat_json(&b.stat));
+                            c.rows.push(a);
+                            c.rows.push(b);
                         }
                         pingpong::Schedule::Phase => {
                             let a = Row::new(what, "state sampled -> command published", &r.publish_to_publish);
                             let b = Row::new(what, "responder wake latency", &r.responder_wake);
-                            ipc_phase_p99 = p99(&a.stat);
-                            json.insert("ipc_phase_round_trip".into(), stat_json(&a.stat));
-                            json.insert("ipc_phase_responder_wake".into(), stat_json(&b.stat));
-                            rows.push(a);
-                            rows.push(b);
+                            c.f.ipc_phase_p99 = p99(&a.stat);
+                            c.json.insert("ipc_phase_round_trip".into(), stat_json(&a.stat));
+                            c.json.insert("ipc_phase_responder_wake".into(), stat_json(&b.stat));
+                            c.rows.push(a);
+                            c.rows.push(b);
                         }
                     }
                 }
                 Err(e) => {
-                    all_ok = false;
-                    rows.push(Row::missing(what, "all", format!("{e:#}")));
+                    c.all_ok = false;
+                    c.rows.push(Row::missing(what, "all", format!("{e:#}")));
                 }
             }
         }
     }
+}
 
+/// (e) the system with witness loops and a command subscriber; returns the lines of its section.
+fn witness_part(c: &mut Collected, ctx: &Ctx<'_>) -> anyhow::Result<Vec<String>> {
+    let Ctx { args, config, ctrl, plant, period_ns, d, out, witness_cpus, .. } = *ctx;
     let mut witness_lines: Vec<String> = Vec::new();
     if args.parts.contains(&Part::Witness) && !turret_rt::signal::stop_requested() {
         eprintln!(
             "loop-bench: (e) plant-emu + controller for {d} s with witness loops on cores {witness_cpus:?} FIFO {} \
-             and a command subscriber",
+         and a command subscriber",
             args.witness_priority
         );
         let dir = out.join("witness");
@@ -345,7 +400,7 @@ fn run(args: Args) -> anyhow::Result<bool> {
         let config_path = dir.join("config.toml");
         std::fs::write(&config_path, config.to_toml_string())
             .with_context(|| format!("cannot write {}", config_path.display()))?;
-        let prefix = format!("{}-loop-bench-w-{}", rt.service_prefix, nonce());
+        let prefix = format!("{}-loop-bench-w-{}", config.rt.service_prefix, nonce());
         let spec = |cpu, priority, phase_ns| witness::ThreadSpec { cpu, priority, phase_ns, mlockall: ctrl.mlockall };
         let plan = witness::Plan {
             period_ns,
@@ -369,7 +424,7 @@ fn run(args: Args) -> anyhow::Result<bool> {
             monitor: spec(plant.cpu, args.witness_priority - 10, period_ns * 3 / 4),
             threshold_ns: args.witness_stall_us * 1000,
             window_ns: args.witness_window_ms * 1_000_000,
-            ipc_root_dir: rt.ipc_root_dir.clone(),
+            ipc_root_dir: config.rt.ipc_root_dir.clone(),
             controller_cpu: ctrl.cpu,
             controller_phase_ns: ctrl.phase_ns,
         };
@@ -386,38 +441,43 @@ fn run(args: Args) -> anyhow::Result<bool> {
                         w.spec.priority,
                         w.spec.phase_ns / 1000
                     );
-                    rows.push(Row::new("(e) witness loop", &metric, &h));
-                    rt_failures
+                    c.rows.push(Row::new("(e) witness loop", &metric, &h));
+                    c.rt_failures
                         .extend(w.settings.failures.iter().map(|f| format!("(e) witness core {}: {f}", w.spec.cpu)));
                 }
-                rt_failures
+                c.rt_failures
                     .extend(rep.monitor.settings.failures.iter().map(|f| format!("(e) command subscriber: {f}")));
                 if let Ok(h) = &rep.system.metrics["wake_latency"] {
-                    rows.push(Row::new("(e) system", "controller wake_latency (with witnesses)", h));
+                    c.rows.push(Row::new("(e) system", "controller wake_latency (with witnesses)", h));
                 }
                 for (name, st, exit) in [
                     ("controller", &rep.system.controller, rep.system.controller_exit),
                     ("plant", &rep.system.plant, rep.system.plant_exit),
                 ] {
                     if !exit.is_some_and(|e| e.success()) {
-                        all_ok = false;
-                        notes.push(format!("(e) {name} did not exit 0 ({exit:?})"));
+                        c.all_ok = false;
+                        c.notes.push(format!("(e) {name} did not exit 0 ({exit:?})"));
                     }
                     if let Ok(s) = st {
-                        rt_failures.extend(s.rt.failures.iter().map(|f| format!("(e) {name}: {f}")));
+                        c.rt_failures.extend(s.rt.failures.iter().map(|f| format!("(e) {name}: {f}")));
                     }
                 }
-                notes.push(format!("(e) run files in {}", rep.system.dir.display()));
+                c.notes.push(format!("(e) run files in {}", rep.system.dir.display()));
                 witness_lines = rep.lines();
-                json.insert("witness".into(), rep.json());
+                c.json.insert("witness".into(), rep.json());
             }
             Err(e) => {
-                all_ok = false;
+                c.all_ok = false;
                 witness_lines.push(format!("unavailable: {e:#}"));
             }
         }
     }
+    Ok(witness_lines)
+}
 
+/// (d) Debian's cyclictest with the controller's settings.
+fn cyclictest_part(c: &mut Collected, ctx: &Ctx<'_>) {
+    let Ctx { args, ctrl, period_ns, d, out, .. } = *ctx;
     if args.cyclictest && !turret_rt::signal::stop_requested() {
         let a = cyclictest::args(ctrl.cpu, ctrl.priority, period_ns / 1000, d);
         eprintln!("loop-bench: (d) cyclictest {} ({d} s)", a.join(" "));
@@ -428,24 +488,27 @@ fn run(args: Args) -> anyhow::Result<bool> {
                     &format!("latency, core {} FIFO {}", ctrl.cpu, ctrl.priority),
                     &r.latency,
                 );
-                ct_p999 = p999(&row.stat);
-                notes.push(format!(
+                c.f.ct_p999 = p999(&row.stat);
+                c.notes.push(format!(
                     "(d) `{}`: 1 us buckets; {} overflows (> {} us, counted at its max)",
                     r.command,
                     r.overflows,
                     cyclictest::HIST_MAX_US
                 ));
-                json.insert("cyclictest_latency".into(), stat_json(&row.stat));
-                rows.push(row);
+                c.json.insert("cyclictest_latency".into(), stat_json(&row.stat));
+                c.rows.push(row);
             }
             Err(e) => {
-                all_ok = false;
-                rows.push(Row::missing("(d) cyclictest", "latency", format!("{e:#}")));
+                c.all_ok = false;
+                c.rows.push(Row::missing("(d) cyclictest", "latency", format!("{e:#}")));
             }
         }
     }
-    drop(lock);
+}
 
+/// The ratios of the targets, the table, the notes and loop-bench.json; Ok(whether every part ran).
+fn report(mut c: Collected, ctx: &Ctx<'_>, witness_lines: &[String]) -> anyhow::Result<bool> {
+    let Ctx { args, ctrl, plant, period_ns, d, out, .. } = *ctx;
     let mut ratios = Vec::new();
     let mut add_ratio = |name: &str, key: &str, value: Option<f64>, target: Option<f64>| {
         let text = match (value, target) {
@@ -456,56 +519,56 @@ fn run(args: Args) -> anyhow::Result<bool> {
             (None, _) => format!("{name} = n/a (a part is missing)"),
         };
         ratios.push(text);
-        json.insert(format!("ratio_{key}"), value.map_or(serde_json::Value::Null, serde_json::Value::from));
+        c.json.insert(format!("ratio_{key}"), value.map_or(serde_json::Value::Null, serde_json::Value::from));
     };
     add_ratio(
         "controller wake p99.9 / bare loop (core of the controller) p99.9",
         "controller_wake_p999",
-        ratio(sys_wake_p999, bare_ctrl_p999),
+        ratio(c.f.sys_wake_p999, c.f.bare_ctrl_p999),
         Some(1.1),
     );
     add_ratio(
         "controller wake p99 / bare loop (core of the controller) p99 (p99.9 is decided by a few hypervisor stalls)",
         "controller_wake_p99",
-        ratio(sys_wake_p99, bare_ctrl_p99),
+        ratio(c.f.sys_wake_p99, c.f.bare_ctrl_p99),
         None,
     );
     add_ratio(
         "system round_trip p99 / iceoryx2 at the controller's phase p99",
         "round_trip_p99_vs_ipc_phase",
-        ratio(sys_rt_p99, ipc_phase_p99),
+        ratio(c.f.sys_rt_p99, c.f.ipc_phase_p99),
         Some(1.2),
     );
     add_ratio(
         "system round_trip p99 / iceoryx2 answer-at-once p99 (includes the phase wait)",
         "round_trip_p99_vs_ipc_now",
-        ratio(sys_rt_p99, ipc_now_p99),
+        ratio(c.f.sys_rt_p99, c.f.ipc_now_p99),
         None,
     );
     add_ratio(
         "same-period round_trip p99 / iceoryx2 answer-at-once p99",
         "same_period_round_trip_p99_vs_ipc_now",
-        ratio(sys_same_rt_p99, ipc_now_p99),
+        ratio(c.f.sys_same_rt_p99, c.f.ipc_now_p99),
         Some(2.0),
     );
     add_ratio(
         "plant wake p99.9 / bare loop (core of the plant) p99.9",
         "plant_wake_p999",
-        ratio(sys_plant_wake_p999, bare_plant_p999),
+        ratio(c.f.sys_plant_wake_p999, c.f.bare_plant_p999),
         None,
     );
     if args.cyclictest {
         add_ratio(
             "bare loop (controller core) p99.9 / cyclictest p99.9",
             "bare_vs_cyclictest_p999",
-            ratio(bare_ctrl_p999, ct_p999),
+            ratio(c.f.bare_ctrl_p999, c.f.ct_p999),
             None,
         );
     }
 
     println!(
         "loop-bench: {d} s per part, T = {} us, phase {} us; controller core {} SCHED_FIFO {}, plant core {} \
-         SCHED_FIFO {}, mlockall {}, cpu_dma_latency 0 {}",
+     SCHED_FIFO {}, mlockall {}, cpu_dma_latency 0 {}",
         period_ns / 1000,
         ctrl.phase_ns / 1000,
         ctrl.cpu,
@@ -515,44 +578,44 @@ fn run(args: Args) -> anyhow::Result<bool> {
         ctrl.mlockall,
         ctrl.cpu_dma_latency
     );
-    print!("{}", table(&rows));
+    print!("{}", table(&c.rows));
     println!("ratios:");
     for r in &ratios {
         println!("  {r}");
     }
     if !witness_lines.is_empty() {
         println!("(e) witness: deadline misses against bare-loop stalls at the same moment:");
-        for l in &witness_lines {
+        for l in witness_lines {
             println!("  {l}");
         }
     }
-    if !notes.is_empty() {
+    if !c.notes.is_empty() {
         println!("notes:");
-        for n in &notes {
+        for n in &c.notes {
             println!("  {n}");
         }
     }
-    rt_failures.dedup();
-    if !rt_failures.is_empty() {
+    c.rt_failures.dedup();
+    if !c.rt_failures.is_empty() {
         println!("RT settings NOT applied (the figures are best-effort):");
-        for f in &rt_failures {
+        for f in &c.rt_failures {
             println!("  {f}");
         }
     }
-    json.insert("duration_s_per_part".into(), d.into());
-    json.insert("period_ns".into(), period_ns.into());
-    json.insert("phase_ns".into(), ctrl.phase_ns.into());
-    json.insert("notes".into(), notes.into());
-    json.insert("rt_failures".into(), rt_failures.into());
+    c.json.insert("duration_s_per_part".into(), d.into());
+    c.json.insert("period_ns".into(), period_ns.into());
+    c.json.insert("phase_ns".into(), ctrl.phase_ns.into());
+    c.json.insert("notes".into(), c.notes.into());
+    c.json.insert("rt_failures".into(), c.rt_failures.into());
     let json_path = out.join("loop-bench.json");
-    std::fs::write(&json_path, serde_json::to_string_pretty(&serde_json::Value::Object(json))? + "\n")
+    std::fs::write(&json_path, serde_json::to_string_pretty(&serde_json::Value::Object(c.json))? + "\n")
         .with_context(|| format!("cannot write {}", json_path.display()))?;
     eprintln!("loop-bench: wrote {}", json_path.display());
     if turret_rt::signal::stop_requested() {
         eprintln!("loop-bench: stopped by a signal; the parts after it did not run");
         return Ok(false);
     }
-    Ok(all_ok)
+    Ok(c.all_ok)
 }
 
 /// What one system part (b) hands to the table, the notes and loop-bench.json, and the figures of the ratios.
