@@ -230,6 +230,14 @@ pub(crate) fn validate(c: &Config) -> Result<(), ConfigError> {
 
 /// Every rule but the schedule's (which applies changes and validates each result with this).
 pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
+    validate_scenario_and_plant(c)?;
+    validate_controller(c)?;
+    validate_rt(c)?;
+    validate_outcome_and_run(c)
+}
+
+/// `[scenario]`, `[plant]` and `[truth]`.
+fn validate_scenario_and_plant(c: &Config) -> Result<(), ConfigError> {
     let s = &c.scenario;
     reference("scenario.reference1", &s.reference1)?;
     reference("scenario.reference2", &s.reference2)?;
@@ -270,7 +278,11 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
     plant("truth", &truth)?;
     timing(&s.timing)?;
     sensor(&s.sensor)?;
+    Ok(())
+}
 
+/// `[controller]`: the gains, the design (Lyapunov, Q), the cap against the delay, the limits, arc-sat's keys.
+fn validate_controller(c: &Config) -> Result<(), ConfigError> {
     let k = &c.controller;
     positive("controller.gamma", k.gamma)?;
     positive("controller.k1", k.k1)?;
@@ -331,7 +343,11 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
     positive("controller.max_abs_angle_rad", k.max_abs_angle_rad)?;
     positive("controller.max_abs_rate_rad_s", k.max_abs_rate_rad_s)?;
     arc_sat(k)?;
+    Ok(())
+}
 
+/// `[rt]`: the period, both timings' keys, priorities, the IPC directory, the operator group, the prefix.
+fn validate_rt(c: &Config) -> Result<(), ConfigError> {
     let r = &c.rt;
     if r.period_ns == 0 || !r.period_ns.is_multiple_of(1000) {
         return Err(err("rt.period_ns", r.period_ns, "must be a positive whole number of microseconds"));
@@ -398,7 +414,11 @@ pub(crate) fn validate_base(c: &Config) -> Result<(), ConfigError> {
     }
 
     crate::envelope::validate(&c.envelope)?;
+    Ok(())
+}
 
+/// `[outcome]` and `[run]`.
+fn validate_outcome_and_run(c: &Config) -> Result<(), ConfigError> {
     let o = &c.outcome;
     finite("outcome.settle_s", o.settle_s)?;
     if o.settle_s < 0.0 {
