@@ -416,7 +416,47 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
         None if case.continuous => cycles as f64 * continuous::OUTPUT_STEP_S,
         None => cycles as f64 * config.rt.period_s(),
     };
-    let summary = Summary {
+    let summary = sim_summary(
+        config,
+        law_name,
+        period_ns,
+        simulated_s,
+        cycles,
+        alpha_clamps,
+        &stats,
+        &divergence,
+        wall_s,
+        events,
+    );
+    let json = serde_json::to_string_pretty(&summary)?;
+    std::fs::write(dir.join("summary.json"), json + "\n")
+        .with_context(|| format!("cannot write {}", dir.join("summary.json").display()))?;
+    if !case.continuous {
+        let m = metrics.finish(divergence.as_ref());
+        std::fs::write(crate::sweep::metrics_path(dir), serde_json::to_string_pretty(&m)? + "\n")
+            .with_context(|| format!("cannot write {}", crate::sweep::metrics_path(dir).display()))?;
+    }
+    if let Some(st) = &integrator {
+        write_integrator_info(dir, case, st, wall_s)?;
+    }
+    Ok(Outcome { rows, output_rows, trace_rows, summary, divergence, wall_s, integrator })
+}
+
+/// summary.json of an offline run.
+#[allow(clippy::too_many_arguments)]
+fn sim_summary(
+    config: &turret_config::Config,
+    law_name: &str,
+    period_ns: u64,
+    simulated_s: f64,
+    cycles: u64,
+    alpha_clamps: u64,
+    stats: &TraceStats,
+    divergence: &Option<Divergence>,
+    wall_s: f64,
+    events: Vec<FaultEvent>,
+) -> Summary {
+    Summary {
         source: "sim".to_string(),
         law: law_name.to_string(),
         period_ns,
@@ -439,28 +479,21 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
         sim_speed: Some(simulated_s / wall_s.max(1e-9)),
         events,
         ..Default::default()
-    };
-    let json = serde_json::to_string_pretty(&summary)?;
-    std::fs::write(dir.join("summary.json"), json + "\n")
-        .with_context(|| format!("cannot write {}", dir.join("summary.json").display()))?;
-    if !case.continuous {
-        let m = metrics.finish(divergence.as_ref());
-        std::fs::write(crate::sweep::metrics_path(dir), serde_json::to_string_pretty(&m)? + "\n")
-            .with_context(|| format!("cannot write {}", crate::sweep::metrics_path(dir).display()))?;
     }
-    if let Some(st) = &integrator {
-        let s = st;
-        let info = serde_json::json!({
-            "method": "Rodas3 (order 3, embedded order 2, L-stable), finite-difference Jacobian",
-            "rtol": case.rtol, "atol": case.atol,
-            "accepted_steps": s.accepted, "rejected_steps": s.rejected, "rhs_evals": s.rhs_evals,
-            "jacobians": s.jacobians, "lu_decompositions": s.lu_decompositions, "rhs_refusals": s.rhs_refusals,
-            "h_min_s": s.h_min_accepted, "h_max_s": s.h_max_accepted, "wall_s": wall_s,
-        });
-        std::fs::write(dir.join("integrator.json"), serde_json::to_string_pretty(&info)? + "\n")
-            .with_context(|| format!("cannot write {}", dir.join("integrator.json").display()))?;
-    }
-    Ok(Outcome { rows, output_rows, trace_rows, summary, divergence, wall_s, integrator })
+}
+
+/// integrator.json of a continuous run: the stiff integrator's settings and statistics.
+fn write_integrator_info(dir: &Path, case: &Case, s: &rosenbrock::Stats, wall_s: f64) -> anyhow::Result<()> {
+    let info = serde_json::json!({
+        "method": "Rodas3 (order 3, embedded order 2, L-stable), finite-difference Jacobian",
+        "rtol": case.rtol, "atol": case.atol,
+        "accepted_steps": s.accepted, "rejected_steps": s.rejected, "rhs_evals": s.rhs_evals,
+        "jacobians": s.jacobians, "lu_decompositions": s.lu_decompositions, "rhs_refusals": s.rhs_refusals,
+        "h_min_s": s.h_min_accepted, "h_max_s": s.h_max_accepted, "wall_s": wall_s,
+    });
+    std::fs::write(dir.join("integrator.json"), serde_json::to_string_pretty(&info)? + "\n")
+        .with_context(|| format!("cannot write {}", dir.join("integrator.json").display()))?;
+    Ok(())
 }
 
 fn print_outcome(label: &str, o: &Outcome) {

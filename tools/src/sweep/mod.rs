@@ -246,33 +246,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     // The directory is new, or holds this very campaign (then the rows it has are kept), never another one.
     let mut rows = Summarised::new(&spec.campaign.laws, names.len(), units.scenarios);
     let csv_path = out.join("sweep.csv");
-    let (resumed, append) = match output::read_campaign(out)? {
-        Some(prev) if prev != campaign => {
-            return Err(UsageError(format!(
-                "{} holds another campaign (its campaign.json differs from this one's sweep file, count, seed or \
-                 shard): choose another --out",
-                out.display()
-            ))
-            .into());
-        }
-        Some(_) if csv_path.exists() => {
-            let kept =
-                output::CsvSource::resume(&csv_path, &names, units.len(), |i| units.get(i), |r| rows.push(&r, false))
-                    .with_context(|| format!("cannot resume from {}", csv_path.display()))?;
-            (kept, true)
-        }
-        Some(_) => (0, false),
-        None => {
-            if let Some(f) = output::RUN_OUTPUTS.iter().find(|f| out.join(f).exists()) {
-                return Err(UsageError(format!(
-                    "{} holds {f} but no campaign.json: not a campaign this can resume; choose another --out",
-                    out.display()
-                ))
-                .into());
-            }
-            (0, false)
-        }
-    };
+    let (resumed, append) = claim_campaign_dir(out, &campaign, &csv_path, &names, &units, &mut rows)?;
     // What the end writes again from the whole sweep.csv: a stale copy must not pass for this run's. The
     // reproducers of the rows kept are written again at the end (a killed run may have torn one).
     output::remove_outputs(out, &["summary.json", "throughput.json", "plots", "scenarios"])?;
@@ -384,6 +358,46 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// Whether `out` may take this campaign: a new directory, or one holding this very campaign, whose rows are
+/// read back into `rows` (a resumed run). Another campaign's directory is refused. Returns the rows kept and
+/// whether sweep.csv is appended to.
+fn claim_campaign_dir<'u>(
+    out: &std::path::Path,
+    campaign: &CampaignFile,
+    csv_path: &std::path::Path,
+    names: &[String],
+    units: &Units<'u>,
+    rows: &mut Summarised,
+) -> anyhow::Result<(usize, bool)> {
+    Ok(match output::read_campaign(out)? {
+        Some(prev) if prev != *campaign => {
+            return Err(UsageError(format!(
+                "{} holds another campaign (its campaign.json differs from this one's sweep file, count, seed or \
+         shard): choose another --out",
+                out.display()
+            ))
+            .into());
+        }
+        Some(_) if csv_path.exists() => {
+            let kept =
+                output::CsvSource::resume(&csv_path, &names, units.len(), |i| units.get(i), |r| rows.push(&r, false))
+                    .with_context(|| format!("cannot resume from {}", csv_path.display()))?;
+            (kept, true)
+        }
+        Some(_) => (0, false),
+        None => {
+            if let Some(f) = output::RUN_OUTPUTS.iter().find(|f| out.join(f).exists()) {
+                return Err(UsageError(format!(
+                    "{} holds {f} but no campaign.json: not a campaign this can resume; choose another --out",
+                    out.display()
+                ))
+                .into());
+            }
+            (0, false)
+        }
+    })
 }
 
 /// The units of work of a campaign or shard, one scenario with one law each, in (id, law) order (the order of
