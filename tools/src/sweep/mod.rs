@@ -382,7 +382,7 @@ fn claim_campaign_dir<'u>(
         }
         Some(_) if csv_path.exists() => {
             let kept =
-                output::CsvSource::resume(&csv_path, &names, units.len(), |i| units.get(i), |r| rows.push(&r, false))
+                output::CsvSource::resume(csv_path, names, units.len(), |i| units.get(i), |r| rows.push(&r, false))
                     .with_context(|| format!("cannot resume from {}", csv_path.display()))?;
             (kept, true)
         }
