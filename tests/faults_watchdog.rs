@@ -9,11 +9,15 @@ use turret_tests::*;
 const W: usize = 5;
 
 fn config(tmp: &TempDir, prefix: &str) -> std::path::PathBuf {
+    config_timed(tmp, prefix, "next-period")
+}
+
+fn config_timed(tmp: &TempDir, prefix: &str, timing: &str) -> std::path::PathBuf {
     tmp.write_config(
         "cfg.toml",
         &format!(
-            "[rt]\nservice_prefix = \"{prefix}\"\n[controller]\nwatchdog_periods = {W}\non_peer_loss = \"wait\"\n\
-             [plant]\nwatchdog_periods = {W}\nsafe_command = \"zero\"\n"
+            "[rt]\nservice_prefix = \"{prefix}\"\ntiming = \"{timing}\"\n[controller]\nwatchdog_periods = {W}\n\
+             on_peer_loss = \"wait\"\n[plant]\nwatchdog_periods = {W}\nsafe_command = \"zero\"\n"
         ),
     )
 }
@@ -31,10 +35,21 @@ fn has_fault(status: &turret_telemetry::ProcessStatus, kind: &str) -> bool {
 
 #[test]
 fn plant_crash_controller_goes_safe_then_resumes_on_restart() {
+    plant_crash_case("next-period");
+}
+
+/// The same under same-period timing: the controller's wait for state k does not hold it up while the plant is
+/// gone (it polls once a cycle then), and the restarted plant's states are answered within their period again.
+#[test]
+fn plant_crash_in_same_period_timing_goes_safe_then_resumes_on_restart() {
+    plant_crash_case("same-period");
+}
+
+fn plant_crash_case(timing: &str) {
     let _rt = rt_lock();
-    let tmp = TempDir::new("plant-crash");
-    let prefix = unique_prefix("plant-crash");
-    let cfg = config(&tmp, &prefix);
+    let tmp = TempDir::new(&format!("plant-crash-{timing}"));
+    let prefix = unique_prefix(&format!("plant-crash-{timing}"));
+    let cfg = config_timed(&tmp, &prefix, timing);
     let c_args = args(&tmp, &cfg, &prefix, "controller", Some(5.0));
 
     let mut plant1 = spawn_plant("plant-emu-1", &args(&tmp, &cfg, &prefix, "plant1", None));

@@ -336,16 +336,20 @@ fn run_clocked(
     // Next-period: the state seen while connecting counts for the first cycle if nothing newer came.
     // Same-period: it is older than the first cycle's state, which the cycle waits for.
     let mut pending = first.filter(|_| !timing.same_period);
+    // Same-period: while the plant is lost, one poll a cycle instead of a wait to the deadline (60 % of the
+    // core spent on a plant that is not there); the first state of its return ends the loss.
+    let mut lost = false;
     while cycle.core.counters.cycles < cycles {
         let Some(rel) = ticker.wait(signal::stop_requested) else { break };
         let clock = timing.clock(&rel);
-        let mut input = if timing.same_period {
+        let mut input = if timing.same_period && !lost {
             cycle::poll_until_new(subscriber, clock.t_k_ns / period, clock.deadline_ns)
         } else {
             cycle::poll_newest(subscriber)
         };
         input.newest = input.newest.or(pending.take());
         let outcome = cycle.run(publisher, producer, Some(clock), input);
+        lost = outcome == Outcome::PeerLost;
         if outcome == Outcome::PeerLost && cycle.on_peer_loss() == PeerLossPolicy::Exit {
             return LoopEnd::of(cycle, cycles, "peer lost".to_string(), 3, false);
         }
