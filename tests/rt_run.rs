@@ -15,6 +15,19 @@ fn run_sim(tmp: &TempDir, config: &std::path::Path, duration_s: f64, law: &str, 
     run_to_end(&format!("sim-{law}"), cmd, tmp.path(), Duration::from_secs(120))
 }
 
+/// `turret sim` (ARC) on the configuration a run in `dir` wrote, to just past `t_s`: its row at model time `t_s`.
+fn sim_row_at(tmp: &TempDir, dir: &std::path::Path, t_s: f64) -> turret_telemetry::TraceRow {
+    let sim_dir = tmp.join("sim");
+    let sim = run_sim(tmp, &dir.join("config.toml"), t_s + 0.01, "arc", &sim_dir);
+    assert_eq!(sim.code(), Some(0), "turret sim failed:\n{}", sim.stderr);
+    let sim_row = read_trace(&sim_dir)
+        .into_iter()
+        .min_by(|a, b| (a.t_s - t_s).abs().total_cmp(&(b.t_s - t_s).abs()))
+        .expect("the simulator wrote rows");
+    assert!((sim_row.t_s - t_s).abs() < 1e-9, "no simulator row at t = {t_s} s");
+    sim_row
+}
+
 #[test]
 fn realtime_run_via_turret_run() {
     let _rt = rt_lock();
@@ -118,16 +131,7 @@ fn realtime_run_via_turret_run() {
     // last row is compared with the simulator's row of the same model time, not of the same cycle. With misses
     // of a few percent, the final errors agree to 0.02 rad + 5 %.
     let t_last = rows[rows.len() - 1].t_s;
-    let sim_dir = tmp.join("sim");
-    let sim = run_sim(&tmp, &dir.join("config.toml"), t_last + 0.01, "arc", &sim_dir);
-    assert_eq!(sim.code(), Some(0), "turret sim failed:\n{}", sim.stderr);
-    let sim_rows = read_trace(&sim_dir);
-    let sim_row = sim_rows
-        .iter()
-        .min_by(|a, b| (a.t_s - t_last).abs().total_cmp(&(b.t_s - t_last).abs()))
-        .expect("the simulator wrote rows");
-    assert!((sim_row.t_s - t_last).abs() < 1e-9, "no simulator row at t = {t_last} s");
-    let sim_last = e(sim_row);
+    let sim_last = e(&sim_row_at(&tmp, &dir, t_last));
     eprintln!(
         "rt run: {misses} deadline misses in {expected_cycles} cycles, last state at t = {t_last} s; final |e| \
          {last:?} (simulator {sim_last:?})"
@@ -185,16 +189,8 @@ fn same_period_realtime_run() {
     // Tracking as the simulator's same-period model (the clocked delay is the real one, not 1 % of T: a few
     // microseconds to a few hundred after a VM stall), compared at the last row's model time.
     let t_last = rows[rows.len() - 1].t_s;
-    let sim_dir = tmp.join("sim");
-    let sim = run_sim(&tmp, &dir.join("config.toml"), t_last + 0.01, "arc", &sim_dir);
-    assert_eq!(sim.code(), Some(0), "turret sim failed:\n{}", sim.stderr);
-    let sim_rows = read_trace(&sim_dir);
-    let sim_row = sim_rows
-        .iter()
-        .min_by(|a, b| (a.t_s - t_last).abs().total_cmp(&(b.t_s - t_last).abs()))
-        .expect("the simulator wrote rows");
     let e = |r: &turret_telemetry::TraceRow| [r.x[0].abs(), r.x[2].abs()];
-    let (last, sim_last) = (e(&rows[rows.len() - 1]), e(sim_row));
+    let (last, sim_last) = (e(&rows[rows.len() - 1]), e(&sim_row_at(&tmp, &dir, t_last)));
     for axis in 0..2 {
         let tol = 0.02 + 0.05 * sim_last[axis];
         assert!(

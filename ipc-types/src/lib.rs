@@ -615,13 +615,13 @@ mod tests {
         assert!(msg.contains(&name) && msg.contains("max_publishers"), "{msg}");
     }
 
-    #[test]
-    fn a_foreign_service_with_the_contract_qos_but_no_attributes_is_refused() {
-        let name = state_service_name(&foreign_prefix("attrs"));
-        let node = create_node("ipc_types_foreign_attrs").unwrap();
-        let sn = ServiceName::new(&name).unwrap();
-        let _foreign = node
-            .service_builder(&sn)
+    /// A state service builder with exactly the contract's QoS, as a foreign process (or an old driver) would
+    /// set it up.
+    fn contract_qos(
+        node: &Node<Svc>,
+        sn: &ServiceName,
+    ) -> iceoryx2::service::builder::publish_subscribe::Builder<StateSample, (), Svc> {
+        node.service_builder(sn)
             .publish_subscribe::<StateSample>()
             .max_publishers(1)
             .max_subscribers(MAX_SUBSCRIBERS)
@@ -630,8 +630,14 @@ mod tests {
             .subscriber_max_borrowed_samples(SUBSCRIBER_BUFFER)
             .history_size(0)
             .enable_safe_overflow(true)
-            .create()
-            .unwrap();
+    }
+
+    #[test]
+    fn a_foreign_service_with_the_contract_qos_but_no_attributes_is_refused() {
+        let name = state_service_name(&foreign_prefix("attrs"));
+        let node = create_node("ipc_types_foreign_attrs").unwrap();
+        let sn = ServiceName::new(&name).unwrap();
+        let _foreign = contract_qos(&node, &sn).create().unwrap();
         let err = open_service::<StateSample>(&node, &name, PERIOD).unwrap_err();
         let msg = err.to_string();
         assert!(matches!(err, IpcError::Foreign { .. }), "{err:?}");
@@ -666,18 +672,7 @@ mod tests {
                 .define(&AttributeKey::try_from(*k).unwrap(), &AttributeValue::try_from(v.as_str()).unwrap())
                 .unwrap();
         }
-        let _driver = node
-            .service_builder(&sn)
-            .publish_subscribe::<StateSample>()
-            .max_publishers(1)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_nodes(MAX_NODES)
-            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .subscriber_max_borrowed_samples(SUBSCRIBER_BUFFER)
-            .history_size(0)
-            .enable_safe_overflow(true)
-            .create_with_attributes(&spec)
-            .unwrap();
+        let _driver = contract_qos(&node, &sn).create_with_attributes(&spec).unwrap();
         let err = open_service::<StateSample>(&node, &name, PERIOD).unwrap_err();
         let msg = err.to_string();
         assert!(msg.contains("attribute `turret.contract_version`") && msg.contains("`2`"), "{msg}");

@@ -144,11 +144,26 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             ))
         })
     })?;
+    // The controller creates the service a moment before its server: a request sent in between reaches no one
+    // and is lost. Send once the server is there (within the same timeout).
+    let t0 = Instant::now();
+    let timeout = Duration::from_secs_f64(args.timeout_s);
+    {
+        use iceoryx2::service::port_factory::PortFactory as _;
+        while service.dynamic_config().number_of_servers() == 0 {
+            if t0.elapsed() > timeout {
+                anyhow::bail!(
+                    "no answer from the controller on `{name}` within {} s: the service has no server (the \
+                     controller is starting, or stopped without cleaning up)",
+                    args.timeout_s
+                );
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
     let client =
         service.client_builder().create().map_err(|e| anyhow::anyhow!("cannot create a client on `{name}`: {e:?}"))?;
     let pending = client.send_copy(request).map_err(|e| anyhow::anyhow!("cannot send to `{name}`: {e:?}"))?;
-    let t0 = Instant::now();
-    let timeout = Duration::from_secs_f64(args.timeout_s);
     let answer = loop {
         match pending.receive() {
             Ok(Some(a)) => break *a,

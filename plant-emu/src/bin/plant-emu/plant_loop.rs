@@ -434,31 +434,17 @@ impl PlantLoop {
                 if c.flags & command_flags::END_OF_RUN != 0 {
                     result = Step::EndOfRun;
                 }
-                if !finite(&c) {
-                    self.counters.rejected_commands += 1;
-                    event = PlantEvent::NonFiniteCommand;
-                } else if on_time(&c) {
+                if !self.refused(&c, &mut event) && on_time(&c) {
                     fresh = Some(c.u_v);
                     if c.t_state_ns != 0 {
                         round_trip = Some(c.t_publish_ns.saturating_sub(c.t_state_ns));
                     }
                 }
             }
-            // The controller's death at once (not when it just said END_OF_RUN); its silence over on-time ticks.
-            let dead = self.peer.is_dead() && result != Step::EndOfRun;
-            let on_time = watchdog::on_time(rel.skipped, rel.wake_latency_ns(), self.period_ns);
-            self.watch_controller(fresh, on_time, dead, &mut event);
+            self.latch_tick(&rel, fresh, result == Step::EndOfRun, &mut event);
         }
         self.round_trip_ns = round_trip.or(if self.started { None } else { self.round_trip_ns });
-        let rec = PlantRecord {
-            t_ns: t_k,
-            step: self.plant.steps(),
-            t_s: self.plant.time_s(),
-            wake_latency_ns: self.last_wake_ns,
-            round_trip_ns: round_trip,
-            event,
-        };
-        self.push(ring, rec);
+        self.push_tick(ring, t_k, round_trip, event);
         result
     }
 
@@ -505,11 +491,7 @@ impl PlantLoop {
             if c.flags & command_flags::END_OF_RUN != 0 {
                 result = Step::EndOfRun;
             }
-            let finite = c.u_v.iter().all(|v| v.is_finite());
-            if !finite {
-                self.counters.rejected_commands += 1;
-                event = PlantEvent::NonFiniteCommand;
-            } else if c.answers_seq == k && t_recv < deadline {
+            if !self.refused(&c, &mut event) && c.answers_seq == k && t_recv < deadline {
                 // Before the start only a law command starts the model clock (as in next-period timing).
                 if self.started || c.flags & command_flags::SAFE_COMMAND == 0 {
                     self.started = true;
@@ -523,24 +505,14 @@ impl PlantLoop {
         }
         if self.started {
             let before = self.latch.held_v();
-            let dead = self.peer.is_dead() && result != Step::EndOfRun;
-            let on_time = watchdog::on_time(rel.skipped, rel.wake_latency_ns(), self.period_ns);
-            self.watch_controller(fresh, on_time, dead, &mut event);
+            self.latch_tick(&rel, fresh, result == Step::EndOfRun, &mut event);
             if fresh.is_some() {
                 let frac = (t_recv.saturating_sub(t_k) as f64 / self.period_ns as f64).clamp(0.0, 1.0);
                 self.switch = Some((before, frac));
             }
         }
         self.round_trip_ns = round_trip;
-        let rec = PlantRecord {
-            t_ns: t_k,
-            step: self.plant.steps(),
-            t_s: self.plant.time_s(),
-            wake_latency_ns: self.last_wake_ns,
-            round_trip_ns: round_trip,
-            event,
-        };
-        self.push(ring, rec);
+        self.push_tick(ring, t_k, round_trip, event);
         result
     }
 
@@ -569,6 +541,46 @@ impl PlantLoop {
             }
             std::hint::spin_loop();
         }
+    }
+
+    /// The latch of a clocked tick: the controller's death at once (not when it just said END_OF_RUN), its
+    /// silence over on-time ticks only.
+    #[inline]
+    fn latch_tick(&mut self, rel: &Release, fresh: Option<[f64; 2]>, end_of_run: bool, event: &mut PlantEvent) {
+        let dead = self.peer.is_dead() && !end_of_run;
+        let on_time = watchdog::on_time(rel.skipped, rel.wake_latency_ns(), self.period_ns);
+        self.watch_controller(fresh, on_time, dead, event);
+    }
+
+    /// A command with NaN/Inf voltage: counted and reported, never applied.
+    #[inline]
+    fn refused(&mut self, c: &CommandSample, event: &mut PlantEvent) -> bool {
+        let refused = !c.u_v.iter().all(|v| v.is_finite());
+        if refused {
+            self.counters.rejected_commands += 1;
+            *event = PlantEvent::NonFiniteCommand;
+        }
+        refused
+    }
+
+    /// The record of a clocked tick (release `t_k_ns`), to the writer thread.
+    #[inline]
+    fn push_tick(
+        &mut self,
+        ring: &mut Producer<PlantRecord>,
+        t_k_ns: u64,
+        round_trip_ns: Option<u64>,
+        event: PlantEvent,
+    ) {
+        let rec = PlantRecord {
+            t_ns: t_k_ns,
+            step: self.plant.steps(),
+            t_s: self.plant.time_s(),
+            wake_latency_ns: self.last_wake_ns,
+            round_trip_ns,
+            event,
+        };
+        self.push(ring, rec);
     }
 
     /// One period of the latch (`fresh`: the command latched, if one was) and what follows from it, in both
