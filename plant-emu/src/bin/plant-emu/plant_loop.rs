@@ -378,41 +378,28 @@ impl PlantLoop {
         let t_k = rel.release_ns;
         let mut event = self.release_event(&rel);
         let on_time = |c: &CommandSample| c.answers_seq.wrapping_add(1) == k && c.t_publish_ns < t_k;
-        let finite = |c: &CommandSample| c.u_v.iter().all(|v| v.is_finite());
 
         let applied = self.latch.held_v();
-        if self.started && rel.skipped > 0 {
-            // The emulated plant does not stop while this process stalls: integrate the periods whose ticks were
-            // skipped, under the command held then, so model time stays on the grid. Bounded, so that a long
-            // stall costs at most ~1 ms of RK4 here (then model time lags, which the overrun fault records).
-            for _ in 0..rel.skipped.min(MAX_CATCH_UP_PERIODS) {
-                if let Err(e) = self.plant.step(self.latch.held_v()) {
-                    self.diverge(ring, t_k, e);
-                    return self.diverged_tick(publisher, sub, ring, k);
-                }
-            }
-        }
+        // Skipped ticks are integrated only when the model clock was running before them.
+        let skipped = if self.started { rel.skipped } else { 0 };
         let mut first: Option<CommandSample> = None;
         if !self.started {
             // Frozen at t = 0 until the first command: it answers a step-0 state, so the period [t_0, t_1]
             // runs at 0 V and the command is applied from t_1 on, exactly the simulator's one-sample delay.
             if let Some(c) = self.newest(sub, &mut event) {
-                if !finite(&c) {
-                    // Refused before the start as after it: counted, never applied.
-                    self.counters.rejected_commands += 1;
-                    event = PlantEvent::NonFiniteCommand;
-                }
+                // Refused before the start as after it: counted, never applied.
+                let refused = self.refused(&c, &mut event);
                 if c.flags & command_flags::END_OF_RUN != 0 {
                     return Step::EndOfRun;
                 }
-                if finite(&c) && on_time(&c) && c.flags & command_flags::SAFE_COMMAND == 0 {
+                if !refused && on_time(&c) && c.flags & command_flags::SAFE_COMMAND == 0 {
                     self.started = true;
                     first = Some(c);
                 }
             }
         }
         if self.started
-            && let Err(e) = self.plant.step(self.latch.held_v())
+            && let Err(e) = self.advance(skipped)
         {
             // Never a non-finite state on the wire: the last finite one, flagged, this very tick.
             self.diverge(ring, t_k, e);
@@ -464,21 +451,11 @@ impl PlantLoop {
     ) -> Step {
         let (k, t_k) = (rel.k, rel.release_ns);
         let mut event = self.release_event(&rel);
-        if self.started {
-            // The period just ended (switched if a command arrived in it), then the skipped ones (bounded, as in
-            // next-period timing) under the command held.
-            let held = self.latch.held_v();
-            let mut stepped = match self.switch.take() {
-                Some((before, frac)) => self.plant.step_switched(before, held, frac),
-                None => self.plant.step(held),
-            };
-            for _ in 0..rel.skipped.min(MAX_CATCH_UP_PERIODS) {
-                stepped = stepped.and_then(|()| self.plant.step(held));
-            }
-            if let Err(e) = stepped {
-                self.diverge(ring, t_k, e);
-                return self.diverged_tick(publisher, sub, ring, k);
-            }
+        if self.started
+            && let Err(e) = self.advance(rel.skipped)
+        {
+            self.diverge(ring, t_k, e);
+            return self.diverged_tick(publisher, sub, ring, k);
         }
         let t_sample = self.send(publisher, self.state(k, 0, self.latch.held_v(), 0), true);
         let deadline = t_k + sp.deadline_after_ns;
@@ -541,6 +518,23 @@ impl PlantLoop {
             }
             std::hint::spin_loop();
         }
+    }
+
+    /// Integrates the periods since the last tick: the one just ended (under same-period timing in two pieces
+    /// around the arrival of its command), then the `skipped` ones under the command held. The emulated plant
+    /// does not stop while this process stalls, so model time stays on the grid; bounded, so that a long stall
+    /// costs at most ~1 ms of RK4 here (then model time lags, which the overrun fault records).
+    #[inline]
+    fn advance(&mut self, skipped: u64) -> Result<(), PlantError> {
+        let held = self.latch.held_v();
+        match self.switch.take() {
+            Some((before, frac)) => self.plant.step_switched(before, held, frac)?,
+            None => self.plant.step(held)?,
+        }
+        for _ in 0..skipped.min(MAX_CATCH_UP_PERIODS) {
+            self.plant.step(held)?;
+        }
+        Ok(())
     }
 
     /// The latch of a clocked tick: the controller's death at once (not when it just said END_OF_RUN), its
@@ -659,13 +653,9 @@ impl PlantLoop {
         // Next-period: c_k answers state k, applied on [t_{k+1}, t_{k+2}); [t_k, t_{k+1}] runs on c_{k-1}.
         // Same-period: c_k from t_k + delay_frac T on, c_{k-1} before.
         let latched = match answer {
-            Some(c) if !no_command && !self.fault.late_command => Some(if c.u_v.iter().all(|v| v.is_finite()) {
-                c.u_v
-            } else {
-                self.counters.rejected_commands += 1;
-                event = PlantEvent::NonFiniteCommand;
-                [0.0; 2]
-            }),
+            Some(c) if !no_command && !self.fault.late_command => {
+                Some(if self.refused(&c, &mut event) { [0.0; 2] } else { c.u_v })
+            }
             _ => None,
         };
         self.started = true;
