@@ -105,6 +105,14 @@ pub struct Clocked {
     pub sleep_error: Option<Errno>,
 }
 
+impl Clocked {
+    /// The grid index k of the state this cycle answers (the contract's `seq = k`).
+    #[inline]
+    pub fn grid_tick(&self) -> u64 {
+        self.t_k_ns / self.period_ns
+    }
+}
+
 /// How a cycle ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Outcome {

@@ -17,8 +17,10 @@
 
 pub mod decide;
 pub mod latch;
+pub mod timing;
 
 pub use decide::{Clocked, Counters, Event, Outcome, Record, Reject};
+pub use timing::CycleTiming;
 
 use decide::{Core, Step};
 use iceoryx2::port::ReceiveError;

@@ -17,8 +17,8 @@ use ipc_types::{CommandSample, StateSample, Svc, command_flags};
 use judge::{Plan, Recorded, SeenState, SentCommand};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
+use turret_cycle::CycleTiming;
 use turret_rt::monotonic_now_ns;
-use turret_rt::ticker::Ticker;
 
 #[derive(Debug, clap::Args)]
 #[command(long_about = "Play the controller's side of the driver contract (docs/driver-contract.md) against a \
@@ -66,12 +66,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         .into());
     }
     let period = config.rt.period_ns;
-    // Same-period timing: wake `rt.same_period_lead_ns` before t_k, poll for state k, answer it at once
-    // (docs/driver-contract.md); next-period: wake at t_k + `rt.phase_ns`, take the newest state.
-    let same_period = config.rt.timing == turret_config::CommandTiming::SamePeriod;
-    let deadline_after_ns = config.rt.command_deadline_after_ns();
-    let lead = config.rt.same_period_lead_ns;
-    let phase = if same_period { period - lead } else { config.rt.phase_ns };
+    // The controller's place on the grid (docs/driver-contract.md): same-period timing wakes before t_k, polls
+    // for state k and answers it at once; next-period timing wakes at t_k + `rt.phase_ns`, takes the newest.
+    let grid = CycleTiming::of(&config.rt);
     let timing = config.rt.timing_name();
     let watchdog = u64::from(config.plant.watchdog_periods.max(1));
     let plan = Plan::new(watchdog, matches!(config.plant.safe_command, turret_config::SafeCommand::Zero));
@@ -129,7 +126,6 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         &turret_rt::life::segment_path(&config.rt.ipc_root_dir, &args.prefix),
     );
 
-    let grid = Grid { period, phase, same_period, lead, deadline_after_ns };
     play_script(&plan, &grid, &subscriber, &publisher, &mut rec)?;
     // After END_OF_RUN: listen for a while; a driver that ignores it keeps publishing.
     let listen_until = Instant::now() + Duration::from_millis(plan.listen_after_end_ms());
@@ -138,7 +134,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         std::thread::sleep(Duration::from_micros(200));
     }
     rec.period_ns = period;
-    rec.same_period_deadline_ns = same_period.then_some(deadline_after_ns);
+    rec.same_period_deadline_ns = grid.same_period.then(|| config.rt.command_deadline_after_ns());
     rec.end_sent_ns = rec.commands.iter().find(|c| c.action == judge::Action::EndOfRun).map(|c| c.c.t_publish_ns);
 
     if let Some(dir) = &args.record {
@@ -188,16 +184,6 @@ fn life_lock_note(publisher: &mut ipc_types::peer::ServicePublisher<StateSample>
         }
     }
 }
-/// Where the script's cycles sit on the driver's grid (next-period: t_k + phase; same-period: woken `lead`
-/// before t_k, each state answered on arrival until t_k + `deadline_after_ns`).
-struct Grid {
-    period: u64,
-    phase: u64,
-    same_period: bool,
-    lead: u64,
-    deadline_after_ns: u64,
-}
-
 /// Drains the state subscriber into `rec`, each state stamped with its arrival and our cycle.
 fn drain(subscriber: &Subscriber<Svc, StateSample, ()>, rec: &mut Recorded, cycle: u64, late_ns: u64) {
     while let Ok(Some(s)) = subscriber.receive() {
@@ -208,14 +194,13 @@ fn drain(subscriber: &Subscriber<Svc, StateSample, ()>, rec: &mut Recorded, cycl
 /// Plays the controller's script on the grid: a command per cycle as `plan` says, answering the newest state.
 fn play_script(
     plan: &Plan,
-    grid: &Grid,
+    grid: &CycleTiming,
     subscriber: &Subscriber<Svc, StateSample, ()>,
     publisher: &Publisher<Svc, CommandSample, ()>,
     rec: &mut Recorded,
 ) -> anyhow::Result<()> {
-    let Grid { period, phase, same_period, lead, deadline_after_ns } = *grid;
     let drain = |rec: &mut Recorded, cycle: u64, late_ns: u64| drain(subscriber, rec, cycle, late_ns);
-    let mut ticker = Ticker::starting_after(monotonic_now_ns(), period, phase);
+    let mut ticker = grid.ticker(monotonic_now_ns());
     let mut last_seen_seq: Option<u64> = None;
     for cycle in 0..plan.total_cycles() {
         if turret_rt::signal::stop_requested() {
@@ -224,11 +209,11 @@ fn play_script(
         let Some(rel) = ticker.wait(turret_rt::signal::stop_requested) else { break };
         let before = rec.states.len();
         drain(rec, cycle, rel.wake_latency_ns());
-        if same_period {
+        if grid.same_period {
             // Poll until state k is there or its deadline passed (bounded: never a spin for good).
-            let t_k = rel.release_ns + lead;
-            let k = t_k / period;
-            while !rec.states[before..].iter().any(|x| x.s.seq >= k) && monotonic_now_ns() < t_k + deadline_after_ns {
+            let clock = grid.clock(&rel);
+            let k = clock.grid_tick();
+            while !rec.states[before..].iter().any(|x| x.s.seq >= k) && monotonic_now_ns() < clock.deadline_ns {
                 std::hint::spin_loop();
                 drain(rec, cycle, rel.wake_latency_ns());
             }

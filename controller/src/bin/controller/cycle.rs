@@ -11,17 +11,16 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::{CommandSample, Drained, StateSample, Svc};
 use turret_config::live::Schedule;
-use turret_config::{CommandTiming, CycleFaults, PeerLossPolicy};
+use turret_config::{CycleFaults, PeerLossPolicy};
 use turret_cycle::decide;
 use turret_cycle::{CycleCore, Inputs, LiveChange};
 use turret_law::{SampledController, ShellLive};
 use turret_rt::monotonic_now_ns;
 use turret_rt::peer::PeerFlag;
 use turret_rt::ring::Producer;
-use turret_rt::ticker::Release;
 use turret_telemetry::TraceRow;
 
-pub use turret_cycle::{Clocked, Event, Outcome, Record, Reject};
+pub use turret_cycle::{Clocked, CycleTiming, Event, Outcome, Record, Reject};
 
 /// The cycle's time, taken once: lock-step has no clock, so every check here is on time and every timing
 /// column empty; the steps ask this instead of each looking at the clock.
@@ -99,60 +98,6 @@ pub fn poll_until_new(sub: &Subscriber<Svc, StateSample, ()>, want_seq: u64, unt
             return Drained { newest: best, error: d.error };
         }
         std::hint::spin_loop();
-    }
-}
-
-/// Where the controller's cycle sits on the plant's grid (docs/design.md section 4): next-period timing wakes at
-/// t_k + `rt.phase_ns` and polls once, its command due at t_(k+1); same-period timing wakes
-/// `rt.same_period_lead_ns` before t_k, answers state k on arrival, its command due at t_k +
-/// `rt.same_period_deadline_frac` T.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct CycleTiming {
-    pub same_period: bool,
-    /// The ticker's phase on the grid: release j at j T + phase.
-    pub phase_ns: u64,
-    period_ns: u64,
-    /// t_k - release, ns (wrapping: the same-period release is before t_k).
-    t_k_offset_ns: u64,
-    /// deadline - t_k, ns.
-    deadline_after_ns: u64,
-}
-
-impl CycleTiming {
-    pub fn of(rt: &turret_config::RtConfig) -> Self {
-        let period_ns = rt.period_ns;
-        match rt.timing {
-            CommandTiming::NextPeriod => Self {
-                same_period: false,
-                phase_ns: rt.phase_ns,
-                period_ns,
-                t_k_offset_ns: rt.phase_ns.wrapping_neg(),
-                deadline_after_ns: period_ns,
-            },
-            CommandTiming::SamePeriod => Self {
-                same_period: true,
-                // Validated: 0 < lead < T.
-                phase_ns: period_ns - rt.same_period_lead_ns,
-                period_ns,
-                t_k_offset_ns: rt.same_period_lead_ns,
-                deadline_after_ns: rt.command_deadline_after_ns(),
-            },
-        }
-    }
-
-    /// The cycle's clock for release `rel`.
-    #[inline]
-    pub fn clock(&self, rel: &Release) -> Clocked {
-        let t_k_ns = rel.release_ns.wrapping_add(self.t_k_offset_ns);
-        Clocked {
-            t_k_ns,
-            period_ns: self.period_ns,
-            deadline_ns: t_k_ns + self.deadline_after_ns,
-            release_ns: rel.release_ns,
-            wake_ns: rel.wake_ns,
-            skipped: rel.skipped,
-            sleep_error: rel.sleep_error,
-        }
     }
 }
 

@@ -23,7 +23,6 @@ use turret_law::SampledController;
 use turret_rt::cli::{CommonArgs, Fail, LawParser, check_cpu, effective_config, fail, refused, run_main};
 use turret_rt::process::{Identity, Ports, RunEnd, Shell};
 use turret_rt::signal;
-use turret_rt::ticker::Ticker;
 use turret_rt::{hlog::HlogStorage, monotonic_now_ns};
 use turret_telemetry::TraceWriter;
 use turret_telemetry::inputs::InputsFile;
@@ -330,9 +329,8 @@ fn run_clocked(
 ) -> LoopEnd {
     let (publisher, subscriber) = (ports.publisher, ports.subscriber);
     let cycles = config.run.cycles(config.rt.period_ns);
-    let period = config.rt.period_ns;
     let timing = CycleTiming::of(&config.rt);
-    let mut ticker = Ticker::starting_after(monotonic_now_ns(), period, timing.phase_ns);
+    let mut ticker = timing.ticker(monotonic_now_ns());
     // Next-period: the state seen while connecting counts for the first cycle if nothing newer came.
     // Same-period: it is older than the first cycle's state, which the cycle waits for.
     let mut pending = first.filter(|_| !timing.same_period);
@@ -343,7 +341,7 @@ fn run_clocked(
         let Some(rel) = ticker.wait(signal::stop_requested) else { break };
         let clock = timing.clock(&rel);
         let mut input = if timing.same_period && !lost {
-            cycle::poll_until_new(subscriber, clock.t_k_ns / period, clock.deadline_ns)
+            cycle::poll_until_new(subscriber, clock.grid_tick(), clock.deadline_ns)
         } else {
             cycle::poll_newest(subscriber)
         };
