@@ -149,7 +149,10 @@ impl ArcSatLaw {
         if let Some((lo, hi)) = self.barrel_path_rad {
             let m = BARREL_PATH_MARGIN_RAD;
             let v_per_a = self.model.turret_v_per_rad_s2_over(lo - m, hi + m).min(self.costs.turret_v_per_rad_s2);
-            l[0].a_max_rad_s2 *= self.costs.turret_v_per_rad_s2 / v_per_a;
+            // The gain B_1 grows by the same ratio for acceleration and damping.
+            let gain = self.costs.turret_v_per_rad_s2 / v_per_a;
+            l[0].a_max_rad_s2 *= gain;
+            l[0].damping_per_s *= gain;
         }
         l
     }

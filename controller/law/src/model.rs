@@ -267,9 +267,10 @@ pub struct MotionCosts {
 
 impl MotionCosts {
     /// The generator's bounds for actuator limits `limit_v` = [Um, Uc] when the shaped motion may use the
-    /// fraction `frac` of what is left after holding (gravity): half for acceleration, half for rate.
+    /// fraction `frac` of what is left after holding (gravity). The barrel: half for acceleration, half for
+    /// rate. The turret, whose rate costs volts through its back-EMF and friction: all of it for acceleration
+    /// from rest, less the rate's cost as it speeds up (a damped axis, `AxisLimits::damping_per_s`).
     pub fn limits(&self, limit_v: [f64; 2], frac: f64) -> [crate::shaping::AxisLimits; 2] {
-        let half1 = 0.5 * frac * limit_v[0];
         // The barrel's budget is what is left after gravity at its worst; a limit below that cannot hold the
         // barrel everywhere, and then the motion still gets a share of the limit (the feedback does the rest).
         let left2 = if limit_v[1] > 2.0 * self.barrel_gravity_v {
@@ -281,12 +282,16 @@ impl MotionCosts {
         // Rate: friction v + centripetal v^2 <= half2.
         let (a, b) = (self.barrel_v_per_rad2_s2, self.barrel_v_per_rad_s);
         let v2 = if a > 0.0 { (-b + (b * b + 4.0 * a * half2).sqrt()) / (2.0 * a) } else { half2 / b.max(1e-300) };
+        // The turret is damped (back-EMF and friction): the whole share for acceleration from rest, less
+        // what its rate costs (AxisLimits::damping_per_s), up to the rate at which the rate takes it all.
+        let all1 = frac * limit_v[0];
         [
             crate::shaping::AxisLimits {
-                v_max_rad_s: half1 / self.turret_v_per_rad_s,
-                a_max_rad_s2: half1 / self.turret_v_per_rad_s2,
+                v_max_rad_s: all1 / self.turret_v_per_rad_s,
+                a_max_rad_s2: all1 / self.turret_v_per_rad_s2,
+                damping_per_s: self.turret_v_per_rad_s / self.turret_v_per_rad_s2,
             },
-            crate::shaping::AxisLimits { v_max_rad_s: v2, a_max_rad_s2: half2 / self.barrel_v_per_rad_s2 },
+            crate::shaping::AxisLimits::undamped(v2, half2 / self.barrel_v_per_rad_s2),
         ]
     }
 }

@@ -16,12 +16,34 @@
 use turret_config::{Reference, ReferenceSample};
 
 /// Velocity and acceleration bounds of one axis' generated reference.
+///
+/// A damped axis (the turret: its back-EMF and friction cost volts in proportion to its rate) has less
+/// acceleration the faster it moves: speeding up is bounded by a_max - damping |theta_d'|, while braking,
+/// which the damping helps, keeps a_max. This is the actuator's own curve (B (U - k_v |v|)), so the plan
+/// accelerates at the full budget from rest instead of splitting it into a constant acceleration and a rate
+/// (the turret's time constant J / c is ~10 s: a constant-acceleration plan under it moved at half the speed
+/// the limit allows).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AxisLimits {
     /// |theta_d'| <= v_max_rad_s (rad/s, > 0).
     pub v_max_rad_s: f64,
     /// |theta_d''| <= a_max_rad_s2 (rad/s^2, > 0).
     pub a_max_rad_s2: f64,
+    /// Acceleration lost per unit rate while speeding up (1/s, >= 0; 0 for an undamped axis).
+    pub damping_per_s: f64,
+}
+
+impl AxisLimits {
+    /// Bounds of an undamped axis.
+    pub fn undamped(v_max_rad_s: f64, a_max_rad_s2: f64) -> AxisLimits {
+        AxisLimits { v_max_rad_s, a_max_rad_s2, damping_per_s: 0.0 }
+    }
+
+    /// The acceleration available to speed up from rate `v_rad_s`.
+    #[inline]
+    pub fn speed_up_rad_s2(&self, v_rad_s: f64) -> f64 {
+        (self.a_max_rad_s2 - self.damping_per_s * v_rad_s.abs()).max(0.0)
+    }
 }
 
 /// One axis of the generator: the filter's state (theta_d, theta_d') and its bounds.
@@ -79,6 +101,10 @@ impl AxisShaper {
         // No acceleration that would push |theta_d'| beyond v_max (the gate of the velocity-bounded filter).
         let gate = if xd * sign(sigma) + v_max - tu > 0.0 { 1.0 } else { 0.0 };
         let mut a = -u_max * sigma.clamp(-1.0, 1.0) * gate;
+        if a * xd > 0.0 {
+            // Speeding up: what the damping leaves (braking keeps u_max, which the damping only helps).
+            a = a.clamp(-self.limits.speed_up_rad_s2(xd), self.limits.speed_up_rad_s2(xd));
+        }
         if !a.is_finite() {
             // A non-finite target: hold the desired state rather than publish NaN downstream.
             a = 0.0;
@@ -183,10 +209,12 @@ pub fn followable(target: &Reference, limits: AxisLimits) -> Reference {
     match *target {
         Reference::Sine { offset_rad, amplitude_rad, freq_rad_s, phase_rad } => {
             let w = freq_rad_s.abs();
+            // Peak acceleration plus the damping's share at peak rate within the share of a_max (peaks a
+            // quarter period apart, so this is conservative).
             let a = amplitude_rad
                 .abs()
                 .min(FOLLOW_FRAC * limits.v_max_rad_s / w)
-                .min(FOLLOW_FRAC * limits.a_max_rad_s2 / (w * w));
+                .min(FOLLOW_FRAC * limits.a_max_rad_s2 / (w * w + limits.damping_per_s * w));
             // w = 0 gives infinite bounds above (a constant): the amplitude as given.
             Reference::Sine { offset_rad, amplitude_rad: a.copysign(amplitude_rad), freq_rad_s, phase_rad }
         }
@@ -206,7 +234,7 @@ mod tests {
 
     #[test]
     fn a_set_point_is_reached_within_the_bounds_and_held() {
-        let limits = AxisLimits { v_max_rad_s: 0.8, a_max_rad_s2: 2.0 };
+        let limits = AxisLimits::undamped(0.8, 2.0);
         let mut s = AxisShaper::new(limits, T, 10.0);
         let target = ReferenceSample { theta_d_rad: 5.0, ..Default::default() };
         let out = run(&mut s, target, 12_000);
@@ -224,8 +252,34 @@ mod tests {
     }
 
     #[test]
+    fn a_damped_axis_speeds_up_on_its_curve_brakes_at_a_max_and_beats_the_split_budget() {
+        // A turret-like axis: 0.2 rad/s^2 from rest, 0.1 of it lost per rad/s (rate bound 2 rad/s).
+        let damped = AxisLimits { v_max_rad_s: 2.0, a_max_rad_s2: 0.2, damping_per_s: 0.1 };
+        let mut s = AxisShaper::new(damped, T, 0.0);
+        let target = ReferenceSample { theta_d_rad: 8.0, ..Default::default() };
+        let out = run(&mut s, target, 40_000);
+        let mut braked = false;
+        for (k, r) in out.iter().enumerate() {
+            let (v, a) = (r.theta_d_dot_rad_s, r.theta_d_ddot_rad_s2);
+            if a * v > 0.0 {
+                assert!(a.abs() <= damped.speed_up_rad_s2(v) + 1e-12, "speeding up beyond the curve at {k}: {r:?}");
+            }
+            assert!(a.abs() <= damped.a_max_rad_s2 + 1e-12 && v.abs() <= damped.v_max_rad_s + 1e-12, "{k}: {r:?}");
+            braked |= a * v < 0.0 && a.abs() > 0.19;
+        }
+        assert!(braked, "braking must use the full a_max, which the damping only helps");
+        let near = |r: &ReferenceSample| (r.theta_d_rad - 8.0).abs() < 1e-9 && r.theta_d_dot_rad_s.abs() < 1e-9;
+        let k = out.iter().position(near).expect("never reached the target");
+        assert!(out[k..].iter().all(near), "not held");
+        // The split plan it replaces (half the budget for acceleration, half for rate) is slower.
+        let mut split = AxisShaper::new(AxisLimits::undamped(1.0, 0.1), T, 0.0);
+        let k_split = run(&mut split, target, 40_000).iter().position(near).expect("split never arrived");
+        assert!(k < k_split * 9 / 10, "damped plan {k} samples, split plan {k_split}");
+    }
+
+    #[test]
     fn a_retarget_starts_from_the_current_desired_state() {
-        let limits = AxisLimits { v_max_rad_s: 1.0, a_max_rad_s2: 4.0 };
+        let limits = AxisLimits::undamped(1.0, 4.0);
         let mut g = ReferenceGenerator::new(
             [Reference::Constant { value_rad: 2.0 }, Reference::Constant { value_rad: 0.0 }],
             [limits; 2],
@@ -254,7 +308,7 @@ mod tests {
     fn a_followable_sine_is_tracked_and_a_fast_one_is_bounded() {
         let sine =
             |amp: f64, w: f64| Reference::Sine { offset_rad: 1.0, amplitude_rad: amp, freq_rad_s: w, phase_rad: 0.0 };
-        let limits = AxisLimits { v_max_rad_s: 1.0, a_max_rad_s2: 2.0 };
+        let limits = AxisLimits::undamped(1.0, 2.0);
         let mut g = ReferenceGenerator::new([sine(0.5, 1.0), sine(3.0, 5.0)], [limits; 2], T);
         let mut worst_slow = 0.0f64;
         for k in 0..20_000 {
@@ -272,11 +326,15 @@ mod tests {
 
     #[test]
     fn a_sine_beyond_the_bounds_is_followed_at_the_amplitude_the_bounds_allow() {
-        let limits = AxisLimits { v_max_rad_s: 10.0, a_max_rad_s2: 0.3 };
+        let limits = AxisLimits::undamped(10.0, 0.3);
         let sine = Reference::Sine { offset_rad: 4.0, amplitude_rad: 0.5, freq_rad_s: 1.4, phase_rad: 0.0 };
         let Reference::Sine { amplitude_rad, offset_rad, .. } = followable(&sine, limits) else { panic!() };
         assert_eq!(offset_rad, 4.0);
         assert!((amplitude_rad - FOLLOW_FRAC * 0.3 / (1.4 * 1.4)).abs() < 1e-15, "{amplitude_rad}");
+        // A damped axis' rate costs acceleration too: the amplitude shrinks by w^2 / (w^2 + d w).
+        let damped = AxisLimits { damping_per_s: 0.5, ..limits };
+        let Reference::Sine { amplitude_rad: a_damped, .. } = followable(&sine, damped) else { panic!() };
+        assert!((a_damped - FOLLOW_FRAC * 0.3 / (1.4 * 1.4 + 0.5 * 1.4)).abs() < 1e-15, "{a_damped}");
         // Within the bounds it is left alone; so are the other kinds.
         let slow = Reference::Sine { offset_rad: 0.0, amplitude_rad: 0.1, freq_rad_s: 1.0, phase_rad: 0.0 };
         assert_eq!(followable(&slow, limits), slow);
