@@ -20,6 +20,15 @@
 //!
 //! A scenario is feasible when both limits are at least both needs; `t_min_s` is the bound with the drawn
 //! limits (the larger of the two axes).
+//!
+//! Feasible is necessary, not sufficient: a law would have to be time-optimal with every torque helping. A
+//! scenario is **feasible with margin** when the limits also meet the needs of the same truth at its worst:
+//! the largest inertia over all angles and the inertia's uncertainty, the largest damping (the barrel's
+//! friction through the linkage included), the disturbances and gravity's peak against the move, and a move
+//! that exists (accelerate on the damped curve, brake without the damping's help, arrive at rest). An open
+//! loop profile then reaches the band in time for every angle the barrel passes and every phase of the
+//! disturbances: what a law can be held to, as far as the decoupled axes go (the coupling is left out here as
+//! well).
 
 use turret_config::{Config, Reference};
 use turret_physics::Params;
@@ -39,6 +48,11 @@ pub struct Axis {
     pub inertia_min_kg_m2: f64,
     /// Least viscous coefficient (back-EMF and friction), N m s / rad; 0 for the barrel (left out).
     pub damping_min_nm_s: f64,
+    /// Largest inertia over all angles and the inertia's uncertainty, kg m^2 (the margin's worst case).
+    pub inertia_max_kg_m2: f64,
+    /// Largest viscous coefficient, N m s / rad: the turret's back-EMF and friction, the barrel's friction
+    /// through the linkage at its worst angle (the margin's worst case).
+    pub damping_max_nm_s: f64,
     /// Bound on the disturbance torques, N m.
     pub disturbance_nm: f64,
     /// Gravity's peak torque 0.5 m2 g r2, N m (0 for the turret).
@@ -84,6 +98,9 @@ pub struct Need {
     /// the time to it).
     pub ref_lo_rad: f64,
     pub ref_hi_rad: f64,
+    /// The same two needs of the truth at its worst (the margin, see the module's note), V.
+    pub hold_margin_v: f64,
+    pub reach_margin_v: f64,
 }
 
 /// The least need, V: a limit is drawn as a multiple of the need and must stay positive.
@@ -93,6 +110,11 @@ impl Need {
     /// The larger of the two needs, at least [`NEED_FLOOR_V`].
     pub fn v(&self) -> f64 {
         self.hold_v.max(self.reach_v).max(NEED_FLOOR_V)
+    }
+
+    /// The larger of the two needs with margin, at least [`v`](Self::v).
+    pub fn margin_v(&self) -> f64 {
+        self.hold_margin_v.max(self.reach_margin_v).max(self.v())
     }
 }
 
@@ -106,6 +128,9 @@ pub struct Feasibility {
     /// when an axis can never get there).
     pub t_min_s: f64,
     pub need_v: [f64; 2],
+    /// The limits also meet the needs with margin (implies `feasible`).
+    pub feasible_margin: bool,
+    pub margin_need_v: [f64; 2],
 }
 
 impl Feasibility {
@@ -206,10 +231,63 @@ pub fn t_min_s(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, u_max_v: f64) -> f
     undamped.max(damped_reach_time_s(d, v0, f_nm, axis.inertia_min_kg_m2, axis.damping_min_nm_s))
 }
 
+/// An upper bound on the time of a move of the axis at its worst to the band with limit `u_max_v` (see the
+/// module's note): the force left after the disturbance and gravity's peak, on the largest inertia, speeding
+/// up against the largest damping and braking at force / inertia, to arrive at rest at the band's edge; a
+/// start moving away, or too fast to stop, first stops. Infinite when no force is left.
+pub fn t_sure_s(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, u_max_v: f64) -> f64 {
+    let w = bound_rad + axis.road_rad;
+    let (d, v0, width) = approach(axis, lo, hi, w);
+    if d <= 0.0 {
+        return 0.0;
+    }
+    let f_nm = axis.gain_nm_per_v * u_max_v.max(0.0) - axis.disturbance_nm - axis.gravity_nm;
+    if f_nm.is_nan() || f_nm <= 0.0 {
+        return f64::INFINITY;
+    }
+    let (j, c) = (axis.inertia_max_kg_m2, axis.damping_max_nm_s);
+    let a_brake = f_nm / j;
+    // Stop first (damping ignored: it only shortens the stop), then a rest-to-rest move of what is left; a
+    // stop that lands inside the band is there.
+    let stop_s = v0.abs() / a_brake;
+    let stop_rad = 0.5 * v0 * v0 / a_brake;
+    let left = if v0 >= 0.0 { d - stop_rad } else { d + stop_rad };
+    let left = if left < 0.0 && -left <= width { 0.0 } else { left.abs() };
+    if left == 0.0 || f_nm == f64::INFINITY {
+        return stop_s;
+    }
+    // Speeding up from rest on v' = (f - c v) / j, then braking from v over v^2 / (2 a_brake): the switch
+    // time t1 at which the two cover `left`, found by bisection (the covered distance grows with t1).
+    let run_up = |t: f64| -> (f64, f64) {
+        if c > 0.0 {
+            let (tau, v_inf) = (j / c, f_nm / c);
+            let e = (-t / tau).exp();
+            (v_inf * (t - tau * (1.0 - e)), v_inf * (1.0 - e))
+        } else {
+            (0.5 * a_brake * t * t, a_brake * t)
+        }
+    };
+    let covers = |t: f64| {
+        let (x, v) = run_up(t);
+        x + 0.5 * v * v / a_brake >= left
+    };
+    let t1 = least_meeting((left / a_brake).sqrt().max(1e-6), 1e12, covers);
+    stop_s + t1 + run_up(t1).1 / a_brake
+}
+
 /// The smallest limit with which [`t_min_s`] is at most `window_s` (bisection; returns the upper end, so the
 /// need is met at the need).
 pub fn reach_need_v(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, window_s: f64) -> f64 {
-    let t = |u: f64| t_min_s(axis, lo, hi, bound_rad, u);
+    least_limit(|u| t_min_s(axis, lo, hi, bound_rad, u), window_s)
+}
+
+/// The smallest limit with which [`t_sure_s`] is at most `window_s`: the reach with margin.
+pub fn reach_margin_need_v(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, window_s: f64) -> f64 {
+    least_limit(|u| t_sure_s(axis, lo, hi, bound_rad, u), window_s)
+}
+
+/// The smallest limit u with `t(u) <= window_s`, for a time that falls as the limit grows.
+fn least_limit(t: impl Fn(f64) -> f64, window_s: f64) -> f64 {
     if t(0.0) <= window_s {
         return 0.0;
     }
@@ -230,14 +308,20 @@ pub fn axes(config: &Config) -> [Axis; 2] {
     let k2 = p.m2_kg * p.r2_m * p.r2_m / 3.0;
     let c = (-k1 / (2.0 * k2)).clamp(-1.0, 1.0);
     let m1_min = k0 + k1 * c + k2 * c * c + p.j_kg_m2 * rel_low(&u.j_rel) * n2;
-    // Barrel: m2 r2^2 / 3 + s2 sin(phi) / L, least over phi.
-    let link_min = (0..INERTIA_GRID)
-        .map(|i| {
-            let lk = p.linkage(i as f64 * std::f64::consts::TAU / INERTIA_GRID as f64 - p.a0_rad);
-            p.s2 * lk.sin_phi / lk.l_m
-        })
-        .fold(f64::INFINITY, f64::min);
+    // The largest: a convex quadratic in cos is largest at cos = +-1.
+    let m1_max = k0 + k1.abs() + k2 + p.j_kg_m2 * (1.0 + amp(&u.j_rel)) * n2;
+    // Barrel: m2 r2^2 / 3 + s2 sin(phi) / L, least (and largest) over phi; its friction through the linkage
+    // s3 (Ba + Bb) |sin(phi)| / L at its largest.
+    let grid = (0..INERTIA_GRID).map(|i| p.linkage(i as f64 * std::f64::consts::TAU / INERTIA_GRID as f64 - p.a0_rad));
+    let (link_min, link_max, fric_max) = grid.fold((f64::INFINITY, f64::NEG_INFINITY, 0.0f64), |(lo, hi, fr), lk| {
+        let inertia = p.s2 * lk.sin_phi / lk.l_m;
+        (lo.min(inertia), hi.max(inertia), fr.max(p.s3 * (lk.sin_phi / lk.l_m).abs()))
+    });
     let i2_min = p.m2_kg * p.r2_m * p.r2_m / 3.0 + link_min;
+    let i2_max = p.m2_kg * p.r2_m * p.r2_m / 3.0 + link_max;
+    let rel_high = |x: &turret_config::Sinusoid| 1.0 + amp(x);
+    let barrel_fric =
+        fric_max * (p.ba_nm_s_per_rad * rel_high(&u.ba_rel) + p.bb_nm_s_per_rad * rel_high(&u.bb_rel)).abs();
     let [b1, b1d, _] = s.road1.eval3(0.0);
     let [b2, b2d, _] = s.road2.eval3(0.0);
     [
@@ -245,6 +329,8 @@ pub fn axes(config: &Config) -> [Axis; 2] {
             gain_nm_per_v: p.kt_nm_per_a * p.n_gear,
             inertia_min_kg_m2: m1_min,
             damping_min_nm_s: (p.ke_v_s_per_rad + p.bm_nm_s_per_rad * rel_low(&u.bm_rel)) * n2,
+            inertia_max_kg_m2: m1_max,
+            damping_max_nm_s: (p.ke_v_s_per_rad + p.bm_nm_s_per_rad * rel_high(&u.bm_rel)) * n2,
             disturbance_nm: amp(&u.d1_nm) + amp(&u.dt_nm),
             gravity_nm: 0.0,
             th0_rad: s.theta_hat0_rad[0] - b1,
@@ -255,6 +341,8 @@ pub fn axes(config: &Config) -> [Axis; 2] {
             gain_nm_per_v: p.s1,
             inertia_min_kg_m2: i2_min,
             damping_min_nm_s: 0.0,
+            inertia_max_kg_m2: i2_max,
+            damping_max_nm_s: barrel_fric,
             disturbance_nm: amp(&u.d2_nm) + amp(&u.ft_nm),
             gravity_nm: 0.5 * p.m2_kg * p.g_m_s2 * p.r2_m,
             th0_rad: s.theta_hat0_rad[1] - b2,
@@ -276,6 +364,7 @@ pub fn axis_need(
     let n = (((duration_s - settle_s) / REF_STEP_S).ceil() as usize).max(1);
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     let mut motion_nm: f64 = 0.0;
+    let mut motion_margin_nm: f64 = 0.0;
     let mut gravity_frac: f64 = 0.0;
     for i in 0..=n {
         let t = (settle_s + i as f64 * REF_STEP_S).min(duration_s);
@@ -286,17 +375,23 @@ pub fn axis_need(
         hi = hi.max(s.theta_d_rad);
         motion_nm = motion_nm
             .max((axis.inertia_min_kg_m2 * s.theta_d_ddot_rad_s2 + axis.damping_min_nm_s * s.theta_d_dot_rad_s).abs());
+        motion_margin_nm = motion_margin_nm.max(
+            axis.inertia_max_kg_m2 * s.theta_d_ddot_rad_s2.abs() + axis.damping_max_nm_s * s.theta_d_dot_rad_s.abs(),
+        );
         gravity_frac = gravity_frac.max(joint_rad.cos().abs());
     }
     // The tolerance absorbs a motion of half-range up to bound_rad; beyond it, the rest must be followed.
     let half = 0.5 * (hi - lo);
     let follow = if half > bound_rad { 1.0 - bound_rad / half } else { 0.0 };
     let hold_nm = axis.gravity_nm * gravity_frac + axis.disturbance_nm + follow * motion_nm;
+    let hold_margin_nm = axis.gravity_nm * gravity_frac + axis.disturbance_nm + follow * motion_margin_nm;
     Need {
         hold_v: hold_nm / axis.gain_nm_per_v,
         reach_v: reach_need_v(axis, lo, hi, bound_rad, settle_s),
         ref_lo_rad: lo,
         ref_hi_rad: hi,
+        hold_margin_v: hold_margin_nm / axis.gain_nm_per_v,
+        reach_margin_v: reach_margin_need_v(axis, lo, hi, bound_rad, settle_s),
     }
 }
 
@@ -344,7 +439,16 @@ pub fn judge_on(config: &Config, ax: &[Axis; 2], need: &[Need; 2]) -> Feasibilit
             reasons.push(why);
         }
     }
-    Feasibility { feasible: reasons.is_empty(), reasons, t_min_s: t_min, need_v: [need[0].v(), need[1].v()] }
+    let margin_need_v = [need[0].margin_v(), need[1].margin_v()];
+    let feasible_margin = reasons.is_empty() && limit[0] >= margin_need_v[0] && limit[1] >= margin_need_v[1];
+    Feasibility {
+        feasible: reasons.is_empty(),
+        reasons,
+        t_min_s: t_min,
+        need_v: [need[0].v(), need[1].v()],
+        feasible_margin,
+        margin_need_v,
+    }
 }
 
 #[cfg(test)]
@@ -356,6 +460,8 @@ mod tests {
             gain_nm_per_v: 1.0,
             inertia_min_kg_m2: m,
             damping_min_nm_s: 0.0,
+            inertia_max_kg_m2: m,
+            damping_max_nm_s: 0.0,
             disturbance_nm: 0.0,
             gravity_nm: 0.0,
             th0_rad: 0.0,
@@ -513,5 +619,58 @@ mod tests {
             t_min_s(&a, 15.0, 15.0, 0.5, 300.0)
         };
         assert!(t_min_s(&ax, 15.0, 15.0, 0.5, 300.0) > undamped);
+    }
+
+    #[test]
+    fn t_sure_is_an_upper_bound_on_a_simulated_worst_case_move() {
+        // The worst-case axis: force U - disturbance on the largest inertia against the largest damping. A
+        // bang-bang move that switches at t_sure's switch point arrives by t_sure; the bound is no lower bound.
+        let mut ax = inertia(2.0);
+        ax.inertia_max_kg_m2 = 3.0;
+        ax.damping_max_nm_s = 1.5;
+        ax.disturbance_nm = 10.0;
+        let (u, target) = (100.0, 10.0);
+        let t_sure = t_sure_s(&ax, target, target, 0.5, u);
+        assert!(t_sure.is_finite() && t_sure > t_min_s(&ax, target, target, 0.5, u), "{t_sure}");
+        // Simulate the worst plant under a time-optimal-ish law: full force until the braking distance at
+        // f / j (damping ignored, so it brakes early enough) reaches the band's edge, then full braking.
+        let (f, j, c) = (u - 10.0, 3.0, 1.5);
+        let (mut x, mut v, mut t) = (0.0f64, 0.0f64, 0.0f64);
+        let dt = 1e-5;
+        while x < target - 0.5 {
+            let braking = v > 0.0 && x + 0.5 * v * v / (f / j) >= target - 0.5;
+            let force = if braking { -f } else { f };
+            v += (force - c * v) / j * dt;
+            x += v * dt;
+            t += dt;
+            if braking && v <= 0.0 {
+                break;
+            }
+            assert!(t < 100.0);
+        }
+        assert!(x >= target - 0.5 - 1e-3 && t <= t_sure + 1e-3, "arrived at x {x} at {t} s, bound {t_sure} s");
+        // No force left after the disturbance: never.
+        assert_eq!(t_sure_s(&ax, target, target, 0.5, 9.0), f64::INFINITY);
+        // Moving away first costs the stop.
+        let mut away = ax;
+        away.v0_rad_s = -1.0;
+        assert!(t_sure_s(&away, target, target, 0.5, u) > t_sure);
+        assert!(reach_margin_need_v(&ax, target, target, 0.5, 5.0) >= reach_need_v(&ax, target, target, 0.5, 5.0));
+    }
+
+    #[test]
+    fn feasible_with_margin_asks_more_than_feasible_and_is_met_well_above_it() {
+        // Section VI's turret move (10 -> 5 rad in 20 s) at its bare need is feasible, not with margin: the
+        // margin takes the largest inertia and damping and the disturbance against the move.
+        let need = needs(&section_vi(1.0, 1e9));
+        assert!(need[0].margin_v() > need[0].v(), "{need:?}");
+        let bare = judge(&section_vi(need[0].v(), 1e9));
+        assert!(bare.feasible && !bare.feasible_margin, "{bare:?}");
+        let roomy = judge(&section_vi(need[0].margin_v(), 1e9));
+        assert!(roomy.feasible && roomy.feasible_margin, "{roomy:?}");
+        assert_eq!(roomy.margin_need_v[0], need[0].margin_v());
+        // An infeasible scenario is never feasible with margin.
+        let weak = judge(&section_vi(need[0].v() * 0.5, 1e9));
+        assert!(!weak.feasible && !weak.feasible_margin, "{weak:?}");
     }
 }

@@ -79,6 +79,10 @@ pub struct Row {
     pub t_min_s: f64,
     /// The drawn limits [um_max_v, uc_max_v], V.
     pub limits_v: [f64; 2],
+    /// Whether the limits also meet the needs of the truth at its worst (physics only; implies feasible).
+    pub feasible_margin: bool,
+    /// Those needs [um, uc], V.
+    pub margin_need_v: [f64; 2],
     pub metrics: Metrics,
 }
 
@@ -94,6 +98,8 @@ impl Row {
             infeasible_reason: s.feasibility.reason_text(),
             t_min_s: s.feasibility.t_min_s,
             limits_v: [k.um_max_v, k.uc_max_v],
+            feasible_margin: s.feasibility.feasible_margin,
+            margin_need_v: s.feasibility.margin_need_v,
             metrics,
         }
     }
@@ -109,6 +115,9 @@ impl Row {
             self.t_min_s.to_string(),
             self.limits_v[0].to_string(),
             self.limits_v[1].to_string(),
+            self.feasible_margin.to_string(),
+            self.margin_need_v[0].to_string(),
+            self.margin_need_v[1].to_string(),
         ]);
         f.extend(self.metrics.to_fields());
         f
@@ -134,7 +143,8 @@ impl Row {
         let values = (2..2 + n_values).map(num).collect::<Result<Vec<_>, _>>()?;
         let at = 2 + n_values;
         let kinds = [f[at].to_string(), f[at + 1].to_string()];
-        let feasible = f[at + 2].parse::<bool>().map_err(|_| format!("column `feasible`: {:?}", f[at + 2]))?;
+        let flag = |i: usize| f[i].parse::<bool>().map_err(|_| format!("column `{}`: {:?}", col(i), f[i]));
+        let feasible = flag(at + 2)?;
         let metrics = Metrics::from_fields(&f[at + FEASIBILITY_COLUMNS.len()..])?;
         Ok(Row {
             id,
@@ -145,14 +155,26 @@ impl Row {
             infeasible_reason: f[at + 3].to_string(),
             t_min_s: num(at + 4)?,
             limits_v: [num(at + 5)?, num(at + 6)?],
+            feasible_margin: flag(at + 7)?,
+            margin_need_v: [num(at + 8)?, num(at + 9)?],
             metrics,
         })
     }
 }
 
 /// The columns between the drawn values and the metrics.
-const FEASIBILITY_COLUMNS: [&str; 7] =
-    ["reference1_kind", "reference2_kind", "feasible", "infeasible_reason", "t_min_s", "um_max_v", "uc_max_v"];
+const FEASIBILITY_COLUMNS: [&str; 10] = [
+    "reference1_kind",
+    "reference2_kind",
+    "feasible",
+    "infeasible_reason",
+    "t_min_s",
+    "um_max_v",
+    "uc_max_v",
+    "feasible_margin",
+    "um_margin_need_v",
+    "uc_margin_need_v",
+];
 
 pub fn header(value_names: &[String]) -> Vec<String> {
     let mut h = vec!["id".to_string(), "law".to_string()];
@@ -379,6 +401,9 @@ struct LawLine {
     law: String,
     feasible: usize,
     bounded_of_feasible: usize,
+    /// The feasible scenarios whose limits also meet the needs with margin, and how many of them it bounded.
+    feasible_margin: usize,
+    bounded_of_feasible_margin: usize,
     bounded: usize,
     unbounded: usize,
     diverged: usize,
@@ -403,6 +428,7 @@ struct Summary {
     table: Vec<LawLine>,
     scenarios: usize,
     feasible: usize,
+    feasible_margin: usize,
     of_campaign: u64,
     interrupted: bool,
     laws: Vec<String>,
@@ -448,6 +474,7 @@ struct Kept {
     diverged_at_s: Option<f64>,
     outcome: Outcome,
     feasible: bool,
+    feasible_margin: bool,
     /// Index into [`Summarised::reasons`].
     reason: u16,
     /// Index into [`Summarised::quantities`], `u16::MAX` for none.
@@ -533,6 +560,7 @@ impl Summarised {
             diverged_at_s: m.diverged_at_s,
             outcome: m.outcome,
             feasible: row.feasible,
+            feasible_margin: row.feasible_margin,
             reason: intern(&mut self.reasons, &row.infeasible_reason)?,
             quantity: match &m.diverged_quantity {
                 Some(q) => intern(&mut self.quantities, q)?,
@@ -603,6 +631,8 @@ pub fn write_summary(
         let count = |o: Outcome| lr.iter().filter(|r| r.k.outcome == o).count();
         let at_bound = |r: &View| r.k.figures[ALPHA_PEAK] >= alpha_max;
         let bounded_of_feasible = feas.iter().filter(|r| r.k.outcome == Outcome::Bounded).count();
+        let margin = feas.iter().filter(|r| r.k.feasible_margin).count();
+        let bounded_of_margin = feas.iter().filter(|r| r.k.feasible_margin && r.k.outcome == Outcome::Bounded).count();
         let feas_non_div = || feas.iter().filter(|r| r.k.outcome != Outcome::Diverged);
         let settled: Vec<(f64, f64)> = feas
             .iter()
@@ -610,7 +640,8 @@ pub fn write_summary(
             .filter_map(|r| Some((r.k.settling_s?, r.k.t_min_s)))
             .collect();
         headline.push(format!(
-            "{law}: {bounded_of_feasible} of {} feasible scenarios bounded ({} of {} in all: {} unbounded, {} diverged)",
+            "{law}: {bounded_of_feasible} of {} feasible scenarios bounded, {bounded_of_margin} of {margin} feasible \
+             with margin ({} of {} in all: {} unbounded, {} diverged)",
             feas.len(),
             count(Outcome::Bounded),
             lr.len(),
@@ -621,6 +652,8 @@ pub fn write_summary(
             law: law.clone(),
             feasible: feas.len(),
             bounded_of_feasible,
+            feasible_margin: margin,
+            bounded_of_feasible_margin: bounded_of_margin,
             bounded: count(Outcome::Bounded),
             unbounded: count(Outcome::Unbounded),
             diverged: count(Outcome::Diverged),
@@ -651,6 +684,7 @@ pub fn write_summary(
         table,
         scenarios: first.len(),
         feasible: first.iter().filter(|r| r.k.feasible).count(),
+        feasible_margin: first.iter().filter(|r| r.k.feasible_margin).count(),
         of_campaign: spec.campaign.count,
         interrupted,
         laws: spec.campaign.laws.clone(),
