@@ -33,10 +33,13 @@ pub use turret_sim::metrics;
                   Each scenario is also judged from physics alone (the truth plant, the references, the \
                   disturbances and the drawn limits, never the law): feasible when an actuator of that limit \
                   can hold each axis within outcome.bound_rad of its reference and, time-optimally, get there \
-                  by outcome.settle_s (t_min_s, a lower bound); docs/robustness.md.\n\n\
+                  by outcome.settle_s (t_min_s, a lower bound); feasible with margin when the limits also meet \
+                  the needs of the same truth at its worst (largest inertia and damping, disturbance and \
+                  gravity against the move); docs/robustness.md.\n\n\
                   Writes DIR/sweep.csv (one row per scenario and law: the drawn values, feasible, \
-                  infeasible_reason, t_min_s, the limits in V, outcome and figures), DIR/summary.json (per \
-                  law \"N of M feasible scenarios bounded\", the side-by-side table, quantiles, the worst, \
+                  infeasible_reason, t_min_s, the limits in V, feasible_margin and its needs, outcome and \
+                  figures), DIR/summary.json (per law \"N of M feasible scenarios bounded, K of L feasible \
+                  with margin\", the side-by-side table, quantiles, the worst, \
                   the drawn values' influence), DIR/plots/ (fraction bounded over limit / need, one line per \
                   law), DIR/campaign.json and, for each law's worst K and every feasible scenario it did not \
                   bound, DIR/scenarios/scenario-ID-LAW.toml, which `turret sim --config FILE --out D` \
