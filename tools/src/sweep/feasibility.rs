@@ -178,6 +178,31 @@ fn approach(axis: &Axis, lo: f64, hi: f64, w: f64) -> (f64, f64, f64) {
     }
 }
 
+/// A start inside the band [lo - w, hi + w] that moves: the distance to the band's edge ahead and the speed.
+/// Such a start is not "there": a turret the road has set coasting (its joint moves at the road's rate when
+/// it starts still in base space) leaves the band unless its limit stops it within that distance.
+fn inside_moving(axis: &Axis, lo: f64, hi: f64, w: f64) -> Option<(f64, f64)> {
+    let (l, h, th, v) = (lo - w, hi + w, axis.th0_rad, axis.v0_rad_s);
+    if th < l || th > h || v == 0.0 {
+        return None;
+    }
+    Some((if v > 0.0 { h - th } else { th - l }, v.abs()))
+}
+
+/// Distance and time to stop from speed `v` (> 0) with braking force `f_nm` on inertia `j`, helped by the
+/// damping `c`: v' = -(f + c v) / j.
+fn damped_stop(v: f64, f_nm: f64, j: f64, c: f64) -> (f64, f64) {
+    if f_nm == f64::INFINITY {
+        return (0.0, 0.0);
+    }
+    if c > 0.0 {
+        let (tau, ln) = (j / c, (c * v / f_nm).ln_1p());
+        (tau * (v - f_nm / c * ln), tau * ln)
+    } else {
+        (0.5 * v * v * j / f_nm, v * j / f_nm)
+    }
+}
+
 /// Lower bound on the time a damped inertia (force `f_nm`, inertia `j`, damping `c`, from velocity `v0`
 /// towards the target) needs to cover `d`, accelerating all the way: x(t) = v_inf t + (v0 - v_inf) tau
 /// (1 - exp(-t / tau)), tau = j / c, v_inf = f / c, is the farthest any admissible force gets in t. 0 when
@@ -221,14 +246,25 @@ fn least_meeting(mut hi: f64, cap: f64, meets: impl Fn(f64) -> bool) -> f64 {
 /// undamped time-optimal move and the damped speed limit.
 pub fn t_min_s(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, u_max_v: f64) -> f64 {
     let w = bound_rad + axis.road_rad;
-    let (d, v0, width) = approach(axis, lo, hi, w);
+    let f_nm = axis.gain_nm_per_v * u_max_v.max(0.0) + axis.disturbance_nm + axis.gravity_nm;
+    let (j, c) = (axis.inertia_min_kg_m2, axis.damping_min_nm_s);
+    let a = f_nm / j;
+    let (mut d, mut v0, width) = approach(axis, lo, hi, w);
+    let mut stop_s = 0.0;
+    if let Some((ahead, v)) = inside_moving(axis, lo, hi, w) {
+        // Braking at once, with the damping's help, is the shortest stop: within the band it stays, else it
+        // comes back from where it stopped.
+        let (stop_rad, t) = damped_stop(v, f_nm, j, c);
+        if stop_rad <= ahead {
+            return 0.0;
+        }
+        (d, v0, stop_s) = (stop_rad - ahead, 0.0, t);
+    }
     if d <= 0.0 {
         return 0.0;
     }
-    let f_nm = axis.gain_nm_per_v * u_max_v.max(0.0) + axis.disturbance_nm + axis.gravity_nm;
-    let a = f_nm / axis.inertia_min_kg_m2;
     let undamped = bang_bang_time_s(d, v0, a, (2.0 * a * width).sqrt());
-    undamped.max(damped_reach_time_s(d, v0, f_nm, axis.inertia_min_kg_m2, axis.damping_min_nm_s))
+    stop_s + undamped.max(damped_reach_time_s(d, v0, f_nm, j, c))
 }
 
 /// An upper bound on the time of a move of the axis at its worst to the band with limit `u_max_v` (see the
@@ -236,9 +272,11 @@ pub fn t_min_s(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, u_max_v: f64) -> f
 /// up against the largest damping and braking at force / inertia, to arrive at rest at the band's edge; a
 /// start moving away, or too fast to stop, first stops. Infinite when no force is left.
 pub fn t_sure_s(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, u_max_v: f64) -> f64 {
-    let w = bound_rad + axis.road_rad;
+    // Riding the road, the joint must be within bound - road of the reference (see `axis_need`).
+    let w = (bound_rad - axis.road_rad).max(0.0);
     let (d, v0, width) = approach(axis, lo, hi, w);
-    if d <= 0.0 {
+    let inside = inside_moving(axis, lo, hi, w);
+    if d <= 0.0 && inside.is_none() {
         return 0.0;
     }
     let f_nm = axis.gain_nm_per_v * u_max_v.max(0.0) - axis.disturbance_nm - axis.gravity_nm;
@@ -249,10 +287,18 @@ pub fn t_sure_s(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, u_max_v: f64) -> 
     let a_brake = f_nm / j;
     // Stop first (damping ignored: it only shortens the stop), then a rest-to-rest move of what is left; a
     // stop that lands inside the band is there.
-    let stop_s = v0.abs() / a_brake;
-    let stop_rad = 0.5 * v0 * v0 / a_brake;
-    let left = if v0 >= 0.0 { d - stop_rad } else { d + stop_rad };
-    let left = if left < 0.0 && -left <= width { 0.0 } else { left.abs() };
+    let (stop_s, left) = match inside {
+        // Inside and moving: stopped within the band it is there, else it comes back from where it stopped.
+        Some((ahead, v)) => (v / a_brake, (0.5 * v * v / a_brake - ahead).max(0.0)),
+        None => {
+            let stop_rad = 0.5 * v0 * v0 / a_brake;
+            let left = if v0 >= 0.0 { d - stop_rad } else { d + stop_rad };
+            (v0.abs() / a_brake, if left < 0.0 && -left <= width { 0.0 } else { left.abs() })
+        }
+    };
+    if inside.is_some() && left == 0.0 {
+        return 0.0;
+    }
     if left == 0.0 || f_nm == f64::INFINITY {
         return stop_s;
     }
@@ -384,7 +430,15 @@ pub fn axis_need(
     let half = 0.5 * (hi - lo);
     let follow = if half > bound_rad { 1.0 - bound_rad / half } else { 0.0 };
     let hold_nm = axis.gravity_nm * gravity_frac + axis.disturbance_nm + follow * motion_nm;
-    let hold_margin_nm = axis.gravity_nm * gravity_frac + axis.disturbance_nm + follow * motion_margin_nm;
+    // With margin the two allowances do not add up: an axis that rides its road (base error = joint error +
+    // road) has bound - road left for the reference; a road beyond the bound must be countered in part.
+    let allowance = (bound_rad - axis.road_rad).max(0.0);
+    let follow_margin = if half > allowance { 1.0 - allowance / half } else { 0.0 };
+    let counter = if axis.road_rad > bound_rad { 1.0 - bound_rad / axis.road_rad } else { 0.0 };
+    let w_road = road.freq_rad_s.abs();
+    let road_nm = axis.road_rad * (axis.inertia_max_kg_m2 * w_road * w_road + axis.damping_max_nm_s * w_road);
+    let hold_margin_nm =
+        axis.gravity_nm * gravity_frac + axis.disturbance_nm + follow_margin * motion_margin_nm + counter * road_nm;
     Need {
         hold_v: hold_nm / axis.gain_nm_per_v,
         reach_v: reach_need_v(axis, lo, hi, bound_rad, settle_s),
@@ -672,5 +726,37 @@ mod tests {
         // An infeasible scenario is never feasible with margin.
         let weak = judge(&section_vi(need[0].v() * 0.5, 1e9));
         assert!(!weak.feasible && !weak.feasible_margin, "{weak:?}");
+    }
+
+    #[test]
+    fn a_turret_coasting_out_of_its_band_must_be_stopped() {
+        // At its target but with the joint moving at 0.7 rad/s (a road that yaws the vehicle at that rate when
+        // the turret starts still in base space): ~1e5 kg m^2 coasts on a 10 s time constant far out of the
+        // band, and a 15 V motor (550 N m) cannot stop it in 20 s. Before, a start inside the band counted as
+        // there, whatever its speed.
+        let mut c = section_vi(15.0, 1e9);
+        c.scenario.reference1 = Reference::Constant { value_rad: 5.0 };
+        c.scenario.theta_hat0_rad[0] = 5.0;
+        c.scenario.theta_hat_dot0_rad_s[0] = -0.7;
+        c.scenario.road1.enabled = false;
+        let f = judge(&c);
+        assert!(f.reasons.contains(&Infeasible::TurretCannotReach), "{f:?}");
+        assert!(!f.feasible_margin && f.t_min_s > 20.0, "{f:?}");
+        // A motor that stops it within the band: the turret is there at once (t_min_s is the barrel's move).
+        let turret_t_min = |c: &Config| {
+            let ax = axes(c)[0];
+            let n = needs(c)[0];
+            t_min_s(&ax, n.ref_lo_rad, n.ref_hi_rad, c.outcome.bound_rad, c.controller.um_max_v)
+        };
+        c.controller.um_max_v = 1e6;
+        let f = judge(&c);
+        assert!(f.feasible && f.feasible_margin && turret_t_min(&c) == 0.0, "{f:?}");
+        // At rest inside the band: there at once, whatever the limit.
+        c.controller.um_max_v = 15.0;
+        c.scenario.theta_hat_dot0_rad_s[0] = 0.0;
+        assert_eq!(turret_t_min(&c), 0.0);
+        // The damped stop: v' = -(f + c v) / j from v covers less than the undamped v^2 j / (2 f), more than 0.
+        let (x, t) = damped_stop(1.0, 10.0, 100.0, 5.0);
+        assert!(x > 0.0 && x < 0.5 * 100.0 / 10.0 && t > 0.0 && t < 10.0, "{x} {t}");
     }
 }
