@@ -195,7 +195,11 @@ impl ReferenceGenerator {
 
 /// Of the bounds' rate and acceleration, the share a moving target may use: the filter tracks a target
 /// within its bounds exactly once it has caught up, and needs the rest to catch up and correct its phase.
-pub const FOLLOW_FRAC: f64 = 0.8;
+/// 0.7, chosen on the campaign (2026-12-24, seeds 1 and 2, margin-feasible scenarios bounded at 0.5 / 0.6 /
+/// 0.7 / 0.8: 498 / 500 / 500 / 495 of 514 on seed 1; 0.7 and 0.8 on seed 2: 522 and 520 of 539): at 0.8 a
+/// sine near the bound kept the filter in a bang-bang orbit ~40 % larger than the sine (seed 1, scenario 813:
+/// 0.62 rad at 1.06 rad/s on a damped turret, planned as 0.88 rad).
+pub const FOLLOW_FRAC: f64 = 0.7;
 
 /// The part of `target` the filter can follow under `limits`: a sine whose peak rate A w or acceleration
 /// A w^2 is beyond FOLLOW_FRAC of the bounds is followed at the largest amplitude within them (same offset,
