@@ -6,14 +6,17 @@
 # "missed" one; equivalent mutants are excluded in .cargo/mutants.toml, each with its reason.
 # The peer watchdog (rt/src/watchdog.rs) is its own group, run against its unit tests, and so is the controller
 # cycle core (controller/cycle/src/decide.rs: admission of a state, the watchdog's inputs, the command, flags,
-# counters, event and replay record; latch.rs: the plant's latch), against turret-cycle's unit tests.
+# counters, event and replay record; latch.rs: the plant's latch), against turret-cycle's unit tests. The
+# saturation-aware law and its trajectory generator (arc_sat.rs, shaping.rs) are a group against turret-law's
+# unit tests (the projection, the limits, the generator's bounds and end state).
 # Not part of .ci/run: 82 min for the first five groups on the shared 2-core VM at load 3-10 (docs/testing.md,
 # "Mutation testing").
 #
 # usage: benches/scripts/mutants.sh [--group NAME]... [--jobs N] [--out DIR] [--iterate] [-- more cargo-mutants options]
 #   --group NAME one file group (repeatable; default all): law, model, physics, lqr-solve (against paper-tests),
 #                watchdog (rt/src/watchdog.rs against turret-rt's unit tests of the watchdog), cycle (the
-#                cycle core's decide.rs and the plant latch against turret-cycle's unit tests, `--lib`)
+#                cycle core's decide.rs and the plant latch against turret-cycle's unit tests, `--lib`),
+#                arc-sat (arc_sat.rs and shaping.rs against turret-law's unit tests, `--lib`)
 #   --jobs N     parallel build directories (default 2; each is a copy of the tree with its own target/)
 #   --out DIR    where each group's mutants.out/ goes, as DIR/NAME/mutants.out (default target/mutants-run)
 #   --iterate    only the mutants not caught by the previous run in DIR/NAME (after adding tests)
@@ -26,10 +29,10 @@ jobs=2
 out="$root/target/mutants-run"
 iterate=()
 groups=()
-all_groups=(law model physics lqr-solve watchdog cycle)
+all_groups=(law model physics lqr-solve watchdog cycle arc-sat)
 
 usage() {
-    sed -n '2,20p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'
+    sed -n '2,23p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'
     exit "${1:-2}"
 }
 
@@ -60,6 +63,7 @@ files_of() {
     lqr-solve) echo controller/law/src/lqr.rs controller/law/src/solve.rs ;;
     watchdog) echo rt/src/watchdog.rs ;;
     cycle) echo controller/cycle/src/decide.rs controller/cycle/src/latch.rs ;;
+    arc-sat) echo controller/law/src/arc_sat.rs controller/law/src/shaping.rs ;;
     *) return 1 ;;
     esac
 }
@@ -74,7 +78,7 @@ mkdir -p "$out"
 # selection: check the selection on the unmutated tree here, with the profile the mutants use. (The watchdog's
 # and the cycle's baselines are their selections: the mutated package is the tested one.)
 for g in "${groups[@]}"; do
-    if [ "$g" != watchdog ] && [ "$g" != cycle ]; then
+    if [ "$g" != watchdog ] && [ "$g" != cycle ] && [ "$g" != arc-sat ]; then
         echo "mutants.sh: unmutated tree: cargo test --profile mutants -p paper-tests"
         cargo test --profile mutants -p paper-tests --quiet >/dev/null
         break
@@ -93,6 +97,10 @@ for g in "${groups[@]}"; do
         # The one cycle core (turret-cycle, shared by the controller, replay and `turret sim`) and the plant's
         # latch: the crate's unit tests (no port, clock or RT lock).
         selection=(--test-package turret-cycle)
+        test_args=(--lib)
+    elif [ "$g" = arc-sat ]; then
+        # The saturation-aware law is not the paper's: its own unit tests (turret-law's) are the selection.
+        selection=(--test-package turret-law)
         test_args=(--lib)
     else
         # The paper's formulas evaluated independently, closed forms, RK4's known solution.

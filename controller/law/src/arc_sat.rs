@@ -76,7 +76,7 @@ pub const ROAD_KAPPA_S: f64 = 1.0;
 pub const BARREL_PATH_MARGIN_RAD: f64 = 0.5;
 
 /// The angles a reference visits.
-fn reference_range(r: &turret_config::Reference) -> (f64, f64) {
+pub(crate) fn reference_range(r: &turret_config::Reference) -> (f64, f64) {
     use turret_config::Reference;
     match *r {
         Reference::Constant { value_rad } => (value_rad, value_rad),
@@ -181,6 +181,11 @@ impl ArcSatLaw {
     /// theta-hat now.
     pub fn theta_hat(&self) -> [f64; 2] {
         self.theta_hat
+    }
+
+    /// The share of the road each axis counters now, kappa_i in [0, 1] (1: all of it).
+    pub fn road_share(&self) -> [f64; 2] {
+        self.kappa
     }
 
     /// Live values: references (re-planned from the current desired state), cap, k2, limits.

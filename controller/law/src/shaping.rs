@@ -253,6 +253,13 @@ mod tests {
         assert!((k as f64) * T > 6.65 - 0.02, "faster than time-optimal: {} s", k as f64 * T);
         // Held there: no drift and no chatter beyond rounding.
         assert!(out[k..].iter().all(|r| near(r) && r.theta_d_ddot_rad_s2.abs() < 1e-6), "not held");
+        let (x, v) = s.state();
+        assert!((x - 5.0).abs() < 1e-9 && v.abs() < 1e-9, "state {x} {v}");
+        // New bounds apply from the next step, the state kept.
+        s.set_limits(AxisLimits::undamped(0.4, 1.0));
+        assert_eq!(s.limits(), AxisLimits::undamped(0.4, 1.0));
+        let next = s.step(&ReferenceSample { theta_d_rad: 0.0, ..Default::default() });
+        assert_eq!((next.theta_d_rad, next.theta_d_ddot_rad_s2), (x, -1.0));
     }
 
     #[test]
@@ -262,16 +269,22 @@ mod tests {
         let mut s = AxisShaper::new(damped, T, 0.0);
         let target = ReferenceSample { theta_d_rad: 8.0, ..Default::default() };
         let out = run(&mut s, target, 40_000);
-        let mut braked = false;
+        let (mut braked, mut on_curve) = (false, false);
         for (k, r) in out.iter().enumerate() {
             let (v, a) = (r.theta_d_dot_rad_s, r.theta_d_ddot_rad_s2);
             if a * v > 0.0 {
-                assert!(a.abs() <= damped.speed_up_rad_s2(v) + 1e-12, "speeding up beyond the curve at {k}: {r:?}");
+                // The curve written out: 0.2 - 0.1 |v|.
+                let curve = 0.2 - 0.1 * v.abs();
+                assert!(a.abs() <= curve + 1e-12, "speeding up beyond the curve at {k}: {r:?}");
+                on_curve |= v.abs() > 0.5 && (a.abs() - curve).abs() < 1e-12;
             }
             assert!(a.abs() <= damped.a_max_rad_s2 + 1e-12 && v.abs() <= damped.v_max_rad_s + 1e-12, "{k}: {r:?}");
             braked |= a * v < 0.0 && a.abs() > 0.19;
         }
         assert!(braked, "braking must use the full a_max, which the damping only helps");
+        assert!(on_curve, "speeding up at speed must ride the curve, not a constant");
+        assert!((damped.speed_up_rad_s2(-1.5) - 0.05).abs() < 1e-15);
+        assert_eq!(damped.speed_up_rad_s2(5.0), 0.0, "no less than nothing beyond the rate bound");
         let near = |r: &ReferenceSample| (r.theta_d_rad - 8.0).abs() < 1e-9 && r.theta_d_dot_rad_s.abs() < 1e-9;
         let k = out.iter().position(near).expect("never reached the target");
         assert!(out[k..].iter().all(near), "not held");
@@ -335,6 +348,11 @@ mod tests {
         let Reference::Sine { amplitude_rad, offset_rad, .. } = followable(&sine, limits) else { panic!() };
         assert_eq!(offset_rad, 4.0);
         assert!((amplitude_rad - FOLLOW_FRAC * 0.3 / (1.4 * 1.4)).abs() < 1e-15, "{amplitude_rad}");
+        // The rate bound binds a slow sine: A w <= FOLLOW_FRAC v_max.
+        let slow_axis = AxisLimits::undamped(0.2, 100.0);
+        let wide = Reference::Sine { offset_rad: 0.0, amplitude_rad: 1.0, freq_rad_s: 2.0, phase_rad: 0.0 };
+        let Reference::Sine { amplitude_rad: a_rate, .. } = followable(&wide, slow_axis) else { panic!() };
+        assert!((a_rate - FOLLOW_FRAC * 0.2 / 2.0).abs() < 1e-15, "{a_rate}");
         // A damped axis' rate costs acceleration too: the amplitude shrinks by w^2 / (w^2 + d w).
         let damped = AxisLimits { damping_per_s: 0.5, ..limits };
         let Reference::Sine { amplitude_rad: a_damped, .. } = followable(&sine, damped) else { panic!() };

@@ -291,6 +291,12 @@ fn the_sliding_surface_is_the_line_near_zero_and_the_braking_curve_beyond() {
     let e = 3.0;
     assert!((arc_sat::surface(e, lambda, a) - ((2.0 * a * e).sqrt() - a / (2.0 * lambda))).abs() < 1e-12);
     assert_eq!(arc_sat::surface(-e, lambda, a), -arc_sat::surface(e, lambda, a));
+    // The joint is at e_l = a / (2 lambda^2) itself: just beyond it, and at twice it, the braking curve.
+    for e in [1.01 * e_l, 2.0 * e_l, -2.0 * e_l] {
+        let curve = e.signum() * ((2.0 * a * e.abs()).sqrt() - a / (2.0 * lambda));
+        assert!((arc_sat::surface(e, lambda, a) - curve).abs() < 1e-15, "at {e}");
+        assert!(arc_sat::surface(e, lambda, a).abs() < lambda * e.abs(), "below the line at {e}");
+    }
     // No budget left: no position term, the feedback only damps.
     assert_eq!(arc_sat::surface(3.0, lambda, 0.0), 0.0);
 }
@@ -319,9 +325,11 @@ fn arc_sat_compensation_never_takes_the_feedback_reserve() {
 
 #[test]
 fn arc_sat_rides_a_road_its_limit_cannot_counter_and_counters_one_it_can() {
-    // The turret's road 0.3 sin(3 t): 2.7 rad/s^2 at its peak, ~1.8e4 V of the nominal worst case.
-    let road = |t: f64| [0.3 * (3.0 * t).sin(), 0.9 * (3.0 * t).cos(), -2.7 * (3.0 * t).sin()];
-    let mut ridden = Vec::new();
+    // The turret's road 0.3 (1 - cos(3 t)): 2.7 rad/s^2 at its peak, ~1.8e4 V of the nominal worst case. It
+    // starts at rest, so the plan seeded from the first state stays at the target and the reference's motion
+    // is the ridden part alone.
+    let road = |t: f64| [0.3 * (1.0 - (3.0 * t).cos()), 0.9 * (3.0 * t).sin(), 2.7 * (3.0 * t).cos()];
+    let (mut ridden, mut kappas) = (Vec::new(), Vec::new());
     for um_max_v in [2000.0, 1e9] {
         let mut c = arc_sat_config(true);
         c.controller.um_max_v = um_max_v;
@@ -340,14 +348,247 @@ fn arc_sat_rides_a_road_its_limit_cannot_counter_and_counters_one_it_can() {
             m.theta_bar_dot_rad_s[0] = bd;
             m.theta_bar_ddot_rad_s2[0] = bdd;
             m.theta_rad[0] = m0.theta_rad[0];
+            m.theta_dot_rad_s[0] = 0.0;
             let cmd = ctl.update(&m).unwrap();
-            // At the road's peak (3 t = pi/2 + 2 pi n), how far the followed reference moved with it.
-            if k > 3000 && ((3.0 * t) % std::f64::consts::TAU - std::f64::consts::FRAC_PI_2).abs() < 1.5e-3 {
+            // The plan stays at rest on the target: the reference's rate and acceleration are the ridden part's.
+            let ride = 1.0 - ctl.arc_sat().unwrap().road_share()[0];
+            let r = cmd.reference[0];
+            assert!((r.theta_d_dot_rad_s - ride * bd).abs() < 1e-9, "rate {r:?} at {k}, ride {ride}");
+            assert!((r.theta_d_ddot_rad_s2 - ride * bdd).abs() < 1e-9, "acceleration {r:?} at {k}, ride {ride}");
+            // At the road's peak (3 t = pi + 2 pi n), how far the followed reference moved with it.
+            if k > 3000 && ((3.0 * t) % std::f64::consts::TAU - std::f64::consts::PI).abs() < 1.5e-3 {
                 last = (cmd.reference[0].theta_d_rad - start) / b;
             }
         }
         ridden.push(last);
+        kappas.push(ctl.arc_sat().unwrap().road_share()[0]);
     }
-    assert!(ridden[0] > 0.8, "2 kV cannot counter ~1.8e4 V of road: it should ride most of it ({ridden:?})");
+    assert!(ridden[0] > 0.8 && ridden[0] <= 1.0, "2 kV cannot counter ~1.8e4 V of road: it rides most ({ridden:?})");
+    assert!((ridden[0] - (1.0 - kappas[0])).abs() < 0.01, "the ridden part is 1 - kappa ({ridden:?}, {kappas:?})");
     assert!(ridden[1].abs() < 1e-9, "an unlimited turret counters the road in full ({ridden:?})");
+    assert_eq!(kappas[1], 1.0);
+}
+
+/// `examples/actuator-limits.toml`'s case in a unit test: arc-sat on the Section VI truth plant (RK4, the
+/// one-sample delay of the RT loop) with limits a real pair of drives could have, from Section VI's initial
+/// errors (5 rad on both axes) and with its road and disturbances.
+fn arc_sat_closed_loop(c: &Config, seconds: f64) -> (Vec<(f64, [f64; 2], Command)>, SampledController) {
+    let mut plant = turret_physics::Plant::new(c);
+    let mut ctl = SampledController::new(c).unwrap();
+    let mut u_held = [0.0; 2];
+    let mut out = Vec::new();
+    let steps = (seconds / plant.period_s()).round() as usize;
+    for _ in 0..steps {
+        let m = plant.sample();
+        let cmd = ctl.update(&m).unwrap();
+        // Base-space error against the user's reference (not the shaped one the law reports).
+        let t = m.t_s;
+        let want = [c.scenario.reference1.eval(t).theta_d_rad, c.scenario.reference2.eval(t).theta_d_rad];
+        let e = [0, 1].map(|i| m.theta_rad[i] + m.theta_bar_rad[i] - want[i]);
+        out.push((t, e, cmd));
+        plant.step(u_held).unwrap();
+        u_held = cmd.u_v;
+    }
+    (out, ctl)
+}
+
+#[test]
+fn arc_sat_brings_the_truth_plant_to_its_targets_within_the_limits() {
+    let mut c = arc_sat_config(true);
+    c.controller.uc_max_v = 3.9e5;
+    let (run, ctl) = arc_sat_closed_loop(&c, 20.0);
+    let (um, uc) = (c.controller.um_max_v, c.controller.uc_max_v);
+    assert!(run.iter().all(|(_, _, k)| k.u_v[0].abs() <= um && k.u_v[1].abs() <= uc), "a command beyond a limit");
+    assert!(run.iter().any(|(_, _, k)| k.flags & flags::SATURATED != 0), "the case must use its limits");
+    // Settled on the user's targets over the last second, and on the shaped reference from 10 s on (measured
+    // 2026-12-24: 4.5e-7 rad both; the bounds leave 20x).
+    let last: f64 = run[run.len() - 1000..].iter().map(|(_, e, _)| e[0].abs().max(e[1].abs())).fold(0.0, f64::max);
+    assert!(last < 1e-5, "last second's error {last} rad");
+    let late_x = run[10_000..].iter().map(|(_, _, k)| k.x[0].abs().max(k.x[2].abs())).fold(0.0, f64::max);
+    assert!(late_x < 1e-5, "error against the shaped reference from 10 s on: {late_x} rad");
+    // Started 5 rad off: the errors were large, so the test is not passing on a plant already there.
+    assert!(run[0].1.iter().all(|e| e.abs() > 4.0), "{:?}", run[0].1);
+    // Neither estimate near its bound.
+    // alpha-hat stays small where the model is the plant (measured peak 0.017 of its bound 4).
+    assert!(run.iter().all(|(_, _, k)| k.alpha_hat < 0.2), "alpha-hat grew on a matched model");
+    let law = ctl.arc_sat().unwrap();
+    assert!(law.theta_hat().iter().zip(law.theta_max()).all(|(h, m)| h.abs() < m));
+}
+
+#[test]
+fn arc_sat_with_unlimited_actuators_tracks_the_shaped_reference_closely() {
+    // Without limits the surface is the line and the plan uses the budget's bounds: the shaped reference is
+    // followed all along (measured 2026-12-24: worst 2.8e-5 rad, rates 2.3e-5 rad/s after 1 s; the bounds
+    // leave ~7x), and the target is reached.
+    let c = arc_sat_config(false);
+    let (run, _) = arc_sat_closed_loop(&c, 20.0);
+    let worst_x = run.iter().map(|(_, _, k)| k.x[0].abs().max(k.x[2].abs())).fold(0.0, f64::max);
+    assert!(worst_x < 2e-4, "worst error against the shaped reference {worst_x} rad");
+    let worst_rate = run[1000..].iter().map(|(_, _, k)| k.x[1].abs().max(k.x[3].abs())).fold(0.0, f64::max);
+    assert!(worst_rate < 2e-4, "worst rate error after 1 s {worst_rate} rad/s");
+    let (_, e, _) = run.last().unwrap();
+    assert!(e[0].abs() < 1e-5 && e[1].abs() < 1e-5, "final {e:?}");
+}
+
+#[test]
+fn reference_range_is_what_each_kind_visits() {
+    use turret_config::Reference;
+    assert_eq!(arc_sat::reference_range(&Reference::Constant { value_rad: 2.5 }), (2.5, 2.5));
+    let step = |from_rad, to_rad| Reference::SmoothStep { from_rad, to_rad, start_s: 1.0, duration_s: 2.0 };
+    assert_eq!(arc_sat::reference_range(&step(3.0, -1.0)), (-1.0, 3.0));
+    assert_eq!(arc_sat::reference_range(&step(-1.0, 3.0)), (-1.0, 3.0));
+    let sine = Reference::Sine { offset_rad: 1.0, amplitude_rad: -0.25, freq_rad_s: 2.0, phase_rad: 0.3 };
+    assert_eq!(arc_sat::reference_range(&sine), (0.75, 1.25));
+}
+
+#[test]
+fn the_turret_plan_uses_its_inertia_along_the_barrel_path_and_its_bound_for_the_estimates() {
+    // A barrel that stays near the vertical (base angle 1.8 rad, joint 1.5 rad under a 0.3 rad road) leaves the
+    // turret a fraction of its level-barrel inertia: its plan may accelerate harder, in proportion, and lose
+    // the same share per rad/s. At a base angle of -0.4 (joint -0.7) the path's margin reaches the level barrel
+    // on one side only: the largest inertia is at its upper end.
+    let model_of = |c: &Config| crate::model::NominalModel::from_config(&c.plant);
+    let mut differs = [false; 2];
+    for (base_rad, big_gain) in [(1.8, true), (-0.4, false)] {
+        let mut c = arc_sat_config(true);
+        c.scenario.reference2 = turret_config::Reference::Constant { value_rad: base_rad };
+        let mut m = initial_measurement(&c);
+        m.theta_bar_rad[1] = 0.3;
+        m.theta_rad[1] = base_rad - 0.3;
+        let model = model_of(&c);
+        let costs = model.motion_costs();
+        let budget = [c.controller.um_max_v, c.controller.uc_max_v];
+        let worst = costs.limits(budget, c.controller.arc_sat.shaping_budget_frac);
+        let mut ctl = SampledController::new(&c).unwrap();
+        assert_eq!(ctl.arc_sat().unwrap().generator_limits(), worst, "before the first state: the worst case");
+        ctl.update(&m).unwrap();
+        let l = ctl.arc_sat().unwrap().generator_limits();
+        let (joint, m_) = (base_rad - 0.3, crate::arc_sat::BARREL_PATH_MARGIN_RAD);
+        let gain = costs.turret_v_per_rad_s2 / model.turret_v_per_rad_s2_over(joint - m_, joint + m_);
+        // The path in joint angles (the road taken off), widened on both sides: not the base angles, and not
+        // one side only.
+        let off = costs.turret_v_per_rad_s2 / model.turret_v_per_rad_s2_over(base_rad - m_, base_rad + m_);
+        let narrow = costs.turret_v_per_rad_s2 / model.turret_v_per_rad_s2_over(joint - m_, joint - m_);
+        differs[0] |= (gain - off).abs() > 1e-3;
+        differs[1] |= (gain - narrow).abs() > 1e-3;
+        assert_eq!(big_gain, gain > 1.5, "gain {gain} at {base_rad} rad");
+        assert!((l[0].a_max_rad_s2 / worst[0].a_max_rad_s2 - gain).abs() < 1e-12, "{l:?} {worst:?}");
+        assert!((l[0].damping_per_s / worst[0].damping_per_s - gain).abs() < 1e-12, "{l:?} {worst:?}");
+        assert_eq!(l[0].v_max_rad_s, worst[0].v_max_rad_s);
+        assert_eq!(l[1], worst[1], "the barrel's bounds do not depend on its path");
+        // The estimates' bound: theta_max_frac of what the limit gives at least, per axis.
+        let f = c.controller.arc_sat.theta_max_frac;
+        let want = [f[0] * budget[0] / costs.turret_v_per_rad_s2, f[1] * budget[1] / costs.barrel_v_per_rad_s2];
+        assert_eq!(ctl.arc_sat().unwrap().theta_max(), want);
+    }
+    assert_eq!(differs, [true; 2], "the cases must tell the joint path from the base one and both ends from one");
+}
+
+#[test]
+fn arc_sat_live_limits_replan_the_generator_as_a_law_built_with_them() {
+    // A live change of the actuator limits re-plans the generator's bounds and the estimates' bound exactly as
+    // a law designed from the changed configuration has them (after the same first state, which fixes the
+    // barrel's path), and the next command keeps within the new limits.
+    use turret_config::{Change, live::prepare};
+    let base = arc_sat_config(true);
+    let changes: Vec<Change> =
+        ["controller.um_max_v=1500", "controller.uc_max_v=2e5"].iter().map(|a| Change::parse(a).unwrap()).collect();
+    let (after, block) = prepare(&base, &base, &changes).unwrap();
+    let m0 = initial_measurement(&base);
+    let mut live = SampledController::new(&base).unwrap();
+    live.update(&m0).unwrap();
+    let before = *live.arc_sat().unwrap();
+    live.apply(&block);
+    let mut fresh = SampledController::new(&after).unwrap();
+    fresh.update(&m0).unwrap();
+    let (l, f) = (live.arc_sat().unwrap(), fresh.arc_sat().unwrap());
+    assert_eq!(l.generator_limits(), f.generator_limits());
+    assert_ne!(l.generator_limits(), before.generator_limits(), "the change must move the bounds");
+    assert_eq!(l.theta_max(), f.theta_max());
+    // The next command keeps within the new limits.
+    let x = live.update(&Measurement { t_s: 1e-3, ..m0 }).unwrap();
+    assert!(x.u_v[0].abs() <= 1500.0 && x.u_v[1].abs() <= 2e5, "{:?}", x.u_v);
+}
+
+#[test]
+fn arc_sat_forgets_a_road_it_rode_once_the_road_has_gone() {
+    // A road the 2 kV turret cannot counter for 3 s: it rides most of it. Then no road: the peak demand decays
+    // over ROAD_MEMORY_S (30 s) and kappa follows over ROAD_KAPPA_S: the ~1.8e4 V peak falls below what 2 kV
+    // affords (0.25 x 2000 V) after ln(36) x 30 s = 108 s, and the turret counters (any road) in full again.
+    let mut c = arc_sat_config(true);
+    c.controller.um_max_v = 2000.0;
+    let m0 = initial_measurement(&c);
+    c.scenario.reference1 = turret_config::Reference::Constant { value_rad: m0.theta_rad[0] + m0.theta_bar_rad[0] };
+    let mut ctl = SampledController::new(&c).unwrap();
+    let kappa = |ctl: &SampledController| ctl.arc_sat().unwrap().road_share()[0];
+    for k in 0..3000 {
+        let t = k as f64 * 1e-3;
+        let mut m = m0;
+        m.t_s = t;
+        m.theta_bar_rad[0] = 0.3 * (3.0 * t).sin();
+        m.theta_bar_dot_rad_s[0] = 0.9 * (3.0 * t).cos();
+        m.theta_bar_ddot_rad_s2[0] = -2.7 * (3.0 * t).sin();
+        ctl.update(&m).unwrap();
+    }
+    let ridden = kappa(&ctl);
+    assert!(ridden < 0.2, "kappa {ridden} with a road it cannot counter");
+    let mut mid = 0.0;
+    for k in 3000..153_000 {
+        let m = Measurement { t_s: k as f64 * 1e-3, theta_bar_rad: [0.0; 2], theta_bar_dot_rad_s: [0.0; 2], ..m0 };
+        ctl.update(&m).unwrap();
+        if k == 13_000 {
+            mid = kappa(&ctl);
+        }
+    }
+    // Remembered for a while (10 s on, the decayed peak still exceeds what 2 kV affords), forgotten at 150 s.
+    assert!(mid < 0.5, "kappa {mid} 10 s after the road: the peak is held over ROAD_MEMORY_S");
+    assert!(kappa(&ctl) > 0.95, "kappa {} 150 s after the road", kappa(&ctl));
+}
+
+#[test]
+fn arc_sat_road_share_is_what_the_limit_affords_of_the_road_s_cost() {
+    // A steady road demand (constant acceleration and rate of the vehicle, as over a long bend): kappa settles
+    // (time constant ROAD_KAPPA_S) at road_share_frac x limit / (|acc| x cost + |rate| x cost) of the nominal
+    // worst case, the share of the road the limit affords.
+    let mut c = arc_sat_config(true);
+    c.controller.um_max_v = 2000.0;
+    let m0 = initial_measurement(&c);
+    let mut ctl = SampledController::new(&c).unwrap();
+    let (acc, rate) = (0.5, 0.3);
+    for k in 0..15_000 {
+        let mut m = m0;
+        m.t_s = k as f64 * 1e-3;
+        m.theta_bar_ddot_rad_s2 = [acc, 0.0];
+        m.theta_bar_dot_rad_s = [-rate, 0.0];
+        ctl.update(&m).unwrap();
+    }
+    let costs = crate::model::NominalModel::from_config(&c.plant).motion_costs();
+    let need = acc * costs.turret_v_per_rad_s2 + rate * costs.turret_v_per_rad_s;
+    let want = c.controller.arc_sat.road_share_frac * 2000.0 / need;
+    assert!(want < 0.5, "the case must be one the limit cannot afford in full: {want}");
+    let kappa = ctl.arc_sat().unwrap().road_share();
+    assert!((kappa[0] - want).abs() < 1e-4, "kappa {kappa:?}, want {want}");
+    assert_eq!(kappa[1], 1.0, "no road on the barrel: countered in full");
+}
+
+#[test]
+fn arc_sat_gain_is_k_s_times_one_plus_alpha_hat_up_to_the_cap() {
+    // g = k_s (1 + alpha-hat) = 50 (1 + a0) per axis, GAIN_CAPPED exactly when it exceeds lambda_cap.
+    for (alpha0, cap, capped) in [(0.0, 50.5, false), (0.0, 49.5, true), (1.0, 99.5, true), (1.0, 100.5, false)] {
+        let mut c = arc_sat_config(true);
+        c.controller.alpha_hat0 = alpha0;
+        c.controller.lambda_cap_per_s = cap;
+        let mut ctl = SampledController::new(&c).unwrap();
+        let cmd = ctl.update(&initial_measurement(&c)).unwrap();
+        assert_eq!(cmd.flags & flags::GAIN_CAPPED != 0, capped, "alpha-hat0 {alpha0}, cap {cap}");
+    }
+}
+
+#[test]
+fn alpha_projection_grows_by_the_room_left() {
+    // alpha + (alpha_max - alpha)(1 - exp(-t rate / alpha_max)), written out; decay is the Euler step.
+    let (a, rate, t, a_max): (f64, f64, f64, f64) = (1.0, 200.0, 1e-3, 4.0);
+    let want = a + (a_max - a) * (1.0 - (-t * rate / a_max).exp());
+    assert!((arc_sat::project_alpha(a, rate, t, a_max) - want).abs() < 1e-15);
+    assert_eq!(arc_sat::project_alpha(a, -50.0, t, a_max), a - t * 50.0);
 }
