@@ -103,7 +103,8 @@ impl AxisShaper {
         let mut a = -u_max * sigma.clamp(-1.0, 1.0) * gate;
         if a * xd > 0.0 {
             // Speeding up: what the damping leaves (braking keeps u_max, which the damping only helps).
-            a = a.clamp(-self.limits.speed_up_rad_s2(xd), self.limits.speed_up_rad_s2(xd));
+            let up = self.limits.speed_up_rad_s2(xd);
+            a = a.clamp(-up, up);
         }
         if !a.is_finite() {
             // A non-finite target: hold the desired state rather than publish NaN downstream.

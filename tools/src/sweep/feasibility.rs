@@ -166,27 +166,32 @@ pub fn bang_bang_time_s(d: f64, v0: f64, a: f64, v_f: f64) -> f64 {
     (v0 - disc.sqrt()) / a
 }
 
-/// Distance from the joint angle to the band [lo - w, hi + w], the velocity towards it, and the band's width.
-fn approach(axis: &Axis, lo: f64, hi: f64, w: f64) -> (f64, f64, f64) {
-    let (l, h) = (lo - w, hi + w);
-    if axis.th0_rad < l {
-        (l - axis.th0_rad, axis.v0_rad_s, h - l)
-    } else if axis.th0_rad > h {
-        (axis.th0_rad - h, -axis.v0_rad_s, h - l)
-    } else {
-        (0.0, 0.0, h - l)
-    }
+/// Where an axis starts against the band [lo - w, hi + w].
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Start {
+    /// Inside and at rest: there.
+    In,
+    /// Outside, `d` from the band, moving towards it at `v0` (negative: away).
+    Out { d: f64, v0: f64 },
+    /// Inside but moving at speed `v`, `ahead` from the edge it moves towards. Not "there": a turret the road
+    /// has set coasting (its joint moves at the road's rate when it starts still in base space) leaves the
+    /// band unless its limit stops it within that distance.
+    Moving { ahead: f64, v: f64 },
 }
 
-/// A start inside the band [lo - w, hi + w] that moves: the distance to the band's edge ahead and the speed.
-/// Such a start is not "there": a turret the road has set coasting (its joint moves at the road's rate when
-/// it starts still in base space) leaves the band unless its limit stops it within that distance.
-fn inside_moving(axis: &Axis, lo: f64, hi: f64, w: f64) -> Option<(f64, f64)> {
+/// The axis' start against the band [lo - w, hi + w], and the band's width.
+fn approach(axis: &Axis, lo: f64, hi: f64, w: f64) -> (Start, f64) {
     let (l, h, th, v) = (lo - w, hi + w, axis.th0_rad, axis.v0_rad_s);
-    if th < l || th > h || v == 0.0 {
-        return None;
-    }
-    Some((if v > 0.0 { h - th } else { th - l }, v.abs()))
+    let start = if th < l {
+        Start::Out { d: l - th, v0: v }
+    } else if th > h {
+        Start::Out { d: th - h, v0: -v }
+    } else if v == 0.0 {
+        Start::In
+    } else {
+        Start::Moving { ahead: if v > 0.0 { h - th } else { th - l }, v: v.abs() }
+    };
+    (start, h - l)
 }
 
 /// Distance and time to stop from speed `v` (> 0) with braking force `f_nm` on inertia `j`, helped by the
@@ -249,17 +254,20 @@ pub fn t_min_s(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, u_max_v: f64) -> f
     let f_nm = axis.gain_nm_per_v * u_max_v.max(0.0) + axis.disturbance_nm + axis.gravity_nm;
     let (j, c) = (axis.inertia_min_kg_m2, axis.damping_min_nm_s);
     let a = f_nm / j;
-    let (mut d, mut v0, width) = approach(axis, lo, hi, w);
-    let mut stop_s = 0.0;
-    if let Some((ahead, v)) = inside_moving(axis, lo, hi, w) {
-        // Braking at once, with the damping's help, is the shortest stop: within the band it stays, else it
-        // comes back from where it stopped.
-        let (stop_rad, t) = damped_stop(v, f_nm, j, c);
-        if stop_rad <= ahead {
-            return 0.0;
+    let (start, width) = approach(axis, lo, hi, w);
+    let (d, v0, stop_s) = match start {
+        Start::In => return 0.0,
+        Start::Out { d, v0 } => (d, v0, 0.0),
+        Start::Moving { ahead, v } => {
+            // Braking at once, with the damping's help, is the shortest stop: within the band it stays, else
+            // it comes back from where it stopped.
+            let (stop_rad, t) = damped_stop(v, f_nm, j, c);
+            if stop_rad <= ahead {
+                return 0.0;
+            }
+            (stop_rad - ahead, 0.0, t)
         }
-        (d, v0, stop_s) = (stop_rad - ahead, 0.0, t);
-    }
+    };
     if d <= 0.0 {
         return 0.0;
     }
@@ -274,9 +282,8 @@ pub fn t_min_s(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, u_max_v: f64) -> f
 pub fn t_sure_s(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, u_max_v: f64) -> f64 {
     // Riding the road, the joint must be within bound - road of the reference (see `axis_need`).
     let w = (bound_rad - axis.road_rad).max(0.0);
-    let (d, v0, width) = approach(axis, lo, hi, w);
-    let inside = inside_moving(axis, lo, hi, w);
-    if d <= 0.0 && inside.is_none() {
+    let (start, width) = approach(axis, lo, hi, w);
+    if start == Start::In {
         return 0.0;
     }
     let f_nm = axis.gain_nm_per_v * u_max_v.max(0.0) - axis.disturbance_nm - axis.gravity_nm;
@@ -287,18 +294,23 @@ pub fn t_sure_s(axis: &Axis, lo: f64, hi: f64, bound_rad: f64, u_max_v: f64) -> 
     let a_brake = f_nm / j;
     // Stop first (damping ignored: it only shortens the stop), then a rest-to-rest move of what is left; a
     // stop that lands inside the band is there.
-    let (stop_s, left) = match inside {
+    let (stop_s, left) = match start {
+        // (Returned above: there, no stop and nothing left.)
+        Start::In => (0.0, 0.0),
         // Inside and moving: stopped within the band it is there, else it comes back from where it stopped.
-        Some((ahead, v)) => (v / a_brake, (0.5 * v * v / a_brake - ahead).max(0.0)),
-        None => {
+        Start::Moving { ahead, v } => {
+            let left = (0.5 * v * v / a_brake - ahead).max(0.0);
+            if left == 0.0 {
+                return 0.0;
+            }
+            (v / a_brake, left)
+        }
+        Start::Out { d, v0 } => {
             let stop_rad = 0.5 * v0 * v0 / a_brake;
             let left = if v0 >= 0.0 { d - stop_rad } else { d + stop_rad };
             (v0.abs() / a_brake, if left < 0.0 && -left <= width { 0.0 } else { left.abs() })
         }
     };
-    if inside.is_some() && left == 0.0 {
-        return 0.0;
-    }
     if left == 0.0 || f_nm == f64::INFINITY {
         return stop_s;
     }
