@@ -247,7 +247,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
 
     // The directory is new, or holds this very campaign (then the rows it has are kept), never another one.
-    let mut rows = Summarised::new(&spec.campaign.laws, names.len(), units.scenarios);
+    let mut rows = Summarised::new(&spec.campaign.laws, names.len(), units.scenarios, spec.campaign.worst);
     let csv_path = out.join("sweep.csv");
     let (resumed, append) = claim_campaign_dir(out, &campaign, &csv_path, &names, &units, &mut rows)?;
     // What the end writes again from the whole sweep.csv: a stale copy must not pass for this run's. The
@@ -508,7 +508,7 @@ fn merge(args: &MergeArgs) -> anyhow::Result<()> {
     let joined = (|| -> anyhow::Result<Summarised> {
         output::write_campaign(&args.out, &campaign)?;
         let mut sink = output::CsvSink::create(&args.out.join("sweep.csv"), &names)?;
-        let mut rows = Summarised::new(laws, names.len(), spec.campaign.count as usize);
+        let mut rows = Summarised::new(laws, names.len(), spec.campaign.count as usize, spec.campaign.worst);
         // Shard i holds ids i, i + n, ... in order, each with its laws in campaign order: reading them
         // round-robin, one id's rows at a time, gives the whole campaign in order.
         for id in 0..spec.campaign.count {

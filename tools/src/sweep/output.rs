@@ -427,6 +427,9 @@ struct Summary {
     headline: Vec<String>,
     table: Vec<LawLine>,
     scenarios: usize,
+    /// The first this many scenarios (all of them up to `output::SAMPLE_SCENARIOS`), over which the quantiles,
+    /// medians, influence and plots are computed; the counts, worst and reproducers are over every scenario.
+    sample_scenarios: usize,
     feasible: usize,
     feasible_margin: usize,
     of_campaign: u64,
@@ -462,8 +465,14 @@ const S_E2: usize = 1;
 const WORST_E: usize = 4;
 const ALPHA_PEAK: usize = 5;
 
-/// What the summary needs of one row (a scenario with a law), and nothing more: 128 bytes. The quantiles and
-/// rank correlations are exact, so these are kept for every row; the text fields are interned.
+/// Scenarios whose rows the summary keeps whole: its quantiles, medians, rank correlations, bounded-by-fifths and
+/// plots are over the first this many scenarios of a campaign (all of them up to this size). Its counts, worst K
+/// and reproducer list are over every scenario. The draws are independent per id, so the first N are an
+/// unbiased sample; the cap keeps the summary's memory flat in the campaign's size (docs/campaigns.md).
+pub const SAMPLE_SCENARIOS: usize = 20_000;
+
+/// What the summary needs of one row (a scenario with a law) to rank it and give its figures: at most 120
+/// bytes; the text fields are interned.
 #[derive(Debug, Clone)]
 struct Kept {
     badness: f64,
@@ -483,20 +492,92 @@ struct Kept {
     reproduced: bool,
 }
 
-/// The rows of a campaign as the summary needs them, pushed in (id, law) order as `sweep.csv` holds them:
-/// per scenario its id and drawn values (8 bytes each, shared by its laws), per row a [`Kept`]. The rows
-/// themselves go to `sweep.csv` and are dropped; the vectors are sized once from the campaign, so nothing
-/// grows by doubling.
+/// The order of the worst: the larger badness first, then the smaller id.
+fn worse(a: (f64, u64), b: (f64, u64)) -> std::cmp::Ordering {
+    b.0.total_cmp(&a.0).then(a.1.cmp(&b.1))
+}
+
+/// A feasible row its law did not bound (its reproducer is always written): 24 bytes.
+#[derive(Debug, Clone, Copy)]
+struct Failure {
+    badness: f64,
+    id: u64,
+    outcome: Outcome,
+    reproduced: bool,
+}
+
+/// One law's counts over every row of a campaign, its worst K and its failures.
+#[derive(Debug, Default)]
+struct Tally {
+    rows: usize,
+    bounded: usize,
+    unbounded: usize,
+    diverged: usize,
+    feasible: usize,
+    bounded_of_feasible: usize,
+    /// Rows feasible with margin (which implies feasible), and those bounded.
+    feasible_margin: usize,
+    bounded_of_feasible_margin: usize,
+    alpha_hat_at_bound_feasible: usize,
+    alpha_hat_at_bound: usize,
+    /// The worst `worst_k` rows in [`worse`] order.
+    worst: Vec<(u64, Kept)>,
+    failures: Vec<Failure>,
+}
+
+impl Tally {
+    fn count(&mut self, id: u64, k: &Kept, alpha_max: f64, worst_k: usize) {
+        let bounded = k.outcome == Outcome::Bounded;
+        let at_bound = k.figures[ALPHA_PEAK] >= alpha_max;
+        self.rows += 1;
+        match k.outcome {
+            Outcome::Bounded => self.bounded += 1,
+            Outcome::Unbounded => self.unbounded += 1,
+            Outcome::Diverged => self.diverged += 1,
+        }
+        self.alpha_hat_at_bound += usize::from(at_bound);
+        self.feasible_margin += usize::from(k.feasible && k.feasible_margin);
+        self.bounded_of_feasible_margin += usize::from(k.feasible && k.feasible_margin && bounded);
+        if k.feasible {
+            self.feasible += 1;
+            self.bounded_of_feasible += usize::from(bounded);
+            self.alpha_hat_at_bound_feasible += usize::from(at_bound);
+            if !bounded {
+                self.failures.push(Failure { badness: k.badness, id, outcome: k.outcome, reproduced: k.reproduced });
+            }
+        }
+        // Ids arrive in increasing order, so a row tied with the K-th is never worse than it.
+        let at = self.worst.partition_point(|(i, w)| worse((w.badness, *i), (k.badness, id)).is_lt());
+        if at < worst_k {
+            self.worst.insert(at, (id, k.clone()));
+            self.worst.truncate(worst_k);
+        }
+    }
+}
+
+/// The rows of a campaign as the summary needs them, pushed in (id, law) order as `sweep.csv` holds them: per law
+/// a [`Tally`] of every row; for the first [`SAMPLE_SCENARIOS`] scenarios their ids and drawn values (8 bytes
+/// each, shared by their laws) and a [`Kept`] per row. The rows themselves go to `sweep.csv` and are dropped.
+/// Memory: the sample (sized once, at most the cap) and 24 bytes per feasible row not bounded, whose reproducer
+/// file is written anyway.
 pub struct Summarised {
     laws: Vec<String>,
     n_values: usize,
+    sample_cap: usize,
+    worst_k: usize,
+    alpha_max: f64,
     ids: Vec<u64>,
     values: Vec<f64>,
-    /// Per law, one per scenario of `ids` (the last scenario of an interrupted run may lack its last laws).
+    /// Per law, one per sampled scenario of `ids` (the last scenario of an interrupted run may lack its last laws).
     rows: Vec<Vec<Kept>>,
+    tallies: Vec<Tally>,
     reasons: Vec<String>,
+    /// Per entry of `reasons`, the scenarios (first law's rows) that are infeasible for it.
+    reason_scenarios: Vec<usize>,
     quantities: Vec<String>,
     not_bounded: u64,
+    /// The last scenario's id and how many of its laws were pushed.
+    last: Option<(u64, usize)>,
 }
 
 /// One row seen through [`Summarised`].
@@ -519,17 +600,29 @@ fn intern(list: &mut Vec<String>, s: &str) -> anyhow::Result<u16> {
 }
 
 impl Summarised {
-    /// For a campaign of `laws` with `n_values` drawn values, room for `scenarios`.
-    pub fn new(laws: &[String], n_values: usize, scenarios: usize) -> Summarised {
+    /// For a campaign of `laws` with `n_values` drawn values and its `worst` K, room for `scenarios` (the sample
+    /// takes at most [`SAMPLE_SCENARIOS`] of them).
+    pub fn new(laws: &[String], n_values: usize, scenarios: usize, worst: usize) -> Summarised {
+        Self::with_sample(laws, n_values, scenarios, worst, SAMPLE_SCENARIOS)
+    }
+
+    fn with_sample(laws: &[String], n_values: usize, scenarios: usize, worst: usize, cap: usize) -> Summarised {
+        let sampled = scenarios.min(cap);
         Summarised {
             laws: laws.to_vec(),
             n_values,
-            ids: Vec::with_capacity(scenarios),
-            values: Vec::with_capacity(scenarios * n_values),
-            rows: laws.iter().map(|_| Vec::with_capacity(scenarios)).collect(),
+            sample_cap: cap,
+            worst_k: worst,
+            alpha_max: turret_config::ControllerConfig::default().alpha_hat_max,
+            ids: Vec::with_capacity(sampled),
+            values: Vec::with_capacity(sampled * n_values),
+            rows: laws.iter().map(|_| Vec::with_capacity(sampled)).collect(),
+            tallies: laws.iter().map(|_| Tally::default()).collect(),
             reasons: Vec::new(),
+            reason_scenarios: Vec::new(),
             quantities: Vec::new(),
             not_bounded: 0,
+            last: None,
         }
     }
 
@@ -538,20 +631,19 @@ impl Summarised {
         let Some(j) = self.laws.iter().position(|l| *l == row.law) else {
             bail!("scenario {}: law {} is not one of the campaign's", row.id, row.law)
         };
-        if j == 0 {
-            if self.ids.last().is_some_and(|&last| last >= row.id) || self.rows.iter().any(|r| r.len() < self.ids.len())
-            {
-                bail!("scenario {} law {}: out of (id, law) order", row.id, row.law);
-            }
-            if row.values.len() != self.n_values {
-                bail!("scenario {}: {} drawn values, the header has {}", row.id, row.values.len(), self.n_values);
-            }
-            self.ids.push(row.id);
-            self.values.extend_from_slice(&row.values);
-        } else if self.ids.last() != Some(&row.id) || self.rows[j].len() + 1 != self.ids.len() {
+        let in_order = match self.last {
+            _ if j > 0 => self.last == Some((row.id, j)),
+            None => true,
+            Some((id, n)) => id < row.id && n == self.laws.len(),
+        };
+        if !in_order {
             bail!("scenario {} law {}: out of (id, law) order", row.id, row.law);
         }
+        if j == 0 && row.values.len() != self.n_values {
+            bail!("scenario {}: {} drawn values, the header has {}", row.id, row.values.len(), self.n_values);
+        }
         let m = &row.metrics;
+        let reason = intern(&mut self.reasons, &row.infeasible_reason)?;
         let kept = Kept {
             badness: badness(m),
             figures: FIGURES.map(|(_, get)| get(m)),
@@ -561,21 +653,36 @@ impl Summarised {
             outcome: m.outcome,
             feasible: row.feasible,
             feasible_margin: row.feasible_margin,
-            reason: intern(&mut self.reasons, &row.infeasible_reason)?,
+            reason,
             quantity: match &m.diverged_quantity {
                 Some(q) => intern(&mut self.quantities, q)?,
                 None => u16::MAX,
             },
             reproduced,
         };
+        if j == 0 {
+            if !row.feasible {
+                self.reason_scenarios.resize(self.reasons.len(), 0);
+                self.reason_scenarios[reason as usize] += 1;
+            }
+            if self.ids.len() < self.sample_cap {
+                self.ids.push(row.id);
+                self.values.extend_from_slice(&row.values);
+            }
+        }
+        self.last = Some((row.id, j + 1));
         self.not_bounded += u64::from(m.outcome != Outcome::Bounded);
-        self.rows[j].push(kept);
+        self.tallies[j].count(row.id, &kept, self.alpha_max, self.worst_k);
+        // In the sample: this law's row of the last sampled scenario.
+        if self.ids.last() == Some(&row.id) && self.rows[j].len() < self.ids.len() {
+            self.rows[j].push(kept);
+        }
         Ok(())
     }
 
     /// Rows taken (scenarios times laws, less the missing tail of an interrupted run).
     pub fn len(&self) -> usize {
-        self.rows.iter().map(Vec::len).sum()
+        self.tallies.iter().map(|t| t.rows).sum()
     }
 
     /// Rows taken whose outcome is not bounded.
@@ -583,7 +690,7 @@ impl Summarised {
         self.not_bounded
     }
 
-    /// The rows of the law at `j` in id order.
+    /// The sampled rows of the law at `j` in id order.
     fn law(&self, j: usize) -> Vec<View<'_>> {
         let v = self.n_values;
         self.rows[j]
@@ -618,21 +725,17 @@ pub fn write_summary(
     let scen_dir = dir.join("scenarios");
     std::fs::create_dir_all(&scen_dir).with_context(|| format!("cannot create {}", scen_dir.display()))?;
 
-    let alpha_max = turret_config::ControllerConfig::default().alpha_hat_max;
     let mut headline = Vec::new();
     let mut table = Vec::new();
     let mut per_law = Vec::new();
     let mut worst_of = Vec::new();
     let mut by_law: Vec<(String, Vec<View>)> = Vec::new();
     for (j, law) in spec.campaign.laws.iter().enumerate() {
+        let t = &rows.tallies[j];
         let lr = rows.law(j);
-        let (json, worst) = law_summary(dir, spec, names, law, rows, &lr, jobs)?;
+        let (json, worst) = law_summary(dir, spec, names, law, rows, j, &lr, jobs)?;
+        // The medians are over the sample.
         let feas: Vec<&View> = lr.iter().filter(|r| r.k.feasible).collect();
-        let count = |o: Outcome| lr.iter().filter(|r| r.k.outcome == o).count();
-        let at_bound = |r: &View| r.k.figures[ALPHA_PEAK] >= alpha_max;
-        let bounded_of_feasible = feas.iter().filter(|r| r.k.outcome == Outcome::Bounded).count();
-        let margin = feas.iter().filter(|r| r.k.feasible_margin).count();
-        let bounded_of_margin = feas.iter().filter(|r| r.k.feasible_margin && r.k.outcome == Outcome::Bounded).count();
         let feas_non_div = || feas.iter().filter(|r| r.k.outcome != Outcome::Diverged);
         let settled: Vec<(f64, f64)> = feas
             .iter()
@@ -640,25 +743,28 @@ pub fn write_summary(
             .filter_map(|r| Some((r.k.settling_s?, r.k.t_min_s)))
             .collect();
         headline.push(format!(
-            "{law}: {bounded_of_feasible} of {} feasible scenarios bounded, {bounded_of_margin} of {margin} feasible \
-             with margin ({} of {} in all: {} unbounded, {} diverged)",
-            feas.len(),
-            count(Outcome::Bounded),
-            lr.len(),
-            count(Outcome::Unbounded),
-            count(Outcome::Diverged)
+            "{law}: {} of {} feasible scenarios bounded, {} of {} feasible with margin ({} of {} in all: {} \
+             unbounded, {} diverged)",
+            t.bounded_of_feasible,
+            t.feasible,
+            t.bounded_of_feasible_margin,
+            t.feasible_margin,
+            t.bounded,
+            t.rows,
+            t.unbounded,
+            t.diverged
         ));
         table.push(LawLine {
             law: law.clone(),
-            feasible: feas.len(),
-            bounded_of_feasible,
-            feasible_margin: margin,
-            bounded_of_feasible_margin: bounded_of_margin,
-            bounded: count(Outcome::Bounded),
-            unbounded: count(Outcome::Unbounded),
-            diverged: count(Outcome::Diverged),
-            alpha_hat_at_bound_feasible: feas.iter().filter(|r| at_bound(r)).count(),
-            alpha_hat_at_bound: lr.iter().filter(|r| at_bound(r)).count(),
+            feasible: t.feasible,
+            bounded_of_feasible: t.bounded_of_feasible,
+            feasible_margin: t.feasible_margin,
+            bounded_of_feasible_margin: t.bounded_of_feasible_margin,
+            bounded: t.bounded,
+            unbounded: t.unbounded,
+            diverged: t.diverged,
+            alpha_hat_at_bound_feasible: t.alpha_hat_at_bound_feasible,
+            alpha_hat_at_bound: t.alpha_hat_at_bound,
             s_e1_p50_feasible: p50(feas_non_div().map(|r| r.k.figures[S_E1]).collect()),
             s_e2_p50_feasible: p50(feas_non_div().map(|r| r.k.figures[S_E2]).collect()),
             settling_s_p50: p50(settled.iter().map(|p| p.0).collect()),
@@ -672,19 +778,20 @@ pub fn write_summary(
         by_law.push((law.clone(), lr));
     }
     // Every law sees the same scenarios: the feasibility of the first law's rows is the campaign's.
-    let first: &[View] = by_law.first().map(|(_, r)| r.as_slice()).unwrap_or_default();
+    let first = rows.tallies.first();
     let mut infeasible_reasons = BTreeMap::new();
-    for r in first.iter().filter(|r| !r.k.feasible) {
-        for why in rows.reason(r.k).split('+') {
-            *infeasible_reasons.entry(why.to_string()).or_insert(0) += 1;
+    for (text, &n) in rows.reasons.iter().zip(&rows.reason_scenarios).filter(|(_, n)| **n > 0) {
+        for why in text.split('+') {
+            *infeasible_reasons.entry(why.to_string()).or_insert(0) += n;
         }
     }
     let summary = Summary {
         headline: headline.clone(),
         table,
-        scenarios: first.len(),
-        feasible: first.iter().filter(|r| r.k.feasible).count(),
-        feasible_margin: first.iter().filter(|r| r.k.feasible_margin).count(),
+        scenarios: first.map_or(0, |t| t.rows),
+        sample_scenarios: rows.ids.len(),
+        feasible: first.map_or(0, |t| t.feasible),
+        feasible_margin: first.map_or(0, |t| t.feasible_margin),
         of_campaign: spec.campaign.count,
         interrupted,
         laws: spec.campaign.laws.clone(),
@@ -696,8 +803,10 @@ pub fn write_summary(
         per_law,
     };
     std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
-    if !no_plots && !first.is_empty() {
-        write_plots(&dir.join("plots"), names, &by_law)?;
+    if !no_plots && !rows.ids.is_empty() {
+        let of = first.map_or(0, |t| t.rows);
+        let sampled = (rows.ids.len() < of).then(|| format!(", the first {} of {of} scenarios", rows.ids.len()));
+        write_plots(&dir.join("plots"), names, &by_law, sampled.as_deref().unwrap_or(""))?;
     }
     Ok(Written { headline, worst: worst_of })
 }
@@ -733,56 +842,72 @@ pub fn write_reproducer(
     std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
 }
 
-/// Writes the reproducers of `repro` (indices into `rows`) not yet written, on `jobs` threads; the first error
-/// wins.
-fn write_reproducers(
-    dir: &Path,
-    spec: &Spec,
-    law: &str,
-    all: &Summarised,
-    rows: &[View],
-    repro: &[usize],
-    jobs: usize,
-) -> anyhow::Result<()> {
+/// A reproducer the summary lists: its scenario, what its header says, and whether it is written already.
+struct Repro<'a> {
+    id: u64,
+    outcome: Outcome,
+    feasible: bool,
+    reason: &'a str,
+    reproduced: bool,
+}
+
+/// Writes the reproducers of `repro` not yet written, on `jobs` threads; the first error wins.
+fn write_reproducers(dir: &Path, spec: &Spec, law: &str, repro: &[Repro], jobs: usize) -> anyhow::Result<()> {
     let the_law = super::spec::sweep_law(law).ok_or_else(|| anyhow::anyhow!("campaign.laws: unknown law {law}"))?;
-    let repro: Vec<usize> = repro.iter().copied().filter(|&i| !rows[i].k.reproduced).collect();
-    let one = |i: usize| -> anyhow::Result<()> {
-        let r = &rows[i];
+    let repro: Vec<&Repro> = repro.iter().filter(|r| !r.reproduced).collect();
+    let one = |r: &Repro| -> anyhow::Result<()> {
         let mut s = draw::scenario(spec, r.id);
         the_law.apply(&mut s.config.controller);
-        write_reproducer(dir, spec, law, &s, r.k.outcome, r.k.feasible, all.reason(r.k))
+        write_reproducer(dir, spec, law, &s, r.outcome, r.feasible, r.reason)
     };
     let jobs = jobs.clamp(1, repro.len().max(1));
     let chunk = repro.len().div_ceil(jobs).max(1);
     std::thread::scope(|scope| {
         let handles: Vec<_> =
-            repro.chunks(chunk).map(|part| scope.spawn(move || part.iter().try_for_each(|&i| one(i)))).collect();
+            repro.chunks(chunk).map(|part| scope.spawn(move || part.iter().try_for_each(|r| one(r)))).collect();
         handles.into_iter().try_for_each(|h| h.join().unwrap_or_else(|_| bail!("a reproducer writer panicked")))
     })
 }
 
 /// One law's part of the summary (counts, quantiles, worst, influence, reproducers); writes the reproducers of
-/// its worst K and of every feasible scenario it did not bound. Returns the worst (id, reproducer).
+/// its worst K and of every feasible scenario it did not bound. `rows` are its sampled rows, `j` its index.
+/// Returns the worst (id, reproducer).
+#[allow(clippy::too_many_arguments)]
 fn law_summary(
     dir: &Path,
     spec: &Spec,
     names: &[String],
     law: &str,
     all: &Summarised,
+    j: usize,
     rows: &[View],
     jobs: usize,
 ) -> anyhow::Result<(serde_json::Value, Option<(u64, String)>)> {
-    let m = rows.len();
-    let count = |o: Outcome| rows.iter().filter(|r| r.k.outcome == o).count();
-    let (bounded, unbounded, diverged) = (count(Outcome::Bounded), count(Outcome::Unbounded), count(Outcome::Diverged));
-    let mut order: Vec<usize> = (0..m).collect();
-    order.sort_by(|&a, &b| rows[b].k.badness.total_cmp(&rows[a].k.badness).then(rows[a].id.cmp(&rows[b].id)));
-    let k = spec.campaign.worst;
-    let mut repro: Vec<usize> = order.iter().copied().take(k).collect();
-    // The infeasible ones fail whatever the law: only the feasible failures are the law's to reproduce.
-    repro
-        .extend(order.iter().copied().skip(k).filter(|&i| rows[i].k.feasible && rows[i].k.outcome != Outcome::Bounded));
-    write_reproducers(dir, spec, law, all, rows, &repro, jobs)?;
+    let t = &all.tallies[j];
+    // The worst K, then every other feasible row not bounded, worst first: the infeasible ones fail whatever the
+    // law, so only the feasible failures are the law's to reproduce.
+    let mut failures: Vec<&Failure> =
+        t.failures.iter().filter(|f| !t.worst.iter().any(|(id, _)| *id == f.id)).collect();
+    failures.sort_by(|a, b| worse((a.badness, a.id), (b.badness, b.id)));
+    let repro: Vec<Repro> = t
+        .worst
+        .iter()
+        .map(|(id, k)| Repro {
+            id: *id,
+            outcome: k.outcome,
+            feasible: k.feasible,
+            reason: all.reason(k),
+            reproduced: k.reproduced,
+        })
+        .chain(failures.iter().map(|f| Repro {
+            id: f.id,
+            outcome: f.outcome,
+            feasible: true,
+            reason: "",
+            reproduced: f.reproduced,
+        }))
+        .collect();
+    write_reproducers(dir, spec, law, &repro, jobs)?;
 
     let non_div: Vec<&View> = rows.iter().filter(|r| r.k.outcome != Outcome::Diverged).collect();
     let mut q = BTreeMap::new();
@@ -791,41 +916,37 @@ fn law_summary(
     }
 
     let influence = influence(rows, names);
-    let feasible = rows.iter().filter(|r| r.k.feasible).count();
-    let bounded_feasible = rows.iter().filter(|r| r.k.feasible && r.k.outcome == Outcome::Bounded).count();
     let headline = format!(
-        "{bounded_feasible} of {feasible} feasible scenarios bounded ({bounded} of {m} bounded, {unbounded} unbounded, {diverged} diverged)"
+        "{} of {} feasible scenarios bounded ({} of {} bounded, {} unbounded, {} diverged)",
+        t.bounded_of_feasible, t.feasible, t.bounded, t.rows, t.unbounded, t.diverged
     );
-    let worst: Vec<Worst> = order
+    let worst: Vec<Worst> = t
+        .worst
         .iter()
-        .take(k)
-        .map(|&i| {
-            let r = &rows[i];
-            Worst {
-                id: r.id,
-                outcome: r.k.outcome,
-                feasible: r.k.feasible,
-                worst_abs_e_after_settle_rad: r.k.figures[WORST_E],
-                diverged_at_s: r.k.diverged_at_s,
-                diverged_quantity: all.quantity(r.k),
-                config: reproducer_name(r.id, law),
-            }
+        .map(|(id, k)| Worst {
+            id: *id,
+            outcome: k.outcome,
+            feasible: k.feasible,
+            worst_abs_e_after_settle_rad: k.figures[WORST_E],
+            diverged_at_s: k.diverged_at_s,
+            diverged_quantity: all.quantity(k),
+            config: reproducer_name(*id, law),
         })
         .collect();
     let first = worst.first().map(|w| (w.id, w.config.clone()));
     let json = serde_json::json!({
         "law": law,
         "headline": headline,
-        "scenarios": m,
-        "feasible": feasible,
-        "bounded_of_feasible": bounded_feasible,
-        "bounded": bounded,
-        "unbounded": unbounded,
-        "diverged": diverged,
+        "scenarios": t.rows,
+        "feasible": t.feasible,
+        "bounded_of_feasible": t.bounded_of_feasible,
+        "bounded": t.bounded,
+        "unbounded": t.unbounded,
+        "diverged": t.diverged,
         "quantiles_of_non_diverged": q,
         "worst": worst,
         "influence": influence,
-        "reproducers": repro.iter().map(|&i| reproducer_name(rows[i].id, law)).collect::<Vec<_>>(),
+        "reproducers": repro.iter().map(|r| reproducer_name(r.id, law)).collect::<Vec<_>>(),
     });
     Ok((json, first))
 }
@@ -863,7 +984,7 @@ fn influence(rows: &[View], names: &[String]) -> Vec<Influence> {
     influence
 }
 
-fn write_plots(dir: &Path, names: &[String], by_law: &[(String, Vec<View>)]) -> anyhow::Result<()> {
+fn write_plots(dir: &Path, names: &[String], by_law: &[(String, Vec<View>)], sampled: &str) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)?;
     let col = |name: &str| names.iter().position(|n| n == name);
     let (Some(xm), Some(xc)) = (col("um_limit_rel"), col("uc_limit_rel")) else {
@@ -895,7 +1016,10 @@ fn write_plots(dir: &Path, names: &[String], by_law: &[(String, Vec<View>)]) -> 
             .collect()
     };
     let panel = crate::plot::Panel::new(
-        "fraction bounded over limit / need of the binding actuator (12 equal-count bins, same scenarios per law)",
+        format!(
+            "fraction bounded over limit / need of the binding actuator (12 equal-count bins, same scenarios per \
+             law{sampled})"
+        ),
         "min(u_m limit / u_m need, u_c limit / u_c need); below 1 no controller can",
         "fraction bounded",
     )
@@ -907,7 +1031,7 @@ fn write_plots(dir: &Path, names: &[String], by_law: &[(String, Vec<View>)]) -> 
         let rate = move |r: &View| r.values[x];
         plots::fraction_line(
             &dir.join("bounded_vs_timing_fault_rate"),
-            "fraction of the feasible scenarios bounded by timing-fault rate (12 equal-count bins)",
+            &format!("fraction of the feasible scenarios bounded by timing-fault rate (12 equal-count bins{sampled})"),
             "expected fraction of cycles without a fresh command",
             lines(&rate, true),
         )?;
@@ -918,13 +1042,13 @@ fn write_plots(dir: &Path, names: &[String], by_law: &[(String, Vec<View>)]) -> 
         };
         plots::log_histogram(
             &dir.join(format!("hist_S_e_{law}")),
-            &format!("{law}: S_e = integral of |e| dt (non-diverged scenarios)"),
+            &format!("{law}: S_e = integral of |e| dt (non-diverged scenarios{sampled})"),
             "S_e, rad s",
             &[("S_e1", non_div(S_E1)), ("S_e2", non_div(S_E2))],
         )?;
         plots::scatter(
             &dir.join(format!("outcome_limits_over_need_{law}")),
-            &format!("{law}: outcome over the actuator limits relative to the scenario's need"),
+            &format!("{law}: outcome over the actuator limits relative to the scenario's need{sampled}"),
             ("u_m limit / u_m need", "u_c limit / u_c need"),
             (true, true),
             &groups(rows, &|r: &View| r.values[xm], &|r: &View| r.values[xc]),
@@ -966,10 +1090,67 @@ mod tests {
     }
 
     #[test]
+    fn a_sampled_summary_counts_ranks_and_lists_every_row() {
+        // The same rows into a summary that samples 3 scenarios and one that keeps all 9: the counts, the worst
+        // and the reproducer list are over every row; only the kept rows are the first 3 scenarios'.
+        let laws = vec!["arc-sat".to_string(), "lqr".to_string()];
+        let outcomes = [Outcome::Bounded, Outcome::Unbounded, Outcome::Diverged];
+        let rows: Vec<Row> = (0..9u64)
+            .flat_map(|id| {
+                laws.iter().enumerate().map(move |(j, law)| {
+                    let mut r = row(id, law);
+                    r.metrics.outcome = outcomes[(id as usize + j) % 3];
+                    r.metrics.diverged_at_s = (r.metrics.outcome == Outcome::Diverged).then_some(id as f64);
+                    r.metrics.max_abs_e1_after_settle_rad = (id * 7 % 5) as f64;
+                    r.feasible = id % 4 != 1;
+                    r.feasible_margin = r.feasible && id % 2 == 0;
+                    r
+                })
+            })
+            .collect();
+        let n = rows[0].values.len();
+        let mut sampled = Summarised::with_sample(&laws, n, 9, 2, 3);
+        let mut whole = Summarised::with_sample(&laws, n, 9, 2, 100);
+        for r in &rows {
+            sampled.push(r, false).unwrap();
+            whole.push(r, false).unwrap();
+        }
+        assert_eq!(sampled.len(), 18);
+        assert_eq!(sampled.ids, [0, 1, 2]);
+        assert_eq!(sampled.law(1).iter().map(|v| v.id).collect::<Vec<_>>(), [0, 1, 2]);
+        assert_eq!(whole.ids.len(), 9);
+        for (a, b) in sampled.tallies.iter().zip(&whole.tallies) {
+            assert_eq!(format!("{a:?}"), format!("{b:?}"));
+            assert!(!a.failures.is_empty() && a.worst.len() == 2);
+        }
+        // Against the rows themselves: the worst two by badness (ties to the smaller id), every failure, the counts.
+        for (j, law) in laws.iter().enumerate() {
+            let mut mine: Vec<(f64, u64)> =
+                rows.iter().filter(|r| &r.law == law).map(|r| (badness(&r.metrics), r.id)).collect();
+            mine.sort_by(|a, b| worse(*a, *b));
+            let t = &sampled.tallies[j];
+            assert_eq!(t.worst.iter().map(|(id, _)| *id).collect::<Vec<_>>(), [mine[0].1, mine[1].1], "{law}");
+            let failed: Vec<u64> = rows
+                .iter()
+                .filter(|r| &r.law == law && r.feasible && r.metrics.outcome != Outcome::Bounded)
+                .map(|r| r.id)
+                .collect();
+            assert_eq!(t.failures.iter().map(|f| f.id).collect::<Vec<_>>(), failed, "{law}");
+            let count = |o: Outcome| rows.iter().filter(|r| &r.law == law && r.metrics.outcome == o).count();
+            assert_eq!(
+                (t.bounded, t.unbounded, t.diverged),
+                (count(Outcome::Bounded), count(Outcome::Unbounded), count(Outcome::Diverged))
+            );
+        }
+        assert_eq!(sampled.reason_scenarios, whole.reason_scenarios);
+        assert_eq!(sampled.reason_scenarios.iter().sum::<usize>(), 2, "scenarios 1 and 5 are infeasible");
+    }
+
+    #[test]
     fn rows_out_of_id_and_law_order_are_refused() {
         let laws = vec!["arc-sat".to_string(), "lqr".to_string()];
         let n = row(0, "arc-sat").values.len();
-        let mut s = Summarised::new(&laws, n, 3);
+        let mut s = Summarised::new(&laws, n, 3, 2);
         s.push(&row(0, "arc-sat"), false).unwrap();
         assert!(s.push(&row(1, "arc-sat"), false).is_err(), "scenario 0 lacks its lqr row");
         s.push(&row(0, "lqr"), false).unwrap();
