@@ -364,24 +364,25 @@ fn badness(m: &Metrics) -> f64 {
     }
 }
 
+/// (Fields of this and [`Worst`] in alphabetical order, the order summary.json has always had.)
 #[derive(Debug, Serialize)]
 struct Influence {
+    /// Fraction bounded in each fifth of the scenarios ordered by this value: [min, max, fraction].
+    bounded_by_quintile: Vec<[f64; 3]>,
     drawn: String,
     /// Spearman's rank correlation of the drawn value with the ultimate error (divergences ranked worst).
     spearman_vs_ultimate_error: f64,
-    /// Fraction bounded in each fifth of the scenarios ordered by this value: [min, max, fraction].
-    bounded_by_quintile: Vec<[f64; 3]>,
 }
 
 #[derive(Debug, Serialize)]
 struct Worst {
-    id: u64,
-    outcome: Outcome,
-    feasible: bool,
-    worst_abs_e_after_settle_rad: f64,
+    config: String,
     diverged_at_s: Option<f64>,
     diverged_quantity: Option<String>,
-    config: String,
+    feasible: bool,
+    id: u64,
+    outcome: Outcome,
+    worst_abs_e_after_settle_rad: f64,
 }
 
 fn reproducer_name(id: u64, law: &str) -> String {
@@ -441,7 +442,38 @@ struct Summary {
     bound_rad: f64,
     /// Infeasible scenarios by reason (a scenario may have several).
     infeasible_reasons: BTreeMap<String, usize>,
-    per_law: Vec<serde_json::Value>,
+    per_law: Vec<LawSummary>,
+}
+
+/// One law's part of summary.json (its fields in the order the JSON has always had them: alphabetical).
+#[derive(Debug, Serialize)]
+struct LawSummary {
+    bounded: usize,
+    bounded_of_feasible: usize,
+    diverged: usize,
+    feasible: usize,
+    headline: String,
+    influence: Vec<Influence>,
+    law: String,
+    quantiles_of_non_diverged: BTreeMap<&'static str, BTreeMap<String, f64>>,
+    reproducers: Reproducers,
+    scenarios: usize,
+    unbounded: usize,
+    worst: Vec<Worst>,
+}
+
+/// The reproducers' file names, written as they are serialised: a campaign may list tens of thousands, and an id
+/// is 8 bytes where its name would be a string.
+#[derive(Debug)]
+struct Reproducers {
+    law: String,
+    ids: Vec<u64>,
+}
+
+impl Serialize for Reproducers {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_seq(self.ids.iter().map(|&id| reproducer_name(id, &self.law)))
+    }
 }
 
 fn p50(v: Vec<f64>) -> Option<f64> {
@@ -882,7 +914,7 @@ fn law_summary(
     j: usize,
     rows: &[View],
     jobs: usize,
-) -> anyhow::Result<(serde_json::Value, Option<(u64, String)>)> {
+) -> anyhow::Result<(LawSummary, Option<(u64, String)>)> {
     let t = &all.tallies[j];
     // The worst K, then every other feasible row not bounded, worst first: the infeasible ones fail whatever the
     // law, so only the feasible failures are the law's to reproduce.
@@ -934,20 +966,22 @@ fn law_summary(
         })
         .collect();
     let first = worst.first().map(|w| (w.id, w.config.clone()));
-    let json = serde_json::json!({
-        "law": law,
-        "headline": headline,
-        "scenarios": t.rows,
-        "feasible": t.feasible,
-        "bounded_of_feasible": t.bounded_of_feasible,
-        "bounded": t.bounded,
-        "unbounded": t.unbounded,
-        "diverged": t.diverged,
-        "quantiles_of_non_diverged": q,
-        "worst": worst,
-        "influence": influence,
-        "reproducers": repro.iter().map(|r| reproducer_name(r.id, law)).collect::<Vec<_>>(),
-    });
+    let reproducers = Reproducers { law: law.to_string(), ids: repro.iter().map(|r| r.id).collect() };
+    drop(repro);
+    let json = LawSummary {
+        bounded: t.bounded,
+        bounded_of_feasible: t.bounded_of_feasible,
+        diverged: t.diverged,
+        feasible: t.feasible,
+        headline,
+        influence,
+        law: law.to_string(),
+        quantiles_of_non_diverged: q,
+        reproducers,
+        scenarios: t.rows,
+        unbounded: t.unbounded,
+        worst,
+    };
     Ok((json, first))
 }
 
