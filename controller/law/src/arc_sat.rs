@@ -379,3 +379,6 @@ pub fn project_alpha(alpha: f64, rate: f64, t: f64, alpha_max: f64) -> f64 {
         (alpha + t * rate).max(0.0)
     }
 }
+
+#[cfg(test)]
+mod step_oracle;
