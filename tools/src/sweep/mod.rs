@@ -40,8 +40,9 @@ pub use turret_sim::metrics;
                   infeasible_reason, t_min_s, the limits in V, feasible_margin and its needs, outcome and \
                   figures), DIR/summary.json (per law \"N of M feasible scenarios bounded, K of L feasible \
                   with margin\", the side-by-side table, quantiles, the worst, \
-                  the drawn values' influence), DIR/plots/ (fraction bounded over limit / need, one line per \
-                  law), DIR/campaign.json and, for each law's worst K and every feasible scenario it did not \
+                  the drawn values' influence; the counts and the worst over every scenario, the quantiles, \
+                  medians, influence and plots over the first 20 000), DIR/plots/ (fraction bounded over \
+                  limit / need, one line per law), DIR/campaign.json and, for each law's worst K and every feasible scenario it did not \
                   bound, DIR/scenarios/scenario-ID-LAW.toml, which `turret sim --config FILE --out D` \
                   reproduces exactly (D/metrics.json). Outcomes: diverged (with time and quantity), unbounded \
                   (|e_i| > outcome.bound_rad after outcome.settle_s), bounded.\n\n\
