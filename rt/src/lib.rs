@@ -90,13 +90,14 @@ pub fn clock_read_fault() -> Option<String> {
 
 /// The faults of this process that no cycle reports by itself, as (kind, detail): failed clock reads and
 /// RT allocations the pool could not serve. For the status file at the end of a run.
-pub fn process_faults() -> Vec<(&'static str, String)> {
+pub fn process_faults() -> Vec<(turret_telemetry::FaultKind, String)> {
+    use turret_telemetry::FaultKind;
     let mut out = Vec::new();
     if let Some(d) = clock_read_fault() {
-        out.push(("clock_fault", d));
+        out.push((FaultKind::ClockFault, d));
     }
     if let Some(d) = pool::fault() {
-        out.push(("rt_alloc", d));
+        out.push((FaultKind::RtAlloc, d));
     }
     out
 }

@@ -262,14 +262,15 @@ impl Drop for RtScope {
 }
 
 /// The pool's figures as status counters (`rt_system_allocs` is the one that must stay 0).
-pub fn status_counters() -> [(&'static str, u64); 5] {
+pub fn status_counters() -> [(turret_telemetry::Counter, u64); 5] {
+    use turret_telemetry::Counter;
     let s = stats();
     [
-        ("rt_pool_bytes", s.size_bytes as u64),
-        ("rt_pool_peak_bytes", s.peak_bytes as u64),
-        ("rt_pool_allocs", s.pool_allocs),
-        ("rt_system_allocs", s.rt_system_allocs),
-        ("rt_system_frees", s.rt_system_frees),
+        (Counter::RtPoolBytes, s.size_bytes as u64),
+        (Counter::RtPoolPeakBytes, s.peak_bytes as u64),
+        (Counter::RtPoolAllocs, s.pool_allocs),
+        (Counter::RtSystemAllocs, s.rt_system_allocs),
+        (Counter::RtSystemFrees, s.rt_system_frees),
     ]
 }
 

@@ -26,7 +26,7 @@ use ipc_types::{Payload, Svc};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use turret_config::RtConfig;
-use turret_telemetry::{FaultEvent, ProcessStatus, RtSettings};
+use turret_telemetry::{Counter, FaultEvent, FaultKind, ProcessStatus, RtSettings};
 
 /// Who a process is, in its outputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -190,7 +190,7 @@ impl Shell {
             .iter()
             .map(|e| {
                 eprintln!("{}: writing an output failed, the run went on without it: {e}", self.id.name);
-                FaultEvent { t_s: 0.0, cycle, kind: "write_error".into(), detail: detail(e) }
+                FaultEvent { t_s: 0.0, cycle, kind: FaultKind::WriteError.into(), detail: detail(e) }
             })
             .collect()
     }
@@ -202,7 +202,7 @@ impl Shell {
         &self,
         end: RunEnd,
         mut faults: Vec<FaultEvent>,
-        counters: impl IntoIterator<Item = (&'static str, u64)>,
+        counters: impl IntoIterator<Item = (Counter, u64)>,
         fault_counters: Vec<(String, u64)>,
         peer_watch: Option<&mut PeerWatch>,
     ) -> Result<(), Fail> {
@@ -210,20 +210,20 @@ impl Shell {
             faults.push(FaultEvent {
                 t_s: end.t_s,
                 cycle: end.cycles,
-                kind: "signal".into(),
+                kind: FaultKind::Signal.into(),
                 detail: format!("stopped by {}", signal::signal_name(sig)),
             });
         }
         let process_faults =
-            crate::process_faults().into_iter().chain(self.pool_warning.clone().map(|w| ("rt_setting", w)));
+            crate::process_faults().into_iter().chain(self.pool_warning.clone().map(|w| (FaultKind::RtSetting, w)));
         for (kind, detail) in process_faults {
             faults.push(FaultEvent { t_s: end.process_faults_t_s, cycle: end.cycles, kind: kind.into(), detail });
         }
         for f in &self.rt.failures {
-            faults.push(FaultEvent { t_s: 0.0, cycle: 0, kind: "rt_setting".into(), detail: f.clone() });
+            faults.push(FaultEvent { t_s: 0.0, cycle: 0, kind: FaultKind::RtSetting.into(), detail: f.clone() });
         }
         if let Some(w) = &self.life_warning {
-            faults.push(FaultEvent { t_s: 0.0, cycle: 0, kind: "life_lock".into(), detail: w.clone() });
+            faults.push(FaultEvent { t_s: 0.0, cycle: 0, kind: FaultKind::LifeLock.into(), detail: w.clone() });
         }
         let mut deaths_by_lock = None;
         if let Some(detail) = peer_watch.and_then(|w| {
@@ -231,7 +231,7 @@ impl Shell {
             deaths_by_lock = Some(w.deaths_by_lock());
             w.fault()
         }) {
-            faults.push(FaultEvent { t_s: 0.0, cycle: end.cycles, kind: "peer_watch".into(), detail });
+            faults.push(FaultEvent { t_s: 0.0, cycle: end.cycles, kind: FaultKind::PeerWatch.into(), detail });
         }
         let status = ProcessStatus {
             process: self.id.process.into(),
@@ -240,10 +240,10 @@ impl Shell {
             cycles: end.cycles,
             counters: counters
                 .into_iter()
-                .chain([("clock_read_errors", crate::clock_read_errors().0)])
-                .chain(deaths_by_lock.map(|n| ("peer_deaths_by_lock", n)))
+                .chain([(Counter::ClockReadErrors, crate::clock_read_errors().0)])
+                .chain(deaths_by_lock.map(|n| (Counter::PeerDeathsByLock, n)))
                 .chain(crate::pool::status_counters())
-                .map(|(k, v)| (k.to_string(), v))
+                .map(|(k, v)| (k.as_str().to_string(), v))
                 .chain(fault_counters)
                 .collect(),
             faults,

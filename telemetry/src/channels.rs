@@ -4,7 +4,7 @@
 //! them). Field names carry their units; values are the trace's own (floats round-trip exactly through JSON;
 //! a non-finite float is written as `null`).
 
-use crate::{FaultEvent, TraceRow, flags};
+use crate::{EventKind, FaultEvent, FaultKind, TraceRow, flags};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -147,7 +147,7 @@ pub struct EventMsg {
     /// `controller`, `plant` or `bridge`.
     pub process: String,
     /// The event's kind (`peer_loss`, `rejected_state`, ...).
-    pub kind: String,
+    pub kind: EventKind,
     /// What happened, in words.
     pub detail: String,
 }
@@ -320,10 +320,19 @@ pub mod log_level {
 impl LogMsg {
     /// Event `e` as a log line at `log_ns` (its grid time). The level comes from its kind.
     pub fn of_event(e: &EventMsg, log_ns: u64) -> Self {
-        let level = match e.kind.as_str() {
-            "change" | "live_change" | "peer_back" | "applied" => log_level::INFO,
-            "deadline_miss" | "stale_input" | "rejected_state" | "safe_command" | "alpha_clamp" | "overrun"
-            | "faults_dropped" | "refused" => log_level::WARNING,
+        use FaultKind as K;
+        let level = match e.kind.known() {
+            Some(K::Change | K::LiveChange | K::PeerBack | K::Applied) => log_level::INFO,
+            Some(
+                K::DeadlineMiss
+                | K::StaleInput
+                | K::RejectedState
+                | K::SafeCommand
+                | K::AlphaClamp
+                | K::Overrun
+                | K::FaultsDropped
+                | K::Refused,
+            ) => log_level::WARNING,
             _ => log_level::ERROR,
         };
         Self {

@@ -3,14 +3,14 @@
 //! run's status file stays small). Used by both writer
 //! threads (non-RT), so it may allocate.
 
-use crate::FaultEvent;
+use crate::{Counter, EventKind, FaultEvent, FaultKind};
 use std::collections::{BTreeMap, VecDeque};
 
 /// Events kept at each end of a fault list by default.
 pub const KEEP_EACH_END: usize = 1000;
 
 /// The kind of the marker event [`FaultLog::into_events`] puts where events were dropped.
-pub const DROPPED_KIND: &str = "faults_dropped";
+pub const DROPPED_KIND: FaultKind = FaultKind::FaultsDropped;
 
 /// A run's fault list, bounded: the first and the latest events, every one counted by kind.
 #[derive(Debug, Clone)]
@@ -19,7 +19,7 @@ pub struct FaultLog {
     first: Vec<FaultEvent>,
     latest: VecDeque<FaultEvent>,
     dropped: u64,
-    per_kind: BTreeMap<String, u64>,
+    per_kind: BTreeMap<EventKind, u64>,
 }
 
 impl FaultLog {
@@ -57,14 +57,14 @@ impl FaultLog {
     }
 
     /// Events seen per kind, dropped ones included.
-    pub fn per_kind(&self) -> &BTreeMap<String, u64> {
+    pub fn per_kind(&self) -> &BTreeMap<EventKind, u64> {
         &self.per_kind
     }
 
     /// Status counters: `faults_dropped` and `faults.<kind>` for every kind seen.
     pub fn counters(&self) -> Vec<(String, u64)> {
-        std::iter::once(("faults_dropped".to_string(), self.dropped))
-            .chain(self.per_kind.iter().map(|(k, v)| (format!("faults.{k}"), *v)))
+        std::iter::once((Counter::FaultsDropped.as_str().to_string(), self.dropped))
+            .chain(self.per_kind.iter().map(|(k, v)| (crate::fault_counter(k), *v)))
             .collect()
     }
 
@@ -117,8 +117,8 @@ mod tests {
         }
         assert_eq!(log.total(), 20);
         assert_eq!(log.dropped(), 14);
-        assert_eq!(log.per_kind()["even"], 10);
-        assert_eq!(log.per_kind()["odd"], 10);
+        assert_eq!(log.per_kind()[&"even".into()], 10);
+        assert_eq!(log.per_kind()[&"odd".into()], 10);
         let counters = log.counters();
         assert!(counters.contains(&("faults_dropped".into(), 14)));
         assert!(counters.contains(&("faults.odd".into(), 10)));

@@ -49,9 +49,10 @@ pub struct ProcessStatus {
 }
 
 impl ProcessStatus {
-    /// The value of counter `name`, 0 when the process does not report it.
-    pub fn counter(&self, name: &str) -> u64 {
-        self.counters.get(name).copied().unwrap_or(0)
+    /// The value of counter `name` (a [`crate::Counter`], or the text of one a foreign driver writes), 0 when
+    /// the process does not report it.
+    pub fn counter(&self, name: impl AsRef<str>) -> u64 {
+        self.counters.get(name.as_ref()).copied().unwrap_or(0)
     }
 
     /// Why the process stopped, read back from [`exit`](Self::exit); None for a text no process writes.

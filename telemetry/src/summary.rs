@@ -1,5 +1,6 @@
 //! The schema of `summary.json` (docs/design.md section 5). Latencies are in ns.
 
+use crate::{EventKind, FaultKind};
 use serde::{Deserialize, Deserializer, Serialize};
 use std::collections::BTreeMap;
 
@@ -184,7 +185,7 @@ pub struct FaultEvent {
     /// The cycle (the plant's step for its faults).
     pub cycle: u64,
     /// Short machine-readable kind, e.g. `peer_loss`, `rejected_state`, `alpha_clamp`, `divergence`, `signal`.
-    pub kind: String,
+    pub kind: EventKind,
     /// What happened, in words.
     pub detail: String,
 }
@@ -193,7 +194,7 @@ pub struct FaultEvent {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EndCause {
     /// The fault kind that ended it: `divergence`.
-    pub kind: String,
+    pub kind: EventKind,
     /// Model time, s: of the last finite state for a plant's divergence.
     pub t_s: f64,
     /// The cycle (the plant's step of its last finite state, for its divergence; the row, in `turret sim`).
@@ -214,7 +215,7 @@ impl EndCause {
     /// The divergence among a process's faults: the plant's `divergence` (naming the quantity), else the
     /// controller's `plant_diverged`.
     pub fn of_divergence(faults: &[FaultEvent]) -> Option<EndCause> {
-        if let Some(f) = faults.iter().find(|f| f.kind == "divergence") {
+        if let Some(f) = faults.iter().find(|f| f.kind == FaultKind::Divergence) {
             let quantity = f.detail.split_once(" (").map(|(q, _)| q.to_string()).filter(|q| !q.contains(' '));
             return Some(EndCause {
                 kind: f.kind.clone(),
@@ -224,9 +225,9 @@ impl EndCause {
                 detail: f.detail.clone(),
             });
         }
-        let f = faults.iter().find(|f| f.kind == "plant_diverged")?;
+        let f = faults.iter().find(|f| f.kind == FaultKind::PlantDiverged)?;
         Some(EndCause {
-            kind: "divergence".into(),
+            kind: FaultKind::Divergence.into(),
             t_s: f.t_s,
             cycle: f.cycle,
             quantity: None,

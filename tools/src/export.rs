@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 use turret_config::Config;
 use turret_telemetry::channels::{CHANNELS, EventMsg, LoopMsg, PlantMsg, ProfileSample, StatusMsg, TimingMsg, schema};
-use turret_telemetry::{FaultEvent, ProcessStatus, TraceRow};
+use turret_telemetry::{Counter, FaultEvent, ProcessStatus, TraceRow};
 
 #[derive(Debug, clap::Args)]
 #[command(
@@ -246,14 +246,14 @@ impl Encoder {
 /// The end-of-run status message: the processes' own counters, the trace's last cycle.
 pub fn final_status(status: &BTreeMap<String, ProcessStatus>, last: Option<&TraceRow>, total: u64) -> StatusMsg {
     let c = status.get("controller");
-    let counter = |name: &str| c.map_or(0, |s| s.counter(name));
+    let counter = |name: Counter| c.map_or(0, |s| s.counter(name));
     StatusMsg {
         t_s: last.map_or(0.0, |r| r.t_s),
         cycles: c.map_or(last.map_or(0, |r| r.cycle + 1), |s| s.cycles),
         total_cycles: total,
-        deadline_misses: counter("deadline_misses"),
-        safe_commands: counter("safe_commands"),
-        rejected_states: counter("rejected_states"),
+        deadline_misses: counter(Counter::DeadlineMisses),
+        safe_commands: counter(Counter::SafeCommands),
+        rejected_states: counter(Counter::RejectedStates),
         alpha_hat: last.map(|r| r.alpha_hat),
         wake_p50_ns: None,
         wake_p99_ns: None,

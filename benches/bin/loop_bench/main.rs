@@ -701,17 +701,17 @@ fn system_part(config: &Config, out: &std::path::Path, d: u64) -> anyhow::Result
         }
         match st {
             Ok(s) => {
-                let c = |k: &str| s.counters.get(k).copied().unwrap_or(0);
+                let c = |k: turret_telemetry::Counter| s.counter(k);
                 r.notes.push(format!(
                     "{part} {name}: {} cycles, exit `{}`, deadline_misses {}, overrun_skips {}, stale_inputs {}, \
                      lost_records {}, peer_losses {}",
                     s.cycles,
                     s.exit,
-                    c("deadline_misses"),
-                    c("overrun_skips"),
-                    c("stale_inputs"),
-                    c("lost_records"),
-                    c("peer_losses")
+                    c(turret_telemetry::Counter::DeadlineMisses),
+                    c(turret_telemetry::Counter::OverrunSkips),
+                    c(turret_telemetry::Counter::StaleInputs),
+                    c(turret_telemetry::Counter::LostRecords),
+                    c(turret_telemetry::Counter::PeerLosses)
                 ));
                 r.rt_failures.extend(s.rt.failures.iter().map(|f| format!("{part} {name}: {f}")));
                 let mut m = serde_json::Map::new();

@@ -21,7 +21,7 @@ use std::thread::JoinHandle;
 use turret_rt::monotonic_now_ns;
 use turret_rt::setup::{RtRequest, apply};
 use turret_rt::ticker::Ticker;
-use turret_telemetry::{RtSettings, TraceRow, flags};
+use turret_telemetry::{Counter, RtSettings, TraceRow, flags};
 
 /// One wake-up of a witness loop, CLOCK_MONOTONIC ns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -598,7 +598,7 @@ impl Report {
             if self.monitor.full { " (buffer full)" } else { "" }
         ));
         let (e, u, n) = tally(self.misses.iter().map(|(_, c)| c.as_ref()));
-        let status_misses = self.system.controller.as_ref().ok().map(|s| s.counter("deadline_misses"));
+        let status_misses = self.system.controller.as_ref().ok().map(|s| s.counter(Counter::DeadlineMisses));
         out.push(format!(
             "controller deadline misses: {} in the trace (status: {}); with a witness stall > {} us within +-{} ms: \
              {e}; without: {u}; not placed or not witnessed: {n}",
@@ -659,8 +659,11 @@ impl Report {
         }
         let (pe, pu, pn) = tally(self.plant_coincidence.iter().map(Some));
         let plant_status = self.system.plant.as_ref().ok().map(|s| {
-            let (m, safe, skips) =
-                (s.counter("deadline_misses"), s.counter("safe_commands"), s.counter("overrun_skips"));
+            let (m, safe, skips) = (
+                s.counter(Counter::DeadlineMisses),
+                s.counter(Counter::SafeCommands),
+                s.counter(Counter::OverrunSkips),
+            );
             format!("deadline_misses {m} + safe-command ticks {safe} + overrun_skips {skips} = {}", m + safe + skips)
         });
         out.push(format!(

@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use turret_config::Config;
 use turret_telemetry::channels::{EventMsg, LoopMsg, PlantMsg, ProfileSample, StatusMsg, TimingMsg};
-use turret_telemetry::{ProcessStatus, TraceRow, TraceTail, flags, status_file_name};
+use turret_telemetry::{FaultKind, ProcessStatus, TraceRow, TraceTail, flags, status_file_name};
 use zenoh::Wait as _;
 
 #[derive(Debug, clap::Args)]
@@ -455,11 +455,11 @@ impl Live {
         let before = self.last.map_or(0, |r| r.flags);
         let onsets = row.flags & !before;
         for (bit, kind, detail) in [
-            (flags::DEADLINE_MISS, "deadline_miss", "command not published before t_(k+1)"),
-            (flags::SAFE_COMMAND, "safe_command", "the safe command is published (watchdog or rejected state)"),
-            (flags::REJECTED_STATE, "rejected_state", "the newest state was rejected"),
-            (flags::ALPHA_CLAMPED, "alpha_clamp", "alpha-hat reached controller.alpha_hat_max"),
-            (flags::OVERRUN_SKIPPED, "overrun", "releases skipped after an overrun"),
+            (flags::DEADLINE_MISS, FaultKind::DeadlineMiss, "command not published before t_(k+1)"),
+            (flags::SAFE_COMMAND, FaultKind::SafeCommand, "the safe command is published (watchdog or rejected state)"),
+            (flags::REJECTED_STATE, FaultKind::RejectedState, "the newest state was rejected"),
+            (flags::ALPHA_CLAMPED, FaultKind::AlphaClamp, "alpha-hat reached controller.alpha_hat_max"),
+            (flags::OVERRUN_SKIPPED, FaultKind::Overrun, "releases skipped after an overrun"),
         ] {
             let fire = if bit == flags::DEADLINE_MISS { row.flags & bit != 0 } else { onsets & bit != 0 };
             if fire {

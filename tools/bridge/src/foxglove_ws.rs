@@ -23,6 +23,7 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, mpsc};
 use turret_config::live::LIVE_KEYS;
+use turret_telemetry::FaultKind;
 use turret_telemetry::channels::{CHANNELS, EventMsg, LOG_TOPIC, LogMsg, grid_log_time_ns, schema};
 
 /// The Foxglove app's default WebSocket address.
@@ -276,9 +277,9 @@ impl ParameterHandler for LiveKeys {
             };
             let one_line = said.replace('\n', " ");
             let (status, kind) = if applied {
-                (Status::info(format!("turret set {names}: {one_line}")), "change")
+                (Status::info(format!("turret set {names}: {one_line}")), FaultKind::Change)
             } else {
-                (Status::error(format!("turret set {names}: {one_line}")), "refused")
+                (Status::error(format!("turret set {names}: {one_line}")), FaultKind::Refused)
             };
             let event = EventMsg { t_s: 0.0, cycle: 0, process: "bridge".into(), kind: kind.into(), detail: one_line };
             let _ = tx.send(Notice::Status(status));

@@ -4,7 +4,7 @@
 use super::load::{METRICS, Problem, RunData};
 use serde::Serialize;
 use std::collections::BTreeMap;
-use turret_telemetry::{MetricSummary, Summary, TraceRow, TraceStats, flags};
+use turret_telemetry::{Counter, FaultKind, MetricSummary, Summary, TraceRow, TraceStats, flags};
 
 /// A control cycle singled out by the report.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -18,7 +18,7 @@ pub struct CycleEvent {
 /// A counter as the controller's status file gives it and as the trace flags count it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CounterCheck {
-    pub name: String,
+    pub name: Counter,
     pub status: Option<u64>,
     pub trace_flags: Option<u64>,
     /// The value reported: the larger of the two, so nothing is hidden.
@@ -115,7 +115,7 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
     let flag_count = |bit: u32| rows.iter().filter(|r| r.flags & bit != 0).count() as u64;
     let have_trace = run.trace.is_some();
     let counters = check_counters(rows, ctrl, have_trace, missing, before, &mut problems, &mut notes);
-    let counter = |name: &str| counters.iter().find(|c| c.name == name).map_or(0, |c| c.value);
+    let counter = |name: Counter| counters.iter().find(|c| c.name == name).map_or(0, |c| c.value);
 
     // Trace gaps: explained only by counted lost records.
     gap_problems(run, missing, &mut problems, &mut notes);
@@ -140,7 +140,8 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
     };
     let cycles = match ctrl {
         Some(s) => {
-            if have_trace && trace_cycles + (decimate - 1) + counter("lost_records").saturating_sub(missing) < s.cycles
+            if have_trace
+                && trace_cycles + (decimate - 1) + counter(Counter::LostRecords).saturating_sub(missing) < s.cycles
             {
                 problems.push(Problem {
                     file: run.trace.as_ref().map_or("trace.csv", |t| t.last_file()).into(),
@@ -209,15 +210,15 @@ pub fn build_report(run: &mut RunData, source: Option<&str>) -> Report {
         cycles,
         timing: if source == "run" { config.rt.timing_name().to_string() } else { String::new() },
         deadline_after_ns: if source == "run" { deadline_ns } else { 0 },
-        deadline_misses: counter("deadline_misses"),
-        stale_inputs: counter("stale_inputs"),
-        lost_records: counter("lost_records"),
-        lost_ring_full: ctrl.map_or(0, |s| s.counter("lost_ring_full")),
-        lost_write_failed: ctrl.map_or(0, |s| s.counter("lost_write_failed")),
-        rejected_states: counter("rejected_states"),
-        safe_commands: counter("safe_commands"),
-        alpha_clamps: counter("alpha_clamps"),
-        overrun_skips: counter("overrun_skips"),
+        deadline_misses: counter(Counter::DeadlineMisses),
+        stale_inputs: counter(Counter::StaleInputs),
+        lost_records: counter(Counter::LostRecords),
+        lost_ring_full: ctrl.map_or(0, |s| s.counter(Counter::LostRingFull)),
+        lost_write_failed: ctrl.map_or(0, |s| s.counter(Counter::LostWriteFailed)),
+        rejected_states: counter(Counter::RejectedStates),
+        safe_commands: counter(Counter::SafeCommands),
+        alpha_clamps: counter(Counter::AlphaClamps),
+        overrun_skips: counter(Counter::OverrunSkips),
         metrics,
         alpha_hat,
         tracking,
@@ -290,7 +291,7 @@ fn from_status(run: &RunData) -> FromStatus {
         // A process lists its parameter changes and refused live changes with its faults (kinds `change`,
         // `change_refused`); they are events.
         for f in &s.faults {
-            if f.kind == "change" || f.kind == "change_refused" {
+            if f.kind == FaultKind::Change || f.kind == FaultKind::ChangeRefused {
                 events.push(f.clone())
             } else {
                 faults.push(f.clone())
@@ -305,7 +306,7 @@ fn from_status(run: &RunData) -> FromStatus {
 fn gap_problems(run: &RunData, missing: u64, problems: &mut Vec<Problem>, notes: &mut Vec<String>) {
     let ctrl = run.status.get("controller");
     if let Some(t) = run.trace.as_ref() {
-        let lost = ctrl.map_or(0, |s| s.counter("lost_records"));
+        let lost = ctrl.map_or(0, |s| s.counter(Counter::LostRecords));
         if missing > lost {
             for g in t.gaps.iter().take(10) {
                 problems.push(Problem {
@@ -341,30 +342,30 @@ fn check_counters(
     let flag_count = |bit: u32| rows.iter().filter(|r| r.flags & bit != 0).count() as u64;
     let mut counters = Vec::new();
     for (name, bit, strict) in [
-        ("deadline_misses", Some(flags::DEADLINE_MISS), true),
-        ("stale_inputs", Some(flags::STALE_INPUT), true),
-        ("rejected_states", Some(flags::REJECTED_STATE), false),
-        ("safe_commands", Some(flags::SAFE_COMMAND), false),
-        ("alpha_clamps", Some(flags::ALPHA_CLAMPED), false),
-        ("overrun_skips", Some(flags::OVERRUN_SKIPPED), false),
-        ("lost_records", None, true),
-        ("peer_losses", None, false),
+        (Counter::DeadlineMisses, Some(flags::DEADLINE_MISS), true),
+        (Counter::StaleInputs, Some(flags::STALE_INPUT), true),
+        (Counter::RejectedStates, Some(flags::REJECTED_STATE), false),
+        (Counter::SafeCommands, Some(flags::SAFE_COMMAND), false),
+        (Counter::AlphaClamps, Some(flags::ALPHA_CLAMPED), false),
+        (Counter::OverrunSkips, Some(flags::OVERRUN_SKIPPED), false),
+        (Counter::LostRecords, None, true),
+        (Counter::PeerLosses, None, false),
     ] {
         let status = ctrl.map(|s| s.counter(name));
         let trace_flags = match bit {
             Some(b) if have_trace => Some(flag_count(b)),
-            None if have_trace && name == "lost_records" => Some(missing),
+            None if have_trace && name == Counter::LostRecords => Some(missing),
             _ => None,
         };
         let value = status.unwrap_or(0).max(trace_flags.unwrap_or(0));
         if let (Some(s), Some(t)) = (status, trace_flags) {
             // Rows lost from the trace may carry flags the trace cannot show.
-            let consistent = if name == "lost_records" { t <= s } else { t <= s && s <= t + missing + before };
+            let consistent = if name == Counter::LostRecords { t <= s } else { t <= s && s <= t + missing + before };
             if !consistent {
                 let msg = format!(
                     "controller-status.json counts {name} = {s}, trace.csv {} {t}{}",
-                    if name == "lost_records" { "misses cycles:" } else { "flags" },
-                    if name == "lost_records" { " (missing cycles not counted as lost records)" } else { "" }
+                    if name == Counter::LostRecords { "misses cycles:" } else { "flags" },
+                    if name == Counter::LostRecords { " (missing cycles not counted as lost records)" } else { "" }
                 );
                 if strict {
                     problems.push(Problem { file: "controller-status.json".into(), line: None, message: msg });
@@ -373,7 +374,7 @@ fn check_counters(
                 }
             }
         }
-        counters.push(CounterCheck { name: name.into(), status, trace_flags, value });
+        counters.push(CounterCheck { name, status, trace_flags, value });
     }
     counters
 }

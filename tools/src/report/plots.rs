@@ -102,7 +102,8 @@ fn changes_figure(
     rows: &[turret_telemetry::TraceRow],
 ) -> anyhow::Result<Option<Vec<PathBuf>>> {
     // Only what changed the run: a refused live change changed nothing.
-    let events: Vec<_> = report.summary.events.iter().filter(|e| e.kind == "change").collect();
+    let events: Vec<_> =
+        report.summary.events.iter().filter(|e| e.kind == turret_telemetry::FaultKind::Change).collect();
     let (Some(first), Some(last)) = (events.first(), events.last()) else { return Ok(None) };
     let (lo, hi) = (first.t_s - 1.0, last.t_s + 4.0);
     let window: Vec<_> = rows.iter().filter(|r| r.t_s >= lo && r.t_s <= hi).collect();

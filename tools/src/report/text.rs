@@ -3,7 +3,7 @@
 use super::build::{CycleEvent, Report};
 use super::load::METRICS;
 use std::fmt::Write as _;
-use turret_telemetry::{MetricSummary, Summary};
+use turret_telemetry::{Counter, FAULT_COUNTER_PREFIX, MetricSummary, Summary};
 
 /// A duration in ns, human scale: `850 ns`, `21.3 us`, `1.31 ms`, `2.05 s`.
 pub fn fmt_ns(ns: u64) -> String {
@@ -315,7 +315,7 @@ pub fn render_report(r: &Report) -> String {
             s.cycles,
             pct(s.deadline_misses, s.cycles)
         );
-        if let Some(p) = r.plant_counters.get("deadline_misses") {
+        if let Some(p) = r.plant_counters.get(Counter::DeadlineMisses.as_str()) {
             let _ = writeln!(out, "  plant: {p} commands not on time at the latch (previous command held)");
         }
         if !r.missed_cycles.is_empty() {
@@ -352,7 +352,7 @@ pub fn render_report(r: &Report) -> String {
             continue;
         }
         let _ = writeln!(out, "  {:<16}{:>10}  ({} / {})", c.name, c.value, show(c.status), show(c.trace_flags));
-        if c.name == "lost_records" {
+        if c.name == Counter::LostRecords {
             // Told apart: the RT thread's ring was full, or the writer could not write (a full or failing disk).
             let s = &r.summary;
             let _ = writeln!(out, "    ring full {}, write failed {}", s.lost_ring_full, s.lost_write_failed);
@@ -361,7 +361,10 @@ pub fn render_report(r: &Report) -> String {
     let extra: Vec<String> = r
         .plant_counters
         .iter()
-        .filter(|(k, _)| k.as_str() != "deadline_misses" && k.as_str() != "faults_dropped" && !k.starts_with("faults."))
+        .filter(|(k, _)| {
+            ![Counter::DeadlineMisses.as_str(), Counter::FaultsDropped.as_str()].contains(&k.as_str())
+                && !k.starts_with(FAULT_COUNTER_PREFIX)
+        })
         .map(|(k, v)| format!("{k} {v}"))
         .collect();
     if !extra.is_empty() {

@@ -20,7 +20,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use turret_config::{Config, Law};
 use turret_telemetry::inputs::InputsFile;
-use turret_telemetry::{Decimation, FaultEvent, Summary, TraceOptions, TraceRow, TraceStats, TraceWriter, flags};
+use turret_telemetry::{
+    Decimation, FaultEvent, FaultKind, Summary, TraceOptions, TraceRow, TraceStats, TraceWriter, flags,
+};
 
 use turret_rt::cli::LawParser;
 
@@ -282,7 +284,7 @@ pub fn schedule_event(config: &Config, index: usize, cycle: u64, t_s: f64) -> Fa
     FaultEvent {
         t_s,
         cycle,
-        kind: "change".into(),
+        kind: FaultKind::Change.into(),
         detail: format!("schedule: {}", text.unwrap_or_else(|| format!("set {index}"))),
     }
 }
@@ -467,10 +469,15 @@ fn sim_summary(
         tracking: stats.tracking(),
         faults: divergence
             .iter()
-            .map(|d| FaultEvent { t_s: d.t_s, cycle: d.cycle, kind: "divergence".to_string(), detail: d.to_string() })
+            .map(|d| FaultEvent {
+                t_s: d.t_s,
+                cycle: d.cycle,
+                kind: FaultKind::Divergence.into(),
+                detail: d.to_string(),
+            })
             .collect(),
         ended_by: divergence.as_ref().map(|d| turret_telemetry::EndCause {
-            kind: "divergence".into(),
+            kind: FaultKind::Divergence.into(),
             t_s: d.t_s,
             cycle: d.cycle,
             quantity: Some(d.quantity.clone()),

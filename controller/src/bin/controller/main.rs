@@ -24,8 +24,8 @@ use turret_rt::cli::{CommonArgs, Fail, LawParser, check_cpu, effective_config, f
 use turret_rt::process::{Identity, Ports, RunEnd, Shell};
 use turret_rt::signal;
 use turret_rt::{hlog::HlogStorage, monotonic_now_ns};
-use turret_telemetry::TraceWriter;
 use turret_telemetry::inputs::InputsFile;
+use turret_telemetry::{Counter, TraceWriter};
 
 const NAME: &str = "controller";
 const ID: Identity = Identity { name: NAME, process: "controller", node: "controller" };
@@ -385,26 +385,26 @@ fn status_counters(
     c: &turret_cycle::Counters,
     unwritten: u64,
     live: &live::LiveCounters,
-) -> [(&'static str, u64); 19] {
+) -> [(Counter, u64); 19] {
     [
-        ("deadline_misses", c.deadline_misses),
-        ("stale_inputs", c.stale_inputs),
-        ("lost_records", c.lost_records),
-        ("lost_ring_full", cycle.core.counters.lost_records),
-        ("lost_write_failed", unwritten),
-        ("rejected_states", c.rejected_states),
-        ("safe_commands", c.safe_commands),
-        ("alpha_clamps", c.alpha_clamps),
-        ("overrun_skips", c.overrun_skips),
-        ("peer_losses", c.peer_losses),
-        ("peer_deaths", c.peer_deaths),
-        ("longest_silence_periods", u64::from(cycle.longest_silence())),
-        ("publish_failures", c.publish_failures),
-        ("receive_errors", c.receive_errors),
-        ("clock_faults", c.clock_faults),
-        ("plant_divergences", c.plant_divergences),
-        ("live_changes_applied", live.applied),
-        ("live_changes_refused", live.refused),
-        ("live_receive_errors", live.receive_errors),
+        (Counter::DeadlineMisses, c.deadline_misses),
+        (Counter::StaleInputs, c.stale_inputs),
+        (Counter::LostRecords, c.lost_records),
+        (Counter::LostRingFull, cycle.core.counters.lost_records),
+        (Counter::LostWriteFailed, unwritten),
+        (Counter::RejectedStates, c.rejected_states),
+        (Counter::SafeCommands, c.safe_commands),
+        (Counter::AlphaClamps, c.alpha_clamps),
+        (Counter::OverrunSkips, c.overrun_skips),
+        (Counter::PeerLosses, c.peer_losses),
+        (Counter::PeerDeaths, c.peer_deaths),
+        (Counter::LongestSilencePeriods, u64::from(cycle.longest_silence())),
+        (Counter::PublishFailures, c.publish_failures),
+        (Counter::ReceiveErrors, c.receive_errors),
+        (Counter::ClockFaults, c.clock_faults),
+        (Counter::PlantDivergences, c.plant_divergences),
+        (Counter::LiveChangesApplied, live.applied),
+        (Counter::LiveChangesRefused, live.refused),
+        (Counter::LiveReceiveErrors, live.receive_errors),
     ]
 }

@@ -7,7 +7,7 @@ use std::fs::File;
 use turret_law::LawError;
 use turret_rt::writer::{Errors, Sink};
 use turret_telemetry::inputs::{ChangeText, InputsFile, RequestRecord};
-use turret_telemetry::{Decimation, FaultEvent, TraceWriter};
+use turret_telemetry::{Decimation, FaultEvent, FaultKind, TraceWriter};
 
 /// The controller's histograms, in the order its sink hands their values over.
 pub const METRICS: [&str; 4] = turret_telemetry::metrics::CONTROLLER;
@@ -41,30 +41,31 @@ pub fn fault_of(event: Event, t_s: f64, cycle: u64) -> Option<FaultEvent> {
     let (kind, detail) = match event {
         Event::None => return None,
         Event::PeerLoss => (
-            "peer_loss",
+            FaultKind::PeerLoss,
             "no fresh state over controller.watchdog_periods on-time cycles; safe command published".into(),
         ),
-        Event::PeerDeath => ("peer_loss", "the plant's process ended; safe command published".into()),
-        Event::PeerBack => ("peer_back", "states arrive again; control resumed".into()),
+        Event::PeerDeath => (FaultKind::PeerLoss, "the plant's process ended; safe command published".into()),
+        Event::PeerBack => (FaultKind::PeerBack, "states arrive again; control resumed".into()),
         Event::Rejected(Reject::Law(LawError::NonFiniteCommand)) => {
-            ("nonfinite_command", "law output was not finite; withheld, safe command published".into())
+            (FaultKind::NonfiniteCommand, "law output was not finite; withheld, safe command published".into())
         }
-        Event::Rejected(r) => ("rejected_state", format!("{r}; safe command held while they last")),
-        Event::AlphaClamp => ("alpha_clamp", "alpha_hat reached controller.alpha_hat_max".into()),
-        Event::Overrun(n) => ("overrun", format!("{n} release(s) skipped after an overrun")),
-        Event::ReceiveFailed(e) => {
-            ("receive_error", format!("receiving states failed ({e:?}); counted in receive_errors while it lasts"))
-        }
-        Event::SleepFailed(e) => ("clock_fault", turret_rt::ticker::sleep_error_message(e)),
+        Event::Rejected(r) => (FaultKind::RejectedState, format!("{r}; safe command held while they last")),
+        Event::AlphaClamp => (FaultKind::AlphaClamp, "alpha_hat reached controller.alpha_hat_max".into()),
+        Event::Overrun(n) => (FaultKind::Overrun, format!("{n} release(s) skipped after an overrun")),
+        Event::ReceiveFailed(e) => (
+            FaultKind::ReceiveError,
+            format!("receiving states failed ({e:?}); counted in receive_errors while it lasts"),
+        ),
+        Event::SleepFailed(e) => (FaultKind::ClockFault, turret_rt::ticker::sleep_error_message(e)),
         Event::PlantDiverged { step } => (
-            "plant_diverged",
+            FaultKind::PlantDiverged,
             format!(
                 "the plant diverged after step {step} (this, its last finite state, flagged DIVERGED): safe \
                  command published, END_OF_RUN sent, run ended"
             ),
         ),
     };
-    Some(FaultEvent { t_s, cycle, kind: kind.to_string(), detail })
+    Some(FaultEvent { t_s, cycle, kind: kind.into(), detail })
 }
 
 /// The controller's outputs besides the interval logs. A failing output is given up (its rows counted as
@@ -118,7 +119,7 @@ impl ControllerSink {
             self.refusal_events += 1;
             let cycle = r.request.cycle;
             let t_s = cycle as f64 * self.changes.period_s;
-            self.out.changes.push(FaultEvent { t_s, cycle, kind: "change_refused".into(), detail: r.detail });
+            self.out.changes.push(FaultEvent { t_s, cycle, kind: FaultKind::ChangeRefused.into(), detail: r.detail });
         }
     }
 }
@@ -189,14 +190,19 @@ impl Sink<Record> for ControllerSink {
         if sched != 0 {
             let text = self.changes.schedule.get(sched - 1).map_or("?", String::as_str);
             let detail = format!("schedule: {text}");
-            self.out.changes.push(FaultEvent { t_s: rec.row.t_s, cycle: rec.row.cycle, kind: "change".into(), detail });
+            self.out.changes.push(FaultEvent {
+                t_s: rec.row.t_s,
+                cycle: rec.row.cycle,
+                kind: FaultKind::Change.into(),
+                detail,
+            });
         }
         self.list_refusals(refusals);
         if let Some((_, line, requester, _)) = live {
             self.out.changes.push(FaultEvent {
                 t_s: rec.row.t_s,
                 cycle: rec.row.cycle,
-                kind: "change".into(),
+                kind: FaultKind::Change.into(),
                 detail: format!("live (turret set, change {live_id}, requested by {requester}): {line}"),
             });
         }

@@ -26,7 +26,7 @@ use turret_rt::process::{Identity, Ports, RunEnd, Shell};
 use turret_rt::signal;
 use turret_rt::ticker::Ticker;
 use turret_rt::writer::{Errors, Sink};
-use turret_telemetry::FaultEvent;
+use turret_telemetry::{Counter, FaultEvent, FaultKind};
 
 const NAME: &str = "plant-emu";
 const ID: Identity = Identity { name: NAME, process: "plant", node: "plant_emu" };
@@ -67,17 +67,18 @@ fn config_of(args: &Args) -> Result<(Config, f64), Fail> {
 }
 
 fn fault_of(rec: &PlantRecord) -> Option<FaultEvent> {
-    let (kind, detail): (&str, String) = match rec.event {
+    let (kind, detail): (FaultKind, String) = match rec.event {
         PlantEvent::None => return None,
-        PlantEvent::PeerLoss => {
-            ("peer_loss", "no fresh command over plant.watchdog_periods on-time ticks; safe command applied".into())
-        }
-        PlantEvent::PeerDeath => ("peer_loss", "the controller's process ended; safe command applied".into()),
-        PlantEvent::PeerBack => ("peer_back", "fresh commands again; applying them".into()),
-        PlantEvent::NonFiniteCommand => ("nonfinite_command", "command with NaN/Inf voltage refused".into()),
-        PlantEvent::Overrun => ("overrun", "ticks skipped after an overrun".into()),
+        PlantEvent::PeerLoss => (
+            FaultKind::PeerLoss,
+            "no fresh command over plant.watchdog_periods on-time ticks; safe command applied".into(),
+        ),
+        PlantEvent::PeerDeath => (FaultKind::PeerLoss, "the controller's process ended; safe command applied".into()),
+        PlantEvent::PeerBack => (FaultKind::PeerBack, "fresh commands again; applying them".into()),
+        PlantEvent::NonFiniteCommand => (FaultKind::NonfiniteCommand, "command with NaN/Inf voltage refused".into()),
+        PlantEvent::Overrun => (FaultKind::Overrun, "ticks skipped after an overrun".into()),
         PlantEvent::Divergence(q) => (
-            "divergence",
+            FaultKind::Divergence,
             turret_telemetry::summary::plant_divergence_detail(
                 q.name(),
                 q.meaning(),
@@ -86,15 +87,16 @@ fn fault_of(rec: &PlantRecord) -> Option<FaultEvent> {
             ),
         ),
         PlantEvent::DivergenceUnanswered => (
-            "divergence_unanswered",
+            FaultKind::DivergenceUnanswered,
             "no END_OF_RUN from the controller for the DIVERGED state within plant.watchdog_periods (or the \
              controller ended); plant stopped anyway"
                 .into(),
         ),
-        PlantEvent::ReceiveFailed(e) => {
-            ("receive_error", format!("receiving commands failed ({e:?}); counted in receive_errors while it lasts"))
-        }
-        PlantEvent::SleepFailed(e) => ("clock_fault", turret_rt::ticker::sleep_error_message(e)),
+        PlantEvent::ReceiveFailed(e) => (
+            FaultKind::ReceiveError,
+            format!("receiving commands failed ({e:?}); counted in receive_errors while it lasts"),
+        ),
+        PlantEvent::SleepFailed(e) => (FaultKind::ClockFault, turret_rt::ticker::sleep_error_message(e)),
     };
     Some(FaultEvent { t_s: rec.t_s, cycle: rec.step, kind: kind.into(), detail })
 }
@@ -237,21 +239,21 @@ fn run(args: Args) -> Result<u8, Fail> {
     faults.extend(shell.write_error_faults(&written.errors, steps, str::to_string));
     let end = RunEnd { cycles: steps, t_s, process_faults_t_s: t_s, exit };
     let counters = [
-        ("deadline_misses", c.deadline_misses),
-        ("safe_commands", c.safe_commands),
-        ("rejected_commands", c.rejected_commands),
-        ("lost_records", c.lost_records),
+        (Counter::DeadlineMisses, c.deadline_misses),
+        (Counter::SafeCommands, c.safe_commands),
+        (Counter::RejectedCommands, c.rejected_commands),
+        (Counter::LostRecords, c.lost_records),
         // The plant writes no per-record output: every lost record is one its ring could not take.
-        ("lost_ring_full", c.lost_records),
-        ("lost_write_failed", 0),
-        ("overrun_skips", c.overrun_skips),
-        ("peer_losses", c.peer_losses),
-        ("peer_deaths", c.peer_deaths),
-        ("longest_silence_periods", u64::from(pl.longest_silence())),
-        ("publish_failures", c.publish_failures),
-        ("receive_errors", c.receive_errors),
-        ("clock_faults", c.clock_faults),
-        ("divergences", u64::from(pl.divergence().is_some())),
+        (Counter::LostRingFull, c.lost_records),
+        (Counter::LostWriteFailed, 0),
+        (Counter::OverrunSkips, c.overrun_skips),
+        (Counter::PeerLosses, c.peer_losses),
+        (Counter::PeerDeaths, c.peer_deaths),
+        (Counter::LongestSilencePeriods, u64::from(pl.longest_silence())),
+        (Counter::PublishFailures, c.publish_failures),
+        (Counter::ReceiveErrors, c.receive_errors),
+        (Counter::ClockFaults, c.clock_faults),
+        (Counter::Divergences, u64::from(pl.divergence().is_some())),
     ];
     shell.write_status(end, faults, counters, written.fault_counters, peer_watch.as_mut())?;
     drop(peer_watch);
