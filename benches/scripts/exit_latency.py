@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """How long the kernel takes to tell that a killed plant-emu is dead, by each of the two signals the peer-death
-watcher uses (rt/src/peer.rs): its life lock (a robust pthread mutex plant-emu holds in its life segment,
-rt/src/life.rs: released by the kernel at the start of the exit) and a pidfd of the process (readable once the
+watcher uses (rt/os/src/peer.rs): its life lock (a robust pthread mutex plant-emu holds in its life segment,
+rt/os/src/life.rs: released by the kernel at the start of the exit) and a pidfd of the process (readable once the
 exit is complete, after the mlocked address space was torn down). With and without rt.mlockall.
 
 usage: benches/scripts/exit_latency.py [--trials N] [--plant-emu PATH]
@@ -30,12 +30,12 @@ except PermissionError:
     print("(no SCHED_FIFO: wake-ups of this script compete with the load; figures are upper bounds)")
 libc = ctypes.CDLL("libc.so.6", use_errno=True)
 EOWNERDEAD = 130
-# rt/src/life.rs: magic[8], version u32, mutex_bytes u32, then two slots {pthread_mutex_t (40 B), pid i32} of 48 B.
+# rt/os/src/life.rs: magic[8], version u32, mutex_bytes u32, then two slots {pthread_mutex_t (40 B), pid i32} of 48 B.
 PLANT_MUTEX_OFFSET = 16 + 48
 
 
 def segment_path(root: str, prefix: str) -> str:
-    """rt/src/life.rs segment_path: readable part of the prefix and FNV-1a 64 of root, NUL, prefix."""
+    """rt/os/src/life.rs segment_path: readable part of the prefix and FNV-1a 64 of root, NUL, prefix."""
     readable = "".join(c if (c.isascii() and c.isalnum()) or c in "-_" else "_" for c in prefix[:64])
     h = 0xCBF29CE484222325
     for b in root.encode() + b"\0" + prefix.encode():

@@ -4,7 +4,7 @@
 # physics and RK4 is built and run against the fast test selection, the `paper-tests` package (the paper's
 # formulas evaluated again, closed forms, RK4's known solution). A mutant those tests do not notice is a
 # "missed" one; equivalent mutants are excluded in .cargo/mutants.toml, each with its reason.
-# The peer watchdog (rt/src/watchdog.rs) is its own group, run against its unit tests, and so is the controller
+# The peer watchdog (rt/os/src/watchdog.rs) is its own group, run against its unit tests, and so is the controller
 # cycle core (controller/cycle/src/decide.rs: admission of a state, the watchdog's inputs, the command, flags,
 # counters, event and replay record; latch.rs: the plant's latch), against turret-cycle's unit tests. The
 # saturation-aware law and its trajectory generator (arc_sat.rs, shaping.rs) are a group against turret-law's
@@ -14,7 +14,7 @@
 #
 # usage: benches/scripts/mutants.sh [--group NAME]... [--jobs N] [--out DIR] [--iterate] [-- more cargo-mutants options]
 #   --group NAME one file group (repeatable; default all): law, model, physics, lqr-solve (against paper-tests),
-#                watchdog (rt/src/watchdog.rs against turret-rt's unit tests of the watchdog), cycle (the
+#                watchdog (rt/os/src/watchdog.rs against turret-os's unit tests of the watchdog), cycle (the
 #                cycle core's decide.rs and the plant latch against turret-cycle's unit tests, `--lib`),
 #                arc-sat (arc_sat.rs and shaping.rs against turret-law's unit tests, `--lib`)
 #   --jobs N     parallel build directories (default 2; each is a copy of the tree with its own target/)
@@ -61,7 +61,7 @@ files_of() {
     model) echo controller/law/src/model.rs ;;
     physics) echo plant-emu/physics/src/lib.rs plant-emu/physics/src/physics.rs ;;
     lqr-solve) echo controller/law/src/lqr.rs controller/law/src/solve.rs ;;
-    watchdog) echo rt/src/watchdog.rs ;;
+    watchdog) echo rt/os/src/watchdog.rs ;;
     cycle) echo controller/cycle/src/decide.rs controller/cycle/src/latch.rs ;;
     arc-sat) echo controller/law/src/arc_sat.rs controller/law/src/shaping.rs ;;
     *) return 1 ;;
@@ -89,9 +89,9 @@ for g in "${groups[@]}"; do
     args=()
     for f in $(files_of "$g"); do args+=(-f "$f"); done
     if [ "$g" = watchdog ]; then
-        # The watchdog is a pure state machine in turret-rt: its own unit tests are the fast selection (rt's
+        # The watchdog is a pure state machine in turret-os: its own unit tests are the fast selection (rt's
         # other tests take the shared RT lock and iceoryx2 services).
-        selection=(--test-package turret-rt)
+        selection=(--test-package turret-os)
         test_args=(--lib watchdog::)
     elif [ "$g" = cycle ]; then
         # The one cycle core (turret-cycle, shared by the controller, replay and `turret sim`) and the plant's

@@ -106,7 +106,7 @@ impl Shell {
             mlockall: rt.mlockall,
             cpu_dma_latency: rt.cpu_dma_latency,
         });
-        let s = guard.settings.clone();
+        let s = crate::setup::record(&guard.settings);
         for f in &s.failures {
             eprintln!("{}: {f}", self.id.name);
         }
@@ -154,7 +154,7 @@ impl Shell {
                 None
             }
         };
-        let dir = ipc_types::peer::ServicePublisher::new(ports.sub_service.clone(), &ports.node);
+        let dir = PublisherDirectory(ipc_types::peer::ServicePublisher::new(ports.sub_service.clone(), &ports.node));
         Ok(Some(PeerWatch::spawn_with_life(thread_name, dir, life).context("cannot start the peer watcher")?))
     }
 
@@ -258,6 +258,24 @@ impl Shell {
 /// The exit reason of a run stopped by SIGINT/SIGTERM, None otherwise.
 pub fn signal_exit() -> Option<String> {
     signal::stop_signal().map(|sig| format!("signal {}", signal::signal_name(sig)))
+}
+
+/// The peer watcher's directory ([`crate::peer::PeerDirectory`]) over iceoryx2: the process publishing on the
+/// watched service, and its node's liveness by iceoryx2's own check.
+#[derive(Debug)]
+pub struct PublisherDirectory<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static>(
+    pub ipc_types::peer::ServicePublisher<T>,
+);
+
+impl<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static> crate::peer::PeerDirectory
+    for PublisherDirectory<T>
+{
+    fn publisher(&mut self) -> Option<crate::peer::PeerProcess> {
+        self.0.publisher().map(|(node, pid)| crate::peer::PeerProcess { node, pid })
+    }
+    fn node_alive(&mut self, node: u128) -> Option<bool> {
+        self.0.node_alive(node)
+    }
 }
 
 /// A process's iceoryx2 ports: one publisher (the one allowed on its service) and one subscriber of the peer's.

@@ -36,7 +36,12 @@ pub fn run(sides: &[Side], period_ns: u64, k0: u64, cycles: u64) -> anyhow::Resu
                 skips += rel.skipped;
                 hist.saturating_record(rel.wake_latency_ns().max(1));
             }
-            BareResult { side, wake_latency: hist, overrun_skips: skips, settings: guard.settings.clone() }
+            BareResult {
+                side,
+                wake_latency: hist,
+                overrun_skips: skips,
+                settings: turret_rt::setup::record(&guard.settings),
+            }
         })?;
         handles.push(h);
     }

@@ -340,7 +340,7 @@ pub fn spawn_witness(
             n += 1;
         }
         samples.truncate(n);
-        WitnessRun { spec, samples, full, settings: guard.settings.clone() }
+        WitnessRun { spec, samples, full, settings: turret_rt::setup::record(&guard.settings) }
     })
 }
 
@@ -367,7 +367,7 @@ pub fn spawn_monitor(
     let root = ipc_root_dir.to_string();
     let h = std::thread::Builder::new().name("command-monitor".into()).spawn(move || {
         let guard = apply(&rt_request(&spec));
-        let empty = MonitorRun { seen: Vec::new(), full: false, settings: guard.settings.clone() };
+        let empty = MonitorRun { seen: Vec::new(), full: false, settings: turret_rt::setup::record(&guard.settings) };
         let sub = match create_node_in("loop_bench_monitor", &root).and_then(|node| {
             let service = open_service::<CommandSample>(&node, &name, period_ns)?;
             let sub = create_subscriber(&service, &name)?;
@@ -404,7 +404,7 @@ pub fn spawn_monitor(
             }
         }
         seen.truncate(n);
-        MonitorRun { seen, full, settings: guard.settings.clone() }
+        MonitorRun { seen, full, settings: turret_rt::setup::record(&guard.settings) }
     })?;
     match ready_rx.recv() {
         Ok(Ok(())) => Ok(h),

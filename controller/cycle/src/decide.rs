@@ -11,7 +11,7 @@ use ipc_types::{CommandSample, StateSample, command_flags, state_flags};
 use nix::errno::Errno;
 use turret_config::CycleFaults;
 use turret_law::{Command, LawError, flags};
-use turret_rt::watchdog::{self, Cause, Transition, Watchdog};
+use turret_os::watchdog::{self, Cause, Transition, Watchdog};
 use turret_telemetry::TraceRow;
 use turret_telemetry::inputs::{CycleRecord, input, verdict};
 

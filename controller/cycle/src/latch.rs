@@ -4,7 +4,7 @@
 //! lock-step) and `turret sim` both latch through [`Latch`], so they cannot disagree on it.
 
 use turret_config::SafeCommand;
-use turret_rt::watchdog::{Transition, Watchdog};
+use turret_os::watchdog::{Transition, Watchdog};
 
 /// The voltages a plant holds and the watchdog over the commands that reach it.
 #[derive(Debug, Clone)]

@@ -5,7 +5,7 @@
 
 use crate::decide::Clocked;
 use turret_config::{CommandTiming, RtConfig};
-use turret_rt::ticker::{Release, Ticker};
+use turret_os::ticker::{Release, Ticker};
 
 /// Where the controller's cycle sits on the plant's grid (docs/design.md section 4): next-period timing wakes at
 /// t_k + `rt.phase_ns` and polls once, its command due at t_(k+1); same-period timing wakes

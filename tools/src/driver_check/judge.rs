@@ -123,7 +123,7 @@ const SHOW: usize = 3;
 
 /// Ticks in (after, upto) that a driver may leave out of its watchdog count: those it skipped (a gap in seq)
 /// or woke half a period late for, each with the tick after it (plant-emu counts silence only over ticks it
-/// ran on time, after an on-time one: rt/src/watchdog.rs).
+/// ran on time, after an on-time one: rt/os/src/watchdog.rs).
 fn excused_ticks(session: &[&SeenState], after: u64, upto: u64, period_ns: u64) -> u64 {
     let mut excused = 0;
     let mut prev: Option<u64> = None;

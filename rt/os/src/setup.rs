@@ -12,7 +12,6 @@ use thread_priority::{
     RealtimeThreadSchedulePolicy, ThreadPriority, ThreadSchedulePolicy, set_thread_priority_and_policy,
     thread_native_id, thread_schedule_policy_param,
 };
-use turret_telemetry::RtSettings;
 
 /// What a shell asks for.
 #[derive(Debug, Clone, PartialEq)]
@@ -27,11 +26,33 @@ pub struct RtRequest {
     pub cpu_dma_latency: bool,
 }
 
+/// The RT settings in force after [`apply`] (what is in force, not what was asked), the values the shell
+/// records in the status file's `rt`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Applied {
+    /// `SCHED_FIFO`, `SCHED_RR` or `SCHED_OTHER`.
+    pub policy: String,
+    /// SCHED_FIFO priority in force (0 under SCHED_OTHER).
+    pub priority: u8,
+    /// The CPU the thread is pinned to, None if not pinned.
+    pub cpu: Option<usize>,
+    /// Whether all pages are locked.
+    pub mlockall: bool,
+    /// Whether /dev/cpu_dma_latency is held at 0.
+    pub cpu_dma_latency: bool,
+    /// Each setting that could not be applied, and why, one line each.
+    pub failures: Vec<String>,
+    /// The kernel's preemption model ([`crate::kernel::preemption`]).
+    pub preempt_model: String,
+    /// Where the model was read.
+    pub preempt_source: String,
+}
+
 /// Settings in force; keeps /dev/cpu_dma_latency open (the kernel drops the request when it is closed).
 #[derive(Debug)]
 pub struct RtGuard {
     /// What was applied and, one line each, what failed and why.
-    pub settings: RtSettings,
+    pub settings: Applied,
     _cpu_dma_latency: Option<File>,
 }
 
@@ -149,7 +170,7 @@ pub fn apply(req: &RtRequest) -> RtGuard {
 
     let preempt = crate::kernel::preemption();
     RtGuard {
-        settings: RtSettings {
+        settings: Applied {
             policy,
             priority,
             cpu,
@@ -161,11 +182,6 @@ pub fn apply(req: &RtRequest) -> RtGuard {
         },
         _cpu_dma_latency: dma,
     }
-}
-
-/// Settings of a process that asked for no RT set-up (lock-step).
-pub fn none() -> RtSettings {
-    RtSettings { policy: "SCHED_OTHER".to_string(), ..Default::default() }
 }
 
 #[cfg(test)]

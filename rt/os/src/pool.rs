@@ -261,19 +261,6 @@ impl Drop for RtScope {
     }
 }
 
-/// The pool's figures as status counters (`rt_system_allocs` is the one that must stay 0).
-pub fn status_counters() -> [(turret_telemetry::Counter, u64); 5] {
-    use turret_telemetry::Counter;
-    let s = stats();
-    [
-        (Counter::RtPoolBytes, s.size_bytes as u64),
-        (Counter::RtPoolPeakBytes, s.peak_bytes as u64),
-        (Counter::RtPoolAllocs, s.pool_allocs),
-        (Counter::RtSystemAllocs, s.rt_system_allocs),
-        (Counter::RtSystemFrees, s.rt_system_frees),
-    ]
-}
-
 /// A fault line when an RT thread had to fall back to the system allocator.
 pub fn fault() -> Option<String> {
     let s = stats();

@@ -49,17 +49,6 @@ pub trait PeerDirectory: Send + 'static {
     fn node_alive(&mut self, node: u128) -> Option<bool>;
 }
 
-impl<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static> PeerDirectory
-    for ipc_types::peer::ServicePublisher<T>
-{
-    fn publisher(&mut self) -> Option<PeerProcess> {
-        ipc_types::peer::ServicePublisher::publisher(self).map(|(node, pid)| PeerProcess { node, pid })
-    }
-    fn node_alive(&mut self, node: u128) -> Option<bool> {
-        ipc_types::peer::ServicePublisher::node_alive(self, node)
-    }
-}
-
 // States of `Shared::state`; 0 (the default) = no peer acquired yet.
 const ALIVE: u8 = 1;
 const DEAD: u8 = 2;
