@@ -61,41 +61,96 @@ pub mod input {
     pub const PEER_DEAD: u8 = 0x80;
 }
 
-/// What the cycle did with it.
-pub mod verdict {
+/// What the cycle did with its state: the one verdict type of the controller's cycle, `turret replay` and
+/// `turret sim`. [`Verdict::code`] is its byte in inputs.bin (docs/input-record.md); [`verdict`] names the codes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Verdict {
     /// The law ran on the state and its command was published.
-    pub const LAW_OK: u8 = 0;
+    LawOk = 0,
     /// Rejected: the state holds NaN/Inf.
-    pub const NON_FINITE_MEASUREMENT: u8 = 1;
+    NonFiniteMeasurement = 1,
     /// Rejected: an angle out of range.
-    pub const ANGLE_OUT_OF_RANGE: u8 = 2;
+    AngleOutOfRange = 2,
     /// Rejected: a rate out of range.
-    pub const RATE_OUT_OF_RANGE: u8 = 3;
+    RateOutOfRange = 3,
     /// The law's command was not finite: withheld, the safe command published.
-    pub const NON_FINITE_COMMAND: u8 = 4;
+    NonFiniteCommand = 4,
     /// Rejected: a sequence number not newer than the last one.
-    pub const OLD_SEQ: u8 = 5;
+    OldSeq = 5,
     /// Rejected: stamped after the instant the controller polled.
-    pub const FUTURE_STAMP: u8 = 6;
+    FutureStamp = 6,
     /// No new state (a stale cycle).
-    pub const NO_STATE: u8 = 7;
+    NoState = 7,
     /// The plant diverged (a state flagged DIVERGED): the safe command published, the law not run.
-    pub const PLANT_DIVERGED: u8 = 8;
+    PlantDiverged = 8,
+}
+
+impl Verdict {
+    /// Every verdict, in the order of their codes.
+    pub const ALL: [Verdict; 9] = [
+        Verdict::LawOk,
+        Verdict::NonFiniteMeasurement,
+        Verdict::AngleOutOfRange,
+        Verdict::RateOutOfRange,
+        Verdict::NonFiniteCommand,
+        Verdict::OldSeq,
+        Verdict::FutureStamp,
+        Verdict::NoState,
+        Verdict::PlantDiverged,
+    ];
+
+    /// Its byte in inputs.bin.
+    pub const fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The verdict of inputs.bin byte `code`, None for a code no cycle writes.
+    pub fn from_code(code: u8) -> Option<Verdict> {
+        Verdict::ALL.get(usize::from(code)).copied()
+    }
 
     /// The verdict in words, for replay's reports.
-    pub fn name(v: u8) -> &'static str {
-        match v {
-            LAW_OK => "law ok",
-            NON_FINITE_MEASUREMENT => "rejected: NaN/Inf",
-            ANGLE_OUT_OF_RANGE => "rejected: angle out of range",
-            RATE_OUT_OF_RANGE => "rejected: rate out of range",
-            NON_FINITE_COMMAND => "non-finite command withheld",
-            OLD_SEQ => "rejected: old sequence number",
-            FUTURE_STAMP => "rejected: future stamp",
-            NO_STATE => "no state",
-            PLANT_DIVERGED => "plant diverged: safe command",
-            _ => "unknown verdict",
+    pub const fn name(self) -> &'static str {
+        match self {
+            Verdict::LawOk => "law ok",
+            Verdict::NonFiniteMeasurement => "rejected: NaN/Inf",
+            Verdict::AngleOutOfRange => "rejected: angle out of range",
+            Verdict::RateOutOfRange => "rejected: rate out of range",
+            Verdict::NonFiniteCommand => "non-finite command withheld",
+            Verdict::OldSeq => "rejected: old sequence number",
+            Verdict::FutureStamp => "rejected: future stamp",
+            Verdict::NoState => "no state",
+            Verdict::PlantDiverged => "plant diverged: safe command",
         }
+    }
+}
+
+/// The verdicts' codes in inputs.bin ([`Verdict::code`]), as a [`CycleRecord`] holds them.
+pub mod verdict {
+    use super::Verdict;
+    /// [`Verdict::LawOk`].
+    pub const LAW_OK: u8 = Verdict::LawOk.code();
+    /// [`Verdict::NonFiniteMeasurement`].
+    pub const NON_FINITE_MEASUREMENT: u8 = Verdict::NonFiniteMeasurement.code();
+    /// [`Verdict::AngleOutOfRange`].
+    pub const ANGLE_OUT_OF_RANGE: u8 = Verdict::AngleOutOfRange.code();
+    /// [`Verdict::RateOutOfRange`].
+    pub const RATE_OUT_OF_RANGE: u8 = Verdict::RateOutOfRange.code();
+    /// [`Verdict::NonFiniteCommand`].
+    pub const NON_FINITE_COMMAND: u8 = Verdict::NonFiniteCommand.code();
+    /// [`Verdict::OldSeq`].
+    pub const OLD_SEQ: u8 = Verdict::OldSeq.code();
+    /// [`Verdict::FutureStamp`].
+    pub const FUTURE_STAMP: u8 = Verdict::FutureStamp.code();
+    /// [`Verdict::NoState`].
+    pub const NO_STATE: u8 = Verdict::NoState.code();
+    /// [`Verdict::PlantDiverged`].
+    pub const PLANT_DIVERGED: u8 = Verdict::PlantDiverged.code();
+
+    /// Verdict code `v` in words, for replay's reports (`unknown verdict` for a code no cycle writes).
+    pub fn name(v: u8) -> &'static str {
+        Verdict::from_code(v).map_or("unknown verdict", Verdict::name)
     }
 }
 
@@ -107,7 +162,7 @@ pub struct CycleRecord {
     pub cycle: u64,
     /// [`input`] kind.
     pub input: u8,
-    /// [`verdict`] of the cycle.
+    /// The cycle's [`Verdict`], by its code ([`verdict`]; a damaged file may hold another).
     pub verdict: u8,
     /// Trace [`crate::flags`] of the cycle.
     pub flags: u32,

@@ -13,7 +13,7 @@ use turret_config::CycleFaults;
 use turret_law::{Command, LawError, flags};
 use turret_os::watchdog::{self, Cause, Transition, Watchdog};
 use turret_telemetry::TraceRow;
-use turret_telemetry::inputs::{CycleRecord, input, verdict};
+use turret_telemetry::inputs::{CycleRecord, Verdict, input};
 
 /// Why a state was rejected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -143,7 +143,7 @@ pub struct Step {
     pub event: Event,
     pub flags: u32,
     pub input: u8,
-    pub verdict: u8,
+    pub verdict: Verdict,
     pub seq: u64,
     pub measurement: [f64; 11],
     pub schedule_set: u32,
@@ -163,7 +163,7 @@ impl Step {
             event: Event::None,
             flags: 0,
             input: input::NONE,
-            verdict: verdict::NO_STATE,
+            verdict: Verdict::NoState,
             seq: 0,
             measurement: [0.0; 11],
             schedule_set: 0,
@@ -218,16 +218,16 @@ pub fn validate(last_seq: Option<u64>, seq: u64, stamped_after_poll: bool) -> Re
     }
 }
 
-/// The replay record's verdict of a state.
-pub fn verdict_code(v: &Result<Command, Reject>) -> u8 {
+/// The verdict of a state, as the replay record holds it.
+pub fn verdict_of(v: &Result<Command, Reject>) -> Verdict {
     match v {
-        Ok(_) => verdict::LAW_OK,
-        Err(Reject::OldSeq) => verdict::OLD_SEQ,
-        Err(Reject::FutureStamp) => verdict::FUTURE_STAMP,
-        Err(Reject::Law(LawError::NonFiniteMeasurement)) => verdict::NON_FINITE_MEASUREMENT,
-        Err(Reject::Law(LawError::AngleOutOfRange)) => verdict::ANGLE_OUT_OF_RANGE,
-        Err(Reject::Law(LawError::RateOutOfRange)) => verdict::RATE_OUT_OF_RANGE,
-        Err(Reject::Law(LawError::NonFiniteCommand)) => verdict::NON_FINITE_COMMAND,
+        Ok(_) => Verdict::LawOk,
+        Err(Reject::OldSeq) => Verdict::OldSeq,
+        Err(Reject::FutureStamp) => Verdict::FutureStamp,
+        Err(Reject::Law(LawError::NonFiniteMeasurement)) => Verdict::NonFiniteMeasurement,
+        Err(Reject::Law(LawError::AngleOutOfRange)) => Verdict::AngleOutOfRange,
+        Err(Reject::Law(LawError::RateOutOfRange)) => Verdict::RateOutOfRange,
+        Err(Reject::Law(LawError::NonFiniteCommand)) => Verdict::NonFiniteCommand,
     }
 }
 
@@ -377,7 +377,7 @@ impl Core {
         if transition == Transition::Back {
             acc.event = Event::PeerBack;
         }
-        acc.verdict = verdict_code(&verdict);
+        acc.verdict = verdict_of(&verdict);
         if !matches!(verdict, Err(Reject::OldSeq)) {
             self.last_seq = Some(s.seq);
         }
@@ -457,7 +457,7 @@ impl Core {
         acc.input |= input::DIVERGED_STATE;
         acc.seq = s.seq;
         acc.measurement = s.measurement().to_fields();
-        acc.verdict = verdict::PLANT_DIVERGED;
+        acc.verdict = Verdict::PlantDiverged;
         acc.event = Event::PlantDiverged { step: s.step };
         self.last_seq = Some(s.seq);
         counters.plant_divergences += 1;
@@ -548,7 +548,7 @@ impl Core {
         let input = CycleRecord {
             cycle: acc.cycle,
             input: acc.input,
-            verdict: acc.verdict,
+            verdict: acc.verdict.code(),
             flags: row.flags,
             seq: acc.seq,
             change_id: acc.change_id,
@@ -672,9 +672,9 @@ mod tests {
             (Err(Reject::FutureStamp), 6),
         ];
         for (v, code) in table {
-            assert_eq!(verdict_code(&v), code, "{v:?}");
+            assert_eq!(verdict_of(&v).code(), code, "{v:?}");
         }
-        assert_eq!(step(0).verdict, 7, "a cycle without a state is NO_STATE until a state is judged");
+        assert_eq!(step(0).verdict.code(), 7, "a cycle without a state is NO_STATE until a state is judged");
     }
 
     #[test]
@@ -796,7 +796,7 @@ mod tests {
         for (i, (on_time, want_outcome, want_event, safe)) in silent.into_iter().enumerate() {
             let (row, cmd, outcome, acc) = cycle(&mut core, &mut counters, None, on_time, ok);
             assert_eq!((outcome, acc.event, cmd.is_some()), (want_outcome, want_event, safe), "silent cycle {i}");
-            assert_eq!(acc.verdict, 7, "no state judged");
+            assert_eq!(acc.verdict, Verdict::NoState, "no state judged");
             if safe {
                 let c = cmd.unwrap();
                 assert_eq!((c.answers_seq, c.t_state_ns, c.cycle, c.u_v), (41, 0, 1 + i as u64, [0.0, 0.0]));
@@ -916,7 +916,7 @@ mod tests {
             law_flags: f::GAIN_CAPPED,
         };
         assert_eq!(out, want);
-        assert_eq!((acc.verdict, acc.event, core.last_seq()), (0, Event::None, Some(7)));
+        assert_eq!((acc.verdict, acc.event, core.last_seq()), (Verdict::LawOk, Event::None, Some(7)));
         assert_eq!(counters, Counters::default());
     }
 
@@ -997,7 +997,7 @@ mod tests {
         };
         assert_eq!(out, want);
         assert_eq!(acc.event, Event::PlantDiverged { step: 2 });
-        assert_eq!((acc.input, acc.verdict, acc.seq), (input::DIVERGED_STATE, verdict::PLANT_DIVERGED, 2));
+        assert_eq!((acc.input, acc.verdict, acc.seq), (input::DIVERGED_STATE, Verdict::PlantDiverged, 2));
         assert_eq!(acc.measurement, s.measurement().to_fields(), "replay's record names the state");
         assert_eq!(core.last_seq(), Some(2));
         assert_eq!(counters, Counters { plant_divergences: 1, safe_commands: 1, ..counted });
@@ -1201,7 +1201,7 @@ mod tests {
         }
         let mut acc = step(4);
         Core::state_input(&s, false, &mut acc);
-        acc.verdict = 5;
+        acc.verdict = Verdict::OldSeq;
         acc.change_id = 17;
         acc.schedule_set = 2;
         acc.alpha_hat_start = 0.25;
