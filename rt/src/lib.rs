@@ -2,7 +2,8 @@
 //! The process shell of both real-time programs (`controller`, `plant-emu`), over the OS primitives of
 //! [`turret_os`] (re-exported here under their names: [`ticker`], [`setup`], [`pool`], [`ring`], [`life`],
 //! [`peer`], [`watchdog`], [`signal`], [`kernel`], the clock):
-//! - [`process`]: the RT-process skeleton around each binary's own cycle: output directory, RT set-up and the
+//! - [`program`]: the one start-up and shut-down sequence, [`run`] over the [`RtProcess`] each binary is;
+//! - [`process`]: the RT-process skeleton's steps around each binary's own cycle: output directory, RT set-up and the
 //!   `--require-rt` refusal, ports and the dead nodes' clean-up, the peer watcher, the pool, the status file;
 //! - [`writer`]: the one non-RT writer thread: drains the ring, records the interval logs, keeps the fault list,
 //!   hands each record to the process's [`writer::Sink`];
@@ -17,9 +18,11 @@
 pub mod cli;
 pub mod hlog;
 pub mod process;
+pub mod program;
 pub mod trace_out;
 pub mod writer;
 
+pub use program::{RtProcess, run};
 pub use turret_os::{clock_read_errors, clock_read_fault, monotonic_now_ns, try_monotonic_now_ns};
 pub use turret_os::{kernel, life, peer, ring, signal, ticker, watchdog};
 

@@ -1,5 +1,6 @@
 //! The RT-process skeleton both binaries run on (docs/design.md section 4, "Process conventions"): everything
-//! of a run but the process's own cycle. In the order a `run` takes it:
+//! of a run but the process's own cycle. In the order [`crate::run`] takes it (around the process's
+//! [`crate::RtProcess`] methods):
 //! 1. [`Shell::prepare`]: the output directory, the status file's reserved room, the stop handler;
 //! 2. the process's outputs and its writer thread ([`crate::writer::spawn`]), before the RT set-up so the writer
 //!    keeps SCHED_OTHER and every CPU;

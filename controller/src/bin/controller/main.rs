@@ -20,9 +20,13 @@ use std::time::{Duration, Instant};
 use turret_config::live::{Schedule, change_set_line, scheduled_change_sets};
 use turret_config::{Config, PeerLossPolicy};
 use turret_law::SampledController;
+use turret_rt::RtProcess;
 use turret_rt::cli::{CommonArgs, Fail, LawParser, check_cpu, effective_config, fail, refused, run_main};
+use turret_rt::peer::PeerWatch;
 use turret_rt::process::{Identity, Ports, RunEnd, Shell};
+use turret_rt::program::{Ending, Place};
 use turret_rt::signal;
+use turret_rt::writer::Written;
 use turret_rt::{hlog::HlogStorage, monotonic_now_ns};
 use turret_telemetry::inputs::InputsFile;
 use turret_telemetry::{Counter, TraceWriter};
@@ -53,7 +57,7 @@ struct Args {
 static ALLOC: turret_rt::pool::RtAlloc = turret_rt::pool::RtAlloc;
 
 fn main() -> ExitCode {
-    run_main::<Args>(NAME, run)
+    run_main::<Args>(NAME, |args| turret_rt::run(Controller::new(args)?))
 }
 
 fn config_of(args: &Args) -> Result<Config, Fail> {
@@ -72,162 +76,248 @@ fn config_of(args: &Args) -> Result<Config, Fail> {
     Ok(config)
 }
 
-fn run(args: Args) -> Result<u8, Fail> {
-    let config = config_of(&args)?;
-    let lockstep = args.common.lockstep;
-    let law = SampledController::new(&config).map_err(refused)?;
-    let out = &args.common.out;
-    let mut shell = Shell::prepare(ID, out, lockstep)?;
+/// The controller on the shell: its options and configuration, then what it adds to each step of
+/// `turret_rt::run`.
+struct Controller {
+    args: Args,
+    config: Config,
+    /// The law, until the cycle takes it.
+    law: Option<SampledController>,
+    /// The schedule and the `turret set` server, from the outputs to the connection.
+    schedule: Option<Schedule>,
+    policy: Option<authz::Policy>,
+    live_texts: live::LiveTexts,
+    live_pending: Option<live::Pending>,
+    live_server: Option<live::LiveServer>,
+    live_counters: live::LiveCounters,
+    /// From the connection on.
+    cycle: Option<Cycle>,
+    first: Option<StateSample>,
+    /// For the messages after the status file.
+    rows: u64,
+    cycles: u64,
+    lost_records: u64,
+    lost_ring_full: u64,
+    code: u8,
+    diverged: bool,
+}
 
-    // Outputs and the writer thread, spawned before the RT set-up so it keeps SCHED_OTHER and all CPUs.
-    let trace_path = out.join("trace.csv");
-    // run.trace / run.trace_decimate / run.trace_rotate_*: `turret run --no-trace / --decimate N`, segments.
-    let trace = match config.run.trace {
-        true => Some(
-            TraceWriter::create(&trace_path, turret_rt::trace_out::trace_options(&config.run))
-                .with_context(|| format!("cannot create {}", trace_path.display()))?,
-        ),
-        false => None,
-    };
-    let hlogs = HlogStorage::create_rotated(out, &writer::METRICS, turret_rt::trace_out::hlog_rotation(&config.run))
-        .context("cannot create the interval logs")?;
-    let inputs_path = out.join("inputs.bin");
-    let source = if lockstep { "lockstep" } else { "run" };
-    let rotation = turret_rt::trace_out::trace_options(&config.run);
-    let inputs = InputsFile::create(&inputs_path, config.rt.period_ns, source, &config.to_toml_string(), rotation)
-        .with_context(|| format!("cannot create {}", inputs_path.display()))?;
-    // The schedule's change sets, prepared (and their event texts built) before the loop.
-    let schedule = Schedule::of(&config).map_err(refused)?;
-    let schedule_text: Vec<String> =
-        scheduled_change_sets(&config).iter().map(|(_, set)| change_set_line(set)).collect();
-    // Who may change the run (`turret set`): resolved before anything runs, so a missing group is refused.
-    let policy = authz::Policy::of_this_process(&config.rt.operator_group).map_err(refused)?;
-    let live_texts = live::LiveTexts::default();
-    let changes =
-        writer::ChangeTexts { schedule: schedule_text, live: live_texts.clone(), period_s: config.rt.period_s() };
-    let sink = writer::ControllerSink::new(trace, inputs, changes);
-    let mut writer = turret_rt::writer::spawn::<Record, _>("controller-writer", sink, hlogs)
-        .context("cannot start the writer thread")?;
-    // `turret set`'s server, SCHED_OTHER like the writer; it opens its service after the RT set-up.
-    let live_pending = live::spawn(&config, live_texts, policy).map_err(|e| fail(1, e))?;
-
-    if let Err(refusal) = shell.enter_rt(config.rt.controller_cpu, config.rt.controller_priority, &config.rt) {
-        drop(live_pending);
-        return Err(writer.stop_with(refusal));
+impl Controller {
+    fn new(args: Args) -> Result<Controller, Fail> {
+        let config = config_of(&args)?;
+        let law = SampledController::new(&config).map_err(refused)?;
+        Ok(Controller {
+            args,
+            config,
+            law: Some(law),
+            schedule: None,
+            policy: None,
+            live_texts: live::LiveTexts::default(),
+            live_pending: None,
+            live_server: None,
+            live_counters: live::LiveCounters::default(),
+            cycle: None,
+            first: None,
+            rows: 0,
+            cycles: 0,
+            lost_records: 0,
+            lost_ring_full: 0,
+            code: 0,
+            diverged: false,
+        })
     }
 
-    // Ports after the RT set-up, so --require-rt refuses before touching shared memory.
-    let prefix = &config.rt.service_prefix;
-    let ports = Ports::<CommandSample, StateSample>::open(
-        &ID,
-        &config.rt,
-        ipc_types::command_service_name(prefix),
-        ipc_types::state_service_name(prefix),
-    )?;
-    let (publisher, subscriber, state_name) = (&ports.publisher, &ports.subscriber, &ports.sub_name);
+    fn cycle(&mut self) -> &mut Cycle {
+        self.cycle.as_mut().expect("connected")
+    }
+}
 
-    let (live_server, live_link) = live_pending.start().map_err(|e| fail(1, e))?;
-    let mut cycle = Cycle::new(law, config.controller.watchdog_periods)
-        .with_schedule(schedule, config.controller.on_peer_loss)
-        .with_live(live_link);
-    // Our life lock for the plant to watch; the plant's death seen from its process (its life lock, else a pidfd
-    // of the state publisher's), off the RT thread.
-    let mut peer_watch = shell.watch_peer(&ports, "controller-peer", turret_rt::life::Role::Controller, &config.rt)?;
-    if let Some(w) = &peer_watch {
-        cycle = cycle.with_peer(w.flag());
+impl RtProcess for Controller {
+    type Record = Record;
+    type Sink = writer::ControllerSink;
+    type Pub = CommandSample;
+    type Sub = StateSample;
+    type LoopEnd = LoopEnd;
+
+    fn place(&self) -> Place<'_> {
+        let prefix = &self.config.rt.service_prefix;
+        Place {
+            id: ID,
+            lockstep: self.args.common.lockstep,
+            out: &self.args.common.out,
+            cpu: self.config.rt.controller_cpu,
+            priority: self.config.rt.controller_priority,
+            rt: &self.config.rt,
+            pub_name: ipc_types::command_service_name(prefix),
+            sub_name: ipc_types::state_service_name(prefix),
+            role: turret_rt::life::Role::Controller,
+            writer_thread: "controller-writer",
+            peer_thread: "controller-peer",
+        }
     }
 
-    // Wait for the first state (before the run's first cycle), off the hot path.
-    let timeout = Duration::from_secs_f64(args.connect_timeout_s);
-    let first = match wait_for_first_state(subscriber, timeout) {
-        Ok(first) => first,
-        Err(()) => {
-            return Err(writer.stop_with(fail(
+    fn outputs(&mut self) -> Result<(writer::ControllerSink, HlogStorage), Fail> {
+        let (config, out, lockstep) = (&self.config, &self.args.common.out, self.args.common.lockstep);
+        let trace_path = out.join("trace.csv");
+        // run.trace / run.trace_decimate / run.trace_rotate_*: `turret run --no-trace / --decimate N`, segments.
+        let trace = match config.run.trace {
+            true => Some(
+                TraceWriter::create(&trace_path, turret_rt::trace_out::trace_options(&config.run))
+                    .with_context(|| format!("cannot create {}", trace_path.display()))?,
+            ),
+            false => None,
+        };
+        let hlogs =
+            HlogStorage::create_rotated(out, &writer::METRICS, turret_rt::trace_out::hlog_rotation(&config.run))
+                .context("cannot create the interval logs")?;
+        let inputs_path = out.join("inputs.bin");
+        let source = if lockstep { "lockstep" } else { "run" };
+        let rotation = turret_rt::trace_out::trace_options(&config.run);
+        let inputs = InputsFile::create(&inputs_path, config.rt.period_ns, source, &config.to_toml_string(), rotation)
+            .with_context(|| format!("cannot create {}", inputs_path.display()))?;
+        // The schedule's change sets, prepared (and their event texts built) before the loop.
+        self.schedule = Some(Schedule::of(config).map_err(refused)?);
+        let schedule_text: Vec<String> =
+            scheduled_change_sets(config).iter().map(|(_, set)| change_set_line(set)).collect();
+        // Who may change the run (`turret set`): resolved before anything runs, so a missing group is refused.
+        self.policy = Some(authz::Policy::of_this_process(&config.rt.operator_group).map_err(refused)?);
+        let changes = writer::ChangeTexts {
+            schedule: schedule_text,
+            live: self.live_texts.clone(),
+            period_s: config.rt.period_s(),
+        };
+        Ok((writer::ControllerSink::new(trace, inputs, changes), hlogs))
+    }
+
+    fn spawn_helpers(&mut self) -> Result<(), Fail> {
+        // `turret set`'s server, SCHED_OTHER like the writer; it opens its service after the RT set-up.
+        let policy = self.policy.take().expect("outputs first");
+        self.live_pending = Some(live::spawn(&self.config, self.live_texts.clone(), policy).map_err(|e| fail(1, e))?);
+        Ok(())
+    }
+
+    fn connect(&mut self, ports: &Ports<CommandSample, StateSample>, peer: Option<&PeerWatch>) -> Result<(), Fail> {
+        let pending = self.live_pending.take().expect("helpers first");
+        let (live_server, live_link) = pending.start().map_err(|e| fail(1, e))?;
+        self.live_server = Some(live_server);
+        let law = self.law.take().expect("one connection");
+        let schedule = self.schedule.take().expect("outputs first");
+        let mut cycle = Cycle::new(law, self.config.controller.watchdog_periods)
+            .with_schedule(schedule, self.config.controller.on_peer_loss)
+            .with_live(live_link);
+        // The plant's death seen from its process, off the RT thread.
+        if let Some(w) = peer {
+            cycle = cycle.with_peer(w.flag());
+        }
+        self.cycle = Some(cycle);
+        // Wait for the first state (before the run's first cycle), off the hot path.
+        let timeout = Duration::from_secs_f64(self.args.connect_timeout_s);
+        match wait_for_first_state(&ports.subscriber, timeout) {
+            Ok(first) => {
+                self.first = first;
+                Ok(())
+            }
+            Err(()) => Err(fail(
                 1,
                 format!(
-                    "no state on service `{state_name}` within {} s: is plant-emu running with the same service prefix?",
-                    args.connect_timeout_s
+                    "no state on service `{}` within {} s: is plant-emu running with the same service prefix?",
+                    ports.sub_name, self.args.connect_timeout_s
                 ),
-            )));
+            )),
         }
-    };
-
-    let producer = &mut writer.producer;
-    // The loop allocates from the locked TLSF pool (iceoryx2's per-loan Rc), nothing else.
-    let rt_alloc = shell.enter_pool();
-    let ports_in = PortsIn { publisher, subscriber, state_name };
-    let end = if signal::stop_requested() {
-        LoopEnd::stopped()
-    } else if lockstep {
-        run_lockstep(&mut cycle, &ports_in, producer, &config, first, timeout)
-    } else {
-        run_clocked(&mut cycle, &ports_in, producer, &config, first)
-    };
-    let LoopEnd { mut exit, mut code, mut completed, diverged } = end;
-    drop(rt_alloc);
-    // A change set still waiting is answered as not applied.
-    let live_counters = live_server.stop();
-    if let Some(sig_exit) = turret_rt::process::signal_exit()
-        && !diverged
-    {
-        exit = sig_exit;
-        code = 0;
-        completed = false;
-    }
-    // Tell the plant the run is over (END_OF_RUN: all cycles run, or its divergence answered) or, on any other
-    // stop, leave it the safe command.
-    let final_cmd = cycle.final_command(completed || diverged);
-    if cycle::publish(publisher, final_cmd).is_none() {
-        eprintln!("{NAME}: could not publish the final command on `{}`", ports.pub_name);
     }
 
-    let written = writer.finish()?;
-    // A failed output does not end the run (a full disk must not stop the controller): the status names it
-    // and its rows count as lost.
-    let mut c = cycle.core.counters;
-    c.lost_records += written.out.unwritten;
-    let mut faults = written.out.changes;
-    faults.extend(written.faults);
-    faults.extend(shell.write_error_faults(&written.errors, c.cycles, |e| {
-        let lost = if e.starts_with("trace.csv") {
-            format!(
-                "; {} trace row(s) not written, counted in lost_write_failed (and lost_records)",
-                written.out.unwritten
-            )
+    fn run_loop(
+        &mut self,
+        ports: &Ports<CommandSample, StateSample>,
+        producer: &mut turret_rt::ring::Producer<Record>,
+    ) -> LoopEnd {
+        let ports_in =
+            PortsIn { publisher: &ports.publisher, subscriber: &ports.subscriber, state_name: &ports.sub_name };
+        let timeout = Duration::from_secs_f64(self.args.connect_timeout_s);
+        let (first, lockstep) = (self.first.take(), self.args.common.lockstep);
+        let Some(cycle) = self.cycle.as_mut() else { return LoopEnd::stopped() };
+        if signal::stop_requested() {
+            LoopEnd::stopped()
+        } else if lockstep {
+            run_lockstep(cycle, &ports_in, producer, &self.config, first, timeout)
         } else {
-            String::new()
+            run_clocked(cycle, &ports_in, producer, &self.config, first)
+        }
+    }
+
+    fn after_loop(&mut self, ports: &Ports<CommandSample, StateSample>, end: &mut LoopEnd) {
+        // A change set still waiting is answered as not applied.
+        if let Some(s) = self.live_server.take() {
+            self.live_counters = s.stop();
+        }
+        if let Some(sig_exit) = turret_rt::process::signal_exit()
+            && !end.diverged
+        {
+            end.exit = sig_exit;
+            end.code = 0;
+            end.completed = false;
+        }
+        // Tell the plant the run is over (END_OF_RUN: all cycles run, or its divergence answered) or, on any
+        // other stop, leave it the safe command.
+        let final_cmd = self.cycle().final_command(end.completed || end.diverged);
+        if cycle::publish(&ports.publisher, final_cmd).is_none() {
+            eprintln!("{NAME}: could not publish the final command on `{}`", ports.pub_name);
+        }
+    }
+
+    fn ending(&mut self, shell: &Shell, end: LoopEnd, written: Written<writer::WriterOutput>) -> Ending {
+        let cycle = self.cycle.as_ref().expect("connected");
+        // A failed output does not end the run (a full disk must not stop the controller): the status names it
+        // and its rows count as lost.
+        let mut c = cycle.core.counters;
+        c.lost_records += written.out.unwritten;
+        let mut faults = written.out.changes;
+        faults.extend(written.faults);
+        let unwritten = written.out.unwritten;
+        faults.extend(shell.write_error_faults(&written.errors, c.cycles, |e| {
+            let lost = if e.starts_with("trace.csv") {
+                format!("; {unwritten} trace row(s) not written, counted in lost_write_failed (and lost_records)")
+            } else {
+                String::new()
+            };
+            format!("{e}{lost}")
+        }));
+        let run_end = RunEnd {
+            cycles: c.cycles,
+            t_s: c.cycles as f64 * self.config.rt.period_s(),
+            process_faults_t_s: 0.0,
+            exit: end.exit.clone(),
         };
-        format!("{e}{lost}")
-    }));
-    let end = RunEnd {
-        cycles: c.cycles,
-        t_s: c.cycles as f64 * config.rt.period_s(),
-        process_faults_t_s: 0.0,
-        exit: exit.clone(),
-    };
-    let counters = status_counters(&cycle, &c, written.out.unwritten, &live_counters);
-    shell.write_status(end, faults, counters, written.fault_counters, peer_watch.as_mut())?;
-    if written.out.rows != c.cycles.saturating_sub(cycle.core.counters.lost_records) {
-        eprintln!(
-            "{NAME}: trace has {} rows for {} cycles ({} lost records)",
-            written.out.rows, c.cycles, c.lost_records
-        );
+        let counters = status_counters(cycle, &c, unwritten, &self.live_counters).to_vec();
+        (self.rows, self.cycles, self.lost_records) = (written.out.rows, c.cycles, c.lost_records);
+        self.lost_ring_full = cycle.core.counters.lost_records;
+        (self.code, self.diverged) = (end.code, end.diverged);
+        Ending { end: run_end, faults, counters, code: end.code }
     }
-    if code == 3 {
-        eprintln!("{NAME}: plant lost (no fresh state for {} periods); exiting", config.controller.watchdog_periods);
+
+    fn after_status(&self) {
+        if self.rows != self.cycles.saturating_sub(self.lost_ring_full) {
+            eprintln!(
+                "{NAME}: trace has {} rows for {} cycles ({} lost records)",
+                self.rows, self.cycles, self.lost_records
+            );
+        }
+        if self.code == 3 {
+            eprintln!(
+                "{NAME}: plant lost (no fresh state for {} periods); exiting",
+                self.config.controller.watchdog_periods
+            );
+        }
+        if self.diverged {
+            eprintln!(
+                "{NAME}: the plant diverged (its last finite state flagged DIVERGED at cycle {}); safe command \
+                 published, END_OF_RUN sent; exiting with code {}",
+                self.cycles.saturating_sub(1),
+                turret_telemetry::DIVERGED_EXIT_CODE
+            );
+        }
     }
-    if diverged {
-        eprintln!(
-            "{NAME}: the plant diverged (its last finite state flagged DIVERGED at cycle {}); safe command published, \
-             END_OF_RUN sent; exiting with code {}",
-            c.cycles.saturating_sub(1),
-            turret_telemetry::DIVERGED_EXIT_CODE
-        );
-    }
-    drop(peer_watch);
-    drop(ports);
-    shell.release_life();
-    Ok(code)
 }
 
 /// The ports the loop uses, and the state service's name for its messages.

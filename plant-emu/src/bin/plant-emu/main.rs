@@ -19,13 +19,16 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 use turret_config::Config;
 use turret_physics::Plant;
+use turret_rt::RtProcess;
 use turret_rt::cli::{CommonArgs, Fail, check_cpu, effective_config, fail, refused, run_main};
 use turret_rt::hlog::HlogStorage;
 use turret_rt::monotonic_now_ns;
+use turret_rt::peer::PeerWatch;
 use turret_rt::process::{Identity, Ports, RunEnd, Shell};
+use turret_rt::program::{Ending, Place};
 use turret_rt::signal;
 use turret_rt::ticker::Ticker;
-use turret_rt::writer::{Errors, Sink};
+use turret_rt::writer::{Errors, Sink, Written};
 use turret_telemetry::{Counter, FaultEvent, FaultKind};
 
 const NAME: &str = "plant-emu";
@@ -53,7 +56,10 @@ struct Args {
 static ALLOC: turret_rt::pool::RtAlloc = turret_rt::pool::RtAlloc;
 
 fn main() -> ExitCode {
-    run_main::<Args>(NAME, run)
+    run_main::<Args>(NAME, |args| {
+        let (config, max_duration_s) = config_of(&args)?;
+        turret_rt::run(PlantEmu { args, config, max_duration_s, pl: None })
+    })
 }
 
 fn config_of(args: &Args) -> Result<(Config, f64), Fail> {
@@ -122,142 +128,176 @@ impl Sink<PlantRecord> for PlantSink {
     fn finish(self, _: &mut Errors) {}
 }
 
-fn run(args: Args) -> Result<u8, Fail> {
-    let (config, max_duration_s) = config_of(&args)?;
-    let lockstep = args.common.lockstep;
-    let out = &args.common.out;
-    let mut shell = Shell::prepare(ID, out, lockstep)?;
+/// The plant on the shell: its options and configuration, then what it adds to each step of `turret_rt::run`.
+struct PlantEmu {
+    args: Args,
+    config: Config,
+    max_duration_s: f64,
+    /// From the connection on.
+    pl: Option<PlantLoop>,
+}
 
-    let hlogs = HlogStorage::create_rotated(out, &METRICS, turret_rt::trace_out::hlog_rotation(&config.run))
+/// How the plant's loop ended: the exit reason and code.
+struct PlantEnd {
+    exit: String,
+    code: u8,
+}
+
+impl RtProcess for PlantEmu {
+    type Record = PlantRecord;
+    type Sink = PlantSink;
+    type Pub = StateSample;
+    type Sub = CommandSample;
+    type LoopEnd = PlantEnd;
+
+    fn place(&self) -> Place<'_> {
+        let prefix = &self.config.rt.service_prefix;
+        Place {
+            id: ID,
+            lockstep: self.args.common.lockstep,
+            out: &self.args.common.out,
+            cpu: self.config.rt.plant_cpu,
+            priority: self.config.rt.plant_priority,
+            rt: &self.config.rt,
+            pub_name: ipc_types::state_service_name(prefix),
+            sub_name: ipc_types::command_service_name(prefix),
+            role: turret_rt::life::Role::Plant,
+            writer_thread: "plant-writer",
+            peer_thread: "plant-peer",
+        }
+    }
+
+    fn outputs(&mut self) -> Result<(PlantSink, HlogStorage), Fail> {
+        let hlogs = HlogStorage::create_rotated(
+            &self.args.common.out,
+            &METRICS,
+            turret_rt::trace_out::hlog_rotation(&self.config.run),
+        )
         .context("cannot create the interval logs")?;
-    let mut writer = turret_rt::writer::spawn::<PlantRecord, _>("plant-writer", PlantSink, hlogs)
-        .context("cannot start the writer thread")?;
-
-    if let Err(refusal) = shell.enter_rt(config.rt.plant_cpu, config.rt.plant_priority, &config.rt) {
-        return Err(writer.stop_with(refusal));
+        Ok((PlantSink, hlogs))
     }
 
-    // Ports after the RT set-up, so --require-rt refuses before touching shared memory.
-    let prefix = &config.rt.service_prefix;
-    let ports = Ports::<StateSample, CommandSample>::open(
-        &ID,
-        &config.rt,
-        ipc_types::state_service_name(prefix),
-        ipc_types::command_service_name(prefix),
-    )?;
-    let (publisher, subscriber) = (&ports.publisher, &ports.subscriber);
-
-    let mut pl = PlantLoop::new(Plant::new(&config), &config);
-    // Our life lock for the controller to watch; the controller's death seen from its process (its life lock,
-    // else a pidfd of the command publisher's), off the RT thread.
-    let mut peer_watch = shell.watch_peer(&ports, "plant-peer", turret_rt::life::Role::Plant, &config.rt)?;
-    if let Some(w) = &peer_watch {
-        pl = pl.with_peer(w.flag());
+    fn connect(&mut self, _: &Ports<StateSample, CommandSample>, peer: Option<&PeerWatch>) -> Result<(), Fail> {
+        let mut pl = PlantLoop::new(Plant::new(&self.config), &self.config);
+        // The controller's death seen from its process, off the RT thread.
+        if let Some(w) = peer {
+            pl = pl.with_peer(w.flag());
+        }
+        self.pl = Some(pl);
+        Ok(())
     }
-    let started = Instant::now();
-    let max = Duration::from_secs_f64(max_duration_s);
-    let mut exit = "completed".to_string();
-    let mut code = 0u8;
-    let producer = &mut writer.producer;
 
-    // The loop allocates from the locked TLSF pool (iceoryx2's per-loan Rc), nothing else.
-    let rt_alloc = shell.enter_pool();
-    if lockstep {
-        let mut last_publish = Instant::now();
-        pl.publish_lockstep(publisher);
-        loop {
-            if signal::stop_requested() {
-                break;
-            }
-            if started.elapsed() > max {
-                exit = "max duration".into();
-                break;
-            }
-            match pl.lockstep_poll(subscriber, producer) {
-                plant_loop::Step::EndOfRun | plant_loop::Step::Diverged => break,
-                plant_loop::Step::Advanced | plant_loop::Step::Diverging => {
-                    pl.publish_lockstep(publisher);
-                    last_publish = Instant::now();
+    fn run_loop(
+        &mut self,
+        ports: &Ports<StateSample, CommandSample>,
+        producer: &mut turret_rt::ring::Producer<PlantRecord>,
+    ) -> PlantEnd {
+        let (publisher, subscriber) = (&ports.publisher, &ports.subscriber);
+        let started = Instant::now();
+        let max = Duration::from_secs_f64(self.max_duration_s);
+        let mut end = PlantEnd { exit: "completed".to_string(), code: 0 };
+        let Some(pl) = self.pl.as_mut() else { return end };
+        if self.args.common.lockstep {
+            let mut last_publish = Instant::now();
+            pl.publish_lockstep(publisher);
+            loop {
+                if signal::stop_requested() {
+                    break;
                 }
-                plant_loop::Step::Waiting => {
-                    // Republish now and then so a controller that joined late gets the current state; in the
-                    // safe stop each republish without an answer counts against its wait.
-                    if last_publish.elapsed() > Duration::from_millis(10) {
-                        if pl.divergence().is_some()
-                            && pl.lockstep_diverged_republished(producer) == plant_loop::Step::Diverged
-                        {
-                            break;
-                        }
+                if started.elapsed() > max {
+                    end.exit = "max duration".into();
+                    break;
+                }
+                match pl.lockstep_poll(subscriber, producer) {
+                    plant_loop::Step::EndOfRun | plant_loop::Step::Diverged => break,
+                    plant_loop::Step::Advanced | plant_loop::Step::Diverging => {
                         pl.publish_lockstep(publisher);
                         last_publish = Instant::now();
                     }
-                    std::thread::sleep(Duration::from_micros(20));
+                    plant_loop::Step::Waiting => {
+                        // Republish now and then so a controller that joined late gets the current state; in the
+                        // safe stop each republish without an answer counts against its wait.
+                        if last_publish.elapsed() > Duration::from_millis(10) {
+                            if pl.divergence().is_some()
+                                && pl.lockstep_diverged_republished(producer) == plant_loop::Step::Diverged
+                            {
+                                break;
+                            }
+                            pl.publish_lockstep(publisher);
+                            last_publish = Instant::now();
+                        }
+                        std::thread::sleep(Duration::from_micros(20));
+                    }
+                }
+            }
+        } else {
+            let mut ticker = Ticker::starting_after(monotonic_now_ns(), self.config.rt.period_ns, 0);
+            loop {
+                if started.elapsed() > max {
+                    end.exit = "max duration".into();
+                    break;
+                }
+                let Some(rel) = ticker.wait(signal::stop_requested) else { break };
+                if matches!(
+                    pl.tick(publisher, subscriber, producer, rel),
+                    plant_loop::Step::EndOfRun | plant_loop::Step::Diverged
+                ) {
+                    break;
                 }
             }
         }
-    } else {
-        let mut ticker = Ticker::starting_after(monotonic_now_ns(), config.rt.period_ns, 0);
-        loop {
-            if started.elapsed() > max {
-                exit = "max duration".into();
-                break;
-            }
-            let Some(rel) = ticker.wait(signal::stop_requested) else { break };
-            if matches!(
-                pl.tick(publisher, subscriber, producer, rel),
-                plant_loop::Step::EndOfRun | plant_loop::Step::Diverged
-            ) {
-                break;
-            }
-        }
-    }
-    drop(rt_alloc);
-    if let Some(sig_exit) = turret_rt::process::signal_exit() {
-        exit = sig_exit;
-        code = 0;
-    }
-    // A divergence is the run's end whatever ended its wait (the answer, the window, a signal, the limit).
-    if let Some(d) = pl.divergence() {
-        exit = turret_telemetry::ExitReason::PlantDiverged.to_string();
-        code = turret_telemetry::DIVERGED_EXIT_CODE;
-        eprintln!(
-            "{NAME}: the integration diverged after step {} (t = {} s): {} ({}) not finite; the last finite state \
-             was published flagged DIVERGED with the safe command applied, {}; exiting with code {code}",
-            d.step,
-            pl.plant().time_s(),
-            d.quantity.name(),
-            d.quantity.meaning(),
-            if d.answered { "the controller answered END_OF_RUN" } else { "the controller did not answer" }
-        );
+        end
     }
 
-    let written = writer.finish()?;
-    let c: Counters = pl.counters;
-    let (steps, t_s) = (pl.plant().steps(), pl.plant().time_s());
-    let mut faults = written.faults;
-    // A failed output does not end the run (a full disk must not stop the plant): the status names it.
-    faults.extend(shell.write_error_faults(&written.errors, steps, str::to_string));
-    let end = RunEnd { cycles: steps, t_s, process_faults_t_s: t_s, exit };
-    let counters = [
-        (Counter::DeadlineMisses, c.deadline_misses),
-        (Counter::SafeCommands, c.safe_commands),
-        (Counter::RejectedCommands, c.rejected_commands),
-        (Counter::LostRecords, c.lost_records),
-        // The plant writes no per-record output: every lost record is one its ring could not take.
-        (Counter::LostRingFull, c.lost_records),
-        (Counter::LostWriteFailed, 0),
-        (Counter::OverrunSkips, c.overrun_skips),
-        (Counter::PeerLosses, c.peer_losses),
-        (Counter::PeerDeaths, c.peer_deaths),
-        (Counter::LongestSilencePeriods, u64::from(pl.longest_silence())),
-        (Counter::PublishFailures, c.publish_failures),
-        (Counter::ReceiveErrors, c.receive_errors),
-        (Counter::ClockFaults, c.clock_faults),
-        (Counter::Divergences, u64::from(pl.divergence().is_some())),
-    ];
-    shell.write_status(end, faults, counters, written.fault_counters, peer_watch.as_mut())?;
-    drop(peer_watch);
-    drop(ports);
-    shell.release_life();
-    Ok(code)
+    fn after_loop(&mut self, _: &Ports<StateSample, CommandSample>, end: &mut PlantEnd) {
+        if let Some(sig_exit) = turret_rt::process::signal_exit() {
+            end.exit = sig_exit;
+            end.code = 0;
+        }
+        // A divergence is the run's end whatever ended its wait (the answer, the window, a signal, the limit).
+        if let Some(pl) = &self.pl
+            && let Some(d) = pl.divergence()
+        {
+            end.exit = turret_telemetry::ExitReason::PlantDiverged.to_string();
+            end.code = turret_telemetry::DIVERGED_EXIT_CODE;
+            eprintln!(
+                "{NAME}: the integration diverged after step {} (t = {} s): {} ({}) not finite; the last finite \
+                 state was published flagged DIVERGED with the safe command applied, {}; exiting with code {}",
+                d.step,
+                pl.plant().time_s(),
+                d.quantity.name(),
+                d.quantity.meaning(),
+                if d.answered { "the controller answered END_OF_RUN" } else { "the controller did not answer" },
+                end.code
+            );
+        }
+    }
+
+    fn ending(&mut self, shell: &Shell, end: PlantEnd, written: Written<()>) -> Ending {
+        let pl = self.pl.as_ref().expect("connected");
+        let c: Counters = pl.counters;
+        let (steps, t_s) = (pl.plant().steps(), pl.plant().time_s());
+        let mut faults = written.faults;
+        // A failed output does not end the run (a full disk must not stop the plant): the status names it.
+        faults.extend(shell.write_error_faults(&written.errors, steps, str::to_string));
+        let run_end = RunEnd { cycles: steps, t_s, process_faults_t_s: t_s, exit: end.exit };
+        let counters = vec![
+            (Counter::DeadlineMisses, c.deadline_misses),
+            (Counter::SafeCommands, c.safe_commands),
+            (Counter::RejectedCommands, c.rejected_commands),
+            (Counter::LostRecords, c.lost_records),
+            // The plant writes no per-record output: every lost record is one its ring could not take.
+            (Counter::LostRingFull, c.lost_records),
+            (Counter::LostWriteFailed, 0),
+            (Counter::OverrunSkips, c.overrun_skips),
+            (Counter::PeerLosses, c.peer_losses),
+            (Counter::PeerDeaths, c.peer_deaths),
+            (Counter::LongestSilencePeriods, u64::from(pl.longest_silence())),
+            (Counter::PublishFailures, c.publish_failures),
+            (Counter::ReceiveErrors, c.receive_errors),
+            (Counter::ClockFaults, c.clock_faults),
+            (Counter::Divergences, u64::from(pl.divergence().is_some())),
+        ];
+        Ending { end: run_end, faults, counters, code: end.code }
+    }
 }
