@@ -261,18 +261,6 @@ impl Drop for RtScope {
     }
 }
 
-/// The pool's figures as status counters (`rt_system_allocs` is the one that must stay 0).
-pub fn status_counters() -> [(&'static str, u64); 5] {
-    let s = stats();
-    [
-        ("rt_pool_bytes", s.size_bytes as u64),
-        ("rt_pool_peak_bytes", s.peak_bytes as u64),
-        ("rt_pool_allocs", s.pool_allocs),
-        ("rt_system_allocs", s.rt_system_allocs),
-        ("rt_system_frees", s.rt_system_frees),
-    ]
-}
-
 /// A fault line when an RT thread had to fall back to the system allocator.
 pub fn fault() -> Option<String> {
     let s = stats();
