@@ -1,4 +1,4 @@
-// An independent Foxglove WebSocket client for tests/foxglove.rs: the protocol's reference client
+// An independent Foxglove WebSocket client for tests/rt/foxglove.rs: the protocol's reference client
 // (npm @foxglove/ws-protocol, FoxgloveClient) over npm ws, under Node. Prints one JSON line per event.
 //
 //   node client.mjs subscribe URL SECONDS     every channel; ends at the final /status (state not "running")

@@ -3,7 +3,7 @@
 
 Reads every interval of an HdrHistogram interval log (V2 + DEFLATE, base64), sums them, and prints one JSON
 object: intervals, count, min, max, the percentiles turret reports, and the recorded buckets as
-[highest equivalent value, count] pairs. The Rust test tests/report_hlog_python.rs compares this with what
+[highest equivalent value, count] pairs. The Rust test tests/report/hlog_python.rs compares this with what
 `turret report` and the hdrhistogram crate computed.
 
 Percentiles follow this package's convention (target count = round(p * N)); the Rust crate uses ceil(p * N),

@@ -91,7 +91,7 @@ fn plant_crash_case(timing: &str) {
     let cycles_to_safe = first_safe - start + 1;
     eprintln!("plant crash: safe command on stale cycle {cycles_to_safe} (watchdog {W}), outage {len} cycles");
     // The safe command begins at the very cycle the watchdog declares the loss (how many stale cycles that
-    // took depends on the machine and is printed, not bounded; death against silence: faults_peer_death.rs).
+    // took depends on the machine and is printed, not bounded; death against silence: peer_death.rs).
     let status = read_status(&c_args.out, "controller");
     let cycle = rows[first_safe].cycle;
     assert!(

@@ -2,10 +2,7 @@
 //! counts, the verdict, plots, JSON, --compare, a simulator directory, and bad input (exit 1, named
 //! file and line, partial report, no panic).
 
-#[path = "report_fixture.rs"]
-mod fixture;
-
-use fixture::*;
+use crate::fixture::*;
 
 #[test]
 fn synthetic_run_exact_figures() {

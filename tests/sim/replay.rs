@@ -1,5 +1,5 @@
 //! `turret replay`: a recorded run recomputed bit for bit from its config and input record; damage and
-//! edits found and named. (Real-time runs are replayed in `tests/replay_rt.rs`.)
+//! edits found and named. (Real-time runs are replayed in `tests/rt/replay.rs`.)
 
 use std::process::Command;
 use std::time::Duration;

@@ -11,6 +11,9 @@ use turret_tests::*;
 
 #[test]
 fn a_campaign_on_a_single_node_slurm_merges_to_the_unsharded_run() {
+    // Not a real-time pair, but a minute of two daemons and a sharded campaign on both cores: with the RT lock
+    // no pair of this binary (newcomer, deploy_systemd) runs beside it and measures it instead of itself.
+    let _rt = rt_lock();
     let tmp = TempDir::new("slurm-e2e");
     let script = workspace_root().join("deploy/sweep/slurm-e2e.sh");
     let mut cmd = Command::new("bash");

@@ -1,8 +1,6 @@
-//! Synthetic run directories with known values for the `turret report` tests (included with `#[path]`),
-//! written the way the RT binaries write them: TraceWriter, hdrhistogram interval logs (V2 + DEFLATE, 1 s
-//! intervals, tag = metric), ProcessStatus JSON, config.toml.
-
-#![allow(dead_code)] // each test file uses a part
+//! Synthetic run directories with known values for the `turret report` tests (the other modules of this
+//! binary), written the way the RT binaries write them: TraceWriter, hdrhistogram interval logs (V2 + DEFLATE,
+//! 1 s intervals, tag = metric), ProcessStatus JSON, config.toml.
 
 use hdrhistogram::Histogram;
 use hdrhistogram::serialization::V2DeflateSerializer;

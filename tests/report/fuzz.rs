@@ -5,10 +5,7 @@
 //! problems that each name a file of the run; a problem about the damaged file names it, and for the
 //! line-oriented trace and hlog files also a line.
 
-#[path = "report_fixture.rs"]
-mod fixture;
-
-use fixture::*;
+use crate::fixture::*;
 use proptest::prelude::*;
 
 const FILES: [&str; 5] =

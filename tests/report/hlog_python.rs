@@ -2,10 +2,7 @@
 //! `hdrhistogram` package, tests/python/check_hlog.py) reads a synthetic log and gets the same counts,
 //! buckets and percentiles as `turret report`. Fails (does not skip) when python3 or the package is missing.
 
-#[path = "report_fixture.rs"]
-mod fixture;
-
-use fixture::*;
+use crate::fixture::*;
 use std::process::Command;
 
 #[test]
