@@ -8,7 +8,7 @@
 #
 #   deploy/sweep/slurm-e2e.sh [--install] [--turret PATH] [--count N] [--shards K] [--duration S] [--keep DIR]
 #
-# Exit 0 pass, 1 fail, 77 skipped (cannot run Slurm here: the one line says why). tests/slurm.rs runs it.
+# Exit 0 pass, 1 fail, 77 skipped (cannot run Slurm here: the one line says why). tests/repo/slurm.rs runs it.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 repo=$(cd "$here/../.." && pwd)

@@ -6,7 +6,7 @@
  * the name, so a peer built with another layout is refused by iceoryx2 itself), with size and alignment of the
  * structs, no user header, and the QoS and attributes of docs/driver-contract.md.
  *
- * Checked against the Rust definition (ipc-types) by tests/driver_layout.rs: every offsetof and sizeof.
+ * Checked against the Rust definition (ipc-types) by tests/drivers/layout.rs: every offsetof and sizeof.
  * All integers little-endian as the machine's; angles rad, rates rad/s, accelerations rad/s^2, voltages V,
  * times *_ns in ns of CLOCK_MONOTONIC, t_s in s. No pointers: the samples live in shared memory.
  */

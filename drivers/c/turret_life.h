@@ -13,7 +13,7 @@
  *
  * Header only, C11 or C++11 with POSIX.1-2008 (-std=gnu11, or -D_POSIX_C_SOURCE=200809L) and glibc's robust
  * process-shared mutexes; link with -pthread. The same protocol as the
- * Rust processes (rt/src/life.rs) and the Python kit; tests/driver_layout.rs compiles this header, compares
+ * Rust processes (rt/src/life.rs) and the Python kit; tests/drivers/layout.rs compiles this header, compares
  * the layout and the path with the Rust ones, and checks that a killed C holder is seen dead by the Rust
  * watcher and an orderly one released.
  */
