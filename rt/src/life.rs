@@ -597,7 +597,7 @@ mod tests {
 
     #[test]
     fn the_layout_is_the_one_docs_driver_contract_gives_drivers() {
-        // The offsets the drivers' mirrors are checked against (tests/driver_layout.rs), as documented.
+        // The offsets the drivers' mirrors are checked against (tests/drivers/layout.rs), as documented.
         assert_eq!(layout::VERSION, 8);
         assert_eq!(layout::MUTEX_BYTES_FIELD, 12);
         assert_eq!(layout::MUTEX_BYTES, 40);
