@@ -255,11 +255,18 @@ impl Proc {
     }
 }
 
+/// A process still running when its test ends (it failed, or left it to the drop) gets SIGTERM first and
+/// SIGKILL only if it has not ended 10 s later: a SIGKILLed `turret run` leaves its pair running, holding the
+/// core reservations it inherited, and the next test of the same binary, which starts at once, would find the
+/// cores reserved by a run nobody waits for.
 impl Drop for Proc {
     fn drop(&mut self) {
         if self.try_status().is_none() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
+            self.signal(Signal::SIGTERM);
+            if self.wait_timeout(Duration::from_secs(10)).is_none() {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+            }
         }
     }
 }
