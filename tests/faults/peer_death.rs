@@ -4,7 +4,7 @@
 //!   survivor applies its safe state after the last period the dead peer served and holds it, and every loss
 //!   was the death (told by the death watcher, never by the silence window of 1000 periods); every death was
 //!   told by the dead process's life lock (the kernel's robust-futex release at the start of the exit,
-//!   rt/src/life.rs), not by the slower pidfd. How many periods the safe state took is printed, not bounded:
+//!   rt/os/src/life.rs), not by the slower pidfd. How many periods the safe state took is printed, not bounded:
 //!   it depends on the machine;
 //! - SIGSTOP of the controller for three silence windows, then SIGCONT: the controller reports no peer loss (it
 //!   was the one stopped, the plant kept publishing), the plant reports one (silence, not death) and recovers.
