@@ -405,6 +405,10 @@ struct LawLine {
     /// The feasible scenarios whose limits also meet the needs with margin, and how many of them it bounded.
     feasible_margin: usize,
     bounded_of_feasible_margin: usize,
+    /// Of those, the ones whose limits are at least twice the margin need (the smaller ratio of the two), and how
+    /// many it bounded.
+    feasible_margin_2x: usize,
+    bounded_of_feasible_margin_2x: usize,
     bounded: usize,
     unbounded: usize,
     diverged: usize,
@@ -550,6 +554,9 @@ struct Tally {
     /// Rows feasible with margin (which implies feasible), and those bounded.
     feasible_margin: usize,
     bounded_of_feasible_margin: usize,
+    /// Of those, the rows whose limits are at least twice the margin need, and those bounded.
+    feasible_margin_2x: usize,
+    bounded_of_feasible_margin_2x: usize,
     alpha_hat_at_bound_feasible: usize,
     alpha_hat_at_bound: usize,
     /// The worst `worst_k` rows in [`worse`] order.
@@ -558,7 +565,8 @@ struct Tally {
 }
 
 impl Tally {
-    fn count(&mut self, id: u64, k: &Kept, alpha_max: f64, worst_k: usize) {
+    /// Counts row `id` (`k`); `margin_ratio`: the smaller of its limits over their margin needs.
+    fn count(&mut self, id: u64, k: &Kept, margin_ratio: f64, alpha_max: f64, worst_k: usize) {
         let bounded = k.outcome == Outcome::Bounded;
         let at_bound = k.figures[ALPHA_PEAK] >= alpha_max;
         self.rows += 1;
@@ -570,6 +578,9 @@ impl Tally {
         self.alpha_hat_at_bound += usize::from(at_bound);
         self.feasible_margin += usize::from(k.feasible && k.feasible_margin);
         self.bounded_of_feasible_margin += usize::from(k.feasible && k.feasible_margin && bounded);
+        let twice = k.feasible && k.feasible_margin && margin_ratio >= 2.0;
+        self.feasible_margin_2x += usize::from(twice);
+        self.bounded_of_feasible_margin_2x += usize::from(twice && bounded);
         if k.feasible {
             self.feasible += 1;
             self.bounded_of_feasible += usize::from(bounded);
@@ -704,7 +715,8 @@ impl Summarised {
         }
         self.last = Some((row.id, j + 1));
         self.not_bounded += u64::from(m.outcome != Outcome::Bounded);
-        self.tallies[j].count(row.id, &kept, self.alpha_max, self.worst_k);
+        let ratio = (row.limits_v[0] / row.margin_need_v[0]).min(row.limits_v[1] / row.margin_need_v[1]);
+        self.tallies[j].count(row.id, &kept, ratio, self.alpha_max, self.worst_k);
         // In the sample: this law's row of the last sampled scenario.
         if self.ids.last() == Some(&row.id) && self.rows[j].len() < self.ids.len() {
             self.rows[j].push(kept);
@@ -775,12 +787,14 @@ pub fn write_summary(
             .filter_map(|r| Some((r.k.settling_s?, r.k.t_min_s)))
             .collect();
         headline.push(format!(
-            "{law}: {} of {} feasible scenarios bounded, {} of {} feasible with margin ({} of {} in all: {} \
-             unbounded, {} diverged)",
+            "{law}: {} of {} feasible scenarios bounded, {} of {} feasible with margin, {} of {} from twice the \
+             margin need ({} of {} in all: {} unbounded, {} diverged)",
             t.bounded_of_feasible,
             t.feasible,
             t.bounded_of_feasible_margin,
             t.feasible_margin,
+            t.bounded_of_feasible_margin_2x,
+            t.feasible_margin_2x,
             t.bounded,
             t.rows,
             t.unbounded,
@@ -792,6 +806,8 @@ pub fn write_summary(
             bounded_of_feasible: t.bounded_of_feasible,
             feasible_margin: t.feasible_margin,
             bounded_of_feasible_margin: t.bounded_of_feasible_margin,
+            feasible_margin_2x: t.feasible_margin_2x,
+            bounded_of_feasible_margin_2x: t.bounded_of_feasible_margin_2x,
             bounded: t.bounded,
             unbounded: t.unbounded,
             diverged: t.diverged,
@@ -1170,6 +1186,16 @@ mod tests {
                 .map(|r| r.id)
                 .collect();
             assert_eq!(t.failures.iter().map(|f| f.id).collect::<Vec<_>>(), failed, "{law}");
+            let twice = |r: &&Row| {
+                r.feasible_margin && (0..2).all(|i| r.limits_v[i] >= 2.0 * r.margin_need_v[i]) && &r.law == law
+            };
+            let ok = |r: &&Row| r.metrics.outcome == Outcome::Bounded;
+            let want = (rows.iter().filter(twice).count(), rows.iter().filter(twice).filter(ok).count());
+            assert_eq!((t.feasible_margin_2x, t.bounded_of_feasible_margin_2x), want, "{law}");
+            assert!(
+                want.0 > 0 && want.0 > want.1,
+                "{law}: the case must have margin rows both bounded and not: {want:?}"
+            );
             let count = |o: Outcome| rows.iter().filter(|r| &r.law == law && r.metrics.outcome == o).count();
             assert_eq!(
                 (t.bounded, t.unbounded, t.diverged),
