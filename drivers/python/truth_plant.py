@@ -74,6 +74,14 @@ def refuse(msg):
     return 2
 
 
+
+class NonFinite(Exception):
+    """A non-finite component of the state within an integration step (its index in z)."""
+
+    def __init__(self, index):
+        super().__init__(index)
+        self.index = index
+
 class Sinusoid:
     def __init__(self, d):
         self.on = bool(d.get("enabled", False))
@@ -159,14 +167,35 @@ class TruthPlant:
         )
         return [z[1], th1dd, z[3], rhs / inertia]
 
+    @staticmethod
+    def finite_stage(z):
+        """z, or NonFinite naming its first non-finite component: Python's math.sin raises on an infinite angle
+        where the Rust plant's sin gives NaN, so a stage that overflowed must end the step before it is used."""
+        for i, v in enumerate(z):
+            if not math.isfinite(v):
+                raise NonFinite(i)
+        return z
+
     def step(self, u):
-        """One RK4 step over a period with u held; False (nothing changed) on a non-finite result, whose first
-        non-finite component of z is then `nonfinite`."""
+        """One RK4 step over a period with u held; False (nothing changed) on a non-finite result or stage, whose
+        first non-finite component of z is then `nonfinite` (th2 for an angle whose sine Python cannot take)."""
         h, t, z = self.period_s, self.time_s(), self.z
-        k1 = self.derivative(t, z, u)
-        k2 = self.derivative(t + 0.5 * h, [z[i] + 0.5 * h * k1[i] for i in range(4)], u)
-        k3 = self.derivative(t + 0.5 * h, [z[i] + 0.5 * h * k2[i] for i in range(4)], u)
-        k4 = self.derivative(t + h, [z[i] + h * k3[i] for i in range(4)], u)
+        try:
+            k1 = self.derivative(t, z, u)
+            z2 = [z[i] + 0.5 * h * k1[i] for i in range(4)]
+            k2 = self.derivative(t + 0.5 * h, self.finite_stage(z2), u)
+            z3 = [z[i] + 0.5 * h * k2[i] for i in range(4)]
+            k3 = self.derivative(t + 0.5 * h, self.finite_stage(z3), u)
+            z4 = [z[i] + h * k3[i] for i in range(4)]
+            k4 = self.derivative(t + h, self.finite_stage(z4), u)
+        except NonFinite as e:
+            self.nonfinite = e.index
+            return False
+        except ValueError:
+            # math.sin / math.cos of an infinite angle (th2 itself, or 2 th2 beyond the largest float): the only
+            # domain error here (the cylinder's length squared is at least (la - ldt)^2), so th2 diverged.
+            self.nonfinite = 2
+            return False
         nxt = [z[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(4)]
         bad = [i for i, v in enumerate(nxt) if not math.isfinite(v)]
         if bad:

@@ -277,3 +277,29 @@ fn the_python_driver_s_divergence_ends_the_run_the_same_way() {
     let last = read_trace(&dir).pop().unwrap();
     assert_eq!((last.u_v, last.flags & flags::SAFE_COMMAND), ([0.0; 2], flags::SAFE_COMMAND));
 }
+
+/// The Python driver's RK4 step ends as a divergence, never as an exception, when a stage overflows: Python's
+/// math.sin raises on an infinite angle where the Rust plant's sin gives NaN (seen once in CI: the driver
+/// died with "math domain error" before it could report the divergence, and the run ended as a crash).
+#[test]
+fn the_python_driver_s_step_reports_an_overflow_as_a_divergence() {
+    let script = r#"
+import truth_plant as tp
+cfg = tp.load_config(None)
+for z, quantity in (([0.0, 0.0, 1.0, 1e160], 3), ([0.0, 0.0, 1e308, 1e308], 2), ([0.0, 1e200, 1.0, 1e200], 1)):
+    p = tp.TruthPlant(cfg)
+    p.z = list(z)
+    assert p.step([0.0, 0.0]) is False, z
+    assert p.z == z and p.nonfinite == quantity, (z, p.z, p.nonfinite)
+print("ok")
+"#;
+    let out = Command::new("python3")
+        .arg("-c")
+        .arg(script)
+        .env("PYTHONPATH", workspace_root().join("drivers/python"))
+        .env("TURRET_BIN", turret_bin())
+        .output()
+        .expect("python3 runs");
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success() && stdout.trim() == "ok", "{stdout}\n{stderr}");
+}
