@@ -43,6 +43,13 @@ pub struct Metrics {
     pub s_e2: f64,
     pub settling_e1_s: Option<f64>,
     pub settling_e2_s: Option<f64>,
+    /// From when on both |e_i| <= outcome.bound_rad to the run's end: the time of the last sample outside
+    /// (0 when never outside; `None` when the run ends outside). Like for like with the scenario's `t_min_s`,
+    /// a lower bound on entering the same band.
+    pub in_bound_s: Option<f64>,
+    /// The same of the reference the law tracked against the user's (the plan's own in-bound time, 0 without
+    /// shaping): `in_bound_s` less this is the time the law took beyond its plan.
+    pub plan_in_bound_s: Option<f64>,
     /// max |e_i| over t >= outcome.settle_s (the ultimate error).
     pub max_abs_e1_after_settle_rad: f64,
     pub max_abs_e2_after_settle_rad: f64,
@@ -70,6 +77,11 @@ pub struct MetricsAcc {
     u_peak: [f64; 2],
     counts: [u64; 5],
     cycles: u64,
+    /// The last sample's time with an |e_i| > outcome.bound_rad, and the last sample's.
+    last_out_of_bound_s: Option<f64>,
+    /// The same for the tracked reference against the user's.
+    plan_last_out_of_bound_s: Option<f64>,
+    last_t_s: Option<f64>,
     /// The user's references when the law tracked a shaped one: errors are then judged against these.
     targets: Option<[turret_config::Reference; 2]>,
 }
@@ -83,6 +95,9 @@ impl MetricsAcc {
             u_peak: [0.0; 2],
             counts: [0; 5],
             cycles: 0,
+            last_out_of_bound_s: None,
+            plan_last_out_of_bound_s: None,
+            last_t_s: None,
             targets: None,
         }
     }
@@ -101,10 +116,15 @@ impl MetricsAcc {
         let row = match &self.targets {
             Some(targets) => {
                 let mut x = row.x;
+                let mut plan_out = false;
                 for i in 0..2 {
                     let r = targets[i].eval(row.t_s);
+                    plan_out |= !((row.theta_d_rad[i] - r.theta_d_rad).abs() <= self.outcome.bound_rad);
                     x[2 * i] = row.theta_hat_rad[i] - r.theta_d_rad;
                     x[2 * i + 1] = row.x[2 * i + 1] + row.theta_d_dot_rad_s[i] - r.theta_d_dot_rad_s;
+                }
+                if plan_out {
+                    self.plan_last_out_of_bound_s = Some(row.t_s);
                 }
                 judged = TraceRow { x, ..*row };
                 &judged
@@ -113,6 +133,11 @@ impl MetricsAcc {
         };
         self.stats.push(row);
         self.cycles += 1;
+        self.last_t_s = Some(row.t_s);
+        // (A NaN error is outside: the comparison below is false for it.)
+        if ![row.x[0], row.x[2]].iter().all(|e| e.abs() <= self.outcome.bound_rad) {
+            self.last_out_of_bound_s = Some(row.t_s);
+        }
         if row.t_s >= self.outcome.settle_s {
             for (i, e) in [row.x[0], row.x[2]].into_iter().enumerate() {
                 self.max_after[i] = self.max_after[i].max(e.abs());
@@ -149,6 +174,8 @@ impl MetricsAcc {
             s_e2: t.s_e2,
             settling_e1_s: t.settling_e1_s,
             settling_e2_s: t.settling_e2_s,
+            in_bound_s: in_bound(self.last_out_of_bound_s, self.last_t_s),
+            plan_in_bound_s: in_bound(self.plan_last_out_of_bound_s, self.last_t_s),
             max_abs_e1_after_settle_rad: self.max_after[0],
             max_abs_e2_after_settle_rad: self.max_after[1],
             e1_final_rad: t.e1_final,
@@ -168,8 +195,17 @@ impl MetricsAcc {
     }
 }
 
+/// From when on a run was in bound to its end: 0 if never out, `None` if it ended out (or had no rows).
+fn in_bound(last_out_s: Option<f64>, last_t_s: Option<f64>) -> Option<f64> {
+    match (last_out_s, last_t_s) {
+        (None, Some(_)) => Some(0.0),
+        (Some(out), Some(end)) if out < end => Some(out),
+        _ => None,
+    }
+}
+
 /// Metric columns of `sweep.csv`, in order, as text (round-trip precision; empty = none).
-pub const METRIC_COLUMNS: [&str; 21] = [
+pub const METRIC_COLUMNS: [&str; 23] = [
     "outcome",
     "S_e1",
     "S_e2",
@@ -191,6 +227,8 @@ pub const METRIC_COLUMNS: [&str; 21] = [
     "diverged_at_s",
     "diverged_quantity",
     "worst_abs_e_after_settle_rad",
+    "in_bound_s",
+    "plan_in_bound_s",
 ];
 
 fn opt(v: Option<f64>) -> String {
@@ -226,6 +264,8 @@ impl Metrics {
             opt(self.diverged_at_s),
             self.diverged_quantity.clone().unwrap_or_default(),
             self.worst_after_settle_rad().to_string(),
+            opt(self.in_bound_s),
+            opt(self.plan_in_bound_s),
         ]
     }
 
@@ -243,6 +283,8 @@ impl Metrics {
             s_e2: num(2)?,
             settling_e1_s: opt(3)?,
             settling_e2_s: opt(4)?,
+            in_bound_s: opt(21)?,
+            plan_in_bound_s: opt(22)?,
             max_abs_e1_after_settle_rad: num(5)?,
             max_abs_e2_after_settle_rad: num(6)?,
             e1_final_rad: num(7)?,
@@ -259,5 +301,66 @@ impl Metrics {
             diverged_at_s: opt(18)?,
             diverged_quantity: if f[19].is_empty() { None } else { Some(f[19].to_string()) },
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The in-bound time of a run whose errors are `e` (one row per ms, both axes) with a 0.5 rad bound.
+    fn in_bound(e: &[[f64; 2]]) -> Option<f64> {
+        let mut acc = MetricsAcc::new(&OutcomeConfig { settle_s: 0.0, bound_rad: 0.5 });
+        for (k, e) in e.iter().enumerate() {
+            acc.push(&TraceRow { t_s: k as f64 * 1e-3, x: [e[0], 0.0, e[1], 0.0], ..TraceRow::default() });
+        }
+        acc.finish(None).in_bound_s
+    }
+
+    #[test]
+    fn the_in_bound_time_is_the_last_excursion_of_either_axis() {
+        assert_eq!(in_bound(&[[0.1, -0.2], [0.5, -0.5], [0.0, 0.0]]), Some(0.0), "never outside (the edge is in)");
+        assert_eq!(in_bound(&[[2.0, 0.0], [0.4, 0.0], [0.0, 0.7], [0.0, 0.1], [0.1, 0.1]]), Some(0.002));
+        assert_eq!(in_bound(&[[-0.6, 0.0], [0.0, 0.0], [0.0, 0.0]]), Some(0.0));
+        assert_eq!(in_bound(&[[0.0, 0.0], [0.0, 0.0], [0.0, -0.51]]), None, "ends outside");
+        assert_eq!(in_bound(&[[0.0, 0.0], [f64::NAN, 0.0], [0.0, 0.0]]), Some(0.001), "a NaN error is outside");
+        assert_eq!(in_bound(&[]), None, "no rows");
+    }
+
+    #[test]
+    fn the_in_bound_time_survives_the_csv_fields() {
+        let mut acc = MetricsAcc::new(&OutcomeConfig::default());
+        for k in 0..5 {
+            let e = if k < 2 { 1.0 } else { 0.0 };
+            acc.push(&TraceRow { t_s: k as f64 * 1e-3, x: [e, 0.0, 0.0, 0.0], ..TraceRow::default() });
+        }
+        let m = acc.finish(None);
+        assert_eq!(m.in_bound_s, Some(0.001));
+        let fields = m.to_fields();
+        let back = Metrics::from_fields(&fields.iter().map(String::as_str).collect::<Vec<_>>()).unwrap();
+        assert_eq!(back, m);
+        assert_eq!(m.plan_in_bound_s, Some(0.0), "unshaped, the plan is the reference");
+    }
+
+    #[test]
+    fn a_shaped_run_is_judged_against_the_target_and_its_plan_timed() {
+        // The target is 1 rad on both axes; the plan ramps there over 10 ms and the joint lags it by 0.1 rad.
+        let target = turret_config::Reference::Constant { value_rad: 1.0 };
+        let mut acc = MetricsAcc::new(&OutcomeConfig { settle_s: 0.0, bound_rad: 0.5 }).against_targets([target; 2]);
+        for k in 0..20 {
+            let plan = (k as f64 / 10.0).min(1.0);
+            let joint = plan - 0.1;
+            acc.push(&TraceRow {
+                t_s: k as f64 * 1e-3,
+                x: [joint - plan, 0.0, joint - plan, 0.0],
+                theta_hat_rad: [joint; 2],
+                theta_d_rad: [plan; 2],
+                ..TraceRow::default()
+            });
+        }
+        let m = acc.finish(None);
+        // The plan is within 0.5 of 1 from k = 5 on, the joint from k = 6.
+        assert_eq!((m.plan_in_bound_s, m.in_bound_s), (Some(0.004), Some(0.005)));
+        assert!((m.e1_final_rad + 0.1).abs() < 1e-12, "the error against the target, not the plan");
     }
 }

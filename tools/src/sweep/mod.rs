@@ -38,8 +38,10 @@ pub use turret_sim::metrics;
                   gravity against the move); docs/robustness.md.\n\n\
                   Writes DIR/sweep.csv (one row per scenario and law: the drawn values, feasible, \
                   infeasible_reason, t_min_s, the limits in V, feasible_margin and its needs, outcome and \
-                  figures), DIR/summary.json (per law \"N of M feasible scenarios bounded, K of L feasible \
-                  with margin\", the side-by-side table, quantiles, the worst, \
+                  figures, in_bound_s: from when on both errors stayed within outcome.bound_rad, like for \
+                  like with t_min_s), DIR/summary.json (per law \"N of M feasible scenarios bounded, K of L \
+                  feasible with margin\", the feasible set-point scenarios in bound by 1.5 x t_min_s, the \
+                  side-by-side table, quantiles, the worst, \
                   the drawn values' influence; the counts and the worst over every scenario, the quantiles, \
                   medians, influence and plots over the first 20 000), DIR/plots/ (fraction bounded over \
                   limit / need, one line per law), DIR/campaign.json and, for each law's worst K and every feasible scenario it did not \

@@ -249,7 +249,18 @@ impl CsvSource {
         let file = std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
         let mut r = csv::ReaderBuilder::new().flexible(true).from_reader(file);
         let head: Vec<String> = r.headers()?.iter().map(str::to_string).collect();
-        let names = names_of_header(&head).with_context(|| format!("{}: not a sweep.csv header", path.display()))?;
+        let names = names_of_header(&head).with_context(|| {
+            let last = METRIC_COLUMNS[METRIC_COLUMNS.len() - 1];
+            if head.first().map(String::as_str) == Some("id") && head.last().map(String::as_str) != Some(last) {
+                format!(
+                    "{}: a sweep.csv of another version of turret sweep (its last column is not `{last}`): rerun \
+                     the campaign into a new directory",
+                    path.display()
+                )
+            } else {
+                format!("{}: not a sweep.csv header", path.display())
+            }
+        })?;
         Ok(CsvSource { r, path: path.to_path_buf(), names, record: csv::StringRecord::new(), line: 1 })
     }
 
@@ -396,10 +407,10 @@ pub struct Written {
     pub worst: Vec<(String, u64, String)>,
 }
 
-/// The side-by-side table: one line per law, over the same scenarios.
-#[derive(Debug, Serialize)]
-struct LawLine {
-    law: String,
+/// One law's counts over every row of a campaign: kept by [`Tally`] as the rows come, and the side-by-side
+/// table's line (fields in its order).
+#[derive(Debug, Default, Clone, Copy, Serialize)]
+struct Counts {
     feasible: usize,
     bounded_of_feasible: usize,
     /// The feasible scenarios whose limits also meet the needs with margin, and how many of them it bounded.
@@ -415,16 +426,28 @@ struct LawLine {
     /// Scenarios whose alpha-hat reached controller.alpha_hat_max (feasible ones, then all).
     alpha_hat_at_bound_feasible: usize,
     alpha_hat_at_bound: usize,
+    /// Feasible set-point scenarios (both references constant) that start outside the tolerance (t_min_s > 0),
+    /// and those in which both errors were within outcome.bound_rad for good by 1.5 x t_min_s (`in_bound_s`).
+    set_point_feasible: usize,
+    set_point_in_bound_by_1_5_t_min: usize,
+}
+
+/// The side-by-side table: one line per law, over the same scenarios.
+#[derive(Debug, Serialize)]
+struct LawLine {
+    law: String,
+    #[serde(flatten)]
+    counts: Counts,
     /// Medians over the feasible scenarios that did not diverge.
     #[serde(rename = "S_e1_p50_feasible")]
     s_e1_p50_feasible: Option<f64>,
     #[serde(rename = "S_e2_p50_feasible")]
     s_e2_p50_feasible: Option<f64>,
-    /// Over the feasible bounded scenarios that settled (2 % band) with t_min_s > 0: the median of the later
-    /// axis's settling time, of t_min_s, and of their ratio.
-    settling_s_p50: Option<f64>,
+    /// Over the set-point scenarios of [`Counts::set_point_feasible`] that got in bound: the medians of
+    /// `in_bound_s`, of t_min_s and of their ratio.
+    in_bound_s_p50: Option<f64>,
     t_min_s_p50: Option<f64>,
-    settling_over_t_min_p50: Option<f64>,
+    in_bound_over_t_min_p50: Option<f64>,
 }
 
 #[derive(Debug, Serialize)]
@@ -513,9 +536,11 @@ pub const SAMPLE_SCENARIOS: usize = 20_000;
 struct Kept {
     badness: f64,
     figures: [f64; 8],
-    /// The later axis's settling time, when both settled.
-    settling_s: Option<f64>,
+    /// When both errors were in bound for good (see `Metrics::in_bound_s`); infinite for never.
+    in_bound_s: f64,
     t_min_s: f64,
+    /// Both references constant.
+    set_point: bool,
     diverged_at_s: Option<f64>,
     outcome: Outcome,
     feasible: bool,
@@ -546,19 +571,7 @@ struct Failure {
 #[derive(Debug, Default)]
 struct Tally {
     rows: usize,
-    bounded: usize,
-    unbounded: usize,
-    diverged: usize,
-    feasible: usize,
-    bounded_of_feasible: usize,
-    /// Rows feasible with margin (which implies feasible), and those bounded.
-    feasible_margin: usize,
-    bounded_of_feasible_margin: usize,
-    /// Of those, the rows whose limits are at least twice the margin need, and those bounded.
-    feasible_margin_2x: usize,
-    bounded_of_feasible_margin_2x: usize,
-    alpha_hat_at_bound_feasible: usize,
-    alpha_hat_at_bound: usize,
+    n: Counts,
     /// The worst `worst_k` rows in [`worse`] order.
     worst: Vec<(u64, Kept)>,
     failures: Vec<Failure>,
@@ -569,22 +582,27 @@ impl Tally {
     fn count(&mut self, id: u64, k: &Kept, margin_ratio: f64, alpha_max: f64, worst_k: usize) {
         let bounded = k.outcome == Outcome::Bounded;
         let at_bound = k.figures[ALPHA_PEAK] >= alpha_max;
+        let n = &mut self.n;
         self.rows += 1;
         match k.outcome {
-            Outcome::Bounded => self.bounded += 1,
-            Outcome::Unbounded => self.unbounded += 1,
-            Outcome::Diverged => self.diverged += 1,
+            Outcome::Bounded => n.bounded += 1,
+            Outcome::Unbounded => n.unbounded += 1,
+            Outcome::Diverged => n.diverged += 1,
         }
-        self.alpha_hat_at_bound += usize::from(at_bound);
-        self.feasible_margin += usize::from(k.feasible && k.feasible_margin);
-        self.bounded_of_feasible_margin += usize::from(k.feasible && k.feasible_margin && bounded);
+        n.alpha_hat_at_bound += usize::from(at_bound);
+        n.feasible_margin += usize::from(k.feasible && k.feasible_margin);
+        n.bounded_of_feasible_margin += usize::from(k.feasible && k.feasible_margin && bounded);
         let twice = k.feasible && k.feasible_margin && margin_ratio >= 2.0;
-        self.feasible_margin_2x += usize::from(twice);
-        self.bounded_of_feasible_margin_2x += usize::from(twice && bounded);
+        n.feasible_margin_2x += usize::from(twice);
+        n.bounded_of_feasible_margin_2x += usize::from(twice && bounded);
+        if k.counts_as_set_point() {
+            n.set_point_feasible += 1;
+            n.set_point_in_bound_by_1_5_t_min += usize::from(k.in_bound_s <= 1.5 * k.t_min_s);
+        }
         if k.feasible {
-            self.feasible += 1;
-            self.bounded_of_feasible += usize::from(bounded);
-            self.alpha_hat_at_bound_feasible += usize::from(at_bound);
+            n.feasible += 1;
+            n.bounded_of_feasible += usize::from(bounded);
+            n.alpha_hat_at_bound_feasible += usize::from(at_bound);
             if !bounded {
                 self.failures.push(Failure { badness: k.badness, id, outcome: k.outcome, reproduced: k.reproduced });
             }
@@ -595,6 +613,13 @@ impl Tally {
             self.worst.insert(at, (id, k.clone()));
             self.worst.truncate(worst_k);
         }
+    }
+}
+
+impl Kept {
+    /// A feasible set-point scenario that starts outside the tolerance: the settling target's denominator.
+    fn counts_as_set_point(&self) -> bool {
+        self.feasible && self.set_point && self.t_min_s > 0.0
     }
 }
 
@@ -690,8 +715,9 @@ impl Summarised {
         let kept = Kept {
             badness: badness(m),
             figures: FIGURES.map(|(_, get)| get(m)),
-            settling_s: m.settling_e1_s.zip(m.settling_e2_s).map(|(a, b)| a.max(b)),
+            in_bound_s: m.in_bound_s.unwrap_or(f64::INFINITY),
             t_min_s: row.t_min_s,
+            set_point: row.kinds.iter().all(|k| k == "constant"),
             diverged_at_s: m.diverged_at_s,
             outcome: m.outcome,
             feasible: row.feasible,
@@ -781,43 +807,37 @@ pub fn write_summary(
         // The medians are over the sample.
         let feas: Vec<&View> = lr.iter().filter(|r| r.k.feasible).collect();
         let feas_non_div = || feas.iter().filter(|r| r.k.outcome != Outcome::Diverged);
-        let settled: Vec<(f64, f64)> = feas
+        let in_bound: Vec<(f64, f64)> = lr
             .iter()
-            .filter(|r| r.k.outcome == Outcome::Bounded && r.k.t_min_s > 0.0)
-            .filter_map(|r| Some((r.k.settling_s?, r.k.t_min_s)))
+            .filter(|r| r.k.counts_as_set_point() && r.k.in_bound_s.is_finite())
+            .map(|r| (r.k.in_bound_s, r.k.t_min_s))
             .collect();
+        let n = &t.n;
         headline.push(format!(
             "{law}: {} of {} feasible scenarios bounded, {} of {} feasible with margin, {} of {} from twice the \
-             margin need ({} of {} in all: {} unbounded, {} diverged)",
-            t.bounded_of_feasible,
-            t.feasible,
-            t.bounded_of_feasible_margin,
-            t.feasible_margin,
-            t.bounded_of_feasible_margin_2x,
-            t.feasible_margin_2x,
-            t.bounded,
+             margin need ({} of {} in all: {} unbounded, {} diverged); in bound by 1.5 x t_min_s in {} of {} \
+             feasible set-point scenarios",
+            n.bounded_of_feasible,
+            n.feasible,
+            n.bounded_of_feasible_margin,
+            n.feasible_margin,
+            n.bounded_of_feasible_margin_2x,
+            n.feasible_margin_2x,
+            n.bounded,
             t.rows,
-            t.unbounded,
-            t.diverged
+            n.unbounded,
+            n.diverged,
+            n.set_point_in_bound_by_1_5_t_min,
+            n.set_point_feasible,
         ));
         table.push(LawLine {
             law: law.clone(),
-            feasible: t.feasible,
-            bounded_of_feasible: t.bounded_of_feasible,
-            feasible_margin: t.feasible_margin,
-            bounded_of_feasible_margin: t.bounded_of_feasible_margin,
-            feasible_margin_2x: t.feasible_margin_2x,
-            bounded_of_feasible_margin_2x: t.bounded_of_feasible_margin_2x,
-            bounded: t.bounded,
-            unbounded: t.unbounded,
-            diverged: t.diverged,
-            alpha_hat_at_bound_feasible: t.alpha_hat_at_bound_feasible,
-            alpha_hat_at_bound: t.alpha_hat_at_bound,
+            counts: t.n,
             s_e1_p50_feasible: p50(feas_non_div().map(|r| r.k.figures[S_E1]).collect()),
             s_e2_p50_feasible: p50(feas_non_div().map(|r| r.k.figures[S_E2]).collect()),
-            settling_s_p50: p50(settled.iter().map(|p| p.0).collect()),
-            t_min_s_p50: p50(settled.iter().map(|p| p.1).collect()),
-            settling_over_t_min_p50: p50(settled.iter().map(|p| p.0 / p.1).collect()),
+            in_bound_s_p50: p50(in_bound.iter().map(|p| p.0).collect()),
+            t_min_s_p50: p50(in_bound.iter().map(|p| p.1).collect()),
+            in_bound_over_t_min_p50: p50(in_bound.iter().map(|p| p.0 / p.1).collect()),
         });
         per_law.push(json);
         if let Some(w) = worst {
@@ -838,8 +858,8 @@ pub fn write_summary(
         table,
         scenarios: first.map_or(0, |t| t.rows),
         sample_scenarios: rows.ids.len(),
-        feasible: first.map_or(0, |t| t.feasible),
-        feasible_margin: first.map_or(0, |t| t.feasible_margin),
+        feasible: first.map_or(0, |t| t.n.feasible),
+        feasible_margin: first.map_or(0, |t| t.n.feasible_margin),
         of_campaign: spec.campaign.count,
         interrupted,
         laws: spec.campaign.laws.clone(),
@@ -966,7 +986,7 @@ fn law_summary(
     let influence = influence(rows, names);
     let headline = format!(
         "{} of {} feasible scenarios bounded ({} of {} bounded, {} unbounded, {} diverged)",
-        t.bounded_of_feasible, t.feasible, t.bounded, t.rows, t.unbounded, t.diverged
+        t.n.bounded_of_feasible, t.n.feasible, t.n.bounded, t.rows, t.n.unbounded, t.n.diverged
     );
     let worst: Vec<Worst> = t
         .worst
@@ -985,17 +1005,17 @@ fn law_summary(
     let reproducers = Reproducers { law: law.to_string(), ids: repro.iter().map(|r| r.id).collect() };
     drop(repro);
     let json = LawSummary {
-        bounded: t.bounded,
-        bounded_of_feasible: t.bounded_of_feasible,
-        diverged: t.diverged,
-        feasible: t.feasible,
+        bounded: t.n.bounded,
+        bounded_of_feasible: t.n.bounded_of_feasible,
+        diverged: t.n.diverged,
+        feasible: t.n.feasible,
         headline,
         influence,
         law: law.to_string(),
         quantiles_of_non_diverged: q,
         reproducers,
         scenarios: t.rows,
-        unbounded: t.unbounded,
+        unbounded: t.n.unbounded,
         worst,
     };
     Ok((json, first))
@@ -1154,6 +1174,11 @@ mod tests {
                     r.metrics.max_abs_e1_after_settle_rad = (id * 7 % 5) as f64;
                     r.feasible = id % 4 != 1;
                     r.feasible_margin = r.feasible && id % 2 == 0;
+                    if id % 3 != 1 {
+                        r.kinds = ["constant".to_string(), "constant".to_string()];
+                    }
+                    r.t_min_s = if id == 6 { 0.0 } else { 1.0 };
+                    r.metrics.in_bound_s = (id != 3).then_some(0.3 * (id + j as u64) as f64);
                     r
                 })
             })
@@ -1191,19 +1216,44 @@ mod tests {
             };
             let ok = |r: &&Row| r.metrics.outcome == Outcome::Bounded;
             let want = (rows.iter().filter(twice).count(), rows.iter().filter(twice).filter(ok).count());
-            assert_eq!((t.feasible_margin_2x, t.bounded_of_feasible_margin_2x), want, "{law}");
+            assert_eq!((t.n.feasible_margin_2x, t.n.bounded_of_feasible_margin_2x), want, "{law}");
             assert!(
                 want.0 > 0 && want.0 > want.1,
                 "{law}: the case must have margin rows both bounded and not: {want:?}"
             );
+            let set_point =
+                |r: &&Row| &r.law == law && r.feasible && r.kinds.iter().all(|k| k == "constant") && r.t_min_s > 0.0;
+            let quick = |r: &&Row| r.metrics.in_bound_s.is_some_and(|t| t <= 1.5 * r.t_min_s);
+            let want = (rows.iter().filter(set_point).count(), rows.iter().filter(set_point).filter(quick).count());
+            assert_eq!((t.n.set_point_feasible, t.n.set_point_in_bound_by_1_5_t_min), want, "{law}");
+            assert!(want.0 > want.1 && want.1 > 0, "{law}: set points both quick and not: {want:?}");
             let count = |o: Outcome| rows.iter().filter(|r| &r.law == law && r.metrics.outcome == o).count();
             assert_eq!(
-                (t.bounded, t.unbounded, t.diverged),
+                (t.n.bounded, t.n.unbounded, t.n.diverged),
                 (count(Outcome::Bounded), count(Outcome::Unbounded), count(Outcome::Diverged))
             );
         }
         assert_eq!(sampled.reason_scenarios, whole.reason_scenarios);
         assert_eq!(sampled.reason_scenarios.iter().sum::<usize>(), 2, "scenarios 1 and 5 are infeasible");
+    }
+
+    #[test]
+    fn a_sweep_csv_of_another_version_is_named_as_such() {
+        let dir = std::env::temp_dir().join(format!("turret-csv-version-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("sweep.csv");
+        let names = vec!["a".to_string()];
+        let mut old = header(&names);
+        old.truncate(old.len() - 2);
+        std::fs::write(&path, old.join(",") + "\n").unwrap();
+        let e = format!("{:#}", CsvSource::open(&path).err().expect("an old header must be refused"));
+        assert!(e.contains("another version") && e.contains("rerun"), "{e}");
+        std::fs::write(&path, "x,y\n").unwrap();
+        let e = format!("{:#}", CsvSource::open(&path).err().expect("a foreign header must be refused"));
+        assert!(e.contains("not a sweep.csv header"), "{e}");
+        std::fs::write(&path, header(&names).join(",") + "\n").unwrap();
+        assert!(CsvSource::open(&path).is_ok());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
