@@ -133,8 +133,10 @@ impl From<anyhow::Error> for Fail {
 
 /// The `main` of both binaries: clap parsing (a usage error exits 2 with every line prefixed by `name`, as
 /// docs/design.md section 4 asks of all their stderr; --help/--version go to stdout with 0), then `run`, whose
-/// [`Fail`] becomes one stderr line and the exit code.
+/// [`Fail`] becomes one stderr line and the exit code. A panic on any thread aborts the process
+/// ([`turret_os::panic`]).
 pub fn run_main<A: clap::Parser>(name: &str, run: impl FnOnce(A) -> Result<u8, Fail>) -> ExitCode {
+    turret_os::panic::abort_on_panic();
     let args = match A::try_parse() {
         Ok(a) => a,
         Err(e) => {

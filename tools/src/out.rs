@@ -1,5 +1,5 @@
 //! Terminal output that never panics. Rust ignores SIGPIPE, so `println!` into a closed pipe (`turret report
-//! | head`) panics, and with `panic = "abort"` that is exit 134. Here, as ripgrep does: a closed stdout ends
+//! | head`) panics (exit 101). Here, as ripgrep does: a closed stdout ends
 //! the command quietly with exit 0 (everything it prints comes after its files are written); a failed
 //! write to stderr is dropped, so a closed terminal never stops a run half-way.
 

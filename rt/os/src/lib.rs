@@ -14,10 +14,12 @@
 //! - [`watchdog`]: the peer watchdog (silence counted over the owner's on-time periods, death immediate);
 //! - [`signal`]: SIGINT/SIGTERM -> an atomic stop flag;
 //! - [`kernel`]: the kernel's preemption model;
+//! - [`panic`]: a panic on any thread ends the process (the release profile unwinds);
 //! - the clock: [`monotonic_now_ns`], its failures counted ([`clock_read_errors`]).
 
 pub mod kernel;
 pub mod life;
+pub mod panic;
 pub mod peer;
 pub mod pool;
 pub mod setup;
