@@ -502,7 +502,8 @@ fn stamps_clause(session: &[&SeenState], t: u64) -> Clause {
 /// state two ticks on reports (applied_u_v; where that state is unseen, the command is taken as latched).
 /// The first SAFE_APPLIED state is then due at seq q + 2 + W, q the seq it answered: the driver latches at
 /// q + 1 and its W-th tick without a command is q + 1 + W. A driver that counts only the ticks it ran (not
-/// the ones it skipped in a stall, as plant-emu) flags it that many seqs later, never earlier.
+/// the ones it skipped in a stall, as plant-emu) flags it that many seqs later; one that published a seq on two
+/// ticks (which the seq clause fails) may flag it that many seqs earlier.
 #[allow(clippy::too_many_arguments)]
 fn safe_clause(
     plan: &Plan,
@@ -545,13 +546,21 @@ fn safe_clause(
             });
             // Ticks the driver may leave out of its count between its last latch and the safe state.
             let skipped_ticks: u64 = first_safe.map_or(0, |i| excused_ticks(session, q, session[i].s.seq, t));
-            let window = if skipped_ticks > 0 {
-                format!(
-                    "seq {due}..={} ({skipped_ticks} ticks the driver skipped or woke late for)",
-                    due + skipped_ticks
-                )
-            } else {
+            // A seq the driver published on two ticks (the seq clause fails it) is a tick its count has and the
+            // seqs have not: the flag may come that many seqs sooner (one state per tick is judged there).
+            let repeated = (q..due).filter(|s| count.get(s).is_some_and(|&n| n > 1)).count() as u64;
+            let earliest = due - repeated.min(due);
+            let mut why = Vec::new();
+            if skipped_ticks > 0 {
+                why.push(format!("{skipped_ticks} ticks the driver skipped or woke late for"));
+            }
+            if repeated > 0 {
+                why.push(format!("{repeated} seqs it published twice"));
+            }
+            let window = if why.is_empty() {
                 format!("seq {due}")
+            } else {
+                format!("seq {earliest}..={} ({})", due + skipped_ticks, why.join(", "))
             };
             let basis = format!(
                 "the last command latched before the silence answered seq {q} (our cycle {}){}, \
@@ -571,7 +580,7 @@ fn safe_clause(
                 None => {
                     (false, format!("no state flagged SAFE_APPLIED after the silence; expected from {window}: {basis}"))
                 }
-                Some(f) if f.s.seq < due || f.s.seq > due + skipped_ticks => {
+                Some(f) if f.s.seq < earliest || f.s.seq > due + skipped_ticks => {
                     (false, format!("first SAFE_APPLIED state is seq {}, expected {window}: {basis}", f.s.seq))
                 }
                 Some(_) if wrong.is_some() => {
