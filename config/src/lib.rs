@@ -377,8 +377,10 @@ pub struct ArcSatConfig {
     pub theta_max_frac: [f64; 2],
     /// Adaptation rate of theta-hat_i, (rad/s^2) per unit s~_i per second, 1/s^2.
     pub gamma_theta_per_s2: [f64; 2],
-    /// Fraction of each actuator limit the shaped reference's nominal compensation may use (half for
-    /// acceleration, half for rate); the rest is the feedback's budget. In (0, 1).
+    /// Fraction of each actuator limit the shaped reference's nominal compensation may use at the nominal
+    /// model's worst case (largest inertia, the rate's cost). In (0, 1]. The feedback's share is kept by
+    /// `feedback_reserve_frac`, which cuts the compensation itself, so the plan need not keep a second one: 1
+    /// since 2026-12-24 (0.75 before; on three campaign seeds 1 bounds more and settles sooner, docs/arc-sat.md).
     pub shaping_budget_frac: f64,
     /// Fraction of each actuator limit the compensation may never take: when the desired motion (a road the
     /// turret cannot counter, a reference beyond the limit) asks more, the compensation is cut to
@@ -402,7 +404,7 @@ impl Default for ArcSatConfig {
             k_alpha_per_rad: 2.0,
             theta_max_frac: [0.25, 0.25],
             gamma_theta_per_s2: [200.0, 200.0],
-            shaping_budget_frac: 0.75,
+            shaping_budget_frac: 1.0,
             feedback_reserve_frac: 0.25,
             surface_accel_frac: 0.5,
             road_share_frac: 0.25,

@@ -198,8 +198,8 @@ fn arc_sat(k: &crate::ControllerConfig) -> Result<(), ConfigError> {
     }
     positive("controller.arc_sat.k_alpha_per_rad", a.k_alpha_per_rad)?;
     let f = a.shaping_budget_frac;
-    if !(f > 0.0 && f < 1.0) {
-        return Err(err("controller.arc_sat.shaping_budget_frac", f, "must be in (0, 1)"));
+    if !(f > 0.0 && f <= 1.0) {
+        return Err(err("controller.arc_sat.shaping_budget_frac", f, "must be in (0, 1]"));
     }
     let r = a.feedback_reserve_frac;
     if !(r > 0.0 && r < 1.0) {
@@ -502,6 +502,17 @@ mod tests {
         let e = refused("[controller]\ngamma = \"big\"\n");
         assert_eq!(e.key, "controller.gamma", "{e}");
         assert!(e.rule.contains("invalid type") && !e.to_string().contains('\n'), "{e}");
+    }
+
+    #[test]
+    fn the_plan_may_use_the_whole_limit_and_no_more() {
+        let set = |f: &str| format!("[controller.arc_sat]\nshaping_budget_frac = {f}\n");
+        Config::from_toml_str(&set("1.0")).unwrap();
+        for bad in ["1.01", "0.0", "-0.5", "nan"] {
+            let e = refused(&set(bad));
+            assert_eq!(e.key, "controller.arc_sat.shaping_budget_frac", "{bad}: {e}");
+            assert!(e.to_string().contains("(0, 1]"), "{e}");
+        }
     }
 
     #[test]
