@@ -592,3 +592,31 @@ fn alpha_projection_grows_by_the_room_left() {
     assert!((arc_sat::project_alpha(a, rate, t, a_max) - want).abs() < 1e-15);
     assert_eq!(arc_sat::project_alpha(a, -50.0, t, a_max), a - t * 50.0);
 }
+
+#[test]
+fn the_plan_s_bounds_are_the_budget_s_share_written_out() {
+    // MotionCosts::limits by hand, at a share other than the default 1 (which would hide a `* frac` turned
+    // into `/ frac`), for a cylinder limit above twice the gravity hold and one below it.
+    let c = arc_sat_config(true);
+    let k = crate::model::NominalModel::from_config(&c.plant).motion_costs();
+    for (um, uc, frac) in [(2000.0, 3.0 * k.barrel_gravity_v, 0.6), (500.0, 1.5 * k.barrel_gravity_v, 0.3)] {
+        let l = k.limits([um, uc], frac);
+        let all1 = frac * um;
+        assert!((l[0].v_max_rad_s - all1 / k.turret_v_per_rad_s).abs() <= 1e-12 * l[0].v_max_rad_s, "{l:?}");
+        assert!((l[0].a_max_rad_s2 - all1 / k.turret_v_per_rad_s2).abs() <= 1e-12 * l[0].a_max_rad_s2, "{l:?}");
+        assert!((l[0].damping_per_s - k.turret_v_per_rad_s / k.turret_v_per_rad_s2).abs() <= 1e-12, "{l:?}");
+        let left2 = if uc > 2.0 * k.barrel_gravity_v { uc - k.barrel_gravity_v } else { 0.5 * uc };
+        let half2 = 0.5 * frac * left2;
+        assert!((l[1].a_max_rad_s2 - half2 / k.barrel_v_per_rad_s2).abs() <= 1e-12 * l[1].a_max_rad_s2, "{l:?}");
+        // The rate: friction v + centripetal v^2 = half2 at v_max.
+        let v = l[1].v_max_rad_s;
+        let cost = k.barrel_v_per_rad_s * v + k.barrel_v_per_rad2_s2 * v * v;
+        assert!((cost - half2).abs() <= 1e-9 * half2, "rate cost {cost} V, share {half2} V");
+        assert_eq!(l[1].damping_per_s, 0.0);
+    }
+    // Without a centripetal term the rate bound is friction's alone: v_max = share / (V per rad/s).
+    let flat = crate::model::MotionCosts { barrel_v_per_rad2_s2: 0.0, ..k };
+    let l = flat.limits([2000.0, 3.0 * k.barrel_gravity_v], 0.6);
+    let half2 = 0.5 * 0.6 * 2.0 * k.barrel_gravity_v;
+    assert!((l[1].v_max_rad_s - half2 / k.barrel_v_per_rad_s).abs() <= 1e-12 * l[1].v_max_rad_s, "{l:?}");
+}
