@@ -8,7 +8,7 @@ use std::io::{BufRead as _, BufReader, Read as _};
 use std::os::unix::fs::PermissionsExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use turret_tests::*;
 
 const RESERVATIONS: &str = "/tmp/turret-cores";
@@ -317,7 +317,10 @@ fn a_process_that_cannot_start_gives_one_line_and_no_report() {
 /// Spawns `cmd` with stdout (and, with `merge`, stderr) into a pipe, reads `lines` lines, closes the pipe
 /// and returns the exit code and stderr.
 fn closed_early(mut cmd: Command, lines: usize, merge: bool, log: &Path) -> (Option<i32>, String) {
-    let err_path = log.join(format!("closed-early-{}.stderr", Instant::now().elapsed().as_nanos()));
+    // One file per call (the tests of this binary run in parallel and may share `log`).
+    static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let err_path = log.join(format!("closed-early-{n}.stderr"));
     let (reader, writer) = std::io::pipe().unwrap();
     cmd.stdin(Stdio::null()).stdout(writer.try_clone().unwrap());
     if merge {

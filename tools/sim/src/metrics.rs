@@ -119,7 +119,8 @@ impl MetricsAcc {
                 let mut plan_out = false;
                 for i in 0..2 {
                     let r = targets[i].eval(row.t_s);
-                    plan_out |= !((row.theta_d_rad[i] - r.theta_d_rad).abs() <= self.outcome.bound_rad);
+                    let d = row.theta_d_rad[i] - r.theta_d_rad;
+                    plan_out |= d.is_nan() || d.abs() > self.outcome.bound_rad;
                     x[2 * i] = row.theta_hat_rad[i] - r.theta_d_rad;
                     x[2 * i + 1] = row.x[2 * i + 1] + row.theta_d_dot_rad_s[i] - r.theta_d_dot_rad_s;
                 }
