@@ -405,7 +405,7 @@ fn frozen_clause(session: &[&SeenState], first_cmd: Option<&SentCommand>) -> Cla
 fn seq_clause(session: &[&SeenState], t: u64) -> (Clause, BTreeSet<u64>) {
     let mut dup_or_bad: BTreeSet<u64> = BTreeSet::new();
     let mut bad = Vec::new();
-    let mut excused = 0;
+    let (mut excused, mut bad_steps) = (0, 0);
     for w in session.windows(2) {
         let (a, b) = (&w[0].s, &w[1].s);
         if b.seq == a.seq + 1 {
@@ -424,6 +424,7 @@ fn seq_clause(session: &[&SeenState], t: u64) -> (Clause, BTreeSet<u64>) {
         }
         dup_or_bad.insert(a.seq);
         dup_or_bad.insert(b.seq);
+        bad_steps += 1;
         if bad.len() < SHOW {
             bad.push(format!(
                 "our cycle {}: seq {} -> {} with stamps {} ns apart",
@@ -441,7 +442,8 @@ fn seq_clause(session: &[&SeenState], t: u64) -> (Clause, BTreeSet<u64>) {
             session.len()
         )
     } else {
-        format!("{} bad steps, e.g. {}", dup_or_bad.len() / 2, bad.join("; "))
+        // (Counted, not read off the seqs around them: a repeated seq is one seq for two states.)
+        format!("{bad_steps} bad steps, e.g. {}", bad.join("; "))
     };
     (clause("one state per tick, seq + 1", bad.is_empty(), ev), dup_or_bad)
 }
@@ -702,6 +704,8 @@ mod tests {
         holds: bool,
         /// When our cycle n runs, ns (default t_(K0+n) + T/2: our phase).
         our_cycle_ns: Box<dyn Fn(u64) -> u64>,
+        /// The seq it publishes at tick k (default k; its own count of ticks stays k).
+        seq_of: Box<dyn Fn(u64) -> u64>,
     }
 
     impl Behaviour {
@@ -714,6 +718,7 @@ mod tests {
                 stall: None,
                 holds: true,
                 our_cycle_ns: Box::new(|n| (K0 + n) * T + T / 2),
+                seq_of: Box::new(|k| k),
             }
         }
     }
@@ -807,7 +812,7 @@ mod tests {
                         flags |= state_flags::SAFE_APPLIED;
                     }
                     published.push(StateSample {
-                        seq: k,
+                        seq: (b.seq_of)(k),
                         step: d.steps,
                         t_sample_ns: now,
                         t_s: d.steps as f64 * 1e-3,
@@ -900,6 +905,23 @@ mod tests {
     }
 
     const SAFE: &str = "safe state after the watchdog window";
+
+    #[test]
+    fn a_driver_that_publishes_a_seq_twice_fails_the_seq_clause_only() {
+        // As tests/python/broken_driver.py's skip-seq: one tick publishes the previous seq again (then the next
+        // tick's own). On the tick that flags the safe state it makes the first SAFE_APPLIED seq one less than
+        // due, which is the seq clause's fault, not the watchdog's (seen in the suite, 2026-12-24).
+        let (_, rec) = session(&Behaviour::on_time());
+        let flag = |x: &&SeenState| x.s.flags & state_flags::SAFE_APPLIED != 0;
+        let due = rec.states.iter().find(flag).unwrap().s.seq;
+        let b = Behaviour { seq_of: Box::new(move |k| if k == due { k - 1 } else { k }), ..Behaviour::on_time() };
+        let (bad, text) = failed(&b);
+        assert_eq!(bad, ["one state per tick, seq + 1"], "{text}");
+        // The repeat is the bad step; the jump after it lands on a tick already begun (a stall's, excused).
+        assert!(text.contains("false one state per tick, seq + 1: 1 bad steps"), "{text}");
+        let (_, rec) = session(&b);
+        assert_eq!(rec.states.iter().find(flag).unwrap().s.seq, due - 1, "the case must flag one seq early");
+    }
     const LATCH: &str = "command latched at the next tick";
 
     #[test]
