@@ -31,4 +31,5 @@ pub use status::{
 pub use summary::{AlphaSummary, EndCause, FaultEvent, MetricSummary, RtSettings, Summary, TrackingSummary};
 pub use trace::{
     Decimation, TRACE_HEADER, TraceOptions, TraceRow, TraceStats, TraceTail, TraceWriter, estimated_row_bytes, flags,
+    in_band_since,
 };

@@ -735,6 +735,16 @@ impl TraceTail {
     }
 }
 
+/// From when on a run stayed inside a band to its end, given the last sample's time outside it and the last
+/// sample's: the last excursion's time, 0 if never outside, `None` if it ended outside (or had no rows).
+pub fn in_band_since(last_outside_s: Option<f64>, last_t_s: Option<f64>) -> Option<f64> {
+    match (last_outside_s, last_t_s) {
+        (None, Some(_)) => Some(0.0),
+        (Some(t_out), Some(t_end)) if t_out < t_end => Some(t_out),
+        _ => None,
+    }
+}
+
 /// alpha-hat range and tracking figures, accumulated row by row (S_e_i = integral of |e_i| dt).
 #[derive(Debug, Clone)]
 pub struct TraceStats {
@@ -825,14 +835,14 @@ impl TraceStats {
         }
     }
 
+    /// The last row's time, s (`None` before the first).
+    pub fn last_t_s(&self) -> Option<f64> {
+        self.last_t
+    }
+
     /// The tracking figures of the rows so far.
     pub fn tracking(&self) -> TrackingSummary {
-        // Settled at the first sample after the last excursion, if the run ended inside the band.
-        let settling = |i: usize| match (self.last_outside[i], self.last_t) {
-            (None, Some(_)) => Some(0.0),
-            (Some(t_out), Some(t_end)) if t_out < t_end => Some(t_out),
-            _ => None,
-        };
+        let settling = |i: usize| in_band_since(self.last_outside[i], self.last_t);
         TrackingSummary {
             e1_final: self.e_final[0],
             e2_final: self.e_final[1],

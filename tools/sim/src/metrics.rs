@@ -5,7 +5,7 @@
 use crate::divergence::Divergence;
 use serde::{Deserialize, Serialize};
 use turret_config::OutcomeConfig;
-use turret_telemetry::{TraceRow, TraceStats, flags};
+use turret_telemetry::{TraceRow, TraceStats, flags, in_band_since};
 
 /// What became of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, PartialOrd, Ord, Hash)]
@@ -77,11 +77,10 @@ pub struct MetricsAcc {
     u_peak: [f64; 2],
     counts: [u64; 5],
     cycles: u64,
-    /// The last sample's time with an |e_i| > outcome.bound_rad, and the last sample's.
+    /// The last sample's time with an |e_i| > outcome.bound_rad.
     last_out_of_bound_s: Option<f64>,
     /// The same for the tracked reference against the user's.
     plan_last_out_of_bound_s: Option<f64>,
-    last_t_s: Option<f64>,
     /// The user's references when the law tracked a shaped one: errors are then judged against these.
     targets: Option<[turret_config::Reference; 2]>,
 }
@@ -97,7 +96,6 @@ impl MetricsAcc {
             cycles: 0,
             last_out_of_bound_s: None,
             plan_last_out_of_bound_s: None,
-            last_t_s: None,
             targets: None,
         }
     }
@@ -119,8 +117,7 @@ impl MetricsAcc {
                 let mut plan_out = false;
                 for i in 0..2 {
                     let r = targets[i].eval(row.t_s);
-                    let d = row.theta_d_rad[i] - r.theta_d_rad;
-                    plan_out |= d.is_nan() || d.abs() > self.outcome.bound_rad;
+                    plan_out |= outside(row.theta_d_rad[i] - r.theta_d_rad, self.outcome.bound_rad);
                     x[2 * i] = row.theta_hat_rad[i] - r.theta_d_rad;
                     x[2 * i + 1] = row.x[2 * i + 1] + row.theta_d_dot_rad_s[i] - r.theta_d_dot_rad_s;
                 }
@@ -134,9 +131,7 @@ impl MetricsAcc {
         };
         self.stats.push(row);
         self.cycles += 1;
-        self.last_t_s = Some(row.t_s);
-        // (A NaN error is outside: the comparison below is false for it.)
-        if ![row.x[0], row.x[2]].iter().all(|e| e.abs() <= self.outcome.bound_rad) {
+        if outside(row.x[0], self.outcome.bound_rad) || outside(row.x[2], self.outcome.bound_rad) {
             self.last_out_of_bound_s = Some(row.t_s);
         }
         if row.t_s >= self.outcome.settle_s {
@@ -175,8 +170,8 @@ impl MetricsAcc {
             s_e2: t.s_e2,
             settling_e1_s: t.settling_e1_s,
             settling_e2_s: t.settling_e2_s,
-            in_bound_s: in_bound(self.last_out_of_bound_s, self.last_t_s),
-            plan_in_bound_s: in_bound(self.plan_last_out_of_bound_s, self.last_t_s),
+            in_bound_s: in_band_since(self.last_out_of_bound_s, self.stats.last_t_s()),
+            plan_in_bound_s: in_band_since(self.plan_last_out_of_bound_s, self.stats.last_t_s()),
             max_abs_e1_after_settle_rad: self.max_after[0],
             max_abs_e2_after_settle_rad: self.max_after[1],
             e1_final_rad: t.e1_final,
@@ -196,13 +191,9 @@ impl MetricsAcc {
     }
 }
 
-/// From when on a run was in bound to its end: 0 if never out, `None` if it ended out (or had no rows).
-fn in_bound(last_out_s: Option<f64>, last_t_s: Option<f64>) -> Option<f64> {
-    match (last_out_s, last_t_s) {
-        (None, Some(_)) => Some(0.0),
-        (Some(out), Some(end)) if out < end => Some(out),
-        _ => None,
-    }
+/// Beyond the bound, or NaN (which no comparison puts inside).
+fn outside(e: f64, bound_rad: f64) -> bool {
+    e.is_nan() || e.abs() > bound_rad
 }
 
 /// Metric columns of `sweep.csv`, in order, as text (round-trip precision; empty = none).

@@ -6,7 +6,7 @@
 use super::draw::{self, Scenario};
 use super::metrics::{METRIC_COLUMNS, Metrics, Outcome};
 use super::plots::{self, Group};
-use super::spec::Spec;
+use super::spec::{RefKind, Spec};
 use crate::plot::Series;
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
@@ -717,7 +717,7 @@ impl Summarised {
             figures: FIGURES.map(|(_, get)| get(m)),
             in_bound_s: m.in_bound_s.unwrap_or(f64::INFINITY),
             t_min_s: row.t_min_s,
-            set_point: row.kinds.iter().all(|k| k == "constant"),
+            set_point: row.kinds.iter().all(|k| k == RefKind::Constant.as_str()),
             diverged_at_s: m.diverged_at_s,
             outcome: m.outcome,
             feasible: row.feasible,
