@@ -551,7 +551,7 @@ fn safe_clause(
             // A seq the driver published on two ticks (the seq clause fails it) is a tick its count has and the
             // seqs have not: the flag may come that many seqs sooner (one state per tick is judged there).
             let repeated = (q..due).filter(|s| count.get(s).is_some_and(|&n| n > 1)).count() as u64;
-            let earliest = due - repeated.min(due);
+            let earliest = due.saturating_sub(repeated);
             let mut why = Vec::new();
             if skipped_ticks > 0 {
                 why.push(format!("{skipped_ticks} ticks the driver skipped or woke late for"));
