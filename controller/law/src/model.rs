@@ -267,9 +267,11 @@ pub struct MotionCosts {
 
 impl MotionCosts {
     /// The generator's bounds for actuator limits `limit_v` = [Um, Uc] when the shaped motion may use the
-    /// fraction `frac` of what is left after holding (gravity). The barrel: half for acceleration, half for
-    /// rate. The turret, whose rate costs volts through its back-EMF and friction: all of it for acceleration
-    /// from rest, less the rate's cost as it speeds up (a damped axis, `AxisLimits::damping_per_s`).
+    /// fraction `frac` of what is left after holding (gravity). Both axes are damped (`AxisLimits::
+    /// damping_per_s`): all of the share for acceleration from rest, less what the rate costs as the axis
+    /// speeds up. The turret's rate costs its back-EMF and friction (linear); the barrel's the friction through
+    /// the linkage and its centripetal term, taken by their chord. (The barrel had half the share for
+    /// acceleration and half for rate until 2026-12-24, as the turret had before it.)
     pub fn limits(&self, limit_v: [f64; 2], frac: f64) -> [crate::shaping::AxisLimits; 2] {
         // The barrel's budget is what is left after gravity at its worst; a limit below that cannot hold the
         // barrel everywhere, and then the motion still gets a share of the limit (the feedback does the rest).
@@ -278,10 +280,11 @@ impl MotionCosts {
         } else {
             0.5 * limit_v[1]
         };
-        let half2 = 0.5 * frac * left2;
-        // Rate: friction v + centripetal v^2 <= half2.
+        let share2 = frac * left2;
+        // The rate bound: where friction v + centripetal v^2 take the whole share.
         let (a, b) = (self.barrel_v_per_rad2_s2, self.barrel_v_per_rad_s);
-        let v2 = if a > 0.0 { (-b + (b * b + 4.0 * a * half2).sqrt()) / (2.0 * a) } else { half2 / b.max(1e-300) };
+        let v2 = if a > 0.0 { (-b + (b * b + 4.0 * a * share2).sqrt()) / (2.0 * a) } else { share2 / b.max(1e-300) };
+        let a2 = share2 / self.barrel_v_per_rad_s2;
         // The turret is damped (back-EMF and friction): the whole share for acceleration from rest, less
         // what its rate costs (AxisLimits::damping_per_s), up to the rate at which the rate takes it all.
         let all1 = frac * limit_v[0];
@@ -291,7 +294,9 @@ impl MotionCosts {
                 a_max_rad_s2: all1 / self.turret_v_per_rad_s2,
                 damping_per_s: self.turret_v_per_rad_s / self.turret_v_per_rad_s2,
             },
-            crate::shaping::AxisLimits::undamped(v2, half2 / self.barrel_v_per_rad_s2),
+            // The rate's cost (convex in the rate) lies below its chord from rest to v2, so taking the chord as
+            // the damping leaves the plan less than the true remainder at every rate in between.
+            crate::shaping::AxisLimits { v_max_rad_s: v2, a_max_rad_s2: a2, damping_per_s: a2 / v2 },
         ]
     }
 }

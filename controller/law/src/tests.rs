@@ -606,17 +606,25 @@ fn the_plan_s_bounds_are_the_budget_s_share_written_out() {
         assert!((l[0].a_max_rad_s2 - all1 / k.turret_v_per_rad_s2).abs() <= 1e-12 * l[0].a_max_rad_s2, "{l:?}");
         assert!((l[0].damping_per_s - k.turret_v_per_rad_s / k.turret_v_per_rad_s2).abs() <= 1e-12, "{l:?}");
         let left2 = if uc > 2.0 * k.barrel_gravity_v { uc - k.barrel_gravity_v } else { 0.5 * uc };
-        let half2 = 0.5 * frac * left2;
-        assert!((l[1].a_max_rad_s2 - half2 / k.barrel_v_per_rad_s2).abs() <= 1e-12 * l[1].a_max_rad_s2, "{l:?}");
-        // The rate: friction v + centripetal v^2 = half2 at v_max.
+        let share2 = frac * left2;
+        assert!((l[1].a_max_rad_s2 - share2 / k.barrel_v_per_rad_s2).abs() <= 1e-12 * l[1].a_max_rad_s2, "{l:?}");
+        // The rate: friction v + centripetal v^2 = the whole share at v_max.
         let v = l[1].v_max_rad_s;
         let cost = k.barrel_v_per_rad_s * v + k.barrel_v_per_rad2_s2 * v * v;
-        assert!((cost - half2).abs() <= 1e-9 * half2, "rate cost {cost} V, share {half2} V");
-        assert_eq!(l[1].damping_per_s, 0.0);
+        assert!((cost - share2).abs() <= 1e-9 * share2, "rate cost {cost} V, share {share2} V");
+        // Damped by the chord from rest to v_max: speeding up never asks more than the share at any rate.
+        assert!((l[1].damping_per_s - l[1].a_max_rad_s2 / v).abs() <= 1e-12 * l[1].damping_per_s, "{l:?}");
+        for j in 1..10 {
+            let vj = v * j as f64 / 10.0;
+            let volts = l[1].speed_up_rad_s2(vj) * k.barrel_v_per_rad_s2
+                + k.barrel_v_per_rad_s * vj
+                + k.barrel_v_per_rad2_s2 * vj * vj;
+            assert!(volts <= share2 * (1.0 + 1e-12), "at {vj} rad/s the plan asks {volts} V of {share2} V");
+        }
     }
     // Without a centripetal term the rate bound is friction's alone: v_max = share / (V per rad/s).
     let flat = crate::model::MotionCosts { barrel_v_per_rad2_s2: 0.0, ..k };
     let l = flat.limits([2000.0, 3.0 * k.barrel_gravity_v], 0.6);
-    let half2 = 0.5 * 0.6 * 2.0 * k.barrel_gravity_v;
-    assert!((l[1].v_max_rad_s - half2 / k.barrel_v_per_rad_s).abs() <= 1e-12 * l[1].v_max_rad_s, "{l:?}");
+    let share2 = 0.6 * 2.0 * k.barrel_gravity_v;
+    assert!((l[1].v_max_rad_s - share2 / k.barrel_v_per_rad_s).abs() <= 1e-12 * l[1].v_max_rad_s, "{l:?}");
 }
