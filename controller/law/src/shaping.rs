@@ -53,12 +53,13 @@ pub struct AxisShaper {
     period_s: f64,
     theta_d_rad: f64,
     theta_d_dot_rad_s: f64,
+    locked: bool,
 }
 
 impl AxisShaper {
     /// A shaper at rest at `start_rad` with the given bounds, stepped every `period_s`.
     pub fn new(limits: AxisLimits, period_s: f64, start_rad: f64) -> AxisShaper {
-        AxisShaper { limits, period_s, theta_d_rad: start_rad, theta_d_dot_rad_s: 0.0 }
+        AxisShaper { limits, period_s, theta_d_rad: start_rad, theta_d_dot_rad_s: 0.0, locked: false }
     }
 
     /// Restarts the filter from a desired state (angle, rate), e.g. the measured one at the first update.
@@ -86,8 +87,22 @@ impl AxisShaper {
     /// state advanced by it. Returns theta_d, theta_d' at t_k and that acceleration as theta_d''.
     #[inline]
     pub fn step(&mut self, target: &ReferenceSample) -> ReferenceSample {
+        self.step_with(target, 0.0, 0.0)
+    }
+
+    /// One sample toward a target whose own acceleration (fed forward) stays within `peak_rad_s2` of the
+    /// bound: the sliding rule closes the error on what is left, a_max - peak, so the filter follows the
+    /// target exactly instead of chasing it bang-bang.
+    #[inline]
+    pub fn step_fed(&mut self, target: &ReferenceSample, peak_rad_s2: f64) -> ReferenceSample {
+        self.step_with(target, target.theta_d_ddot_rad_s2, peak_rad_s2)
+    }
+
+    #[inline]
+    fn step_with(&mut self, target: &ReferenceSample, ff_rad_s2: f64, peak_rad_s2: f64) -> ReferenceSample {
         let t = self.period_s;
-        let u_max = self.limits.a_max_rad_s2;
+        let a_max = self.limits.a_max_rad_s2;
+        let u_max = (a_max - peak_rad_s2).max(0.05 * a_max);
         let v_max = self.limits.v_max_rad_s;
         let tu = t * u_max;
         let (x, xd) = (self.theta_d_rad, self.theta_d_dot_rad_s);
@@ -100,7 +115,7 @@ impl AxisShaper {
         let sigma = zd + z / m + (m - 1.0) / 2.0 * sign(z);
         // No acceleration that would push |theta_d'| beyond v_max (the gate of the velocity-bounded filter).
         let gate = if xd * sign(sigma) + v_max - tu > 0.0 { 1.0 } else { 0.0 };
-        let mut a = -u_max * sigma.clamp(-1.0, 1.0) * gate;
+        let mut a = (ff_rad_s2 - u_max * sigma.clamp(-1.0, 1.0) * gate).clamp(-a_max, a_max);
         if a * xd > 0.0 {
             // Speeding up: what the damping leaves (braking keeps u_max, which the damping only helps).
             let up = self.limits.speed_up_rad_s2(xd);
@@ -159,6 +174,7 @@ impl ReferenceGenerator {
     /// A new user reference for `axis` (0 turret, 1 barrel), followed from the current desired state.
     pub fn retarget(&mut self, axis: usize, target: Reference) {
         self.targets[axis] = target;
+        self.axes[axis].locked = false;
     }
 
     /// New bounds (e.g. after an actuator limit changed); the desired state is kept.
@@ -186,11 +202,43 @@ impl ReferenceGenerator {
             self.axes[1].reset(start[1].0, start[1].1);
             self.started = true;
         }
-        let l = [self.axes[0].limits(), self.axes[1].limits()];
-        [
-            self.axes[0].step(&followable(&self.targets[0], l[0]).eval(t_s)),
-            self.axes[1].step(&followable(&self.targets[1], l[1]).eval(t_s)),
-        ]
+        [self.step_axis(0, t_s), self.step_axis(1, t_s)]
+    }
+
+    /// One axis' sample. A sine is approached as [`followable`] gives it (FOLLOW_FRAC of the bounds: the
+    /// filter chases it bang-bang and needs the rest to catch up); once the filter is within LOCK_TOL of it,
+    /// the axis is locked and follows the sine at LOCK_FRAC of the bounds with its acceleration fed forward,
+    /// until the target changes. Other targets are stepped as given.
+    #[inline]
+    fn step_axis(&mut self, i: usize, t_s: f64) -> ReferenceSample {
+        let axis = &mut self.axes[i];
+        let l = axis.limits();
+        let target = self.targets[i];
+        let approach = followable_share(&target, l, FOLLOW_FRAC).eval(t_s);
+        if let Reference::Sine { .. } = target {
+            if !axis.locked {
+                // Caught up with the approach sine: from here on the larger one, its acceleration fed forward.
+                let (x, xd) = axis.state();
+                let (amp, w) = sine_amplitude_freq(&followable_share(&target, l, FOLLOW_FRAC));
+                let tol = LOCK_TOL * amp;
+                axis.locked =
+                    (x - approach.theta_d_rad).abs() <= tol && (xd - approach.theta_d_dot_rad_s).abs() <= tol * w;
+            }
+            if axis.locked {
+                let held = followable_share(&target, l, LOCK_FRAC);
+                let (amp, w) = sine_amplitude_freq(&held);
+                return axis.step_fed(&held.eval(t_s), amp * (w * w + l.damping_per_s * w));
+            }
+        }
+        axis.step(&approach)
+    }
+}
+
+/// A sine's |amplitude| and |frequency| ((0, 0) for the other kinds).
+fn sine_amplitude_freq(r: &Reference) -> (f64, f64) {
+    match *r {
+        Reference::Sine { amplitude_rad, freq_rad_s, .. } => (amplitude_rad.abs(), freq_rad_s.abs()),
+        _ => (0.0, 0.0),
     }
 }
 
@@ -202,6 +250,16 @@ impl ReferenceGenerator {
 /// 0.62 rad at 1.06 rad/s on a damped turret, planned as 0.88 rad).
 pub const FOLLOW_FRAC: f64 = 0.7;
 
+/// Of the bounds, the share a sine may use once the filter has caught up with it (locked,
+/// `ReferenceGenerator`): its acceleration is fed forward, so the filter follows it exactly instead of chasing
+/// it, and the sliding rule closes what is left on the remaining 10 % of a_max. Chosen on the campaign
+/// (2026-12-24, seeds 1 and 2, margin-feasible scenarios bounded at 0.8 / 0.9 / 0.95: 502 / 503 / 504 of 514
+/// and 527 / 531 / 531 of 539; without the lock, at 0.7, 501 and 527).
+pub const LOCK_FRAC: f64 = 0.9;
+
+/// Caught up: within this share of the approach sine's amplitude in angle, and of its peak rate in rate.
+const LOCK_TOL: f64 = 0.05;
+
 /// The part of `target` the filter can follow under `limits`: a sine whose peak rate A w or acceleration
 /// A w^2 is beyond FOLLOW_FRAC of the bounds is followed at the largest amplitude within them (same offset,
 /// frequency and phase: of the sines of that frequency, the one closest to the target in the worst case).
@@ -211,6 +269,12 @@ pub const FOLLOW_FRAC: f64 = 0.7;
 /// given: the filter reaches them time-optimally whatever their transition asks.
 #[inline]
 pub fn followable(target: &Reference, limits: AxisLimits) -> Reference {
+    followable_share(target, limits, FOLLOW_FRAC)
+}
+
+/// [`followable`] at a share `frac` of the bounds.
+#[inline]
+fn followable_share(target: &Reference, limits: AxisLimits, frac: f64) -> Reference {
     match *target {
         Reference::Sine { offset_rad, amplitude_rad, freq_rad_s, phase_rad } => {
             let w = freq_rad_s.abs();
@@ -218,8 +282,8 @@ pub fn followable(target: &Reference, limits: AxisLimits) -> Reference {
             // quarter period apart, so this is conservative).
             let a = amplitude_rad
                 .abs()
-                .min(FOLLOW_FRAC * limits.v_max_rad_s / w)
-                .min(FOLLOW_FRAC * limits.a_max_rad_s2 / (w * w + limits.damping_per_s * w));
+                .min(frac * limits.v_max_rad_s / w)
+                .min(frac * limits.a_max_rad_s2 / (w * w + limits.damping_per_s * w));
             // w = 0 gives infinite bounds above (a constant): the amplitude as given.
             Reference::Sine { offset_rad, amplitude_rad: a.copysign(amplitude_rad), freq_rad_s, phase_rad }
         }
@@ -376,5 +440,40 @@ mod tests {
         }
         // The reduced amplitude 0.12 rad leaves at most 0.5 - 0.12 plus the filter's small lag.
         assert!(worst < 0.45, "plan {worst} rad from the sine");
+    }
+
+    #[test]
+    fn a_sine_is_caught_then_followed_exactly_at_the_lock_share_until_the_target_changes() {
+        // Beyond the bounds (0.5 rad at 1.4 rad/s asks 0.98 rad/s^2 of 0.3): approached at FOLLOW_FRAC,
+        // held at LOCK_FRAC with its acceleration fed forward, on an undamped and a damped axis.
+        let sine = Reference::Sine { offset_rad: 4.0, amplitude_rad: 0.5, freq_rad_s: 1.4, phase_rad: 0.0 };
+        for damping_per_s in [0.0, 0.5] {
+            let limits = AxisLimits { v_max_rad_s: 10.0, a_max_rad_s2: 0.3, damping_per_s };
+            let held = LOCK_FRAC * 0.3 / (1.4 * 1.4 + damping_per_s * 1.4);
+            let c = Reference::Constant { value_rad: 0.0 };
+            let mut g = ReferenceGenerator::new([sine, c], [limits; 2], T);
+            let (mut worst, mut worst_a): (f64, f64) = (0.0, 0.0);
+            for k in 0..60_000 {
+                let t = k as f64 * T;
+                // From rest 2 rad away.
+                let r = g.step(t, [(2.0, 0.0), (0.0, 0.0)]);
+                let (v, a) = (r[0].theta_d_dot_rad_s, r[0].theta_d_ddot_rad_s2);
+                assert!(a.abs() <= 0.3 + 1e-12, "{damping_per_s}: a at {t}: {r:?}");
+                if a * v > 0.0 {
+                    assert!(a.abs() <= limits.speed_up_rad_s2(v) + 1e-12, "{damping_per_s}: beyond the curve at {t}");
+                }
+                if t > 40.0 {
+                    worst = worst.max((r[0].theta_d_rad - (4.0 + held * (1.4 * t).sin())).abs());
+                    worst_a = worst_a.max((a + held * 1.96 * (1.4 * t).sin()).abs());
+                }
+            }
+            assert!(g.axes[0].locked, "{damping_per_s}: never caught up with the approach sine");
+            assert!(worst < 1e-4, "{damping_per_s}: the plan is {worst} rad from the held sine");
+            assert!(worst_a < 1e-2, "{damping_per_s}: its acceleration is {worst_a} rad/s^2 from the sine's");
+            assert!(!g.axes[1].locked, "a constant is never locked");
+            // A new target is approached again from the current desired state.
+            g.retarget(0, Reference::Sine { offset_rad: 4.0, amplitude_rad: 0.2, freq_rad_s: 1.4, phase_rad: 0.0 });
+            assert!(!g.axes[0].locked);
+        }
     }
 }
