@@ -205,32 +205,89 @@ impl ReferenceGenerator {
         [self.step_axis(0, t_s), self.step_axis(1, t_s)]
     }
 
-    /// One axis' sample. A sine is approached as [`followable`] gives it (FOLLOW_FRAC of the bounds: the
-    /// filter chases it bang-bang and needs the rest to catch up); once the filter is within LOCK_TOL of it,
-    /// the axis is locked and follows the sine at LOCK_FRAC of the bounds with its acceleration fed forward,
-    /// until the target changes. Other targets are stepped as given.
+    /// One axis' sample. A target the filter can follow exactly once it has caught up ([`lockable`]) is
+    /// approached as [`followable`] gives it (the filter alone chases a moving target bang-bang, without its
+    /// acceleration); once the filter is within LOCK_TOL of it the axis is locked and follows it with its
+    /// acceleration fed forward (a sine at LOCK_FRAC of the bounds), until the target changes. A smooth step
+    /// beyond the bounds is replaced by its end from its start on; a constant is stepped as given.
     #[inline]
     fn step_axis(&mut self, i: usize, t_s: f64) -> ReferenceSample {
         let axis = &mut self.axes[i];
         let l = axis.limits();
         let target = self.targets[i];
-        let approach = followable_share(&target, l, FOLLOW_FRAC).eval(t_s);
-        if let Reference::Sine { .. } = target {
+        let lock = lockable(&target, l);
+        let approach = match (target, lock) {
+            // A smooth step beyond the bounds: straight to its end, time-optimally. Chased as it moves, the filter
+            // overshot it (seed 2, scenario 883: a 9.9 rad step in 0.61 s asking 156 rad/s^2 of 85 was passed
+            // by 4.4 rad).
+            (Reference::SmoothStep { from_rad, to_rad, start_s, .. }, None) => {
+                Reference::Constant { value_rad: if t_s >= start_s { to_rad } else { from_rad } }.eval(t_s)
+            }
+            _ => followable_share(&target, l, FOLLOW_FRAC).eval(t_s),
+        };
+        // Bounds that no longer admit the lock (a limit changed) release it.
+        axis.locked &= lock.is_some();
+        if let Some(lock) = lock {
             if !axis.locked {
-                // Caught up with the approach sine: from here on the larger one, its acceleration fed forward.
                 let (x, xd) = axis.state();
-                let (amp, w) = sine_amplitude_freq(&followable_share(&target, l, FOLLOW_FRAC));
-                let tol = LOCK_TOL * amp;
-                axis.locked =
-                    (x - approach.theta_d_rad).abs() <= tol && (xd - approach.theta_d_dot_rad_s).abs() <= tol * w;
+                axis.locked = (x - approach.theta_d_rad).abs() <= lock.tol_rad
+                    && (xd - approach.theta_d_dot_rad_s).abs() <= lock.tol_rad_s;
             }
             if axis.locked {
-                let held = followable_share(&target, l, LOCK_FRAC);
-                let (amp, w) = sine_amplitude_freq(&held);
-                return axis.step_fed(&held.eval(t_s), amp * (w * w + l.damping_per_s * w));
+                return axis.step_fed(&lock.held.eval(t_s), lock.peak_rad_s2);
             }
         }
         axis.step(&approach)
+    }
+}
+
+/// What a locked axis follows ([`lockable`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lock {
+    /// The reference held once locked.
+    pub held: Reference,
+    /// Its peak acceleration plus the damping's share at its peak rate, rad/s^2 (< a_max).
+    pub peak_rad_s2: f64,
+    /// Caught up: within this of the approached reference in angle, rad ...
+    pub tol_rad: f64,
+    /// ... and in rate, rad/s.
+    pub tol_rad_s: f64,
+}
+
+/// Peak rate and acceleration of the quintic smooth step per unit span: 15/8 / T and 10/sqrt(3) / T^2.
+const SMOOTH_STEP_PEAK_RATE: f64 = 1.875;
+const SMOOTH_STEP_PEAK_ACCEL: f64 = 5.773_502_691_896_258;
+
+/// The reference an axis locks onto under `limits`, if any: a sine at LOCK_FRAC of the bounds (approached at
+/// FOLLOW_FRAC), or a smooth step whose own peaks are within LOCK_FRAC of them (followed as given; the
+/// generator takes one that asks more straight to its end). A constant needs no lock: the filter holds it
+/// exactly.
+#[inline]
+pub fn lockable(target: &Reference, limits: AxisLimits) -> Option<Lock> {
+    match *target {
+        Reference::Sine { .. } => {
+            let (approach, w) = sine_amplitude_freq(&followable_share(target, limits, FOLLOW_FRAC));
+            let held = followable_share(target, limits, LOCK_FRAC);
+            let (amp, _) = sine_amplitude_freq(&held);
+            Some(Lock {
+                held,
+                peak_rad_s2: amp * (w * w + limits.damping_per_s * w),
+                tol_rad: LOCK_TOL * approach,
+                tol_rad_s: LOCK_TOL * approach * w,
+            })
+        }
+        Reference::SmoothStep { from_rad, to_rad, duration_s, .. } => {
+            let span = (to_rad - from_rad).abs();
+            let v = SMOOTH_STEP_PEAK_RATE * span / duration_s;
+            let a = SMOOTH_STEP_PEAK_ACCEL * span / (duration_s * duration_s) + limits.damping_per_s * v;
+            (v <= LOCK_FRAC * limits.v_max_rad_s && a <= LOCK_FRAC * limits.a_max_rad_s2).then_some(Lock {
+                held: *target,
+                peak_rad_s2: a,
+                tol_rad: LOCK_TOL * 0.5 * span,
+                tol_rad_s: LOCK_TOL * v,
+            })
+        }
+        Reference::Constant { .. } => None,
     }
 }
 
@@ -265,8 +322,9 @@ const LOCK_TOL: f64 = 0.05;
 /// frequency and phase: of the sines of that frequency, the one closest to the target in the worst case).
 /// A target whose acceleration the filter cannot match makes it chase in a growing orbit (measured: a
 /// 0.51 rad sine at 1.4 rad/s against a 0.3 rad/s^2 bound drove the plan 3.3 rad past the sine's peak), so
-/// the plan follows a smaller motion it can hold. Set-points and smooth steps end at rest and are left as
-/// given: the filter reaches them time-optimally whatever their transition asks.
+/// the plan follows a smaller motion it can hold. Set-points and smooth steps are left as given (the generator
+/// follows a smooth step within its bounds exactly, [`lockable`], and goes straight to the end of one beyond
+/// them).
 #[inline]
 pub fn followable(target: &Reference, limits: AxisLimits) -> Reference {
     followable_share(target, limits, FOLLOW_FRAC)
@@ -475,5 +533,44 @@ mod tests {
             g.retarget(0, Reference::Sine { offset_rad: 4.0, amplitude_rad: 0.2, freq_rad_s: 1.4, phase_rad: 0.0 });
             assert!(!g.axes[0].locked);
         }
+    }
+
+    #[test]
+    fn a_smooth_step_within_the_bounds_is_followed_exactly_and_one_beyond_them_is_reached_without_overshoot() {
+        let limits = AxisLimits { v_max_rad_s: 10.0, a_max_rad_s2: 8.0, damping_per_s: 0.1 };
+        let step = |duration_s: f64| Reference::SmoothStep { from_rad: 1.0, to_rad: 4.0, start_s: 0.5, duration_s };
+        // 3 rad in 2 s: peaks 2.8 rad/s and 4.3 + 0.28 rad/s^2, within 0.9 of the bounds.
+        let slow = step(2.0);
+        assert!(lockable(&slow, limits).is_some());
+        let mut g = ReferenceGenerator::new([slow, Reference::Constant { value_rad: 0.0 }], [limits; 2], T);
+        for k in 0..4000 {
+            let t = k as f64 * T;
+            let r = g.step(t, [(1.0, 0.0), (0.0, 0.0)]);
+            let want = slow.eval(t);
+            assert!((r[0].theta_d_rad - want.theta_d_rad).abs() < 1e-6, "at {t}: {r:?} against {want:?}");
+            // The acceleration within a few samples of jerk (22.5 rad/s^3 at most) of the step's.
+            assert!((r[0].theta_d_ddot_rad_s2 - want.theta_d_ddot_rad_s2).abs() < 0.1, "at {t}: {r:?}");
+        }
+        // 3 rad in 0.9 s asks 21 rad/s^2 of 8: not lockable. Chased as it moves, the filter passed 4 rad at
+        // 4 rad/s; now straight to 4 rad, never past it, and about as fast as a bang-bang move of the bounds
+        // (2 sqrt(3 / 8) = 1.22 s without the damping).
+        let fast = step(0.9);
+        assert!(lockable(&fast, limits).is_none());
+        let mut g = ReferenceGenerator::new([fast, Reference::Constant { value_rad: 0.0 }], [limits; 2], T);
+        let mut arrived = None;
+        for k in 0..6000 {
+            let t = k as f64 * T;
+            let r = g.step(t, [(1.0, 0.0), (0.0, 0.0)]);
+            assert!(r[0].theta_d_rad <= 4.0 + 1e-9, "past the end at {t}: {r:?}");
+            assert!(r[0].theta_d_ddot_rad_s2.abs() <= 8.0 + 1e-12);
+            if t < 0.5 {
+                assert_eq!(r[0].theta_d_rad, 1.0, "moved before the step's start");
+            }
+            if arrived.is_none() && (r[0].theta_d_rad - 4.0).abs() < 1e-9 && r[0].theta_d_dot_rad_s.abs() < 1e-9 {
+                arrived = Some(t);
+            }
+        }
+        let arrived = arrived.expect("never reached the end");
+        assert!(arrived - 0.5 < 1.22 * 1.1, "arrived {} s after the start", arrived - 0.5);
     }
 }
