@@ -158,7 +158,13 @@ pub struct ReferenceGenerator {
     targets: [Reference; 2],
     axes: [AxisShaper; 2],
     started: bool,
+    period_s: f64,
+    last_t_s: f64,
 }
+
+/// The most periods a step catches up on one by one ([`ReferenceGenerator::step`]); beyond, the filter closes
+/// the rest as it closes any error. 64 steps of two axes are a few microseconds.
+pub const MAX_CATCH_UP_PERIODS: usize = 64;
 
 impl ReferenceGenerator {
     /// A generator for `targets` with per-axis bounds, stepped every `period_s`. It starts at the state
@@ -168,6 +174,8 @@ impl ReferenceGenerator {
             targets,
             axes: [AxisShaper::new(limits[0], period_s, 0.0), AxisShaper::new(limits[1], period_s, 0.0)],
             started: false,
+            period_s,
+            last_t_s: 0.0,
         }
     }
 
@@ -194,14 +202,28 @@ impl ReferenceGenerator {
     }
 
     /// One period at model time `t_s`: the shaped theta_d, theta_d', theta_d'' of both axes. `start`
-    /// (angle, rate per axis) seeds the desired state on the first call only.
+    /// (angle, rate per axis) seeds the desired state on the first call only. When `t_s` is more than one
+    /// period after the last step (a dropped state), the periods between are stepped first, up to
+    /// MAX_CATCH_UP_PERIODS, so the plan stays on the targets' clock: closed at once, a period's lag on a
+    /// moving target made the filter's sliding rule ask up to a_max for one sample (seed 1, scenario 990:
+    /// 829 rad/s^2 of the barrel's plan after one dropped state, which the law followed with -1e8 V).
     #[inline]
     pub fn step(&mut self, t_s: f64, start: [(f64, f64); 2]) -> [ReferenceSample; 2] {
         if !self.started {
             self.axes[0].reset(start[0].0, start[0].1);
             self.axes[1].reset(start[1].0, start[1].1);
             self.started = true;
+        } else {
+            let periods = ((t_s - self.last_t_s) / self.period_s).round();
+            // NaN and a step back in time compare false: no catching up.
+            let skipped = if periods > 1.0 { (periods - 1.0).min(MAX_CATCH_UP_PERIODS as f64) as usize } else { 0 };
+            for j in (1..=skipped).rev() {
+                let t = t_s - j as f64 * self.period_s;
+                self.step_axis(0, t);
+                self.step_axis(1, t);
+            }
         }
+        self.last_t_s = t_s;
         [self.step_axis(0, t_s), self.step_axis(1, t_s)]
     }
 
@@ -572,5 +594,30 @@ mod tests {
         }
         let arrived = arrived.expect("never reached the end");
         assert!(arrived - 0.5 < 1.22 * 1.1, "arrived {} s after the start", arrived - 0.5);
+    }
+
+    #[test]
+    fn a_dropped_state_is_stepped_through_and_not_closed_in_one_sample() {
+        // A locked sine stepped every period, and the same with the state of one period missing: the plan
+        // after the gap is the same, with no acceleration beyond the sine's (0.5 rad/s^2) to make up for it.
+        let sine = Reference::Sine { offset_rad: 1.0, amplitude_rad: 0.5, freq_rad_s: 1.0, phase_rad: 0.0 };
+        let limits = AxisLimits::undamped(1.0, 20.0);
+        let mut every = ReferenceGenerator::new([sine, sine], [limits; 2], T);
+        let mut gappy = every;
+        for k in 0..3000 {
+            let t = k as f64 * T;
+            let a = every.step(t, [(1.0, 0.5); 2]);
+            if k == 2000 || k == 2500 {
+                continue;
+            }
+            let b = gappy.step(t, [(1.0, 0.5); 2]);
+            for (x, y) in a.iter().zip(b.iter()) {
+                assert!((x.theta_d_rad - y.theta_d_rad).abs() < 1e-12, "at {t}: {a:?} and {b:?}");
+                assert!((x.theta_d_ddot_rad_s2 - y.theta_d_ddot_rad_s2).abs() < 1e-6, "at {t}: {a:?} and {b:?}");
+            }
+        }
+        // Beyond MAX_CATCH_UP_PERIODS the filter closes the rest itself, within its bounds.
+        let late = gappy.step(3.0 + (MAX_CATCH_UP_PERIODS + 10) as f64 * T, [(1.0, 0.5); 2]);
+        assert!(late[0].theta_d_ddot_rad_s2.abs() <= 20.0 + 1e-12, "{late:?}");
     }
 }
