@@ -620,4 +620,49 @@ mod tests {
         let late = gappy.step(3.0 + (MAX_CATCH_UP_PERIODS + 10) as f64 * T, [(1.0, 0.5); 2]);
         assert!(late[0].theta_d_ddot_rad_s2.abs() <= 20.0 + 1e-12, "{late:?}");
     }
+
+    #[test]
+    fn the_lock_s_reference_peak_and_tolerances_are_written_out() {
+        let limits = AxisLimits { v_max_rad_s: 3.0, a_max_rad_s2: 2.0, damping_per_s: 0.25 };
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs().max(1e-300);
+        // A sine beyond the bounds: held at LOCK_FRAC of them, caught within LOCK_TOL of the approach sine.
+        let (w, d) = (1.5, 0.25);
+        let sine = Reference::Sine { offset_rad: 2.0, amplitude_rad: 4.0, freq_rad_s: w, phase_rad: 0.3 };
+        let lock = lockable(&sine, limits).expect("a sine is always lockable");
+        let held = LOCK_FRAC * 2.0 / (w * w + d * w);
+        let approach = FOLLOW_FRAC * 2.0 / (w * w + d * w);
+        let Reference::Sine { offset_rad, amplitude_rad, freq_rad_s, phase_rad } = lock.held else { panic!() };
+        assert!(close(amplitude_rad, held) && (offset_rad, freq_rad_s, phase_rad) == (2.0, w, 0.3), "{lock:?}");
+        assert!(close(lock.peak_rad_s2, held * (w * w + d * w)), "{lock:?}");
+        assert!(close(lock.tol_rad, LOCK_TOL * approach) && close(lock.tol_rad_s, LOCK_TOL * approach * w), "{lock:?}");
+        // A smooth step: its peaks 15/8 span / T and 10/sqrt(3) span / T^2 (plus the damping at the peak rate).
+        let step =
+            |to_rad: f64, duration_s: f64| Reference::SmoothStep { from_rad: 1.0, to_rad, start_s: 0.2, duration_s };
+        let s = step(-2.0, 4.0);
+        let lock = lockable(&s, limits).expect("within the bounds");
+        let (v, a) = (1.875 * 3.0 / 4.0, 10.0 / 3f64.sqrt() * 3.0 / 16.0);
+        assert_eq!(lock.held, s);
+        assert!(close(lock.peak_rad_s2, a + d * v), "{lock:?}");
+        assert!(close(lock.tol_rad, LOCK_TOL * 1.5) && close(lock.tol_rad_s, LOCK_TOL * v), "{lock:?}");
+        // The boundary: the step whose peak acceleration (with the damping) is LOCK_FRAC of a_max, by the
+        // root of 5.77 span x^2 + 1.875 d span x = LOCK_FRAC a_max in x = 1 / T; a hair shorter is not lockable.
+        let (qa, qb, qc) = (10.0 / 3f64.sqrt() * 3.0, 1.875 * d * 3.0, LOCK_FRAC * 2.0);
+        let t_edge = 2.0 * qa / (-qb + (qb * qb + 4.0 * qa * qc).sqrt());
+        assert!(lockable(&step(-2.0, t_edge * (1.0 + 1e-9)), limits).is_some());
+        assert!(lockable(&step(-2.0, t_edge * (1.0 - 1e-9)), limits).is_none());
+        // And the rate's: 1.875 span / T = LOCK_FRAC v_max, on an axis whose acceleration is ample.
+        let fast_axis = AxisLimits { a_max_rad_s2: 1e6, ..limits };
+        let t_rate = 1.875 * 3.0 / (LOCK_FRAC * 3.0);
+        assert!(lockable(&step(-2.0, t_rate * (1.0 + 1e-9)), fast_axis).is_some());
+        assert!(lockable(&step(-2.0, t_rate * (1.0 - 1e-9)), fast_axis).is_none());
+        assert_eq!(lockable(&Reference::Constant { value_rad: 1.0 }, limits), None);
+        // Caught means in angle and in rate: on the sine's angle but moving the other way is not caught.
+        let slow = Reference::Sine { offset_rad: 2.0, amplitude_rad: 0.2, freq_rad_s: 1.0, phase_rad: 0.0 };
+        let c = Reference::Constant { value_rad: 0.0 };
+        for (rate, caught) in [(0.2, true), (-0.2, false)] {
+            let mut g = ReferenceGenerator::new([slow, c], [limits; 2], T);
+            g.step(0.0, [(2.0, rate), (0.0, 0.0)]);
+            assert_eq!(g.axes[0].locked, caught, "starting at 2 rad, {rate} rad/s");
+        }
+    }
 }
