@@ -51,11 +51,10 @@ pub struct ArcSatLaw {
     s_delta: [f64; 2],
     /// The command the plant holds over the current period (sent last update; 0 V before the first).
     u_prev_v: [f64; 2],
-    /// The barrel's joint angle now and where its reference goes (rad), known from the first update on: the
-    /// turret's acceleration bound is planned with its inertia over that range, not over every angle.
+    /// The barrel's joint angles from where its plan is now to where its reference goes (rad), planned each
+    /// update from the first on: the turret's acceleration bound is planned with its inertia over that range,
+    /// not over every angle.
     barrel_path_rad: Option<(f64, f64)>,
-    /// The barrel axis's road angle at the last update, rad (a retarget plans the path from it).
-    road2_rad: f64,
     road_share_frac: f64,
     /// Per axis, the volts following the road asks: a peak-hold of its acceleration and rate costs, decaying
     /// over ROAD_MEMORY_S.
@@ -135,7 +134,6 @@ impl ArcSatLaw {
             s_delta: [0.0; 2],
             u_prev_v: [0.0; 2],
             barrel_path_rad: None,
-            road2_rad: 0.0,
             road_share_frac: a.road_share_frac,
             road_need_v: [0.0; 2],
             kappa: [1.0; 2],
@@ -195,11 +193,8 @@ impl ArcSatLaw {
             self.generator.retarget(0, p.references[0]);
         }
         if p.has(live_bits::REFERENCE2) {
+            // The turret's bound follows the barrel's new path from the next update on.
             self.generator.retarget(1, p.references[1]);
-            // The barrel's new path changes the turret's inertia along it: planned from where the plan is now.
-            if let Some(r) = self.next_ref {
-                self.replan_path(r[1].theta_d_rad, self.road2_rad);
-            }
         }
         if p.has(live_bits::K2) {
             self.k2 = p.k2;
@@ -228,14 +223,13 @@ impl ArcSatLaw {
         let start = [(theta_hat_rad[0], theta_hat_dot[0]), (theta_hat_rad[1], theta_hat_dot[1])];
         let r_now = match self.next_ref {
             Some(r) => r,
-            None => {
-                let r = next.generator.step(m.t_s, start);
-                // The barrel's path is known from here: the turret's bound from its inertia along it.
-                next.replan_path(theta_hat_rad[1], m.theta_bar_rad[1]);
-                r
-            }
+            None => next.generator.step(m.t_s, start),
         };
-        next.road2_rad = m.theta_bar_rad[1];
+        // The turret's bound from its inertia along the barrel's path from where its plan is now (item 9): the
+        // path only shrinks as the barrel goes, so the bound the turret brakes on never falls below the one it
+        // planned with (a window around the barrel's angle now bounded more scenarios, but let the turret of
+        // examples/actuator-limits.toml overshoot by 2.7 rad when the barrel reached a heavier angle).
+        next.replan_path(r_now[1].theta_d_rad, m.theta_bar_rad[1]);
         let mut r_next = next.generator.step(m.t_s + t, start);
         next.next_ref = Some(r_next);
         // The road each axis can afford to counter: what following the road costs (its acceleration and rate

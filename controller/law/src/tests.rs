@@ -442,6 +442,31 @@ fn reference_range_is_what_each_kind_visits() {
 }
 
 #[test]
+fn the_turret_s_bound_grows_as_the_barrel_s_plan_leaves_the_level_behind_and_never_falls() {
+    // The barrel planned from -1 rad up to the vertical (1.57 rad), no road: while its path from where its
+    // plan is covers the level barrel, the turret plans on the largest inertia; as the plan passes it, the
+    // path shrinks and the bound grows. It never falls, so the turret brakes on at least what it planned.
+    let mut c = arc_sat_config(true);
+    c.scenario.reference2 = turret_config::Reference::Constant { value_rad: 1.57 };
+    c.scenario.road1.enabled = false;
+    c.scenario.road2.enabled = false;
+    let mut m = initial_measurement(&c);
+    m.theta_bar_rad = [0.0; 2];
+    m.theta_bar_dot_rad_s = [0.0; 2];
+    m.theta_bar_ddot_rad_s2 = [0.0; 2];
+    (m.theta_rad[1], m.theta_dot_rad_s[1]) = (-1.0, 0.0);
+    let mut ctl = SampledController::new(&c).unwrap();
+    let mut bound = Vec::new();
+    for k in 0..20_000 {
+        // The plan runs on from its first state whatever the plant does; the plant is left where it started.
+        let _ = ctl.update(&Measurement { t_s: k as f64 * 1e-3, ..m });
+        bound.push(ctl.arc_sat().unwrap().generator_limits()[0].a_max_rad_s2);
+    }
+    assert!(bound.windows(2).all(|w| w[1] >= w[0]), "the turret's bound fell");
+    assert!(bound[bound.len() - 1] > 1.25 * bound[0], "never grew: {} -> {}", bound[0], bound[bound.len() - 1]);
+}
+
+#[test]
 fn the_turret_plan_uses_its_inertia_along_the_barrel_path_and_its_bound_for_the_estimates() {
     // A barrel that stays near the vertical (base angle 1.8 rad, joint 1.5 rad under a 0.3 rad road) leaves the
     // turret a fraction of its level-barrel inertia: its plan may accelerate harder, in proportion, and lose

@@ -32,17 +32,14 @@ fn written_out(law: &ArcSatLaw, m: &Measurement, alpha: f64) -> Expected {
     let th: [f64; 2] = std::array::from_fn(|i| m.theta_rad[i] + m.theta_bar_rad[i]);
     let thd: [f64; 2] = std::array::from_fn(|i| m.theta_dot_rad_s[i] + m.theta_bar_dot_rad_s[i]);
     let start = [(th[0], thd[0]), (th[1], thd[1])];
-    // r_k was planned by the last update (by the first, from where the plant is, with the barrel's path known
-    // from there on); r_k+1 is the plan one period on, at t_k + T.
+    // r_k was planned by the last update (by the first, from where the plant is); the turret's bound is then
+    // planned along the barrel's path from where r_k has it, and r_k+1 is the plan one period on, at t_k + T.
     let mut planner = *law;
     let mut r_now = match law.next_ref {
         Some(r) => r,
-        None => {
-            let r = planner.generator.step(m.t_s, start);
-            planner.replan_path(th[1], m.theta_bar_rad[1]);
-            r
-        }
+        None => planner.generator.step(m.t_s, start),
     };
+    planner.replan_path(r_now[1].theta_d_rad, m.theta_bar_rad[1]);
     let mut r_next = planner.generator.step(m.t_s + t, start);
     let next_ref = r_next;
 
