@@ -102,6 +102,8 @@ impl AxisShaper {
     fn step_with(&mut self, target: &ReferenceSample, ff_rad_s2: f64, peak_rad_s2: f64) -> ReferenceSample {
         let t = self.period_s;
         let a_max = self.limits.a_max_rad_s2;
+        // The generator's peaks are at most LOCK_FRAC of a_max; the floor keeps a caller's larger peak from
+        // leaving the sliding rule no bound at all.
         let u_max = (a_max - peak_rad_s2).max(0.05 * a_max);
         let v_max = self.limits.v_max_rad_s;
         let tu = t * u_max;
@@ -239,13 +241,15 @@ impl ReferenceGenerator {
         let target = self.targets[i];
         let lock = lockable(&target, l);
         let approach = match (target, lock) {
+            (_, Some(lock)) => lock.approach.eval(t_s),
             // A smooth step beyond the bounds: straight to its end, time-optimally. Chased as it moves, the filter
             // overshot it (seed 2, scenario 883: a 9.9 rad step in 0.61 s asking 156 rad/s^2 of 85 was passed
             // by 4.4 rad).
             (Reference::SmoothStep { from_rad, to_rad, start_s, .. }, None) => {
                 Reference::Constant { value_rad: if t_s >= start_s { to_rad } else { from_rad } }.eval(t_s)
             }
-            _ => followable_share(&target, l, FOLLOW_FRAC).eval(t_s),
+            // A constant: held exactly as given.
+            _ => target.eval(t_s),
         };
         // Bounds that no longer admit the lock (a limit changed) release it.
         axis.locked &= lock.is_some();
@@ -266,6 +270,8 @@ impl ReferenceGenerator {
 /// What a locked axis follows ([`lockable`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Lock {
+    /// The reference approached until caught ([`followable`] of the target).
+    pub approach: Reference,
     /// The reference held once locked.
     pub held: Reference,
     /// Its peak acceleration plus the damping's share at its peak rate, rad/s^2 (< a_max).
@@ -288,14 +294,16 @@ const SMOOTH_STEP_PEAK_ACCEL: f64 = 5.773_502_691_896_258;
 pub fn lockable(target: &Reference, limits: AxisLimits) -> Option<Lock> {
     match *target {
         Reference::Sine { .. } => {
-            let (approach, w) = sine_amplitude_freq(&followable_share(target, limits, FOLLOW_FRAC));
+            let approach = followable_share(target, limits, FOLLOW_FRAC);
+            let (approach_amp, w) = sine_amplitude_freq(&approach);
             let held = followable_share(target, limits, LOCK_FRAC);
             let (amp, _) = sine_amplitude_freq(&held);
             Some(Lock {
+                approach,
                 held,
                 peak_rad_s2: amp * (w * w + limits.damping_per_s * w),
-                tol_rad: LOCK_TOL * approach,
-                tol_rad_s: LOCK_TOL * approach * w,
+                tol_rad: LOCK_TOL * approach_amp,
+                tol_rad_s: LOCK_TOL * approach_amp * w,
             })
         }
         Reference::SmoothStep { from_rad, to_rad, duration_s, .. } => {
@@ -303,6 +311,7 @@ pub fn lockable(target: &Reference, limits: AxisLimits) -> Option<Lock> {
             let v = SMOOTH_STEP_PEAK_RATE * span / duration_s;
             let a = SMOOTH_STEP_PEAK_ACCEL * span / (duration_s * duration_s) + limits.damping_per_s * v;
             (v <= LOCK_FRAC * limits.v_max_rad_s && a <= LOCK_FRAC * limits.a_max_rad_s2).then_some(Lock {
+                approach: *target,
                 held: *target,
                 peak_rad_s2: a,
                 tol_rad: LOCK_TOL * 0.5 * span,
@@ -631,6 +640,7 @@ mod tests {
         let lock = lockable(&sine, limits).expect("a sine is always lockable");
         let held = LOCK_FRAC * 2.0 / (w * w + d * w);
         let approach = FOLLOW_FRAC * 2.0 / (w * w + d * w);
+        assert_eq!(lock.approach, followable(&sine, limits));
         let Reference::Sine { offset_rad, amplitude_rad, freq_rad_s, phase_rad } = lock.held else { panic!() };
         assert!(close(amplitude_rad, held) && (offset_rad, freq_rad_s, phase_rad) == (2.0, w, 0.3), "{lock:?}");
         assert!(close(lock.peak_rad_s2, held * (w * w + d * w)), "{lock:?}");
@@ -641,7 +651,7 @@ mod tests {
         let s = step(-2.0, 4.0);
         let lock = lockable(&s, limits).expect("within the bounds");
         let (v, a) = (1.875 * 3.0 / 4.0, 10.0 / 3f64.sqrt() * 3.0 / 16.0);
-        assert_eq!(lock.held, s);
+        assert_eq!((lock.approach, lock.held), (s, s));
         assert!(close(lock.peak_rad_s2, a + d * v), "{lock:?}");
         assert!(close(lock.tol_rad, LOCK_TOL * 1.5) && close(lock.tol_rad_s, LOCK_TOL * v), "{lock:?}");
         // The boundary: the step whose peak acceleration (with the damping) is LOCK_FRAC of a_max, by the
