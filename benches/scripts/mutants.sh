@@ -7,8 +7,9 @@
 # The peer watchdog (rt/os/src/watchdog.rs) is its own group, run against its unit tests, and so is the controller
 # cycle core (controller/cycle/src/decide.rs: admission of a state, the watchdog's inputs, the command, flags,
 # counters, event and replay record; latch.rs: the plant's latch), against turret-cycle's unit tests. The
-# saturation-aware law and its trajectory generator (arc_sat.rs, shaping.rs) are a group against turret-law's
-# unit tests (the projection, the limits, the generator's bounds and end state).
+# saturation-aware law, its trajectory generator and its gain estimate (arc_sat.rs, shaping.rs,
+# gain_estimate.rs) are a group against turret-law's unit tests (the projection, the limits, the generator's
+# bounds and end state, the learned gains).
 # Not part of .ci/run: 82 min for the first five groups on the shared 2-core VM at load 3-10 (docs/testing.md,
 # "Mutation testing").
 #
@@ -16,7 +17,7 @@
 #   --group NAME one file group (repeatable; default all): law, model, physics, lqr-solve (against paper-tests),
 #                watchdog (rt/os/src/watchdog.rs against turret-os's unit tests of the watchdog), cycle (the
 #                cycle core's decide.rs and the plant latch against turret-cycle's unit tests, `--lib`),
-#                arc-sat (arc_sat.rs and shaping.rs against turret-law's unit tests, `--lib`)
+#                arc-sat (arc_sat.rs, shaping.rs and gain_estimate.rs against turret-law's unit tests, `--lib`)
 #   --jobs N     parallel build directories (default 2; each is a copy of the tree with its own target/)
 #   --out DIR    where each group's mutants.out/ goes, as DIR/NAME/mutants.out (default target/mutants-run)
 #   --iterate    only the mutants not caught by the previous run in DIR/NAME (after adding tests)
@@ -63,7 +64,7 @@ files_of() {
     lqr-solve) echo controller/law/src/lqr.rs controller/law/src/solve.rs ;;
     watchdog) echo rt/os/src/watchdog.rs ;;
     cycle) echo controller/cycle/src/decide.rs controller/cycle/src/latch.rs ;;
-    arc-sat) echo controller/law/src/arc_sat.rs controller/law/src/shaping.rs ;;
+    arc-sat) echo controller/law/src/arc_sat.rs controller/law/src/shaping.rs controller/law/src/gain_estimate.rs ;;
     *) return 1 ;;
     esac
 }

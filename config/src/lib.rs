@@ -393,6 +393,9 @@ pub struct ArcSatConfig {
     /// in proportion (the axis rides with the vehicle for the rest, its base-space error bounded by that part
     /// of the road). In (0, 1].
     pub road_share_frac: f64,
+    /// Learn each axis' input gain (and the barrel's gravity) from the nominal model's prediction errors and
+    /// plan with what the data make significant (docs/arc-sat.md item 11); false plans on the nominal model.
+    pub learn_gain: bool,
 }
 
 impl Default for ArcSatConfig {
@@ -408,6 +411,7 @@ impl Default for ArcSatConfig {
             feedback_reserve_frac: 0.25,
             surface_accel_frac: 0.5,
             road_share_frac: 0.25,
+            learn_gain: true,
         }
     }
 }

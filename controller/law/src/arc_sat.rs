@@ -16,6 +16,7 @@
 //!
 //! Pure: its state is a few f64 (estimates, s_Delta, the last command); [`ArcSatLaw::step`] allocates nothing.
 
+use crate::gain_estimate::GainEstimator;
 use crate::model::{MotionCosts, NominalModel};
 use crate::shaping::{AxisLimits, ReferenceGenerator};
 use crate::{Command, Measurement, flags};
@@ -51,6 +52,7 @@ pub struct ArcSatLaw {
     s_delta: [f64; 2],
     /// The command the plant holds over the current period (sent last update; 0 V before the first).
     u_prev_v: [f64; 2],
+
     /// The barrel's joint angles from where its plan is now to where its reference goes (rad), planned each
     /// update from the first on: the turret's acceleration bound is planned with its inertia over that range,
     /// not over every angle.
@@ -62,6 +64,24 @@ pub struct ArcSatLaw {
     /// Per axis, the share of the road the axis counters (1: stabilised in base space, the paper's aim; 0: it
     /// holds its joint and rides with the vehicle), low-passed over ROAD_KAPPA_S.
     kappa: [f64; 2],
+    /// Per axis, the truth's input gain learned from the model's prediction errors (item 11): the plan's
+    /// costs.
+    gain_est: [GainEstimator; 2],
+    learn_gain: bool,
+    /// What the last update predicted for the interval the plant is in now, to be checked by the next state.
+    pending: Option<Prediction>,
+}
+
+/// One update's prediction of the hold interval that follows it ([`GainEstimator`]'s sample).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Prediction {
+    t_s: f64,
+    /// Base-space rates at t_s, rad/s.
+    rate_rad_s: [f64; 2],
+    /// The nominal base-space acceleration under the held command, rad/s^2.
+    accel_rad_s2: [f64; 2],
+    /// Per axis [B u, joint rate, 1 (the offset)].
+    phi: [[f64; 3]; 2],
 }
 
 /// How long a road's peak demand is remembered, s (several periods of the slowest road, 0.2 rad/s).
@@ -137,13 +157,16 @@ impl ArcSatLaw {
             road_share_frac: a.road_share_frac,
             road_need_v: [0.0; 2],
             kappa: [1.0; 2],
+            gain_est: [GainEstimator::new(period_s); 2],
+            learn_gain: a.learn_gain,
+            pending: None,
         }
     }
 
     /// The generator's bounds for the budget in force: the turret's acceleration with its inertia over the
     /// barrel's path once that is known (the worst case over every angle before).
     fn plan_limits(&self) -> [AxisLimits; 2] {
-        let mut l = self.costs.limits(self.budget_v, self.shaping_budget_frac);
+        let mut l = self.plan_costs().limits(self.budget_v, self.shaping_budget_frac);
         if let Some((lo, hi)) = self.barrel_path_rad {
             let m = BARREL_PATH_MARGIN_RAD;
             let v_per_a = self.model.turret_v_per_rad_s2_over(lo - m, hi + m).min(self.costs.turret_v_per_rad_s2);
@@ -161,6 +184,17 @@ impl ArcSatLaw {
         let (lo, hi) = reference_range(&self.generator.targets()[1]);
         self.barrel_path_rad = Some((lo.min(from_rad) - road_rad, hi.max(from_rad) - road_rad));
         self.generator.set_limits(self.plan_limits());
+    }
+
+    /// The motion costs the plan is made with: the nominal model's, with the gains the estimators have made
+    /// significant (item 11).
+    fn plan_costs(&self) -> MotionCosts {
+        self.costs.scaled(self.plan_gain_ratio())
+    }
+
+    /// The truth's input gain over the model's that the plan uses, per axis (1 until the data say otherwise).
+    pub fn plan_gain_ratio(&self) -> [f64; 2] {
+        [self.gain_est[0].plan_ratio(), self.gain_est[1].plan_ratio()]
     }
 
     /// The generator's bounds in force.
@@ -219,6 +253,14 @@ impl ArcSatLaw {
         let theta_hat_rad = [m.theta_rad[0] + m.theta_bar_rad[0], m.theta_rad[1] + m.theta_bar_rad[1]];
         let theta_hat_dot =
             [m.theta_dot_rad_s[0] + m.theta_bar_dot_rad_s[0], m.theta_dot_rad_s[1] + m.theta_bar_dot_rad_s[1]];
+        // The last prediction against this state (item 11): one sample per estimator, when exactly one period
+        // has passed (a dropped state spans two commands, and is skipped).
+        if let Some(p) = self.pending.filter(|p| self.learn_gain && ((m.t_s - p.t_s) / t - 1.0).abs() < 1e-3) {
+            for i in 0..2 {
+                let y = (theta_hat_dot[i] - p.rate_rad_s[i]) / t - p.accel_rad_s2[i];
+                next.gain_est[i].sample(y, p.phi[i]);
+            }
+        }
         // The generated reference now (r_k) and over the hold interval of this command (r_k+1).
         let start = [(theta_hat_rad[0], theta_hat_dot[0]), (theta_hat_rad[1], theta_hat_dot[1])];
         let r_now = match self.next_ref {
@@ -238,9 +280,10 @@ impl ArcSatLaw {
         // error is at most that part of the road, instead of a saturated fight that opens the loop.
         let mut r_now = r_now;
         if let Some(limit) = self.saturation_v {
+            let costs = next.plan_costs();
             let cost = [
-                (self.costs.turret_v_per_rad_s2, self.costs.turret_v_per_rad_s),
-                (self.costs.barrel_v_per_rad_s2, self.costs.barrel_v_per_rad_s),
+                (costs.turret_v_per_rad_s2, costs.turret_v_per_rad_s),
+                (costs.barrel_v_per_rad_s2, costs.barrel_v_per_rad_s),
             ];
             let decay = (-t / ROAD_MEMORY_S).exp();
             for i in 0..2 {
@@ -262,6 +305,16 @@ impl ArcSatLaw {
         let now = self.model.terms(m, &r_now);
         let b = [now.b12, now.b22];
         let x_ddot = self.model.predict_x_ddot(&now, self.u_prev_v);
+        next.pending = Some(Prediction {
+            t_s: m.t_s,
+            rate_rad_s: theta_hat_dot,
+            // x_i'' is relative to r_k's acceleration; the base-space acceleration adds it back.
+            accel_rad_s2: [x_ddot[0] + r_now[0].theta_d_ddot_rad_s2, x_ddot[1] + r_now[1].theta_d_ddot_rad_s2],
+            phi: [
+                [b[0] * self.u_prev_v[0], m.theta_dot_rad_s[0], 1.0],
+                [b[1] * self.u_prev_v[1], m.theta_dot_rad_s[1], 1.0],
+            ],
+        });
 
         // Desired compensation: the nominal model on the desired state of the next interval (the measured road).
         let mut md = *m;

@@ -16,6 +16,7 @@ use turret_config::{AlphaHatUnderSaturation, Config, Law, LiveParams, Reference,
 mod arc;
 pub mod arc_sat;
 pub mod boundary;
+pub mod gain_estimate;
 mod lqr;
 pub mod model;
 mod retarget;

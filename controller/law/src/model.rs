@@ -266,6 +266,20 @@ pub struct MotionCosts {
 }
 
 impl MotionCosts {
+    /// The costs of a truth whose input gains are `gain_ratio` [turret, barrel] times the model's (learned
+    /// online, `gain_estimate`): every cost per unit of motion divided by the gain ratio. Holding against
+    /// gravity costs the same volts whatever the inertia, and keeps the model's value.
+    pub fn scaled(&self, gain_ratio: [f64; 2]) -> MotionCosts {
+        let [r1, r2] = gain_ratio;
+        MotionCosts {
+            turret_v_per_rad_s2: self.turret_v_per_rad_s2 / r1,
+            turret_v_per_rad_s: self.turret_v_per_rad_s / r1,
+            barrel_v_per_rad_s2: self.barrel_v_per_rad_s2 / r2,
+            barrel_v_per_rad_s: self.barrel_v_per_rad_s / r2,
+            barrel_v_per_rad2_s2: self.barrel_v_per_rad2_s2 / r2,
+            barrel_gravity_v: self.barrel_gravity_v,
+        }
+    }
     /// The generator's bounds for actuator limits `limit_v` = [Um, Uc] when the shaped motion may use the
     /// fraction `frac` of what is left after holding (gravity). Both axes are damped (`AxisLimits::
     /// damping_per_s`): all of the share for acceleration from rest, less what the rate costs as the axis

@@ -430,6 +430,59 @@ fn arc_sat_with_unlimited_actuators_tracks_the_shaped_reference_closely() {
     assert!(e[0].abs() < 1e-5 && e[1].abs() < 1e-5, "final {e:?}");
 }
 
+/// The truth's input gains over the model's where the plant is now ([turret, barrel]).
+fn truth_gain_ratio(c: &Config, m: &Measurement, cmd: &Command) -> [f64; 2] {
+    let nominal = crate::NominalModel::from_config(&c.plant).terms(m, &cmd.reference);
+    let truth = crate::NominalModel::from_config(&c.truth_plant()).terms(m, &cmd.reference);
+    [truth.b12 / nominal.b12, truth.b22 / nominal.b22]
+}
+
+#[test]
+fn arc_sat_learns_a_lighter_truth_s_gains_and_plans_with_them() {
+    // Masses 30 % lighter than the model's: both gains higher (~1.4). Learned on the move to the targets, the
+    // turret's plan ratio comes within 10 % of the truth's and not above it (the plan takes the estimate less
+    // one standard error), and its bound grows by as much. The barrel's ratio varies with its angle (the
+    // linkage's inertia is not the barrel's mass), so its estimate is the average over the move: within 10 %
+    // of the ratio where the barrel ends (measured 2026-12-24: turret 1.423 of 1.429, barrel 1.486 of 1.443).
+    let mut c = arc_sat_config(true);
+    c.controller.uc_max_v = 3.9e5;
+    c.truth.insert("m1_kg".into(), 0.7 * c.plant.m1_kg);
+    c.truth.insert("m2_kg".into(), 0.7 * c.plant.m2_kg);
+    let mut plant = turret_physics::Plant::new(&c);
+    let mut ctl = SampledController::new(&c).unwrap();
+    let (mut u_held, mut last) = ([0.0; 2], None);
+    for _ in 0..10_000 {
+        let m = plant.sample();
+        let cmd = ctl.update(&m).unwrap();
+        plant.step(u_held).unwrap();
+        u_held = cmd.u_v;
+        last = Some((m, cmd));
+    }
+    let (m, cmd) = last.unwrap();
+    let truth = truth_gain_ratio(&c, &m, &cmd);
+    let law = ctl.arc_sat().unwrap();
+    let learned = law.plan_gain_ratio();
+    assert!(truth[0] > 1.3 && truth[1] > 1.05, "the case must be a lighter truth: {truth:?}");
+    assert!(learned[0] <= truth[0] * 1.01 && learned[0] >= 0.9 * truth[0], "turret: {learned:?} of {truth:?}");
+    assert!((learned[1] / truth[1] - 1.0).abs() < 0.1, "barrel: {learned:?} of {truth:?}");
+    let mut fixed = c.clone();
+    fixed.controller.arc_sat.learn_gain = false;
+    let bound = law.generator_limits()[0].a_max_rad_s2;
+    let plain = crate::ArcSatLaw::new(&fixed).generator_limits()[0].a_max_rad_s2;
+    assert!(bound > 1.2 * plain, "the turret's bound {bound} against the model's {plain}");
+}
+
+#[test]
+fn arc_sat_plans_on_the_model_where_the_truth_is_the_model() {
+    // Same move, no parameter error (Section VI's disturbances and time-varying friction and inertia remain):
+    // the plan stays within 3 % of the model's gains.
+    let mut c = arc_sat_config(true);
+    c.controller.uc_max_v = 3.9e5;
+    let (_, ctl) = arc_sat_closed_loop(&c, 10.0);
+    let learned = ctl.arc_sat().unwrap().plan_gain_ratio();
+    assert!(learned.iter().all(|r| (r - 1.0).abs() < 0.03), "{learned:?}");
+}
+
 #[test]
 fn reference_range_is_what_each_kind_visits() {
     use turret_config::Reference;
@@ -447,6 +500,8 @@ fn the_turret_s_bound_grows_as_the_barrel_s_plan_leaves_the_level_behind_and_nev
     // plan is covers the level barrel, the turret plans on the largest inertia; as the plan passes it, the
     // path shrinks and the bound grows. It never falls, so the turret brakes on at least what it planned.
     let mut c = arc_sat_config(true);
+    // The plant is held still whatever the command: nothing to learn a gain from.
+    c.controller.arc_sat.learn_gain = false;
     c.scenario.reference2 = turret_config::Reference::Constant { value_rad: 1.57 };
     c.scenario.road1.enabled = false;
     c.scenario.road2.enabled = false;
@@ -542,6 +597,8 @@ fn arc_sat_forgets_a_road_it_rode_once_the_road_has_gone() {
     // affords (0.25 x 2000 V) after ln(36) x 30 s = 108 s, and the turret counters (any road) in full again.
     let mut c = arc_sat_config(true);
     c.controller.um_max_v = 2000.0;
+    // The plant is held still whatever the command: the nominal model's costs, nothing learned.
+    c.controller.arc_sat.learn_gain = false;
     let m0 = initial_measurement(&c);
     c.scenario.reference1 = turret_config::Reference::Constant { value_rad: m0.theta_rad[0] + m0.theta_bar_rad[0] };
     let mut ctl = SampledController::new(&c).unwrap();
@@ -577,6 +634,8 @@ fn arc_sat_road_share_is_what_the_limit_affords_of_the_road_s_cost() {
     // worst case, the share of the road the limit affords.
     let mut c = arc_sat_config(true);
     c.controller.um_max_v = 2000.0;
+    // The plant is held still whatever the command: the nominal model's costs, nothing learned.
+    c.controller.arc_sat.learn_gain = false;
     let m0 = initial_measurement(&c);
     let mut ctl = SampledController::new(&c).unwrap();
     let (acc, rate) = (0.5, 0.3);

@@ -16,6 +16,8 @@ struct Expected {
     theta_hat: [f64; 2],
     s_delta: [f64; 2],
     kappa: [f64; 2],
+    gain_est: [GainEstimator; 2],
+    pending: Prediction,
     reference: [ReferenceSample; 2],
     next_ref: [ReferenceSample; 2],
     /// Per axis: the error beyond phi's linear zone; the feedback clipped at its upper / lower bound with the
@@ -34,7 +36,15 @@ fn written_out(law: &ArcSatLaw, m: &Measurement, alpha: f64) -> Expected {
     let start = [(th[0], thd[0]), (th[1], thd[1])];
     // r_k was planned by the last update (by the first, from where the plant is); the turret's bound is then
     // planned along the barrel's path from where r_k has it, and r_k+1 is the plan one period on, at t_k + T.
+    // The last update's prediction against this state: one sample per axis when one period has passed.
     let mut planner = *law;
+    if let Some(p) = law.pending.filter(|p| ((m.t_s - p.t_s) / t - 1.0).abs() < 1e-3) {
+        for i in 0..2 {
+            planner.gain_est[i].sample((thd[i] - p.rate_rad_s[i]) / t - p.accel_rad_s2[i], p.phi[i]);
+        }
+    }
+    let gain_est = planner.gain_est;
+    let ratio = [gain_est[0].plan_ratio(), gain_est[1].plan_ratio()];
     let mut r_now = match law.next_ref {
         Some(r) => r,
         None => planner.generator.step(m.t_s, start),
@@ -45,9 +55,10 @@ fn written_out(law: &ArcSatLaw, m: &Measurement, alpha: f64) -> Expected {
 
     // The road share: kappa moves towards what road_share_frac x limit affords of the road's cost, and the
     // reference rides (1 - kappa) of the road.
+    // The road's cost is the plan's: the model's per unit of motion over the learned gain.
     let cost = [
-        (law.costs.turret_v_per_rad_s2, law.costs.turret_v_per_rad_s),
-        (law.costs.barrel_v_per_rad_s2, law.costs.barrel_v_per_rad_s),
+        (law.costs.turret_v_per_rad_s2 / ratio[0], law.costs.turret_v_per_rad_s / ratio[0]),
+        (law.costs.barrel_v_per_rad_s2 / ratio[1], law.costs.barrel_v_per_rad_s / ratio[1]),
     ];
     let mut kappa = [0.0; 2];
     for i in 0..2 {
@@ -81,6 +92,15 @@ fn written_out(law: &ArcSatLaw, m: &Measurement, alpha: f64) -> Expected {
         theta_hat: [0.0; 2],
         s_delta: [0.0; 2],
         kappa,
+        gain_est,
+        // The prediction the next state checks: base-space rates, the nominal acceleration under the held
+        // command (the drift is relative to r_k's acceleration), and the regressor.
+        pending: Prediction {
+            t_s: m.t_s,
+            rate_rad_s: thd,
+            accel_rad_s2: std::array::from_fn(|i| drift[i] + b[i] * law.u_prev_v[i] + r_now[i].theta_d_ddot_rad_s2),
+            phi: std::array::from_fn(|i| [b[i] * law.u_prev_v[i], m.theta_dot_rad_s[i], 1.0]),
+        },
         reference: r_now,
         next_ref,
         beyond_linear: [false; 2],
@@ -123,7 +143,9 @@ fn written_out(law: &ArcSatLaw, m: &Measurement, alpha: f64) -> Expected {
         e.u_v[i] = (comp + u_fb).max(-limit[i]).min(limit[i]);
         s_tilde[i] = s - law.s_delta[i];
         e.s_delta[i] = law.s_delta[i] + t * (-gain * law.s_delta[i] + b[i] * (e.u_v[i] - u_unsat));
-        let theta_max = law.theta_max_frac[i] * law.budget_v[i] / [cost[0].0, cost[1].0][i];
+        // The estimates' known bound is the model's, never learned.
+        let theta_max =
+            law.theta_max_frac[i] * law.budget_v[i] / [law.costs.turret_v_per_rad_s2, law.costs.barrel_v_per_rad_s2][i];
         e.theta_hat[i] = (law.theta_hat[i] + t * law.gamma_theta[i] * s_tilde[i]).max(-theta_max).min(theta_max);
     }
     let rate = law.k_alpha_per_rad * s_tilde[0].abs() + law.k_alpha_per_rad * s_tilde[1].abs() - law.k2 * alpha;
@@ -133,6 +155,17 @@ fn written_out(law: &ArcSatLaw, m: &Measurement, alpha: f64) -> Expected {
         (alpha + t * rate).max(0.0)
     };
     e
+}
+
+/// An estimator that has learned `delta` exactly (noise-free samples): plan ratio 1 + delta.
+fn learned(delta: f64) -> GainEstimator {
+    let mut g = GainEstimator::new(1e-3);
+    for k in 0..5000 {
+        let bu = (2e-3 * k as f64).sin();
+        g.sample(delta * bu, [bu, 0.0, 1.0]);
+    }
+    assert!((g.plan_ratio() - 1.0 - delta).abs() < 1e-3, "learned {}", g.plan_ratio());
+    g
 }
 
 fn close(what: &str, got: f64, want: f64) {
@@ -196,6 +229,10 @@ fn one_update_is_the_written_out_law_in_every_branch() {
             law.s_delta = [0.02 * de, -0.03 * rate];
             law.u_prev_v = u_prev;
             law.kappa = [0.8, 0.6];
+            // Half the cases plan on learned gains (a lighter turret, a heavier barrel).
+            if k % 2 == 1 {
+                law.gain_est = [learned(0.4), learned(-0.3)];
+            }
             law.road_need_v = [100.0 * road, 1.0e4 * road];
             let mut m = m0;
             m.t_s = t_next_s;
@@ -231,6 +268,16 @@ fn one_update_is_the_written_out_law_in_every_branch() {
             }
             close(&format!("{case}: alpha_hat_next"), out.alpha_hat_next, want.alpha_hat_next);
             assert_eq!(out.command.u_v, next.u_prev_v, "{case}: the command is the next update's last command");
+            assert_eq!(next.gain_est, want.gain_est, "{case}: the estimators took this state's sample");
+            let (p, w) = (next.pending.expect("a prediction"), want.pending);
+            assert_eq!(p.t_s, w.t_s, "{case}");
+            for i in 0..2 {
+                close(&format!("{case}: predicted rate[{i}]"), p.rate_rad_s[i], w.rate_rad_s[i]);
+                close(&format!("{case}: predicted acceleration[{i}]"), p.accel_rad_s2[i], w.accel_rad_s2[i]);
+                for j in 0..3 {
+                    close(&format!("{case}: regressor[{i}][{j}]"), p.phi[i][j], w.phi[i][j]);
+                }
+            }
             cases += 1;
         }
     }
