@@ -255,7 +255,7 @@ impl ArcSatLaw {
             [m.theta_dot_rad_s[0] + m.theta_bar_dot_rad_s[0], m.theta_dot_rad_s[1] + m.theta_bar_dot_rad_s[1]];
         // The last prediction against this state (item 11): one sample per estimator, when exactly one period
         // has passed (a dropped state spans two commands, and is skipped).
-        if let Some(p) = self.pending.filter(|p| self.learn_gain && ((m.t_s - p.t_s) / t - 1.0).abs() < 1e-3) {
+        if let Some(p) = self.pending.filter(|p| self.learn_gain && ((m.t_s - p.t_s) / t).round() == 1.0) {
             for i in 0..2 {
                 let y = (theta_hat_dot[i] - p.rate_rad_s[i]) / t - p.accel_rad_s2[i];
                 next.gain_est[i].sample(y, p.phi[i]);

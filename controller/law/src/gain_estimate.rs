@@ -32,9 +32,9 @@ pub const GAIN_MEMORY_S: f64 = 5.0;
 pub const RATIO_MIN: f64 = 0.5;
 /// The largest gain ratio the plan takes.
 pub const RATIO_MAX: f64 = 2.5;
-/// Prior standard deviations of [delta, p_rate, p_3] (in their units: 1, 1/s, and 1 or the gravity
-/// term's share), the start of the covariance.
-const PRIOR_SD: [f64; 3] = [1.0, 1.0, 1.0];
+/// Prior variances of [delta, p_rate, p_3] (in their units squared: 1, 1/s^2, (rad/s^2)^2), the start of
+/// the covariance.
+const PRIOR_VAR: [f64; 3] = [1.0, 1.0, 1.0];
 /// Standard errors a parameter must clear before the plan moves off the model (seeds 1 / 2, margin-feasible
 /// bounded at 0 / 1 / 2: 510 / 533, 510 / 535, 508 / 534).
 const SIGNIFICANCE: f64 = 1.0;
@@ -59,7 +59,7 @@ impl GainEstimator {
     pub fn new(period_s: f64) -> GainEstimator {
         GainEstimator {
             theta: Vector3::zeros(),
-            p: Matrix3::from_diagonal(&Vector3::from(PRIOR_SD.map(|s| s * s))),
+            p: Matrix3::from_diagonal(&Vector3::from(PRIOR_VAR)),
             residual_var: None,
             forget: 1.0 - period_s / GAIN_MEMORY_S,
             warm: 0,
@@ -71,10 +71,8 @@ impl GainEstimator {
     /// nothing.
     #[inline]
     pub fn sample(&mut self, y: f64, phi: [f64; 3]) -> bool {
+        // A non-finite y or phi makes the estimate below non-finite, and is refused there.
         let phi = Vector3::from(phi);
-        if !y.is_finite() || !phi.iter().all(|v| v.is_finite()) {
-            return false;
-        }
         let innovation = y - phi.dot(&self.theta);
         let var = self.residual_var.unwrap_or(innovation * innovation);
         let warmed = f64::from(self.warm) * (1.0 - self.forget) >= 1.0;
@@ -82,7 +80,8 @@ impl GainEstimator {
         let clipped = if warmed { innovation.clamp(-limit, limit) } else { innovation };
         let p_phi = self.p * phi;
         let denom = self.forget + phi.dot(&p_phi);
-        if !(denom.is_finite() && denom > 0.0) {
+        // P stays positive semi-definite, so denom >= forget > 0 whenever it is finite.
+        if !denom.is_finite() {
             return false;
         }
         let gain = p_phi / denom;
@@ -90,7 +89,7 @@ impl GainEstimator {
         let mut p = self.p - gain * p_phi.transpose();
         // Forget only while the data have shrunk the covariance below its start: at rest (phi ~ 0) the
         // covariance would otherwise grow without bound and the next sample would move the estimate wildly.
-        if p.trace() < PRIOR_SD.iter().map(|s| s * s).sum::<f64>() {
+        if p.trace() < PRIOR_VAR.iter().sum::<f64>() {
             p /= self.forget;
         }
         let var_next = self.forget * var + (1.0 - self.forget) * clipped * clipped;
@@ -117,8 +116,7 @@ impl GainEstimator {
     pub fn significant(&self, j: usize) -> f64 {
         let se = (self.p[(j, j)].max(0.0) * self.residual_var.unwrap_or(f64::INFINITY)).sqrt();
         let x = self.theta[j];
-        let shrunk = x.abs() - SIGNIFICANCE * se;
-        if shrunk > 0.0 { x.signum() * shrunk } else { 0.0 }
+        x.signum() * (x.abs() - SIGNIFICANCE * se).max(0.0)
     }
 
     /// The truth's gain over the model's, for the plan: 1 + the significant part of delta, in
@@ -182,6 +180,37 @@ mod tests {
     }
 
     #[test]
+    fn the_estimate_follows_a_gain_that_changes_within_a_few_memories() {
+        // delta 0.8 for 20 s, then 0.2 for 20 s (four memories): the estimate follows, which it could not
+        // without forgetting (it would sit between the two) or with the forgetting turned into remembering.
+        let mut e = run(0.8, 0.3, 20.0);
+        let t = 1e-3;
+        for k in 0..20_000 {
+            let s = k as f64 * t;
+            let bu = 0.3 * (1.3 * s).sin() + 0.1 * (7.0 * s).sin();
+            let rate = 0.5 * (1.3 * s).cos();
+            e.sample(0.2 * bu - 0.2 * rate + 0.05, [bu, rate, 1.0]);
+        }
+        assert!((e.estimate()[0] - 0.2).abs() < 0.02, "delta {}", e.estimate()[0]);
+    }
+
+    #[test]
+    fn an_innovation_beyond_the_clip_counts_as_the_clip_and_one_within_it_as_itself() {
+        let e = run(0.8, 0.3, 20.0);
+        let limit = CLIP_SD * e.residual_var.unwrap().sqrt();
+        let after = |innovation: f64| {
+            let mut x = e;
+            let phi = [0.3, 0.1, 1.0];
+            let predicted: f64 = phi.iter().zip(e.estimate()).map(|(p, t)| p * t).sum();
+            assert!(x.sample(predicted + innovation, phi));
+            x.estimate()
+        };
+        assert_eq!(after(1.01 * limit), after(10.0 * limit), "both clipped to the limit");
+        assert_ne!(after(0.5 * limit), after(0.99 * limit), "within the limit, taken as they are");
+        assert_ne!(after(0.99 * limit), after(1.01 * limit));
+    }
+
+    #[test]
     fn at_rest_the_covariance_stays_within_its_start_and_one_wrong_sample_barely_moves_the_estimate() {
         let mut e = run(0.8, 0.3, 20.0);
         // One sample 300 deviations off (a late command, say) is clipped.
@@ -193,8 +222,16 @@ mod tests {
             e.sample(if k % 2 == 0 { 0.3 } else { -0.3 }, [0.0, 0.0, 1.0]);
         }
         let trace = e.p.trace();
-        assert!(trace <= PRIOR_SD.iter().map(|s| s * s).sum::<f64>() * 1.001, "covariance wound up: {trace}");
+        assert!(trace <= PRIOR_VAR.iter().sum::<f64>() * 1.001, "covariance wound up: {trace}");
         assert!(e.p.iter().all(|v| v.is_finite()));
+        // A sample with no regressor carries no information: the covariance is left as it is, here and at
+        // the start (where it is the prior exactly).
+        let before = e.p;
+        e.sample(0.1, [0.0; 3]);
+        assert_eq!(e.p, before);
+        let mut fresh = GainEstimator::new(1e-3);
+        fresh.sample(0.1, [0.0; 3]);
+        assert_eq!(fresh.p, GainEstimator::new(1e-3).p);
     }
 
     #[test]
@@ -204,5 +241,10 @@ mod tests {
         assert!(!e.sample(f64::NAN, [0.1, 0.0, 1.0]));
         assert!(!e.sample(0.1, [f64::INFINITY, 0.0, 1.0]));
         assert_eq!(e, before);
+        // Finite, but its square overflows the residual variance (before the clip is armed).
+        let mut fresh = GainEstimator::new(1e-3);
+        let start = fresh;
+        assert!(!fresh.sample(1e200, [0.1, 0.0, 1.0]));
+        assert_eq!(fresh, start);
     }
 }

@@ -653,6 +653,8 @@ fn arc_sat_road_share_is_what_the_limit_affords_of_the_road_s_cost() {
     let kappa = ctl.arc_sat().unwrap().road_share();
     assert!((kappa[0] - want).abs() < 1e-4, "kappa {kappa:?}, want {want}");
     assert_eq!(kappa[1], 1.0, "no road on the barrel: countered in full");
+    // The plant never answered the commands, and learn_gain = false kept the plan on the model's gains.
+    assert_eq!(ctl.arc_sat().unwrap().plan_gain_ratio(), [1.0; 2]);
 }
 
 #[test]

@@ -38,7 +38,7 @@ fn written_out(law: &ArcSatLaw, m: &Measurement, alpha: f64) -> Expected {
     // planned along the barrel's path from where r_k has it, and r_k+1 is the plan one period on, at t_k + T.
     // The last update's prediction against this state: one sample per axis when one period has passed.
     let mut planner = *law;
-    if let Some(p) = law.pending.filter(|p| ((m.t_s - p.t_s) / t - 1.0).abs() < 1e-3) {
+    if let Some(p) = law.pending.filter(|p| ((m.t_s - p.t_s) / t).round() == 1.0) {
         for i in 0..2 {
             planner.gain_est[i].sample((thd[i] - p.rate_rad_s[i]) / t - p.accel_rad_s2[i], p.phi[i]);
         }
@@ -282,6 +282,14 @@ fn one_update_is_the_written_out_law_in_every_branch() {
         }
     }
     assert_eq!(cases, 10);
+    // A dropped state (two periods since the last): the prediction spans two commands and is not sampled.
+    let mut m = m0;
+    m.t_s = t_next_s + 1e-3;
+    m.theta_rad = on_reference.theta_rad;
+    m.theta_dot_rad_s = [0.4, -0.2];
+    let (_, next) = first.step(&m, alpha);
+    assert_eq!(next.gain_est, first.gain_est, "a dropped state was sampled");
+    assert_eq!(written_out(&first, &m, alpha).gain_est, first.gain_est);
     // A first update from a plant on its (followable) sines: the generator starts there, so its next sample's
     // acceleration is in the filter's linear zone, where it depends on the time it is planned for.
     let targets = [c.scenario.reference1, c.scenario.reference2];
