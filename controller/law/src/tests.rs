@@ -443,7 +443,7 @@ fn arc_sat_learns_a_lighter_truth_s_gains_and_plans_with_them() {
     // turret's plan ratio comes within 10 % of the truth's and not above it (the plan takes the estimate less
     // one standard error), and its bound grows by as much. The barrel's ratio varies with its angle (the
     // linkage's inertia is not the barrel's mass), so its estimate is the average over the move: within 10 %
-    // of the ratio where the barrel ends (measured 2026-12-24: turret 1.423 of 1.429, barrel 1.486 of 1.443).
+    // of the ratio where the barrel ends (measured 2026-12-24: turret 1.424 of 1.429, barrel 1.425 of 1.443).
     let mut c = arc_sat_config(true);
     c.controller.uc_max_v = 3.9e5;
     c.truth.insert("m1_kg".into(), 0.7 * c.plant.m1_kg);
