@@ -14,7 +14,11 @@
 //! - theta-hat_i' = Proj(gamma_i s~_i), alpha-hat' = Proj(k_alpha sum |s~_i| - k2 alpha-hat), with
 //!   s~_i = s_i - s_Delta,i and s_Delta,i' = -g_i s_Delta,i + B_i (u_i - u_unsat,i) the part of s_i the clipping caused.
 //!
-//! Pure: its state is a few f64 (estimates, s_Delta, the last command); [`ArcSatLaw::step`] allocates nothing.
+//! The plan's costs use each axis' input gain as learned online from the model's prediction errors
+//! ([`crate::gain_estimate`], docs/arc-sat.md item 11).
+//!
+//! Pure: its state is a few f64 (estimates, s_Delta, the last command and its prediction, the gain estimates);
+//! [`ArcSatLaw::step`] allocates nothing.
 
 use crate::gain_estimate::GainEstimator;
 use crate::model::{MotionCosts, NominalModel};
@@ -52,7 +56,6 @@ pub struct ArcSatLaw {
     s_delta: [f64; 2],
     /// The command the plant holds over the current period (sent last update; 0 V before the first).
     u_prev_v: [f64; 2],
-
     /// The barrel's joint angles from where its plan is now to where its reference goes (rad), planned each
     /// update from the first on: the turret's acceleration bound is planned with its inertia over that range,
     /// not over every angle.
@@ -67,6 +70,7 @@ pub struct ArcSatLaw {
     /// Per axis, the truth's input gain learned from the model's prediction errors (item 11): the plan's
     /// costs.
     gain_est: [GainEstimator; 2],
+    /// `learn_gain`: sample the estimators (false: the plan keeps the model's gains).
     learn_gain: bool,
     /// What the last update predicted for the interval the plant is in now, to be checked by the next state.
     pending: Option<Prediction>,
