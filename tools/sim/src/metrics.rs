@@ -66,6 +66,12 @@ pub struct Metrics {
     pub cycles: u64,
     pub diverged_at_s: Option<f64>,
     pub diverged_quantity: Option<String>,
+    /// How far past its target each axis went, rad: for an axis whose first error is outside
+    /// `outcome.bound_rad`, the largest error of the other sign since (0 when it never crossed); `None` for an
+    /// axis that starts inside the band. A set point's overshoot; with a moving reference, the largest error
+    /// on the far side of it.
+    pub overshoot_e1_rad: Option<f64>,
+    pub overshoot_e2_rad: Option<f64>,
 }
 
 /// Accumulates [`Metrics`] over the rows of a run, every cycle.
@@ -83,6 +89,10 @@ pub struct MetricsAcc {
     plan_last_out_of_bound_s: Option<f64>,
     /// The user's references when the law tracked a shaped one: errors are then judged against these.
     targets: Option<[turret_config::Reference; 2]>,
+    /// Per axis, the sign of the first error when it is outside the band (0: inside, no overshoot), and the
+    /// largest error of the other sign since.
+    start_sign: [f64; 2],
+    overshoot_rad: [f64; 2],
 }
 
 impl MetricsAcc {
@@ -97,6 +107,8 @@ impl MetricsAcc {
             last_out_of_bound_s: None,
             plan_last_out_of_bound_s: None,
             targets: None,
+            start_sign: [0.0; 2],
+            overshoot_rad: [0.0; 2],
         }
     }
 
@@ -130,6 +142,15 @@ impl MetricsAcc {
             None => row,
         };
         self.stats.push(row);
+        for (i, e) in [row.x[0], row.x[2]].into_iter().enumerate() {
+            if self.cycles == 0 {
+                // A NaN first error fails the comparison and leaves the axis without an overshoot.
+                self.start_sign[i] = if e.abs() > self.outcome.bound_rad { e.signum() } else { 0.0 };
+            }
+            if self.start_sign[i] != 0.0 {
+                self.overshoot_rad[i] = self.overshoot_rad[i].max(-self.start_sign[i] * e);
+            }
+        }
         self.cycles += 1;
         if outside(row.x[0], self.outcome.bound_rad) || outside(row.x[2], self.outcome.bound_rad) {
             self.last_out_of_bound_s = Some(row.t_s);
@@ -187,6 +208,8 @@ impl MetricsAcc {
             cycles: self.cycles,
             diverged_at_s: divergence.map(|d| d.t_s),
             diverged_quantity: divergence.map(|d| d.quantity.clone()),
+            overshoot_e1_rad: (self.start_sign[0] != 0.0).then_some(self.overshoot_rad[0]),
+            overshoot_e2_rad: (self.start_sign[1] != 0.0).then_some(self.overshoot_rad[1]),
         }
     }
 }
@@ -197,7 +220,7 @@ fn outside(e: f64, bound_rad: f64) -> bool {
 }
 
 /// Metric columns of `sweep.csv`, in order, as text (round-trip precision; empty = none).
-pub const METRIC_COLUMNS: [&str; 23] = [
+pub const METRIC_COLUMNS: [&str; 25] = [
     "outcome",
     "S_e1",
     "S_e2",
@@ -221,6 +244,8 @@ pub const METRIC_COLUMNS: [&str; 23] = [
     "worst_abs_e_after_settle_rad",
     "in_bound_s",
     "plan_in_bound_s",
+    "overshoot_e1_rad",
+    "overshoot_e2_rad",
 ];
 
 fn opt(v: Option<f64>) -> String {
@@ -231,6 +256,11 @@ impl Metrics {
     /// The larger ultimate error of the two axes (what ranks the worst scenarios after the divergences).
     pub fn worst_after_settle_rad(&self) -> f64 {
         self.max_abs_e1_after_settle_rad.max(self.max_abs_e2_after_settle_rad)
+    }
+
+    /// The larger overshoot of the two axes, rad (0 where neither has one).
+    pub fn overshoot_rad(&self) -> f64 {
+        self.overshoot_e1_rad.unwrap_or(0.0).max(self.overshoot_e2_rad.unwrap_or(0.0))
     }
 
     pub fn to_fields(&self) -> Vec<String> {
@@ -258,6 +288,8 @@ impl Metrics {
             self.worst_after_settle_rad().to_string(),
             opt(self.in_bound_s),
             opt(self.plan_in_bound_s),
+            opt(self.overshoot_e1_rad),
+            opt(self.overshoot_e2_rad),
         ]
     }
 
@@ -292,6 +324,8 @@ impl Metrics {
             cycles: int(17)?,
             diverged_at_s: opt(18)?,
             diverged_quantity: if f[19].is_empty() { None } else { Some(f[19].to_string()) },
+            overshoot_e1_rad: opt(23)?,
+            overshoot_e2_rad: opt(24)?,
         })
     }
 }
@@ -317,6 +351,32 @@ mod tests {
         assert_eq!(in_bound(&[[0.0, 0.0], [0.0, 0.0], [0.0, -0.51]]), None, "ends outside");
         assert_eq!(in_bound(&[[0.0, 0.0], [f64::NAN, 0.0], [0.0, 0.0]]), Some(0.001), "a NaN error is outside");
         assert_eq!(in_bound(&[]), None, "no rows");
+    }
+
+    /// The overshoots of a run whose errors are `e` (one row per ms, both axes) with a 0.5 rad bound.
+    fn overshoot(e: &[[f64; 2]]) -> (Option<f64>, Option<f64>) {
+        let mut acc = MetricsAcc::new(&OutcomeConfig { settle_s: 0.0, bound_rad: 0.5 });
+        for (k, e) in e.iter().enumerate() {
+            acc.push(&TraceRow { t_s: k as f64 * 1e-3, x: [e[0], 0.0, e[1], 0.0], ..TraceRow::default() });
+        }
+        let m = acc.finish(None);
+        let fields = m.to_fields();
+        let back = Metrics::from_fields(&fields.iter().map(String::as_str).collect::<Vec<_>>()).unwrap();
+        // (Not the whole row: a NaN error makes other figures NaN, which no equality holds.)
+        assert_eq!((back.overshoot_e1_rad, back.overshoot_e2_rad), (m.overshoot_e1_rad, m.overshoot_e2_rad));
+        (m.overshoot_e1_rad, m.overshoot_e2_rad)
+    }
+
+    #[test]
+    fn the_overshoot_is_the_largest_error_past_the_target_of_an_axis_that_starts_outside_the_band() {
+        // The turret starts 2 rad above and swings 0.3 below; the barrel starts inside the band: no overshoot.
+        assert_eq!(overshoot(&[[2.0, 0.1], [0.4, 0.3], [-0.3, -0.9], [-0.1, 0.0]]), (Some(0.3), None));
+        // Either sign of start; a swing inside the band still counts.
+        assert_eq!(overshoot(&[[-1.0, 0.6], [-0.2, -0.7], [0.05, 0.0]]), (Some(0.05), Some(0.7)));
+        // Never past the target: 0; a NaN first error gives none, a NaN later is passed over.
+        assert_eq!(overshoot(&[[-0.6, f64::NAN], [-0.1, 2.0]]), (Some(0.0), None));
+        assert_eq!(overshoot(&[[1.0, 0.0], [f64::NAN, 0.0], [-0.2, 0.0]]), (Some(0.2), None));
+        assert_eq!(overshoot(&[]), (None, None), "no rows");
     }
 
     #[test]

@@ -39,8 +39,10 @@ pub use turret_sim::metrics;
                   Writes DIR/sweep.csv (one row per scenario and law: the drawn values, feasible, \
                   infeasible_reason, t_min_s, the limits in V, feasible_margin and its needs, outcome and \
                   figures, in_bound_s: from when on both errors stayed within outcome.bound_rad, like for \
-                  like with t_min_s), DIR/summary.json (per law \"N of M feasible scenarios bounded, K of L \
-                  feasible with margin\", the feasible set-point scenarios in bound by 1.5 x t_min_s, the \
+                  like with t_min_s, overshoot_e1_rad and overshoot_e2_rad: how far past its target each axis \
+                  went), DIR/summary.json (per law \"N of M feasible scenarios bounded, K of L \
+                  feasible with margin\", the feasible set-point scenarios in bound by 1.5 x t_min_s and past the target by more than \
+                  outcome.bound_rad, the \
                   side-by-side table, quantiles, the worst, \
                   the drawn values' influence; the counts and the worst over every scenario, the quantiles, \
                   medians, influence and plots over the first 20 000), DIR/plots/ (fraction bounded over \
@@ -250,7 +252,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
 
     // The directory is new, or holds this very campaign (then the rows it has are kept), never another one.
-    let mut rows = Summarised::new(&spec.campaign.laws, names.len(), units.scenarios, spec.campaign.worst);
+    let mut rows =
+        Summarised::new(&spec.campaign.laws, names.len(), units.scenarios, spec.campaign.worst, spec.outcome.bound_rad);
     let csv_path = out.join("sweep.csv");
     let (resumed, append) = claim_campaign_dir(out, &campaign, &csv_path, &names, &units, &mut rows)?;
     // What the end writes again from the whole sweep.csv: a stale copy must not pass for this run's. The
@@ -511,7 +514,13 @@ fn merge(args: &MergeArgs) -> anyhow::Result<()> {
     let joined = (|| -> anyhow::Result<Summarised> {
         output::write_campaign(&args.out, &campaign)?;
         let mut sink = output::CsvSink::create(&args.out.join("sweep.csv"), &names)?;
-        let mut rows = Summarised::new(laws, names.len(), spec.campaign.count as usize, spec.campaign.worst);
+        let mut rows = Summarised::new(
+            laws,
+            names.len(),
+            spec.campaign.count as usize,
+            spec.campaign.worst,
+            spec.outcome.bound_rad,
+        );
         // Shard i holds ids i, i + n, ... in order, each with its laws in campaign order: reading them
         // round-robin, one id's rows at a time, gives the whole campaign in order.
         for id in 0..spec.campaign.count {

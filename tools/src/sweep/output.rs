@@ -430,6 +430,9 @@ struct Counts {
     /// and those in which both errors were within outcome.bound_rad for good by 1.5 x t_min_s (`in_bound_s`).
     set_point_feasible: usize,
     set_point_in_bound_by_1_5_t_min: usize,
+    /// Of those, the ones in which an axis went past its target by more than outcome.bound_rad (`Metrics::
+    /// overshoot_rad`): a law can meet the window and still swing through the target on the way.
+    set_point_overshot_band: usize,
 }
 
 /// The side-by-side table: one line per law, over the same scenarios.
@@ -448,6 +451,9 @@ struct LawLine {
     in_bound_s_p50: Option<f64>,
     t_min_s_p50: Option<f64>,
     in_bound_over_t_min_p50: Option<f64>,
+    /// Over the same set-point scenarios that did not diverge: the 90th percentile of the larger overshoot
+    /// of the two axes, rad.
+    set_point_overshoot_p90_rad: Option<f64>,
 }
 
 #[derive(Debug, Serialize)]
@@ -507,6 +513,10 @@ fn p50(v: Vec<f64>) -> Option<f64> {
     quantiles(v).get("p50").copied()
 }
 
+fn p90(v: Vec<f64>) -> Option<f64> {
+    quantiles(v).get("p90").copied()
+}
+
 /// The figures whose quantiles the summary gives, in its order.
 type Get = fn(&Metrics) -> f64;
 const FIGURES: [(&str, Get); 8] = [
@@ -539,6 +549,8 @@ struct Kept {
     /// When both errors were in bound for good (see `Metrics::in_bound_s`); infinite for never.
     in_bound_s: f64,
     t_min_s: f64,
+    /// The larger overshoot of the two axes (`Metrics::overshoot_rad`); f32 keeps the row within its budget.
+    overshoot_rad: f32,
     /// Both references constant.
     set_point: bool,
     diverged_at_s: Option<f64>,
@@ -579,7 +591,7 @@ struct Tally {
 
 impl Tally {
     /// Counts row `id` (`k`); `margin_ratio`: the smaller of its limits over their margin needs.
-    fn count(&mut self, id: u64, k: &Kept, margin_ratio: f64, alpha_max: f64, worst_k: usize) {
+    fn count(&mut self, id: u64, k: &Kept, margin_ratio: f64, alpha_max: f64, bound_rad: f64, worst_k: usize) {
         let bounded = k.outcome == Outcome::Bounded;
         let at_bound = k.figures[ALPHA_PEAK] >= alpha_max;
         let n = &mut self.n;
@@ -598,6 +610,7 @@ impl Tally {
         if k.counts_as_set_point() {
             n.set_point_feasible += 1;
             n.set_point_in_bound_by_1_5_t_min += usize::from(k.in_bound_s <= 1.5 * k.t_min_s);
+            n.set_point_overshot_band += usize::from(f64::from(k.overshoot_rad) > bound_rad);
         }
         if k.feasible {
             n.feasible += 1;
@@ -634,6 +647,8 @@ pub struct Summarised {
     sample_cap: usize,
     worst_k: usize,
     alpha_max: f64,
+    /// outcome.bound_rad: the band an overshoot is counted beyond.
+    bound_rad: f64,
     ids: Vec<u64>,
     values: Vec<f64>,
     /// Per law, one per sampled scenario of `ids` (the last scenario of an interrupted run may lack its last laws).
@@ -668,13 +683,20 @@ fn intern(list: &mut Vec<String>, s: &str) -> anyhow::Result<u16> {
 }
 
 impl Summarised {
-    /// For a campaign of `laws` with `n_values` drawn values and its `worst` K, room for `scenarios` (the sample
-    /// takes at most [`SAMPLE_SCENARIOS`] of them).
-    pub fn new(laws: &[String], n_values: usize, scenarios: usize, worst: usize) -> Summarised {
-        Self::with_sample(laws, n_values, scenarios, worst, SAMPLE_SCENARIOS)
+    /// For a campaign of `laws` with `n_values` drawn values, its `worst` K and its outcome's `bound_rad`, room
+    /// for `scenarios` (the sample takes at most [`SAMPLE_SCENARIOS`] of them).
+    pub fn new(laws: &[String], n_values: usize, scenarios: usize, worst: usize, bound_rad: f64) -> Summarised {
+        Self::with_sample(laws, n_values, scenarios, worst, bound_rad, SAMPLE_SCENARIOS)
     }
 
-    fn with_sample(laws: &[String], n_values: usize, scenarios: usize, worst: usize, cap: usize) -> Summarised {
+    fn with_sample(
+        laws: &[String],
+        n_values: usize,
+        scenarios: usize,
+        worst: usize,
+        bound_rad: f64,
+        cap: usize,
+    ) -> Summarised {
         let sampled = scenarios.min(cap);
         Summarised {
             laws: laws.to_vec(),
@@ -682,6 +704,7 @@ impl Summarised {
             sample_cap: cap,
             worst_k: worst,
             alpha_max: turret_config::ControllerConfig::default().alpha_hat_max,
+            bound_rad,
             ids: Vec::with_capacity(sampled),
             values: Vec::with_capacity(sampled * n_values),
             rows: laws.iter().map(|_| Vec::with_capacity(sampled)).collect(),
@@ -717,6 +740,7 @@ impl Summarised {
             figures: FIGURES.map(|(_, get)| get(m)),
             in_bound_s: m.in_bound_s.unwrap_or(f64::INFINITY),
             t_min_s: row.t_min_s,
+            overshoot_rad: m.overshoot_rad() as f32,
             set_point: row.kinds.iter().all(|k| k == RefKind::Constant.as_str()),
             diverged_at_s: m.diverged_at_s,
             outcome: m.outcome,
@@ -742,7 +766,7 @@ impl Summarised {
         self.last = Some((row.id, j + 1));
         self.not_bounded += u64::from(m.outcome != Outcome::Bounded);
         let ratio = (row.limits_v[0] / row.margin_need_v[0]).min(row.limits_v[1] / row.margin_need_v[1]);
-        self.tallies[j].count(row.id, &kept, ratio, self.alpha_max, self.worst_k);
+        self.tallies[j].count(row.id, &kept, ratio, self.alpha_max, self.bound_rad, self.worst_k);
         // In the sample: this law's row of the last sampled scenario.
         if self.ids.last() == Some(&row.id) && self.rows[j].len() < self.ids.len() {
             self.rows[j].push(kept);
@@ -816,7 +840,7 @@ pub fn write_summary(
         headline.push(format!(
             "{law}: {} of {} feasible scenarios bounded, {} of {} feasible with margin, {} of {} from twice the \
              margin need ({} of {} in all: {} unbounded, {} diverged); in bound by 1.5 x t_min_s in {} of {} \
-             feasible set-point scenarios",
+             feasible set-point scenarios, past the target by more than the bound in {}",
             n.bounded_of_feasible,
             n.feasible,
             n.bounded_of_feasible_margin,
@@ -829,6 +853,7 @@ pub fn write_summary(
             n.diverged,
             n.set_point_in_bound_by_1_5_t_min,
             n.set_point_feasible,
+            n.set_point_overshot_band,
         ));
         table.push(LawLine {
             law: law.clone(),
@@ -838,6 +863,11 @@ pub fn write_summary(
             in_bound_s_p50: p50(in_bound.iter().map(|p| p.0).collect()),
             t_min_s_p50: p50(in_bound.iter().map(|p| p.1).collect()),
             in_bound_over_t_min_p50: p50(in_bound.iter().map(|p| p.0 / p.1).collect()),
+            set_point_overshoot_p90_rad: p90(lr
+                .iter()
+                .filter(|r| r.k.counts_as_set_point() && r.k.outcome != Outcome::Diverged)
+                .map(|r| f64::from(r.k.overshoot_rad))
+                .collect()),
         });
         per_law.push(json);
         if let Some(w) = worst {
@@ -1179,13 +1209,15 @@ mod tests {
                     }
                     r.t_min_s = if id == 6 { 0.0 } else { 1.0 };
                     r.metrics.in_bound_s = (id != 3).then_some(0.3 * (id + j as u64) as f64);
+                    r.metrics.overshoot_e1_rad = Some(0.1 * (id + j as u64) as f64);
+                    r.metrics.overshoot_e2_rad = (id == 2).then_some(0.9);
                     r
                 })
             })
             .collect();
         let n = rows[0].values.len();
-        let mut sampled = Summarised::with_sample(&laws, n, 9, 2, 3);
-        let mut whole = Summarised::with_sample(&laws, n, 9, 2, 100);
+        let mut sampled = Summarised::with_sample(&laws, n, 9, 2, 0.5, 3);
+        let mut whole = Summarised::with_sample(&laws, n, 9, 2, 0.5, 100);
         for r in &rows {
             sampled.push(r, false).unwrap();
             whole.push(r, false).unwrap();
@@ -1227,6 +1259,9 @@ mod tests {
             let want = (rows.iter().filter(set_point).count(), rows.iter().filter(set_point).filter(quick).count());
             assert_eq!((t.n.set_point_feasible, t.n.set_point_in_bound_by_1_5_t_min), want, "{law}");
             assert!(want.0 > want.1 && want.1 > 0, "{law}: set points both quick and not: {want:?}");
+            let swung = rows.iter().filter(set_point).filter(|r| r.metrics.overshoot_rad() > 0.5).count();
+            assert_eq!(t.n.set_point_overshot_band, swung, "{law}");
+            assert!(want.0 > swung && swung > 0, "{law}: set points both past the band and not: {swung}");
             let count = |o: Outcome| rows.iter().filter(|r| &r.law == law && r.metrics.outcome == o).count();
             assert_eq!(
                 (t.n.bounded, t.n.unbounded, t.n.diverged),
@@ -1260,7 +1295,7 @@ mod tests {
     fn rows_out_of_id_and_law_order_are_refused() {
         let laws = vec!["arc-sat".to_string(), "lqr".to_string()];
         let n = row(0, "arc-sat").values.len();
-        let mut s = Summarised::new(&laws, n, 3, 2);
+        let mut s = Summarised::new(&laws, n, 3, 2, 0.05);
         s.push(&row(0, "arc-sat"), false).unwrap();
         assert!(s.push(&row(1, "arc-sat"), false).is_err(), "scenario 0 lacks its lqr row");
         s.push(&row(0, "lqr"), false).unwrap();
