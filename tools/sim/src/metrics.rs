@@ -376,6 +376,7 @@ mod tests {
         // Never past the target: 0; a NaN first error gives none, a NaN later is passed over.
         assert_eq!(overshoot(&[[-0.6, f64::NAN], [-0.1, 2.0]]), (Some(0.0), None));
         assert_eq!(overshoot(&[[1.0, 0.0], [f64::NAN, 0.0], [-0.2, 0.0]]), (Some(0.2), None));
+        assert_eq!(overshoot(&[[0.5, -0.5], [-0.4, 0.4]]), (None, None), "a first error on the band's edge is inside");
         assert_eq!(overshoot(&[]), (None, None), "no rows");
     }
 

@@ -1259,7 +1259,9 @@ mod tests {
             let want = (rows.iter().filter(set_point).count(), rows.iter().filter(set_point).filter(quick).count());
             assert_eq!((t.n.set_point_feasible, t.n.set_point_in_bound_by_1_5_t_min), want, "{law}");
             assert!(want.0 > want.1 && want.1 > 0, "{law}: set points both quick and not: {want:?}");
-            let swung = rows.iter().filter(set_point).filter(|r| r.metrics.overshoot_rad() > 0.5).count();
+            let past =
+                |r: &&Row| [r.metrics.overshoot_e1_rad, r.metrics.overshoot_e2_rad].iter().flatten().any(|&o| o > 0.5);
+            let swung = rows.iter().filter(set_point).filter(past).count();
             assert_eq!(t.n.set_point_overshot_band, swung, "{law}");
             assert!(want.0 > swung && swung > 0, "{law}: set points both past the band and not: {swung}");
             let count = |o: Outcome| rows.iter().filter(|r| &r.law == law && r.metrics.outcome == o).count();
