@@ -380,6 +380,75 @@ mod tests {
         assert_eq!(overshoot(&[]), (None, None), "no rows");
     }
 
+    /// The figures of a run whose errors are `e` (one row per ms, both axes) under `outcome`.
+    fn judged(outcome: OutcomeConfig, e: &[[f64; 2]]) -> Metrics {
+        let mut acc = MetricsAcc::new(&outcome);
+        for (k, e) in e.iter().enumerate() {
+            acc.push(&TraceRow { t_s: k as f64 * 1e-3, x: [e[0], 0.0, e[1], 0.0], ..TraceRow::default() });
+        }
+        acc.finish(None)
+    }
+
+    #[test]
+    fn the_outcome_and_the_ultimate_error_count_from_the_settle_time_on() {
+        // Judged from t = 2 ms: the large errors before do not count, either axis beyond the bound after does,
+        // and the bound's edge is inside.
+        let oc = OutcomeConfig { settle_s: 0.002, bound_rad: 0.5 };
+        let m = judged(oc.clone(), &[[3.0, -3.0], [2.0, 1.0], [0.4, -0.3], [0.1, 0.2]]);
+        assert_eq!(m.outcome, Outcome::Bounded);
+        assert_eq!((m.max_abs_e1_after_settle_rad, m.max_abs_e2_after_settle_rad), (0.4, 0.3));
+        assert_eq!(judged(oc.clone(), &[[0.0, 0.0], [0.0, 0.0], [0.6, 0.0]]).outcome, Outcome::Unbounded);
+        assert_eq!(judged(oc.clone(), &[[0.0, 0.0], [0.0, 0.0], [0.0, -0.6]]).outcome, Outcome::Unbounded);
+        assert_eq!(judged(oc, &[[0.0, 0.0], [0.0, 0.0], [0.5, -0.5]]).outcome, Outcome::Bounded, "the edge is in");
+    }
+
+    #[test]
+    fn each_flag_is_counted_in_its_own_figure_and_alpha_hat_s_peak_kept() {
+        let mut acc = MetricsAcc::new(&OutcomeConfig::default());
+        assert_eq!(acc.finish(None).alpha_hat_peak, 0.0, "no rows: no peak");
+        let rows = [
+            flags::GAIN_CAPPED,
+            flags::SATURATED | flags::STALE_INPUT,
+            flags::SATURATED,
+            0,
+            flags::DEADLINE_MISS | flags::OVERRUN_SKIPPED | flags::SATURATED,
+        ];
+        for (k, &f) in rows.iter().enumerate() {
+            let alpha_hat = [0.5, 2.5, 1.0, 0.0, 0.25][k];
+            acc.push(&TraceRow { t_s: k as f64 * 1e-3, flags: f, alpha_hat, ..TraceRow::default() });
+        }
+        let m = acc.finish(None);
+        assert_eq!(
+            (m.capped_cycles, m.saturated_cycles, m.dropped_states, m.late_commands, m.stalled_cycles, m.cycles),
+            (1, 3, 1, 1, 1, 5)
+        );
+        assert_eq!(m.alpha_hat_peak, 2.5);
+    }
+
+    #[test]
+    fn a_shaped_run_s_errors_are_each_axis_own_against_its_target() {
+        // Axis 1 against a constant, axis 2 against a sine (a moving target): each row's joint and plan
+        // differ per axis, so an index or a sign off anywhere shows.
+        let targets = [
+            turret_config::Reference::Constant { value_rad: 1.0 },
+            turret_config::Reference::Sine { offset_rad: 0.0, amplitude_rad: 2.0, freq_rad_s: 1.0, phase_rad: 0.0 },
+        ];
+        let mut acc = MetricsAcc::new(&OutcomeConfig { settle_s: 0.0, bound_rad: 10.0 }).against_targets(targets);
+        let t_s = 0.5;
+        acc.push(&TraceRow {
+            t_s,
+            x: [0.0, 0.25, 0.0, -0.5],
+            theta_hat_rad: [1.5, 0.25],
+            theta_d_rad: [1.2, 0.5],
+            theta_d_dot_rad_s: [0.75, 3.0],
+            ..TraceRow::default()
+        });
+        let m = acc.finish(None);
+        let want2 = 0.25 - 2.0 * t_s.sin();
+        assert!((m.e1_final_rad - 0.5).abs() < 1e-12, "{}", m.e1_final_rad);
+        assert!((m.e2_final_rad - want2).abs() < 1e-12, "{} against {want2}", m.e2_final_rad);
+    }
+
     #[test]
     fn the_in_bound_time_survives_the_csv_fields() {
         let mut acc = MetricsAcc::new(&OutcomeConfig::default());
