@@ -393,8 +393,8 @@ pub struct ArcSatConfig {
     /// in proportion (the axis rides with the vehicle for the rest, its base-space error bounded by that part
     /// of the road). In (0, 1].
     pub road_share_frac: f64,
-    /// Learn each axis' input gain (and the barrel's gravity) from the nominal model's prediction errors and
-    /// plan with what the data make significant (docs/arc-sat.md item 11); false plans on the nominal model.
+    /// Learn each axis' input gain from the nominal model's prediction errors and plan with what the data make
+    /// significant (docs/arc-sat.md item 11); false plans on the nominal model.
     pub learn_gain: bool,
 }
 
