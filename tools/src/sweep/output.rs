@@ -549,8 +549,11 @@ struct Kept {
     /// When both errors were in bound for good (see `Metrics::in_bound_s`); infinite for never.
     in_bound_s: f64,
     t_min_s: f64,
-    /// The larger overshoot of the two axes (`Metrics::overshoot_rad`); f32 keeps the row within its budget.
+    /// The larger overshoot of the two axes (`Metrics::overshoot_rad`), for its quantile; f32 keeps the row
+    /// within its budget.
     overshoot_rad: f32,
+    /// That overshoot beyond outcome.bound_rad, decided on the f64 (the f32 may round across the bound).
+    overshot_band: bool,
     /// Both references constant.
     set_point: bool,
     diverged_at_s: Option<f64>,
@@ -591,7 +594,7 @@ struct Tally {
 
 impl Tally {
     /// Counts row `id` (`k`); `margin_ratio`: the smaller of its limits over their margin needs.
-    fn count(&mut self, id: u64, k: &Kept, margin_ratio: f64, alpha_max: f64, bound_rad: f64, worst_k: usize) {
+    fn count(&mut self, id: u64, k: &Kept, margin_ratio: f64, alpha_max: f64, worst_k: usize) {
         let bounded = k.outcome == Outcome::Bounded;
         let at_bound = k.figures[ALPHA_PEAK] >= alpha_max;
         let n = &mut self.n;
@@ -610,7 +613,7 @@ impl Tally {
         if k.counts_as_set_point() {
             n.set_point_feasible += 1;
             n.set_point_in_bound_by_1_5_t_min += usize::from(k.in_bound_s <= 1.5 * k.t_min_s);
-            n.set_point_overshot_band += usize::from(f64::from(k.overshoot_rad) > bound_rad);
+            n.set_point_overshot_band += usize::from(k.overshot_band);
         }
         if k.feasible {
             n.feasible += 1;
@@ -741,6 +744,7 @@ impl Summarised {
             in_bound_s: m.in_bound_s.unwrap_or(f64::INFINITY),
             t_min_s: row.t_min_s,
             overshoot_rad: m.overshoot_rad() as f32,
+            overshot_band: m.overshoot_rad() > self.bound_rad,
             set_point: row.kinds.iter().all(|k| k == RefKind::Constant.as_str()),
             diverged_at_s: m.diverged_at_s,
             outcome: m.outcome,
@@ -766,7 +770,7 @@ impl Summarised {
         self.last = Some((row.id, j + 1));
         self.not_bounded += u64::from(m.outcome != Outcome::Bounded);
         let ratio = (row.limits_v[0] / row.margin_need_v[0]).min(row.limits_v[1] / row.margin_need_v[1]);
-        self.tallies[j].count(row.id, &kept, ratio, self.alpha_max, self.bound_rad, self.worst_k);
+        self.tallies[j].count(row.id, &kept, ratio, self.alpha_max, self.worst_k);
         // In the sample: this law's row of the last sampled scenario.
         if self.ids.last() == Some(&row.id) && self.rows[j].len() < self.ids.len() {
             self.rows[j].push(kept);
