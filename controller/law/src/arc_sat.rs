@@ -168,12 +168,17 @@ impl ArcSatLaw {
     }
 
     /// The generator's bounds for the budget in force: the turret's acceleration with its inertia over the
-    /// barrel's path once that is known (the worst case over every angle before).
+    /// barrel's path once that is known (the worst case over every angle before), and its rate with the spin
+    /// the cylinder can hold the barrel against along that path (item 12).
     fn plan_limits(&self) -> [AxisLimits; 2] {
-        let mut l = self.plan_costs().limits(self.budget_v, self.shaping_budget_frac);
-        if let Some((lo, hi)) = self.barrel_path_rad {
-            let m = BARREL_PATH_MARGIN_RAD;
-            let v_per_a = self.model.turret_v_per_rad_s2_over(lo - m, hi + m).min(self.costs.turret_v_per_rad_s2);
+        let path = self.barrel_path_rad.map(|(lo, hi)| (lo - BARREL_PATH_MARGIN_RAD, hi + BARREL_PATH_MARGIN_RAD));
+        let mut costs = self.costs;
+        if let Some((lo, hi)) = path {
+            costs.barrel_v_per_turret_rad2_s2 = self.model.barrel_v_per_turret_rad2_s2_over(lo, hi);
+        }
+        let mut l = costs.scaled(self.plan_gain_ratio()).limits(self.budget_v, self.shaping_budget_frac);
+        if let Some((lo, hi)) = path {
+            let v_per_a = self.model.turret_v_per_rad_s2_over(lo, hi).min(self.costs.turret_v_per_rad_s2);
             // The gain B_1 grows by the same ratio for acceleration and damping.
             let gain = self.costs.turret_v_per_rad_s2 / v_per_a;
             l[0].a_max_rad_s2 *= gain;

@@ -182,6 +182,7 @@ impl NominalModel {
     /// the barrel's input gain and the turret's inertia vary with it): the basis of the generator's limits.
     /// Evaluated on a grid of theta_2 over one turn at design time, never on the RT path.
     pub fn motion_costs(&self) -> MotionCosts {
+        use std::f64::consts::PI;
         const GRID: usize = 720;
         let n2 = self.n_gear * self.n_gear;
         let (m1, m2, r1, r2) = (self.m1_kg, self.m2_kg, self.r1_m, self.r2_m);
@@ -190,7 +191,7 @@ impl NominalModel {
         let mut g2_abs_max = 0.0f64;
         let mut h2_abs_max = 0.0f64;
         for j in 0..GRID {
-            let th2 = -std::f64::consts::PI + 2.0 * std::f64::consts::PI * j as f64 / GRID as f64;
+            let th2 = -PI + 2.0 * PI * j as f64 / GRID as f64;
             let cos2 = th2.cos();
             let big_m1 = 0.5 * m1 * r1 * r1 + m2 * r1 * r1 + m2 * r1 * r2 * cos2 + m2 * r2 * r2 * cos2 * cos2 / 3.0;
             b12_min = b12_min.min(self.kt * self.n_gear / (big_m1 + n2 * self.j_bar));
@@ -211,6 +212,7 @@ impl NominalModel {
             barrel_v_per_rad_s: h2_abs_max * (self.ba_bar + self.bb_bar) / self.s1,
             barrel_v_per_rad2_s2: g2_abs_max / self.s1,
             barrel_gravity_v: 0.5 * m2 * self.g_m_s2 * r2 / self.s1,
+            barrel_v_per_turret_rad2_s2: self.barrel_v_per_turret_rad2_s2_over(-PI, PI),
         }
     }
 }
@@ -246,6 +248,39 @@ impl NominalModel {
         }
         inertia(c_lo).max(inertia(c_hi)) / (self.kt * self.n_gear)
     }
+
+    /// u_c per (rad/s)^2 of turret rate with the barrel anywhere in [lo, hi] (joint angles, rad): the largest
+    /// |Y2(theta_2)| / s1 there, Y2 of (34) the turret's spin thrown on the barrel (f22 holds M2 Y2 theta_1'^2
+    /// and B22 = M2 s1, so its volts do not depend on the barrel's inertia). In closed form, as this runs
+    /// every update: Y2 = -(a sin + b sin 2theta) is stationary where 4b c^2 + a c - 2b = 0, c = cos(theta_2),
+    /// so its largest magnitude is at an end of the interval or at one of those angles inside it.
+    pub fn barrel_v_per_turret_rad2_s2_over(&self, lo: f64, hi: f64) -> f64 {
+        use std::f64::consts::{PI, TAU};
+        let a = 0.5 * self.m2_kg * self.r1_m * self.r2_m;
+        let b = self.m2_kg * self.r2_m * self.r2_m / 6.0;
+        let y2 = |th: f64| (a * th.sin() + b * (2.0 * th).sin()).abs();
+        let (lo, hi) = if lo <= hi { (lo, hi) } else { (hi, lo) };
+        // An interval of a turn or more holds a copy of every stationary angle among the candidates below.
+        let (lo, hi) = if (hi - lo).is_finite() { (lo, hi) } else { (-PI, PI) };
+        let mut best = y2(lo).max(y2(hi));
+        let disc = (a * a + 32.0 * b * b).sqrt();
+        for c in [(-a + disc) / (8.0 * b), (-a - disc) / (8.0 * b)] {
+            if !(-1.0..=1.0).contains(&c) {
+                continue;
+            }
+            let th0 = c.acos();
+            for base in [th0, -th0] {
+                // The first th = base + 2 k pi at or above lo, and the next (within a turn of lo).
+                let first = base + ((lo - base) / TAU).ceil() * TAU;
+                for th in [first, first + TAU] {
+                    if th <= hi {
+                        best = best.max(y2(th));
+                    }
+                }
+            }
+        }
+        best / self.s1
+    }
 }
 
 /// Nominal voltages per unit of motion, worst case over the barrel's angle (see [`NominalModel::motion_costs`]).
@@ -263,12 +298,18 @@ pub struct MotionCosts {
     pub barrel_v_per_rad2_s2: f64,
     /// u_c that holds the barrel against gravity at worst (horizontal): m2 g R2 / (2 s1).
     pub barrel_gravity_v: f64,
+    /// u_c per (rad/s)^2 of turret rate that holds the barrel against the turret's spin (the centripetal
+    /// coupling Y2 of (34)), worst case over the barrel's angle: max |Y2| / s1.
+    pub barrel_v_per_turret_rad2_s2: f64,
 }
 
 impl MotionCosts {
     /// The costs of a truth whose input gains are `gain_ratio` [turret, barrel] times the model's (learned
     /// online, `gain_estimate`): every cost per unit of motion divided by the gain ratio. Holding against
-    /// gravity costs the same volts whatever the inertia, and keeps the model's value.
+    /// gravity costs the same volts whatever the inertia, and keeps the model's value. Holding against the
+    /// turret's spin does too in the model, but follows the barrel's ratio, which carries the cylinder's
+    /// constant s1 as well as the inertia (kept at the model's value it bounded 1 / 1 / 4 fewer feasible
+    /// scenarios on seeds 1 / 2 / 3, 2026-12-24).
     pub fn scaled(&self, gain_ratio: [f64; 2]) -> MotionCosts {
         let [r1, r2] = gain_ratio;
         MotionCosts {
@@ -278,6 +319,7 @@ impl MotionCosts {
             barrel_v_per_rad_s: self.barrel_v_per_rad_s / r2,
             barrel_v_per_rad2_s2: self.barrel_v_per_rad2_s2 / r2,
             barrel_gravity_v: self.barrel_gravity_v,
+            barrel_v_per_turret_rad2_s2: self.barrel_v_per_turret_rad2_s2 / r2,
         }
     }
     /// The generator's bounds for actuator limits `limit_v` = [Um, Uc] when the shaped motion may use the
@@ -302,9 +344,13 @@ impl MotionCosts {
         // The turret is damped (back-EMF and friction): the whole share for acceleration from rest, less
         // what its rate costs (AxisLimits::damping_per_s), up to the rate at which the rate takes it all.
         let all1 = frac * limit_v[0];
+        // The turret never spins faster than the cylinder can hold the barrel against: its spin throws the
+        // barrel (towards level) with Y2 theta_1'^2, and past the cylinder's budget after gravity the barrel
+        // is pinned off its plan, at an inertia the turret's plan did not brake on (docs/arc-sat.md item 12).
+        let v1_coupling = (left2 / self.barrel_v_per_turret_rad2_s2).sqrt();
         [
             crate::shaping::AxisLimits {
-                v_max_rad_s: all1 / self.turret_v_per_rad_s,
+                v_max_rad_s: (all1 / self.turret_v_per_rad_s).min(v1_coupling),
                 a_max_rad_s2: all1 / self.turret_v_per_rad_s2,
                 damping_per_s: self.turret_v_per_rad_s / self.turret_v_per_rad_s2,
             },

@@ -465,6 +465,17 @@ fn arc_sat_learns_a_lighter_truth_s_gains_and_plans_with_them() {
     assert!(truth[0] > 1.3 && truth[1] > 1.05, "the case must be a lighter truth: {truth:?}");
     assert!(learned[0] <= truth[0] * 1.01 && learned[0] >= 0.9 * truth[0], "turret: {learned:?} of {truth:?}");
     assert!((learned[1] / truth[1] - 1.0).abs() < 0.1, "barrel: {learned:?} of {truth:?}");
+    // The turret's rate: bound by the spin the cylinder holds the barrel against along its path (item 12), a
+    // cost learned like the others (divided by the barrel's ratio). The barrel's path at its target (5 rad,
+    // +-0.5) takes in a largest |Y2| (at 2 pi - 0.99 rad): its cost is the worst case over every angle.
+    let costs = crate::NominalModel::from_config(&c.plant).motion_costs();
+    assert_eq!(c.scenario.reference2, turret_config::Reference::Constant { value_rad: 5.0 });
+    let uc = c.controller.uc_max_v;
+    let left2 = if uc > 2.0 * costs.barrel_gravity_v { uc - costs.barrel_gravity_v } else { 0.5 * uc };
+    let spin = (left2 * learned[1] / costs.barrel_v_per_turret_rad2_s2).sqrt();
+    let emf = c.controller.um_max_v * learned[0] / costs.turret_v_per_rad_s;
+    let v_max = law.generator_limits()[0].v_max_rad_s;
+    assert!(spin < emf && (v_max - spin).abs() <= 1e-9 * spin, "{v_max} against {spin} (back-EMF {emf}) rad/s");
     let mut fixed = c.clone();
     fixed.controller.arc_sat.learn_gain = false;
     let bound = law.generator_limits()[0].a_max_rad_s2;
@@ -554,7 +565,14 @@ fn the_turret_plan_uses_its_inertia_along_the_barrel_path_and_its_bound_for_the_
         assert_eq!(big_gain, gain > 1.5, "gain {gain} at {base_rad} rad");
         assert!((l[0].a_max_rad_s2 / worst[0].a_max_rad_s2 - gain).abs() < 1e-12, "{l:?} {worst:?}");
         assert!((l[0].damping_per_s / worst[0].damping_per_s - gain).abs() < 1e-12, "{l:?} {worst:?}");
-        assert_eq!(l[0].v_max_rad_s, worst[0].v_max_rad_s);
+        // The turret's rate: what the cylinder can hold the barrel against along the same path (or the
+        // back-EMF's bound, whichever is lower).
+        let (uc, g) = (budget[1], costs.barrel_gravity_v);
+        let left2 = if uc > 2.0 * g { uc - g } else { 0.5 * uc };
+        let spin = (left2 / model.barrel_v_per_turret_rad2_s2_over(joint - m_, joint + m_)).sqrt();
+        let emf = c.controller.arc_sat.shaping_budget_frac * budget[0] / costs.turret_v_per_rad_s;
+        assert!((l[0].v_max_rad_s - spin.min(emf)).abs() <= 1e-12 * spin, "{l:?} {spin} {emf}");
+        assert!(l[0].v_max_rad_s >= worst[0].v_max_rad_s, "{l:?} {worst:?}");
         assert_eq!(l[1], worst[1], "the barrel's bounds do not depend on its path");
         // The estimates' bound: theta_max_frac of what the limit gives at least, per axis.
         let f = c.controller.arc_sat.theta_max_frac;
@@ -684,14 +702,19 @@ fn the_plan_s_bounds_are_the_budget_s_share_written_out() {
     // MotionCosts::limits by hand, at a share other than the default 1 (which would hide a `* frac` turned
     // into `/ frac`), for a cylinder limit above twice the gravity hold and one below it.
     let c = arc_sat_config(true);
+    // The turret's rate: the first case is bound by the cylinder holding the barrel against the turret's spin,
+    // the second by the motor's back-EMF.
     let k = crate::model::NominalModel::from_config(&c.plant).motion_costs();
+    let mut bound_by = Vec::new();
     for (um, uc, frac) in [(2000.0, 3.0 * k.barrel_gravity_v, 0.6), (500.0, 1.5 * k.barrel_gravity_v, 0.3)] {
         let l = k.limits([um, uc], frac);
         let all1 = frac * um;
-        assert!((l[0].v_max_rad_s - all1 / k.turret_v_per_rad_s).abs() <= 1e-12 * l[0].v_max_rad_s, "{l:?}");
+        let left2 = if uc > 2.0 * k.barrel_gravity_v { uc - k.barrel_gravity_v } else { 0.5 * uc };
+        let (emf, spin) = (all1 / k.turret_v_per_rad_s, (left2 / k.barrel_v_per_turret_rad2_s2).sqrt());
+        bound_by.push(spin < emf);
+        assert!((l[0].v_max_rad_s - emf.min(spin)).abs() <= 1e-12 * l[0].v_max_rad_s, "{l:?}");
         assert!((l[0].a_max_rad_s2 - all1 / k.turret_v_per_rad_s2).abs() <= 1e-12 * l[0].a_max_rad_s2, "{l:?}");
         assert!((l[0].damping_per_s - k.turret_v_per_rad_s / k.turret_v_per_rad_s2).abs() <= 1e-12, "{l:?}");
-        let left2 = if uc > 2.0 * k.barrel_gravity_v { uc - k.barrel_gravity_v } else { 0.5 * uc };
         let share2 = frac * left2;
         assert!((l[1].a_max_rad_s2 - share2 / k.barrel_v_per_rad_s2).abs() <= 1e-12 * l[1].a_max_rad_s2, "{l:?}");
         // The rate: friction v + centripetal v^2 = the whole share at v_max.
@@ -708,9 +731,92 @@ fn the_plan_s_bounds_are_the_budget_s_share_written_out() {
             assert!(volts <= share2 * (1.0 + 1e-12), "at {vj} rad/s the plan asks {volts} V of {share2} V");
         }
     }
+    assert_eq!(bound_by, [true, false], "one case bound by the barrel, one by the back-EMF");
     // Without a centripetal term the rate bound is friction's alone: v_max = share / (V per rad/s).
     let flat = crate::model::MotionCosts { barrel_v_per_rad2_s2: 0.0, ..k };
     let l = flat.limits([2000.0, 3.0 * k.barrel_gravity_v], 0.6);
     let share2 = 0.6 * 2.0 * k.barrel_gravity_v;
     assert!((l[1].v_max_rad_s - share2 / k.barrel_v_per_rad_s).abs() <= 1e-12 * l[1].v_max_rad_s, "{l:?}");
+}
+
+#[test]
+fn the_turret_s_spin_on_the_barrel_is_its_largest_along_the_path_in_closed_form() {
+    // max |Y2| / s1 over an interval against a fine grid of it: intervals inside one turn, across the
+    // stationary angles, reversed, beyond a turn and not finite (the whole turn).
+    let c = arc_sat_config(true);
+    let model = crate::NominalModel::from_config(&c.plant);
+    let (m2, r1, r2) = (c.plant.m2_kg, c.plant.r1_m, c.plant.r2_m);
+    let s1 = c.plant.linkage_constants()[0];
+    let y2 = |th: f64| (0.5 * m2 * r1 * r2 * th.sin() + m2 * r2 * r2 * (2.0 * th).sin() / 6.0).abs() / s1;
+    let grid = |lo: f64, hi: f64| (0..=20_000).map(|j| y2(lo + (hi - lo) * j as f64 / 20_000.0)).fold(0.0, f64::max);
+    let whole = grid(-std::f64::consts::PI, std::f64::consts::PI);
+    let cases = [(0.0, 0.1), (-0.3, 0.2), (0.5, 1.5), (-2.5, -0.5), (1.8, 2.9), (2.5, 3.0), (-40.0, -39.2), (7.0, 3.0)];
+    for (lo, hi) in cases {
+        let got = model.barrel_v_per_turret_rad2_s2_over(lo, hi);
+        let want = grid(lo.min(hi), lo.max(hi));
+        assert!((got - want).abs() <= 1e-6 * whole, "[{lo}, {hi}]: {got} against the grid's {want}");
+    }
+    // Each of the two stationary angles inside an interval: more than either end.
+    for (lo, hi) in [(0.3, 1.5), (2.5, 3.0)] {
+        let inside = model.barrel_v_per_turret_rad2_s2_over(lo, hi);
+        assert!(inside > 1.01 * y2(lo).max(y2(hi)), "[{lo}, {hi}]: {inside}");
+    }
+    for (lo, hi) in [(-5.0, 5.0), (-3.0, 9.0), (0.0, f64::INFINITY), (f64::NAN, 1.0), (-f64::MAX, f64::MAX)] {
+        let got = model.barrel_v_per_turret_rad2_s2_over(lo, hi);
+        assert!((got - whole).abs() <= 1e-6 * whole, "[{lo}, {hi}]: {got} against {whole}");
+    }
+    let costs = model.motion_costs();
+    assert!((costs.barrel_v_per_turret_rad2_s2 - whole).abs() <= 1e-6 * whole);
+}
+
+#[test]
+fn the_turret_spins_no_faster_than_the_cylinder_holds_the_barrel_against() {
+    // A motor far beyond the turret's need (92 kV) and a cylinder at 1.5 MV (~6x the gravity hold): the
+    // turret's plan could spin it at ~22 rad/s, and Y2 theta_1'^2 would ask ~50x the cylinder's limit to hold
+    // the barrel, which (measured 2026-12-24 before the cap) was thrown 4.4 rad off its plan, at an inertia
+    // the turret's braking was not planned on, and the turret passed its target by 4.9 rad. With the turret's
+    // rate held to what the cylinder can hold the barrel against along its path, the barrel stays on its plan
+    // (measured: 0.096 rad) and the turret stops at its target (0.026 rad past it); the bounds leave ~3x.
+    let mut c = arc_sat_config(true);
+    c.controller.um_max_v = 92_200.0;
+    c.controller.uc_max_v = 1.53e6;
+    c.scenario.theta_hat0_rad = [8.05, -0.04];
+    c.scenario.reference1 = turret_config::Reference::Constant { value_rad: -3.93 };
+    c.scenario.reference2 = turret_config::Reference::Constant { value_rad: -3.16 };
+    c.scenario.road1.enabled = false;
+    c.scenario.road2.enabled = false;
+    let (run, _) = arc_sat_closed_loop(&c, 8.0);
+    // Both errors start positive: past the target is negative.
+    assert!(run[0].1[0] > 11.0 && run[0].1[1] > 3.0, "{:?}", run[0].1);
+    let past1 = run.iter().map(|(_, e, _)| -e[0]).fold(0.0, f64::max);
+    let off_plan2 = run.iter().map(|(_, _, k)| k.x[2].abs()).fold(0.0, f64::max);
+    assert!(past1 < 0.1, "the turret passed its target by {past1} rad");
+    assert!(off_plan2 < 0.3, "the barrel was {off_plan2} rad off its plan");
+    // The cap is what held it: from the first update, the plan's turret rate is bound by the cylinder (the
+    // barrel's path takes in its worst angle), far below the back-EMF's bound.
+    let costs = crate::NominalModel::from_config(&c.plant).motion_costs();
+    let emf = c.controller.um_max_v / costs.turret_v_per_rad_s;
+    let spin = ((c.controller.uc_max_v - costs.barrel_gravity_v) / costs.barrel_v_per_turret_rad2_s2).sqrt();
+    let mut ctl = SampledController::new(&c).unwrap();
+    ctl.update(&turret_physics::Plant::new(&c).sample()).unwrap();
+    let v_max = ctl.arc_sat().unwrap().generator_limits()[0].v_max_rad_s;
+    assert!((v_max - spin).abs() <= 1e-9 * spin && spin < 0.1 * emf, "{v_max} {spin} {emf} rad/s");
+    let (_, e, _) = run.last().unwrap();
+    assert!(e[0].abs() < 1e-3 && e[1].abs() < 1e-3, "final {e:?}");
+}
+
+#[test]
+fn scaled_costs_divide_each_motion_cost_by_its_axis_ratio_and_keep_gravity() {
+    let k = crate::NominalModel::from_config(&arc_sat_config(true).plant).motion_costs();
+    let s = k.scaled([2.0, 4.0]);
+    let want = crate::model::MotionCosts {
+        turret_v_per_rad_s2: k.turret_v_per_rad_s2 / 2.0,
+        turret_v_per_rad_s: k.turret_v_per_rad_s / 2.0,
+        barrel_v_per_rad_s2: k.barrel_v_per_rad_s2 / 4.0,
+        barrel_v_per_rad_s: k.barrel_v_per_rad_s / 4.0,
+        barrel_v_per_rad2_s2: k.barrel_v_per_rad2_s2 / 4.0,
+        barrel_gravity_v: k.barrel_gravity_v,
+        barrel_v_per_turret_rad2_s2: k.barrel_v_per_turret_rad2_s2 / 4.0,
+    };
+    assert_eq!(s, want);
 }
