@@ -109,11 +109,12 @@ fn foxglove_clients_see_the_trace_and_cost_the_run_nothing_and_live_changes_go_t
     let _rt = rt_lock();
     let tmp = TempDir::new("foxglove-bridge");
     let prefix = unique_prefix("foxglove-bridge");
-    // Watchdogs of 50 periods: this VM stalls for 5-20 ms now and then; a peer loss here would be the bridge's.
+    // Watchdogs of 200 periods (the default): this VM stalls for 5-20 ms now and then, and once for 50 ms in
+    // the telemetry bridge's test under CI's load; a peer loss here would be the bridge's.
     let cfg = tmp.write_config(
         "cfg.toml",
         &format!(
-            "[rt]\nservice_prefix = \"{prefix}\"\n[controller]\nwatchdog_periods = 50\n[plant]\nwatchdog_periods = 50\n"
+            "[rt]\nservice_prefix = \"{prefix}\"\n[controller]\nwatchdog_periods = 200\n[plant]\nwatchdog_periods = 200\n"
         ),
     );
     let dir = tmp.join("run");

@@ -10,14 +10,16 @@ use turret_config::Config;
 use turret_telemetry::TraceRow;
 use turret_tests::*;
 
-/// A run configuration with its own service prefix and a watchdog of 50 periods: this VM stalls for
-/// 5-20 ms now and then (docs/results.md), and a peer loss here must come from the bridge or not at all.
+/// A run configuration with its own service prefix and the default watchdog of 200 periods: this VM stalls
+/// for 5-20 ms now and then (docs/results.md), and once for 50 ms in this test under CI's load (2026-12-24,
+/// with a watchdog of 50: one peer loss, not reproduced in 5 runs alone). A peer loss here must come from the
+/// bridge (a loop blocked on it for 200 ms or more) or not at all.
 fn config(tmp: &TempDir, test: &str) -> PathBuf {
     let prefix = unique_prefix(test);
     tmp.write_config(
         "cfg.toml",
         &format!(
-            "[rt]\nservice_prefix = \"{prefix}\"\n[controller]\nwatchdog_periods = 50\n[plant]\nwatchdog_periods = 50\n"
+            "[rt]\nservice_prefix = \"{prefix}\"\n[controller]\nwatchdog_periods = 200\n[plant]\nwatchdog_periods = 200\n"
         ),
     )
 }
