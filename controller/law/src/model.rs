@@ -32,6 +32,15 @@ pub struct NominalModel {
     d1_bar: f64,
     dt_bar: f64,
     d2_bar: f64,
+    /// The angles in [0, pi] where Y2 of (34) is stationary (None for a root of no angle), fixed by the
+    /// masses and lengths: [`barrel_v_per_turret_rad2_s2_over`](Self::barrel_v_per_turret_rad2_s2_over) runs
+    /// every update and needs only their copies inside its interval.
+    y2_stationary_rad: [Option<f64>; 2],
+}
+
+/// Y2 of (34) is -(a sin theta_2 + b sin 2 theta_2): its coefficients [a, b].
+fn y2_coefficients(m2_kg: f64, r1_m: f64, r2_m: f64) -> [f64; 2] {
+    [0.5 * m2_kg * r1_m * r2_m, m2_kg * r2_m * r2_m / 6.0]
 }
 
 /// Everything the laws need at one instant, evaluated once per update.
@@ -64,6 +73,11 @@ impl NominalModel {
     pub fn from_config(p: &PlantConfig) -> NominalModel {
         // (19): s1, s2, s3 of the electric cylinder linkage.
         let [s1, s2, s3] = p.linkage_constants();
+        // Y2' = -(a cos + 2b cos 2theta) = 0 where 4b c^2 + a c - 2b = 0, c = cos(theta_2).
+        let [a, b] = y2_coefficients(p.m2_kg, p.r1_m, p.r2_m);
+        let disc = (a * a + 32.0 * b * b).sqrt();
+        let y2_stationary_rad =
+            [(-a + disc) / (8.0 * b), (-a - disc) / (8.0 * b)].map(|c| (-1.0..=1.0).contains(&c).then(|| c.acos()));
         NominalModel {
             m1_kg: p.m1_kg,
             m2_kg: p.m2_kg,
@@ -86,6 +100,7 @@ impl NominalModel {
             d1_bar: 0.0,
             dt_bar: 0.0,
             d2_bar: 0.0,
+            y2_stationary_rad,
         }
     }
 
@@ -252,23 +267,17 @@ impl NominalModel {
     /// u_c per (rad/s)^2 of turret rate with the barrel anywhere in [lo, hi] (joint angles, rad): the largest
     /// |Y2(theta_2)| / s1 there, Y2 of (34) the turret's spin thrown on the barrel (f22 holds M2 Y2 theta_1'^2
     /// and B22 = M2 s1, so its volts do not depend on the barrel's inertia). In closed form, as this runs
-    /// every update: Y2 = -(a sin + b sin 2theta) is stationary where 4b c^2 + a c - 2b = 0, c = cos(theta_2),
-    /// so its largest magnitude is at an end of the interval or at one of those angles inside it.
+    /// every update: its largest magnitude is at an end of the interval or at a stationary angle of Y2 inside
+    /// it (`y2_stationary_rad`, found once at design).
     pub fn barrel_v_per_turret_rad2_s2_over(&self, lo: f64, hi: f64) -> f64 {
         use std::f64::consts::{PI, TAU};
-        let a = 0.5 * self.m2_kg * self.r1_m * self.r2_m;
-        let b = self.m2_kg * self.r2_m * self.r2_m / 6.0;
+        let [a, b] = y2_coefficients(self.m2_kg, self.r1_m, self.r2_m);
         let y2 = |th: f64| (a * th.sin() + b * (2.0 * th).sin()).abs();
         let (lo, hi) = if lo <= hi { (lo, hi) } else { (hi, lo) };
         // An interval of a turn or more holds a copy of every stationary angle among the candidates below.
         let (lo, hi) = if (hi - lo).is_finite() { (lo, hi) } else { (-PI, PI) };
         let mut best = y2(lo).max(y2(hi));
-        let disc = (a * a + 32.0 * b * b).sqrt();
-        for c in [(-a + disc) / (8.0 * b), (-a - disc) / (8.0 * b)] {
-            if !(-1.0..=1.0).contains(&c) {
-                continue;
-            }
-            let th0 = c.acos();
+        for th0 in self.y2_stationary_rad.into_iter().flatten() {
             for base in [th0, -th0] {
                 // The first th = base + 2 k pi at or above lo, and the next (within a turn of lo).
                 let first = base + ((lo - base) / TAU).ceil() * TAU;

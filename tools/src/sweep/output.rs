@@ -738,13 +738,14 @@ impl Summarised {
         }
         let m = &row.metrics;
         let reason = intern(&mut self.reasons, &row.infeasible_reason)?;
+        let overshoot_rad = m.overshoot_rad();
         let kept = Kept {
             badness: badness(m),
             figures: FIGURES.map(|(_, get)| get(m)),
             in_bound_s: m.in_bound_s.unwrap_or(f64::INFINITY),
             t_min_s: row.t_min_s,
-            overshoot_rad: m.overshoot_rad() as f32,
-            overshot_band: m.overshoot_rad() > self.bound_rad,
+            overshoot_rad: overshoot_rad as f32,
+            overshot_band: overshoot_rad > self.bound_rad,
             set_point: row.kinds.iter().all(|k| k == RefKind::Constant.as_str()),
             diverged_at_s: m.diverged_at_s,
             outcome: m.outcome,
