@@ -114,6 +114,22 @@ impl TempDir {
         p
     }
 
+    /// Writes `cfg.toml`, a run configuration with its own service prefix (from `test`) and watchdogs of 200
+    /// periods on both sides (the default, written out so a reader of the test sees it): this VM stalls for
+    /// 5-20 ms now and then (docs/results.md), and once for 50 ms in the telemetry bridge's test under CI's
+    /// load (2026-12-24, with a watchdog of 50: one peer loss, not reproduced in 5 runs alone). A peer loss in
+    /// a test on this config must come from what the test puts beside the run (a loop blocked on it for
+    /// 200 ms or more) or not at all.
+    pub fn write_run_config(&self, test: &str) -> PathBuf {
+        let prefix = unique_prefix(test);
+        self.write_config(
+            "cfg.toml",
+            &format!(
+                "[rt]\nservice_prefix = \"{prefix}\"\n[controller]\nwatchdog_periods = 200\n[plant]\nwatchdog_periods = 200\n"
+            ),
+        )
+    }
+
     /// Makes the directory (and its parents up to the temp dir) usable by any user, for the unprivileged run.
     pub fn open_to_everyone(&self) {
         let mut p = self.path.as_path();

@@ -108,15 +108,8 @@ fn parameter(l: &serde_json::Value, name: &str) -> Option<f64> {
 fn foxglove_clients_see_the_trace_and_cost_the_run_nothing_and_live_changes_go_through_turret_set() {
     let _rt = rt_lock();
     let tmp = TempDir::new("foxglove-bridge");
-    let prefix = unique_prefix("foxglove-bridge");
-    // Watchdogs of 200 periods (the default): this VM stalls for 5-20 ms now and then, and once for 50 ms in
-    // the telemetry bridge's test under CI's load; a peer loss here would be the bridge's.
-    let cfg = tmp.write_config(
-        "cfg.toml",
-        &format!(
-            "[rt]\nservice_prefix = \"{prefix}\"\n[controller]\nwatchdog_periods = 200\n[plant]\nwatchdog_periods = 200\n"
-        ),
-    );
+    // Watchdogs of 200 periods: a peer loss here would be the bridge's (TempDir::write_run_config).
+    let cfg = tmp.write_run_config("foxglove-bridge");
     let dir = tmp.join("run");
     let mut run_cmd = Command::new(turret_bin());
     run_cmd.args(["run", "--no-plots", "--duration", "10", "--config"]).arg(&cfg).arg("--out").arg(&dir);

@@ -3,26 +3,12 @@
 //! trace, SIGKILL of the bridge leaves the run undisturbed, `turret watch` shows the cycles advancing in a pty.
 
 use std::net::TcpListener;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 use turret_config::Config;
 use turret_telemetry::TraceRow;
 use turret_tests::*;
-
-/// A run configuration with its own service prefix and the default watchdog of 200 periods: this VM stalls
-/// for 5-20 ms now and then (docs/results.md), and once for 50 ms in this test under CI's load (2026-12-24,
-/// with a watchdog of 50: one peer loss, not reproduced in 5 runs alone). A peer loss here must come from the
-/// bridge (a loop blocked on it for 200 ms or more) or not at all.
-fn config(tmp: &TempDir, test: &str) -> PathBuf {
-    let prefix = unique_prefix(test);
-    tmp.write_config(
-        "cfg.toml",
-        &format!(
-            "[rt]\nservice_prefix = \"{prefix}\"\n[controller]\nwatchdog_periods = 200\n[plant]\nwatchdog_periods = 200\n"
-        ),
-    )
-}
 
 fn turret_run(cfg: &Path, out: &Path, duration_s: u32, extra: &[&str]) -> Command {
     let mut cmd = Command::new(turret_bin());
@@ -76,7 +62,7 @@ fn assert_equals_trace(file: &Path, run: &Path, rows: usize, period_ns: u64) {
 fn export_and_live_recording_equal_the_trace_and_bad_files_are_named() {
     let _rt = rt_lock();
     let tmp = TempDir::new("telemetry-export");
-    let cfg = config(&tmp, "telemetry-export");
+    let cfg = tmp.write_run_config("telemetry-export");
     let dir = tmp.join("run");
     let live = tmp.join("live.mcap");
     std::fs::create_dir_all(&dir).unwrap();
@@ -176,7 +162,7 @@ fn assert_loop_equals_row(v: &serde_json::Value, r: &TraceRow) {
 fn bridge_on_loopback_carries_the_trace_and_its_sigkill_leaves_the_run_undisturbed() {
     let _rt = rt_lock();
     let tmp = TempDir::new("telemetry-bridge");
-    let cfg = config(&tmp, "telemetry-bridge");
+    let cfg = tmp.write_run_config("telemetry-bridge");
     let dir = tmp.join("run");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let mut run = Proc::spawn("turret-run", turret_run(&cfg, &dir, 6, &[]), tmp.path());
