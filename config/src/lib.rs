@@ -389,9 +389,10 @@ pub struct ArcSatConfig {
     /// Fraction of the feedback's acceleration (its budget times the input gain) the sliding surface's braking
     /// curve asks for beyond its linear zone (the proximate time-optimal surface; docs/arc-sat.md). In (0, 1].
     pub surface_accel_frac: f64,
-    /// Fraction of each actuator limit that countering the road may use: a road that asks more is countered
-    /// in proportion (the axis rides with the vehicle for the rest, its base-space error bounded by that part
-    /// of the road). In (0, 1].
+    /// Fraction of each actuator limit that countering the road may use at least: it may use more where the
+    /// plan leaves the compensation's share idle (at rest, all of it but the barrel's gravity). A road that
+    /// asks more is countered in proportion (the axis rides with the vehicle for the rest, its base-space
+    /// error bounded by that part of the road). In (0, 1].
     pub road_share_frac: f64,
     /// Learn each axis' input gain from the nominal model's prediction errors and plan with what the data make
     /// significant (docs/arc-sat.md item 11); false plans on the nominal model.

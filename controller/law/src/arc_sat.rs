@@ -284,9 +284,11 @@ impl ArcSatLaw {
         let mut r_next = next.generator.step(m.t_s + t, start);
         next.next_ref = Some(r_next);
         // The road each axis can afford to counter: what following the road costs (its acceleration and rate
-        // through the nominal model's worst case), against road_share_frac of the limit. The part it cannot
-        // afford the axis rides with the vehicle: it follows theta_d + (1 - kappa) road, so the base-space
-        // error is at most that part of the road, instead of a saturated fight that opens the loop.
+        // through the nominal model's worst case), against what the compensation's share of the limit leaves
+        // beside the plan's motion now (and the barrel's gravity at worst), and never less than
+        // road_share_frac of the limit. The part it cannot afford the axis rides with the vehicle: it follows
+        // theta_d + (1 - kappa) road, so the base-space error is at most that part of the road, instead of a
+        // saturated fight that opens the loop.
         let mut r_now = r_now;
         if let Some(limit) = self.saturation_v {
             let costs = next.plan_costs();
@@ -294,11 +296,16 @@ impl ArcSatLaw {
                 (costs.turret_v_per_rad_s2, costs.turret_v_per_rad_s),
                 (costs.barrel_v_per_rad_s2, costs.barrel_v_per_rad_s),
             ];
+            let hold = [0.0, costs.barrel_gravity_v];
             let decay = (-t / ROAD_MEMORY_S).exp();
             for i in 0..2 {
                 let need = m.theta_bar_ddot_rad_s2[i].abs() * cost[i].0 + m.theta_bar_dot_rad_s[i].abs() * cost[i].1;
                 next.road_need_v[i] = need.max(self.road_need_v[i] * decay);
-                let afford = self.road_share_frac * limit[i];
+                let plan_use = r_now[i].theta_d_ddot_rad_s2.abs() * cost[i].0
+                    + r_now[i].theta_d_dot_rad_s.abs() * cost[i].1
+                    + hold[i];
+                let idle = (1.0 - self.feedback_reserve_frac) * limit[i] - plan_use;
+                let afford = idle.max(self.road_share_frac * limit[i]);
                 let target = if next.road_need_v[i] > afford { afford / next.road_need_v[i] } else { 1.0 };
                 next.kappa[i] = self.kappa[i] + (t / ROAD_KAPPA_S) * (target - self.kappa[i]);
                 let ride = 1.0 - next.kappa[i];

@@ -612,7 +612,8 @@ fn arc_sat_live_limits_replan_the_generator_as_a_law_built_with_them() {
 fn arc_sat_forgets_a_road_it_rode_once_the_road_has_gone() {
     // A road the 2 kV turret cannot counter for 3 s: it rides most of it. Then no road: the peak demand decays
     // over ROAD_MEMORY_S (30 s) and kappa follows over ROAD_KAPPA_S: the ~1.8e4 V peak falls below what 2 kV
-    // affords (0.25 x 2000 V) after ln(36) x 30 s = 108 s, and the turret counters (any road) in full again.
+    // affords with the plan at rest ((1 - feedback_reserve_frac) x 2000 V = 1500 V) after ln(12) x 30 s = 75
+    // s, and the turret counters (any road) in full again.
     let mut c = arc_sat_config(true);
     c.controller.um_max_v = 2000.0;
     // The plant is held still whatever the command: the nominal model's costs, nothing learned.
@@ -645,34 +646,65 @@ fn arc_sat_forgets_a_road_it_rode_once_the_road_has_gone() {
     assert!(kappa(&ctl) > 0.95, "kappa {} 150 s after the road", kappa(&ctl));
 }
 
-#[test]
-fn arc_sat_road_share_is_what_the_limit_affords_of_the_road_s_cost() {
-    // A steady road demand (constant acceleration and rate of the vehicle, as over a long bend): kappa settles
-    // (time constant ROAD_KAPPA_S) at road_share_frac x limit / (|acc| x cost + |rate| x cost) of the nominal
-    // worst case, the share of the road the limit affords.
+/// The turret's kappa after `seconds` of a steady road demand (0.5 rad/s^2, 0.3 rad/s, as over a long bend)
+/// with a 2 kV turret held at rest in base space whatever the command (the nominal model's costs, nothing
+/// learned), its plan starting at rest `move_rad` from its target; and that road's cost in volts.
+fn kappa_on_a_steady_road(road_share_frac: f64, move_rad: f64, seconds: f64) -> ([f64; 2], f64) {
     let mut c = arc_sat_config(true);
     c.controller.um_max_v = 2000.0;
-    // The plant is held still whatever the command: the nominal model's costs, nothing learned.
+    c.controller.arc_sat.road_share_frac = road_share_frac;
     c.controller.arc_sat.learn_gain = false;
     let m0 = initial_measurement(&c);
+    let start = m0.theta_rad[0] + m0.theta_bar_rad[0];
+    c.scenario.reference1 = turret_config::Reference::Constant { value_rad: start + move_rad };
     let mut ctl = SampledController::new(&c).unwrap();
     let (acc, rate) = (0.5, 0.3);
-    for k in 0..15_000 {
+    for k in 0..(seconds * 1e3) as usize {
         let mut m = m0;
         m.t_s = k as f64 * 1e-3;
         m.theta_bar_ddot_rad_s2 = [acc, 0.0];
         m.theta_bar_dot_rad_s = [-rate, 0.0];
+        // The joint turning against the vehicle: at rest in base space, so the plan starts at rest.
+        m.theta_dot_rad_s = [rate, 0.0];
         ctl.update(&m).unwrap();
     }
-    let costs = crate::model::NominalModel::from_config(&c.plant).motion_costs();
-    let need = acc * costs.turret_v_per_rad_s2 + rate * costs.turret_v_per_rad_s;
-    let want = c.controller.arc_sat.road_share_frac * 2000.0 / need;
-    assert!(want < 0.5, "the case must be one the limit cannot afford in full: {want}");
-    let kappa = ctl.arc_sat().unwrap().road_share();
-    assert!((kappa[0] - want).abs() < 1e-4, "kappa {kappa:?}, want {want}");
-    assert_eq!(kappa[1], 1.0, "no road on the barrel: countered in full");
     // The plant never answered the commands, and learn_gain = false kept the plan on the model's gains.
     assert_eq!(ctl.arc_sat().unwrap().plan_gain_ratio(), [1.0; 2]);
+    let costs = crate::model::NominalModel::from_config(&c.plant).motion_costs();
+    (ctl.arc_sat().unwrap().road_share(), acc * costs.turret_v_per_rad_s2 + rate * costs.turret_v_per_rad_s)
+}
+
+#[test]
+fn arc_sat_road_share_is_what_the_limit_affords_of_the_road_s_cost() {
+    // With the plan at rest on its target, kappa settles (time constant ROAD_KAPPA_S) at what the
+    // compensation's share of the limit affords of the road's nominal worst-case cost: (1 -
+    // feedback_reserve_frac) x limit / cost; road_share_frac is the floor, and binds when it is the larger.
+    let reserve = arc_sat_config(true).controller.arc_sat.feedback_reserve_frac;
+    let (kappa, need) = kappa_on_a_steady_road(0.25, 0.0, 15.0);
+    let want = (1.0 - reserve) * 2000.0 / need;
+    assert!(want < 0.7, "the case must be one the limit cannot afford in full: {want}");
+    assert!((kappa[0] - want).abs() < 1e-4, "kappa {kappa:?}, want {want}");
+    assert_eq!(kappa[1], 1.0, "no road on the barrel: countered in full");
+    let (kappa, _) = kappa_on_a_steady_road(0.9, 0.0, 15.0);
+    assert!((kappa[0] - 0.9 * 2000.0 / need).abs() < 1e-4, "kappa {kappa:?} on the floor of 0.9");
+}
+
+#[test]
+fn arc_sat_road_share_gives_way_to_the_plan_s_motion() {
+    // The same road while the plan accelerates the turret 8 rad away on its whole budget: the road gets the
+    // floor, road_share_frac x limit, and kappa falls from 1 towards it over ROAD_KAPPA_S: after 2 s within
+    // 2 % of floor + (1 - floor) e^-2 (low-passed from the first update). At rest the same 2 s take it
+    // towards what the compensation's share leaves, (1 - feedback_reserve_frac) x limit.
+    let reserve = arc_sat_config(true).controller.arc_sat.feedback_reserve_frac;
+    let (moving, need) = kappa_on_a_steady_road(0.25, 8.0, 2.0);
+    let (resting, _) = kappa_on_a_steady_road(0.25, 0.0, 2.0);
+    let after_2_s = |share: f64| share + (1.0 - share) * (-2.0f64).exp();
+    let (floor, idle) = (0.25 * 2000.0 / need, (1.0 - reserve) * 2000.0 / need);
+    assert!(idle > floor + 0.2, "the case must tell the two apart: {floor} {idle}");
+    let want = after_2_s(floor);
+    assert!((moving[0] - want).abs() < 0.02 * want, "kappa {moving:?} while the plan moves, want ~{want}");
+    let want = after_2_s(idle);
+    assert!((resting[0] - want).abs() < 0.02 * want, "kappa {resting:?} at rest, want ~{want}");
 }
 
 #[test]

@@ -24,6 +24,8 @@ struct Expected {
     /// compensation's sign.
     beyond_linear: [bool; 2],
     clipped: [Option<(bool, f64)>; 2],
+    /// Per axis: the road afforded from what the plan leaves idle (true) or at the floor road_share_frac.
+    road_idle: [bool; 2],
 }
 
 /// The update of docs/arc-sat.md, written out (not calling the law's own arithmetic; the nominal model and the
@@ -53,18 +55,25 @@ fn written_out(law: &ArcSatLaw, m: &Measurement, alpha: f64) -> Expected {
     let mut r_next = planner.generator.step(m.t_s + t, start);
     let next_ref = r_next;
 
-    // The road share: kappa moves towards what road_share_frac x limit affords of the road's cost, and the
-    // reference rides (1 - kappa) of the road.
+    // The road share: kappa moves towards what the limit affords of the road's cost, and the reference rides
+    // (1 - kappa) of the road. Affordable: the compensation's share, (1 - feedback_reserve_frac) x limit, less
+    // the plan's motion now at the same costs (and the barrel's gravity at worst), at least road_share_frac x
+    // limit.
     // The road's cost is the plan's: the model's per unit of motion over the learned gain.
     let cost = [
         (law.costs.turret_v_per_rad_s2 / ratio[0], law.costs.turret_v_per_rad_s / ratio[0]),
         (law.costs.barrel_v_per_rad_s2 / ratio[1], law.costs.barrel_v_per_rad_s / ratio[1]),
     ];
     let mut kappa = [0.0; 2];
+    let mut road_idle = [false; 2];
     for i in 0..2 {
         let need = m.theta_bar_ddot_rad_s2[i].abs() * cost[i].0 + m.theta_bar_dot_rad_s[i].abs() * cost[i].1;
         let held = need.max(law.road_need_v[i] * (-t / ROAD_MEMORY_S).exp());
-        let afford = law.road_share_frac * limit[i];
+        let motion = r_now[i].theta_d_ddot_rad_s2.abs() * cost[i].0 + r_now[i].theta_d_dot_rad_s.abs() * cost[i].1;
+        let gravity = if i == 1 { law.costs.barrel_gravity_v } else { 0.0 };
+        let left = (1.0 - law.feedback_reserve_frac) * limit[i] - motion - gravity;
+        road_idle[i] = left > law.road_share_frac * limit[i];
+        let afford = if road_idle[i] { left } else { law.road_share_frac * limit[i] };
         let target = (afford / held).min(1.0);
         kappa[i] = law.kappa[i] + t / ROAD_KAPPA_S * (target - law.kappa[i]);
         for r in [&mut r_now, &mut r_next] {
@@ -105,6 +114,7 @@ fn written_out(law: &ArcSatLaw, m: &Measurement, alpha: f64) -> Expected {
         next_ref,
         beyond_linear: [false; 2],
         clipped: [None; 2],
+        road_idle,
     };
     let mut s_tilde = [0.0; 2];
     for i in 0..2 {
@@ -209,7 +219,7 @@ fn one_update_is_the_written_out_law_in_every_branch() {
         t_next_s = on_reference.t_s + 1e-3;
     }
     let theta_max = first.theta_max();
-    let mut branches = ([false; 2], [false; 4]);
+    let mut branches = ([false; 2], [false; 4], [false; 2]);
     let mut cases = 0;
     // Errors small to far (beyond phi's linear zone), rates of both signs, the estimates and the last command
     // anywhere in their ranges, the road moderate to more than the limit affords.
@@ -258,6 +268,7 @@ fn one_update_is_the_written_out_law_in_every_branch() {
                 // The one part of the next sample that depends on the time it is planned for.
                 close(&format!("{case}: next theta_d''[{i}]"), r.theta_d_ddot_rad_s2, w.theta_d_ddot_rad_s2);
                 branches.0[i] |= want.beyond_linear[i];
+                branches.2[usize::from(want.road_idle[i])] = true;
                 match want.clipped[i] {
                     Some((true, comp)) if comp < 0.0 => branches.1[0] = true,
                     Some((true, comp)) if comp > 0.0 => branches.1[1] = true,
@@ -325,4 +336,5 @@ fn one_update_is_the_written_out_law_in_every_branch() {
     assert_eq!(linear, [true; 2], "each axis' next sample once inside the filter's linear zone");
     assert_eq!(branches.0, [true; 2], "an error beyond the linear zone on each axis");
     assert_eq!(branches.1, [true; 4], "the feedback clipped above and below, with the compensation of either sign");
+    assert_eq!(branches.2, [true; 2], "the road afforded at the floor and from what the plan leaves idle");
 }
