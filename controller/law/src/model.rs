@@ -252,13 +252,16 @@ impl NominalModel {
         if !(hi - lo).is_finite() || hi - lo >= 2.0 * PI {
             (c_lo, c_hi) = (-1.0, 1.0);
         } else {
-            let k = (lo / PI).ceil();
-            let mut x = k * PI;
-            while x <= hi {
-                let c = x.cos();
-                c_lo = c_lo.min(c);
-                c_hi = c_hi.max(c);
-                x += PI;
+            // At most three multiples of pi fit in an interval shorter than a turn. Counted, not looped on
+            // x <= hi: beyond ~3e16 rad, x + pi == x and such a loop would never end on the RT path.
+            let first = (lo / PI).ceil();
+            for n in 0..3 {
+                let x = (first + f64::from(n)) * PI;
+                if x <= hi {
+                    let c = x.cos();
+                    c_lo = c_lo.min(c);
+                    c_hi = c_hi.max(c);
+                }
             }
         }
         inertia(c_lo).max(inertia(c_hi)) / (self.kt * self.n_gear)

@@ -772,6 +772,58 @@ fn the_plan_s_bounds_are_the_budget_s_share_written_out() {
 }
 
 #[test]
+fn the_turret_s_inertia_along_the_path_is_its_largest_there_and_always_found() {
+    // The largest (M1(theta_2) + N^2 J) / (kt N) over an interval against a fine grid of it: intervals with
+    // none, one and two multiples of pi inside, reversed, a turn or more; and at angles so large that x + pi
+    // == x (~3e16 rad), where a search stepping by pi would never end, a finite value within the bounds.
+    let c = arc_sat_config(true);
+    let model = crate::NominalModel::from_config(&c.plant);
+    let p = &c.plant;
+    let v_per_a = |th: f64| {
+        let cos = th.cos();
+        (0.5 * p.m1_kg * p.r1_m * p.r1_m
+            + p.m2_kg * p.r1_m * p.r1_m
+            + p.m2_kg * p.r1_m * p.r2_m * cos
+            + p.m2_kg * p.r2_m * p.r2_m * cos * cos / 3.0
+            + p.n_gear * p.n_gear * p.j_kg_m2)
+            / (p.kt_nm_per_a * p.n_gear)
+    };
+    let grid =
+        |lo: f64, hi: f64| (0..=20_000).map(|j| v_per_a(lo + (hi - lo) * j as f64 / 20_000.0)).fold(0.0, f64::max);
+    let whole = grid(-std::f64::consts::PI, std::f64::consts::PI);
+    // Short intervals around pi and 2 pi (where the multiple, not an end, is the largest), one of 5.15 rad
+    // holding only pi, and a single point at the largest finite angle.
+    let cases = [
+        (0.5, 1.5),
+        (2.0, 4.0),
+        (-0.1, 3.2),
+        (-3.3, 0.2),
+        (9.0, 5.0),
+        (-40.0, -39.2),
+        (3.0, 3.3),
+        (-3.3, -3.0),
+        (6.1, 6.4),
+        (0.65, 5.8),
+        (f64::MAX, f64::MAX),
+    ];
+    for (lo, hi) in cases {
+        let got = model.turret_v_per_rad_s2_over(lo, hi);
+        let want = grid(lo.min(hi), lo.max(hi));
+        assert!((got - want).abs() <= 1e-6 * whole, "[{lo}, {hi}]: {got} against the grid's {want}");
+    }
+    for (lo, hi) in [(-5.0, 5.0), (0.0, f64::INFINITY), (f64::NEG_INFINITY, 0.0), (f64::NAN, 1.0), (-1e300, 1e300)] {
+        assert_eq!(model.turret_v_per_rad_s2_over(lo, hi), whole.max(model.turret_v_per_rad_s2_over(0.0, 0.0)));
+    }
+    let least = (0..=20_000)
+        .map(|j| v_per_a(-std::f64::consts::PI + std::f64::consts::TAU * j as f64 / 20_000.0))
+        .fold(f64::INFINITY, f64::min);
+    for lo in [4.0e16, -4.0e16, 1.0e300] {
+        let got = model.turret_v_per_rad_s2_over(lo, lo + 1.0);
+        assert!(got.is_finite() && got >= 0.999 * least && got <= 1.001 * whole, "at {lo}: {got}");
+    }
+}
+
+#[test]
 fn the_turret_s_spin_on_the_barrel_is_its_largest_along_the_path_in_closed_form() {
     // max |Y2| / s1 over an interval against a fine grid of it: intervals inside one turn, across the
     // stationary angles, reversed, beyond a turn and not finite (the whole turn).
