@@ -169,14 +169,17 @@ impl ArcSatLaw {
 
     /// The generator's bounds for the budget in force: the turret's acceleration with its inertia over the
     /// barrel's path once that is known (the worst case over every angle before), and its rate with the spin
-    /// the cylinder can hold the barrel against along that path (item 12).
-    fn plan_limits(&self) -> [AxisLimits; 2] {
+    /// the cylinder can hold the barrel against along that path (item 12). `costs` are the plan's
+    /// ([`plan_costs`](Self::plan_costs)), which an update computes once for this and for the road.
+    fn plan_limits(&self, costs: MotionCosts) -> [AxisLimits; 2] {
         let path = self.barrel_path_rad.map(|(lo, hi)| (lo - BARREL_PATH_MARGIN_RAD, hi + BARREL_PATH_MARGIN_RAD));
-        let mut costs = self.costs;
+        let mut costs = costs;
         if let Some((lo, hi)) = path {
-            costs.barrel_v_per_turret_rad2_s2 = self.model.barrel_v_per_turret_rad2_s2_over(lo, hi);
+            // Learned like the other costs: over the barrel's gain ratio.
+            costs.barrel_v_per_turret_rad2_s2 =
+                self.model.barrel_v_per_turret_rad2_s2_over(lo, hi) / self.plan_gain_ratio()[1];
         }
-        let mut l = costs.scaled(self.plan_gain_ratio()).limits(self.budget_v, self.shaping_budget_frac);
+        let mut l = costs.limits(self.budget_v, self.shaping_budget_frac);
         if let Some((lo, hi)) = path {
             let v_per_a = self.model.turret_v_per_rad_s2_over(lo, hi).min(self.costs.turret_v_per_rad_s2);
             // The gain B_1 grows by the same ratio for acceleration and damping.
@@ -188,11 +191,11 @@ impl ArcSatLaw {
     }
 
     /// The barrel's path from its desired angle `from_rad` (base space) to its reference, in joint angles
-    /// (the measured road `road_rad` taken off), and the bounds planned with it.
-    fn replan_path(&mut self, from_rad: f64, road_rad: f64) {
+    /// (the measured road `road_rad` taken off), and the bounds planned with it and the plan's `costs`.
+    fn replan_path(&mut self, from_rad: f64, road_rad: f64, costs: MotionCosts) {
         let (lo, hi) = reference_range(&self.generator.targets()[1]);
         self.barrel_path_rad = Some((lo.min(from_rad) - road_rad, hi.max(from_rad) - road_rad));
-        self.generator.set_limits(self.plan_limits());
+        self.generator.set_limits(self.plan_limits(costs));
     }
 
     /// The motion costs the plan is made with: the nominal model's, with the gains the estimators have made
@@ -248,7 +251,7 @@ impl ArcSatLaw {
         if p.has(live_bits::SATURATION) {
             self.budget_v = [p.um_max_v, p.uc_max_v];
             self.saturation_v = p.saturate.then_some(self.budget_v);
-            self.generator.set_limits(self.plan_limits());
+            self.generator.set_limits(self.plan_limits(self.plan_costs()));
         }
     }
 
@@ -280,7 +283,8 @@ impl ArcSatLaw {
         // path only shrinks as the barrel goes, so the bound the turret brakes on never falls below the one it
         // planned with (a window around the barrel's angle now bounded more scenarios, but let the turret of
         // examples/actuator-limits.toml overshoot by 2.7 rad when the barrel reached a heavier angle).
-        next.replan_path(r_now[1].theta_d_rad, m.theta_bar_rad[1]);
+        let costs = next.plan_costs();
+        next.replan_path(r_now[1].theta_d_rad, m.theta_bar_rad[1], costs);
         let mut r_next = next.generator.step(m.t_s + t, start);
         next.next_ref = Some(r_next);
         // The road each axis can afford to counter: what following the road costs (its acceleration and rate
@@ -291,7 +295,6 @@ impl ArcSatLaw {
         // saturated fight that opens the loop.
         let mut r_now = r_now;
         if let Some(limit) = self.saturation_v {
-            let costs = next.plan_costs();
             let cost = [
                 (costs.turret_v_per_rad_s2, costs.turret_v_per_rad_s),
                 (costs.barrel_v_per_rad_s2, costs.barrel_v_per_rad_s),
@@ -299,11 +302,11 @@ impl ArcSatLaw {
             let hold = [0.0, costs.barrel_gravity_v];
             let decay = (-t / ROAD_MEMORY_S).exp();
             for i in 0..2 {
-                let need = m.theta_bar_ddot_rad_s2[i].abs() * cost[i].0 + m.theta_bar_dot_rad_s[i].abs() * cost[i].1;
+                // Volts of a motion (acceleration, rate) on axis i at the plan's costs: the road's, the plan's.
+                let volts = |accel: f64, rate: f64| accel.abs() * cost[i].0 + rate.abs() * cost[i].1;
+                let need = volts(m.theta_bar_ddot_rad_s2[i], m.theta_bar_dot_rad_s[i]);
                 next.road_need_v[i] = need.max(self.road_need_v[i] * decay);
-                let plan_use = r_now[i].theta_d_ddot_rad_s2.abs() * cost[i].0
-                    + r_now[i].theta_d_dot_rad_s.abs() * cost[i].1
-                    + hold[i];
+                let plan_use = volts(r_now[i].theta_d_ddot_rad_s2, r_now[i].theta_d_dot_rad_s) + hold[i];
                 let idle = (1.0 - self.feedback_reserve_frac) * limit[i] - plan_use;
                 let afford = idle.max(self.road_share_frac * limit[i]);
                 let target = if next.road_need_v[i] > afford { afford / next.road_need_v[i] } else { 1.0 };
