@@ -175,6 +175,12 @@ fn a_live_block_equals_a_controller_built_from_the_changed_config() {
     assert_ne!(SampledController::new(&base).unwrap().update(&m0).unwrap().u_v, fresh.update(&m0).unwrap().u_v);
 }
 
+/// The cylinder's budget after holding the barrel against gravity at worst (`gravity_v`), written out for the
+/// tests: a limit `uc` above twice the hold keeps the rest, one below it half of the limit.
+fn cylinder_left_after_gravity_v(uc: f64, gravity_v: f64) -> f64 {
+    if uc > 2.0 * gravity_v { uc - gravity_v } else { 0.5 * uc }
+}
+
 fn arc_sat_config(saturate: bool) -> Config {
     let mut c = Config::default();
     c.controller.law = Law::ArcSat;
@@ -471,7 +477,7 @@ fn arc_sat_learns_a_lighter_truth_s_gains_and_plans_with_them() {
     let costs = crate::NominalModel::from_config(&c.plant).motion_costs();
     assert_eq!(c.scenario.reference2, turret_config::Reference::Constant { value_rad: 5.0 });
     let uc = c.controller.uc_max_v;
-    let left2 = if uc > 2.0 * costs.barrel_gravity_v { uc - costs.barrel_gravity_v } else { 0.5 * uc };
+    let left2 = cylinder_left_after_gravity_v(uc, costs.barrel_gravity_v);
     let spin = (left2 * learned[1] / costs.barrel_v_per_turret_rad2_s2).sqrt();
     let emf = c.controller.um_max_v * learned[0] / costs.turret_v_per_rad_s;
     let v_max = law.generator_limits()[0].v_max_rad_s;
@@ -568,7 +574,7 @@ fn the_turret_plan_uses_its_inertia_along_the_barrel_path_and_its_bound_for_the_
         // The turret's rate: what the cylinder can hold the barrel against along the same path (or the
         // back-EMF's bound, whichever is lower).
         let (uc, g) = (budget[1], costs.barrel_gravity_v);
-        let left2 = if uc > 2.0 * g { uc - g } else { 0.5 * uc };
+        let left2 = cylinder_left_after_gravity_v(uc, g);
         let spin = (left2 / model.barrel_v_per_turret_rad2_s2_over(joint - m_, joint + m_)).sqrt();
         let emf = c.controller.arc_sat.shaping_budget_frac * budget[0] / costs.turret_v_per_rad_s;
         assert!((l[0].v_max_rad_s - spin.min(emf)).abs() <= 1e-12 * spin, "{l:?} {spin} {emf}");
@@ -741,7 +747,7 @@ fn the_plan_s_bounds_are_the_budget_s_share_written_out() {
     for (um, uc, frac) in [(2000.0, 3.0 * k.barrel_gravity_v, 0.6), (500.0, 1.5 * k.barrel_gravity_v, 0.3)] {
         let l = k.limits([um, uc], frac);
         let all1 = frac * um;
-        let left2 = if uc > 2.0 * k.barrel_gravity_v { uc - k.barrel_gravity_v } else { 0.5 * uc };
+        let left2 = cylinder_left_after_gravity_v(uc, k.barrel_gravity_v);
         let (emf, spin) = (all1 / k.turret_v_per_rad_s, (left2 / k.barrel_v_per_turret_rad2_s2).sqrt());
         bound_by.push(spin < emf);
         assert!((l[0].v_max_rad_s - emf.min(spin)).abs() <= 1e-12 * l[0].v_max_rad_s, "{l:?}");
