@@ -106,3 +106,53 @@ fn sampled_runs_are_deterministic_and_the_delay_matters() {
     assert_eq!(rows_a[0], rows_c[0]);
     assert_ne!(rows_a[1].x, rows_c[1].x);
 }
+
+/// `examples/actuator-limits.toml` is judged in a window its limits allow, from the physics alone: its
+/// feasibility.json (what any law could do) puts the time the truth at its worst needs before the window
+/// opens, and the law is then bounded there with both commands inside the limits. The same file judged from
+/// the paper's 5 s is feasible but not with margin, and the run says so beside any outcome it does not meet.
+#[test]
+fn the_limits_example_is_judged_in_a_window_its_physics_allows() {
+    let tmp = TempDir::new("sim-limits-example");
+    let example = turret_tests::workspace_root().join("examples/actuator-limits.toml");
+    let text = std::fs::read_to_string(&example).unwrap();
+    let read = |dir: &Path, file: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join(file)).unwrap()).unwrap()
+    };
+    let run = |dir: &Path, config: &Path| {
+        let mut cmd = Command::new(turret_bin());
+        cmd.arg("sim").arg("--config").arg(config).arg("--no-trace").arg("--out").arg(dir);
+        let done = run_to_end("turret-sim", cmd, tmp.path(), Duration::from_secs(120));
+        assert_eq!(done.code(), Some(0), "{}\n{}", done.stdout, done.stderr);
+        done.stdout
+    };
+
+    let dir = tmp.join("example");
+    let stdout = run(&dir, &example);
+    let (f, m) = (read(&dir, "feasibility.json"), read(&dir, "metrics.json"));
+    let num = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k}: {v}"));
+    assert_eq!(f["limits_v"], serde_json::json!([3000.0, 390000.0]), "{f}");
+    assert_eq!((f["feasible"].as_bool(), f["feasible_margin"].as_bool()), (Some(true), Some(true)), "{f}");
+    let (t_min, t_sure, from) = (num(&f, "t_min_s"), num(&f, "t_sure_s"), num(&f, "judged_from_s"));
+    assert!(0.0 < t_min && t_min < t_sure && t_sure <= from, "{f}");
+    assert_eq!(m["outcome"], "bounded", "{m}");
+    assert!(num(&m, "u_m_peak_v") <= 3000.0 && num(&m, "u_c_peak_v") <= 390000.0, "{m}");
+    assert!(stdout.contains("outcome bounded") && stdout.contains("feasible with margin"), "{stdout}");
+    assert!(!stdout.contains("note:"), "{stdout}");
+
+    // From 5 s: the same physics, a window shorter than t_sure.
+    let at_5 = tmp.write_config("at5.toml", &text.replace("settle_s = 7.0", "settle_s = 5.0"));
+    let dir = tmp.join("at5");
+    let stdout = run(&dir, &at_5);
+    let (f5, m5) = (read(&dir, "feasibility.json"), read(&dir, "metrics.json"));
+    assert_eq!(num(&f5, "judged_from_s"), 5.0, "{f5}");
+    assert_eq!((f5["feasible"].as_bool(), f5["feasible_margin"].as_bool()), (Some(true), Some(false)), "{f5}");
+    assert_eq!((num(&f5, "t_min_s"), num(&f5, "t_sure_s")), (t_min, t_sure), "the time bounds do not move");
+    assert!(f5["margin_need_v"][0].as_f64().unwrap() > 3000.0, "the motor's margin need from 5 s: {f5}");
+    let short = m5["outcome"] != "bounded";
+    assert_eq!(
+        stdout.contains("note: the outcome is judged from outcome.settle_s = 5 s, before t_sure"),
+        short,
+        "{stdout}"
+    );
+}

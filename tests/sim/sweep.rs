@@ -126,6 +126,18 @@ fn a_worst_scenarios_config_reproduces_its_row_through_turret_sim() {
         compared += 1;
     }
     assert!(compared >= 20, "only {compared} figures compared");
+    // And its feasibility.json is the row's verdict from the physics (the same function on the same file).
+    let physics = read(&sim_out.join("feasibility.json"));
+    let value_of = |key: &str| -> &str {
+        let line = physics.lines().map(str::trim).find(|l| l.starts_with(&format!("\"{key}\":"))).unwrap();
+        line.split_once(':').unwrap().1.trim().trim_end_matches(',').trim_matches('"')
+    };
+    for key in ["feasible", "infeasible_reason", "feasible_margin"] {
+        assert_eq!(value_of(key), field(key), "scenario {id}: `{key}`");
+    }
+    // (null: never, written "inf" in the csv.)
+    let t_min: f64 = Some(value_of("t_min_s")).filter(|v| *v != "null").map_or(f64::INFINITY, |v| v.parse().unwrap());
+    assert_eq!(t_min.to_bits(), field("t_min_s").parse::<f64>().unwrap().to_bits(), "scenario {id}: t_min_s");
 }
 
 #[test]

@@ -21,10 +21,12 @@ pub struct OutputArgs {
 }
 
 /// Names (or suffixes) of what `turret run`, `turret sim` and `turret report` write into a run directory.
-const RUN_FILES: [&str; 7] = [
+const RUN_FILES: [&str; 9] = [
     "config.toml",
     "trace.csv",
     "summary.json",
+    "metrics.json",
+    "feasibility.json",
     "report.txt",
     "integrator.json",
     "rss.csv",

@@ -14,6 +14,7 @@ pub use divergence::Divergence;
 pub use sampled::{DelaySamples, SampledRun, sampled_rows, sampled_rows_with_delay, trace_decimation, trace_row};
 
 use crate::UsageError;
+use crate::sweep::feasibility::{self, Feasibility};
 use anyhow::Context;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
@@ -35,7 +36,9 @@ use turret_rt::cli::LawParser;
                   control.\n\n\
                   Writes DIR/trace.csv (one row per 1 ms; --decimate N keeps every N-th, --no-trace none), \
                   DIR/summary.json (from every row, whatever is written), DIR/config.toml and, sampled, \
-                  DIR/metrics.json (the figures of a `turret sweep` row, judged by [outcome]). The output is \
+                  DIR/metrics.json (the figures of a `turret sweep` row, judged by [outcome]) and, without a \
+                  [[schedule]], DIR/feasibility.json (what physics allows the scenario with its limits, whatever \
+                  the law: feasible, with margin, t_min_s and t_sure_s, as `turret sweep` judges it). The output is \
                   estimated first and refused (exit 2) when it does not fit the free space; a DIR that already \
                   holds a run is refused unless --overwrite. Divergence \
                   (a non-finite value, |u| > 1e12 V, |x| > 1e6, alpha_hat above controller.alpha_hat_max) \
@@ -179,6 +182,12 @@ pub struct Outcome {
     pub wall_s: f64,
     /// Continuous runs: integrator counters.
     pub integrator: Option<rosenbrock::Stats>,
+    /// Sampled runs: the figures of metrics.json.
+    pub metrics: Option<crate::sweep::metrics::Metrics>,
+    /// Sampled runs without a schedule: what physics allows the scenario with its limits (feasibility.json).
+    pub physics: Option<Feasibility>,
+    /// The run's `controller.saturate`: whether `physics` judged real limits.
+    pub saturate: bool,
 }
 
 /// The period for a rate in Hz, if it is a whole number of microseconds.
@@ -433,15 +442,54 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
     let json = serde_json::to_string_pretty(&summary)?;
     std::fs::write(dir.join("summary.json"), json + "\n")
         .with_context(|| format!("cannot write {}", dir.join("summary.json").display()))?;
-    if !case.continuous {
+    let metrics = if case.continuous {
+        None
+    } else {
         let m = metrics.finish(divergence.as_ref());
         std::fs::write(crate::sweep::metrics_path(dir), serde_json::to_string_pretty(&m)? + "\n")
             .with_context(|| format!("cannot write {}", crate::sweep::metrics_path(dir).display()))?;
+        Some(m)
+    };
+    // What the outcome is judged against: the scenario's references (a schedule moves them; then there is
+    // nothing fixed to judge).
+    let physics = (metrics.is_some() && config.schedule.is_empty()).then(|| feasibility::judge(config));
+    if let Some(f) = &physics {
+        write_feasibility(dir, config, f)?;
     }
     if let Some(st) = &integrator {
         write_integrator_info(dir, case, st, wall_s)?;
     }
-    Ok(Outcome { rows, output_rows, trace_rows, summary, divergence, wall_s, integrator })
+    Ok(Outcome {
+        rows,
+        output_rows,
+        trace_rows,
+        summary,
+        divergence,
+        wall_s,
+        integrator,
+        metrics,
+        physics,
+        saturate: config.controller.saturate,
+    })
+}
+
+/// feasibility.json of a sampled run: the scenario's verdict from the physics alone, the one `turret sweep`
+/// gives its rows (docs/robustness.md, "Feasibility"), with the time bounds that say whether the outcome's
+/// window is one the limits allow. Non-finite times (never) are written as null.
+fn write_feasibility(dir: &Path, config: &turret_config::Config, f: &Feasibility) -> anyhow::Result<()> {
+    let k = &config.controller;
+    let finite = |x: f64| x.is_finite().then_some(x);
+    let info = serde_json::json!({
+        "judged_from_s": config.outcome.settle_s, "bound_rad": config.outcome.bound_rad,
+        "limits_v": k.saturate.then_some([k.um_max_v, k.uc_max_v]),
+        "feasible": f.feasible, "infeasible_reason": f.reason_text(), "feasible_margin": f.feasible_margin,
+        "t_min_s": finite(f.t_min_s), "t_sure_s": finite(f.t_sure_s),
+        "need_v": f.need_v, "margin_need_v": f.margin_need_v,
+    });
+    let path = dir.join("feasibility.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&info)? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
 }
 
 /// summary.json of an offline run.
@@ -503,7 +551,40 @@ fn write_integrator_info(dir: &Path, case: &Case, s: &rosenbrock::Stats, wall_s:
     Ok(())
 }
 
-fn print_outcome(label: &str, o: &Outcome) {
+/// The outcome of metrics.json beside what physics allows (feasibility.json), and a note when the window
+/// judged is shorter than the limits can promise: then an outcome other than bounded says as much about the
+/// window as about the law.
+fn print_judgement(m: &crate::sweep::metrics::Metrics, f: &Feasibility, settle_s: f64, saturate: bool) {
+    if !saturate {
+        outln!(
+            "  outcome {} (judged from {settle_s} s, metrics.json); actuators unlimited (controller.saturate off)",
+            m.outcome.as_str()
+        );
+        return;
+    }
+    let time = |t: f64| if t.is_finite() { format!("{t:.3} s") } else { "never".to_string() };
+    let verdict = match (f.feasible, f.feasible_margin) {
+        (true, true) => "feasible with margin".to_string(),
+        (true, false) => "feasible, not with margin".to_string(),
+        (false, _) => format!("infeasible ({})", f.reason_text()),
+    };
+    outln!(
+        "  outcome {} (judged from {settle_s} s, metrics.json); physics (feasibility.json): {verdict}, in the band \
+         no sooner than {} (t_min), surely by {} (t_sure)",
+        m.outcome.as_str(),
+        time(f.t_min_s),
+        time(f.t_sure_s)
+    );
+    if f.feasible && settle_s < f.t_sure_s && m.outcome != crate::sweep::metrics::Outcome::Bounded {
+        outln!(
+            "  note: the outcome is judged from outcome.settle_s = {settle_s} s, before t_sure: with these limits \
+             the truth at its worst cannot be in the band by then, whatever the law; [outcome] settle_s >= t_sure \
+             judges the law (docs/robustness.md)"
+        );
+    }
+}
+
+fn print_outcome(label: &str, o: &Outcome, settle_s: f64) {
     let s = &o.summary;
     let t = &s.tracking;
     let fmt_settle = |v: Option<f64>| v.map_or("never".to_string(), |v| format!("{v:.3} s"));
@@ -534,6 +615,9 @@ fn print_outcome(label: &str, o: &Outcome) {
         s.alpha_hat.bound,
         s.alpha_clamps
     );
+    if let (Some(m), Some(f)) = (&o.metrics, &o.physics) {
+        print_judgement(m, f, settle_s, o.saturate);
+    }
     if let Some(i) = &o.integrator {
         outln!(
             "  integrator: {} accepted, {} rejected steps, {} f evals, {} Jacobians; h in [{:.3e}, {:.3e}] s",
@@ -603,7 +687,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         format!("{} at {} Hz, delay {delay}", case.config.controller.law.as_str(), rate)
     };
     let outcome = run_case(&case, &out, &label)?;
-    print_outcome(&label, &outcome);
+    print_outcome(&label, &outcome, case.config.outcome.settle_s);
     std::io::stdout().flush().ok();
     if let Some(d) = outcome.divergence {
         anyhow::bail!(

@@ -127,6 +127,11 @@ pub struct Feasibility {
     /// Lower bound on the time to be within the tolerance on both axes with the drawn limits, s (infinite
     /// when an axis can never get there).
     pub t_min_s: f64,
+    /// Upper bound on the same time for the truth at its worst ([`t_sure_s`], the larger of the two axes):
+    /// by then an open-loop move is in the band whatever the angles and the disturbances' phases (infinite
+    /// when a limit leaves no force after the disturbance and gravity). An outcome judged from before it
+    /// judges the window as much as the law.
+    pub t_sure_s: f64,
     pub need_v: [f64; 2],
     /// The limits also meet the needs with margin (implies `feasible`).
     pub feasible_margin: bool,
@@ -477,8 +482,7 @@ pub fn needs_on(config: &Config, ax: &[Axis; 2]) -> [Need; 2] {
 }
 
 /// The verdict of a configuration with its limits `controller.um_max_v`, `uc_max_v` (unlimited when
-/// `controller.saturate` is off); the tests' shorthand for [`judge_on`].
-#[cfg(test)]
+/// `controller.saturate` is off): [`judge_on`] on its own axes and needs.
 pub fn judge(config: &Config) -> Feasibility {
     let ax = axes(config);
     judge_on(config, &ax, &needs_on(config, &ax))
@@ -490,9 +494,11 @@ pub fn judge_on(config: &Config, ax: &[Axis; 2], need: &[Need; 2]) -> Feasibilit
     let k = &config.controller;
     let limit = if k.saturate { [k.um_max_v, k.uc_max_v] } else { [f64::INFINITY; 2] };
     let bound_rad = config.outcome.bound_rad;
-    let mut t_min: f64 = 0.0;
+    let (mut t_min, mut t_sure): (f64, f64) = (0.0, 0.0);
     for i in 0..2 {
-        t_min = t_min.max(t_min_s(&ax[i], need[i].ref_lo_rad, need[i].ref_hi_rad, bound_rad, limit[i]));
+        let (lo, hi) = (need[i].ref_lo_rad, need[i].ref_hi_rad);
+        t_min = t_min.max(t_min_s(&ax[i], lo, hi, bound_rad, limit[i]));
+        t_sure = t_sure.max(t_sure_s(&ax[i], lo, hi, bound_rad, limit[i]));
     }
     let mut reasons = Vec::new();
     for (fails, why) in [
@@ -511,6 +517,7 @@ pub fn judge_on(config: &Config, ax: &[Axis; 2], need: &[Need; 2]) -> Feasibilit
         feasible: reasons.is_empty(),
         reasons,
         t_min_s: t_min,
+        t_sure_s: t_sure,
         need_v: [need[0].v(), need[1].v()],
         feasible_margin,
         margin_need_v,
@@ -622,7 +629,7 @@ mod tests {
         c.controller.saturate = false;
         let f = judge(&c);
         assert!(f.feasible, "{f:?}");
-        assert_eq!(f.t_min_s, 0.0, "unlimited acceleration gets there at once");
+        assert_eq!((f.t_min_s, f.t_sure_s), (0.0, 0.0), "unlimited acceleration gets there at once");
         assert_eq!(f.reason_text(), "");
     }
 
@@ -735,6 +742,11 @@ mod tests {
         let roomy = judge(&section_vi(need[0].margin_v(), 1e9));
         assert!(roomy.feasible && roomy.feasible_margin, "{roomy:?}");
         assert_eq!(roomy.margin_need_v[0], need[0].margin_v());
+        // The verdict's t_sure says the same in time: beyond the window at the bare need, within it at the
+        // margin need; never below t_min.
+        let window_s = section_vi(1.0, 1e9).outcome.settle_s;
+        assert!(bare.t_sure_s > window_s && roomy.t_sure_s <= window_s, "{bare:?} {roomy:?}");
+        assert!(bare.t_min_s <= bare.t_sure_s && roomy.t_min_s <= roomy.t_sure_s, "{bare:?} {roomy:?}");
         // An infeasible scenario is never feasible with margin.
         let weak = judge(&section_vi(need[0].v() * 0.5, 1e9));
         assert!(!weak.feasible && !weak.feasible_margin, "{weak:?}");
