@@ -121,12 +121,16 @@ mod tests {
     fn trace_segments_and_status_reserves_belong_to_the_run() {
         let d = std::env::temp_dir().join(format!("turret-rundir-seg-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
-        for f in ["trace-000003.csv", ".plant-status.reserve", ".controller-status.reserve"] {
+        // (metrics.json and feasibility.json too: a continuous run writes neither, so an --overwrite that kept
+        // them would leave an earlier sampled run's verdict beside the new run.)
+        let files = ["trace-000003.csv", ".plant-status.reserve", ".controller-status.reserve"];
+        for f in files.iter().chain(&["metrics.json", "feasibility.json"]) {
             std::fs::write(d.join(f), "x").unwrap();
         }
-        assert_eq!(run_files(&d), [".controller-status.reserve", ".plant-status.reserve", "trace-000003.csv"]);
+        let all = [".controller-status.reserve", ".plant-status.reserve", "feasibility.json", "metrics.json"];
+        assert_eq!(run_files(&d), [&all[..], &["trace-000003.csv"]].concat());
         remove_status_reserves(&d);
-        assert_eq!(run_files(&d), ["trace-000003.csv"]);
+        assert_eq!(run_files(&d), ["feasibility.json", "metrics.json", "trace-000003.csv"]);
         claim(&d, true).unwrap();
         assert_eq!(run_files(&d), Vec::<String>::new());
         std::fs::remove_dir_all(&d).unwrap();
