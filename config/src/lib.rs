@@ -485,9 +485,10 @@ pub struct ControllerConfig {
     pub watchdog_periods: u32,
     /// `controller.on_peer_loss`: what the controller does after its watchdog fired (`wait` or `exit`).
     pub on_peer_loss: PeerLossPolicy,
-    /// A state whose joint angle or rate exceeds these is rejected as out of range.
+    /// `controller.max_abs_angle_rad`: a state with a larger |joint angle| or |road angle theta_bar| is
+    /// rejected as out of range, rad.
     pub max_abs_angle_rad: f64,
-    /// `controller.max_abs_rate_rad_s`: a state with a larger |joint rate| is rejected, rad/s.
+    /// `controller.max_abs_rate_rad_s`: a state with a larger |joint rate| or |road rate| is rejected, rad/s.
     pub max_abs_rate_rad_s: f64,
 }
 

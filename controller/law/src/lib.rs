@@ -66,8 +66,8 @@ impl fmt::Display for LawError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {
             LawError::NonFiniteMeasurement => "measurement holds NaN or Inf",
-            LawError::AngleOutOfRange => "joint angle beyond controller.max_abs_angle_rad",
-            LawError::RateOutOfRange => "joint rate beyond controller.max_abs_rate_rad_s",
+            LawError::AngleOutOfRange => "joint or road angle beyond controller.max_abs_angle_rad",
+            LawError::RateOutOfRange => "joint or road rate beyond controller.max_abs_rate_rad_s",
             LawError::NonFiniteCommand => "law produced a non-finite command",
         })
     }
@@ -118,16 +118,19 @@ pub const fn safe_command() -> [f64; 2] {
     [0.0, 0.0]
 }
 
-/// Rejects NaN/Inf and out-of-range joint values before any law sees them.
+/// Rejects NaN/Inf and out-of-range angles and rates, the joints' and the road's, before any law sees them.
+/// The road's are held to the same limits: they enter the law as the joints' do (the base-space angle
+/// theta + theta_bar, arc-sat's path from - theta_bar), and a finite but absurd one (1e17 rad) is as much a
+/// faulty sensor as a joint angle would be.
 #[inline]
 pub fn check_measurement(m: &Measurement, max_abs_angle_rad: f64, max_abs_rate_rad_s: f64) -> Result<(), LawError> {
     if !m.is_finite() {
         return Err(LawError::NonFiniteMeasurement);
     }
-    if m.theta_rad.iter().any(|v| v.abs() > max_abs_angle_rad) {
+    if m.theta_rad.iter().chain(&m.theta_bar_rad).any(|v| v.abs() > max_abs_angle_rad) {
         return Err(LawError::AngleOutOfRange);
     }
-    if m.theta_dot_rad_s.iter().any(|v| v.abs() > max_abs_rate_rad_s) {
+    if m.theta_dot_rad_s.iter().chain(&m.theta_bar_dot_rad_s).any(|v| v.abs() > max_abs_rate_rad_s) {
         return Err(LawError::RateOutOfRange);
     }
     Ok(())

@@ -46,6 +46,29 @@ fn hostile_measurements_are_errors_and_change_nothing() {
     assert_eq!(ctl.alpha_hat(), alpha);
 }
 
+/// A road beyond any physical one (a faulty IMU) is a bad sample, as a joint's would be: arc-sat plans the
+/// barrel's path from the joint angle, `from - theta_bar`, and before the road was range-checked a road of
+/// 1e17 rad reached that plan (and hung it, until the inertia search counted its candidates).
+#[test]
+fn an_absurd_road_is_rejected_before_any_law_sees_it() {
+    for saturate in [false, true] {
+        let c = arc_sat_config(saturate);
+        let mut ctl = SampledController::new(&c).unwrap();
+        let good = initial_measurement(&c);
+        ctl.update(&good).unwrap();
+        let (alpha, theta) = (ctl.alpha_hat(), ctl.arc_sat().unwrap().theta_hat());
+        for axis in 0..2 {
+            let mut far = good;
+            far.theta_bar_rad[axis] = 1e17;
+            assert_eq!(ctl.update(&far), Err(LawError::AngleOutOfRange), "axis {axis}");
+            let mut fast = good;
+            fast.theta_bar_dot_rad_s[axis] = -1e17;
+            assert_eq!(ctl.update(&fast), Err(LawError::RateOutOfRange), "axis {axis}");
+        }
+        assert_eq!((ctl.alpha_hat(), ctl.arc_sat().unwrap().theta_hat()), (alpha, theta), "nothing learned");
+    }
+}
+
 #[test]
 fn first_sampled_step_is_capped_and_alpha_hat_grows_from_zero() {
     let c = Config::default();

@@ -439,6 +439,17 @@ fn every_measured_value_is_checked_for_nan_and_limits_are_inclusive() {
             assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Ok(()));
             m.theta_dot_rad_s[axis] = sign * max_rate * (1.0 + f64::EPSILON);
             assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Err(LawError::RateOutOfRange));
+            // The road's angle and rate, to the same limits.
+            let mut m = good;
+            m.theta_bar_rad[axis] = sign * max_angle;
+            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Ok(()));
+            m.theta_bar_rad[axis] = sign * max_angle * (1.0 + f64::EPSILON);
+            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Err(LawError::AngleOutOfRange));
+            let mut m = good;
+            m.theta_bar_dot_rad_s[axis] = sign * max_rate;
+            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Ok(()));
+            m.theta_bar_dot_rad_s[axis] = sign * max_rate * (1.0 + f64::EPSILON);
+            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Err(LawError::RateOutOfRange));
         }
     }
     // The controller applies its configured limits before the law.

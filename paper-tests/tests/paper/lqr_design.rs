@@ -168,10 +168,12 @@ fn linearisation_holds_with_the_road_away_from_zero_at_t0() {
 }
 
 /// A command that overflows on one axis only is withheld: u = -K x with one entry of x (through the road
-/// angle, which no limit bounds) so large that |K_rj x_j| exceeds f64::MAX on one row and not on the other.
+/// angle or rate, with the measurement limits opened up to f64::MAX) so large that |K_rj x_j| exceeds
+/// f64::MAX on one row and not on the other.
 #[test]
 fn an_lqr_command_non_finite_on_one_axis_is_withheld() {
-    let c = lqr_config();
+    let mut c = lqr_config();
+    (c.controller.max_abs_angle_rad, c.controller.max_abs_rate_rad_s) = (f64::MAX, f64::MAX);
     let k = Lqr::new(&c).unwrap().gain();
     let mut ctl = SampledController::new(&c).unwrap();
     // A column of K with one row at least four times the other (the axes are nearly decoupled).
