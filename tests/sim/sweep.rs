@@ -140,6 +140,60 @@ fn a_worst_scenarios_config_reproduces_its_row_through_turret_sim() {
     assert_eq!(t_min.to_bits(), field("t_min_s").parse::<f64>().unwrap().to_bits(), "scenario {id}: t_min_s");
 }
 
+/// `turret sweep scenario ID --law LAW` writes what the campaign writes as scenarios/scenario-ID-LAW.toml, byte
+/// for byte, without running the campaign: for a worst one (which the campaign wrote) and for a bounded one
+/// (which it did not). An id beyond the campaign, a law it does not know and an existing file are usage errors.
+#[test]
+fn one_scenario_s_reproducer_is_what_the_campaign_writes() {
+    let tmp = TempDir::new("sweep-one-scenario");
+    let campaign = ["--count", "24", "--duration", "1", "--settle-s", "0.5"];
+    let (s, dir) = sweep(&tmp, "campaign", &["--worst", "2", "--laws", "arc,arc-sat"]);
+    ok(&s, "sweep");
+    let one = |id: &str, law: &str, out: &Path, extra: &[&str]| {
+        let mut cmd = Command::new(turret_bin());
+        cmd.args(["sweep", "scenario", id, "--law", law]).args(campaign).args(extra).arg("--out").arg(out);
+        run_to_end("sweep-scenario", cmd, tmp.path(), TIMEOUT)
+    };
+    let written: Vec<_> = std::fs::read_dir(dir.join("scenarios")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert!(!written.is_empty());
+    for file in &written {
+        // scenario-000017-arc-sat.toml
+        let name = file.file_stem().unwrap().to_str().unwrap().strip_prefix("scenario-").unwrap().to_string();
+        let (id, law) = name.split_once('-').unwrap();
+        let out = tmp.join(format!("one-{name}.toml"));
+        let done = one(id.trim_start_matches('0').max("0"), law, &out, &[]);
+        ok(&done, "sweep scenario");
+        assert!(done.stdout.contains(&format!("law {law}: outcome ")), "{}", done.stdout);
+        assert_eq!(read(&out), read(file), "{name}");
+    }
+    // A scenario the campaign wrote no reproducer for: its row says bounded, and so does the header.
+    let csv = read(&dir.join("sweep.csv"));
+    let bounded = csv.lines().skip(1).find(|l| {
+        let f: Vec<&str> = l.split(',').collect();
+        f[1] == "arc-sat"
+            && l.contains(",bounded,")
+            && !dir.join(format!("scenarios/scenario-{:0>6}-arc-sat.toml", f[0])).exists()
+    });
+    let line = bounded.expect("an arc-sat row bounded, with no reproducer written");
+    let id = line.split(',').next().unwrap();
+    let out = tmp.join("bounded.toml");
+    ok(&one(id, "arc-sat", &out, &[]), "sweep scenario (bounded)");
+    assert!(read(&out).starts_with(&format!("# Scenario {id} of the turret sweep campaign")), "{}", read(&out));
+    assert!(read(&out).lines().next().unwrap().contains("outcome bounded"), "{}", read(&out));
+    // The file exists now: refused without --overwrite, replaced with it.
+    let again = one(id, "arc-sat", &out, &[]);
+    assert_eq!(again.code(), Some(2), "{}", again.stderr);
+    assert!(again.stderr.contains("--overwrite"), "{}", again.stderr);
+    ok(&one(id, "arc-sat", &out, &["--overwrite"]), "sweep scenario --overwrite");
+    let beyond = one("24", "arc", &tmp.join("x.toml"), &[]);
+    assert_eq!(beyond.code(), Some(2), "{}", beyond.stderr);
+    assert!(beyond.stderr.contains("scenario 24") && beyond.stderr.contains("0 to 23"), "{}", beyond.stderr);
+    let unknown = one("3", "pid", &tmp.join("x.toml"), &[]);
+    assert_eq!(unknown.code(), Some(2), "{}", unknown.stderr);
+    assert!(unknown.stderr.contains("pid"), "{}", unknown.stderr);
+    assert!(!tmp.join("x.toml").exists(), "nothing written for a refused request");
+}
+
 #[test]
 fn bad_sweep_files_are_refused_and_a_diverging_scenario_is_a_row() {
     let tmp = TempDir::new("sweep-refusals");

@@ -118,6 +118,50 @@ pub enum SweepCommand {
     Submit(Box<submit::SubmitArgs>),
     /// How far a submitted campaign is: shards done, running, pending, failed; the merge.
     Status(submit::StatusArgs),
+    /// Write one scenario's reproducer (to trace it with `turret sim`) without running the campaign.
+    Scenario(Box<ScenarioArgs>),
+}
+
+#[derive(Debug, clap::Args)]
+#[command(long_about = "Writes the reproducer of scenario ID of a campaign with LAW applied, the file `turret \
+                        sweep` writes as DIR/scenarios/scenario-ID-LAW.toml (byte for byte) but only for its \
+                        worst and its failures: what the scenario is depends only on the sweep file, the seed, \
+                        the duration, the outcome's window and the id, so one scenario is drawn and its \
+                        closed loop run once (for the header's outcome) in a fraction of a second. `turret sim \
+                        --config FILE --out D` then reproduces its sweep.csv row (D/metrics.json) and writes \
+                        its trace. Pass the campaign's own --config, --seed, --count, --duration, --bound-rad \
+                        and --settle-s; an ID the campaign does not hold is refused.")]
+pub struct ScenarioArgs {
+    /// The scenario's id, 0 to count - 1 (sweep.csv's `id`).
+    #[arg(value_name = "ID")]
+    pub id: u64,
+    /// The law applied: arc, arc-freeze, lqr or arc-sat (sweep.csv's `law`).
+    #[arg(long, value_name = "LAW")]
+    pub law: String,
+    /// Sweep file (default: the built-in campaign).
+    #[arg(long, value_name = "SWEEP.toml")]
+    pub config: Option<PathBuf>,
+    /// The campaign's scenarios (default: campaign.count).
+    #[arg(long, value_name = "N")]
+    pub count: Option<u64>,
+    /// The campaign's seed (default: campaign.seed).
+    #[arg(long, value_name = "S")]
+    pub seed: Option<u64>,
+    /// Simulated seconds per scenario (default: campaign.duration_s).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// The campaign's outcome bound (default: outcome.bound_rad).
+    #[arg(long, value_name = "RAD")]
+    pub bound_rad: Option<f64>,
+    /// The campaign's window start (default: outcome.settle_s).
+    #[arg(long, value_name = "S")]
+    pub settle_s: Option<f64>,
+    /// The reproducer to write.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Replace FILE if it exists.
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -178,6 +222,56 @@ pub(crate) fn load_spec(args: &CampaignArgs) -> anyhow::Result<Spec> {
 
 pub use turret_sim::run_scenario;
 
+/// `turret sweep scenario`: one scenario's reproducer, as the campaign would write it.
+fn scenario(args: &ScenarioArgs) -> anyhow::Result<()> {
+    let campaign = CampaignArgs {
+        config: args.config.clone(),
+        count: args.count,
+        seed: args.seed,
+        duration: args.duration,
+        laws: Some(vec![args.law.clone()]),
+        bound_rad: args.bound_rad,
+        settle_s: args.settle_s,
+        worst: None,
+    };
+    let spec = load_spec(&campaign)?;
+    let count = spec.campaign.count;
+    if args.id >= count {
+        return Err(UsageError(format!(
+            "scenario {}: the campaign holds ids 0 to {} (--count {count})",
+            args.id,
+            count.saturating_sub(1)
+        ))
+        .into());
+    }
+    if args.out.exists() && !args.overwrite {
+        return Err(UsageError(format!("{} exists: pass --overwrite to replace it", args.out.display())).into());
+    }
+    // (load_spec has validated the law's name.)
+    let law = spec::sweep_law(&args.law).ok_or_else(|| UsageError(format!("--law {}: unknown law", args.law)))?;
+    let mut s = draw::scenario(&spec, args.id);
+    law.apply(&mut s.config.controller);
+    let m = run_scenario(&s.config);
+    let f = &s.feasibility;
+    let text = output::reproducer_text(&spec, law.name, &s, m.outcome, f.feasible, &f.reason_text());
+    std::fs::write(&args.out, text).with_context(|| format!("cannot write {}", args.out.display()))?;
+    let verdict = match (f.feasible, f.feasible_margin) {
+        (true, true) => "feasible with margin".to_string(),
+        (true, false) => "feasible".to_string(),
+        (false, _) => format!("infeasible ({})", f.reason_text()),
+    };
+    println!(
+        "scenario {} of campaign seed {}, law {}: outcome {}, {verdict}; wrote {} (`turret sim --config {} --out DIR` traces it)",
+        args.id,
+        spec.campaign.seed,
+        law.name,
+        m.outcome.as_str(),
+        args.out.display(),
+        args.out.display()
+    );
+    Ok(())
+}
+
 /// Shows progress: a bar on a terminal, a line per 10 % otherwise.
 struct Progress {
     bar: Option<indicatif::ProgressBar>,
@@ -230,6 +324,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Some(SweepCommand::Merge(m)) => return merge(&m),
         Some(SweepCommand::Submit(s)) => return submit::submit(&s),
         Some(SweepCommand::Status(s)) => return submit::status(&s),
+        Some(SweepCommand::Scenario(s)) => return scenario(&s),
         None => {}
     }
     if args.print_default {

@@ -930,7 +930,14 @@ pub fn write_reproducer(
     feasible: bool,
     reason: &str,
 ) -> anyhow::Result<()> {
-    let text = format!(
+    let text = reproducer_text(spec, law, s, outcome, feasible, reason);
+    let path = dir.join(reproducer_name(s.id, law));
+    std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// The reproducer of scenario `s` (its law applied): a header saying what it is, then its configuration.
+pub fn reproducer_text(spec: &Spec, law: &str, s: &Scenario, outcome: Outcome, feasible: bool, reason: &str) -> String {
+    format!(
         "# Scenario {id} of the turret sweep campaign with seed {seed}, law {law}: outcome {o}{f}.\n\
          # `turret sim --config THIS_FILE --out DIR` reproduces its sweep.csv row (DIR/metrics.json): the file\n\
          # carries the duration (run.duration_s), the law, the rate (rt.period_ns) and the seeds; the delay is\n\
@@ -940,9 +947,7 @@ pub fn write_reproducer(
         seed = spec.campaign.seed,
         o = outcome.as_str(),
         f = if feasible { String::from(", feasible") } else { format!(", infeasible ({reason})") },
-    );
-    let path = dir.join(reproducer_name(s.id, law));
-    std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
+    )
 }
 
 /// A reproducer the summary lists: its scenario, what its header says, and whether it is written already.
