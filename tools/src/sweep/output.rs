@@ -83,6 +83,9 @@ pub struct Row {
     pub feasible_margin: bool,
     /// Those needs [um, uc], V.
     pub margin_need_v: [f64; 2],
+    /// Upper bound on the time an open-loop move of the truth at its worst takes to the tolerance with the
+    /// drawn limits (decoupled axes; `feasibility::t_sure_s`), s; infinite when a limit leaves no force.
+    pub t_sure_s: f64,
     pub metrics: Metrics,
 }
 
@@ -100,6 +103,7 @@ impl Row {
             limits_v: [k.um_max_v, k.uc_max_v],
             feasible_margin: s.feasibility.feasible_margin,
             margin_need_v: s.feasibility.margin_need_v,
+            t_sure_s: s.feasibility.t_sure_s,
             metrics,
         }
     }
@@ -118,6 +122,7 @@ impl Row {
             self.feasible_margin.to_string(),
             self.margin_need_v[0].to_string(),
             self.margin_need_v[1].to_string(),
+            self.t_sure_s.to_string(),
         ]);
         f.extend(self.metrics.to_fields());
         f
@@ -157,13 +162,14 @@ impl Row {
             limits_v: [num(at + 5)?, num(at + 6)?],
             feasible_margin: flag(at + 7)?,
             margin_need_v: [num(at + 8)?, num(at + 9)?],
+            t_sure_s: num(at + 10)?,
             metrics,
         })
     }
 }
 
 /// The columns between the drawn values and the metrics.
-const FEASIBILITY_COLUMNS: [&str; 10] = [
+const FEASIBILITY_COLUMNS: [&str; 11] = [
     "reference1_kind",
     "reference2_kind",
     "feasible",
@@ -174,6 +180,7 @@ const FEASIBILITY_COLUMNS: [&str; 10] = [
     "feasible_margin",
     "um_margin_need_v",
     "uc_margin_need_v",
+    "t_sure_s",
 ];
 
 pub fn header(value_names: &[String]) -> Vec<String> {
@@ -430,6 +437,9 @@ struct Counts {
     /// and those in which both errors were within outcome.bound_rad for good by 1.5 x t_min_s (`in_bound_s`).
     set_point_feasible: usize,
     set_point_in_bound_by_1_5_t_min: usize,
+    /// And those in bound for good by `t_sure_s`: as soon as an open-loop move of the truth at its worst
+    /// surely is (the decoupled axes: the turret's spin on the barrel is left out of t_sure_s).
+    set_point_in_bound_by_t_sure: usize,
     /// Of those, the ones in which an axis went past its target by more than outcome.bound_rad (`Metrics::
     /// overshoot_rad`): a law can meet the window and still swing through the target on the way.
     set_point_overshot_band: usize,
@@ -554,6 +564,8 @@ struct Kept {
     overshoot_rad: f32,
     /// That overshoot beyond outcome.bound_rad, decided on the f64 (the f32 may round across the bound).
     overshot_band: bool,
+    /// In bound for good by the row's `t_sure_s` (decided here: t_sure_s itself is not kept).
+    in_bound_by_t_sure: bool,
     /// Both references constant.
     set_point: bool,
     diverged_at_s: Option<f64>,
@@ -613,6 +625,7 @@ impl Tally {
         if k.counts_as_set_point() {
             n.set_point_feasible += 1;
             n.set_point_in_bound_by_1_5_t_min += usize::from(k.in_bound_s <= 1.5 * k.t_min_s);
+            n.set_point_in_bound_by_t_sure += usize::from(k.in_bound_by_t_sure);
             n.set_point_overshot_band += usize::from(k.overshot_band);
         }
         if k.feasible {
@@ -746,6 +759,7 @@ impl Summarised {
             t_min_s: row.t_min_s,
             overshoot_rad: overshoot_rad as f32,
             overshot_band: overshoot_rad > self.bound_rad,
+            in_bound_by_t_sure: m.in_bound_s.is_some_and(|t| t <= row.t_sure_s),
             set_point: row.kinds.iter().all(|k| k == RefKind::Constant.as_str()),
             diverged_at_s: m.diverged_at_s,
             outcome: m.outcome,
@@ -844,8 +858,8 @@ pub fn write_summary(
         let n = &t.n;
         headline.push(format!(
             "{law}: {} of {} feasible scenarios bounded, {} of {} feasible with margin, {} of {} from twice the \
-             margin need ({} of {} in all: {} unbounded, {} diverged); in bound by 1.5 x t_min_s in {} of {} \
-             feasible set-point scenarios, past the target by more than the bound in {}",
+             margin need ({} of {} in all: {} unbounded, {} diverged); in bound by 1.5 x t_min_s in {}, by t_sure_s \
+             in {} of {} feasible set-point scenarios, past the target by more than the bound in {}",
             n.bounded_of_feasible,
             n.feasible,
             n.bounded_of_feasible_margin,
@@ -857,6 +871,7 @@ pub fn write_summary(
             n.unbounded,
             n.diverged,
             n.set_point_in_bound_by_1_5_t_min,
+            n.set_point_in_bound_by_t_sure,
             n.set_point_feasible,
             n.set_point_overshot_band,
         ));
@@ -1218,6 +1233,7 @@ mod tests {
                         r.kinds = ["constant".to_string(), "constant".to_string()];
                     }
                     r.t_min_s = if id == 6 { 0.0 } else { 1.0 };
+                    r.t_sure_s = if id % 2 == 0 { 0.5 } else { 5.0 };
                     r.metrics.in_bound_s = (id != 3).then_some(0.3 * (id + j as u64) as f64);
                     r.metrics.overshoot_e1_rad = Some(0.1 * (id + j as u64) as f64);
                     r.metrics.overshoot_e2_rad = (id == 2).then_some(0.9);
@@ -1269,6 +1285,10 @@ mod tests {
             let want = (rows.iter().filter(set_point).count(), rows.iter().filter(set_point).filter(quick).count());
             assert_eq!((t.n.set_point_feasible, t.n.set_point_in_bound_by_1_5_t_min), want, "{law}");
             assert!(want.0 > want.1 && want.1 > 0, "{law}: set points both quick and not: {want:?}");
+            let sure = |r: &&Row| r.metrics.in_bound_s.is_some_and(|t| t <= r.t_sure_s);
+            let by_sure = rows.iter().filter(set_point).filter(sure).count();
+            assert_eq!(t.n.set_point_in_bound_by_t_sure, by_sure, "{law}");
+            assert!(want.0 > by_sure && by_sure > 0 && by_sure != want.1, "{law}: by t_sure {by_sure}, {want:?}");
             let past =
                 |r: &&Row| [r.metrics.overshoot_e1_rad, r.metrics.overshoot_e2_rad].iter().flatten().any(|&o| o > 0.5);
             let swung = rows.iter().filter(set_point).filter(past).count();
