@@ -108,17 +108,3 @@ fn the_lqr_baseline_is_designed_for_every_drawn_scenario_with_a_stable_closed_lo
     }
     assert!(refused.is_empty(), "{} of 300 refused: {:?}", refused.len(), &refused[..refused.len().min(10)]);
 }
-#[test]
-fn tmp_probe_t_sure() {
-    use std::io::Write;
-    for seed in 1..=5u64 {
-        let mut spec = super::spec::Spec::builtin();
-        spec.campaign.seed = seed;
-        let mut f = std::fs::File::create(format!("/tmp/tsure_{seed}.csv")).unwrap();
-        writeln!(f, "id,t_min_s,t_sure_s").unwrap();
-        for id in 0..spec.campaign.count {
-            let s = super::draw::scenario(&spec, id);
-            writeln!(f, "{id},{},{}", s.feasibility.t_min_s, s.feasibility.t_sure_s).unwrap();
-        }
-    }
-}
