@@ -425,31 +425,25 @@ fn every_measured_value_is_checked_for_nan_and_limits_are_inclusive() {
             assert_eq!(turret_law::check_measurement(&m, 1e3, 1e3), Err(LawError::NonFiniteMeasurement), "field {n}");
         }
     }
-    // "Beyond" the limit is rejected; exactly at it is accepted, on every axis and with either sign.
+    // "Beyond" the limit is rejected; exactly at it is accepted, on every axis and with either sign, for the
+    // joints' angles and rates and for the road's, held to the same limits.
     let (max_angle, max_rate) = (c.controller.max_abs_angle_rad, c.controller.max_abs_rate_rad_s);
-    for axis in 0..2 {
-        for sign in [1.0, -1.0] {
-            let mut m = good;
-            m.theta_rad[axis] = sign * max_angle;
-            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Ok(()));
-            m.theta_rad[axis] = sign * max_angle * (1.0 + f64::EPSILON);
-            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Err(LawError::AngleOutOfRange));
-            let mut m = good;
-            m.theta_dot_rad_s[axis] = sign * max_rate;
-            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Ok(()));
-            m.theta_dot_rad_s[axis] = sign * max_rate * (1.0 + f64::EPSILON);
-            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Err(LawError::RateOutOfRange));
-            // The road's angle and rate, to the same limits.
-            let mut m = good;
-            m.theta_bar_rad[axis] = sign * max_angle;
-            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Ok(()));
-            m.theta_bar_rad[axis] = sign * max_angle * (1.0 + f64::EPSILON);
-            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Err(LawError::AngleOutOfRange));
-            let mut m = good;
-            m.theta_bar_dot_rad_s[axis] = sign * max_rate;
-            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Ok(()));
-            m.theta_bar_dot_rad_s[axis] = sign * max_rate * (1.0 + f64::EPSILON);
-            assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Err(LawError::RateOutOfRange));
+    type Field = fn(&mut turret_law::Measurement) -> &mut [f64; 2];
+    let limited: [(Field, f64, LawError); 4] = [
+        (|m| &mut m.theta_rad, max_angle, LawError::AngleOutOfRange),
+        (|m| &mut m.theta_dot_rad_s, max_rate, LawError::RateOutOfRange),
+        (|m| &mut m.theta_bar_rad, max_angle, LawError::AngleOutOfRange),
+        (|m| &mut m.theta_bar_dot_rad_s, max_rate, LawError::RateOutOfRange),
+    ];
+    for (n, (field, limit, error)) in limited.iter().enumerate() {
+        for axis in 0..2 {
+            for sign in [1.0, -1.0] {
+                let mut m = good;
+                field(&mut m)[axis] = sign * limit;
+                assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Ok(()), "field {n}");
+                field(&mut m)[axis] = sign * limit * (1.0 + f64::EPSILON);
+                assert_eq!(turret_law::check_measurement(&m, max_angle, max_rate), Err(*error), "field {n}");
+            }
         }
     }
     // The controller applies its configured limits before the law.

@@ -82,6 +82,22 @@ pub struct Args {
 /// What a campaign is: the sweep file and the command line's overrides of it.
 #[derive(Debug, Clone, clap::Args)]
 pub struct CampaignArgs {
+    #[command(flatten)]
+    pub draw: DrawArgs,
+    /// Laws run side by side on every scenario, comma-separated (default: campaign.laws): arc (the paper's
+    /// adaptive law), arc-freeze (alpha-hat frozen while clipped), lqr (the LQR baseline), arc-sat
+    /// (saturation-aware ARC on a shaped reference).
+    #[arg(long, value_name = "LAW,LAW", value_delimiter = ',')]
+    pub laws: Option<Vec<String>>,
+    /// Reproducer configs for the K worst (default: campaign.worst).
+    #[arg(long, value_name = "K")]
+    pub worst: Option<usize>,
+}
+
+/// What a campaign's scenarios are: the sweep file and the overrides that change what is drawn and how it is
+/// judged (shared by a campaign and `turret sweep scenario`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct DrawArgs {
     /// Sweep file (the built-in one is the template: every key is required).
     #[arg(long, value_name = "SWEEP.toml")]
     pub config: Option<PathBuf>,
@@ -94,20 +110,12 @@ pub struct CampaignArgs {
     /// Simulated seconds per scenario (default: campaign.duration_s).
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
-    /// Laws run side by side on every scenario, comma-separated (default: campaign.laws): arc (the paper's
-    /// adaptive law), arc-freeze (alpha-hat frozen while clipped), lqr (the LQR baseline), arc-sat
-    /// (saturation-aware ARC on a shaped reference).
-    #[arg(long, value_name = "LAW,LAW", value_delimiter = ',')]
-    pub laws: Option<Vec<String>>,
     /// Unbounded above this |e_i| after --settle-s (default: outcome.bound_rad).
     #[arg(long, value_name = "RAD")]
     pub bound_rad: Option<f64>,
     /// Start of the window the bound is checked over (default: outcome.settle_s).
     #[arg(long, value_name = "S")]
     pub settle_s: Option<f64>,
-    /// Reproducer configs for the K worst (default: campaign.worst).
-    #[arg(long, value_name = "K")]
-    pub worst: Option<usize>,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -138,24 +146,9 @@ pub struct ScenarioArgs {
     /// The law applied: arc, arc-freeze, lqr or arc-sat (sweep.csv's `law`).
     #[arg(long, value_name = "LAW")]
     pub law: String,
-    /// Sweep file (default: the built-in campaign).
-    #[arg(long, value_name = "SWEEP.toml")]
-    pub config: Option<PathBuf>,
-    /// The campaign's scenarios (default: campaign.count).
-    #[arg(long, value_name = "N")]
-    pub count: Option<u64>,
-    /// The campaign's seed (default: campaign.seed).
-    #[arg(long, value_name = "S")]
-    pub seed: Option<u64>,
-    /// Simulated seconds per scenario (default: campaign.duration_s).
-    #[arg(long, value_name = "S")]
-    pub duration: Option<f64>,
-    /// The campaign's outcome bound (default: outcome.bound_rad).
-    #[arg(long, value_name = "RAD")]
-    pub bound_rad: Option<f64>,
-    /// The campaign's window start (default: outcome.settle_s).
-    #[arg(long, value_name = "S")]
-    pub settle_s: Option<f64>,
+    // The campaign: its own --config, --seed, --count, --duration, --bound-rad and --settle-s.
+    #[command(flatten)]
+    pub draw: DrawArgs,
     /// The reproducer to write.
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
@@ -198,7 +191,8 @@ pub(crate) fn parse_shard(s: &str) -> Result<[u64; 2], UsageError> {
 }
 
 pub(crate) fn load_spec(args: &CampaignArgs) -> anyhow::Result<Spec> {
-    let mut spec = match &args.config {
+    let d = &args.draw;
+    let mut spec = match &d.config {
         None => Spec::builtin(),
         Some(p) => {
             let text = std::fs::read_to_string(p)
@@ -207,15 +201,15 @@ pub(crate) fn load_spec(args: &CampaignArgs) -> anyhow::Result<Spec> {
         }
     };
     let c = &mut spec.campaign;
-    c.count = args.count.unwrap_or(c.count);
-    c.seed = args.seed.unwrap_or(c.seed);
-    c.duration_s = args.duration.unwrap_or(c.duration_s);
+    c.count = d.count.unwrap_or(c.count);
+    c.seed = d.seed.unwrap_or(c.seed);
+    c.duration_s = d.duration.unwrap_or(c.duration_s);
     c.worst = args.worst.unwrap_or(c.worst);
     if let Some(l) = &args.laws {
         c.laws = l.iter().map(|s| s.trim().to_string()).collect();
     }
-    spec.outcome.bound_rad = args.bound_rad.unwrap_or(spec.outcome.bound_rad);
-    spec.outcome.settle_s = args.settle_s.unwrap_or(spec.outcome.settle_s);
+    spec.outcome.bound_rad = d.bound_rad.unwrap_or(spec.outcome.bound_rad);
+    spec.outcome.settle_s = d.settle_s.unwrap_or(spec.outcome.settle_s);
     spec.validate().map_err(|e| UsageError(format!("sweep (file and command line): {e}")))?;
     Ok(spec)
 }
@@ -224,16 +218,7 @@ pub use turret_sim::run_scenario;
 
 /// `turret sweep scenario`: one scenario's reproducer, as the campaign would write it.
 fn scenario(args: &ScenarioArgs) -> anyhow::Result<()> {
-    let campaign = CampaignArgs {
-        config: args.config.clone(),
-        count: args.count,
-        seed: args.seed,
-        duration: args.duration,
-        laws: Some(vec![args.law.clone()]),
-        bound_rad: args.bound_rad,
-        settle_s: args.settle_s,
-        worst: None,
-    };
+    let campaign = CampaignArgs { draw: args.draw.clone(), laws: Some(vec![args.law.clone()]), worst: None };
     let spec = load_spec(&campaign)?;
     let count = spec.campaign.count;
     if args.id >= count {
