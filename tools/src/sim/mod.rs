@@ -577,9 +577,9 @@ fn print_judgement(m: &crate::sweep::metrics::Metrics, f: &Feasibility, settle_s
     );
     if f.feasible && settle_s < f.t_sure_s && m.outcome != crate::sweep::metrics::Outcome::Bounded {
         outln!(
-            "  note: the outcome is judged from outcome.settle_s = {settle_s} s, before t_sure: with these limits \
-             the truth at its worst cannot be in the band by then, whatever the law; [outcome] settle_s >= t_sure \
-             judges the law (docs/robustness.md)"
+            "  note: the outcome is judged from outcome.settle_s = {settle_s} s, before t_sure: these limits do \
+             not make sure that the truth at its worst is in the band by then, whatever the law; [outcome] \
+             settle_s >= t_sure judges the law (docs/robustness.md)"
         );
     }
 }
