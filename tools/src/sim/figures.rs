@@ -350,7 +350,7 @@ pub fn main(base: &Config, args: &Args, out: &Path) -> anyhow::Result<()> {
         crate::rundir::claim(&out.join(spec.name), args.output.overwrite)?;
         errln!("sim --figures: running {} ...", spec.title);
         let o = run_case(&case, &out.join(spec.name), spec.name)?;
-        super::print_outcome(spec.name, &o, case.config.outcome.settle_s);
+        super::print_outcome(spec.name, &o, &case.config);
         outcomes.push((spec, o));
     }
     let fig_dir = out.join("figures");

@@ -186,8 +186,6 @@ pub struct Outcome {
     pub metrics: Option<crate::sweep::metrics::Metrics>,
     /// Sampled runs without a schedule: what physics allows the scenario with its limits (feasibility.json).
     pub physics: Option<Feasibility>,
-    /// The run's `controller.saturate`: whether `physics` judged real limits.
-    pub saturate: bool,
 }
 
 /// The period for a rate in Hz, if it is a whole number of microseconds.
@@ -459,18 +457,7 @@ pub fn run_case(case: &Case, dir: &Path, label: &str) -> anyhow::Result<Outcome>
     if let Some(st) = &integrator {
         write_integrator_info(dir, case, st, wall_s)?;
     }
-    Ok(Outcome {
-        rows,
-        output_rows,
-        trace_rows,
-        summary,
-        divergence,
-        wall_s,
-        integrator,
-        metrics,
-        physics,
-        saturate: config.controller.saturate,
-    })
+    Ok(Outcome { rows, output_rows, trace_rows, summary, divergence, wall_s, integrator, metrics, physics })
 }
 
 /// feasibility.json of a sampled run: the scenario's verdict from the physics alone, the one `turret sweep`
@@ -554,8 +541,9 @@ fn write_integrator_info(dir: &Path, case: &Case, s: &rosenbrock::Stats, wall_s:
 /// The outcome of metrics.json beside what physics allows (feasibility.json), and a note when the window
 /// judged is shorter than the limits can promise: then an outcome other than bounded says as much about the
 /// window as about the law.
-fn print_judgement(m: &crate::sweep::metrics::Metrics, f: &Feasibility, settle_s: f64, saturate: bool) {
-    if !saturate {
+fn print_judgement(m: &crate::sweep::metrics::Metrics, f: &Feasibility, config: &Config) {
+    let settle_s = config.outcome.settle_s;
+    if !config.controller.saturate {
         outln!(
             "  outcome {} (judged from {settle_s} s, metrics.json); actuators unlimited (controller.saturate off)",
             m.outcome.as_str()
@@ -563,15 +551,11 @@ fn print_judgement(m: &crate::sweep::metrics::Metrics, f: &Feasibility, settle_s
         return;
     }
     let time = |t: f64| if t.is_finite() { format!("{t:.3} s") } else { "never".to_string() };
-    let verdict = match (f.feasible, f.feasible_margin) {
-        (true, true) => "feasible with margin".to_string(),
-        (true, false) => "feasible, not with margin".to_string(),
-        (false, _) => format!("infeasible ({})", f.reason_text()),
-    };
     outln!(
-        "  outcome {} (judged from {settle_s} s, metrics.json); physics (feasibility.json): {verdict}, in the band \
+        "  outcome {} (judged from {settle_s} s, metrics.json); physics (feasibility.json): {}, in the band \
          no sooner than {} (t_min), surely by {} (t_sure)",
         m.outcome.as_str(),
+        f.verdict_text(),
         time(f.t_min_s),
         time(f.t_sure_s)
     );
@@ -584,7 +568,7 @@ fn print_judgement(m: &crate::sweep::metrics::Metrics, f: &Feasibility, settle_s
     }
 }
 
-fn print_outcome(label: &str, o: &Outcome, settle_s: f64) {
+fn print_outcome(label: &str, o: &Outcome, config: &Config) {
     let s = &o.summary;
     let t = &s.tracking;
     let fmt_settle = |v: Option<f64>| v.map_or("never".to_string(), |v| format!("{v:.3} s"));
@@ -616,7 +600,7 @@ fn print_outcome(label: &str, o: &Outcome, settle_s: f64) {
         s.alpha_clamps
     );
     if let (Some(m), Some(f)) = (&o.metrics, &o.physics) {
-        print_judgement(m, f, settle_s, o.saturate);
+        print_judgement(m, f, config);
     }
     if let Some(i) = &o.integrator {
         outln!(
@@ -687,7 +671,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         format!("{} at {} Hz, delay {delay}", case.config.controller.law.as_str(), rate)
     };
     let outcome = run_case(&case, &out, &label)?;
-    print_outcome(&label, &outcome, case.config.outcome.settle_s);
+    print_outcome(&label, &outcome, &case.config);
     std::io::stdout().flush().ok();
     if let Some(d) = outcome.divergence {
         anyhow::bail!(

@@ -143,6 +143,15 @@ impl Feasibility {
     pub fn reason_text(&self) -> String {
         self.reasons.iter().map(|r| r.as_str()).collect::<Vec<_>>().join("+")
     }
+
+    /// The verdict in words: "feasible with margin", "feasible, not with margin" or "infeasible (a+b)".
+    pub fn verdict_text(&self) -> String {
+        match (self.feasible, self.feasible_margin) {
+            (true, true) => "feasible with margin".to_string(),
+            (true, false) => "feasible, not with margin".to_string(),
+            (false, _) => format!("infeasible ({})", self.reason_text()),
+        }
+    }
 }
 
 /// Minimum time for a double integrator with |acceleration| <= `a` starting at velocity `v0` (positive
@@ -750,6 +759,9 @@ mod tests {
         // An infeasible scenario is never feasible with margin.
         let weak = judge(&section_vi(need[0].v() * 0.5, 1e9));
         assert!(!weak.feasible && !weak.feasible_margin, "{weak:?}");
+        let words = [bare.verdict_text(), roomy.verdict_text(), weak.verdict_text()];
+        assert_eq!(words[..2], ["feasible, not with margin", "feasible with margin"]);
+        assert_eq!(words[2], format!("infeasible ({})", weak.reason_text()), "{weak:?}");
     }
 
     #[test]

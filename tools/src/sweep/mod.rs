@@ -240,17 +240,13 @@ fn scenario(args: &ScenarioArgs) -> anyhow::Result<()> {
     let f = &s.feasibility;
     let text = output::reproducer_text(&spec, law.name, &s, m.outcome, f.feasible, &f.reason_text());
     std::fs::write(&args.out, text).with_context(|| format!("cannot write {}", args.out.display()))?;
-    let verdict = match (f.feasible, f.feasible_margin) {
-        (true, true) => "feasible with margin".to_string(),
-        (true, false) => "feasible".to_string(),
-        (false, _) => format!("infeasible ({})", f.reason_text()),
-    };
     println!(
-        "scenario {} of campaign seed {}, law {}: outcome {}, {verdict}; wrote {} (`turret sim --config {} --out DIR` traces it)",
+        "scenario {} of campaign seed {}, law {}: outcome {}, {}; wrote {} (`turret sim --config {} --out DIR` traces it)",
         args.id,
         spec.campaign.seed,
         law.name,
         m.outcome.as_str(),
+        f.verdict_text(),
         args.out.display(),
         args.out.display()
     );
