@@ -22,7 +22,7 @@
 
 use crate::gain_estimate::GainEstimator;
 use crate::model::{MotionCosts, NominalModel};
-use crate::shaping::{AxisLimits, ReferenceGenerator};
+use crate::shaping::{AxisLimits, ReferenceGenerator, rest_time_bound_s};
 use crate::{Command, Measurement, flags};
 use turret_config::{Config, LiveParams, ReferenceSample, live_bits};
 
@@ -59,7 +59,7 @@ pub struct ArcSatLaw {
     /// The barrel's joint angles from where its plan is now to where its reference goes (rad), planned each
     /// update from the first on: the turret's acceleration bound is planned with its inertia over that range,
     /// not over every angle.
-    barrel_path_rad: Option<(f64, f64)>,
+    barrel_path_rad: Option<BarrelPath>,
     road_share_frac: f64,
     /// Per axis, the volts following the road asks: a peak-hold of its acceleration and rate costs, decaying
     /// over ROAD_MEMORY_S.
@@ -74,6 +74,18 @@ pub struct ArcSatLaw {
     learn_gain: bool,
     /// What the last update predicted for the interval the plant is in now, to be checked by the next state.
     pending: Option<Prediction>,
+}
+
+/// The barrel's planned joint angles ([`ArcSatLaw::replan_path`]), rad.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct BarrelPath {
+    /// From where its plan is now to where its reference goes: [lo, hi].
+    lo_rad: f64,
+    hi_rad: f64,
+    /// The road the joint angles are taken off the base angles with.
+    road_rad: f64,
+    /// Where the barrel is (measured).
+    joint_rad: f64,
 }
 
 /// One update's prediction of the hold interval that follows it ([`GainEstimator`]'s sample).
@@ -97,6 +109,10 @@ pub const ROAD_KAPPA_S: f64 = 1.0;
 /// Widening of the barrel's planned range for the road and the tracking error, rad: the turret's inertia is
 /// taken at its largest over this much beyond the barrel's path.
 pub const BARREL_PATH_MARGIN_RAD: f64 = 0.5;
+
+/// Periods added to the turret's move bound for the filter's discretisation ([`rest_time_bound_s`]; the
+/// filter was measured up to 16 periods past it).
+pub const MOVE_SLACK_PERIODS: f64 = 20.0;
 
 /// The angles a reference visits.
 pub(crate) fn reference_range(r: &turret_config::Reference) -> (f64, f64) {
@@ -169,18 +185,54 @@ impl ArcSatLaw {
 
     /// The generator's bounds for the budget in force: the turret's acceleration with its inertia over the
     /// barrel's path once that is known (the worst case over every angle before), and its rate with the spin
-    /// the cylinder can hold the barrel against along that path (item 12). `costs` are the plan's
+    /// the cylinder can hold the barrel against along that path (item 12). Of the path, only the part the
+    /// barrel's plan can reach while the turret's move lasts (item 13): the move's time bounded on the bounds
+    /// of the whole path, which the part's can only raise. `costs` are the plan's
     /// ([`plan_costs`](Self::plan_costs)), which an update computes once for this and for the road.
     fn plan_limits(&self, costs: MotionCosts) -> [AxisLimits; 2] {
-        let path = self.barrel_path_rad.map(|(lo, hi)| (lo - BARREL_PATH_MARGIN_RAD, hi + BARREL_PATH_MARGIN_RAD));
+        let Some(path) = self.barrel_path_rad else { return self.limits_over(costs, None) };
+        let whole = self.limits_over(costs, Some((path.lo_rad, path.hi_rad)));
+        let (lo, hi) = self.barrel_reach_rad(self.turret_move_bound_s(whole[0]), whole[1]);
+        let part = ((lo - path.road_rad).max(path.lo_rad), (hi - path.road_rad).min(path.hi_rad));
+        let part = (part.0.min(path.joint_rad), part.1.max(path.joint_rad));
+        // Not narrower (a reach beyond the path, a bound not finite): the whole path.
+        let narrower = part.0 <= part.1 && (part.0 > path.lo_rad || part.1 < path.hi_rad);
+        if !narrower {
+            return whole;
+        }
+        self.limits_over(costs, Some(part))
+    }
+
+    /// The base angles the barrel's plan can visit over the next `horizon_s` under its bounds `limits`, rad:
+    /// a smooth step it follows exactly, between where the step is now and where it is at the horizon (the
+    /// quintic is monotone); otherwise as far as its rate and acceleration take it.
+    fn barrel_reach_rad(&self, horizon_s: f64, limits: AxisLimits) -> (f64, f64) {
+        use turret_config::Reference;
+        let ((x, v), t_s) = self.generator.axis_state(1);
+        if let (true, Reference::SmoothStep { .. }) = (self.generator.follows_exactly(1), self.generator.targets()[1]) {
+            let (a, b) = (
+                self.generator.targets()[1].eval(t_s).theta_d_rad,
+                self.generator.targets()[1].eval(t_s + horizon_s).theta_d_rad,
+            );
+            return (x.min(a).min(b), x.max(a).max(b));
+        }
+        let reach = (v.abs() * horizon_s + 0.5 * limits.a_max_rad_s2 * horizon_s * horizon_s)
+            .min(v.abs().max(limits.v_max_rad_s) * horizon_s);
+        (x - reach, x + reach)
+    }
+
+    /// The generator's bounds with the turret's inertia and spin taken over the barrel's joint angles `range`
+    /// widened by BARREL_PATH_MARGIN_RAD (None: over every angle).
+    fn limits_over(&self, costs: MotionCosts, range: Option<(f64, f64)>) -> [AxisLimits; 2] {
+        let range = range.map(|(lo, hi)| (lo - BARREL_PATH_MARGIN_RAD, hi + BARREL_PATH_MARGIN_RAD));
         let mut costs = costs;
-        if let Some((lo, hi)) = path {
+        if let Some((lo, hi)) = range {
             // Learned like the other costs: over the barrel's gain ratio.
             costs.barrel_v_per_turret_rad2_s2 =
                 self.model.barrel_v_per_turret_rad2_s2_over(lo, hi) / self.plan_gain_ratio()[1];
         }
         let mut l = costs.limits(self.budget_v, self.shaping_budget_frac);
-        if let Some((lo, hi)) = path {
+        if let Some((lo, hi)) = range {
             let v_per_a = self.model.turret_v_per_rad_s2_over(lo, hi).min(self.costs.turret_v_per_rad_s2);
             // The gain B_1 grows by the same ratio for acceleration and damping.
             let gain = self.costs.turret_v_per_rad_s2 / v_per_a;
@@ -190,11 +242,43 @@ impl ArcSatLaw {
         l
     }
 
+    /// How long the turret's plan may still move under bounds `limits` (or any above them), s: until its
+    /// target's end, then to rest there ([`rest_time_bound_s`]), plus MOVE_SLACK_PERIODS for the filter's
+    /// discretisation. Infinite for a sine, which never ends.
+    fn turret_move_bound_s(&self, limits: AxisLimits) -> f64 {
+        use turret_config::Reference;
+        let ((x, v), t_s) = self.generator.axis_state(0);
+        // The plan brakes on the bound in force: on the whole path's lower one, a plan braking late on the
+        // higher would look unable to stop, and the move's bound (and the part of the path) would jump up.
+        let brake_rad_s2 = self.generator.limits()[0].a_max_rad_s2;
+        let slack_s = MOVE_SLACK_PERIODS * self.period_s;
+        match self.generator.targets()[0] {
+            Reference::Constant { value_rad } => rest_time_bound_s(value_rad - x, v, limits, brake_rad_s2) + slack_s,
+            // Followed exactly, it ends with the step; else it is approached, or gone to straight from the
+            // step's start.
+            Reference::SmoothStep { to_rad, start_s, duration_s, .. } => {
+                let ends_s = (start_s + duration_s - t_s).max(0.0);
+                if self.generator.follows_exactly(0) {
+                    ends_s + slack_s
+                } else {
+                    ends_s.max((start_s - t_s).max(0.0) + rest_time_bound_s(to_rad - x, v, limits, brake_rad_s2))
+                        + slack_s
+                }
+            }
+            Reference::Sine { .. } => f64::INFINITY,
+        }
+    }
+
     /// The barrel's path from its desired angle `from_rad` (base space) to its reference, in joint angles
     /// (the measured road `road_rad` taken off), and the bounds planned with it and the plan's `costs`.
-    fn replan_path(&mut self, from_rad: f64, road_rad: f64, costs: MotionCosts) {
+    fn replan_path(&mut self, from_rad: f64, road_rad: f64, joint_rad: f64, costs: MotionCosts) {
         let (lo, hi) = reference_range(&self.generator.targets()[1]);
-        self.barrel_path_rad = Some((lo.min(from_rad) - road_rad, hi.max(from_rad) - road_rad));
+        self.barrel_path_rad = Some(BarrelPath {
+            lo_rad: lo.min(from_rad) - road_rad,
+            hi_rad: hi.max(from_rad) - road_rad,
+            road_rad,
+            joint_rad,
+        });
         self.generator.set_limits(self.plan_limits(costs));
     }
 
@@ -207,6 +291,11 @@ impl ArcSatLaw {
     /// The truth's input gain over the model's that the plan uses, per axis (1 until the data say otherwise).
     pub fn plan_gain_ratio(&self) -> [f64; 2] {
         [self.gain_est[0].plan_ratio(), self.gain_est[1].plan_ratio()]
+    }
+
+    /// The generated reference of the coming period (None before the first update).
+    pub fn generator_reference(&self) -> Option<[ReferenceSample; 2]> {
+        self.next_ref
     }
 
     /// The generator's bounds in force.
@@ -277,14 +366,21 @@ impl ArcSatLaw {
         let start = [(theta_hat_rad[0], theta_hat_dot[0]), (theta_hat_rad[1], theta_hat_dot[1])];
         let r_now = match self.next_ref {
             Some(r) => r,
-            None => next.generator.step(m.t_s, start),
+            // The first update: the plan starts where the plant is, its first sample already under the turret's
+            // bound along the barrel's path from there (under the bound over every angle, a smooth step the
+            // path's bound can follow was not locked from the start, and the plan then ran ahead of it).
+            None => {
+                next.generator.start_at(m.t_s, start);
+                next.replan_path(start[1].0, m.theta_bar_rad[1], m.theta_rad[1], next.plan_costs());
+                next.generator.step(m.t_s, start)
+            }
         };
         // The turret's bound from its inertia along the barrel's path from where its plan is now (item 9): the
         // path only shrinks as the barrel goes, so the bound the turret brakes on never falls below the one it
         // planned with (a window around the barrel's angle now bounded more scenarios, but let the turret of
         // examples/actuator-limits.toml overshoot by 2.7 rad when the barrel reached a heavier angle).
         let costs = next.plan_costs();
-        next.replan_path(r_now[1].theta_d_rad, m.theta_bar_rad[1], costs);
+        next.replan_path(r_now[1].theta_d_rad, m.theta_bar_rad[1], m.theta_rad[1], costs);
         let mut r_next = next.generator.step(m.t_s + t, start);
         next.next_ref = Some(r_next);
         // The road each axis can afford to counter: what following the road costs (its acceleration and rate

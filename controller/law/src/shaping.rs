@@ -54,12 +54,14 @@ pub struct AxisShaper {
     theta_d_rad: f64,
     theta_d_dot_rad_s: f64,
     locked: bool,
+    /// A smooth step beyond the bounds: its move to the end has begun ([`ReferenceGenerator`]).
+    moving: bool,
 }
 
 impl AxisShaper {
     /// A shaper at rest at `start_rad` with the given bounds, stepped every `period_s`.
     pub fn new(limits: AxisLimits, period_s: f64, start_rad: f64) -> AxisShaper {
-        AxisShaper { limits, period_s, theta_d_rad: start_rad, theta_d_dot_rad_s: 0.0, locked: false }
+        AxisShaper { limits, period_s, theta_d_rad: start_rad, theta_d_dot_rad_s: 0.0, locked: false, moving: false }
     }
 
     /// Restarts the filter from a desired state (angle, rate), e.g. the measured one at the first update.
@@ -185,6 +187,7 @@ impl ReferenceGenerator {
     pub fn retarget(&mut self, axis: usize, target: Reference) {
         self.targets[axis] = target;
         self.axes[axis].locked = false;
+        self.axes[axis].moving = false;
     }
 
     /// New bounds (e.g. after an actuator limit changed); the desired state is kept.
@@ -201,6 +204,31 @@ impl ReferenceGenerator {
     /// The user references being followed.
     pub fn targets(&self) -> [Reference; 2] {
         self.targets
+    }
+
+    /// Starts the plan at `start` (angle, rate per axis) at model time `t_s` before its first
+    /// [`step`](Self::step), so bounds can be set from where it starts; that step, at the same `t_s`, then
+    /// samples from there. (Without it, the first step starts the plan itself.)
+    pub fn start_at(&mut self, t_s: f64, start: [(f64, f64); 2]) {
+        self.axes[0].reset(start[0].0, start[0].1);
+        self.axes[1].reset(start[1].0, start[1].1);
+        self.started = true;
+        self.last_t_s = t_s;
+    }
+
+    /// The desired state of `axis` now (theta_d, theta_d') and the model time it was last stepped at.
+    pub fn axis_state(&self, axis: usize) -> ((f64, f64), f64) {
+        (self.axes[axis].state(), self.last_t_s)
+    }
+
+    /// Whether `axis` follows its target exactly ([`lockable`]: a smooth step as given, a sine at LOCK_FRAC of
+    /// the bounds) from its next step on: locked, or within the tolerance that locks it there.
+    pub fn follows_exactly(&self, axis: usize) -> bool {
+        let a = &self.axes[axis];
+        let Some(lock) = lockable(&self.targets[axis], a.limits()) else { return false };
+        let (x, xd) = a.state();
+        let r = lock.approach.eval(self.last_t_s);
+        a.locked || ((x - r.theta_d_rad).abs() <= lock.tol_rad && (xd - r.theta_d_dot_rad_s).abs() <= lock.tol_rad_s)
     }
 
     /// One period at model time `t_s`: the shaped theta_d, theta_d', theta_d'' of both axes. `start`
@@ -233,7 +261,8 @@ impl ReferenceGenerator {
     /// approached as [`followable`] gives it (the filter alone chases a moving target bang-bang, without its
     /// acceleration); once the filter is within LOCK_TOL of it the axis is locked and follows it with its
     /// acceleration fed forward (a sine at LOCK_FRAC of the bounds), until the target changes. A smooth step
-    /// beyond the bounds is replaced by its end from its start on; a constant is stepped as given.
+    /// beyond the bounds is replaced by its end once half the time it leaves the plan to spare has passed
+    /// (from its start, when it leaves none); a constant is stepped as given.
     #[inline]
     fn step_axis(&mut self, i: usize, t_s: f64) -> ReferenceSample {
         let axis = &mut self.axes[i];
@@ -244,9 +273,17 @@ impl ReferenceGenerator {
             (_, Some(lock)) => lock.approach.eval(t_s),
             // A smooth step beyond the bounds: straight to its end, time-optimally. Chased as it moves, the filter
             // overshot it (seed 2, scenario 883: a 9.9 rad step in 0.61 s asking 156 rad/s^2 of 85 was passed
-            // by 4.4 rad).
-            (Reference::SmoothStep { from_rad, to_rad, start_s, .. }, None) => {
-                Reference::Constant { value_rad: if t_s >= start_s { to_rad } else { from_rad } }.eval(t_s)
+            // by 4.4 rad). The move begins once half the time the step leaves beyond what the move needs has
+            // passed, so the plan lags the step and then leads it, centred on it, instead of leading it all the
+            // way from its start (the error against the user's step, S_e, was up to 3x the paper's law's).
+            (Reference::SmoothStep { from_rad, to_rad, start_s, duration_s }, None) => {
+                let elapsed_s = t_s - start_s;
+                if !axis.moving && elapsed_s >= 0.0 {
+                    let (x, v) = axis.state();
+                    let need_s = rest_time_bound_s(to_rad - x, v, l, l.a_max_rad_s2);
+                    axis.moving = elapsed_s >= 0.5 * (duration_s - need_s);
+                }
+                Reference::Constant { value_rad: if axis.moving { to_rad } else { from_rad } }.eval(t_s)
             }
             // A constant: held exactly as given.
             _ => target.eval(t_s),
@@ -380,6 +417,47 @@ fn followable_share(target: &Reference, limits: AxisLimits, frac: f64) -> Refere
     }
 }
 
+/// An upper bound on the time the filter takes to bring an axis from rate `v_rad_s` to rest at a fixed
+/// target `d_rad` ahead of it, speeding up under `limits` and braking at `brake_rad_s2` (at least
+/// `limits.a_max_rad_s2` counts; a plan under larger bounds brakes harder), s; infinite for bounds that cannot
+/// move it. Below v_c = min(v_max, a_max / (2 damping)) the axis can always speed up at a = a_max -
+/// damping v_c, so the time-optimal profile of a double integrator that speeds up at a, brakes at b and cruises
+/// at v_c is one it can fly: brake to rest first when it moves away or cannot stop short of the target, down to
+/// v_c when faster, then speed up, cruise and brake. The filter is time-optimal under bounds at least these, so
+/// it is no slower, but for its discretisation (a few periods, the caller's to add).
+pub fn rest_time_bound_s(d_rad: f64, v_rad_s: f64, limits: AxisLimits, brake_rad_s2: f64) -> f64 {
+    let c = limits.damping_per_s;
+    let v_c = if c > 0.0 { limits.v_max_rad_s.min(0.5 * limits.a_max_rad_s2 / c) } else { limits.v_max_rad_s };
+    let a = limits.speed_up_rad_s2(v_c);
+    let b = brake_rad_s2.max(limits.a_max_rad_s2);
+    if !(a > 0.0 && v_c > 0.0 && b.is_finite() && d_rad.is_finite() && v_rad_s.is_finite()) {
+        return f64::INFINITY;
+    }
+    // The target ahead: d >= 0.
+    let (mut d, mut v) = if d_rad >= 0.0 { (d_rad, v_rad_s) } else { (-d_rad, -v_rad_s) };
+    let mut t = 0.0;
+    if v < 0.0 || v * v / (2.0 * b) > d {
+        // Moving away, or past the target before it can stop: to rest first, then from where it stopped.
+        t += v.abs() / b;
+        d = (d - v.signum() * v * v / (2.0 * b)).abs();
+        v = 0.0;
+    }
+    if v > v_c {
+        // Down to v_c first (it can stop short of the target from v, so from v_c too).
+        t += (v - v_c) / b;
+        d -= (v * v - v_c * v_c) / (2.0 * b);
+        v = v_c;
+    }
+    // Speeding up from v to v_p at a and braking from v_p at b cover d.
+    let v_peak = ((2.0 * a * b * d + b * v * v) / (a + b)).sqrt();
+    if v_peak <= v_c {
+        t + (v_peak - v) / a + v_peak / b
+    } else {
+        let ramps_rad = (v_c * v_c - v * v) / (2.0 * a) + v_c * v_c / (2.0 * b);
+        t + (v_c - v) / a + v_c / b + (d - ramps_rad).max(0.0) / v_c
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -414,6 +492,48 @@ mod tests {
         assert_eq!(s.limits(), AxisLimits::undamped(0.4, 1.0));
         let next = s.step(&ReferenceSample { theta_d_rad: 0.0, ..Default::default() });
         assert_eq!((next.theta_d_rad, next.theta_d_ddot_rad_s2), (x, -1.0));
+    }
+
+    #[test]
+    fn the_rest_time_bound_is_the_closed_form_undamped_and_the_filter_is_never_later() {
+        // Undamped from rest: the triangle 2 sqrt(d / a) below v^2 / a, the trapezoid d / v + v / a beyond.
+        let l = AxisLimits::undamped(0.8, 2.0);
+        assert!((rest_time_bound_s(0.2, 0.0, l, 0.0) - 2.0 * (0.2f64 / 2.0).sqrt()).abs() < 1e-12);
+        assert!((rest_time_bound_s(-5.0, 0.0, l, 0.0) - 6.65).abs() < 1e-12);
+        // Already there: nothing; bounds that cannot move an axis or a state not finite: never.
+        assert_eq!(rest_time_bound_s(0.0, 0.0, l, 0.0), 0.0);
+        assert_eq!(rest_time_bound_s(1.0, 0.0, AxisLimits::undamped(0.0, 2.0), 0.0), f64::INFINITY);
+        assert_eq!(rest_time_bound_s(f64::NAN, 0.0, l, 0.0), f64::INFINITY);
+        assert_eq!(rest_time_bound_s(1.0, f64::INFINITY, l, 0.0), f64::INFINITY);
+        // A damped axis is bounded on v_c = min(v_max, a_max / (2 c)) and a_max - c v_c, braking at a_max:
+        // here 1 rad/s, 0.1 rad/s^2 up and 0.2 down, 20 rad in 10 s up, 5 s down and 12.5 s at 1 rad/s.
+        let damped = AxisLimits { v_max_rad_s: 2.0, a_max_rad_s2: 0.2, damping_per_s: 0.1 };
+        assert!((rest_time_bound_s(20.0, 0.0, damped, 0.0) - 27.5).abs() < 1e-12);
+        // Braking harder than a_max (a plan under larger bounds): the peak where speeding up at 2 and braking
+        // at 4 cover 0.2 rad, v_p^2 = 2 a b d / (a + b).
+        let v_p = (2.0f64 * 2.0 * 4.0 * 0.2 / 6.0).sqrt();
+        assert!((rest_time_bound_s(0.2, 0.0, l, 4.0) - (v_p / 2.0 + v_p / 4.0)).abs() < 1e-12);
+        // From moving states (towards, away, too fast to stop short, faster than v_c), undamped and damped,
+        // the filter is at rest on the target no later than the bound and 20 periods (up to 16 measured).
+        for (lim, d, v) in [
+            (l, 5.0, 0.5),
+            (l, 5.0, -0.7),
+            (l, 0.1, 0.8),
+            (l, -3.0, 0.8),
+            (damped, 8.0, 1.8),
+            (damped, 8.0, -1.0),
+            (damped, 0.5, 1.5),
+            (damped, -4.0, 0.3),
+        ] {
+            let mut s = AxisShaper::new(lim, T, 0.0);
+            s.reset(0.0, v);
+            let target = ReferenceSample { theta_d_rad: d, ..Default::default() };
+            let bound = rest_time_bound_s(d, v, lim, 0.0);
+            let near = |r: &ReferenceSample| (r.theta_d_rad - d).abs() < 1e-6 && r.theta_d_dot_rad_s.abs() < 1e-6;
+            let out = run(&mut s, target, (bound / T) as usize + 200);
+            let k = out.iter().position(near).unwrap_or_else(|| panic!("({d}, {v}): not at rest by {bound} s"));
+            assert!(k as f64 * T <= bound + 20.0 * T, "({d}, {v}): {} s against the bound {bound} s", k as f64 * T);
+        }
     }
 
     #[test]
@@ -603,6 +723,40 @@ mod tests {
         }
         let arrived = arrived.expect("never reached the end");
         assert!(arrived - 0.5 < 1.22 * 1.1, "arrived {} s after the start", arrived - 0.5);
+    }
+
+    #[test]
+    fn a_step_beyond_the_bounds_with_time_to_spare_is_moved_through_centred_on_it() {
+        // 3 rad in 2.4 s asks 2.34 rad/s of 2: not lockable, but a bang-bang move of the bounds needs only
+        // 3 / 2 + 2 / 8 = 1.75 s. The move begins when half the 0.65 s to spare has passed (0.825 s), so the
+        // plan lags the step first and leads it after, rather than leading it all the way (straight to the end
+        // from the step's start, as before): closer to the user's step throughout, and still at the end before
+        // the step is.
+        let limits = AxisLimits::undamped(2.0, 8.0);
+        let step = Reference::SmoothStep { from_rad: 1.0, to_rad: 4.0, start_s: 0.5, duration_s: 2.4 };
+        assert!(lockable(&step, limits).is_none());
+        let mut g = ReferenceGenerator::new([step, Reference::Constant { value_rad: 0.0 }], [limits; 2], T);
+        let mut early = AxisShaper::new(limits, T, 1.0);
+        let (mut off, mut off_early, mut began, mut arrived) = (0.0f64, 0.0f64, None, None);
+        for k in 0..4000 {
+            let t = k as f64 * T;
+            let r = g.step(t, [(1.0, 0.0), (0.0, 0.0)])[0];
+            let e = if t >= 0.5 { early.step(&ReferenceSample { theta_d_rad: 4.0, ..Default::default() }) } else { r };
+            let want = step.eval(t).theta_d_rad;
+            off = off.max((r.theta_d_rad - want).abs());
+            off_early = off_early.max((e.theta_d_rad - want).abs());
+            if began.is_none() && r.theta_d_ddot_rad_s2 != 0.0 {
+                began = Some(t);
+            }
+            if arrived.is_none() && (r.theta_d_rad - 4.0).abs() < 1e-9 && r.theta_d_dot_rad_s.abs() < 1e-9 {
+                arrived = Some(t);
+            }
+        }
+        let (began, arrived) = (began.expect("never moved"), arrived.expect("never arrived"));
+        assert!((began - 0.825).abs() <= 2.0 * T, "began at {began} s");
+        assert!(arrived <= 2.9, "arrived at {arrived} s, after the step's end");
+        // (0.085 rad against 0.72 measured.)
+        assert!(off < 0.25 * off_early, "{off} rad off the step, against {off_early} straight from its start");
     }
 
     #[test]

@@ -562,6 +562,75 @@ fn the_turret_s_bound_grows_as_the_barrel_s_plan_leaves_the_level_behind_and_nev
 }
 
 #[test]
+fn the_turret_plans_on_the_part_of_the_barrel_path_its_move_overlaps_and_keeps_the_bound_it_brakes_on() {
+    // The barrel follows a slow smooth step from -2.5 rad through the level barrel (the turret's largest
+    // inertia, at 0) to 2.5 rad in 6 s; the turret moves 0.5 rad, done in about a second and a half, while
+    // the barrel is still below -1.9 rad. Its bound is planned with the inertia over the barrel's angles in
+    // that time only: above the whole path's, within the barrel's start's. With a sine for the turret (a
+    // move that never ends), the whole path. The plan runs on whatever the plant does; the plant is held
+    // where it started, with no road and nothing learned.
+    use turret_config::Reference;
+    let m_ = crate::arc_sat::BARREL_PATH_MARGIN_RAD;
+    let step = Reference::SmoothStep { from_rad: -2.5, to_rad: 2.5, start_s: 0.0, duration_s: 10.0 };
+    for sine in [false, true] {
+        let mut c = arc_sat_config(true);
+        c.controller.arc_sat.learn_gain = false;
+        c.scenario.road1.enabled = false;
+        c.scenario.road2.enabled = false;
+        c.scenario.reference2 = step;
+        let mut m = initial_measurement(&c);
+        (m.theta_bar_rad, m.theta_bar_dot_rad_s, m.theta_bar_ddot_rad_s2) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+        (m.theta_rad[1], m.theta_dot_rad_s) = (-2.5, [0.0; 2]);
+        c.scenario.reference1 = if sine {
+            Reference::Sine { offset_rad: m.theta_rad[0], amplitude_rad: 0.1, freq_rad_s: 0.5, phase_rad: 0.0 }
+        } else {
+            Reference::Constant { value_rad: m.theta_rad[0] + 0.5 }
+        };
+        let model = crate::model::NominalModel::from_config(&c.plant);
+        let costs = model.motion_costs();
+        let worst =
+            costs.limits([c.controller.um_max_v, c.controller.uc_max_v], c.controller.arc_sat.shaping_budget_frac);
+        let gain_over = |lo: f64, hi: f64| costs.turret_v_per_rad_s2 / model.turret_v_per_rad_s2_over(lo - m_, hi + m_);
+        let mut ctl = SampledController::new(&c).unwrap();
+        ctl.update(&m).unwrap();
+        let gain = ctl.arc_sat().unwrap().generator_limits()[0].a_max_rad_s2 / worst[0].a_max_rad_s2;
+        let (whole, start) = (gain_over(-2.5, 2.5), gain_over(-2.5, -2.5));
+        assert!(start > 2.0 * whole, "the case must tell the barrel's start from its whole path");
+        if sine {
+            assert!((gain - whole).abs() < 1e-12 * whole, "a sine's move never ends: {gain} against {whole}");
+            continue;
+        }
+        assert!(gain > 1.5 * whole && gain <= start * (1.0 + 1e-12), "gain {gain}: whole path {whole}, start {start}");
+        // Over the move the bound never falls: the turret brakes on at least what it planned with.
+        let mut bound = vec![gain];
+        let mut moved = false;
+        for k in 1..20_000 {
+            ctl.update(&Measurement { t_s: k as f64 * 1e-3, ..m }).unwrap();
+            let law = ctl.arc_sat().unwrap();
+            let r = law.generator_reference().expect("planned")[0];
+            let at_rest = r.theta_d_dot_rad_s.abs() < 1e-6 && (r.theta_d_rad - (m.theta_rad[0] + 0.5)).abs() < 1e-6;
+            if at_rest && moved {
+                break;
+            }
+            moved |= r.theta_d_dot_rad_s != 0.0;
+            bound.push(law.generator_limits()[0].a_max_rad_s2 / worst[0].a_max_rad_s2);
+        }
+        assert!(moved && bound.len() < 19_999, "the turret's move must end within the test ({} samples)", bound.len());
+        // The move's time bound falls by about a period per period, so the barrel's angle at its end barely
+        // moves; at the end the filter's last approach outlasts the bound's floor (MOVE_SLACK_PERIODS), and the
+        // barrel's advance lowers the bound by a few parts in 1e5 (3.8e-5 measured).
+        let mut highest = 0.0f64;
+        for (k, b) in bound.iter().enumerate() {
+            highest = highest.max(*b);
+            assert!(
+                *b >= highest * (1.0 - 1e-4),
+                "the turret's bound fell during its move at {k}: {b} after {highest}"
+            );
+        }
+    }
+}
+
+#[test]
 fn the_turret_plan_uses_its_inertia_along_the_barrel_path_and_its_bound_for_the_estimates() {
     // A barrel that stays near the vertical (base angle 1.8 rad, joint 1.5 rad under a 0.3 rad road) leaves the
     // turret a fraction of its level-barrel inertia: its plan may accelerate harder, in proportion, and lose

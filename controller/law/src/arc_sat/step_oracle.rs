@@ -49,9 +49,13 @@ fn written_out(law: &ArcSatLaw, m: &Measurement, alpha: f64) -> Expected {
     let ratio = [gain_est[0].plan_ratio(), gain_est[1].plan_ratio()];
     let mut r_now = match law.next_ref {
         Some(r) => r,
-        None => planner.generator.step(m.t_s, start),
+        None => {
+            planner.generator.start_at(m.t_s, start);
+            planner.replan_path(start[1].0, m.theta_bar_rad[1], m.theta_rad[1], planner.plan_costs());
+            planner.generator.step(m.t_s, start)
+        }
     };
-    planner.replan_path(r_now[1].theta_d_rad, m.theta_bar_rad[1], planner.plan_costs());
+    planner.replan_path(r_now[1].theta_d_rad, m.theta_bar_rad[1], m.theta_rad[1], planner.plan_costs());
     let mut r_next = planner.generator.step(m.t_s + t, start);
     let next_ref = r_next;
 
@@ -313,7 +317,7 @@ fn one_update_is_the_written_out_law_in_every_branch() {
         // The barrel's bounds do not depend on its path; the turret's do (its inertia along the barrel's path).
         let barrel = crate::shaping::followable(&targets[1], base.generator_limits()[1]).eval(t0);
         let mut planned = base;
-        planned.replan_path(barrel.theta_d_rad, m.theta_bar_rad[1], planned.plan_costs());
+        planned.replan_path(barrel.theta_d_rad, m.theta_bar_rad[1], m.theta_rad[1], planned.plan_costs());
         let limits = planned.generator_limits();
         for i in 0..2 {
             let r = crate::shaping::followable(&targets[i], limits[i]).eval(t0);
