@@ -543,4 +543,6 @@ pub fn project_alpha(alpha: f64, rate: f64, t: f64, alpha_max: f64) -> f64 {
 }
 
 #[cfg(test)]
+mod part_oracle;
+#[cfg(test)]
 mod step_oracle;

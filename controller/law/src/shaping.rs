@@ -505,6 +505,9 @@ mod tests {
         assert_eq!(rest_time_bound_s(1.0, 0.0, AxisLimits::undamped(0.0, 2.0), 0.0), f64::INFINITY);
         assert_eq!(rest_time_bound_s(f64::NAN, 0.0, l, 0.0), f64::INFINITY);
         assert_eq!(rest_time_bound_s(1.0, f64::INFINITY, l, 0.0), f64::INFINITY);
+        // No acceleration to speed up with, or no rate to move at: never, even braking hard or already there.
+        assert_eq!(rest_time_bound_s(1.0, 0.0, AxisLimits::undamped(1.0, 0.0), 2.0), f64::INFINITY);
+        assert_eq!(rest_time_bound_s(0.0, 0.0, AxisLimits::undamped(0.0, 2.0), 0.0), f64::INFINITY);
         // A damped axis is bounded on v_c = min(v_max, a_max / (2 c)) and a_max - c v_c, braking at a_max:
         // here 1 rad/s, 0.1 rad/s^2 up and 0.2 down, 20 rad in 10 s up, 5 s down and 12.5 s at 1 rad/s.
         let damped = AxisLimits { v_max_rad_s: 2.0, a_max_rad_s2: 0.2, damping_per_s: 0.1 };
@@ -513,6 +516,26 @@ mod tests {
         // at 4 cover 0.2 rad, v_p^2 = 2 a b d / (a + b).
         let v_p = (2.0f64 * 2.0 * 4.0 * 0.2 / 6.0).sqrt();
         assert!((rest_time_bound_s(0.2, 0.0, l, 4.0) - (v_p / 2.0 + v_p / 4.0)).abs() < 1e-12);
+        // From moving states, written out. Moving away at 0.7 rad/s: to rest in 0.35 s, 0.1225 rad further,
+        // then the trapezoid over 5.1225 rad.
+        let close = |got: f64, want: f64| assert!((got - want).abs() <= 1e-12 * want, "{got} against {want}");
+        close(rest_time_bound_s(5.0, -0.7, l, 0.0), 0.35 + 5.1225 / 0.8 + 0.8 / 2.0);
+        close(rest_time_bound_s(-5.0, 0.7, l, 0.0), 0.35 + 5.1225 / 0.8 + 0.8 / 2.0);
+        // At 0.8 rad/s, 0.1 rad short: it stops 0.06 rad past, in 0.4 s, and comes back on a triangle.
+        close(rest_time_bound_s(0.1, 0.8, l, 0.0), 0.4 + 2.0 * (0.06f64 / 2.0).sqrt());
+        // At 1 rad/s, above v_c = 0.8, 5 rad short: down to v_c in 0.1 s over 0.09 rad, then 0.16 rad of ramps
+        // (0.4 s) and 4.75 rad at v_c.
+        close(rest_time_bound_s(5.0, 1.0, l, 0.0), 0.1 + 0.4 + 4.75 / 0.8);
+        // Damped (v_c 1 rad/s, up at 0.1, down at 0.2): at 1.5 rad/s, 10 rad short, down to v_c in 2.5 s over
+        // 3.125 rad, then 2.5 rad of ramps (5 s down) and 4.375 rad at v_c.
+        close(rest_time_bound_s(10.0, 1.5, damped, 0.0), 2.5 + 5.0 + 4.375);
+        // ... moving away at 0.3 rad/s, 2 rad short: to rest at 0.2 (1.5 s, 0.225 rad further), then a
+        // triangle up at 0.1 and down at 0.2 (braking first and speeding up are not the same here).
+        let v_p2 = (2.0f64 * 0.1 * 0.2 * 2.225 / 0.3).sqrt();
+        close(rest_time_bound_s(2.0, -0.3, damped, 0.0), 1.5 + v_p2 / 0.1 + v_p2 / 0.2);
+        // ... and at 0.2 rad/s, 0.5 rad short: up to v_p^2 = (2 a b d + b v^2) / (a + b), then down.
+        let v_p = ((2.0f64 * 0.1 * 0.2 * 0.5 + 0.2 * 0.04) / 0.3).sqrt();
+        close(rest_time_bound_s(-0.5, -0.2, damped, 0.0), (v_p - 0.2) / 0.1 + v_p / 0.2);
         // From moving states (towards, away, too fast to stop short, faster than v_c), undamped and damped,
         // the filter is at rest on the target no later than the bound and 20 periods (up to 16 measured).
         for (lim, d, v) in [
@@ -717,12 +740,55 @@ mod tests {
             if t < 0.5 {
                 assert_eq!(r[0].theta_d_rad, 1.0, "moved before the step's start");
             }
+            // No time to spare: the move begins with the step.
+            if k == 500 {
+                assert!(r[0].theta_d_ddot_rad_s2 > 0.0, "not moving at the step's start: {r:?}");
+            }
             if arrived.is_none() && (r[0].theta_d_rad - 4.0).abs() < 1e-9 && r[0].theta_d_dot_rad_s.abs() < 1e-9 {
                 arrived = Some(t);
             }
         }
         let arrived = arrived.expect("never reached the end");
         assert!(arrived - 0.5 < 1.22 * 1.1, "arrived {} s after the start", arrived - 0.5);
+    }
+
+    #[test]
+    fn a_plan_started_ahead_of_its_first_step_samples_from_there_and_says_what_it_follows_exactly() {
+        // A smooth step within the bounds (3 rad in 2 s from 1 rad at 0.5 s) and a constant.
+        let limits = AxisLimits { v_max_rad_s: 10.0, a_max_rad_s2: 8.0, damping_per_s: 0.1 };
+        let step = Reference::SmoothStep { from_rad: 1.0, to_rad: 4.0, start_s: 0.5, duration_s: 2.0 };
+        let lock = lockable(&step, limits).expect("within the bounds");
+        let targets = [step, Reference::Constant { value_rad: 2.0 }];
+        // Started at 0.7 s on the step (angle and rate): that is where it is, and it follows the step exactly
+        // from its next step on; a constant is never "followed exactly" (the filter holds it as given).
+        let on = step.eval(0.7);
+        let mut g = ReferenceGenerator::new(targets, [limits; 2], T);
+        g.start_at(0.7, [(on.theta_d_rad, on.theta_d_dot_rad_s), (-1.0, 0.5)]);
+        assert_eq!(g.axis_state(0), ((on.theta_d_rad, on.theta_d_dot_rad_s), 0.7));
+        assert_eq!(g.axis_state(1), ((-1.0, 0.5), 0.7));
+        assert!(g.follows_exactly(0) && !g.follows_exactly(1));
+        // Its first step samples from where it was started, not from the start handed to that step.
+        let r = g.step(0.7, [(9.0, 9.0), (9.0, 9.0)]);
+        assert_eq!((r[0].theta_d_rad, r[1].theta_d_rad), (on.theta_d_rad, -1.0));
+        assert!(g.follows_exactly(0) && g.axes[0].locked, "locked on its first step");
+        // Off the step by more than the lock's tolerance in angle, or in rate alone: not (yet) followed
+        // exactly; just inside both: followed.
+        for (dx, dv, follows) in [
+            (1.01 * lock.tol_rad, 0.0, false),
+            (-1.01 * lock.tol_rad, 0.0, false),
+            (0.0, 1.01 * lock.tol_rad_s, false),
+            (0.0, -1.01 * lock.tol_rad_s, false),
+            (0.99 * lock.tol_rad, 0.99 * lock.tol_rad_s, true),
+        ] {
+            let mut g = ReferenceGenerator::new(targets, [limits; 2], T);
+            g.start_at(0.7, [(on.theta_d_rad + dx, on.theta_d_dot_rad_s + dv), (0.0, 0.0)]);
+            assert_eq!(g.follows_exactly(0), follows, "off by {dx} rad, {dv} rad/s");
+        }
+        // A step beyond the bounds is never followed exactly, even on it.
+        let fast = Reference::SmoothStep { from_rad: 1.0, to_rad: 4.0, start_s: 0.5, duration_s: 0.2 };
+        let mut g = ReferenceGenerator::new([fast, targets[1]], [limits; 2], T);
+        g.start_at(0.0, [(1.0, 0.0), (0.0, 0.0)]);
+        assert!(!g.follows_exactly(0));
     }
 
     #[test]
@@ -754,6 +820,13 @@ mod tests {
         }
         let (began, arrived) = (began.expect("never moved"), arrived.expect("never arrived"));
         assert!((began - 0.825).abs() <= 2.0 * T, "began at {began} s");
+        // A new step back (a retarget at 4 s, the same span and duration) is centred again, not begun at once.
+        g.retarget(0, Reference::SmoothStep { from_rad: 4.0, to_rad: 1.0, start_s: 4.0, duration_s: 2.4 });
+        let again = (4000..8000)
+            .map(|k| k as f64 * T)
+            .find(|&t| g.step(t, [(0.0, 0.0); 2])[0].theta_d_ddot_rad_s2 != 0.0)
+            .expect("never moved back");
+        assert!((again - 4.325).abs() <= 2.0 * T, "began back at {again} s");
         assert!(arrived <= 2.9, "arrived at {arrived} s, after the step's end");
         // (0.085 rad against 0.72 measured.)
         assert!(off < 0.25 * off_early, "{off} rad off the step, against {off_early} straight from its start");
