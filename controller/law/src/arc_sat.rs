@@ -209,11 +209,9 @@ impl ArcSatLaw {
     fn barrel_reach_rad(&self, horizon_s: f64, limits: AxisLimits) -> (f64, f64) {
         use turret_config::Reference;
         let ((x, v), t_s) = self.generator.axis_state(1);
-        if let (true, Reference::SmoothStep { .. }) = (self.generator.follows_exactly(1), self.generator.targets()[1]) {
-            let (a, b) = (
-                self.generator.targets()[1].eval(t_s).theta_d_rad,
-                self.generator.targets()[1].eval(t_s + horizon_s).theta_d_rad,
-            );
+        let target = self.generator.targets()[1];
+        if let (true, Reference::SmoothStep { .. }) = (self.generator.follows_exactly(1), target) {
+            let (a, b) = (target.eval(t_s).theta_d_rad, target.eval(t_s + horizon_s).theta_d_rad);
             return (x.min(a).min(b), x.max(a).max(b));
         }
         let reach = (v.abs() * horizon_s + 0.5 * limits.a_max_rad_s2 * horizon_s * horizon_s)

@@ -226,9 +226,7 @@ impl ReferenceGenerator {
     pub fn follows_exactly(&self, axis: usize) -> bool {
         let a = &self.axes[axis];
         let Some(lock) = lockable(&self.targets[axis], a.limits()) else { return false };
-        let (x, xd) = a.state();
-        let r = lock.approach.eval(self.last_t_s);
-        a.locked || ((x - r.theta_d_rad).abs() <= lock.tol_rad && (xd - r.theta_d_dot_rad_s).abs() <= lock.tol_rad_s)
+        a.locked || lock.caught(a.state(), &lock.approach.eval(self.last_t_s))
     }
 
     /// One period at model time `t_s`: the shaped theta_d, theta_d', theta_d'' of both axes. `start`
@@ -292,9 +290,7 @@ impl ReferenceGenerator {
         axis.locked &= lock.is_some();
         if let Some(lock) = lock {
             if !axis.locked {
-                let (x, xd) = axis.state();
-                axis.locked = (x - approach.theta_d_rad).abs() <= lock.tol_rad
-                    && (xd - approach.theta_d_dot_rad_s).abs() <= lock.tol_rad_s;
+                axis.locked = lock.caught(axis.state(), &approach);
             }
             if axis.locked {
                 return axis.step_fed(&lock.held.eval(t_s), lock.peak_rad_s2);
@@ -317,6 +313,15 @@ pub struct Lock {
     pub tol_rad: f64,
     /// ... and in rate, rad/s.
     pub tol_rad_s: f64,
+}
+
+impl Lock {
+    /// Whether a desired state (angle, rate) has caught the approached reference's sample `approach`: within
+    /// both tolerances.
+    #[inline]
+    pub fn caught(&self, (x, xd): (f64, f64), approach: &ReferenceSample) -> bool {
+        (x - approach.theta_d_rad).abs() <= self.tol_rad && (xd - approach.theta_d_dot_rad_s).abs() <= self.tol_rad_s
+    }
 }
 
 /// Peak rate and acceleration of the quintic smooth step per unit span: 15/8 / T and 10/sqrt(3) / T^2.
@@ -537,7 +542,8 @@ mod tests {
         let v_p = ((2.0f64 * 0.1 * 0.2 * 0.5 + 0.2 * 0.04) / 0.3).sqrt();
         close(rest_time_bound_s(-0.5, -0.2, damped, 0.0), (v_p - 0.2) / 0.1 + v_p / 0.2);
         // From moving states (towards, away, too fast to stop short, faster than v_c), undamped and damped,
-        // the filter is at rest on the target no later than the bound and 20 periods (up to 16 measured).
+        // the filter is at rest on the target no later than the bound and the slack the law adds to it
+        // (MOVE_SLACK_PERIODS, 20; up to 16 measured).
         for (lim, d, v) in [
             (l, 5.0, 0.5),
             (l, 5.0, -0.7),
@@ -555,7 +561,8 @@ mod tests {
             let near = |r: &ReferenceSample| (r.theta_d_rad - d).abs() < 1e-6 && r.theta_d_dot_rad_s.abs() < 1e-6;
             let out = run(&mut s, target, (bound / T) as usize + 200);
             let k = out.iter().position(near).unwrap_or_else(|| panic!("({d}, {v}): not at rest by {bound} s"));
-            assert!(k as f64 * T <= bound + 20.0 * T, "({d}, {v}): {} s against the bound {bound} s", k as f64 * T);
+            let slack_s = crate::arc_sat::MOVE_SLACK_PERIODS * T;
+            assert!(k as f64 * T <= bound + slack_s, "({d}, {v}): {} s against the bound {bound} s", k as f64 * T);
         }
     }
 
