@@ -22,6 +22,9 @@
 //! on the first version, which regressed the barrel on gravity's term: 510 / 535 / 538): samples averaged over 50 ms blocks, 507 / 534 (10 ms: 508 / 533); the command's
 //! regressor instrumented by its desired compensation B u_a (instrumental variables, against the
 //! closed loop's bias), 501 / 524 per sample and 506 / 533 / 538 in 50 ms blocks: a weak instrument is noise.
+//! Against the ratio's wandering under a saturated command (2026-12-25, seeds 1-5, 2683 with margin as kept;
+//! docs/arc-sat.md item 11): the turret's offset prior scaled to 0.1 of its acceleration at the limit, 2680;
+//! no sample while the held command is at its limit, 2682.
 
 use nalgebra::{Matrix3, Vector3};
 
