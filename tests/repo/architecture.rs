@@ -43,6 +43,41 @@ fn the_signals_depend_on_nothing() {
     assert_eq!(tree("turret-signals"), ["turret-signals"]);
 }
 
+/// Per package of the workspace's resolve along `edges` (`cargo tree -e <edges>`), the feature sets it is built
+/// with (a package can be built twice, for the target and, under a proc-macro, for the host).
+fn feature_sets(edges: &str) -> BTreeMap<String, BTreeSet<String>> {
+    let out = cargo()
+        .args(["tree", "--offline", "--workspace", "-e", edges, "--prefix", "none", "--format", "{p}|{f}"])
+        .output()
+        .expect("cargo tree runs");
+    assert!(out.status.success(), "cargo tree -e {edges}: {}", String::from_utf8_lossy(&out.stderr));
+    let mut sets: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for (p, f) in String::from_utf8(out.stdout).expect("utf-8").lines().filter_map(|l| l.split_once('|')) {
+        sets.entry(p.to_string()).or_default().insert(f.trim_end_matches(" (*)").to_string());
+    }
+    sets
+}
+
+#[test]
+fn the_main_job_s_build_and_the_tests_resolve_one_feature_set() {
+    // README's main job builds `--bins`, its tests `--bins --tests`. A package of the binaries that the tests'
+    // build resolves with other features (a dev-dependency turning on more) is compiled again, with all that
+    // depends on it, by whichever of the two builds runs second: zenoh and 27 crates under it, before
+    // tools/bridge named the features below.
+    let (bins, tests) = (feature_sets("normal"), feature_sets("normal,dev"));
+    let differ: Vec<_> = bins
+        .iter()
+        .filter(|(p, f)| !tests.get(*p).is_some_and(|g| f.is_subset(g)))
+        .map(|(p, f)| format!("{p}: {f:?} for the binaries, {:?} with the tests", tests.get(p)))
+        .collect();
+    assert!(
+        differ.is_empty(),
+        "packages of the binaries resolved with other features in the tests' build; name the features in \
+         tools/bridge/Cargo.toml's feature-only block: {differ:#?}"
+    );
+    assert!(bins.keys().any(|p| p.starts_with("zenoh ")), "the resolve holds zenoh: {:?}", bins.keys().take(5));
+}
+
 /// One workspace package as its manifest declares it: directory (relative to the workspace root, with a
 /// trailing '/'), `[dependencies]` and `[dev-dependencies]` by name.
 #[derive(Debug, PartialEq, Eq)]
