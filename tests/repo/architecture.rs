@@ -62,7 +62,7 @@ fn feature_sets(edges: &str) -> BTreeMap<String, BTreeSet<String>> {
 fn the_main_job_s_build_and_the_tests_resolve_one_feature_set() {
     // README's main job builds `--bins`, its tests `--bins --tests`. A package of the binaries that the tests'
     // build resolves with other features (a dev-dependency turning on more) is compiled again, with all that
-    // depends on it, by whichever of the two builds runs second: zenoh and 27 crates under it, before
+    // depends on it, by whichever of the two builds runs second: 28 crates, zenoh's among them, before
     // tools/bridge named the features below.
     let (bins, tests) = (feature_sets("normal"), feature_sets("normal,dev"));
     let differ: Vec<_> = bins

@@ -33,8 +33,8 @@ pub const GAIN_MEMORY_S: f64 = 5.0;
 /// The least gain ratio the plan takes. The campaign draws each of the truth's masses, lengths and motor
 /// constants within +-30 %, and their products reach further: over ten seeds' 10 000 truths the turret's ratio
 /// is below 0.5 somewhere over the barrel's angles in 8.7 % (least 0.26) and above 2.5 in 3.8 % (most 4.1), the
-/// barrel's in 11 % (0.16) and 6.2 % (7.5). Widened to [0.15, 8] the plan bounded as many (docs/arc-sat.md
-/// item 11), so the bounds stay where they were set.
+/// barrel's in 11 % (0.16) and 6.2 % (7.5). Widened to [0.15, 8] the plan bounded no more (3088 feasible
+/// against 3093 on seeds 1-5; docs/arc-sat.md item 11), so the bounds stay where they were set.
 pub const RATIO_MIN: f64 = 0.5;
 /// The largest gain ratio the plan takes.
 pub const RATIO_MAX: f64 = 2.5;
