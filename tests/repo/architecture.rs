@@ -16,14 +16,16 @@ fn cargo() -> Command {
     c
 }
 
+/// The text of `cargo tree --offline --prefix none <args>`.
+fn cargo_tree(args: &[&str]) -> String {
+    let out = cargo().args(["tree", "--offline", "--prefix", "none"]).args(args).output().expect("cargo tree runs");
+    assert!(out.status.success(), "cargo tree {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).expect("utf-8")
+}
+
 /// Package names in `cargo tree -e normal -p <package>`.
 fn tree(package: &str) -> Vec<String> {
-    let out = cargo()
-        .args(["tree", "--offline", "-e", "normal", "--prefix", "none", "--format", "{p}", "-p", package])
-        .output()
-        .expect("cargo tree runs");
-    assert!(out.status.success(), "cargo tree -p {package}: {}", String::from_utf8_lossy(&out.stderr));
-    let text = String::from_utf8(out.stdout).expect("utf-8");
+    let text = cargo_tree(&["-e", "normal", "--format", "{p}", "-p", package]);
     text.lines().filter_map(|l| l.split_whitespace().next()).map(str::to_string).collect()
 }
 
@@ -46,13 +48,9 @@ fn the_signals_depend_on_nothing() {
 /// Per package of the workspace's resolve along `edges` (`cargo tree -e <edges>`), the feature sets it is built
 /// with (a package can be built twice, for the target and, under a proc-macro, for the host).
 fn feature_sets(edges: &str) -> BTreeMap<String, BTreeSet<String>> {
-    let out = cargo()
-        .args(["tree", "--offline", "--workspace", "-e", edges, "--prefix", "none", "--format", "{p}|{f}"])
-        .output()
-        .expect("cargo tree runs");
-    assert!(out.status.success(), "cargo tree -e {edges}: {}", String::from_utf8_lossy(&out.stderr));
+    let text = cargo_tree(&["--workspace", "-e", edges, "--format", "{p}|{f}"]);
     let mut sets: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
-    for (p, f) in String::from_utf8(out.stdout).expect("utf-8").lines().filter_map(|l| l.split_once('|')) {
+    for (p, f) in text.lines().filter_map(|l| l.split_once('|')) {
         sets.entry(p.to_string()).or_default().insert(f.trim_end_matches(" (*)").to_string());
     }
     sets
